@@ -1,0 +1,4 @@
+//! Command-line front ends: each subcommand reads its files here, at the edge, and hands plain
+//! values to the math crates.
+
+pub mod sim;

@@ -1,0 +1,6 @@
+//! rcaapf: the RCA-APF companion (detect, localize, plan) and its command-line front end.
+//!
+//! The simulator lives in the `rcaapf-sim` crate (`sim/`); this crate holds the companion's
+//! sans-IO cores and the CLI glue around them.
+
+pub mod cli;
