@@ -1,1 +1,12 @@
-pub fn placeholder() {}
+//! rcaapf-sim: the quadcopter SITL core.
+//!
+//! Layers, each without I/O: [`dynamics`] (rigid body + motors, RK4), [`control`] (PX4-style
+//! cascade), [`sensors`] (IMU, baro, magnetometer, GPS, radio RSS), [`faults`] (GPS permanent
+//! faults), [`world`] (obstacles, GBS sites, area), [`autopilot`] (estimator, navigator,
+//! controller wiring), [`runner`] (deterministic lockstep). Files are parsed from strings
+//! ([`plan`], [`scenario`]); the binary reads them.
+
+pub mod control;
+pub mod dynamics;
+pub mod geo;
+pub mod params;

@@ -1,0 +1,91 @@
+//! Quaternion attitude control with reduced attitude first and a yaw weight
+//! (Brescianini, Hehn, D'Andrea, "Nonlinear quadrocopter attitude control", ETH 2013), as PX4's
+//! `AttitudeControl` uses it: tilt errors are corrected at full gain and yaw only as far as
+//! `MC_YAW_WEIGHT` allows, so a large yaw error never costs roll/pitch authority.
+
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+
+use crate::params::AttitudeControlParams;
+
+/// Stateless: `update` is `&self`.
+#[derive(Debug, Clone, Default)]
+pub struct AttitudeControl;
+
+impl AttitudeControl {
+    /// Body-rate setpoint (rad/s, FRD) steering attitude `q` (body to NED) to `q_sp`.
+    pub fn update(
+        &self,
+        p: &AttitudeControlParams,
+        q: &UnitQuaternion<f64>,
+        q_sp: &UnitQuaternion<f64>,
+    ) -> Vector3<f64> {
+        let e_z = q * Vector3::z();
+        let e_z_d = q_sp * Vector3::z();
+        // Shortest rotation taking the current thrust axis onto the desired one.
+        let q_red = UnitQuaternion::rotation_between(&e_z, &e_z_d).unwrap_or(*q_sp * q.inverse());
+        let qd_red = q_red * q;
+        // The remaining rotation is (nearly) a pure yaw about body z; weight it.
+        let mut q_mix = (qd_red.inverse() * q_sp).into_inner();
+        if q_mix.w < 0.0 {
+            q_mix = -q_mix;
+        }
+        let w = q_mix.w.clamp(-1.0, 1.0);
+        let z = q_mix.k.clamp(-1.0, 1.0);
+        let yw = p.yaw_weight;
+        let q_mix_w = UnitQuaternion::new_normalize(Quaternion::new(
+            (yw * w.acos()).cos(),
+            0.0,
+            0.0,
+            (yw * z.asin()).sin(),
+        ));
+        let qd = qd_red * q_mix_w;
+        let mut qe = (q.inverse() * qd).into_inner();
+        if qe.w < 0.0 {
+            qe = -qe;
+        }
+        let eq = 2.0 * qe.imag();
+        // The yaw gain acts on the weighted error, so divide the weight back out (as PX4 does)
+        // to keep MC_YAW_P the yaw bandwidth.
+        let yaw_gain = if yw > 1e-4 { p.yaw_p / yw } else { 0.0 };
+        let rate_sp = Vector3::new(p.roll_p * eq.x, p.pitch_p * eq.y, yaw_gain * eq.z);
+        let max = Vector3::new(
+            p.rollrate_max_deg_s,
+            p.pitchrate_max_deg_s,
+            p.yawrate_max_deg_s,
+        )
+        .map(f64::to_radians);
+        Vector3::new(
+            rate_sp.x.clamp(-max.x, max.x),
+            rate_sp.y.clamp(-max.y, max.y),
+            rate_sp.z.clamp(-max.z, max.z),
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn small_errors_give_proportional_rates() {
+        let p = AttitudeControlParams::default();
+        let c = AttitudeControl;
+        let q = UnitQuaternion::identity();
+        let r = c.update(&p, &q, &UnitQuaternion::from_euler_angles(0.05, 0.0, 0.0));
+        assert!((r.x - p.roll_p * 0.05).abs() < 1e-3 && r.y.abs() < 1e-9);
+        let r = c.update(&p, &q, &UnitQuaternion::from_euler_angles(0.0, 0.0, 0.05));
+        assert!((r.z - p.yaw_p * 0.05).abs() < 2e-3, "{r:?}");
+    }
+
+    #[test]
+    fn large_yaw_error_does_not_disturb_tilt_and_rates_are_limited() {
+        let p = AttitudeControlParams::default();
+        let c = AttitudeControl;
+        let q = UnitQuaternion::identity();
+        let r = c.update(&p, &q, &UnitQuaternion::from_euler_angles(0.0, 0.0, 3.0));
+        assert!(r.x.abs() < 1e-9 && r.y.abs() < 1e-9);
+        assert!(r.z.abs() <= p.yawrate_max_deg_s.to_radians() + 1e-12);
+        let r = c.update(&p, &q, &UnitQuaternion::from_euler_angles(1.5, 0.0, 0.0));
+        assert!((r.x - p.rollrate_max_deg_s.to_radians()).abs() < 1e-12);
+    }
+}

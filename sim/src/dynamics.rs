@@ -1,0 +1,408 @@
+//! Rigid-body quadcopter dynamics with first-order motor lag, integrated by fixed-step RK4.
+//!
+//! Frames: world NED (x north, y east, z down), body FRD (x forward, y right, z down). The
+//! attitude quaternion `q` rotates body vectors into NED. Thrust acts along body -z.
+//!
+//! Equations (per RK4 stage):
+//!   p' = v
+//!   v' = g e_z + (1/m) (R(q) [0, 0, -sum T_i] + F_drag)      F_drag = -Cd |v - w| (v - w)
+//!   q' = 1/2 q (x) [0, w]
+//!   J w' = tau - w x J w - c_w w
+//!   n_i' = (n_cmd_i - n_i) / tau_m                            T_i = kT n_i^2, Q_i = kQ n_i^2
+
+use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3, Vector4};
+
+/// Standard gravity (m/s^2).
+pub const GRAVITY_M_S2: f64 = 9.80665;
+
+/// Airframe and motor parameters. Defaults: the F450-class frame of bobzwik/Quadcopter_SimCon.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Airframe {
+    /// Mass (kg). Default 1.2.
+    pub mass_kg: f64,
+    /// Principal inertia (kg m^2). Default diag(0.0123, 0.0123, 0.0224).
+    pub inertia_kg_m2: [f64; 3],
+    /// Distance from the centre to each motor (m). Default 0.16.
+    pub arm_m: f64,
+    /// Thrust coefficient kT (N/(rad/s)^2). Default 1.076e-5.
+    pub thrust_coeff: f64,
+    /// Torque coefficient kQ (N m/(rad/s)^2). Default 1.632e-7.
+    pub torque_coeff: f64,
+    /// Motor speed range (rad/s) when armed. Default 75..925.
+    pub motor_speed_min_rad_s: f64,
+    pub motor_speed_max_rad_s: f64,
+    /// Motor time constant (s). Default 0.015.
+    pub motor_tau_s: f64,
+    /// Quadratic translational drag coefficient (N/(m/s)^2). Default 0.1.
+    pub drag_coeff: f64,
+    /// Linear rotational damping (N m/(rad/s)). Default 1e-4.
+    pub rot_damping: f64,
+    /// Radius of the vehicle including propellers, for collisions (m). Default 0.3.
+    pub radius_m: f64,
+}
+
+impl Default for Airframe {
+    fn default() -> Self {
+        Self {
+            mass_kg: 1.2,
+            inertia_kg_m2: [0.0123, 0.0123, 0.0224],
+            arm_m: 0.16,
+            thrust_coeff: 1.076e-5,
+            torque_coeff: 1.632e-7,
+            motor_speed_min_rad_s: 75.0,
+            motor_speed_max_rad_s: 925.0,
+            motor_tau_s: 0.015,
+            drag_coeff: 0.1,
+            rot_damping: 1e-4,
+            radius_m: 0.3,
+        }
+    }
+}
+
+impl Airframe {
+    pub fn inertia(&self) -> Matrix3<f64> {
+        Matrix3::from_diagonal(&Vector3::from(self.inertia_kg_m2))
+    }
+    /// Thrust of one motor at its maximum speed (N).
+    pub fn motor_thrust_max_n(&self) -> f64 {
+        self.thrust_coeff * self.motor_speed_max_rad_s.powi(2)
+    }
+    pub fn motor_thrust_min_n(&self) -> f64 {
+        self.thrust_coeff * self.motor_speed_min_rad_s.powi(2)
+    }
+    /// Motor positions in the body frame (x, y) for the PX4 quad-X order:
+    /// 1 front-right (CCW), 2 rear-left (CCW), 3 front-left (CW), 4 rear-right (CW).
+    pub fn motor_xy_m(&self) -> [(f64, f64); 4] {
+        let a = self.arm_m * std::f64::consts::FRAC_1_SQRT_2;
+        [(a, a), (-a, -a), (a, -a), (-a, a)]
+    }
+    /// Reaction-torque sign of each motor about body z (+1: its drag torque yaws the body
+    /// clockwise seen from above, i.e. positive about FRD z). CCW props push the body CW.
+    pub const MOTOR_YAW_DIR: [f64; 4] = [1.0, 1.0, -1.0, -1.0];
+
+    /// Checks that every value is physically meaningful.
+    ///
+    /// # Errors
+    /// A message naming the first field that is not.
+    pub fn validate(&self) -> Result<(), String> {
+        let pos = |v: f64, n: &str| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(format!("{n} must be a positive number, got {v}"))
+            }
+        };
+        pos(self.mass_kg, "mass_kg")?;
+        for (i, j) in self.inertia_kg_m2.iter().enumerate() {
+            pos(*j, &format!("inertia_kg_m2[{i}]"))?;
+        }
+        pos(self.arm_m, "arm_m")?;
+        pos(self.thrust_coeff, "thrust_coeff")?;
+        pos(self.torque_coeff, "torque_coeff")?;
+        pos(self.motor_speed_max_rad_s, "motor_speed_max_rad_s")?;
+        pos(self.motor_tau_s, "motor_tau_s")?;
+        pos(self.radius_m, "radius_m")?;
+        if !(self.motor_speed_min_rad_s >= 0.0
+            && self.motor_speed_min_rad_s < self.motor_speed_max_rad_s)
+        {
+            return Err("motor_speed_min_rad_s must be in [0, motor_speed_max_rad_s)".into());
+        }
+        if !(self.drag_coeff >= 0.0 && self.rot_damping >= 0.0) {
+            return Err("drag_coeff and rot_damping must be >= 0".into());
+        }
+        if 4.0 * self.motor_thrust_max_n() < 1.2 * self.mass_kg * GRAVITY_M_S2 {
+            return Err("the motors cannot lift the vehicle (thrust/weight < 1.2)".into());
+        }
+        Ok(())
+    }
+}
+
+/// The full simulated state (ground truth).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RigidBodyState {
+    pub pos_ned_m: Vector3<f64>,
+    pub vel_ned_m_s: Vector3<f64>,
+    /// Body (FRD) to NED rotation.
+    pub q_nb: UnitQuaternion<f64>,
+    /// Body angular rate (rad/s, FRD).
+    pub omega_b_rad_s: Vector3<f64>,
+    /// Motor speeds (rad/s).
+    pub motor_rad_s: Vector4<f64>,
+    /// Acceleration of the last step (NED, m/s^2), for the accelerometer.
+    pub acc_ned_m_s2: Vector3<f64>,
+    /// On the ground with the weight carried by the ground.
+    pub on_ground: bool,
+}
+
+impl RigidBodyState {
+    pub fn at_rest(pos_ned_m: Vector3<f64>, yaw_rad: f64) -> Self {
+        Self {
+            pos_ned_m,
+            vel_ned_m_s: Vector3::zeros(),
+            q_nb: UnitQuaternion::from_euler_angles(0.0, 0.0, yaw_rad),
+            omega_b_rad_s: Vector3::zeros(),
+            motor_rad_s: Vector4::zeros(),
+            acc_ned_m_s2: Vector3::zeros(),
+            on_ground: pos_ned_m.z >= 0.0,
+        }
+    }
+
+    /// Roll, pitch, yaw (rad), ZYX Euler angles.
+    pub fn euler_rad(&self) -> (f64, f64, f64) {
+        self.q_nb.euler_angles()
+    }
+
+    /// Angle between body -z and world up (rad).
+    pub fn tilt_rad(&self) -> f64 {
+        let z_b = self.q_nb * Vector3::z();
+        z_b.z.clamp(-1.0, 1.0).acos()
+    }
+
+    /// Collective thrust (N) and body torque (N m) of the current motor speeds.
+    pub fn motor_wrench(&self, af: &Airframe) -> (f64, Vector3<f64>) {
+        wrench(af, &self.motor_rad_s)
+    }
+}
+
+fn wrench(af: &Airframe, n: &Vector4<f64>) -> (f64, Vector3<f64>) {
+    let xy = af.motor_xy_m();
+    let mut thrust = 0.0;
+    let mut tau = Vector3::zeros();
+    for i in 0..4 {
+        let t = af.thrust_coeff * n[i] * n[i];
+        let q = af.torque_coeff * n[i] * n[i];
+        thrust += t;
+        // Force (0, 0, -t) at (x, y, 0): torque = r x F = (-y * -t ... ) -> (-y t, x t, 0)
+        tau.x += -xy[i].1 * t;
+        tau.y += xy[i].0 * t;
+        tau.z += Airframe::MOTOR_YAW_DIR[i] * q;
+    }
+    (thrust, tau)
+}
+
+#[derive(Clone, Copy)]
+struct Deriv {
+    dp: Vector3<f64>,
+    dv: Vector3<f64>,
+    dq: Quaternion<f64>,
+    dw: Vector3<f64>,
+    dn: Vector4<f64>,
+}
+
+/// Precomputed quantities for the integrator.
+#[derive(Debug, Clone)]
+pub struct Dynamics {
+    pub airframe: Airframe,
+    inertia: Matrix3<f64>,
+    inertia_inv: Matrix3<f64>,
+}
+
+/// Outcome of touching the ground in one step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Touchdown {
+    pub vertical_speed_m_s: f64,
+    pub tilt_rad: f64,
+}
+
+impl Dynamics {
+    pub fn new(airframe: Airframe) -> Self {
+        let inertia = airframe.inertia();
+        let inertia_inv =
+            Matrix3::from_diagonal(&Vector3::from(airframe.inertia_kg_m2).map(|j| 1.0 / j));
+        Self {
+            airframe,
+            inertia,
+            inertia_inv,
+        }
+    }
+
+    fn deriv(
+        &self,
+        v: &Vector3<f64>,
+        q: &Quaternion<f64>,
+        w: &Vector3<f64>,
+        n: &Vector4<f64>,
+        n_cmd: &Vector4<f64>,
+        wind_ned_m_s: &Vector3<f64>,
+    ) -> Deriv {
+        let af = &self.airframe;
+        let (thrust, tau) = wrench(af, n);
+        let uq = UnitQuaternion::new_unchecked(*q);
+        let v_rel = v - wind_ned_m_s;
+        let drag = -af.drag_coeff * v_rel.norm() * v_rel;
+        let f_thrust = uq * Vector3::new(0.0, 0.0, -thrust);
+        let dv = Vector3::new(0.0, 0.0, GRAVITY_M_S2) + (f_thrust + drag) / af.mass_kg;
+        let dq = q * Quaternion::new(0.0, w.x, w.y, w.z) * 0.5;
+        let dw = self.inertia_inv * (tau - w.cross(&(self.inertia * w)) - af.rot_damping * w);
+        let dn = (n_cmd - n) / af.motor_tau_s;
+        Deriv {
+            dp: *v,
+            dv,
+            dq,
+            dw,
+            dn,
+        }
+    }
+
+    /// Advances the state by `dt_s` with motor speed commands `motor_cmd_rad_s` (already
+    /// saturated by the mixer, or zero when disarmed) and the wind. Ground contact is applied
+    /// after the step; a returned [`Touchdown`] reports the speed of an impact.
+    pub fn step(
+        &self,
+        s: &mut RigidBodyState,
+        motor_cmd_rad_s: &Vector4<f64>,
+        wind_ned_m_s: &Vector3<f64>,
+        dt_s: f64,
+    ) -> Option<Touchdown> {
+        let (p0, v0, q0, w0, n0) = (
+            s.pos_ned_m,
+            s.vel_ned_m_s,
+            *s.q_nb.quaternion(),
+            s.omega_b_rad_s,
+            s.motor_rad_s,
+        );
+        let k1 = self.deriv(&v0, &q0, &w0, &n0, motor_cmd_rad_s, wind_ned_m_s);
+        let h = 0.5 * dt_s;
+        let k2 = self.deriv(
+            &(v0 + k1.dv * h),
+            &(q0 + k1.dq * h),
+            &(w0 + k1.dw * h),
+            &(n0 + k1.dn * h),
+            motor_cmd_rad_s,
+            wind_ned_m_s,
+        );
+        let k3 = self.deriv(
+            &(v0 + k2.dv * h),
+            &(q0 + k2.dq * h),
+            &(w0 + k2.dw * h),
+            &(n0 + k2.dn * h),
+            motor_cmd_rad_s,
+            wind_ned_m_s,
+        );
+        let k4 = self.deriv(
+            &(v0 + k3.dv * dt_s),
+            &(q0 + k3.dq * dt_s),
+            &(w0 + k3.dw * dt_s),
+            &(n0 + k3.dn * dt_s),
+            motor_cmd_rad_s,
+            wind_ned_m_s,
+        );
+        let c = dt_s / 6.0;
+        s.pos_ned_m = p0 + (k1.dp + k2.dp * 2.0 + k3.dp * 2.0 + k4.dp) * c;
+        s.vel_ned_m_s = v0 + (k1.dv + k2.dv * 2.0 + k3.dv * 2.0 + k4.dv) * c;
+        s.q_nb =
+            UnitQuaternion::new_normalize(q0 + (k1.dq + k2.dq * 2.0 + k3.dq * 2.0 + k4.dq) * c);
+        s.omega_b_rad_s = w0 + (k1.dw + k2.dw * 2.0 + k3.dw * 2.0 + k4.dw) * c;
+        s.motor_rad_s = n0 + (k1.dn + k2.dn * 2.0 + k3.dn * 2.0 + k4.dn) * c;
+        s.acc_ned_m_s2 = (s.vel_ned_m_s - v0) / dt_s;
+        self.ground_contact(s)
+    }
+
+    /// The ground is the plane down = 0 (flat terrain at home altitude). It pushes back but
+    /// never pulls: the vehicle rests on it while its thrust is below its weight.
+    fn ground_contact(&self, s: &mut RigidBodyState) -> Option<Touchdown> {
+        let af = &self.airframe;
+        let (thrust, _) = s.motor_wrench(af);
+        let lifting = thrust * (s.q_nb * Vector3::z()).z.abs() > af.mass_kg * GRAVITY_M_S2;
+        if s.pos_ned_m.z < 0.0 {
+            s.on_ground = false;
+            return None;
+        }
+        let impact = (!s.on_ground).then(|| Touchdown {
+            vertical_speed_m_s: s.vel_ned_m_s.z.max(0.0),
+            tilt_rad: s.tilt_rad(),
+        });
+        s.pos_ned_m.z = 0.0;
+        if s.vel_ned_m_s.z > 0.0 {
+            s.vel_ned_m_s.z = 0.0;
+        }
+        if !lifting {
+            // Resting: friction stops sliding, the airframe settles level on its legs.
+            s.on_ground = true;
+            s.vel_ned_m_s = Vector3::zeros();
+            s.omega_b_rad_s = Vector3::zeros();
+            s.acc_ned_m_s2 = Vector3::zeros();
+            let (_, _, yaw) = s.q_nb.euler_angles();
+            s.q_nb = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw);
+        }
+        impact
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn hover_speed(af: &Airframe) -> f64 {
+        (af.mass_kg * GRAVITY_M_S2 / (4.0 * af.thrust_coeff)).sqrt()
+    }
+
+    #[test]
+    fn hover_speed_matches_reference() {
+        // REFERENCE.md: hover ~523 rad/s, thrust/weight ~3.1.
+        let af = Airframe::default();
+        assert!((hover_speed(&af) - 522.9).abs() < 1.0);
+        let tw = 4.0 * af.motor_thrust_max_n() / (af.mass_kg * GRAVITY_M_S2);
+        assert!((tw - 3.13).abs() < 0.05, "{tw}");
+    }
+
+    #[test]
+    fn free_fall_matches_analytic_and_stops_at_ground() {
+        let dynamics = Dynamics::new(Airframe {
+            drag_coeff: 0.0,
+            ..Airframe::default()
+        });
+        let mut s = RigidBodyState::at_rest(Vector3::new(0.0, 0.0, -20.0), 0.0);
+        let dt = 0.002;
+        for _ in 0..500 {
+            dynamics.step(&mut s, &Vector4::zeros(), &Vector3::zeros(), dt);
+        }
+        // 1 s of free fall: 4.903 m, 9.807 m/s (RK4 is exact for constant acceleration).
+        assert!((s.pos_ned_m.z - (-20.0 + 0.5 * GRAVITY_M_S2)).abs() < 1e-9);
+        assert!((s.vel_ned_m_s.z - GRAVITY_M_S2).abs() < 1e-9);
+        let mut touchdown = None;
+        for _ in 0..2000 {
+            touchdown =
+                touchdown.or(dynamics.step(&mut s, &Vector4::zeros(), &Vector3::zeros(), dt));
+        }
+        assert_eq!(s.pos_ned_m.z, 0.0);
+        assert!(s.on_ground);
+        let td = touchdown.expect("an impact was reported");
+        assert!((td.vertical_speed_m_s - (2.0 * GRAVITY_M_S2 * 20.0).sqrt()).abs() < 0.1);
+    }
+
+    #[test]
+    fn hover_thrust_holds_altitude_and_quaternion_stays_unit() {
+        let af = Airframe::default();
+        let n = hover_speed(&af);
+        let dynamics = Dynamics::new(af);
+        let mut s = RigidBodyState::at_rest(Vector3::new(0.0, 0.0, -10.0), 0.3);
+        s.motor_rad_s = Vector4::repeat(n);
+        for _ in 0..5000 {
+            dynamics.step(&mut s, &Vector4::repeat(n), &Vector3::zeros(), 0.002);
+            assert!((s.q_nb.quaternion().norm() - 1.0).abs() < 1e-12);
+        }
+        assert!((s.pos_ned_m.z + 10.0).abs() < 1e-6, "{}", s.pos_ned_m.z);
+        assert!(s.omega_b_rad_s.norm() < 1e-9);
+    }
+
+    #[test]
+    fn differential_thrust_rolls_right_and_yaw_sign_is_consistent() {
+        let af = Airframe::default();
+        let n = hover_speed(&af);
+        let dynamics = Dynamics::new(af.clone());
+        // More thrust on the left motors (2 rear-left, 3 front-left) rolls right (+x body).
+        let cmd = Vector4::new(n - 20.0, n + 20.0, n + 20.0, n - 20.0);
+        let mut s = RigidBodyState::at_rest(Vector3::new(0.0, 0.0, -10.0), 0.0);
+        s.motor_rad_s = cmd;
+        dynamics.step(&mut s, &cmd, &Vector3::zeros(), 0.002);
+        assert!(s.omega_b_rad_s.x > 0.0 && s.omega_b_rad_s.y.abs() < 1e-9);
+        // Faster CCW motors (1, 2) yaw the body clockwise (+z FRD).
+        let cmd = Vector4::new(n + 20.0, n + 20.0, n - 20.0, n - 20.0);
+        let mut s = RigidBodyState::at_rest(Vector3::new(0.0, 0.0, -10.0), 0.0);
+        s.motor_rad_s = cmd;
+        dynamics.step(&mut s, &cmd, &Vector3::zeros(), 0.002);
+        assert!(s.omega_b_rad_s.z > 0.0 && s.omega_b_rad_s.x.abs() < 1e-9);
+    }
+}
