@@ -8,5 +8,9 @@
 
 pub mod control;
 pub mod dynamics;
+pub mod faults;
 pub mod geo;
 pub mod params;
+pub mod sensors;
+pub mod time;
+pub mod world;

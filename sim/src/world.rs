@@ -1,0 +1,172 @@
+//! The world: obstacles (vertical prisms of unlimited height, as geofence exclusions are),
+//! ground base stations and the area the flight must stay in. All in local NED metres.
+
+use nalgebra::{Vector2, Vector3};
+
+/// An obstacle's footprint.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Obstacle {
+    Circle {
+        center_ne_m: Vector2<f64>,
+        radius_m: f64,
+    },
+    /// A simple polygon (vertices in order, not closed).
+    Polygon { vertices_ne_m: Vec<Vector2<f64>> },
+}
+
+fn segment_distance(p: &Vector2<f64>, a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
+    let ab = b - a;
+    let l2 = ab.norm_squared();
+    let t = if l2 > 0.0 {
+        ((p - a).dot(&ab) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (a + ab * t - p).norm()
+}
+
+fn point_in_polygon(p: &Vector2<f64>, v: &[Vector2<f64>]) -> bool {
+    let mut inside = false;
+    let mut j = v.len().wrapping_sub(1);
+    for i in 0..v.len() {
+        let (a, b) = (v[i], v[j]);
+        if (a.y > p.y) != (b.y > p.y) && p.x < (b.x - a.x) * (p.y - a.y) / (b.y - a.y) + a.x {
+            inside = !inside;
+        }
+        j = i;
+    }
+    inside
+}
+
+impl Obstacle {
+    /// Signed horizontal distance from `p` to the obstacle's boundary (m): negative inside.
+    pub fn signed_distance_m(&self, p: &Vector2<f64>) -> f64 {
+        match self {
+            Obstacle::Circle {
+                center_ne_m,
+                radius_m,
+            } => (p - center_ne_m).norm() - radius_m,
+            Obstacle::Polygon { vertices_ne_m: v } => {
+                if v.is_empty() {
+                    return f64::INFINITY;
+                }
+                let d = (0..v.len())
+                    .map(|i| segment_distance(p, &v[i], &v[(i + 1) % v.len()]))
+                    .fold(f64::INFINITY, f64::min);
+                if point_in_polygon(p, v) {
+                    -d
+                } else {
+                    d
+                }
+            }
+        }
+    }
+}
+
+/// A ground base station: antenna position and its path-loss model (eq. (4)).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Gbs {
+    pub id: u8,
+    /// Antenna position (NED, m; down negative above ground).
+    pub pos_ned_m: Vector3<f64>,
+    /// Received power at 1 m (dBm).
+    pub p0_dbm: f64,
+    /// Path-loss exponent.
+    pub alpha: f64,
+}
+
+/// The flight area in local NED (m).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Area {
+    pub north_min_m: f64,
+    pub north_max_m: f64,
+    pub east_min_m: f64,
+    pub east_max_m: f64,
+    /// Ceiling above home (m). Default 500.
+    #[serde(default = "default_ceiling")]
+    pub alt_max_m: f64,
+}
+
+fn default_ceiling() -> f64 {
+    500.0
+}
+
+impl Area {
+    pub fn contains(&self, p: &Vector3<f64>) -> bool {
+        p.x >= self.north_min_m
+            && p.x <= self.north_max_m
+            && p.y >= self.east_min_m
+            && p.y <= self.east_max_m
+            && -p.z <= self.alt_max_m
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct World {
+    pub obstacles: Vec<Obstacle>,
+    pub gbs: Vec<Gbs>,
+    pub area: Area,
+}
+
+impl World {
+    /// The first obstacle closer than `radius_m` to `p` (index, signed clearance).
+    pub fn collision(&self, p: &Vector3<f64>, radius_m: f64) -> Option<(usize, f64)> {
+        let q = p.xy();
+        self.obstacles.iter().enumerate().find_map(|(i, o)| {
+            let d = o.signed_distance_m(&q);
+            (d < radius_m).then_some((i, d))
+        })
+    }
+
+    /// Smallest clearance from the vehicle's edge to any obstacle (m).
+    pub fn clearance_m(&self, p: &Vector3<f64>, radius_m: f64) -> f64 {
+        let q = p.xy();
+        self.obstacles
+            .iter()
+            .map(|o| o.signed_distance_m(&q) - radius_m)
+            .fold(f64::INFINITY, f64::min)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn polygon_and_circle_distances() {
+        let sq = Obstacle::Polygon {
+            vertices_ne_m: vec![
+                Vector2::new(0.0, 0.0),
+                Vector2::new(10.0, 0.0),
+                Vector2::new(10.0, 10.0),
+                Vector2::new(0.0, 10.0),
+            ],
+        };
+        assert!((sq.signed_distance_m(&Vector2::new(5.0, 5.0)) + 5.0).abs() < 1e-12);
+        assert!((sq.signed_distance_m(&Vector2::new(13.0, 14.0)) - 5.0).abs() < 1e-12);
+        let c = Obstacle::Circle {
+            center_ne_m: Vector2::new(0.0, 0.0),
+            radius_m: 2.0,
+        };
+        assert!((c.signed_distance_m(&Vector2::new(3.0, 4.0)) - 3.0).abs() < 1e-12);
+        let w = World {
+            obstacles: vec![sq, c],
+            gbs: vec![],
+            area: Area {
+                north_min_m: -50.0,
+                north_max_m: 50.0,
+                east_min_m: -50.0,
+                east_max_m: 50.0,
+                alt_max_m: 100.0,
+            },
+        };
+        assert_eq!(
+            w.collision(&Vector3::new(-2.2, 0.0, -5.0), 0.3)
+                .map(|c| c.0),
+            Some(1)
+        );
+        assert_eq!(w.collision(&Vector3::new(-3.0, -3.0, -5.0), 0.3), None);
+        assert!(!w.area.contains(&Vector3::new(0.0, 0.0, -101.0)));
+    }
+}
