@@ -4,3 +4,5 @@
 //! sans-IO cores and the CLI glue around them.
 
 pub mod cli;
+pub mod detect;
+pub mod localize;

@@ -2,3 +2,4 @@
 //! values to the math crates.
 
 pub mod sim;
+pub mod localize;

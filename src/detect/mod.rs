@@ -1,0 +1,1 @@
+//! GPS fault detectors (in progress).

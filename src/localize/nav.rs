@@ -1,0 +1,1 @@
+//! Navigation filter (in progress).
