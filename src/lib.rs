@@ -6,3 +6,4 @@
 pub mod cli;
 pub mod detect;
 pub mod localize;
+pub mod plan;
