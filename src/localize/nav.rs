@@ -1,1 +1,576 @@
-//! Navigation filter (in progress).
+//! The navigation filter for GPS-denied flight: an error-state-free EKF on position, velocity and
+//! accelerometer bias, driven by IMU specific force rotated by the attitude, and aided by GPS
+//! (while it is trusted), the baro, and the RSS readings directly in dB (eq. (4)).
+//!
+//! State (NED, metres and seconds):
+//!
+//! | index | state | model |
+//! | --- | --- | --- |
+//! | 0-2 | position `p` | `p' = v` |
+//! | 3-5 | velocity `v` | `v' = R_nb (f_b - b_a) + g` |
+//! | 6-8 | accelerometer bias `b_a` (body) | random walk |
+//! | 9-11 | GPS position error `e_gps` | first-order Gauss-Markov (receiver's slow error) |
+//! | 12 | baro drift | first-order Gauss-Markov |
+//! | 13.. | shadowing of each GBS, dB | Gauss-Markov in distance travelled (Gudmundson 1991) |
+//!
+//! Modelling the receiver's slow error and the shadowing as states is what keeps the filter
+//! consistent: both are strongly correlated in time, and fusing them as white noise at 10 Hz would
+//! make the covariance shrink far below the true error. The GPS fix is compared with the state at
+//! its measurement time, `p - latency v` (PX4's `EKF2_GPS_DELAY` handled to first order).
+//!
+//! [`Rewindable`] keeps a short history so that, once a detector estimates the fault onset, the
+//! filter restarts from the last trusted state before it and replays every other sensor since.
+
+use std::collections::VecDeque;
+
+use nalgebra::{DMatrix, DVector, Matrix3, UnitQuaternion, Vector3};
+
+use super::rss::{Gbs, LN_10, MIN_DISTANCE_M};
+
+/// Standard gravity, m/s^2 (NED, down positive).
+pub const GRAVITY_M_S2: f64 = 9.80665;
+
+const IP: usize = 0;
+const IV: usize = 3;
+const IB: usize = 6;
+const IG: usize = 9;
+const IBARO: usize = 12;
+const IS: usize = 13;
+
+/// Filter parameters. Defaults match a consumer MEMS IMU, a u-blox M8-class receiver, a MEMS baro
+/// and 2 dB LOS shadowing with a 20 m decorrelation distance.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NavParams {
+    /// Acceleration process noise, m/s^2/sqrt(Hz): accelerometer noise plus the effect of attitude
+    /// error on the rotated specific force (`g * attitude error`). Default 0.3 (PX4 `EKF2_ACC_NOISE`
+    /// is 0.35 m/s^2 per sample at its filter rate).
+    pub accel_noise_m_s2_sqrt_hz: f64,
+    /// Accelerometer bias random walk, m/s^2/sqrt(s). Default 0.003 (PX4 `EKF2_ACC_B_NOISE`).
+    pub accel_bias_rw_m_s2_sqrt_s: f64,
+    /// Initial accelerometer bias standard deviation, m/s^2. Default 0.1.
+    pub accel_bias_init_m_s2: f64,
+    /// GPS slow error, horizontal, m (1 sigma, stationary). Default 1.5.
+    pub gps_gm_sigma_h_m: f64,
+    /// GPS slow error, vertical, m. Default 2.5.
+    pub gps_gm_sigma_v_m: f64,
+    /// GPS slow error correlation time, s. Default 30.
+    pub gps_gm_tau_s: f64,
+    /// GPS white position noise per axis, m. Default 0.3 (PX4 `EKF2_GPS_P_NOISE` is 0.5).
+    pub gps_white_m: f64,
+    /// GPS velocity noise per axis, m/s. Default 0.1 (PX4 `EKF2_GPS_V_NOISE` is 0.3).
+    pub gps_vel_sigma_m_s: f64,
+    /// GPS latency, s. Default 0.1 (PX4 `EKF2_GPS_DELAY` is 110 ms).
+    pub gps_latency_s: f64,
+    /// Baro white noise, m. Default 0.3 (PX4 `EKF2_BARO_NOISE` 3.5 m is for real props wash).
+    pub baro_noise_m: f64,
+    /// Baro drift, m (stationary 1 sigma). Default 0.5.
+    pub baro_drift_m: f64,
+    /// Baro drift correlation time, s. Default 120.
+    pub baro_drift_tau_s: f64,
+    /// Shadowing standard deviation, dB. Default 2.0.
+    pub rss_shadow_sigma_db: f64,
+    /// White RSS noise on top of the shadowing, dB. Default 0.5.
+    pub rss_white_db: f64,
+    /// Shadowing decorrelation distance, m (Gudmundson). Default 20; 0 makes it white.
+    pub rss_corr_dist_m: f64,
+    /// RSS innovation gate, standard deviations; a reading beyond it (an NLOS jump) is not fused.
+    /// Default 4.
+    pub rss_gate_sd: f64,
+}
+
+impl Default for NavParams {
+    fn default() -> Self {
+        Self {
+            accel_noise_m_s2_sqrt_hz: 0.3,
+            accel_bias_rw_m_s2_sqrt_s: 0.003,
+            accel_bias_init_m_s2: 0.1,
+            gps_gm_sigma_h_m: 1.5,
+            gps_gm_sigma_v_m: 2.5,
+            gps_gm_tau_s: 30.0,
+            gps_white_m: 0.3,
+            gps_vel_sigma_m_s: 0.1,
+            gps_latency_s: 0.1,
+            baro_noise_m: 0.3,
+            baro_drift_m: 0.5,
+            baro_drift_tau_s: 120.0,
+            rss_shadow_sigma_db: 2.0,
+            rss_white_db: 0.5,
+            rss_corr_dist_m: 20.0,
+            rss_gate_sd: 4.0,
+        }
+    }
+}
+
+/// One IMU sample with the attitude to rotate it by.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ImuInput {
+    /// Sample time, s.
+    pub t_s: f64,
+    /// Time since the previous sample, s.
+    pub dt_s: f64,
+    /// Specific force, body FRD, m/s^2 (`-g` along z at rest).
+    pub accel_b_m_s2: Vector3<f64>,
+    /// Body-to-NED attitude at the sample.
+    pub q_nb: UnitQuaternion<f64>,
+}
+
+/// One GPS fix.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GpsFix {
+    /// Arrival time, s.
+    pub t_s: f64,
+    /// Position, NED m.
+    pub pos_ned_m: Vector3<f64>,
+    /// Velocity, NED m/s, when the receiver reports it.
+    pub vel_ned_m_s: Option<Vector3<f64>>,
+}
+
+/// An innovation: measurement minus prediction, with its covariance and what is needed to fuse it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Innovation {
+    /// `z - h(x)`.
+    pub nu: DVector<f64>,
+    /// `H P H^T + R`.
+    pub s: DMatrix<f64>,
+    /// Normalised innovation squared `nu^T S^-1 nu` (chi-square with `nu.len()` dof under H0).
+    pub nis: f64,
+    h: DMatrix<f64>,
+    r: DMatrix<f64>,
+}
+
+impl Innovation {
+    /// The innovation whitened by the Cholesky factor of `S` (standard normal under H0), or `None`
+    /// when `S` is not positive definite.
+    pub fn whitened(&self) -> Option<DVector<f64>> {
+        let l = self.s.clone().cholesky()?;
+        l.l().solve_lower_triangular(&self.nu)
+    }
+}
+
+/// The EKF. See the module documentation for the state.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NavFilter {
+    params: NavParams,
+    gbs: Vec<Gbs>,
+    x: DVector<f64>,
+    p: DMatrix<f64>,
+    t_s: f64,
+    last_accel_ned_m_s2: Vector3<f64>,
+}
+
+/// Initial state of [`NavFilter::new`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NavInit {
+    /// Time, s.
+    pub t_s: f64,
+    /// Position, NED m, and its standard deviation per axis.
+    pub pos_ned_m: Vector3<f64>,
+    pub pos_sigma_m: f64,
+    /// Velocity, NED m/s, and its standard deviation per axis.
+    pub vel_ned_m_s: Vector3<f64>,
+    pub vel_sigma_m_s: f64,
+}
+
+impl NavFilter {
+    /// A filter at `init`, with shadowing states for the given GBSs (the order of `gbs` is the
+    /// order of the shadowing states; RSS readings name their GBS by id).
+    pub fn new(params: NavParams, gbs: Vec<Gbs>, init: NavInit) -> Self {
+        let n = IS + gbs.len();
+        let mut x = DVector::zeros(n);
+        x.fixed_rows_mut::<3>(IP).copy_from(&init.pos_ned_m);
+        x.fixed_rows_mut::<3>(IV).copy_from(&init.vel_ned_m_s);
+        let mut p = DMatrix::zeros(n, n);
+        let set = |p: &mut DMatrix<f64>, i: usize, var: f64| p[(i, i)] = var;
+        for k in 0..3 {
+            set(&mut p, IP + k, init.pos_sigma_m.powi(2));
+            set(&mut p, IV + k, init.vel_sigma_m_s.powi(2));
+            set(&mut p, IB + k, params.accel_bias_init_m_s2.powi(2));
+        }
+        set(&mut p, IG, params.gps_gm_sigma_h_m.powi(2));
+        set(&mut p, IG + 1, params.gps_gm_sigma_h_m.powi(2));
+        set(&mut p, IG + 2, params.gps_gm_sigma_v_m.powi(2));
+        set(&mut p, IBARO, params.baro_drift_m.powi(2));
+        for k in 0..gbs.len() {
+            set(&mut p, IS + k, params.rss_shadow_sigma_db.powi(2));
+        }
+        Self {
+            params,
+            gbs,
+            x,
+            p,
+            t_s: init.t_s,
+            last_accel_ned_m_s2: Vector3::zeros(),
+        }
+    }
+
+    /// Time of the state, s.
+    pub fn t_s(&self) -> f64 {
+        self.t_s
+    }
+    /// Position estimate, NED m.
+    pub fn pos_ned_m(&self) -> Vector3<f64> {
+        self.x.fixed_rows::<3>(IP).into_owned()
+    }
+    /// Velocity estimate, NED m/s.
+    pub fn vel_ned_m_s(&self) -> Vector3<f64> {
+        self.x.fixed_rows::<3>(IV).into_owned()
+    }
+    /// Accelerometer bias estimate, body m/s^2.
+    pub fn accel_bias_m_s2(&self) -> Vector3<f64> {
+        self.x.fixed_rows::<3>(IB).into_owned()
+    }
+    /// Position covariance, m^2.
+    pub fn pos_cov_m2(&self) -> Matrix3<f64> {
+        self.p.fixed_view::<3, 3>(IP, IP).into_owned()
+    }
+    /// Velocity covariance, (m/s)^2.
+    pub fn vel_cov_m2_s2(&self) -> Matrix3<f64> {
+        self.p.fixed_view::<3, 3>(IV, IV).into_owned()
+    }
+    /// The parameters.
+    pub fn params(&self) -> &NavParams {
+        &self.params
+    }
+    /// The last rotated, bias-corrected acceleration, NED m/s^2.
+    pub fn accel_ned_m_s2(&self) -> Vector3<f64> {
+        self.last_accel_ned_m_s2
+    }
+
+    /// Prediction over one IMU sample: `a = R_nb (f_b - b_a) + g`, `p += v dt + a dt^2 / 2`,
+    /// `v += a dt`, Gauss-Markov decay of the GPS error, baro drift and shadowing (the latter over
+    /// the distance travelled), and `P = F P F^T + Q`. Samples with `dt_s` outside (0, 0.1] s
+    /// only move the clock.
+    pub fn predict(&mut self, imu: &ImuInput) {
+        let dt = imu.dt_s;
+        if !(dt > 0.0 && dt <= 0.1) || !imu.accel_b_m_s2.iter().all(|v| v.is_finite()) {
+            self.t_s = imu.t_s;
+            return;
+        }
+        let r = imu.q_nb.to_rotation_matrix().into_inner();
+        let f_corr = imu.accel_b_m_s2 - self.accel_bias_m_s2();
+        let a = r * f_corr + Vector3::new(0.0, 0.0, GRAVITY_M_S2);
+        self.last_accel_ned_m_s2 = a;
+        let v = self.vel_ned_m_s();
+        let speed = v.norm();
+        let n = self.x.len();
+        let new_p = self.pos_ned_m() + v * dt + a * (0.5 * dt * dt);
+        let new_v = v + a * dt;
+        self.x.fixed_rows_mut::<3>(IP).copy_from(&new_p);
+        self.x.fixed_rows_mut::<3>(IV).copy_from(&new_v);
+        let pr = &self.params;
+        let rho_g = (-dt / pr.gps_gm_tau_s.max(1e-6)).exp();
+        let rho_b = (-dt / pr.baro_drift_tau_s.max(1e-6)).exp();
+        let rho_s = if pr.rss_corr_dist_m > 0.0 {
+            (-speed * dt / pr.rss_corr_dist_m).exp()
+        } else {
+            0.0
+        };
+        for k in 0..3 {
+            self.x[IG + k] *= rho_g;
+        }
+        self.x[IBARO] *= rho_b;
+        for k in IS..n {
+            self.x[k] *= rho_s;
+        }
+        // Transition matrix.
+        let mut f = DMatrix::<f64>::identity(n, n);
+        for k in 0..3 {
+            f[(IP + k, IV + k)] = dt;
+        }
+        // d v / d b_a = -R dt, d p / d b_a = -R dt^2 / 2.
+        for i in 0..3 {
+            for j in 0..3 {
+                f[(IV + i, IB + j)] = -r[(i, j)] * dt;
+                f[(IP + i, IB + j)] = -r[(i, j)] * 0.5 * dt * dt;
+            }
+        }
+        for k in 0..3 {
+            f[(IG + k, IG + k)] = rho_g;
+        }
+        f[(IBARO, IBARO)] = rho_b;
+        for k in IS..n {
+            f[(k, k)] = rho_s;
+        }
+        let mut q = DMatrix::<f64>::zeros(n, n);
+        let qa = pr.accel_noise_m_s2_sqrt_hz.powi(2);
+        for k in 0..3 {
+            // White acceleration of PSD qa: exact discretisation for (p, v).
+            q[(IP + k, IP + k)] = qa * dt.powi(3) / 3.0;
+            q[(IP + k, IV + k)] = qa * dt.powi(2) / 2.0;
+            q[(IV + k, IP + k)] = qa * dt.powi(2) / 2.0;
+            q[(IV + k, IV + k)] = qa * dt;
+            q[(IB + k, IB + k)] = pr.accel_bias_rw_m_s2_sqrt_s.powi(2) * dt;
+        }
+        let sg = [
+            pr.gps_gm_sigma_h_m,
+            pr.gps_gm_sigma_h_m,
+            pr.gps_gm_sigma_v_m,
+        ];
+        for k in 0..3 {
+            q[(IG + k, IG + k)] = sg[k].powi(2) * (1.0 - rho_g * rho_g);
+        }
+        q[(IBARO, IBARO)] = pr.baro_drift_m.powi(2) * (1.0 - rho_b * rho_b);
+        for k in IS..n {
+            q[(k, k)] = pr.rss_shadow_sigma_db.powi(2) * (1.0 - rho_s * rho_s);
+        }
+        self.p = &f * &self.p * f.transpose() + q;
+        self.symmetrise();
+        self.t_s = imu.t_s;
+    }
+
+    fn symmetrise(&mut self) {
+        let pt = self.p.transpose();
+        self.p = (&self.p + pt) * 0.5;
+    }
+
+    fn innovation(&self, h: DMatrix<f64>, nu: DVector<f64>, r: DMatrix<f64>) -> Innovation {
+        let s = &h * &self.p * h.transpose() + &r;
+        let nis = s
+            .clone()
+            .cholesky()
+            .map(|c| nu.dot(&c.solve(&nu)))
+            .unwrap_or(f64::INFINITY);
+        Innovation { nu, s, nis, h, r }
+    }
+
+    /// The innovation of a GPS fix (position, and velocity when present), not yet fused:
+    /// `z_p - (p - latency v + e_gps)`, `z_v - v`.
+    pub fn gps_innovation(&self, fix: &GpsFix) -> Innovation {
+        let n = self.x.len();
+        let rows = if fix.vel_ned_m_s.is_some() { 6 } else { 3 };
+        let mut h = DMatrix::zeros(rows, n);
+        let mut nu = DVector::zeros(rows);
+        let mut r = DMatrix::zeros(rows, rows);
+        let lat = self.params.gps_latency_s;
+        let pred =
+            self.pos_ned_m() - self.vel_ned_m_s() * lat + self.x.fixed_rows::<3>(IG).into_owned();
+        for k in 0..3 {
+            h[(k, IP + k)] = 1.0;
+            h[(k, IV + k)] = -lat;
+            h[(k, IG + k)] = 1.0;
+            nu[k] = fix.pos_ned_m[k] - pred[k];
+            r[(k, k)] = self.params.gps_white_m.powi(2);
+        }
+        if let Some(vz) = fix.vel_ned_m_s {
+            let v = self.vel_ned_m_s();
+            for k in 0..3 {
+                h[(3 + k, IV + k)] = 1.0;
+                nu[3 + k] = vz[k] - v[k];
+                r[(3 + k, 3 + k)] = self.params.gps_vel_sigma_m_s.powi(2);
+            }
+        }
+        self.innovation(h, nu, r)
+    }
+
+    /// Fuses an innovation computed from this state (Joseph form, so `P` stays positive).
+    pub fn fuse(&mut self, innov: &Innovation) {
+        let Some(chol) = innov.s.clone().cholesky() else {
+            return;
+        };
+        // K = P H^T S^-1.
+        let pht = &self.p * innov.h.transpose();
+        let k = chol.solve(&pht.transpose()).transpose();
+        self.x += &k * &innov.nu;
+        let n = self.x.len();
+        let ikh = DMatrix::<f64>::identity(n, n) - &k * &innov.h;
+        self.p = &ikh * &self.p * ikh.transpose() + &k * &innov.r * k.transpose();
+        self.symmetrise();
+    }
+
+    /// Fuses a GPS fix unconditionally and returns its innovation.
+    pub fn fuse_gps(&mut self, fix: &GpsFix) -> Innovation {
+        let innov = self.gps_innovation(fix);
+        self.fuse(&innov);
+        innov
+    }
+
+    /// Fuses a baro altitude (m above the origin, up positive): `z = -p_d + drift`.
+    pub fn fuse_baro(&mut self, alt_m: f64) -> Innovation {
+        let n = self.x.len();
+        let mut h = DMatrix::zeros(1, n);
+        h[(0, IP + 2)] = -1.0;
+        h[(0, IBARO)] = 1.0;
+        let nu = DVector::from_element(1, alt_m - (-self.x[IP + 2] + self.x[IBARO]));
+        let r = DMatrix::from_element(1, 1, self.params.baro_noise_m.powi(2));
+        let innov = self.innovation(h, nu, r);
+        if alt_m.is_finite() {
+            self.fuse(&innov);
+        }
+        innov
+    }
+
+    /// Fuses RSS readings `(gbs id, rss dBm)` directly in dB: `z_k = P0 - 10 alpha log10 d_k(p) +
+    /// s_k + w_k` (eq. (4), `d_k` the 3-D distance of eq. (2)), one scalar update per reading,
+    /// each gated at [`NavParams::rss_gate_sd`]. Returns how many were fused; readings of unknown
+    /// GBSs or non-finite values are skipped.
+    pub fn fuse_rss(&mut self, readings: &[(u32, f64)]) -> usize {
+        let mut fused = 0;
+        let n = self.x.len();
+        for &(id, rss_dbm) in readings {
+            let Some(k) = self.gbs.iter().position(|g| g.id == id) else {
+                continue;
+            };
+            if !rss_dbm.is_finite() {
+                continue;
+            }
+            let g = self.gbs[k];
+            let pos = self.pos_ned_m();
+            let delta = pos - g.pos_ned_m;
+            let d = delta.norm().max(MIN_DISTANCE_M);
+            let pred = g.path_loss.mean_rss_dbm(d) + self.x[IS + k];
+            let grad = delta * (-10.0 * g.path_loss.alpha / (LN_10 * d * d));
+            let mut h = DMatrix::zeros(1, n);
+            for j in 0..3 {
+                h[(0, IP + j)] = grad[j];
+            }
+            h[(0, IS + k)] = 1.0;
+            let nu = DVector::from_element(1, rss_dbm - pred);
+            let r = DMatrix::from_element(1, 1, self.params.rss_white_db.powi(2));
+            let innov = self.innovation(h, nu, r);
+            if innov.nis <= self.params.rss_gate_sd.powi(2) {
+                self.fuse(&innov);
+                fused += 1;
+            }
+        }
+        fused
+    }
+
+    /// Fuses an external horizontal position fix (e.g. a snapshot RSS [`super::Fix`]) with its
+    /// covariance, m and m^2.
+    pub fn fuse_position_ne(
+        &mut self,
+        pos_ne_m: &nalgebra::Vector2<f64>,
+        cov_ne_m2: &nalgebra::Matrix2<f64>,
+    ) -> Innovation {
+        let n = self.x.len();
+        let mut h = DMatrix::zeros(2, n);
+        h[(0, IP)] = 1.0;
+        h[(1, IP + 1)] = 1.0;
+        let nu = DVector::from_vec(vec![pos_ne_m.x - self.x[IP], pos_ne_m.y - self.x[IP + 1]]);
+        let r = DMatrix::from_fn(2, 2, |i, j| cov_ne_m2[(i, j)]);
+        let innov = self.innovation(h, nu, r);
+        self.fuse(&innov);
+        innov
+    }
+}
+
+/// One input to the filter, as kept in the rewind history.
+#[derive(Debug, Clone, PartialEq)]
+pub enum NavInput {
+    /// An IMU sample (prediction).
+    Imu(ImuInput),
+    /// A GPS fix.
+    Gps(GpsFix),
+    /// A baro altitude, m up.
+    Baro { t_s: f64, alt_m: f64 },
+    /// RSS readings `(gbs id, dBm)`.
+    Rss { t_s: f64, readings: Vec<(u32, f64)> },
+}
+
+impl NavInput {
+    /// The input's time, s.
+    pub fn t_s(&self) -> f64 {
+        match self {
+            NavInput::Imu(i) => i.t_s,
+            NavInput::Gps(g) => g.t_s,
+            NavInput::Baro { t_s, .. } | NavInput::Rss { t_s, .. } => *t_s,
+        }
+    }
+}
+
+/// A [`NavFilter`] with a short history to rewind to: checkpoints of the state every
+/// `checkpoint_interval_s` and the inputs since the oldest one, covering `history_s`.
+///
+/// Methods are `&mut` because the history is a ring buffer.
+#[derive(Debug, Clone)]
+pub struct Rewindable {
+    /// The live filter.
+    pub filter: NavFilter,
+    /// Whether GPS fixes are fused (cleared by [`Rewindable::rewind_without_gps`]).
+    pub gps_trusted: bool,
+    checkpoints: VecDeque<NavFilter>,
+    inputs: VecDeque<NavInput>,
+    history_s: f64,
+    checkpoint_interval_s: f64,
+}
+
+impl Rewindable {
+    /// Wraps a filter. `history_s` (default use 30 s, above the paper's 10.45-16.32 s detection
+    /// delay) bounds how far back [`Rewindable::rewind_without_gps`] can go.
+    pub fn new(filter: NavFilter, history_s: f64, checkpoint_interval_s: f64) -> Self {
+        let mut checkpoints = VecDeque::new();
+        checkpoints.push_back(filter.clone());
+        Self {
+            filter,
+            gps_trusted: true,
+            checkpoints,
+            inputs: VecDeque::new(),
+            history_s: history_s.max(0.0),
+            checkpoint_interval_s: checkpoint_interval_s.max(1e-3),
+        }
+    }
+
+    fn apply(filter: &mut NavFilter, input: &NavInput, gps: bool) {
+        match input {
+            NavInput::Imu(i) => filter.predict(i),
+            NavInput::Gps(g) => {
+                if gps {
+                    filter.fuse_gps(g);
+                }
+            }
+            NavInput::Baro { alt_m, .. } => {
+                filter.fuse_baro(*alt_m);
+            }
+            NavInput::Rss { readings, .. } => {
+                filter.fuse_rss(readings);
+            }
+        }
+    }
+
+    /// Applies one input (GPS only while trusted), records it, and checkpoints when due.
+    pub fn push(&mut self, input: NavInput) {
+        Self::apply(&mut self.filter, &input, self.gps_trusted);
+        self.inputs.push_back(input);
+        let t = self.filter.t_s();
+        if self
+            .checkpoints
+            .back()
+            .is_none_or(|c| t - c.t_s() >= self.checkpoint_interval_s)
+        {
+            self.checkpoints.push_back(self.filter.clone());
+        }
+        while self.checkpoints.len() > 1 && t - self.checkpoints[1].t_s() > self.history_s {
+            self.checkpoints.pop_front();
+        }
+        let oldest = self.checkpoints.front().map(|c| c.t_s()).unwrap_or(t);
+        while self.inputs.front().is_some_and(|i| i.t_s() <= oldest) {
+            self.inputs.pop_front();
+        }
+    }
+
+    /// Restarts from the last checkpoint at or before `t_onset_s` (the last trusted state), replays
+    /// every recorded input since then except GPS, and stops fusing GPS. Returns the time of the
+    /// state it restarted from (earlier than asked when the history does not reach back that far).
+    pub fn rewind_without_gps(&mut self, t_onset_s: f64) -> f64 {
+        self.gps_trusted = false;
+        while self.checkpoints.len() > 1
+            && self.checkpoints.back().is_some_and(|c| c.t_s() > t_onset_s)
+        {
+            self.checkpoints.pop_back();
+        }
+        let Some(start) = self.checkpoints.back().cloned() else {
+            return self.filter.t_s();
+        };
+        let t0 = start.t_s();
+        let mut f = start;
+        for input in self.inputs.iter().filter(|i| i.t_s() > t0) {
+            Self::apply(&mut f, input, false);
+        }
+        self.filter = f;
+        // From here on the history is GPS-free; restart it from the replayed state.
+        self.checkpoints.clear();
+        self.checkpoints.push_back(self.filter.clone());
+        self.inputs.clear();
+        t0
+    }
+}
