@@ -6,11 +6,15 @@
 //! controller wiring), [`runner`] (deterministic lockstep). Files are parsed from strings
 //! ([`plan`], [`scenario`]); the binary reads them.
 
+pub mod autopilot;
 pub mod control;
 pub mod dynamics;
 pub mod faults;
 pub mod geo;
+pub mod headless;
+pub mod mission;
 pub mod params;
+pub mod runner;
 pub mod sensors;
 pub mod time;
 pub mod world;

@@ -220,17 +220,17 @@ px4_params! {
         /// Maximum yaw rate (deg/s).
         yawrate_max_deg_s: f64 = 200.0, "MC_YAWRATE_MAX", "deg/s", [0.0, 1800.0];
         /// Roll rate P gain (inertia-scaled, 1/s).
-        rollrate_p: f64 = 18.0, "MC_ROLLRATE_P", "1/s", [0.0, 60.0];
+        rollrate_p: f64 = 30.0, "MC_ROLLRATE_P", "1/s", [0.0, 60.0];
         /// Roll rate I gain (inertia-scaled, 1/s^2).
         rollrate_i: f64 = 8.0, "MC_ROLLRATE_I", "1/s^2", [0.0, 100.0];
         /// Roll rate D gain (inertia-scaled, -).
-        rollrate_d: f64 = 0.2, "MC_ROLLRATE_D", "-", [0.0, 2.0];
+        rollrate_d: f64 = 0.3, "MC_ROLLRATE_D", "-", [0.0, 2.0];
         /// Pitch rate P gain (inertia-scaled, 1/s).
-        pitchrate_p: f64 = 18.0, "MC_PITCHRATE_P", "1/s", [0.0, 60.0];
+        pitchrate_p: f64 = 30.0, "MC_PITCHRATE_P", "1/s", [0.0, 60.0];
         /// Pitch rate I gain (inertia-scaled, 1/s^2).
         pitchrate_i: f64 = 8.0, "MC_PITCHRATE_I", "1/s^2", [0.0, 100.0];
         /// Pitch rate D gain (inertia-scaled, -).
-        pitchrate_d: f64 = 0.2, "MC_PITCHRATE_D", "-", [0.0, 2.0];
+        pitchrate_d: f64 = 0.3, "MC_PITCHRATE_D", "-", [0.0, 2.0];
         /// Yaw rate P gain (inertia-scaled, 1/s).
         yawrate_p: f64 = 8.0, "MC_YAWRATE_P", "1/s", [0.0, 60.0];
         /// Yaw rate I gain (inertia-scaled, 1/s^2).

@@ -7,11 +7,11 @@ use super::gauss;
 use crate::dynamics::{RigidBodyState, GRAVITY_M_S2};
 use crate::time::SimTime;
 
-/// IMU noise model. Defaults are a consumer MEMS IMU (ICM-42688 class) sampled at 250 Hz.
+/// IMU noise model. Defaults are a consumer MEMS IMU (ICM-42688 class) sampled at 500 Hz.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ImuParams {
-    /// Sample rate (Hz). Default 250.
+    /// Sample rate (Hz). Default 500 (the rate loop runs on each gyro sample, as in PX4).
     pub rate_hz: f64,
     /// Accelerometer white noise per sample (m/s^2, 1 sigma). Default 0.05.
     pub accel_noise_m_s2: f64,
@@ -30,7 +30,7 @@ pub struct ImuParams {
 impl Default for ImuParams {
     fn default() -> Self {
         Self {
-            rate_hz: 250.0,
+            rate_hz: 500.0,
             accel_noise_m_s2: 0.05,
             gyro_noise_rad_s: 0.003,
             accel_bias_rw_m_s2_sqrt_s: 0.002,

@@ -1,0 +1,595 @@
+//! The autopilot's state estimator, with PX4 EKF2 semantics where they matter for GPS faults:
+//! a GPS innovation gate (`EKF2_GPS_P_GATE`, `EKF2_GPS_V_GATE`), dead reckoning on the IMU
+//! while GPS is rejected or absent, a reset to GPS after it has been rejected for
+//! `EKF2_GPS_RST_TO`, loss of horizontal validity after `EKF2_NOAID_TOUT` without aiding,
+//! delayed fusion at `EKF2_GPS_DELAY`, and a switchable source: GPS (`EKF2_GPS_CTRL`) and/or an
+//! external position (`EKF2_EV_CTRL`, fed by ODOMETRY / VISION_POSITION_ESTIMATE).
+//!
+//! Structure: a complementary (Mahony) attitude filter on gyro, accelerometer and compass,
+//! whose accelerometer reference is compensated by the translational filter's acceleration;
+//! and three decoupled Kalman filters, one per NED axis, with states [position, velocity,
+//! accelerometer bias] driven by the IMU's specific force rotated into NED. The axes decouple
+//! exactly because every measurement (GPS position and velocity, baro, vision) is per axis.
+
+use std::collections::VecDeque;
+
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+
+use crate::dynamics::GRAVITY_M_S2;
+use crate::params::EstimatorParams;
+use crate::sensors::{BaroSample, GpsSolution, ImuSample, MagSample};
+use crate::time::SimTime;
+
+/// Something worth reporting (STATUSTEXT in the MAVLink layer).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum EstimatorEvent {
+    GpsRejected,
+    GpsResumed,
+    /// Position reset to GPS after prolonged rejection; the jump (NED, m).
+    GpsReset {
+        jump_ne_m: [f64; 2],
+    },
+    HorizontalAidingLost,
+    HorizontalAidingRegained,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct AxisKf {
+    x: Vector3<f64>,
+    p: Matrix3<f64>,
+}
+
+impl AxisKf {
+    fn new(pos: f64, vel: f64, var_pos: f64, var_vel: f64) -> Self {
+        Self {
+            x: Vector3::new(pos, vel, 0.0),
+            p: Matrix3::from_diagonal(&Vector3::new(var_pos, var_vel, 0.2f64.powi(2))),
+        }
+    }
+
+    fn predict(&mut self, acc: f64, dt: f64, var_acc: f64, var_bias_rate: f64) {
+        let a = acc - self.x.z;
+        self.x.x += self.x.y * dt + 0.5 * a * dt * dt;
+        self.x.y += a * dt;
+        let f = Matrix3::new(1.0, dt, -0.5 * dt * dt, 0.0, 1.0, -dt, 0.0, 0.0, 1.0);
+        let g = Vector3::new(0.5 * dt * dt, dt, 0.0);
+        self.p = f * self.p * f.transpose() + g * g.transpose() * var_acc;
+        self.p[(2, 2)] += var_bias_rate * dt;
+    }
+
+    /// Innovation variance of state `i` with noise `r`.
+    fn s(&self, i: usize, r: f64) -> f64 {
+        self.p[(i, i)] + r
+    }
+
+    /// Scalar update of state `i` with innovation `nu` and noise variance `r`.
+    fn update(&mut self, i: usize, nu: f64, r: f64) {
+        let s = self.s(i, r);
+        let k = self.p.column(i) / s;
+        self.x += k * nu;
+        let kh = Matrix3::from_columns(&[
+            if i == 0 { k } else { Vector3::zeros() },
+            if i == 1 { k } else { Vector3::zeros() },
+            if i == 2 { k } else { Vector3::zeros() },
+        ]);
+        self.p = (Matrix3::identity() - kh) * self.p;
+        self.p = (self.p + self.p.transpose()) * 0.5;
+    }
+}
+
+/// The estimate the controllers fly on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    pub pos_ned_m: Vector3<f64>,
+    pub vel_ned_m_s: Vector3<f64>,
+    pub acc_ned_m_s2: Vector3<f64>,
+    pub q_nb: UnitQuaternion<f64>,
+    /// Bias-corrected body rate (rad/s).
+    pub omega_b_rad_s: Vector3<f64>,
+    /// Horizontal position is aided (GPS or vision within `EKF2_NOAID_TOUT`).
+    pub hpos_valid: bool,
+    /// Position standard deviation (m), horizontal and vertical.
+    pub pos_sd_h_m: f64,
+    pub pos_sd_v_m: f64,
+}
+
+/// GPS fusion status, for SYS_STATUS and the logs.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct GpsStatus {
+    pub last_fix: Option<SimTime>,
+    pub last_hpos_fused: Option<SimTime>,
+    pub hpos_rejected: bool,
+    /// Largest horizontal-position test ratio of the last fix (innovation^2 / (gate^2 S)).
+    pub hpos_test_ratio: f64,
+    pub resets: u32,
+}
+
+#[derive(Debug, Clone)]
+pub struct Estimator {
+    kf: [AxisKf; 3],
+    q: UnitQuaternion<f64>,
+    gyro_bias: Vector3<f64>,
+    omega: Vector3<f64>,
+    acc_lp: Vector3<f64>,
+    /// Low-passed velocity corrections of the aiding (m/s^2, NED): the reference for the
+    /// accelerometer tilt correction.
+    acc_ref: Vector3<f64>,
+    prev_vel: Vector3<f64>,
+    history: VecDeque<(SimTime, [Vector3<f64>; 3])>,
+    initialised_att: bool,
+    initialised_pos: bool,
+    now: SimTime,
+    gps: GpsStatus,
+    hpos_rejected_since: Option<SimTime>,
+    last_h_aiding: Option<SimTime>,
+    hpos_valid: bool,
+    events: VecDeque<EstimatorEvent>,
+}
+
+const HISTORY_S: f64 = 0.5;
+
+fn wrap_pi(a: f64) -> f64 {
+    (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
+}
+
+impl Default for Estimator {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Estimator {
+    pub fn new() -> Self {
+        Self {
+            kf: [AxisKf::new(0.0, 0.0, 100.0, 1.0); 3],
+            q: UnitQuaternion::identity(),
+            gyro_bias: Vector3::zeros(),
+            omega: Vector3::zeros(),
+            acc_lp: Vector3::zeros(),
+            acc_ref: Vector3::zeros(),
+            prev_vel: Vector3::zeros(),
+            history: VecDeque::new(),
+            initialised_att: false,
+            initialised_pos: false,
+            now: SimTime::ZERO,
+            gps: GpsStatus::default(),
+            hpos_rejected_since: None,
+            last_h_aiding: None,
+            hpos_valid: false,
+            events: VecDeque::new(),
+        }
+    }
+
+    pub fn poll_event(&mut self) -> Option<EstimatorEvent> {
+        self.events.pop_front()
+    }
+
+    pub fn gps_status(&self) -> GpsStatus {
+        self.gps
+    }
+
+    /// Whether both attitude and position have been initialised.
+    pub fn ready(&self) -> bool {
+        self.initialised_att && self.initialised_pos
+    }
+
+    pub fn estimate(&self) -> Estimate {
+        Estimate {
+            pos_ned_m: Vector3::new(self.kf[0].x.x, self.kf[1].x.x, self.kf[2].x.x),
+            vel_ned_m_s: Vector3::new(self.kf[0].x.y, self.kf[1].x.y, self.kf[2].x.y),
+            acc_ned_m_s2: self.acc_lp,
+            q_nb: self.q,
+            omega_b_rad_s: self.omega,
+            hpos_valid: self.hpos_valid,
+            pos_sd_h_m: (0.5 * (self.kf[0].p[(0, 0)] + self.kf[1].p[(0, 0)])).sqrt(),
+            pos_sd_v_m: self.kf[2].p[(0, 0)].sqrt(),
+        }
+    }
+
+    /// IMU sample: attitude propagation and the translational prediction.
+    pub fn on_imu(&mut self, p: &EstimatorParams, s: &ImuSample) {
+        self.now = s.time;
+        let dt = s.dt_s;
+        if !self.initialised_att {
+            // Level from the accelerometer; heading waits for the compass.
+            let f = s.accel_b_m_s2;
+            let roll = (-f.y).atan2(-f.z);
+            let pitch = f.x.atan2((f.y * f.y + f.z * f.z).sqrt());
+            self.q = UnitQuaternion::from_euler_angles(roll, pitch, self.q.euler_angles().2);
+            self.initialised_att = true;
+        }
+        if dt <= 0.0 || dt > 0.1 {
+            return;
+        }
+        // Velocity change since the end of the last prediction: the aiding corrections alone.
+        // Low-passed, they are the error of the IMU-derived acceleration, i.e. what a tilt
+        // error causes.
+        let vel = self.estimate().vel_ned_m_s;
+        let corr_rate = (vel - self.prev_vel) / dt;
+        let beta = dt / (dt + 0.5);
+        self.acc_ref += (corr_rate - self.acc_ref) * beta;
+
+        // Mahony correction: the measured specific force against the one expected from the
+        // IMU-derived acceleration plus the aiding correction. The f_b parts cancel exactly,
+        // so manoeuvres do not pull the attitude; only the aiding does.
+        let f_meas = s.accel_b_m_s2;
+        let bias = Vector3::new(self.kf[0].x.z, self.kf[1].x.z, self.kf[2].x.z);
+        let v_hat = f_meas + self.q.inverse() * (self.acc_ref - bias);
+        let mut corr = Vector3::zeros();
+        if f_meas.norm() > 1.0 && v_hat.norm() > 1.0 {
+            let e = f_meas.normalize().cross(&v_hat.normalize());
+            corr += e * 0.5;
+            self.gyro_bias -= e * 0.02 * dt;
+        }
+        self.omega = s.gyro_b_rad_s - self.gyro_bias;
+        let w = self.omega + corr;
+        self.q = UnitQuaternion::new_normalize(
+            self.q.into_inner() * UnitQuaternion::from_scaled_axis(w * dt).into_inner(),
+        );
+
+        // Translational prediction.
+        let acc_ned = self.q * s.accel_b_m_s2 + Vector3::new(0.0, 0.0, GRAVITY_M_S2);
+        let var_acc = p.acc_noise.powi(2);
+        for i in 0..3 {
+            self.kf[i].predict(acc_ned[i], dt, var_acc, 1e-5);
+        }
+        let a = acc_ned - bias;
+        let alpha = dt / (dt + 0.02);
+        self.acc_lp += (a - self.acc_lp) * alpha;
+        self.prev_vel = self.estimate().vel_ned_m_s;
+
+        self.history
+            .push_back((s.time, [self.kf[0].x, self.kf[1].x, self.kf[2].x]));
+        while self
+            .history
+            .front()
+            .is_some_and(|(t, _)| s.time.as_secs_f64() - t.as_secs_f64() > HISTORY_S)
+        {
+            self.history.pop_front();
+        }
+        self.update_validity(p);
+    }
+
+    fn update_validity(&mut self, p: &EstimatorParams) {
+        let valid = self
+            .last_h_aiding
+            .is_some_and(|t| self.now.0.saturating_sub(t.0) <= p.noaid_tout_us.max(0) as u64);
+        if valid != self.hpos_valid {
+            self.events.push_back(if valid {
+                EstimatorEvent::HorizontalAidingRegained
+            } else {
+                EstimatorEvent::HorizontalAidingLost
+            });
+            self.hpos_valid = valid;
+        }
+    }
+
+    /// The state at `t` (the newest history entry not after it), for delayed fusion.
+    fn delayed_state(&self, t: SimTime) -> [Vector3<f64>; 3] {
+        let mut out = [self.kf[0].x, self.kf[1].x, self.kf[2].x];
+        for (ht, x) in self.history.iter().rev() {
+            out = *x;
+            if *ht <= t {
+                break;
+            }
+        }
+        out
+    }
+
+    pub fn on_mag(&mut self, s: &MagSample) {
+        let (roll, pitch, yaw) = self.q.euler_angles();
+        if !self.initialised_att || !self.initialised_pos {
+            self.q = UnitQuaternion::from_euler_angles(roll, pitch, s.heading_rad);
+            return;
+        }
+        let e = wrap_pi(s.heading_rad - yaw);
+        // Small rotation about NED z, applied on the left (world frame): gain 0.05 per sample.
+        self.q = UnitQuaternion::from_euler_angles(0.0, 0.0, 0.05 * e) * self.q;
+    }
+
+    pub fn on_baro(&mut self, p: &EstimatorParams, s: &BaroSample) {
+        if !self.initialised_pos {
+            return;
+        }
+        let r = p.baro_noise.powi(2);
+        let nu = -s.alt_m - self.kf[2].x.x;
+        if nu * nu < 25.0 * self.kf[2].s(0, r) {
+            self.kf[2].update(0, nu, r);
+        }
+    }
+
+    /// A GPS solution arriving now; its measurement time is taken as now - `EKF2_GPS_DELAY`.
+    pub fn on_gps(&mut self, p: &EstimatorParams, s: &GpsSolution) {
+        self.gps.last_fix = Some(s.time);
+        if !self.initialised_pos {
+            if p.gps_ctrl & 1 != 0 {
+                for i in 0..3 {
+                    self.kf[i] = AxisKf::new(
+                        s.pos_ned_m[i],
+                        s.vel_ned_m_s[i],
+                        s.eph_m.max(p.gps_p_noise).powi(2),
+                        0.25,
+                    );
+                }
+                self.prev_vel = s.vel_ned_m_s;
+                self.initialised_pos = true;
+                self.last_h_aiding = Some(s.time);
+                self.gps.last_hpos_fused = Some(s.time);
+            }
+            return;
+        }
+        let t_meas = SimTime(
+            s.time
+                .0
+                .saturating_sub((p.gps_delay_ms.max(0.0) * 1e3) as u64),
+        );
+        let x_del = self.delayed_state(t_meas);
+        if p.gps_ctrl & 4 != 0 {
+            let r = s.s_acc_m_s.max(p.gps_v_noise).powi(2);
+            let nus: Vec<f64> = (0..3).map(|i| s.vel_ned_m_s[i] - x_del[i].y).collect();
+            let ratio = (0..3)
+                .map(|i| nus[i] * nus[i] / (p.gps_v_gate.powi(2) * self.kf[i].s(1, r)))
+                .fold(0.0, f64::max);
+            if ratio <= 1.0 {
+                for i in 0..3 {
+                    self.kf[i].update(1, nus[i], r);
+                }
+                self.last_h_aiding = Some(s.time);
+            }
+        }
+        if p.gps_ctrl & 1 != 0 {
+            let r = s.eph_m.max(p.gps_p_noise).powi(2);
+            let nu = [s.pos_ned_m.x - x_del[0].x, s.pos_ned_m.y - x_del[1].x];
+            let ratio = (0..2)
+                .map(|i| nu[i] * nu[i] / (p.gps_p_gate.powi(2) * self.kf[i].s(0, r)))
+                .fold(0.0, f64::max);
+            self.gps.hpos_test_ratio = ratio;
+            if ratio <= 1.0 {
+                for (i, nu_i) in nu.iter().enumerate() {
+                    self.kf[i].update(0, *nu_i, r);
+                }
+                if self.gps.hpos_rejected {
+                    self.events.push_back(EstimatorEvent::GpsResumed);
+                }
+                self.gps.hpos_rejected = false;
+                self.hpos_rejected_since = None;
+                self.gps.last_hpos_fused = Some(s.time);
+                self.last_h_aiding = Some(s.time);
+            } else {
+                if !self.gps.hpos_rejected {
+                    self.events.push_back(EstimatorEvent::GpsRejected);
+                }
+                self.gps.hpos_rejected = true;
+                let since = *self.hpos_rejected_since.get_or_insert(s.time);
+                // Only reset to GPS when no other source aids the horizontal position.
+                let ev_aiding = p.ev_ctrl & 1 != 0
+                    && self
+                        .last_h_aiding
+                        .is_some_and(|t| s.time.0.saturating_sub(t.0) < 1_000_000);
+                if s.time.0.saturating_sub(since.0) >= p.gps_reset_tout_us.max(0) as u64
+                    && !ev_aiding
+                {
+                    let jump = [
+                        s.pos_ned_m.x - self.kf[0].x.x,
+                        s.pos_ned_m.y - self.kf[1].x.x,
+                    ];
+                    for i in 0..2 {
+                        // Reset to the fix moved forward by the motion since the measurement.
+                        let moved = self.kf[i].x.x - x_del[i].x;
+                        self.kf[i].x.x = s.pos_ned_m[i] + moved;
+                        self.kf[i].p.fill(0.0);
+                        self.kf[i].p[(0, 0)] = r;
+                        self.kf[i].p[(1, 1)] = 0.25;
+                        self.kf[i].p[(2, 2)] = 0.01;
+                    }
+                    self.history.clear();
+                    self.gps.resets += 1;
+                    self.gps.hpos_rejected = false;
+                    self.hpos_rejected_since = None;
+                    self.gps.last_hpos_fused = Some(s.time);
+                    self.last_h_aiding = Some(s.time);
+                    self.events
+                        .push_back(EstimatorEvent::GpsReset { jump_ne_m: jump });
+                }
+            }
+        }
+        if p.gps_ctrl & 2 != 0 {
+            let r = s.epv_m.max(p.gps_p_noise).powi(2);
+            let nu = s.pos_ned_m.z - x_del[2].x;
+            if nu * nu <= p.gps_p_gate.powi(2) * self.kf[2].s(0, r) {
+                self.kf[2].update(0, nu, r);
+            }
+        }
+        self.update_validity(p);
+    }
+
+    /// An external position (vision / companion) measured at `time` with per-axis variance.
+    /// Fused when `EKF2_EV_CTRL` enables it, gated at `EKF2_EVP_GATE`. Returns whether it
+    /// was fused. NaN components are skipped.
+    pub fn on_external_position(
+        &mut self,
+        p: &EstimatorParams,
+        time: SimTime,
+        pos_ned_m: &Vector3<f64>,
+        var_ned_m2: &Vector3<f64>,
+    ) -> bool {
+        if p.ev_ctrl & 3 == 0 {
+            return false;
+        }
+        if !self.initialised_pos {
+            if p.ev_ctrl & 1 != 0 && pos_ned_m.iter().all(|v| v.is_finite()) {
+                for i in 0..3 {
+                    self.kf[i] = AxisKf::new(
+                        pos_ned_m[i],
+                        0.0,
+                        var_ned_m2[i].max(p.evp_noise.powi(2)),
+                        1.0,
+                    );
+                }
+                self.initialised_pos = true;
+                self.last_h_aiding = Some(time);
+                return true;
+            }
+            return false;
+        }
+        let t = if time > self.now { self.now } else { time };
+        let x_del = self.delayed_state(t);
+        let mut fused = false;
+        let axes: &[usize] = match (p.ev_ctrl & 1 != 0, p.ev_ctrl & 2 != 0) {
+            (true, true) => &[0, 1, 2],
+            (true, false) => &[0, 1],
+            (false, true) => &[2],
+            (false, false) => &[],
+        };
+        for &i in axes {
+            if !pos_ned_m[i].is_finite() {
+                continue;
+            }
+            let r = if var_ned_m2[i].is_finite() {
+                var_ned_m2[i].max(p.evp_noise.powi(2))
+            } else {
+                p.evp_noise.powi(2)
+            };
+            let nu = pos_ned_m[i] - x_del[i].x;
+            if nu * nu <= p.evp_gate.powi(2) * self.kf[i].s(0, r) {
+                self.kf[i].update(0, nu, r);
+                fused |= i < 2;
+            }
+        }
+        if fused {
+            self.last_h_aiding = Some(self.now);
+            self.update_validity(p);
+        }
+        fused
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sensors::FixType;
+
+    fn fix(t_s: f64, pos: Vector3<f64>) -> GpsSolution {
+        GpsSolution {
+            time: SimTime::from_secs_f64(t_s),
+            pos_ned_m: pos,
+            vel_ned_m_s: Vector3::zeros(),
+            eph_m: 1.0,
+            epv_m: 1.5,
+            s_acc_m_s: 0.1,
+            satellites: 12,
+            fix_type: FixType::Fix3d,
+        }
+    }
+
+    fn at_rest_imu(t_s: f64, dt: f64) -> ImuSample {
+        ImuSample {
+            time: SimTime::from_secs_f64(t_s),
+            accel_b_m_s2: Vector3::new(0.0, 0.0, -GRAVITY_M_S2),
+            gyro_b_rad_s: Vector3::zeros(),
+            dt_s: dt,
+        }
+    }
+
+    /// Runs a stationary vehicle with GPS at `pos(t)`; returns the estimator.
+    fn run(p: &EstimatorParams, t_end: f64, gps_pos: impl Fn(f64) -> Vector3<f64>) -> Estimator {
+        let mut e = Estimator::new();
+        let dt = 0.004;
+        let n = (t_end / dt) as usize;
+        for k in 0..n {
+            let t = k as f64 * dt;
+            e.on_imu(p, &at_rest_imu(t, dt));
+            if k % 25 == 0 {
+                e.on_gps(p, &fix(t, gps_pos(t)));
+            }
+            while e.poll_event().is_some() {}
+        }
+        e
+    }
+
+    #[test]
+    fn converges_to_a_consistent_gps() {
+        let p = EstimatorParams::default();
+        let e = run(&p, 10.0, |_| Vector3::new(5.0, -3.0, -10.0));
+        let est = e.estimate();
+        assert!(
+            (est.pos_ned_m - Vector3::new(5.0, -3.0, -10.0)).norm() < 0.05,
+            "{:?}",
+            est.pos_ned_m
+        );
+        assert!(est.hpos_valid && !e.gps_status().hpos_rejected);
+    }
+
+    #[test]
+    fn large_jump_is_rejected_then_reset_after_the_timeout() {
+        let p = EstimatorParams::default();
+        let jump_at = 10.0;
+        let pos = |t: f64| {
+            if t < jump_at {
+                Vector3::zeros()
+            } else {
+                Vector3::new(30.0, 0.0, 0.0)
+            }
+        };
+        // 3 s after the jump: still rejected, dead reckoning holds the old position.
+        let e = run(&p, jump_at + 3.0, pos);
+        assert!(e.gps_status().hpos_rejected);
+        assert!(
+            e.estimate().pos_ned_m.x.abs() < 0.5,
+            "{:?}",
+            e.estimate().pos_ned_m
+        );
+        // After EKF2_GPS_RST_TO (7 s) the filter resets to GPS.
+        let e = run(&p, jump_at + 8.0, pos);
+        assert_eq!(e.gps_status().resets, 1);
+        assert!((e.estimate().pos_ned_m.x - 30.0).abs() < 0.5);
+    }
+
+    #[test]
+    fn gps_off_leaves_dead_reckoning_and_aiding_times_out() {
+        let p = EstimatorParams {
+            gps_ctrl: 7,
+            ..EstimatorParams::default()
+        };
+        let mut e = run(&p, 5.0, |_| Vector3::zeros());
+        assert!(e.estimate().hpos_valid);
+        let p_off = EstimatorParams { gps_ctrl: 0, ..p };
+        for k in 0..2000 {
+            let t = 5.0 + k as f64 * 0.004;
+            e.on_imu(&p_off, &at_rest_imu(t, 0.004));
+            if k % 25 == 0 {
+                e.on_gps(&p_off, &fix(t, Vector3::new(100.0, 0.0, 0.0)));
+            }
+        }
+        assert!(!e.estimate().hpos_valid, "no aiding for 8 s");
+        assert!(
+            e.estimate().pos_ned_m.x.abs() < 1.0,
+            "GPS not fused when EKF2_GPS_CTRL = 0"
+        );
+        // External vision takes over.
+        let p_ev = EstimatorParams {
+            gps_ctrl: 0,
+            ev_ctrl: 1,
+            ..p
+        };
+        for k in 0..500 {
+            let t = 13.0 + k as f64 * 0.004;
+            e.on_imu(&p_ev, &at_rest_imu(t, 0.004));
+            if k % 10 == 0 {
+                e.on_external_position(
+                    &p_ev,
+                    SimTime::from_secs_f64(t),
+                    &Vector3::new(0.5, 0.5, f64::NAN),
+                    &Vector3::repeat(0.04),
+                );
+            }
+        }
+        let est = e.estimate();
+        assert!(est.hpos_valid);
+        assert!(
+            (est.pos_ned_m.x - 0.5).abs() < 0.1 && (est.pos_ned_m.y - 0.5).abs() < 0.1,
+            "{:?}",
+            est.pos_ned_m
+        );
+    }
+}

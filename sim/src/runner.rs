@@ -1,0 +1,454 @@
+//! The deterministic lockstep runner: one [`Simulation::step`] is one physics tick; sensors,
+//! faults and the autopilot run on the same simulated clock at their own rates. Nothing here
+//! reads the wall clock: pacing to real time is the caller's business.
+
+use nalgebra::{Vector3, Vector4};
+use rand_chacha::ChaCha8Rng;
+
+use crate::autopilot::{Autopilot, FlightMode};
+use crate::dynamics::{Airframe, Dynamics, RigidBodyState};
+use crate::faults::{GpsFault, GpsFaultInjector};
+use crate::geo::GeoPoint;
+use crate::mission::MissionItem;
+use crate::params::AutopilotParams;
+use crate::sensors::{
+    self, streams, Baro, BaroParams, BaroSample, Gps, GpsParams, GpsSolution, Imu, ImuParams,
+    ImuSample, Mag, MagParams, Radio, RadioParams, RssReading,
+};
+use crate::time::{Periodic, SimTime};
+use crate::world::World;
+
+/// Wind: a constant part plus Gauss-Markov gusts per axis.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WindParams {
+    pub north_m_s: f64,
+    pub east_m_s: f64,
+    pub down_m_s: f64,
+    /// Gust standard deviation per horizontal axis (m/s); vertical gets half. Default 0.
+    pub gust_sigma_m_s: f64,
+    /// Gust time constant (s). Default 4.
+    pub gust_tau_s: f64,
+}
+
+impl Default for WindParams {
+    fn default() -> Self {
+        Self {
+            north_m_s: 0.0,
+            east_m_s: 0.0,
+            down_m_s: 0.0,
+            gust_sigma_m_s: 0.0,
+            gust_tau_s: 4.0,
+        }
+    }
+}
+
+/// Everything a run needs. Build it with a scenario ([`crate::scenario`]) or by hand.
+#[derive(Debug, Clone)]
+pub struct SimConfig {
+    pub seed: u64,
+    /// Physics (RK4) rate (Hz). Default 500.
+    pub physics_hz: f64,
+    pub home: GeoPoint,
+    pub initial_yaw_rad: f64,
+    pub airframe: Airframe,
+    pub imu: ImuParams,
+    pub baro: BaroParams,
+    pub mag: MagParams,
+    pub gps: GpsParams,
+    pub radio: RadioParams,
+    pub wind: WindParams,
+    pub params: AutopilotParams,
+    pub faults: Vec<GpsFault>,
+    pub world: World,
+    pub mission: Vec<MissionItem>,
+    /// The run ends with `Timeout` after this much simulated time (s).
+    pub max_duration_s: f64,
+}
+
+impl SimConfig {
+    /// Defaults everywhere (F450 airframe, consumer sensors, PX4 parameters, no wind, no
+    /// faults, physics at 500 Hz, 30 min limit) for a world and a mission.
+    pub fn new(home: GeoPoint, world: World, mission: Vec<MissionItem>) -> Self {
+        Self {
+            seed: 1,
+            physics_hz: 500.0,
+            home,
+            initial_yaw_rad: 0.0,
+            airframe: Airframe::default(),
+            imu: ImuParams::default(),
+            baro: BaroParams::default(),
+            mag: MagParams::default(),
+            gps: GpsParams::default(),
+            radio: RadioParams::default(),
+            wind: WindParams::default(),
+            params: AutopilotParams::default(),
+            faults: Vec::new(),
+            world,
+            mission,
+            max_duration_s: 1800.0,
+        }
+    }
+
+    /// Every sensor noise and bias off.
+    pub fn without_noise(mut self) -> Self {
+        self.imu = ImuParams {
+            rate_hz: self.imu.rate_hz,
+            ..ImuParams::ideal()
+        };
+        self.gps = GpsParams {
+            rate_hz: self.gps.rate_hz,
+            latency_s: self.gps.latency_s,
+            ..GpsParams::ideal()
+        };
+        self.baro = BaroParams {
+            noise_m: 0.0,
+            drift_m: 0.0,
+            ..self.baro
+        };
+        self.mag = MagParams {
+            heading_noise_rad: 0.0,
+            ..self.mag
+        };
+        self
+    }
+}
+
+/// How a run ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Outcome {
+    /// Landed and disarmed after the mission.
+    Landed,
+    /// The vehicle's radius touched obstacle `obstacle` (index in the world).
+    Collision {
+        obstacle: usize,
+    },
+    /// The truth left the area.
+    OutOfBounds,
+    /// Hit the ground too hard or too tilted.
+    Crash {
+        impact_m_s: f64,
+    },
+    Timeout,
+}
+
+impl Outcome {
+    pub fn name(&self) -> &'static str {
+        match self {
+            Outcome::Landed => "landed",
+            Outcome::Collision { .. } => "collision",
+            Outcome::OutOfBounds => "out_of_bounds",
+            Outcome::Crash { .. } => "crash",
+            Outcome::Timeout => "timeout",
+        }
+    }
+}
+
+/// Touchdowns faster than this (m/s) or more tilted than this (rad) are crashes.
+pub const CRASH_SPEED_M_S: f64 = 3.0;
+pub const CRASH_TILT_RAD: f64 = 0.6;
+
+pub struct Simulation {
+    pub config: SimConfig,
+    dynamics: Dynamics,
+    truth: RigidBodyState,
+    imu: Imu,
+    baro: Baro,
+    mag: Mag,
+    gps: Gps,
+    radio: Radio,
+    faults: GpsFaultInjector,
+    wind_rng: ChaCha8Rng,
+    gust: [sensors::GaussMarkov; 3],
+    wind_ned_m_s: Vector3<f64>,
+    autopilot: Autopilot,
+    time: SimTime,
+    tick_us: u64,
+    imu_t: Periodic,
+    baro_t: Periodic,
+    mag_t: Periodic,
+    gps_t: Periodic,
+    radio_t: Periodic,
+    last_imu_time: Option<SimTime>,
+    last_imu: Option<ImuSample>,
+    last_baro: Option<BaroSample>,
+    last_gps: Option<GpsSolution>,
+    rss_latest: Vec<Option<RssReading>>,
+    rss_new: Vec<RssReading>,
+    gps_new: Option<GpsSolution>,
+    outcome: Option<Outcome>,
+}
+
+/// A configuration that cannot run.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("invalid configuration: {0}")]
+pub struct ConfigError(pub String);
+
+impl Simulation {
+    /// # Errors
+    /// [`ConfigError`] naming the first invalid value.
+    pub fn new(config: SimConfig) -> Result<Self, ConfigError> {
+        config
+            .airframe
+            .validate()
+            .map_err(|e| ConfigError(format!("airframe: {e}")))?;
+        if !(config.physics_hz >= 100.0 && config.physics_hz <= 20_000.0) {
+            return Err(ConfigError(format!(
+                "physics_hz must be in [100, 20000], got {}",
+                config.physics_hz
+            )));
+        }
+        if !config.home.is_valid() {
+            return Err(ConfigError(
+                "home position is not a valid WGS84 point".into(),
+            ));
+        }
+        for f in &config.faults {
+            f.validate()
+                .map_err(|e| ConfigError(format!("fault {}: {e}", f.kind_name())))?;
+        }
+        let rates = [
+            ("imu.rate_hz", config.imu.rate_hz),
+            ("gps.rate_hz", config.gps.rate_hz),
+            ("baro.rate_hz", config.baro.rate_hz),
+            ("mag.rate_hz", config.mag.rate_hz),
+        ];
+        for (name, r) in rates {
+            if !(r > 0.0 && r <= config.physics_hz) {
+                return Err(ConfigError(format!(
+                    "{name} must be in (0, physics_hz], got {r}"
+                )));
+            }
+        }
+        let seed = config.seed;
+        let dynamics = Dynamics::new(config.airframe.clone());
+        let truth = RigidBodyState::at_rest(Vector3::zeros(), config.initial_yaw_rad);
+        let mut autopilot = Autopilot::new(config.params.clone(), &config.airframe, config.home);
+        autopilot.set_mission(config.mission.clone());
+        let mut wind_rng = sensors::stream_rng(seed, streams::WIND);
+        let gs = config.wind.gust_sigma_m_s;
+        let gust = [
+            sensors::GaussMarkov::start(&mut wind_rng, gs),
+            sensors::GaussMarkov::start(&mut wind_rng, gs),
+            sensors::GaussMarkov::start(&mut wind_rng, 0.5 * gs),
+        ];
+        Ok(Self {
+            imu: Imu::new(config.imu.clone(), sensors::stream_rng(seed, streams::IMU)),
+            baro: Baro::new(
+                config.baro.clone(),
+                sensors::stream_rng(seed, streams::BARO),
+            ),
+            mag: Mag::new(config.mag.clone(), sensors::stream_rng(seed, streams::MAG)),
+            gps: Gps::new(config.gps.clone(), sensors::stream_rng(seed, streams::GPS)),
+            radio: Radio::new(
+                config.radio.clone(),
+                config.world.gbs.clone(),
+                sensors::stream_rng(seed, streams::RADIO),
+            ),
+            faults: GpsFaultInjector::new(
+                config.faults.clone(),
+                sensors::stream_rng(seed, streams::FAULTS),
+            ),
+            imu_t: Periodic::new(config.imu.rate_hz),
+            baro_t: Periodic::new(config.baro.rate_hz),
+            mag_t: Periodic::new(config.mag.rate_hz),
+            gps_t: Periodic::new(config.gps.rate_hz),
+            radio_t: Periodic::new(config.radio.rate_hz),
+            tick_us: (1e6 / config.physics_hz).round() as u64,
+            rss_latest: vec![None; config.world.gbs.len()],
+            dynamics,
+            truth,
+            wind_rng,
+            gust,
+            wind_ned_m_s: Vector3::zeros(),
+            autopilot,
+            time: SimTime::ZERO,
+            last_imu_time: None,
+            last_imu: None,
+            last_baro: None,
+            last_gps: None,
+            rss_new: Vec::new(),
+            gps_new: None,
+            outcome: None,
+            config,
+        })
+    }
+
+    pub fn time(&self) -> SimTime {
+        self.time
+    }
+    pub fn dt_s(&self) -> f64 {
+        self.tick_us as f64 * 1e-6
+    }
+    pub fn truth(&self) -> &RigidBodyState {
+        &self.truth
+    }
+    pub fn autopilot(&self) -> &Autopilot {
+        &self.autopilot
+    }
+    pub fn autopilot_mut(&mut self) -> &mut Autopilot {
+        &mut self.autopilot
+    }
+    pub fn outcome(&self) -> Option<Outcome> {
+        self.outcome
+    }
+    /// Ends the run (the driver decides when a mission is over).
+    pub fn finish(&mut self, outcome: Outcome) {
+        self.outcome.get_or_insert(outcome);
+    }
+    pub fn wind_ned_m_s(&self) -> Vector3<f64> {
+        self.wind_ned_m_s
+    }
+    pub fn faults(&self) -> &GpsFaultInjector {
+        &self.faults
+    }
+    /// Schedules a GPS fault now or later (scenario, command line, MAVLink).
+    pub fn inject_fault(&mut self, fault: GpsFault) {
+        self.faults.add(fault);
+    }
+    pub fn clear_faults(&mut self) {
+        self.faults.clear();
+    }
+    /// The GPS solution the autopilot received last (after faults).
+    pub fn last_gps(&self) -> Option<GpsSolution> {
+        self.last_gps
+    }
+    /// The GPS solution delivered during the last step, if any.
+    pub fn new_gps(&self) -> Option<GpsSolution> {
+        self.gps_new
+    }
+    pub fn last_imu(&self) -> Option<ImuSample> {
+        self.last_imu
+    }
+    pub fn last_baro(&self) -> Option<BaroSample> {
+        self.last_baro
+    }
+    /// The latest reading of each GBS (in world order).
+    pub fn rss_latest(&self) -> &[Option<RssReading>] {
+        &self.rss_latest
+    }
+    /// The RSS readings taken during the last step.
+    pub fn new_rss(&self) -> &[RssReading] {
+        &self.rss_new
+    }
+    /// Whether a GPS fix reached the autopilot within the last 0.5 s.
+    pub fn gps_valid(&self) -> bool {
+        self.last_gps
+            .is_some_and(|g| self.time.0.saturating_sub(g.time.0) <= 500_000)
+    }
+
+    /// Advances one physics tick. Returns the outcome once the run has ended (and keeps
+    /// returning it).
+    pub fn step(&mut self) -> Option<Outcome> {
+        if self.outcome.is_some() {
+            return self.outcome;
+        }
+        self.time = self.time.plus_micros(self.tick_us);
+        let now = self.time;
+        self.rss_new.clear();
+        self.gps_new = None;
+
+        // Sensors sample the truth of the start of this tick; the autopilot reacts at once.
+        if self.gps_t.due(now) {
+            self.gps.sample(now, &self.truth, self.gps_t.period_s());
+        }
+        let nominal = self.gps.poll(now);
+        if nominal.is_some() || self.faults.active_at(now).next().is_some() {
+            let out = if nominal.is_some() {
+                self.faults.apply(nominal, now, &self.truth.pos_ned_m)
+            } else {
+                None
+            };
+            if let Some(s) = out {
+                self.last_gps = Some(s);
+                self.gps_new = Some(s);
+                self.autopilot.on_gps(&s);
+            }
+        }
+        if self.baro_t.due(now) {
+            let s = self.baro.measure(now, &self.truth, self.baro_t.period_s());
+            self.last_baro = Some(s);
+            self.autopilot.on_baro(&s);
+        }
+        if self.mag_t.due(now) {
+            let s = self.mag.measure(now, &self.truth);
+            self.autopilot.on_mag(&s);
+        }
+        if self.radio_t.due(now) {
+            self.radio.measure(now, &self.truth, &mut self.rss_new);
+            for r in &self.rss_new {
+                if let Some(i) = self.config.world.gbs.iter().position(|g| g.id == r.gbs_id) {
+                    self.rss_latest[i] = Some(*r);
+                }
+            }
+        }
+        if self.imu_t.due(now) {
+            let dt = self
+                .last_imu_time
+                .map(|t| (now.0 - t.0) as f64 * 1e-6)
+                .unwrap_or(self.imu_t.period_s());
+            self.last_imu_time = Some(now);
+            let s = self.imu.measure(now, &self.truth, dt);
+            self.last_imu = Some(s);
+            self.autopilot.on_imu(&s);
+        }
+
+        // Wind.
+        let dt = self.dt_s();
+        let w = &self.config.wind;
+        let (gs, tau) = (w.gust_sigma_m_s, w.gust_tau_s);
+        let g = if gs > 0.0 {
+            Vector3::new(
+                self.gust[0].step(&mut self.wind_rng, gs, tau, dt),
+                self.gust[1].step(&mut self.wind_rng, gs, tau, dt),
+                self.gust[2].step(&mut self.wind_rng, 0.5 * gs, tau, dt),
+            )
+        } else {
+            Vector3::zeros()
+        };
+        self.wind_ned_m_s = Vector3::new(w.north_m_s, w.east_m_s, w.down_m_s) + g;
+
+        let cmd: Vector4<f64> = if self.autopilot.armed() {
+            self.autopilot.motor_cmd_rad_s()
+        } else {
+            Vector4::zeros()
+        };
+        let touchdown = self
+            .dynamics
+            .step(&mut self.truth, &cmd, &self.wind_ned_m_s, dt);
+
+        if let Some(td) = touchdown {
+            if td.vertical_speed_m_s > CRASH_SPEED_M_S || td.tilt_rad > CRASH_TILT_RAD {
+                self.outcome = Some(Outcome::Crash {
+                    impact_m_s: td.vertical_speed_m_s,
+                });
+            }
+        }
+        if let Some((i, _)) = self
+            .config
+            .world
+            .collision(&self.truth.pos_ned_m, self.config.airframe.radius_m)
+        {
+            self.outcome = Some(Outcome::Collision { obstacle: i });
+        } else if !self.config.world.area.contains(&self.truth.pos_ned_m) {
+            self.outcome = Some(Outcome::OutOfBounds);
+        } else if now.as_secs_f64() >= self.config.max_duration_s {
+            self.outcome.get_or_insert(Outcome::Timeout);
+        }
+        self.outcome
+    }
+
+    /// The current flight mode's name, for logs.
+    pub fn mode_name(&self) -> &'static str {
+        if self.autopilot.armed() {
+            self.autopilot.mode().name()
+        } else {
+            "DISARMED"
+        }
+    }
+
+    /// Whether the autopilot is in a mission-type mode.
+    pub fn in_mission(&self) -> bool {
+        self.autopilot.mode() == FlightMode::Mission
+    }
+}
