@@ -1,1 +1,67 @@
-//! GPS fault detectors (in progress).
+//! GPS fault detection (the first stage of RCA-APF): statistical tests on the residuals between
+//! each GPS fix and the IMU-propagated prediction of the navigation filter
+//! ([`crate::localize::nav`]), plus two tests that do not need the filter's trust in GPS.
+//!
+//! | test | catches | statistic |
+//! | --- | --- | --- |
+//! | [`gate::ChiSquareGate`] | jumps (offsets, garbage) | NIS `nu^T S^-1 nu` against a chi-square quantile |
+//! | [`cusum::Cusum`] (Page 1954) | mean shifts, drags, noise increase | CUSUM of the whitened innovation, with change-point estimate |
+//! | [`freeze::FreezeTest`] | a frozen fix while the IMU says the vehicle moves | repeated fix vs IMU displacement, and a windowed displacement test |
+//! | [`rss_consistency::RssConsistency`] | slow drags that stay inside the innovation gate | CUSUM of the GPS-vs-RSS-fix NIS |
+//! | [`dropout::DropoutTimeout`] | no fix | time since the last fix |
+//!
+//! All are sans-IO structs: `update(...)` takes plain values and returns an [`Alarm`] when one
+//! fires. [`monitor::GpsMonitor`] wires them to the filter, stops fusing GPS on the first alarm and
+//! rewinds the filter to the last trusted state before the estimated onset.
+
+pub mod cusum;
+pub mod dropout;
+pub mod freeze;
+pub mod gate;
+pub mod monitor;
+pub mod rss_consistency;
+pub mod stats;
+
+/// Which test fired.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum AlarmKind {
+    /// Per-fix chi-square gate on the innovation.
+    Gate,
+    /// CUSUM of the whitened innovation.
+    Cusum,
+    /// Frozen fix while the IMU says the vehicle moves.
+    Freeze,
+    /// GPS inconsistent with the RSS position fix.
+    RssInconsistent,
+    /// No fix for longer than the timeout.
+    Dropout,
+}
+
+impl AlarmKind {
+    /// Name used in JSON output and tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            AlarmKind::Gate => "gate",
+            AlarmKind::Cusum => "cusum",
+            AlarmKind::Freeze => "freeze",
+            AlarmKind::RssInconsistent => "rss_inconsistent",
+            AlarmKind::Dropout => "dropout",
+        }
+    }
+}
+
+/// One alarm.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Alarm {
+    /// Which test.
+    pub kind: AlarmKind,
+    /// When it fired, s.
+    pub t_detect_s: f64,
+    /// The test's estimate of the fault onset, s (CUSUM: Page's change point; freeze: the first
+    /// repeated fix; dropout: the last fix plus one period; gate: the fix itself).
+    pub t_onset_est_s: f64,
+    /// The test statistic at detection (NIS, CUSUM sum, displacement in sigma, or seconds).
+    pub statistic: f64,
+    /// The threshold it crossed.
+    pub threshold: f64,
+}

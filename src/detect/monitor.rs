@@ -1,0 +1,244 @@
+//! The GPS monitor: the navigation filter plus every test of this module, wired the way the
+//! companion runs them. Sans-IO: feed it IMU samples (with attitude), baro, RSS readings, RSS
+//! position fixes and GPS fixes in time order; it returns alarms.
+//!
+//! Per GPS fix: the innovation against the IMU-propagated prediction is tested by the chi-square
+//! gate, the CUSUM of its whitened components and the freeze test. The fix is fused only when no
+//! test objects and the CUSUM is below `hold_fraction` of its threshold (so a slow shift is not
+//! absorbed by the filter before the CUSUM has seen it). On the first alarm GPS is no longer
+//! trusted and the filter rewinds to the last checkpoint before the estimated onset (minus a
+//! margin), replaying IMU, baro and RSS since.
+
+use nalgebra::{Matrix2, Vector2, Vector3};
+
+use super::cusum::VectorCusum;
+use super::dropout::DropoutTimeout;
+use super::freeze::{FreezeParams, FreezeTest};
+use super::gate::ChiSquareGate;
+use super::rss_consistency::{RssConsistency, RssConsistencyParams};
+use super::stats::cusum_threshold;
+use super::{Alarm, AlarmKind};
+use crate::localize::nav::{GpsFix, ImuInput, NavFilter, NavInit, NavInput, NavParams, Rewindable};
+use crate::localize::{Fix, Gbs};
+
+/// Settings of [`GpsMonitor`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MonitorParams {
+    /// Innovation gate.
+    pub gate: ChiSquareGate,
+    /// CUSUM reference, in innovation sigmas (half the shift it is tuned for). Default 0.5.
+    pub cusum_k: f64,
+    /// In-control run length of each of the 12 one-sided CUSUMs, fixes. Default 4.3e7: with 12 of
+    /// them at 10 Hz, one false alarm per ~1000 h if the model holds.
+    pub cusum_arl0_fixes: f64,
+    /// Fraction of the CUSUM threshold above which fixes are held back from fusion. Default 0.5.
+    pub hold_fraction: f64,
+    /// Freeze test.
+    pub freeze: FreezeParams,
+    /// GPS-vs-RSS test.
+    pub rss: RssConsistencyParams,
+    /// Dropout timeout, s. Default 0.5.
+    pub dropout_timeout_s: f64,
+    /// Receiver fix period, s. Default 0.1.
+    pub gps_period_s: f64,
+    /// Tests are armed this long after the first fix (filter convergence), s. Default 10.
+    pub warmup_s: f64,
+    /// The rewind goes this far before the estimated onset, s. Default 0.5.
+    pub rewind_margin_s: f64,
+    /// History kept for the rewind, s. Default 30 (above the paper's 16.32 s detection delay).
+    pub history_s: f64,
+}
+
+impl Default for MonitorParams {
+    fn default() -> Self {
+        Self {
+            gate: ChiSquareGate::default(),
+            cusum_k: 0.5,
+            cusum_arl0_fixes: 4.3e7,
+            hold_fraction: 0.5,
+            freeze: FreezeParams::default(),
+            rss: RssConsistencyParams::default(),
+            dropout_timeout_s: 0.5,
+            gps_period_s: 0.1,
+            warmup_s: 10.0,
+            rewind_margin_s: 0.5,
+            history_s: 30.0,
+        }
+    }
+}
+
+/// The monitor. `&mut` everywhere: it owns the filter and the tests' memories.
+#[derive(Debug, Clone)]
+pub struct GpsMonitor {
+    params: MonitorParams,
+    nav: Rewindable,
+    cusum: VectorCusum,
+    cusum_h: f64,
+    freeze: FreezeTest,
+    rss: RssConsistency,
+    dropout: DropoutTimeout,
+    fired: Vec<AlarmKind>,
+    t_first_fix_s: Option<f64>,
+    last_fix: Option<GpsFix>,
+    post_fix_pos: Option<(Vector3<f64>, f64)>,
+    gps_cov_ne_m2: Matrix2<f64>,
+}
+
+impl GpsMonitor {
+    /// A monitor around a new navigation filter.
+    pub fn new(params: MonitorParams, nav_params: NavParams, gbs: Vec<Gbs>, init: NavInit) -> Self {
+        let gps_var = nav_params.gps_gm_sigma_h_m.powi(2) + nav_params.gps_white_m.powi(2);
+        let filter = NavFilter::new(nav_params, gbs, init);
+        let cusum_h = cusum_threshold(params.cusum_k, params.cusum_arl0_fixes);
+        Self {
+            params,
+            nav: Rewindable::new(filter, params.history_s, 0.5),
+            cusum: VectorCusum::new(6, params.cusum_k, cusum_h),
+            cusum_h,
+            freeze: FreezeTest::new(params.freeze),
+            rss: RssConsistency::new(params.rss),
+            dropout: DropoutTimeout::new(params.dropout_timeout_s, params.gps_period_s),
+            fired: Vec::new(),
+            t_first_fix_s: None,
+            last_fix: None,
+            post_fix_pos: None,
+            gps_cov_ne_m2: Matrix2::identity() * gps_var,
+        }
+    }
+
+    /// The navigation filter (position and covariance, GPS-free after the first alarm).
+    pub fn nav(&self) -> &NavFilter {
+        &self.nav.filter
+    }
+    /// Whether GPS is still trusted (no alarm yet).
+    pub fn gps_trusted(&self) -> bool {
+        self.nav.gps_trusted
+    }
+    /// The CUSUM threshold in use (innovation sigmas).
+    pub fn cusum_threshold(&self) -> f64 {
+        self.cusum_h
+    }
+
+    fn armed(&self, t_s: f64) -> bool {
+        self.t_first_fix_s
+            .is_some_and(|t0| t_s - t0 >= self.params.warmup_s)
+    }
+
+    /// Latches alarms (one per kind) and, on the first, distrusts GPS and rewinds the filter.
+    fn raise(&mut self, candidates: Vec<Alarm>) -> Vec<Alarm> {
+        let mut out = Vec::new();
+        for a in candidates {
+            if !self.fired.contains(&a.kind) {
+                self.fired.push(a.kind);
+                out.push(a);
+            }
+        }
+        if self.nav.gps_trusted {
+            if let Some(onset) = out.iter().map(|a| a.t_onset_est_s).reduce(f64::min) {
+                self.nav
+                    .rewind_without_gps(onset - self.params.rewind_margin_s);
+            }
+        }
+        out
+    }
+
+    /// An IMU sample (with the attitude it is to be rotated by). Returns a dropout alarm when the
+    /// fix has been silent too long.
+    pub fn on_imu(&mut self, imu: ImuInput) -> Vec<Alarm> {
+        self.nav.push(NavInput::Imu(imu));
+        self.poll(imu.t_s)
+    }
+
+    /// A baro altitude, m up.
+    pub fn on_baro(&mut self, t_s: f64, alt_m: f64) {
+        self.nav.push(NavInput::Baro { t_s, alt_m });
+    }
+
+    /// RSS readings `(gbs id, dBm)`, fused into the filter in dB.
+    pub fn on_rss(&mut self, t_s: f64, readings: Vec<(u32, f64)>) {
+        self.nav.push(NavInput::Rss { t_s, readings });
+    }
+
+    /// An RSS snapshot position fix with covariance, tested against the latest GPS fix.
+    pub fn on_rss_fix(&mut self, t_s: f64, fix: &Fix) -> Vec<Alarm> {
+        let Some(gps) = self.last_fix else {
+            return Vec::new();
+        };
+        if !self.armed(t_s) || (t_s - gps.t_s).abs() > 2.0 * self.params.gps_period_s {
+            return Vec::new();
+        }
+        let g = Vector2::new(gps.pos_ned_m.x, gps.pos_ned_m.y);
+        match self
+            .rss
+            .update(t_s, g, self.gps_cov_ne_m2, fix.pos_ne_m, fix.cov_ne_m2)
+        {
+            Some(a) => self.raise(vec![a]),
+            None => Vec::new(),
+        }
+    }
+
+    /// Checks the dropout timeout at `t_s` (also done on every IMU sample).
+    pub fn poll(&mut self, t_s: f64) -> Vec<Alarm> {
+        if !self.armed(t_s) {
+            return Vec::new();
+        }
+        match self.dropout.poll(t_s) {
+            Some(a) => self.raise(vec![a]),
+            None => Vec::new(),
+        }
+    }
+
+    /// A GPS fix: tested against the IMU-propagated prediction, then fused if nothing objects.
+    pub fn on_gps(&mut self, fix: GpsFix) -> Vec<Alarm> {
+        let t = fix.t_s;
+        if !fix.pos_ned_m.iter().all(|v| v.is_finite()) {
+            return Vec::new();
+        }
+        self.dropout.on_fix(t);
+        self.t_first_fix_s.get_or_insert(t);
+        let innov = self.nav.filter.gps_innovation(&fix);
+        let prior_pos = self.nav.filter.pos_ned_m();
+        let prior_var =
+            0.5 * (self.nav.filter.pos_cov_m2()[(0, 0)] + self.nav.filter.pos_cov_m2()[(1, 1)]);
+        let (disp, disp_var) = match self.post_fix_pos {
+            Some((p, v)) => (prior_pos - p, (prior_var - v).max(0.0)),
+            None => (Vector3::zeros(), 0.0),
+        };
+        let mut candidates = Vec::new();
+        if self.armed(t) {
+            if let Some(a) = self.params.gate.update(t, innov.nis, innov.nu.len()) {
+                candidates.push(a);
+            }
+            if let Some(w) = innov.whitened() {
+                if let Some(c) = self.cusum.update(t, w.as_slice()) {
+                    candidates.push(Alarm {
+                        kind: AlarmKind::Cusum,
+                        t_detect_s: t,
+                        t_onset_est_s: c.t_onset_est_s,
+                        statistic: c.statistic,
+                        threshold: self.cusum_h,
+                    });
+                }
+            }
+            let g = Vector2::new(fix.pos_ned_m.x, fix.pos_ned_m.y);
+            if let Some(a) = self
+                .freeze
+                .update(t, g, Vector2::new(disp.x, disp.y), disp_var)
+            {
+                candidates.push(a);
+            }
+        }
+        let hold = self.cusum.statistic() > self.params.hold_fraction * self.cusum_h;
+        let mut alarms = Vec::new();
+        if !candidates.is_empty() {
+            alarms = self.raise(candidates);
+        } else if self.nav.gps_trusted && !hold {
+            self.nav.push(NavInput::Gps(fix));
+        }
+        self.last_fix = Some(fix);
+        let f = &self.nav.filter;
+        let c = f.pos_cov_m2();
+        self.post_fix_pos = Some((f.pos_ned_m(), 0.5 * (c[(0, 0)] + c[(1, 1)])));
+        alarms
+    }
+}
