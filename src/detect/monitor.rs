@@ -28,10 +28,14 @@ pub struct MonitorParams {
     pub gate: ChiSquareGate,
     /// CUSUM reference, in innovation sigmas (half the shift it is tuned for). Default 0.5.
     pub cusum_k: f64,
-    /// In-control run length of each of the 12 one-sided CUSUMs, fixes. Default 4.3e7: with 12 of
-    /// them at 10 Hz, one false alarm per ~1000 h if the model holds.
+    /// In-control run length of each of the 12 one-sided CUSUMs, fixes. Default 1e9 (h = 18.8):
+    /// with 12 of them at 10 Hz, one false alarm per ~2000 days if the model held exactly; the
+    /// margin is for what it does not model (the autopilot's attitude error during manoeuvres).
     pub cusum_arl0_fixes: f64,
-    /// Fraction of the CUSUM threshold above which fixes are held back from fusion. Default 0.5.
+    /// Fraction of the CUSUM threshold above which fixes are held back from fusion. Default 0.8.
+    /// Lower values absorb less of a slow fault but feed back under H0: a held filter dead-reckons,
+    /// and mis-modelled dead-reckoning error pushes the CUSUM up (at 0.5 with h = 15.7, 3 false
+    /// alarms in 12 fault-free flights of the default scenario; at 0.8 with h = 18.8, none).
     pub hold_fraction: f64,
     /// Freeze test.
     pub freeze: FreezeParams,
@@ -47,6 +51,43 @@ pub struct MonitorParams {
     pub rewind_margin_s: f64,
     /// History kept for the rewind, s. Default 30 (above the paper's 16.32 s detection delay).
     pub history_s: f64,
+    /// Which tests run (all by default); for ablations and per-test false-alarm counts.
+    pub enabled: EnabledTests,
+}
+
+/// Switches for the individual tests.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EnabledTests {
+    pub gate: bool,
+    pub cusum: bool,
+    pub freeze: bool,
+    pub rss: bool,
+    pub dropout: bool,
+}
+
+impl Default for EnabledTests {
+    fn default() -> Self {
+        Self {
+            gate: true,
+            cusum: true,
+            freeze: true,
+            rss: true,
+            dropout: true,
+        }
+    }
+}
+
+impl EnabledTests {
+    /// Only the test of `kind`.
+    pub fn only(kind: AlarmKind) -> Self {
+        Self {
+            gate: kind == AlarmKind::Gate,
+            cusum: kind == AlarmKind::Cusum,
+            freeze: kind == AlarmKind::Freeze,
+            rss: kind == AlarmKind::RssInconsistent,
+            dropout: kind == AlarmKind::Dropout,
+        }
+    }
 }
 
 impl Default for MonitorParams {
@@ -54,8 +95,8 @@ impl Default for MonitorParams {
         Self {
             gate: ChiSquareGate::default(),
             cusum_k: 0.5,
-            cusum_arl0_fixes: 4.3e7,
-            hold_fraction: 0.5,
+            cusum_arl0_fixes: 1e9,
+            hold_fraction: 0.8,
             freeze: FreezeParams::default(),
             rss: RssConsistencyParams::default(),
             dropout_timeout_s: 0.5,
@@ -63,6 +104,7 @@ impl Default for MonitorParams {
             warmup_s: 10.0,
             rewind_margin_s: 0.5,
             history_s: 30.0,
+            enabled: EnabledTests::default(),
         }
     }
 }
@@ -164,7 +206,10 @@ impl GpsMonitor {
         let Some(gps) = self.last_fix else {
             return Vec::new();
         };
-        if !self.armed(t_s) || (t_s - gps.t_s).abs() > 2.0 * self.params.gps_period_s {
+        if !self.params.enabled.rss
+            || !self.armed(t_s)
+            || (t_s - gps.t_s).abs() > 2.0 * self.params.gps_period_s
+        {
             return Vec::new();
         }
         let g = Vector2::new(gps.pos_ned_m.x, gps.pos_ned_m.y);
@@ -179,7 +224,7 @@ impl GpsMonitor {
 
     /// Checks the dropout timeout at `t_s` (also done on every IMU sample).
     pub fn poll(&mut self, t_s: f64) -> Vec<Alarm> {
-        if !self.armed(t_s) {
+        if !self.params.enabled.dropout || !self.armed(t_s) {
             return Vec::new();
         }
         match self.dropout.poll(t_s) {
@@ -206,10 +251,16 @@ impl GpsMonitor {
         };
         let mut candidates = Vec::new();
         if self.armed(t) {
-            if let Some(a) = self.params.gate.update(t, innov.nis, innov.nu.len()) {
+            let on = self.params.enabled;
+            if let Some(a) = self
+                .params
+                .gate
+                .update(t, innov.nis, innov.nu.len())
+                .filter(|_| on.gate)
+            {
                 candidates.push(a);
             }
-            if let Some(w) = innov.whitened() {
+            if let Some(w) = innov.whitened().filter(|_| on.cusum) {
                 if let Some(c) = self.cusum.update(t, w.as_slice()) {
                     candidates.push(Alarm {
                         kind: AlarmKind::Cusum,
