@@ -3,6 +3,7 @@
 //! The simulator lives in the `rcaapf-sim` crate (`sim/`); this crate holds the companion's
 //! sans-IO cores and the CLI glue around them.
 
+pub mod campaign;
 pub mod cli;
 pub mod detect;
 pub mod localize;

@@ -17,6 +17,13 @@ enum Command {
     Sim(rcaapf::cli::sim::SimArgs),
     /// Offline RSS localization of the epochs in a JSON file (JSON on stdout).
     Localize(rcaapf::cli::localize::LocalizeArgs),
+    /// Plan a path in a world JSON file with the paper's APF or the robust planner (JSON out).
+    Plan(rcaapf::cli::plan::PlanArgs),
+    /// Monte Carlo campaigns (`table1`: the paper's Table 1).
+    Campaign {
+        #[command(subcommand)]
+        which: rcaapf::cli::campaign::CampaignCommand,
+    },
     /// Benchmarks; each prints its figures beside a baseline measured in the same run.
     Bench {
         #[command(subcommand)]
@@ -30,6 +37,8 @@ enum BenchCommand {
     Sim(rcaapf::cli::sim::BenchSimArgs),
     /// RMSE / CRLB of the RSS estimators over shadowing, GBS count and geometry.
     Localize(rcaapf::cli::localize::BenchLocalizeArgs),
+    /// Compute time of the robust planner against the paper's APF and the exact search.
+    Plan(rcaapf::cli::plan::BenchPlanArgs),
 }
 
 fn main() -> ExitCode {
@@ -39,9 +48,12 @@ fn main() -> ExitCode {
         None => rcaapf::cli::sim::run(rcaapf::cli::sim::SimArgs::default_headless()),
         Some(Command::Sim(args)) => rcaapf::cli::sim::run(args),
         Some(Command::Localize(args)) => rcaapf::cli::localize::run(args),
+        Some(Command::Plan(args)) => rcaapf::cli::plan::run(args),
+        Some(Command::Campaign { which }) => rcaapf::cli::campaign::run(which),
         Some(Command::Bench { which }) => match which {
             BenchCommand::Sim(args) => rcaapf::cli::sim::bench(args),
             BenchCommand::Localize(args) => rcaapf::cli::localize::bench(args),
+            BenchCommand::Plan(args) => rcaapf::cli::plan::bench(args),
         },
     };
     match result {

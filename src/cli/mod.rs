@@ -3,3 +3,5 @@
 
 pub mod sim;
 pub mod localize;
+pub mod plan;
+pub mod campaign;

@@ -46,7 +46,7 @@ use super::cspace::CSpace;
 use super::geometry::{dist_point_polygon, V2};
 use super::shortcut::shortcut;
 use super::world::{Endpoint, PlanError, World};
-use super::{Outcome, Plan, Planner};
+use super::{check_min, Outcome, ParamError, Plan, Planner};
 
 /// What the APF does with moves that leave the area (Algorithm 1's `[M x Z]` test).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -123,6 +123,33 @@ impl ApfPlanner {
     /// A planner with the given parameters.
     pub fn new(params: ApfParams) -> Self {
         ApfPlanner { params }
+    }
+
+    /// Checks every parameter against its documented range.
+    ///
+    /// # Errors
+    /// [`ParamError`] naming the first parameter out of range.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        let q = &self.params;
+        check_min("q_att", q.q_att, 0.0, true)?;
+        check_min("q_rep", q.q_rep, 0.0, false)?;
+        check_min("q_add", q.q_add, 0.0, false)?;
+        check_min("p0_m", q.p0_m, 0.0, true)?;
+        check_min("p_add_m", q.p_add_m, 0.0, false)?;
+        check_min("step_m", q.step_m, 0.0, true)?;
+        check_min(
+            "acceptance_radius_m",
+            q.acceptance_radius_m,
+            q.step_m * std::f64::consts::FRAC_1_SQRT_2,
+            false,
+        )?;
+        if q.max_steps == 0 {
+            return Err(ParamError {
+                field: "max_steps",
+                reason: "must be at least 1".into(),
+            });
+        }
+        Ok(())
     }
 
     /// Total potential `J` of eq. (27) at `p` (m^2 per unit gain); `+inf` inside an inflated

@@ -98,8 +98,9 @@ pub struct Plan {
     /// How it ended.
     pub outcome: Outcome,
     /// The path from the start (NE, m), never empty. APF: the grid points it moved through
-    /// (plus the goal when reached). Robust: the geodesic as a dense polyline. Ends at the goal
-    /// when `outcome` is `Reached`.
+    /// (plus the goal when reached). Robust: the geodesic with each arc replaced by a few lines
+    /// tangent to it from outside (where they are free) or by chords. Ends at the goal when
+    /// `outcome` is `Reached`.
     pub path: Vec<V2>,
     /// The same route reduced to line-of-sight waypoints (first = start, last = end of `path`).
     /// This is what an autopilot flies.
@@ -123,7 +124,40 @@ impl Plan {
 
 /// Sum of segment lengths (m).
 pub fn polyline_length_m(points: &[V2]) -> f64 {
-    points.windows(2).map(|w| (w[1] - w[0]).norm()).sum()
+    points
+        .windows(2)
+        .fold(0.0, |acc, w| acc + (w[1] - w[0]).norm())
+}
+
+/// A planner parameter out of its documented range.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("`{field}` {reason}")]
+pub struct ParamError {
+    /// The parameter's field name.
+    pub field: &'static str,
+    /// What is wrong with it (e.g. "must be > 0, got -1").
+    pub reason: String,
+}
+
+/// Checks `value` against `lo` (inclusive unless `strict`), naming `field` in the error.
+pub(crate) fn check_min(
+    field: &'static str,
+    value: f64,
+    lo: f64,
+    strict: bool,
+) -> Result<(), ParamError> {
+    let ok = value.is_finite() && if strict { value > lo } else { value >= lo };
+    if ok {
+        Ok(())
+    } else {
+        Err(ParamError {
+            field,
+            reason: format!(
+                "must be a finite number {} {lo}, got {value}",
+                if strict { ">" } else { ">=" }
+            ),
+        })
+    }
 }
 
 /// A path planner. Implementations are plain parameter structs: `plan` takes `&self`, keeps no

@@ -47,41 +47,81 @@ pub(crate) struct Geodesic {
 impl Geodesic {
     /// The path as a polyline whose chords cut into each wrapped circle by at most `sagitta_m`
     /// (> 0). Starts at the start and ends at the goal.
+    #[cfg(test)]
     pub fn polyline(&self, sagitta_m: f64) -> Vec<V2> {
         let mut out: Vec<V2> = Vec::new();
-        let push = |p: V2, out: &mut Vec<V2>| {
-            if out.last().is_none_or(|q| (p - *q).norm() > 1e-9) {
-                out.push(p);
-            }
-        };
         for piece in &self.pieces {
             match *piece {
                 Piece::Segment { from, to } => {
-                    push(from, &mut out);
-                    push(to, &mut out);
+                    push_point(&mut out, from);
+                    push_point(&mut out, to);
                 }
-                Piece::Arc {
-                    c,
-                    r,
-                    from_rad,
-                    sweep_rad,
-                    s,
-                } => {
-                    // A chord spanning angle d has sagitta r (1 - cos(d / 2)).
-                    let max_step = if sagitta_m >= r {
-                        std::f64::consts::PI
-                    } else {
-                        2.0 * (1.0 - sagitta_m / r).acos()
-                    };
-                    let k = (sweep_rad / max_step).ceil().max(1.0) as usize;
-                    for i in 0..=k {
-                        let a = from_rad + s * sweep_rad * (i as f64 / k as f64);
-                        push(c + unit(a) * r, &mut out);
+                Piece::Arc { .. } => {
+                    for p in piece.chord_points(sagitta_m) {
+                        push_point(&mut out, p);
                     }
                 }
             }
         }
         out
+    }
+}
+
+/// Appends `p` unless it repeats the last point.
+pub(crate) fn push_point(out: &mut Vec<V2>, p: V2) {
+    if out.last().is_none_or(|q| (p - *q).norm() > 1e-9) {
+        out.push(p);
+    }
+}
+
+impl Piece {
+    /// For an arc, its end points and the points between them that split it into chords of
+    /// sagitta at most `sagitta_m`; for a segment, its end points.
+    pub fn chord_points(&self, sagitta_m: f64) -> Vec<V2> {
+        match *self {
+            Piece::Segment { from, to } => vec![from, to],
+            Piece::Arc {
+                c,
+                r,
+                from_rad,
+                sweep_rad,
+                s,
+            } => {
+                // A chord spanning angle d has sagitta r (1 - cos(d / 2)).
+                let max_step = if sagitta_m >= r {
+                    std::f64::consts::PI
+                } else {
+                    2.0 * (1.0 - sagitta_m / r).acos()
+                };
+                let k = (sweep_rad / max_step).ceil().max(1.0) as usize;
+                (0..=k)
+                    .map(|i| c + unit(from_rad + s * sweep_rad * (i as f64 / k as f64)) * r)
+                    .collect()
+            }
+        }
+    }
+
+    /// For an arc split into `k` equal parts, the vertices of the polygon circumscribed about
+    /// it: lines tangent to the circle at the arc's ends and at the split points, meeting at
+    /// radius `r / cos(sweep / 2k)`. The polyline `arc start, vertices..., arc end` never comes
+    /// closer to the centre than `r`. Empty for segments.
+    pub fn outer_vertices(&self, k: usize) -> Vec<V2> {
+        match *self {
+            Piece::Segment { .. } => Vec::new(),
+            Piece::Arc {
+                c,
+                r,
+                from_rad,
+                sweep_rad,
+                s,
+            } => {
+                let half = 0.5 * sweep_rad / k as f64;
+                let rv = r / half.cos();
+                (0..k)
+                    .map(|i| c + unit(from_rad + s * (2 * i + 1) as f64 * half) * rv)
+                    .collect()
+            }
+        }
     }
 }
 

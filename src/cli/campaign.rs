@@ -1,0 +1,178 @@
+//! `rcaapf campaign table1`: the paper's Table 1 over generated worlds, on all cores, with a
+//! progress bar; Markdown tables on stdout, optional per-world CSV and world files.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::campaign::table1::{self, PlannerChoice, Table1Config, Table1Params};
+use crate::cli::plan::WorldFile;
+
+/// `rcaapf campaign ...`
+#[derive(clap::Subcommand, Debug)]
+pub enum CampaignCommand {
+    /// The paper's Table 1: 10, 25, 50, 75, 100 random obstacles, 3 GBSs, `--runs` worlds each.
+    Table1(Table1Args),
+}
+
+/// Which planners the campaign runs.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CampaignPlanner {
+    Paper,
+    Robust,
+    Both,
+}
+
+/// Arguments of `rcaapf campaign table1`.
+#[derive(clap::Args, Debug)]
+pub struct Table1Args {
+    /// Worlds per obstacle count.
+    #[arg(long, default_value_t = 100)]
+    pub runs: usize,
+    /// Campaign seed: world `run` with `n` obstacles uses ChaCha8 seeded with it on stream
+    /// `n << 32 | run`.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Planners to run.
+    #[arg(long, value_enum, default_value = "both")]
+    pub planner: CampaignPlanner,
+    /// Write one CSV row per world and planner to this file.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Write every generated world as a `rcaapf plan --world` file into this directory
+    /// (`table1_n{obstacles}_r{run}.json`).
+    #[arg(long)]
+    pub write_worlds: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Dispatches `rcaapf campaign`.
+///
+/// # Errors
+/// Unwritable output files (exit code 2).
+pub fn run(cmd: CampaignCommand) -> anyhow::Result<ExitCode> {
+    match cmd {
+        CampaignCommand::Table1(args) => table1_cmd(args),
+    }
+}
+
+fn table1_cmd(args: Table1Args) -> anyhow::Result<ExitCode> {
+    if args.runs == 0 {
+        anyhow::bail!("--runs must be at least 1");
+    }
+    if cfg!(debug_assertions) {
+        eprintln!("warning: debug build; compute times are only meaningful with --release");
+    }
+    let cfg = Table1Config {
+        runs: args.runs,
+        seed: args.seed,
+        planners: match args.planner {
+            CampaignPlanner::Paper => PlannerChoice::Paper,
+            CampaignPlanner::Robust => PlannerChoice::Robust,
+            CampaignPlanner::Both => PlannerChoice::Both,
+        },
+        params: Table1Params::default(),
+    };
+    if let Some(dir) = &args.write_worlds {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("{}: cannot create the directory", dir.display()))?;
+        for n in table1::DENSITIES {
+            for r in 0..args.runs {
+                let g = table1::generate(&cfg.params, cfg.seed, n, r)?;
+                let path = dir.join(format!("table1_n{n}_r{r}.json"));
+                let text = serde_json::to_string_pretty(&WorldFile::from_generated(&g))?;
+                std::fs::write(&path, text + "\n")
+                    .with_context(|| format!("{}: cannot write", path.display()))?;
+            }
+        }
+    }
+    let total = (args.runs * table1::DENSITIES.len()) as u64;
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(total)
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} worlds, {elapsed} elapsed, ETA {eta}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let t0 = std::time::Instant::now();
+    let results = table1::run(&cfg, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    let wall_s = t0.elapsed().as_secs_f64();
+    let rows = table1::rows(&results);
+    let p = &cfg.params;
+    println!(
+        "Table 1 campaign: seed {}, {} worlds per count, area {}x{} m, obstacle radius {}-{} m, \
+         vehicle radius {} m + margin {} m, start ({}, {}), goal ({}, {}); {} threads, {:.1} s",
+        cfg.seed,
+        cfg.runs,
+        p.area.north_max_m - p.area.north_min_m,
+        p.area.east_max_m - p.area.east_min_m,
+        p.radius_min_m,
+        p.radius_max_m,
+        p.inflation.vehicle_radius_m,
+        p.inflation.margin_m,
+        p.start_ne_m.x,
+        p.start_ne_m.y,
+        p.goal_ne_m.x,
+        p.goal_ne_m.y,
+        rayon::current_num_threads(),
+        wall_s
+    );
+    for (name, title) in [
+        ("paper", "Paper planner (RCA-APF, eqs. (21)-(28))"),
+        ("robust", "Robust planner"),
+    ] {
+        if rows.iter().any(|r| r.planner == name) {
+            println!("\n{title}\n");
+            print!("{}", table1::markdown(&rows, name));
+        }
+    }
+    let worst = rows
+        .iter()
+        .map(|r| r.min_clearance_m)
+        .fold(f64::INFINITY, f64::min);
+    println!("\nSmallest clearance of any returned path, checked segment by segment: {worst:.4} m");
+    if let Some(csv) = &args.csv {
+        let mut f = std::io::BufWriter::new(
+            std::fs::File::create(csv)
+                .with_context(|| format!("{}: cannot create", csv.display()))?,
+        );
+        writeln!(
+            f,
+            "n_obstacles,run,solvable,shortest_m,planner,outcome,length_m,length_ratio,compute_ms,min_clearance_m"
+        )?;
+        for w in &results {
+            for r in &w.runs {
+                let shortest = w.shortest_m.map(|s| format!("{s:.4}")).unwrap_or_default();
+                let ratio = match (w.shortest_m, r.outcome) {
+                    (Some(s), crate::plan::Outcome::Reached) => format!("{:.5}", r.length_m / s),
+                    _ => String::new(),
+                };
+                writeln!(
+                    f,
+                    "{},{},{},{},{},{},{:.4},{},{:.4},{:.4}",
+                    w.n_obstacles,
+                    w.run,
+                    w.solvable,
+                    shortest,
+                    r.planner,
+                    r.outcome.as_str(),
+                    r.length_m,
+                    ratio,
+                    r.compute_ms,
+                    r.min_clearance_m
+                )?;
+            }
+        }
+        f.flush()
+            .with_context(|| format!("{}: cannot write", csv.display()))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
