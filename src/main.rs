@@ -17,6 +17,8 @@ enum Command {
     Sim(rcaapf::cli::sim::SimArgs),
     /// Offline RSS localization of the epochs in a JSON file (JSON on stdout).
     Localize(rcaapf::cli::localize::LocalizeArgs),
+    /// GPS fault detection over a flight log (alarms as JSON lines on stdout).
+    Detect(rcaapf::cli::detect::DetectArgs),
     /// Plan a path in a world JSON file with the paper's APF or the robust planner (JSON out).
     Plan(rcaapf::cli::plan::PlanArgs),
     /// Monte Carlo campaigns (`table1`: the paper's Table 1).
@@ -37,6 +39,8 @@ enum BenchCommand {
     Sim(rcaapf::cli::sim::BenchSimArgs),
     /// RMSE / CRLB of the RSS estimators over shadowing, GBS count and geometry.
     Localize(rcaapf::cli::localize::BenchLocalizeArgs),
+    /// Detection delay per GPS fault kind and false alarms per hour on the SITL's sensor models.
+    Detect(rcaapf::cli::detect::BenchDetectArgs),
     /// Compute time of the robust planner against the paper's APF and the exact search.
     Plan(rcaapf::cli::plan::BenchPlanArgs),
 }
@@ -48,11 +52,13 @@ fn main() -> ExitCode {
         None => rcaapf::cli::sim::run(rcaapf::cli::sim::SimArgs::default_headless()),
         Some(Command::Sim(args)) => rcaapf::cli::sim::run(args),
         Some(Command::Localize(args)) => rcaapf::cli::localize::run(args),
+        Some(Command::Detect(args)) => rcaapf::cli::detect::run(args),
         Some(Command::Plan(args)) => rcaapf::cli::plan::run(args),
         Some(Command::Campaign { which }) => rcaapf::cli::campaign::run(which),
         Some(Command::Bench { which }) => match which {
             BenchCommand::Sim(args) => rcaapf::cli::sim::bench(args),
             BenchCommand::Localize(args) => rcaapf::cli::localize::bench(args),
+            BenchCommand::Detect(args) => rcaapf::cli::detect::bench(args),
             BenchCommand::Plan(args) => rcaapf::cli::plan::bench(args),
         },
     };

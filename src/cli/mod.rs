@@ -5,3 +5,4 @@ pub mod sim;
 pub mod localize;
 pub mod plan;
 pub mod campaign;
+pub mod detect;

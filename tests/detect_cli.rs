@@ -1,0 +1,89 @@
+//! `rcaapf detect --truth-csv FILE`: alarms as JSON lines, and clear errors (exit 2, naming the
+//! file, the line and the column) for malformed logs.
+
+use std::fmt::Write as _;
+use std::process::Command;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+const HEADER: &str = "t_s,north_m,east_m,down_m,vn_m_s,ve_m_s,vd_m_s,roll_rad,pitch_rad,yaw_rad,gps_north_m,gps_east_m,gps_down_m,gps_vn_m_s,gps_ve_m_s,gps_vd_m_s,gps_valid,gps_fault,est_north_m,est_east_m,est_down_m,est_vn_m_s,est_ve_m_s,est_vd_m_s,mode,imu_ax_m_s2,imu_ay_m_s2,imu_az_m_s2,imu_p_rad_s,imu_q_rad_s,imu_r_rad_s,baro_alt_m";
+
+/// A vehicle standing still for 60 s, logged at 50 Hz with a 10 Hz receiver (0.3 m white noise)
+/// that goes silent at `gps_off_s`. The truth columns hold garbage: the detector must not read them.
+fn log(gps_off_s: f64) -> String {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut n = || -> f64 { StandardNormal.sample(&mut rng) };
+    let mut s = String::from(HEADER);
+    s.push('\n');
+    let mut gps = (0.0, 0.0, 0.0);
+    for i in 1..=3000 {
+        let t = i as f64 * 0.02;
+        let valid = t < gps_off_s;
+        if i % 5 == 0 && valid {
+            gps = (0.3 * n(), 0.3 * n(), 0.3 * n());
+        }
+        let gps_cols = if t < 0.1 { ",,,,,".to_string() } else { format!("{},{},{},0,0,0", gps.0, gps.1, gps.2) };
+        let _ = writeln!(
+            s,
+            "{t},999,999,999,9,9,9,1,1,1,{gps_cols},{},none,0,0,0,0,0,0,LOITER,{},{},{},{},{},{},{}",
+            u8::from(valid && t >= 0.1),
+            0.05 * n(),
+            0.05 * n(),
+            -9.80665 + 0.05 * n(),
+            0.003 * n(),
+            0.003 * n(),
+            0.003 * n(),
+            0.3 * n()
+        );
+    }
+    s
+}
+
+fn run(text: &str, name: &str) -> std::process::Output {
+    let dir = std::env::temp_dir().join(format!("rcaapf-detect-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let path = dir.join(name);
+    std::fs::write(&path, text).expect("write");
+    Command::new(env!("CARGO_BIN_EXE_rcaapf")).args(["detect", "--truth-csv"]).arg(&path).output().expect("run")
+}
+
+#[test]
+fn a_dropout_in_a_log_gives_one_json_alarm_line() {
+    let out = run(&log(40.0), "dropout.csv");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    let alarms: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).expect("JSON line")).collect();
+    assert_eq!(alarms.len(), 1, "{text}");
+    let a = &alarms[0];
+    assert_eq!(a["kind"], "dropout");
+    let t = a["t_detect_s"].as_f64().expect("t_detect_s");
+    let onset = a["t_onset_est_s"].as_f64().expect("t_onset_est_s");
+    assert!((40.4..=40.7).contains(&t), "{a}");
+    assert!((onset - 40.0).abs() <= 0.15, "{a}");
+}
+
+#[test]
+fn a_fault_free_log_gives_no_alarm() {
+    let out = run(&log(1e9), "clean.csv");
+    assert!(out.status.success());
+    assert!(out.stdout.is_empty(), "{}", String::from_utf8_lossy(&out.stdout));
+}
+
+#[test]
+fn malformed_logs_exit_2_naming_file_line_and_column() {
+    let good = log(1e9);
+    let cases = [
+        ("empty.csv", String::new(), "empty file"),
+        ("nocol.csv", good.replacen("imu_az_m_s2", "imu_z", 1), "missing column `imu_az_m_s2`"),
+        ("nan.csv", good.replacen(",LOITER,", ",LOITER,abc", 1), "line 2: field `imu_ax_m_s2`: not a number"),
+        ("back.csv", good.replacen("\n0.04,", "\n0.01,", 1), "line 3: field `t_s`: time goes backwards"),
+    ];
+    for (name, text, needle) in cases {
+        let out = run(&text, name);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{name}: {err}");
+        assert!(err.contains(name) && err.contains(needle), "{name}: expected {needle:?} in {err}");
+    }
+}
