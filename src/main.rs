@@ -5,7 +5,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser, Debug)]
-#[command(name = "rcaapf", version, about = "RCA-APF: path planning for UAVs under GPS permanent faults")]
+#[command(
+    name = "rcaapf",
+    version,
+    about = "RCA-APF: path planning for UAVs under GPS permanent faults"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Option<Command>,

@@ -169,7 +169,11 @@ impl Judge {
             self.landed_t = Some(t);
         }
         if airborne {
-            self.max_tilt = self.max_tilt.max(truth.tilt_rad());
+            // cos(tilt) is the NED z of the body z axis; acos only when it is a new maximum.
+            let cos_tilt = (truth.q_nb * Vector3::z()).z;
+            if cos_tilt < self.max_tilt.cos() {
+                self.max_tilt = truth.tilt_rad();
+            }
         }
         if sim.in_mission() && ap.armed() && self.path_ne.len() > 1 {
             let p = truth.pos_ned_m.xy();

@@ -192,6 +192,8 @@ px4_params! {
         acc_up_max: f64 = 4.0, "MPC_ACC_UP_MAX", "m/s^2", [1.0, 15.0];
         /// Maximum downward acceleration in auto modes (m/s^2).
         acc_down_max: f64 = 3.0, "MPC_ACC_DOWN_MAX", "m/s^2", [1.0, 15.0];
+        /// Jerk limit of auto-mode trajectories (m/s^3).
+        jerk_auto: f64 = 4.0, "MPC_JERK_AUTO", "m/s^3", [1.0, 80.0];
         /// Takeoff climb rate (m/s).
         tko_speed: f64 = 1.5, "MPC_TKO_SPEED", "m/s", [1.0, 5.0];
         /// Landing descent rate (m/s).

@@ -176,6 +176,7 @@ pub struct Simulation {
     rss_latest: Vec<Option<RssReading>>,
     rss_new: Vec<RssReading>,
     gps_new: Option<GpsSolution>,
+    clearance_m: f64,
     outcome: Option<Outcome>,
 }
 
@@ -269,6 +270,7 @@ impl Simulation {
             last_gps: None,
             rss_new: Vec::new(),
             gps_new: None,
+            clearance_m: f64::INFINITY,
             outcome: None,
             config,
         })
@@ -317,6 +319,10 @@ impl Simulation {
     pub fn new_gps(&self) -> Option<GpsSolution> {
         self.gps_new
     }
+    /// The IMU model (its true biases, for judging estimators).
+    pub fn imu(&self) -> &Imu {
+        &self.imu
+    }
     pub fn last_imu(&self) -> Option<ImuSample> {
         self.last_imu
     }
@@ -330,6 +336,11 @@ impl Simulation {
     /// The RSS readings taken during the last step.
     pub fn new_rss(&self) -> &[RssReading] {
         &self.rss_new
+    }
+    /// Clearance between the vehicle's edge and the nearest obstacle after the last step (m;
+    /// negative: a collision).
+    pub fn clearance_m(&self) -> f64 {
+        self.clearance_m
     }
     /// Whether a GPS fix reached the autopilot within the last 0.5 s.
     pub fn gps_valid(&self) -> bool {

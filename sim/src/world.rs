@@ -119,6 +119,20 @@ impl World {
         })
     }
 
+    /// Clearance from the vehicle's edge to the nearest obstacle (m, negative when touching)
+    /// and that obstacle's index.
+    pub fn nearest_obstacle(&self, p: &Vector3<f64>, radius_m: f64) -> (f64, Option<usize>) {
+        let q = p.xy();
+        let mut best = (f64::INFINITY, None);
+        for (i, o) in self.obstacles.iter().enumerate() {
+            let d = o.signed_distance_m(&q) - radius_m;
+            if d < best.0 {
+                best = (d, Some(i));
+            }
+        }
+        best
+    }
+
     /// Smallest clearance from the vehicle's edge to any obstacle (m).
     pub fn clearance_m(&self, p: &Vector3<f64>, radius_m: f64) -> f64 {
         let q = p.xy();

@@ -27,6 +27,10 @@ fn hover_holds_position_within_20_cm_with_noise_off() {
         tilt_max = tilt_max.max(s.truth().tilt_rad());
         assert!((s.truth().q_nb.quaternion().norm() - 1.0).abs() < 1e-12);
     });
+    eprintln!(
+        "hover: worst error {worst:.4} m over 20 s, max tilt {:.3} deg",
+        tilt_max.to_degrees()
+    );
     assert!(worst < 0.2, "hover error {worst} m");
     assert!((target.z + 10.0).abs() < 0.9, "hold altitude {}", target.z);
     assert!(tilt_max.to_degrees() < 2.0);

@@ -1,8 +1,8 @@
 //! Command-line front ends: each subcommand reads its files here, at the edge, and hands plain
 //! values to the math crates.
 
-pub mod sim;
-pub mod localize;
-pub mod plan;
 pub mod campaign;
 pub mod detect;
+pub mod localize;
+pub mod plan;
+pub mod sim;

@@ -1,26 +1,302 @@
-//! `rcaapf sim` and `rcaapf bench sim` (work in progress in this commit).
-use std::process::ExitCode;
+//! `rcaapf sim` (headless until the MAVLink vehicle lands) and `rcaapf bench sim`.
+//!
+//! This is the edge: it reads the scenario and plan files, parses `--fault`, paces to the wall
+//! clock when `--speed` asks for it, and writes the truth CSV. Everything it calls is pure.
 
-#[derive(clap::Args, Debug, Default)]
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+use anyhow::Context as _;
+use rcaapf_sim::faults::GpsFault;
+use rcaapf_sim::headless::{run_headless, Summary, TruthLog};
+use rcaapf_sim::runner::{SimConfig, Simulation};
+use rcaapf_sim::scenario::Scenario;
+
+/// The built-in default scenario and its plan, embedded in the binary.
+pub const DEFAULT_SCENARIO: &str = include_str!("../../mission_plans/default.toml");
+pub const DEFAULT_PLAN: &str = include_str!("../../mission_plans/default.plan");
+
+#[derive(clap::Args, Debug, Clone, Default)]
 pub struct SimArgs {
-    /// Fly headless (no MAVLink).
+    /// Scenario file (TOML, see mission_plans/README.md). Default: the built-in scenario.
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Fly the scenario's mission without MAVLink and print a summary.
     #[arg(long)]
     pub headless: bool,
+    /// Pace the simulation at N times real time (default: as fast as possible headless).
+    #[arg(long)]
+    pub speed: Option<f64>,
+    /// Write the truth log (truth, GPS as reported, estimate, IMU, baro, RSS) as CSV.
+    #[arg(long)]
+    pub truth_csv: Option<PathBuf>,
+    /// Rows per second in the truth CSV.
+    #[arg(long, default_value_t = 10.0)]
+    pub log_hz: f64,
+    /// Print the summary as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+    /// Override the scenario's seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Add a GPS fault: KIND[:P1,P2,...]@ONSET_S, e.g. offset:20,0@60, delay:10@60, freeze@45.
+    #[arg(long = "fault", value_name = "KIND:PARAMS@T")]
+    pub faults: Vec<String>,
 }
 
 impl SimArgs {
     pub fn default_headless() -> Self {
-        Self { headless: true }
+        Self {
+            headless: true,
+            log_hz: 10.0,
+            ..Self::default()
+        }
     }
 }
 
-#[derive(clap::Args, Debug)]
-pub struct BenchSimArgs {}
-
-pub fn run(_args: SimArgs) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("the SITL is being built in this session")
+#[derive(clap::Args, Debug, Clone)]
+pub struct BenchSimArgs {
+    /// Scenario to time (default: the built-in scenario).
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Repetitions (the median is reported).
+    #[arg(long, default_value_t = 5)]
+    pub reps: usize,
 }
 
-pub fn bench(_args: BenchSimArgs) -> anyhow::Result<ExitCode> {
-    anyhow::bail!("the SITL is being built in this session")
+/// Reads a scenario file (or the embedded default) into a run configuration.
+///
+/// # Errors
+/// A message naming the file, the field and the reason.
+pub fn load_config(path: Option<&Path>) -> anyhow::Result<(String, SimConfig)> {
+    match path {
+        None => {
+            let s = Scenario::parse(DEFAULT_SCENARIO).context("built-in scenario")?;
+            let cfg = s
+                .to_config(|name| {
+                    if name == "default.plan" {
+                        Ok(DEFAULT_PLAN.to_string())
+                    } else {
+                        Err(format!("{name} is not embedded"))
+                    }
+                })
+                .context("built-in scenario")?;
+            Ok((s.name, cfg))
+        }
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .with_context(|| format!("{}: cannot read", p.display()))?;
+            let s = Scenario::parse(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+            let dir = p.parent().map(Path::to_path_buf).unwrap_or_default();
+            let cfg = s
+                .to_config(|name| {
+                    let plan_path = dir.join(name);
+                    std::fs::read_to_string(&plan_path)
+                        .map_err(|e| format!("cannot read {}: {e}", plan_path.display()))
+                })
+                .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+            let name = if s.name.is_empty() {
+                p.file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default()
+            } else {
+                s.name
+            };
+            Ok((name, cfg))
+        }
+    }
+}
+
+/// `rcaapf sim`.
+///
+/// # Errors
+/// Bad input (exit code 2 in `main`).
+pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
+    let (name, mut cfg) = load_config(args.scenario.as_deref())?;
+    if let Some(seed) = args.seed {
+        cfg.seed = seed;
+    }
+    for f in &args.faults {
+        cfg.faults.push(GpsFault::parse_cli(f)?);
+    }
+    if let Some(s) = args.speed {
+        anyhow::ensure!(
+            s.is_finite() && s > 0.0,
+            "--speed must be a positive number, got {s}"
+        );
+    }
+    anyhow::ensure!(
+        args.log_hz.is_finite() && args.log_hz > 0.0 && args.log_hz <= 1000.0,
+        "--log-hz must be in (0, 1000], got {}",
+        args.log_hz
+    );
+    if !args.headless {
+        anyhow::bail!("serving MAVLink is not built yet (issue 3); run with --headless");
+    }
+    let mut sim = Simulation::new(cfg).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+    let mut csv = match &args.truth_csv {
+        Some(p) => {
+            let f = std::fs::File::create(p)
+                .with_context(|| format!("{}: cannot create", p.display()))?;
+            Some((
+                std::io::BufWriter::new(f),
+                TruthLog::new(args.log_hz, &sim),
+                String::new(),
+                p.clone(),
+            ))
+        }
+        None => None,
+    };
+    if let Some((w, log, _, p)) = csv.as_mut() {
+        writeln!(w, "{}", log.header())
+            .with_context(|| format!("{}: write failed", p.display()))?;
+    }
+    let start = Instant::now();
+    let mut write_err = None;
+    let speed = args.speed;
+    let summary = run_headless(&mut sim, |s| {
+        if let Some((w, log, buf, _)) = csv.as_mut() {
+            buf.clear();
+            if log.maybe_row(s, buf) && write_err.is_none() {
+                if let Err(e) = w.write_all(buf.as_bytes()) {
+                    write_err = Some(e);
+                }
+            }
+        }
+        if let Some(speed) = speed {
+            // The one wall-clock reader: the real-time pacer.
+            let target = Duration::from_secs_f64(s.time().as_secs_f64() / speed);
+            let elapsed = start.elapsed();
+            if target > elapsed + Duration::from_millis(2) {
+                std::thread::sleep(target - elapsed);
+            }
+        }
+    });
+    let wall_s = start.elapsed().as_secs_f64();
+    if let Some((mut w, _, _, p)) = csv {
+        if let Some(e) = write_err {
+            return Err(anyhow::anyhow!("{}: write failed: {e}", p.display()));
+        }
+        w.flush()
+            .with_context(|| format!("{}: write failed", p.display()))?;
+    }
+    print_summary(&name, &summary, wall_s, args.json);
+    Ok(ExitCode::SUCCESS)
+}
+
+fn print_summary(name: &str, s: &Summary, wall_s: f64, json: bool) {
+    let rtf = s.sim_time_s / wall_s.max(1e-9);
+    if json {
+        let mut v = serde_json::to_value(s).unwrap_or(serde_json::Value::Null);
+        if let Some(o) = v.as_object_mut() {
+            o.insert("scenario".into(), name.into());
+            o.insert("wall_time_s".into(), wall_s.into());
+            o.insert("real_time_factor".into(), rtf.into());
+        }
+        println!("{v}");
+        return;
+    }
+    println!("scenario                  {name} (seed {})", s.seed);
+    match s.obstacle {
+        Some(i) => println!("outcome                   {} (obstacle {i})", s.outcome),
+        None => println!("outcome                   {}", s.outcome),
+    }
+    println!(
+        "gps faults                {}",
+        if s.gps_faults.is_empty() {
+            "none".to_string()
+        } else {
+            s.gps_faults.join(", ")
+        }
+    );
+    println!("flight time               {:.1} s", s.flight_time_s);
+    println!(
+        "final distance to last wp {:.2} m",
+        s.final_distance_to_last_waypoint_m
+    );
+    println!("max tracking error        {:.2} m", s.max_tracking_error_m);
+    println!("max estimate error        {:.2} m", s.max_estimate_error_m);
+    println!(
+        "min obstacle clearance    {:.2} m",
+        s.min_obstacle_clearance_m
+    );
+    println!("max tilt                  {:.1} deg", s.max_tilt_deg);
+    println!(
+        "real-time factor          {:.0}x ({:.1} s simulated in {:.3} s)",
+        rtf, s.sim_time_s, wall_s
+    );
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// `rcaapf bench sim`: the headless real-time factor on the default scenario, beside a
+/// baseline measured in the same run (the rigid body and motors alone, no autopilot or
+/// sensors, for the same simulated time at the same rate).
+///
+/// # Errors
+/// Bad scenario.
+pub fn bench(args: BenchSimArgs) -> anyhow::Result<ExitCode> {
+    let (name, cfg) = load_config(args.scenario.as_deref())?;
+    let reps = args.reps.max(1);
+    let mut full = Vec::new();
+    let mut sim_s = 0.0;
+    for _ in 0..reps {
+        let mut sim = Simulation::new(cfg.clone()).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+        let t0 = Instant::now();
+        let summary = run_headless(&mut sim, |_| {});
+        let wall = t0.elapsed().as_secs_f64();
+        sim_s = summary.sim_time_s;
+        full.push(summary.sim_time_s / wall);
+    }
+    let mut base = Vec::new();
+    for _ in 0..reps {
+        base.push(physics_only_rtf(&cfg, sim_s));
+    }
+    let (full_m, base_m) = (median(full), median(base));
+    println!(
+        "bench sim: scenario {name}, physics {} Hz, {:.1} s simulated, median of {reps}",
+        cfg.physics_hz, sim_s
+    );
+    println!(
+        "  full SITL (sensors + estimator + control + physics)  {:>10.0}x real time",
+        full_m
+    );
+    println!(
+        "  baseline: rigid body + motors only                   {:>10.0}x real time",
+        base_m
+    );
+    println!(
+        "  full / baseline                                      {:>10.3}",
+        full_m / base_m
+    );
+    println!(
+        "  full / target (2000x)                                {:>10.2}",
+        full_m / 2000.0
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+fn physics_only_rtf(cfg: &SimConfig, sim_s: f64) -> f64 {
+    use nalgebra::{Vector3, Vector4};
+    let dynamics = rcaapf_sim::dynamics::Dynamics::new(cfg.airframe.clone());
+    let mut s = rcaapf_sim::dynamics::RigidBodyState::at_rest(Vector3::new(0.0, 0.0, -50.0), 0.0);
+    let hover = (cfg.airframe.mass_kg * rcaapf_sim::dynamics::GRAVITY_M_S2
+        / (4.0 * cfg.airframe.thrust_coeff))
+        .sqrt();
+    let cmd = Vector4::repeat(hover);
+    s.motor_rad_s = cmd;
+    let dt = 1.0 / cfg.physics_hz;
+    let n = (sim_s * cfg.physics_hz) as usize;
+    let t0 = Instant::now();
+    for _ in 0..n {
+        dynamics.step(&mut s, &cmd, &Vector3::zeros(), dt);
+    }
+    let wall = t0.elapsed().as_secs_f64();
+    std::hint::black_box(&s);
+    sim_s / wall
 }

@@ -86,6 +86,8 @@ pub struct Estimate {
     pub q_nb: UnitQuaternion<f64>,
     /// Bias-corrected body rate (rad/s).
     pub omega_b_rad_s: Vector3<f64>,
+    /// Estimated gyro bias (rad/s).
+    pub gyro_bias_rad_s: Vector3<f64>,
     /// Horizontal position is aided (GPS or vision within `EKF2_NOAID_TOUT`).
     pub hpos_valid: bool,
     /// Position standard deviation (m), horizontal and vertical.
@@ -180,6 +182,7 @@ impl Estimator {
             acc_ned_m_s2: self.acc_lp,
             q_nb: self.q,
             omega_b_rad_s: self.omega,
+            gyro_bias_rad_s: self.gyro_bias,
             hpos_valid: self.hpos_valid,
             pos_sd_h_m: (0.5 * (self.kf[0].p[(0, 0)] + self.kf[1].p[(0, 0)])).sqrt(),
             pos_sd_v_m: self.kf[2].p[(0, 0)].sqrt(),
@@ -208,15 +211,28 @@ impl Estimator {
         let corr_rate = (vel - self.prev_vel) / dt;
         let beta = dt / (dt + 0.5);
         self.acc_ref += (corr_rate - self.acc_ref) * beta;
+        // A tilt error of ~6 degrees at most: larger corrections are resets or faults, not
+        // attitude errors, and must not tilt the estimate further.
+        let n = self.acc_ref.norm();
+        if n > 1.0 {
+            self.acc_ref /= n;
+        }
 
         // Mahony correction: the measured specific force against the one expected from the
         // IMU-derived acceleration plus the aiding correction. The f_b parts cancel exactly,
         // so manoeuvres do not pull the attitude; only the aiding does.
         let f_meas = s.accel_b_m_s2;
         let bias = Vector3::new(self.kf[0].x.z, self.kf[1].x.z, self.kf[2].x.z);
+        // Without horizontal aiding the tilt is not observable (a multicopter's accelerometer
+        // cannot tell a tilt from an acceleration), so the attitude runs on the gyro alone,
+        // with the bias learnt while aided. Assuming "unaccelerated" here would couple the
+        // attitude to the velocity controller and run away.
+        let aided = self
+            .last_h_aiding
+            .is_some_and(|t| s.time.0.saturating_sub(t.0) < 1_000_000);
         let v_hat = f_meas + self.q.inverse() * (self.acc_ref - bias);
         let mut corr = Vector3::zeros();
-        if f_meas.norm() > 1.0 && v_hat.norm() > 1.0 {
+        if aided && f_meas.norm() > 1.0 && v_hat.norm() > 1.0 {
             let e = f_meas.normalize().cross(&v_hat.normalize());
             corr += e * 0.5;
             self.gyro_bias -= e * 0.02 * dt;
@@ -383,6 +399,8 @@ impl Estimator {
                         self.kf[i].p[(2, 2)] = 0.01;
                     }
                     self.history.clear();
+                    self.acc_ref = Vector3::zeros();
+                    self.prev_vel = Vector3::new(self.kf[0].x.y, self.kf[1].x.y, self.kf[2].x.y);
                     self.gps.resets += 1;
                     self.gps.hpos_rejected = false;
                     self.hpos_rejected_since = None;

@@ -745,7 +745,12 @@ impl Autopilot {
                         return;
                     }
                 }
-                self.att_sp = self.pos_ctl.update(&self.params.pos, &kin, &sp, dt);
+                let level = matches!(self.plan.front(), Some(Maneuver::Descend { ne: None, .. }));
+                self.att_sp = if level {
+                    self.pos_ctl.update_level(&self.params.pos, &kin, &sp, dt)
+                } else {
+                    self.pos_ctl.update(&self.params.pos, &kin, &sp, dt)
+                };
             }
             None => {
                 self.pos_ctl.reset();
@@ -774,7 +779,10 @@ impl Autopilot {
                 };
                 // PX4-like: no vertical motion while the controller asks for well under hover
                 // thrust, for a second.
-                let still = est.vel_ned_m_s.z.abs() < 0.25 && est.vel_ned_m_s.xy().norm() < 0.5;
+                // (A level descent has no horizontal velocity to trust: vertical only.)
+                let level = matches!(self.plan.front(), Some(Maneuver::Descend { ne: None, .. }));
+                let still =
+                    est.vel_ned_m_s.z.abs() < 0.25 && (level || est.vel_ned_m_s.xy().norm() < 0.5);
                 if descending && still && self.att_sp.thrust_n < 0.7 * hover {
                     self.land_timer_s += dt;
                 } else {
@@ -825,7 +833,7 @@ impl Autopilot {
                     let to_end = leg.end - est.pos_ned_m;
                     let reached = to_end.xy().norm() <= *acceptance_m
                         && to_end.z.abs() <= self.params.nav.mc_alt_rad_m;
-                    if reached && (leg.done() || leg.end_speed > 0.0) {
+                    if reached && leg.done() {
                         let (end, yaw) = (leg.end, leg.yaw_rad);
                         self.plan.pop_front();
                         if self.plan.is_empty() {
@@ -964,10 +972,11 @@ impl Autopilot {
                     }
                     _ => 0.0,
                 };
-                let v0 = if on_ground {
+                // Start the carrot with the vehicle's speed along the new leg.
+                let v0 = if on_ground || dir.norm() < 1e-6 {
                     0.0
                 } else {
-                    est.vel_ned_m_s.norm().min(cruise)
+                    est.vel_ned_m_s.dot(&dir.normalize()).clamp(0.0, cruise)
                 };
                 let leg = Leg::new(start, pos_ned_m, v0, end_speed, yaw);
                 let leg_yaw = leg.yaw_rad;

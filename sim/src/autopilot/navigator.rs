@@ -169,6 +169,8 @@ pub struct Leg {
     len: f64,
     s: f64,
     speed: f64,
+    /// Current acceleration of the carrot (m/s^2), jerk-limited while speeding up.
+    accel: f64,
     /// Speed allowed when the carrot reaches the end (m/s).
     pub end_speed: f64,
     pub yaw_rad: f64,
@@ -203,6 +205,7 @@ impl Leg {
             len,
             s: 0.0,
             speed: initial_speed,
+            accel: 0.0,
             end_speed,
             yaw_rad,
             climb_limit_m_s: None,
@@ -285,11 +288,12 @@ impl Leg {
     }
 }
 
-/// The end speed for a corner of angle `turn_rad` between two legs (PX4-like: full speed
-/// straight on, stopping for a 90 degree turn or more).
+/// The end speed for a corner of angle `turn_rad` between two legs: full speed straight on,
+/// cos^2 of the turn below 90 degrees (so the velocity component across the new leg stays
+/// small), stopping for 90 degrees or more.
 pub fn corner_speed(cruise: f64, turn_rad: f64) -> f64 {
-    let a = turn_rad.abs().min(std::f64::consts::FRAC_PI_2);
-    cruise * (1.0 - a / std::f64::consts::FRAC_PI_2)
+    let c = turn_rad.abs().min(std::f64::consts::FRAC_PI_2).cos();
+    cruise * c * c
 }
 
 #[cfg(test)]
@@ -340,7 +344,8 @@ mod tests {
         assert!(leg.done());
         assert!(max_speed <= 5.0 + 1e-9 && max_speed > 4.9);
         assert!(leg.speed() < 0.6, "arrives slowly: {}", leg.speed());
-        // 100 m at 5 m/s with 3 m/s^2 ramps: ~21.7 s.
-        assert!((t - 21.7).abs() < 0.5, "{t}");
+        // 100 m at 5 m/s is 20 s; the jerk-limited ramp up and the braking add ~1 s each
+        // half-ramp: between 21 and 23 s.
+        assert!(t > 21.0 && t < 23.0, "{t}");
     }
 }

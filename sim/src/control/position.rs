@@ -105,13 +105,43 @@ impl PositionControl {
         sp: &PositionSetpoint,
         dt_s: f64,
     ) -> AttitudeSetpoint {
+        self.update_inner(p, state, sp, dt_s, false)
+    }
+
+    /// Vertical control only, attitude level at the setpoint's yaw: PX4's Descend, flown
+    /// when there is no horizontal position or velocity to trust (a dead-reckoned velocity
+    /// loop would chase its own drift).
+    pub fn update_level(
+        &mut self,
+        p: &PositionControlParams,
+        state: &VehicleKinematics,
+        sp: &PositionSetpoint,
+        dt_s: f64,
+    ) -> AttitudeSetpoint {
+        self.update_inner(p, state, sp, dt_s, true)
+    }
+
+    fn update_inner(
+        &mut self,
+        p: &PositionControlParams,
+        state: &VehicleKinematics,
+        sp: &PositionSetpoint,
+        dt_s: f64,
+        level: bool,
+    ) -> AttitudeSetpoint {
         let vel_sp = self.velocity_setpoint(p, state, sp);
         let kp = Vector3::new(p.xy_vel_p_acc, p.xy_vel_p_acc, p.z_vel_p_acc);
         let ki = Vector3::new(p.xy_vel_i_acc, p.xy_vel_i_acc, p.z_vel_i_acc);
         let kd = Vector3::new(p.xy_vel_d_acc, p.xy_vel_d_acc, p.z_vel_d_acc);
         let vel_err = vel_sp - state.vel_ned_m_s;
-        let acc_sp = sp.acc_ned_m_s2 + kp.component_mul(&vel_err) + self.vel_int
+        let mut acc_sp = sp.acc_ned_m_s2 + kp.component_mul(&vel_err) + self.vel_int
             - kd.component_mul(&state.acc_ned_m_s2);
+        if level {
+            acc_sp.x = 0.0;
+            acc_sp.y = 0.0;
+            self.vel_int.x = 0.0;
+            self.vel_int.y = 0.0;
+        }
 
         // Force needed (NED): m (a - g e_z); thrust points along it.
         let f = self.mass_kg * (acc_sp - Vector3::new(0.0, 0.0, GRAVITY_M_S2));
@@ -143,7 +173,7 @@ impl PositionControl {
         // of the error; the integrator is also bounded to a few m/s^2.
         let dv = ki.component_mul(&vel_err) * dt_s;
         let mut int = self.vel_int;
-        if !tilt_limited {
+        if !tilt_limited && !level {
             int.x += dv.x;
             int.y += dv.y;
         }

@@ -57,8 +57,12 @@ impl RateControl {
         if landed {
             self.integral = Vector3::zeros();
         } else if !saturated {
+            // Integrate less the larger the error (PX4's i-term reduction): a fast slew, where
+            // the error is large but transient, must not wind up the integrator.
             let lim = p.rate_int_lim;
-            self.integral = (self.integral + err * dt_s).map(|v| v.clamp(-lim, lim));
+            let i_factor = err.map(|e| (1.0 - (e / 400f64.to_radians()).powi(2)).max(0.0));
+            self.integral =
+                (self.integral + err.component_mul(&i_factor) * dt_s).map(|v| v.clamp(-lim, lim));
         }
         let acc = kp.component_mul(&err) + ki.component_mul(&self.integral)
             - kd.component_mul(&self.rate_dot_filt);

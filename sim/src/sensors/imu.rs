@@ -109,6 +109,10 @@ impl Imu {
         }
     }
 
+    pub fn gyro_bias(&self) -> Vector3<f64> {
+        self.gyro_bias
+    }
+
     pub fn accel_bias(&self) -> Vector3<f64> {
         self.accel_bias
     }

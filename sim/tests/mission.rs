@@ -1,0 +1,235 @@
+//! Full headless missions on the shipped scenarios, judged from the truth.
+mod common;
+
+use std::collections::BTreeMap;
+
+use nalgebra::Vector3;
+use rcaapf_sim::faults::GpsFault;
+use rcaapf_sim::headless::{run_headless, TruthLog};
+use rcaapf_sim::mission::MissionItem;
+use rcaapf_sim::runner::{SimConfig, Simulation};
+use rcaapf_sim::scenario::Scenario;
+
+fn plans_dir() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../mission_plans")
+}
+
+pub fn load(name: &str) -> SimConfig {
+    let dir = plans_dir();
+    let text = std::fs::read_to_string(dir.join(name)).expect("scenario file");
+    Scenario::parse(&text)
+        .expect("parses")
+        .to_config(|p| std::fs::read_to_string(dir.join(p)).map_err(|e| e.to_string()))
+        .expect("builds")
+}
+
+#[test]
+fn every_shipped_scenario_parses_and_runs_a_second() {
+    let mut n = 0;
+    for entry in std::fs::read_dir(plans_dir()).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let cfg = load(path.file_name().unwrap().to_str().unwrap());
+            let mut sim =
+                Simulation::new(cfg).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            for _ in 0..500 {
+                assert!(sim.step().is_none());
+            }
+            n += 1;
+        }
+    }
+    assert!(
+        n >= 15,
+        "default, no_fault, 8 fault kinds, 5 fields: found {n}"
+    );
+}
+
+#[test]
+fn no_fault_mission_passes_every_waypoint_and_lands_at_the_last() {
+    // Given the default mission with consumer-grade sensor noise and no fault
+    let cfg = load("no_fault.toml");
+    let tilt_limit = cfg.params.pos.tiltmax_air_deg.to_radians();
+    let acc_rad = cfg.params.nav.acc_rad_m;
+    let mut sim = Simulation::new(cfg).unwrap();
+    let frame = *sim.autopilot().frame();
+    let home = frame.home();
+    let wps: Vec<Vector3<f64>> = sim
+        .autopilot()
+        .mission()
+        .iter()
+        .filter_map(MissionItem::position)
+        .map(|p| frame.to_ned(p.to_geo(&home)))
+        .collect();
+    assert!(wps.len() >= 3);
+    let mut closest = vec![f64::INFINITY; wps.len()];
+    let mut max_tilt: f64 = 0.0;
+    // When it flies the mission headless
+    let summary = run_headless(&mut sim, |s| {
+        let p = s.truth().pos_ned_m;
+        for (c, w) in closest.iter_mut().zip(&wps) {
+            *c = c.min((p - w).xy().norm());
+        }
+        if !s.truth().on_ground {
+            max_tilt = max_tilt.max(s.truth().tilt_rad());
+        }
+        assert!((s.truth().q_nb.quaternion().norm() - 1.0).abs() < 1e-12);
+    });
+    // Then it lands, truly passed within the acceptance radius of every waypoint (plus the
+    // GPS error the autopilot flies on), stayed under the tilt limit and clear of obstacles
+    assert_eq!(summary.outcome, "landed", "{summary:?}");
+    for (i, c) in closest.iter().enumerate() {
+        assert!(*c < acc_rad + 4.0, "waypoint {i}: closest {c:.2} m");
+    }
+    assert!(
+        summary.final_distance_to_last_waypoint_m < 6.0,
+        "{summary:?}"
+    );
+    assert!(max_tilt < tilt_limit, "tilt {}", max_tilt.to_degrees());
+    assert!(summary.min_obstacle_clearance_m > 5.0);
+    assert!(summary.max_tracking_error_m < 8.0, "{summary:?}");
+}
+
+fn truth_csv(cfg: SimConfig) -> String {
+    let mut sim = Simulation::new(cfg).unwrap();
+    let mut log = TruthLog::new(20.0, &sim);
+    let mut out = log.header();
+    out.push('\n');
+    run_headless(&mut sim, |s| {
+        log.maybe_row(s, &mut out);
+    });
+    out
+}
+
+#[test]
+fn same_seed_same_truth_csv_bit_for_bit() {
+    let mut cfg = load("default.toml");
+    cfg.max_duration_s = 90.0;
+    let a = truth_csv(cfg.clone());
+    let b = truth_csv(cfg.clone());
+    assert!(a.lines().count() > 1000);
+    assert_eq!(a, b);
+    cfg.seed += 1;
+    assert_ne!(a, truth_csv(cfg));
+    // The required columns are all there.
+    let header = a.lines().next().unwrap();
+    for col in "t_s,north_m,east_m,down_m,vn_m_s,ve_m_s,vd_m_s,roll_rad,pitch_rad,yaw_rad,gps_north_m,gps_east_m,gps_down_m,gps_valid,gps_fault,est_north_m,est_east_m,est_down_m,mode".split(',') {
+        assert!(header.split(',').any(|h| h == col), "missing {col}");
+    }
+    assert!(
+        header.contains("rss_gbs1_dbm")
+            && header.contains("imu_ax_m_s2")
+            && header.contains("baro_alt_m")
+    );
+}
+
+/// GPS outputs (time us -> position) and the truth at every tick.
+struct Trace {
+    gps: BTreeMap<u64, (Vector3<f64>, Vector3<f64>)>,
+    truth: BTreeMap<u64, Vector3<f64>>,
+}
+
+fn trace(cfg: SimConfig, until_s: f64) -> Trace {
+    let mut sim = Simulation::new(cfg).unwrap();
+    let mut t = Trace {
+        gps: BTreeMap::new(),
+        truth: BTreeMap::new(),
+    };
+    t.truth.insert(0, sim.truth().pos_ned_m);
+    let mut pilot = rcaapf_sim::headless::HeadlessPilot::new();
+    while sim.time().as_secs_f64() < until_s && sim.step().is_none() {
+        t.truth.insert(sim.time().0, sim.truth().pos_ned_m);
+        if let Some(g) = sim.new_gps() {
+            t.gps.insert(g.time.0, (g.pos_ned_m, g.vel_ned_m_s));
+        }
+        pilot.update(&mut sim);
+    }
+    t
+}
+
+/// The receiver's own output r~(t) in `faulty`, rebuilt from its truth and the noise seen
+/// in the fault-free twin (same seed, so the same noise draws; noise does not depend on
+/// the trajectory).
+fn r_tilde(
+    faulty: &Trace,
+    nominal: &Trace,
+    t_us: u64,
+    latency_us: u64,
+    tick_us: u64,
+) -> Vector3<f64> {
+    let sample = t_us - latency_us;
+    // The sensor samples the truth of the end of the previous tick.
+    let truth_at = |tr: &Trace| {
+        *tr.truth
+            .get(&(sample - tick_us))
+            .expect("truth at sample time")
+    };
+    let noise = nominal.gps[&t_us].0 - truth_at(nominal);
+    truth_at(faulty) + noise
+}
+
+#[test]
+fn each_fault_kind_produces_exactly_its_signal_in_flight() {
+    let base = load("no_fault.toml");
+    let latency_us = (base.gps.latency_s * 1e6).round() as u64;
+    let tick_us = (1e6 / base.physics_hz).round() as u64;
+    let nominal = trace(base.clone(), 90.0);
+    let with = |f: GpsFault| {
+        let mut c = base.clone();
+        c.faults = vec![f];
+        trace(c, 90.0)
+    };
+    let t0_us = 60_000_000u64;
+    // Offset: r = r~ + e after onset, r = r~ before.
+    let e = Vector3::new(3.0, 25.0, -1.0);
+    let off = with(GpsFault::Offset {
+        onset_s: 60.0,
+        north_m: e.x,
+        east_m: e.y,
+        down_m: e.z,
+    });
+    let mut checked = 0;
+    for (&t, &(p, _)) in &off.gps {
+        let want = r_tilde(&off, &nominal, t, latency_us, tick_us)
+            + if t >= t0_us { e } else { Vector3::zeros() };
+        assert!((p - want).norm() < 1e-6, "offset at {t}: {p:?} vs {want:?}");
+        checked += (t >= t0_us) as usize;
+    }
+    assert!(checked > 100, "{checked} faulty fixes checked");
+    // Freeze: every output after onset repeats the first one after onset, velocity included.
+    let fr = with(GpsFault::Freeze { onset_s: 60.0 });
+    let first = fr.gps.range(t0_us..).next().map(|(_, v)| *v).unwrap();
+    assert!(fr.gps.range(t0_us..).all(|(_, v)| *v == first));
+    assert!(fr.gps.range(t0_us..).count() > 50);
+    // Delay T: r = r~(t0) for T, then r~(t - T).
+    let big_t_us = 10_000_000u64;
+    let de = with(GpsFault::Delay {
+        onset_s: 60.0,
+        delay_s: 10.0,
+    });
+    let first_after = *de.gps.range(t0_us..).next().unwrap().0;
+    for (&t, &(p, _)) in de.gps.range(t0_us..) {
+        let src = if t < t0_us + big_t_us {
+            first_after
+        } else {
+            t - big_t_us
+        };
+        let want = r_tilde(&de, &nominal, src, latency_us, tick_us);
+        assert!((p - want).norm() < 1e-6, "delay at {t}: {p:?} vs {want:?}");
+    }
+    // Drift: r = r~ + v (t - t0).
+    let dr = with(GpsFault::Drift {
+        onset_s: 60.0,
+        north_m_s: 0.0,
+        east_m_s: -0.5,
+        down_m_s: 0.0,
+    });
+    for (&t, &(p, _)) in dr.gps.range(t0_us..) {
+        let want = r_tilde(&dr, &nominal, t, latency_us, tick_us)
+            + Vector3::new(0.0, -0.5, 0.0) * ((t - t0_us) as f64 * 1e-6);
+        assert!((p - want).norm() < 1e-6, "drift at {t}");
+    }
+    // Dropout: nothing after onset.
+    let dp = with(GpsFault::Dropout { onset_s: 60.0 });
+    assert_eq!(dp.gps.range(t0_us..).count(), 0);
+    assert!(dp.gps.range(..t0_us).count() > 500);
+}
