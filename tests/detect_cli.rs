@@ -24,7 +24,11 @@ fn log(gps_off_s: f64) -> String {
         if i % 5 == 0 && valid {
             gps = (0.3 * n(), 0.3 * n(), 0.3 * n());
         }
-        let gps_cols = if t < 0.1 { ",,,,,".to_string() } else { format!("{},{},{},0,0,0", gps.0, gps.1, gps.2) };
+        let gps_cols = if t < 0.1 {
+            ",,,,,".to_string()
+        } else {
+            format!("{},{},{},0,0,0", gps.0, gps.1, gps.2)
+        };
         let _ = writeln!(
             s,
             "{t},999,999,999,9,9,9,1,1,1,{gps_cols},{},none,0,0,0,0,0,0,LOITER,{},{},{},{},{},{},{}",
@@ -46,15 +50,26 @@ fn run(text: &str, name: &str) -> std::process::Output {
     std::fs::create_dir_all(&dir).expect("temp dir");
     let path = dir.join(name);
     std::fs::write(&path, text).expect("write");
-    Command::new(env!("CARGO_BIN_EXE_rcaapf")).args(["detect", "--truth-csv"]).arg(&path).output().expect("run")
+    Command::new(env!("CARGO_BIN_EXE_rcaapf"))
+        .args(["detect", "--truth-csv"])
+        .arg(&path)
+        .output()
+        .expect("run")
 }
 
 #[test]
 fn a_dropout_in_a_log_gives_one_json_alarm_line() {
     let out = run(&log(40.0), "dropout.csv");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let text = String::from_utf8_lossy(&out.stdout);
-    let alarms: Vec<serde_json::Value> = text.lines().map(|l| serde_json::from_str(l).expect("JSON line")).collect();
+    let alarms: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("JSON line"))
+        .collect();
     assert_eq!(alarms.len(), 1, "{text}");
     let a = &alarms[0];
     assert_eq!(a["kind"], "dropout");
@@ -68,7 +83,11 @@ fn a_dropout_in_a_log_gives_one_json_alarm_line() {
 fn a_fault_free_log_gives_no_alarm() {
     let out = run(&log(1e9), "clean.csv");
     assert!(out.status.success());
-    assert!(out.stdout.is_empty(), "{}", String::from_utf8_lossy(&out.stdout));
+    assert!(
+        out.stdout.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&out.stdout)
+    );
 }
 
 #[test]
@@ -76,14 +95,29 @@ fn malformed_logs_exit_2_naming_file_line_and_column() {
     let good = log(1e9);
     let cases = [
         ("empty.csv", String::new(), "empty file"),
-        ("nocol.csv", good.replacen("imu_az_m_s2", "imu_z", 1), "missing column `imu_az_m_s2`"),
-        ("nan.csv", good.replacen(",LOITER,", ",LOITER,abc", 1), "line 2: field `imu_ax_m_s2`: not a number"),
-        ("back.csv", good.replacen("\n0.04,", "\n0.01,", 1), "line 3: field `t_s`: time goes backwards"),
+        (
+            "nocol.csv",
+            good.replacen("imu_az_m_s2", "imu_z", 1),
+            "missing column `imu_az_m_s2`",
+        ),
+        (
+            "nan.csv",
+            good.replacen(",LOITER,", ",LOITER,abc", 1),
+            "line 2: field `imu_ax_m_s2`: not a number",
+        ),
+        (
+            "back.csv",
+            good.replacen("\n0.04,", "\n0.01,", 1),
+            "line 3: field `t_s`: time goes backwards",
+        ),
     ];
     for (name, text, needle) in cases {
         let out = run(&text, name);
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{name}: {err}");
-        assert!(err.contains(name) && err.contains(needle), "{name}: expected {needle:?} in {err}");
+        assert!(
+            err.contains(name) && err.contains(needle),
+            "{name}: expected {needle:?} in {err}"
+        );
     }
 }
