@@ -13,16 +13,17 @@ fn small(seed: u64) -> Table1Config {
     }
 }
 
-/// Everything but the compute times.
-fn fingerprint(
-    results: &[table1::WorldResult],
-) -> Vec<(
+/// (obstacles, run, solvable, shortest length bits, [(planner, outcome, length bits)]).
+type Fingerprint = (
     usize,
     usize,
     bool,
     Option<u64>,
     Vec<(&'static str, Outcome, u64)>,
-)> {
+);
+
+/// Everything but the compute times.
+fn fingerprint(results: &[table1::WorldResult]) -> Vec<Fingerprint> {
     results
         .iter()
         .map(|w| {

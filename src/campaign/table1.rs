@@ -41,7 +41,7 @@ pub struct Table1Params {
     pub goal_ne_m: V2,
     /// Smallest obstacle radius (m). Default 1.0.
     pub radius_min_m: f64,
-    /// Largest obstacle radius (m). Default 4.0.
+    /// Largest obstacle radius (m). Default 2.0.
     pub radius_max_m: f64,
     /// Inflation: vehicle radius 0.5 m and a 0.5 m margin by default.
     pub inflation: Inflation,

@@ -46,6 +46,15 @@ pub struct Table1Args {
     /// (`table1_n{obstacles}_r{run}.json`).
     #[arg(long)]
     pub write_worlds: Option<PathBuf>,
+    /// Smallest obstacle radius of the generator (m); default 1.0.
+    #[arg(long)]
+    pub radius_min_m: Option<f64>,
+    /// Largest obstacle radius of the generator (m); default 2.0.
+    #[arg(long)]
+    pub radius_max_m: Option<f64>,
+    /// Margin for position uncertainty added to the 0.5 m vehicle radius (m); default 0.5.
+    #[arg(long)]
+    pub margin_m: Option<f64>,
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -78,6 +87,35 @@ fn table1_cmd(args: Table1Args) -> anyhow::Result<ExitCode> {
         },
         params: Table1Params::default(),
     };
+    let mut cfg = cfg;
+    if let Some(r) = args.radius_min_m {
+        cfg.params.radius_min_m = r;
+    }
+    if let Some(r) = args.radius_max_m {
+        cfg.params.radius_max_m = r;
+    }
+    if let Some(m) = args.margin_m {
+        cfg.params.inflation.margin_m = m;
+    }
+    let p = &cfg.params;
+    if !(p.radius_min_m.is_finite()
+        && p.radius_min_m >= 0.0
+        && p.radius_max_m.is_finite()
+        && p.radius_max_m >= p.radius_min_m)
+    {
+        anyhow::bail!(
+            "--radius-min-m / --radius-max-m: need 0 <= min <= max, got {} and {}",
+            p.radius_min_m,
+            p.radius_max_m
+        );
+    }
+    if !(p.inflation.margin_m.is_finite() && p.inflation.margin_m >= 0.0) {
+        anyhow::bail!(
+            "--margin-m: must be a finite number >= 0, got {}",
+            p.inflation.margin_m
+        );
+    }
+    let cfg = cfg;
     if let Some(dir) = &args.write_worlds {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("{}: cannot create the directory", dir.display()))?;

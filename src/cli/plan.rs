@@ -485,6 +485,16 @@ pub struct BenchPlanArgs {
     /// Seed of the Table 1 world generator.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Smallest obstacle radius of the generator (m); default 1.0.
+    #[arg(long)]
+    pub radius_min_m: Option<f64>,
+    /// Largest obstacle radius of the generator (m); default 2.0.
+    #[arg(long)]
+    pub radius_max_m: Option<f64>,
+    /// Time this world file instead of generated worlds, and print the robust planner's work
+    /// counters.
+    #[arg(long)]
+    pub world: Option<PathBuf>,
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -530,7 +540,49 @@ pub fn bench(args: BenchPlanArgs) -> anyhow::Result<ExitCode> {
     if cfg!(debug_assertions) {
         eprintln!("warning: debug build; time a release build (cargo run --release -- bench plan)");
     }
-    let params = Table1Params::default();
+    if let Some(file) = &args.world {
+        let w = load_world(file)?;
+        let (world, s, e) = (&w.world, w.start, w.goal);
+        let apf_ms = time_ms(args.repeats, || {
+            std::hint::black_box(w.apf.plan(world, s, e).ok());
+        });
+        let exact_ms = time_ms(args.repeats, || {
+            std::hint::black_box(exact::shortest_length_m(world, s, e).ok());
+        });
+        let robust_ms = time_ms(args.repeats, || {
+            std::hint::black_box(w.robust.plan(world, s, e).ok());
+        });
+        let (plan, st) = w
+            .robust
+            .plan_with_stats(world, s, e)
+            .with_context(|| format!("{}: cannot plan", file.display()))?;
+        println!(
+            "{}: paper APF {apf_ms:.3} ms, exact search {exact_ms:.3} ms, robust {robust_ms:.3} ms \
+             ({:.2} x APF, {:.2} x exact); robust: {}, buffer {:.4} m, {} buffers tried, \
+             {} states expanded, {} segments checked, {} waypoints",
+            file.display(),
+            robust_ms / apf_ms,
+            robust_ms / exact_ms,
+            plan.outcome.as_str(),
+            st.buffer_m,
+            st.buffers_tried,
+            st.expanded,
+            st.segments_checked,
+            plan.waypoints.len()
+        );
+        return Ok(ExitCode::SUCCESS);
+    }
+    let mut params = Table1Params::default();
+    if let Some(r) = args.radius_min_m {
+        params.radius_min_m = r;
+    }
+    if let Some(r) = args.radius_max_m {
+        params.radius_max_m = r;
+    }
+    println!(
+        "Table 1 worlds, obstacle radius {}-{} m, {} worlds per count, median of {} runs each, one thread",
+        params.radius_min_m, params.radius_max_m, args.worlds, args.repeats
+    );
     println!(
         "| obstacles | worlds | paper APF ms (mean, p50, p95, max) | exact search ms (mean, p50, p95, max) | \
          robust ms (mean, p50, p95, max) | replan ms (mean, max) | robust / APF (mean) | robust / exact (mean) |"

@@ -79,6 +79,7 @@ pub(crate) struct CSpace<'w> {
     pub bends: Vec<Bend>,
     disk_boxes: Vec<Aabb>,
     capsule_boxes: Vec<Aabb>,
+    polygon_boxes: Vec<Aabb>,
     grid: Grid,
 }
 
@@ -136,6 +137,20 @@ impl<'w> CSpace<'w> {
                 max: V2::new(k.a.x.max(k.b.x) + k.r, k.a.y.max(k.b.y) + k.r),
             })
             .collect();
+        let polygon_boxes: Vec<Aabb> = polygons
+            .iter()
+            .map(|v: &&[V2]| {
+                let mut b = Aabb {
+                    min: V2::new(f64::INFINITY, f64::INFINITY),
+                    max: V2::new(f64::NEG_INFINITY, f64::NEG_INFINITY),
+                };
+                for p in v.iter() {
+                    b.min = b.min.inf(p);
+                    b.max = b.max.sup(p);
+                }
+                b
+            })
+            .collect();
         let grid = Grid::build(&area, &disk_boxes, &capsule_boxes);
         CSpace {
             area,
@@ -145,6 +160,7 @@ impl<'w> CSpace<'w> {
             bends,
             disk_boxes,
             capsule_boxes,
+            polygon_boxes,
             grid,
         }
     }
@@ -159,16 +175,16 @@ impl<'w> CSpace<'w> {
         if !(self.area.contains(a) && self.area.contains(b)) {
             return false;
         }
-        // A segment entering a polygon crosses one of its capsules, unless it starts inside.
-        for v in &self.polygons {
-            if point_in_polygon(a, v) || point_in_polygon(b, v) {
-                return false;
-            }
-        }
         let seg_box = Aabb {
             min: V2::new(a.x.min(b.x), a.y.min(b.y)),
             max: V2::new(a.x.max(b.x), a.y.max(b.y)),
         };
+        // A segment entering a polygon crosses one of its capsules, unless it starts inside.
+        for (v, bb) in self.polygons.iter().zip(&self.polygon_boxes) {
+            if bb.overlaps(&seg_box) && (point_in_polygon(a, v) || point_in_polygon(b, v)) {
+                return false;
+            }
+        }
         let n_disks = self.disks.len();
         let mut free = true;
         self.grid.traverse(a, b, |cell| {
@@ -254,7 +270,10 @@ impl<'w> CSpace<'w> {
                 return vec![(0.0, TAU)];
             }
         }
-        for v in &self.polygons {
+        for (v, bb) in self.polygons.iter().zip(&self.polygon_boxes) {
+            if !bb.overlaps(&bbox) {
+                continue;
+            }
             // The polygon's interior (the capsules cover only a band around its edges).
             angles.clear();
             for (a, b) in super::geometry::edges(v) {
@@ -283,7 +302,7 @@ impl<'w> CSpace<'w> {
 fn split_and_test(
     c: V2,
     r: f64,
-    angles: &mut Vec<f64>,
+    angles: &mut [f64],
     inside: impl Fn(V2) -> bool,
     out: &mut Vec<(f64, f64)>,
 ) -> bool {
@@ -348,9 +367,15 @@ pub(crate) fn arc_is_free(blocked: &[(f64, f64)], from: f64, sweep: f64, s: f64)
     let lo = start.rem_euclid(TAU);
     let hi = lo + sweep;
     blocked.iter().all(|&(a, b)| {
-        let free1 = lo.max(a) >= hi.min(b) - TOL;
-        let free2 = lo.max(a + TAU) >= hi.min(b + TAU) - TOL;
-        free1 && free2
+        [0.0, TAU].iter().all(|&shift| {
+            let (a, b) = (a + shift, b + shift);
+            if sweep <= TOL {
+                // A point: free unless strictly inside.
+                !(lo > a + TOL && lo < b - TOL)
+            } else {
+                lo.max(a) >= hi.min(b) - TOL
+            }
+        })
     })
 }
 
@@ -361,7 +386,7 @@ impl Grid {
         let w = area.north_max_m - area.north_min_m;
         let h = area.east_max_m - area.east_min_m;
         // About two shapes per cell, at most 128 x 128 cells.
-        let target_cells = (n_shapes / 2).clamp(1, 128 * 128) as f64;
+        let target_cells = (n_shapes * 8).clamp(1, 128 * 128) as f64;
         let cell_m = ((w * h) / target_cells).sqrt().max(w.max(h) / 128.0);
         let nx = ((w / cell_m).ceil() as usize).clamp(1, 128);
         let ny = ((h / cell_m).ceil() as usize).clamp(1, 128);

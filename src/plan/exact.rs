@@ -35,7 +35,7 @@ pub fn shortest_length_m(world: &World, start: V2, goal: V2) -> Result<Option<f6
     if !topology::connected(&cs, start, goal) {
         return Ok(None);
     }
-    Ok(tangent::shortest_path(&cs, start, goal)
+    Ok(tangent::shortest_path(&cs, start, goal, f64::INFINITY)
         .0
         .map(|g| g.length_m))
 }

@@ -16,9 +16,9 @@ pub fn cross(a: V2, b: V2) -> f64 {
     a.x * b.y - a.y * b.x
 }
 
-/// Orientation of `c` relative to the directed line `a -> b`: > 0 left (counter-clockwise in the
-/// x-north / y-east plane as drawn with x up, y right means *clockwise* on a map; we only use the
-/// sign consistently, never its compass meaning).
+/// Orientation of `c` relative to the directed line `a -> b`: > 0 when `a, b, c` turn from x
+/// towards y (north towards east, i.e. clockwise seen on a map), < 0 the other way, 0 collinear.
+/// Only the sign is used, consistently.
 #[inline]
 pub fn orient(a: V2, b: V2, c: V2) -> f64 {
     cross(b - a, c - a)
@@ -229,11 +229,13 @@ pub fn tangent(c1: V2, r1: f64, s1: f64, c2: V2, r2: f64, s2: f64) -> Option<(V2
     let rho1 = s1 * r1;
     let rho2 = s2 * r2;
     let k = (rho1 - rho2) / len;
-    if !(len > 0.0) || k.abs() > 1.0 {
+    if len.is_nan() || len <= 0.0 || k.abs() > 1.0 {
         return None;
     }
-    let phi = angle_of(d) + k.asin();
-    let t = unit(phi);
+    // t = d / |d| rotated by asin(k) towards y, without trigonometry.
+    let u = d / len;
+    let cos_a = (1.0 - k * k).max(0.0).sqrt();
+    let t = u * cos_a + V2::new(-u.y, u.x) * k;
     let m = V2::new(t.y, -t.x);
     let p1 = c1 + m * rho1;
     let p2 = c2 + m * rho2;

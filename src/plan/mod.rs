@@ -99,8 +99,9 @@ pub struct Plan {
     pub outcome: Outcome,
     /// The path from the start (NE, m), never empty. APF: the grid points it moved through
     /// (plus the goal when reached). Robust: the geodesic with each arc replaced by a few lines
-    /// tangent to it from outside (where they are free) or by chords. Ends at the goal when
-    /// `outcome` is `Reached`.
+    /// tangent to it from outside (where they are free) or by chords. When `outcome` is
+    /// `Reached` it ends at the goal (the APF: within its acceptance radius, at the goal itself
+    /// when the last hop there is free).
     pub path: Vec<V2>,
     /// The same route reduced to line-of-sight waypoints (first = start, last = end of `path`).
     /// This is what an autopilot flies.

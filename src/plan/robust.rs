@@ -159,45 +159,40 @@ impl RobustPlanner {
             }
             level = (level / ratio).max(min_b);
         }
-        let attempt = |b: f64, stats: &mut RobustStats| -> Option<tangent::Geodesic> {
+        let attempt = |b: f64, max_len_m: f64, stats: &mut RobustStats| {
             stats.buffers_tried += 1;
             let cs = CSpace::new(world, r + b);
             if !topology::connected(&cs, start, goal) {
                 return None;
             }
-            let (geo, st) = tangent::shortest_path(&cs, start, goal);
+            let (geo, st) = tangent::shortest_path(&cs, start, goal, max_len_m);
+            eprintln!("DBG b={b} bound={max_len_m} {st:?} found={}", geo.is_some());
             stats.expanded += st.expanded;
             stats.segments_checked += st.segments_checked;
             geo
         };
         let straight_m = (goal - start).norm();
         let detour = p.max_detour_ratio.max(1.0);
-        let mut reference: Option<Option<tangent::Geodesic>> = None;
+        let smallest = levels.last().copied();
+        // 1. The preferred buffer, if its path is within the detour of the straight line (a
+        //    bounded search: it gives up as soon as the path would be longer).
+        // 2. Otherwise the path at the smallest buffer (the reference), then the buffers in
+        //    between, largest first, each bounded by the detour over the reference.
         let mut chosen: Option<(tangent::Geodesic, f64)> = None;
-        for (k, &b) in levels.iter().enumerate() {
-            let last = k + 1 == levels.len();
-            let geo = if last {
-                match reference.take() {
-                    Some(g) => g,
-                    None => attempt(b, &mut stats),
-                }
-            } else {
-                attempt(b, &mut stats)
-            };
-            let Some(geo) = geo else { continue };
-            if last || geo.length_m <= detour * straight_m {
-                chosen = Some((geo, b));
-                break;
+        if let Some(&first) = levels.first() {
+            if levels.len() > 1 {
+                chosen = attempt(first, detour * straight_m, &mut stats).map(|g| (g, first));
             }
-            // Compare with the path at the smallest buffer (computed once).
-            let smallest = *levels.last().unwrap_or(&b);
-            let reference_m = reference
-                .get_or_insert_with(|| attempt(smallest, &mut stats))
-                .as_ref()
-                .map(|g| g.length_m);
-            if reference_m.is_none_or(|l| geo.length_m <= detour * l) {
-                chosen = Some((geo, b));
-                break;
+        }
+        if chosen.is_none() {
+            if let Some(b_min) = smallest {
+                if let Some(reference) = attempt(b_min, f64::INFINITY, &mut stats) {
+                    let bound = detour * reference.length_m;
+                    chosen = levels[..levels.len() - 1]
+                        .iter()
+                        .find_map(|&b| attempt(b, bound, &mut stats).map(|g| (g, b)))
+                        .or(Some((reference, b_min)));
+                }
             }
         }
         let Some((geo, b)) = chosen else {

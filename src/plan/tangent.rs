@@ -19,7 +19,7 @@ use std::collections::BinaryHeap;
 use std::f64::consts::TAU;
 
 use super::cspace::{angle_on, arc_is_free, CSpace};
-use super::geometry::{tangent, unit, V2};
+use super::geometry::{cross, tangent, unit, V2};
 
 /// One piece of a geodesic.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -125,6 +125,10 @@ impl Piece {
     }
 }
 
+/// Whether a whole circle is blocked, and its blocked intervals as (start, end, longer than
+/// pi) unit vectors.
+type BlockedDirs = (bool, Vec<(V2, V2, bool)>);
+
 const START: u32 = 0;
 const GOAL: u32 = 1;
 
@@ -187,6 +191,9 @@ struct Search<'a, 'w> {
     /// Per bend and direction (index 2 k + (s > 0)), the ids of its departing edges.
     out: Vec<Option<Vec<u32>>>,
     blocked: Vec<Option<Vec<(f64, f64)>>>,
+    /// The same intervals as (whole circle blocked, [(start, end, longer than pi)] as unit
+    /// vectors), to test a point without trigonometry.
+    blocked_dirs: Vec<Option<BlockedDirs>>,
     stamp: Vec<u32>,
     tick: u32,
     stats: SearchStats,
@@ -219,19 +226,22 @@ impl<'a, 'w> Search<'a, 'w> {
         let (c1, r1) = self.node(from);
         let (c2, r2) = self.node(to);
         let (p1, p2) = tangent(c1, r1, s, c2, r2, to_s)?;
+        // Cheap tests first: both ends in the area and on the free parts of their circles
+        // (a tangent point inside a neighbouring obstacle means the segment is blocked too).
+        if !(self.cs.area.contains(p1) && self.cs.area.contains(p2)) {
+            return None;
+        }
+        if r1 > 0.0 && self.point_blocked(from, (p1 - c1) / r1) {
+            return None;
+        }
+        if r2 > 0.0 && self.point_blocked(to, (p2 - c2) / r2) {
+            return None;
+        }
         if !self.segment_free(p1, p2) {
             return None;
         }
         let depart_rad = if r1 > 0.0 { angle_on(c1, p1) } else { 0.0 };
         let arrive_rad = if r2 > 0.0 { angle_on(c2, p2) } else { 0.0 };
-        if r2 > 0.0 {
-            // The arrival point itself must not lie in a blocked part of the target bend (it
-            // could sit exactly on another shape's boundary, which the segment test tolerates).
-            let blocked = self.blocked(to);
-            if !arc_is_free(blocked, arrive_rad, 0.0, 1.0) {
-                return None;
-            }
-        }
         self.edges.push(Edge {
             to,
             to_s,
@@ -242,6 +252,34 @@ impl<'a, 'w> Search<'a, 'w> {
             len: (p2 - p1).norm(),
         });
         Some((self.edges.len() - 1) as u32)
+    }
+
+    /// Whether the point of bend `node` in the unit direction `u` lies strictly inside one of
+    /// its blocked intervals (by more than ~1e-9 rad).
+    fn point_blocked(&mut self, node: u32, u: V2) -> bool {
+        const TOL: f64 = 1e-9;
+        let k = (node - 2) as usize;
+        if self.blocked_dirs[k].is_none() {
+            let intervals = self.blocked(node);
+            let full = intervals.iter().any(|&(a, b)| b - a >= TAU - 1e-12);
+            let dirs = intervals
+                .iter()
+                .map(|&(a, b)| (unit(a), unit(b), b - a > std::f64::consts::PI))
+                .collect();
+            self.blocked_dirs[k] = Some((full, dirs));
+        }
+        let Some((full, dirs)) = self.blocked_dirs[k].as_ref() else {
+            return false;
+        };
+        *full
+            || dirs.iter().any(|&(ua, ub, long)| {
+                if long {
+                    // Inside unless in the complementary interval from b to a (shorter than pi).
+                    !(cross(ub, u) >= -TOL && cross(u, ua) >= -TOL)
+                } else {
+                    cross(ua, u) > TOL && cross(u, ub) > TOL
+                }
+            })
     }
 
     fn blocked(&mut self, node: u32) -> &[(f64, f64)] {
@@ -288,11 +326,14 @@ impl<'a, 'w> Search<'a, 'w> {
 }
 
 /// The shortest path from `start` to `goal` in the free space of `cs`, or `None` when the
-/// tangent graph does not connect them. Both points must be free in `cs`.
+/// tangent graph does not connect them or when the shortest path is longer than `max_len_m`
+/// (the search stops as soon as it can prove that, which makes bounded searches cheap). Both
+/// points must be free in `cs`.
 pub(crate) fn shortest_path(
     cs: &CSpace<'_>,
     start: V2,
     goal: V2,
+    max_len_m: f64,
 ) -> (Option<Geodesic>, SearchStats) {
     let n_bends = cs.bends.len();
     let mut search = Search {
@@ -302,6 +343,7 @@ pub(crate) fn shortest_path(
         edges: Vec::new(),
         out: vec![None; 2 * n_bends],
         blocked: vec![None; n_bends],
+        blocked_dirs: vec![None; n_bends],
         stamp: vec![0; cs.shape_count()],
         tick: 0,
         stats: SearchStats::default(),
@@ -336,7 +378,10 @@ pub(crate) fn shortest_path(
         });
     }
 
-    while let Some(Open { entry, .. }) = open.pop() {
+    while let Some(Open { entry, f }) = open.pop() {
+        if f > max_len_m {
+            break; // every remaining path is longer (the heuristic never overestimates)
+        }
         let Entry { edge: eid, g, .. } = entries[entry as usize];
         if closed.len() < search.edges.len() {
             closed.resize(search.edges.len(), false);
@@ -453,7 +498,7 @@ mod tests {
             radius_m: 10.0,
         }]);
         let cs = CSpace::new(&w, 0.0);
-        let (geo, _) = shortest_path(&cs, V2::new(20.0, 50.0), V2::new(80.0, 50.0));
+        let (geo, _) = shortest_path(&cs, V2::new(20.0, 50.0), V2::new(80.0, 50.0), f64::INFINITY);
         let geo = geo.expect("path around the disk");
         // Then the length is 2 sqrt(30^2 - 10^2) + 10 (pi - 2 acos(10 / 30)).
         let expect = 2.0 * (900.0f64 - 100.0).sqrt()
@@ -477,7 +522,7 @@ mod tests {
         }]);
         // Inflated by 2 m: the path from (50, 30) to (50, 70) runs along the offset square.
         let cs = CSpace::new(&w, 2.0);
-        let (geo, _) = shortest_path(&cs, V2::new(50.0, 30.0), V2::new(50.0, 70.0));
+        let (geo, _) = shortest_path(&cs, V2::new(50.0, 30.0), V2::new(50.0, 70.0), f64::INFINITY);
         let geo = geo.expect("path");
         // Tangent to the vertex circle at (40, 40), quarter-plus turn, 20 m offset edge, back.
         let d = 200.0f64.sqrt();

@@ -263,6 +263,17 @@ impl World {
         })
     }
 
+    /// The planning world of a SITL world (its area's horizontal part and all its obstacles).
+    ///
+    /// # Errors
+    /// As [`World::new`].
+    pub fn from_sim(
+        world: &rcaapf_sim::world::World,
+        inflation: Inflation,
+    ) -> Result<World, WorldError> {
+        World::new(Area::from(&world.area), world.obstacles.clone(), inflation)
+    }
+
     /// The area the position must stay in.
     pub fn area(&self) -> &Area {
         &self.area
