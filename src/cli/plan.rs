@@ -422,6 +422,11 @@ struct PlanOut {
     shortest_m: Option<f64>,
 }
 
+/// Compact JSON of one value.
+fn compact<T: Serialize>(v: &T) -> String {
+    serde_json::to_string(v).unwrap_or_else(|_| "null".to_string())
+}
+
 fn round_mm(p: &V2) -> [f64; 2] {
     [(p.x * 1e4).round() / 1e4, (p.y * 1e4).round() / 1e4]
 }
@@ -463,7 +468,23 @@ pub fn run(args: PlanArgs) -> anyhow::Result<ExitCode> {
     let json = if args.compact {
         serde_json::to_string(&out)?
     } else {
-        serde_json::to_string_pretty(&out)?
+        // One key per line, each value compact (a path is one line, not three per point).
+        let lines = [
+            ("planner", compact(&out.planner)),
+            ("outcome", compact(&out.outcome)),
+            ("path", compact(&out.path)),
+            ("waypoints", compact(&out.waypoints)),
+            ("length_m", compact(&out.length_m)),
+            ("waypoints_length_m", compact(&out.waypoints_length_m)),
+            ("compute_ms", compact(&out.compute_ms)),
+            ("clearance_m", compact(&out.clearance_m)),
+            ("min_clearance_m", compact(&out.min_clearance_m)),
+            ("shortest_m", compact(&out.shortest_m)),
+        ]
+        .iter()
+        .map(|(k, v)| format!("  \"{k}\": {v}"))
+        .collect::<Vec<_>>();
+        format!("{{\n{}\n}}", lines.join(",\n"))
     };
     println!("{json}");
     Ok(if plan.outcome == Outcome::Reached {

@@ -166,7 +166,6 @@ impl RobustPlanner {
                 return None;
             }
             let (geo, st) = tangent::shortest_path(&cs, start, goal, max_len_m);
-            eprintln!("DBG b={b} bound={max_len_m} {st:?} found={}", geo.is_some());
             stats.expanded += st.expanded;
             stats.segments_checked += st.segments_checked;
             geo
