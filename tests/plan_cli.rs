@@ -65,6 +65,19 @@ fn example_worlds_plan_as_documented() {
 }
 
 #[test]
+fn default_output_is_valid_json_too() {
+    let out = bin()
+        .args(["plan", "--world"])
+        .arg(worlds_dir().join("geofence_mix.json"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(json["outcome"], "reached");
+    assert_eq!(json["planner"], "robust");
+}
+
+#[test]
 fn malformed_worlds_exit_2_naming_file_field_and_reason() {
     let base = r#"{"area":{"north_min_m":0,"north_max_m":100,"east_min_m":0,"east_max_m":100},
         "start":{"north_m":5,"east_m":5},"goal":{"north_m":95,"east_m":95},
