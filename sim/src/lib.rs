@@ -19,4 +19,5 @@ pub mod runner;
 pub mod scenario;
 pub mod sensors;
 pub mod time;
+pub mod vehicle;
 pub mod world;

@@ -72,7 +72,8 @@ pub trait ParamTable {
     fn set(&mut self, name: &str, value: ParamValue) -> Result<(), ParamError>;
 }
 
-trait FieldValue: Copy {
+#[doc(hidden)]
+pub trait FieldValue: Copy {
     const TY: ParamType;
     fn to_value(self) -> ParamValue;
     fn from_f64(v: f64) -> Self;
@@ -96,7 +97,8 @@ impl FieldValue for i32 {
     }
 }
 
-fn value_type(v: ParamValue) -> ParamType {
+#[doc(hidden)]
+pub fn value_type(v: ParamValue) -> ParamType {
     match v {
         ParamValue::Int(_) => ParamType::Int32,
         ParamValue::Real(_) => ParamType::Real32,
@@ -120,37 +122,39 @@ macro_rules! px4_params {
                 Self { $( $field: $default, )* }
             }
         }
-        impl ParamTable for $name {
-            fn infos(&self) -> &'static [ParamInfo] {
-                const INFOS: &[ParamInfo] = &[ $( ParamInfo { name: $px4, ty: <$ty as FieldValue>::TY, min: $min as f64, max: $max as f64, unit: $unit, doc: $doc }, )* ];
+        impl $crate::params::ParamTable for $name {
+            fn infos(&self) -> &'static [$crate::params::ParamInfo] {
+                const INFOS: &[$crate::params::ParamInfo] = &[ $( $crate::params::ParamInfo { name: $px4, ty: <$ty as $crate::params::FieldValue>::TY, min: $min as f64, max: $max as f64, unit: $unit, doc: $doc }, )* ];
                 INFOS
             }
-            fn get(&self, name: &str) -> Option<ParamValue> {
+            fn get(&self, name: &str) -> Option<$crate::params::ParamValue> {
                 match name {
-                    $( $px4 => Some(FieldValue::to_value(self.$field)), )*
+                    $( $px4 => Some($crate::params::FieldValue::to_value(self.$field)), )*
                     _ => None,
                 }
             }
-            fn set(&mut self, name: &str, value: ParamValue) -> Result<(), ParamError> {
+            fn set(&mut self, name: &str, value: $crate::params::ParamValue) -> Result<(), $crate::params::ParamError> {
                 match name {
                     $( $px4 => {
-                        let expected = <$ty as FieldValue>::TY;
-                        if value_type(value) != expected {
-                            return Err(ParamError::WrongType { name: name.to_string(), expected, got: value_type(value) });
+                        let expected = <$ty as $crate::params::FieldValue>::TY;
+                        if $crate::params::value_type(value) != expected {
+                            return Err($crate::params::ParamError::WrongType { name: name.to_string(), expected, got: $crate::params::value_type(value) });
                         }
                         let v = value.as_f64();
                         if !(v >= $min as f64 && v <= $max as f64) {
-                            return Err(ParamError::OutOfRange { name: name.to_string(), value: v, min: $min as f64, max: $max as f64 });
+                            return Err($crate::params::ParamError::OutOfRange { name: name.to_string(), value: v, min: $min as f64, max: $max as f64 });
                         }
-                        self.$field = <$ty as FieldValue>::from_f64(v);
+                        self.$field = <$ty as $crate::params::FieldValue>::from_f64(v);
                         Ok(())
                     } )*
-                    _ => Err(ParamError::Unknown(name.to_string())),
+                    _ => Err($crate::params::ParamError::Unknown(name.to_string())),
                 }
             }
         }
     };
 }
+
+pub(crate) use px4_params as px4_params_pub;
 
 px4_params! {
     /// Multicopter position and velocity control (PX4 `mc_pos_control`). Velocity-loop gains are

@@ -5,4 +5,5 @@ pub mod campaign;
 pub mod detect;
 pub mod localize;
 pub mod plan;
+pub mod serve;
 pub mod sim;

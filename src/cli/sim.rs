@@ -44,6 +44,21 @@ pub struct SimArgs {
     /// Add a GPS fault: KIND[:P1,P2,...]@ONSET_S, e.g. offset:20,0@60, delay:10@60, freeze@45.
     #[arg(long = "fault", value_name = "KIND:PARAMS@T")]
     pub faults: Vec<String>,
+    /// MAVLink GCS link (udpout:HOST:PORT from local 18570, udpin:HOST:PORT, or none).
+    #[arg(long, default_value = "udpout:127.0.0.1:14550")]
+    pub gcs: String,
+    /// MAVLink API/offboard link (MAVSDK; from local 14580).
+    #[arg(long, default_value = "udpout:127.0.0.1:14540")]
+    pub api: String,
+    /// MAVLink onboard link for the companion (from local 14280).
+    #[arg(long, default_value = "udpout:127.0.0.1:14030")]
+    pub onboard: String,
+    /// Record every MAVLink frame sent and received as a .tlog.
+    #[arg(long)]
+    pub tlog: Option<PathBuf>,
+    /// End a served run after this much simulated time (s); default: never.
+    #[arg(long)]
+    pub max_duration: Option<f64>,
 }
 
 impl SimArgs {
@@ -51,6 +66,9 @@ impl SimArgs {
         Self {
             headless: true,
             log_hz: 10.0,
+            gcs: "none".into(),
+            api: "none".into(),
+            onboard: "none".into(),
             ..Self::default()
         }
     }
@@ -133,7 +151,27 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
         args.log_hz
     );
     if !args.headless {
-        anyhow::bail!("serving MAVLink is not built yet (issue 3); run with --headless");
+        use super::serve;
+        let links = [
+            (&args.gcs, serve::GCS_LINK),
+            (&args.api, serve::API_LINK),
+            (&args.onboard, serve::ONBOARD_LINK),
+        ]
+        .into_iter()
+        .map(|(url, (n, local, _))| serve::parse_link(n, url, local))
+        .collect::<anyhow::Result<Vec<_>>>()?
+        .into_iter()
+        .flatten()
+        .collect::<Vec<_>>();
+        anyhow::ensure!(!links.is_empty(), "every MAVLink link is `none`");
+        cfg.max_duration_s = args.max_duration.unwrap_or(f64::INFINITY);
+        let sim = Simulation::new(cfg).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+        let report = serve::serve(sim, links, args.speed.unwrap_or(1.0), args.tlog.clone())?;
+        println!(
+            "{}",
+            serde_json::json!({"scenario": name, "outcome": report.outcome.map(|o| o.name()), "sim_time_s": report.sim_time_s, "wall_time_s": report.wall_time_s})
+        );
+        return Ok(ExitCode::SUCCESS);
     }
     let mut sim = Simulation::new(cfg).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
     let mut csv = match &args.truth_csv {

@@ -1,0 +1,297 @@
+//! MAVLink framing: datagrams -> frames -> messages of the common dialect or the project
+//! dialect, and messages -> MAVLink 2 frames. Malformed input (garbage, bad CRC, truncated
+//! frames, unknown ids) becomes a counted [`DecodeError`], never a panic.
+
+use mavlink::dialects::common;
+use mavlink_core::{calculate_crc, MavlinkVersion, Message};
+
+use super::dialect;
+
+/// A message of either dialect.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AnyMessage {
+    Common(common::MavMessage),
+    Rcaapf(dialect::MavMessage),
+}
+
+impl AnyMessage {
+    pub fn message_id(&self) -> u32 {
+        match self {
+            AnyMessage::Common(m) => m.message_id(),
+            AnyMessage::Rcaapf(m) => m.message_id(),
+        }
+    }
+}
+
+impl From<common::MavMessage> for AnyMessage {
+    fn from(m: common::MavMessage) -> Self {
+        AnyMessage::Common(m)
+    }
+}
+
+impl From<dialect::MavMessage> for AnyMessage {
+    fn from(m: dialect::MavMessage) -> Self {
+        AnyMessage::Rcaapf(m)
+    }
+}
+
+/// Sender and framing of a received message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FrameHeader {
+    pub version: u8,
+    pub sequence: u8,
+    pub system_id: u8,
+    pub component_id: u8,
+    pub message_id: u32,
+}
+
+/// A decoded frame: the header, the raw payload (zero-extended by the parser as needed) and
+/// the message when its id is known and its fields valid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frame {
+    pub header: FrameHeader,
+    pub payload: Vec<u8>,
+    pub message: Result<AnyMessage, DecodeError>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DecodeError {
+    /// Bytes that are not the start of a frame (skipped).
+    Garbage,
+    /// The datagram ended inside a frame.
+    Truncated,
+    BadCrc,
+    UnknownMessage(u32),
+    /// Known id, invalid fields (e.g. an enum value out of range).
+    InvalidFields(u32),
+}
+
+fn extra_crc(id: u32) -> Option<u8> {
+    if dialect::MavMessage::default_message_from_id(id).is_some() {
+        return Some(dialect::MavMessage::extra_crc(id));
+    }
+    common::MavMessage::default_message_from_id(id).map(|_| common::MavMessage::extra_crc(id))
+}
+
+fn parse(version: MavlinkVersion, id: u32, payload: &[u8]) -> Result<AnyMessage, DecodeError> {
+    if dialect::MavMessage::default_message_from_id(id).is_some() {
+        return dialect::MavMessage::parse(version, id, payload)
+            .map(AnyMessage::Rcaapf)
+            .map_err(|_| DecodeError::InvalidFields(id));
+    }
+    common::MavMessage::parse(version, id, payload)
+        .map(AnyMessage::Common)
+        .map_err(|_| DecodeError::InvalidFields(id))
+}
+
+/// Splits a datagram into frames. Valid frames with unknown ids or invalid fields are returned
+/// with an error in `message` (their header is still useful); garbage, truncation and CRC
+/// failures are returned in `errors`.
+pub fn decode_datagram(bytes: &[u8], frames: &mut Vec<Frame>, errors: &mut Vec<DecodeError>) {
+    let mut i = 0;
+    let mut in_garbage = false;
+    while i < bytes.len() {
+        let b = &bytes[i..];
+        let (version, header_len, len, msgid, sig_len) = match b[0] {
+            0xFD if b.len() >= 10 => {
+                let len = b[1] as usize;
+                let sig = if b[2] & 0x01 != 0 { 13 } else { 0 };
+                (
+                    2u8,
+                    10usize,
+                    len,
+                    u32::from(b[7]) | (u32::from(b[8]) << 8) | (u32::from(b[9]) << 16),
+                    sig,
+                )
+            }
+            0xFE if b.len() >= 6 => (1u8, 6usize, b[1] as usize, u32::from(b[5]), 0),
+            0xFD | 0xFE => {
+                errors.push(DecodeError::Truncated);
+                return;
+            }
+            _ => {
+                if !in_garbage {
+                    errors.push(DecodeError::Garbage);
+                    in_garbage = true;
+                }
+                i += 1;
+                continue;
+            }
+        };
+        in_garbage = false;
+        let total = header_len + len + 2 + sig_len;
+        if b.len() < total {
+            errors.push(DecodeError::Truncated);
+            return;
+        }
+        let Some(extra) = extra_crc(msgid) else {
+            // Unknown message: its CRC cannot be checked; skip the frame as framed.
+            errors.push(DecodeError::UnknownMessage(msgid));
+            i += total;
+            continue;
+        };
+        let crc = calculate_crc(&b[1..header_len + len], extra);
+        let got = u16::from_le_bytes([b[header_len + len], b[header_len + len + 1]]);
+        if crc != got {
+            errors.push(DecodeError::BadCrc);
+            i += 1; // resynchronise on the next magic byte
+            continue;
+        }
+        let (seq, sys, comp) = if version == 2 {
+            (b[4], b[5], b[6])
+        } else {
+            (b[2], b[3], b[4])
+        };
+        let payload = b[header_len..header_len + len].to_vec();
+        let mv = if version == 2 {
+            MavlinkVersion::V2
+        } else {
+            MavlinkVersion::V1
+        };
+        let message = parse(mv, msgid, &payload);
+        frames.push(Frame {
+            header: FrameHeader {
+                version,
+                sequence: seq,
+                system_id: sys,
+                component_id: comp,
+                message_id: msgid,
+            },
+            payload,
+            message,
+        });
+        i += total;
+    }
+}
+
+/// Serialises `msg` as a MAVLink 2 frame from `system_id`/`component_id` with `sequence`.
+pub fn encode_v2(msg: &AnyMessage, system_id: u8, component_id: u8, sequence: u8) -> Vec<u8> {
+    let mut payload = [0u8; 255];
+    let (len, id, extra) = match msg {
+        AnyMessage::Common(m) => (
+            m.ser(MavlinkVersion::V2, &mut payload),
+            m.message_id(),
+            common::MavMessage::extra_crc(m.message_id()),
+        ),
+        AnyMessage::Rcaapf(m) => (
+            m.ser(MavlinkVersion::V2, &mut payload),
+            m.message_id(),
+            dialect::MavMessage::extra_crc(m.message_id()),
+        ),
+    };
+    let mut out = Vec::with_capacity(12 + len);
+    out.extend_from_slice(&[
+        0xFD,
+        len as u8,
+        0,
+        0,
+        sequence,
+        system_id,
+        component_id,
+        (id & 0xFF) as u8,
+        ((id >> 8) & 0xFF) as u8,
+        ((id >> 16) & 0xFF) as u8,
+    ]);
+    out.extend_from_slice(&payload[..len]);
+    let crc = calculate_crc(&out[1..], extra);
+    out.extend_from_slice(&crc.to_le_bytes());
+    out
+}
+
+/// Serialises `msg` as a MAVLink 1 frame (for tests of v1 acceptance; the vehicle sends v2).
+pub fn encode_v1(
+    msg: &common::MavMessage,
+    system_id: u8,
+    component_id: u8,
+    sequence: u8,
+) -> Vec<u8> {
+    let mut payload = [0u8; 255];
+    let len = msg.ser(MavlinkVersion::V1, &mut payload);
+    let id = msg.message_id();
+    let mut out = vec![0xFE, len as u8, sequence, system_id, component_id, id as u8];
+    out.extend_from_slice(&payload[..len]);
+    let crc = calculate_crc(&out[1..], common::MavMessage::extra_crc(id));
+    out.extend_from_slice(&crc.to_le_bytes());
+    out
+}
+
+/// Little-endian field readers for raw payloads (zero-extended: MAVLink 2 trims trailing
+/// zeros). Used to answer messages whose enum fields hold values the dialect does not know.
+pub fn payload_u16(p: &[u8], offset: usize) -> u16 {
+    let b = |i: usize| p.get(offset + i).copied().unwrap_or(0);
+    u16::from_le_bytes([b(0), b(1)])
+}
+
+pub fn payload_u8(p: &[u8], offset: usize) -> u8 {
+    p.get(offset).copied().unwrap_or(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn heartbeat() -> common::MavMessage {
+        common::MavMessage::HEARTBEAT(common::HEARTBEAT_DATA {
+            custom_mode: 7,
+            ..Default::default()
+        })
+    }
+
+    #[test]
+    fn round_trip_v2_v1_and_project_dialect() {
+        let mut frames = Vec::new();
+        let mut errors = Vec::new();
+        let mut datagram = encode_v2(&heartbeat().into(), 1, 1, 3);
+        datagram.extend(encode_v1(&heartbeat(), 255, 0, 4));
+        let rss = dialect::MavMessage::RCAAPF_RSS(dialect::RCAAPF_RSS_DATA {
+            time_usec: 42,
+            rss_dbm: -71.5,
+            gbs_id: 2,
+        });
+        datagram.extend(encode_v2(&rss.clone().into(), 1, 1, 5));
+        decode_datagram(&datagram, &mut frames, &mut errors);
+        assert!(errors.is_empty(), "{errors:?}");
+        assert_eq!(frames.len(), 3);
+        assert_eq!(frames[0].message, Ok(heartbeat().into()));
+        assert_eq!(
+            (frames[1].header.version, frames[1].header.system_id),
+            (1, 255)
+        );
+        assert_eq!(frames[2].message, Ok(rss.into()));
+    }
+
+    #[test]
+    fn garbage_bad_crc_and_truncation_are_counted_not_fatal() {
+        let good = encode_v2(&heartbeat().into(), 1, 1, 0);
+        let mut bad = good.clone();
+        let n = bad.len();
+        bad[n - 1] ^= 0xFF;
+        let mut dgram = b"hello world".to_vec();
+        dgram.extend(&bad);
+        dgram.extend(&good);
+        dgram.extend(&good[..good.len() - 3]);
+        let (mut frames, mut errors) = (Vec::new(), Vec::new());
+        decode_datagram(&dgram, &mut frames, &mut errors);
+        assert_eq!(frames.len(), 1, "the one good frame survives");
+        assert!(
+            errors.contains(&DecodeError::Garbage)
+                && errors.contains(&DecodeError::BadCrc)
+                && errors.contains(&DecodeError::Truncated),
+            "{errors:?}"
+        );
+        // Every prefix and random junk: no panic.
+        for k in 0..good.len() {
+            decode_datagram(&good[..k], &mut frames, &mut errors);
+        }
+        let mut x: u32 = 12345;
+        for _ in 0..2000 {
+            let junk: Vec<u8> = (0..64)
+                .map(|_| {
+                    x = x.wrapping_mul(1_103_515_245).wrapping_add(12345);
+                    (x >> 16) as u8
+                })
+                .collect();
+            decode_datagram(&junk, &mut frames, &mut errors);
+        }
+    }
+}

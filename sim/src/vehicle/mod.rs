@@ -1,0 +1,5 @@
+//! The vehicle's MAVLink endpoint, sans-IO: datagrams in, frames out, on the simulation clock.
+pub mod codec;
+pub mod dialect;
+pub mod endpoint;
+pub mod transfer;

@@ -1,0 +1,214 @@
+//! `rcaapf sim` without `--headless`: the tokio + UDP driver around the sans-IO vehicle
+//! endpoint, with PX4 SITL's links. The only wall-clock reader here is the pacer that keeps
+//! the simulation at `--speed` times real time; every timestamp sent is simulation time.
+
+use std::net::{SocketAddr, ToSocketAddrs};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::Context as _;
+use rcaapf_sim::runner::{Outcome, Simulation};
+use rcaapf_sim::vehicle::endpoint::VehicleEndpoint;
+use tokio::net::UdpSocket;
+
+/// PX4 SITL's ports: (name, local port, remote port).
+pub const GCS_LINK: (&str, u16, u16) = ("gcs", 18570, 14550);
+pub const API_LINK: (&str, u16, u16) = ("api", 14580, 14540);
+/// The onboard link for the companion (PX4's onboard link uses the same pair).
+pub const ONBOARD_LINK: (&str, u16, u16) = ("onboard", 14280, 14030);
+
+/// A link: where to bind and, for `udpout`, where to send first.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LinkSpec {
+    pub name: String,
+    pub bind: SocketAddr,
+    pub remote: Option<SocketAddr>,
+}
+
+/// Parses `udpout:HOST:PORT` (send first to HOST:PORT from `default_local`),
+/// `udpin:HOST:PORT` (bind there; reply to whoever sends) or `none`.
+///
+/// # Errors
+/// A message naming the link and what is wrong.
+pub fn parse_link(name: &str, url: &str, default_local: u16) -> anyhow::Result<Option<LinkSpec>> {
+    if url == "none" {
+        return Ok(None);
+    }
+    let (kind, addr) = url.split_once(':').with_context(|| {
+        format!("--{name} {url:?}: expected udpout:HOST:PORT, udpin:HOST:PORT or none")
+    })?;
+    let resolve = |a: &str| -> anyhow::Result<SocketAddr> {
+        a.to_socket_addrs()
+            .with_context(|| format!("--{name} {url:?}: cannot resolve {a:?}"))?
+            .next()
+            .with_context(|| format!("--{name} {url:?}: no address for {a:?}"))
+    };
+    match kind.trim_end_matches("://") {
+        "udpout" | "udp" => {
+            let remote = resolve(addr.trim_start_matches("//"))?;
+            Ok(Some(LinkSpec {
+                name: name.into(),
+                bind: SocketAddr::from(([0, 0, 0, 0], default_local)),
+                remote: Some(remote),
+            }))
+        }
+        "udpin" => Ok(Some(LinkSpec {
+            name: name.into(),
+            bind: resolve(addr.trim_start_matches("//"))?,
+            remote: None,
+        })),
+        other => {
+            anyhow::bail!("--{name} {url:?}: unknown scheme {other:?} (udpout, udpin or none)")
+        }
+    }
+}
+
+struct Link {
+    spec: LinkSpec,
+    socket: UdpSocket,
+    peers: Vec<SocketAddr>,
+}
+
+/// At most this many peers per link (the oldest is forgotten beyond it).
+const PEERS_MAX: usize = 16;
+/// At most this many datagrams are read per link and loop turn (a flood cannot starve the
+/// simulation; the kernel drops the rest).
+const RECV_BURST: usize = 256;
+
+/// What the server did, for the caller's summary.
+pub struct ServeReport {
+    pub outcome: Option<Outcome>,
+    pub sim_time_s: f64,
+    pub wall_time_s: f64,
+}
+
+/// Serves MAVLink until the run ends (collision, crash, out of bounds, or `max_duration_s`).
+///
+/// # Errors
+/// Socket or tlog errors.
+pub fn serve(
+    mut sim: Simulation,
+    links: Vec<LinkSpec>,
+    speed: f64,
+    tlog: Option<PathBuf>,
+) -> anyhow::Result<ServeReport> {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("tokio runtime")?;
+    rt.block_on(async move {
+        let mut open = Vec::new();
+        for spec in links {
+            let socket = UdpSocket::bind(spec.bind).await.with_context(|| format!("{} link: cannot bind {}", spec.name, spec.bind))?;
+            open.push(Link { spec, socket, peers: Vec::new() });
+        }
+        let mut ep = VehicleEndpoint::new(open.len(), &sim);
+        let mut tlog_file = match &tlog {
+            Some(p) => {
+                ep.enable_tlog();
+                Some((std::fs::File::create(p).with_context(|| format!("{}: cannot create", p.display()))?, p.clone()))
+            }
+            None => None,
+        };
+        eprintln!(
+            "rcaapf sim: serving MAVLink at {speed}x real time on {}",
+            open.iter().map(|l| format!("{} {}{}", l.spec.name, l.spec.bind, l.spec.remote.map(|r| format!(" -> {r}")).unwrap_or_default())).collect::<Vec<_>>().join(", ")
+        );
+        let start = Instant::now();
+        let sim_start = sim.time().as_secs_f64();
+        let mut buf = vec![0u8; 65536];
+        let mut outcome = None;
+        loop {
+            // 1. Input.
+            for (i, link) in open.iter_mut().enumerate() {
+                for _ in 0..RECV_BURST {
+                    match link.socket.try_recv_from(&mut buf) {
+                        Ok((n, from)) => {
+                            if !link.peers.contains(&from) && Some(from) != link.spec.remote {
+                                if link.peers.len() >= PEERS_MAX {
+                                    link.peers.remove(0);
+                                }
+                                link.peers.push(from);
+                            }
+                            ep.handle_datagram(&mut sim, i, &buf[..n]);
+                        }
+                        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                        // ICMP port unreachable from a peer that went away, and the like.
+                        Err(_) => break,
+                    }
+                }
+            }
+            // 2. Simulation, paced: sim time follows wall time times `speed`.
+            let target_s = sim_start + start.elapsed().as_secs_f64() * speed;
+            let mut steps = 0;
+            while sim.time().as_secs_f64() < target_s && steps < 2000 {
+                if let Some(o) = sim.step() {
+                    outcome = Some(o);
+                    break;
+                }
+                ep.poll(&mut sim);
+                steps += 1;
+            }
+            // 3. Output.
+            while let Some(out) = ep.poll_transmit() {
+                for (i, link) in open.iter().enumerate() {
+                    if out.link.is_some_and(|l| l != i) {
+                        continue;
+                    }
+                    if let Some(r) = link.spec.remote {
+                        let _ = link.socket.try_send_to(&out.bytes, r);
+                    }
+                    for p in &link.peers {
+                        let _ = link.socket.try_send_to(&out.bytes, *p);
+                    }
+                }
+            }
+            if let Some((f, p)) = tlog_file.as_mut() {
+                use std::io::Write as _;
+                let bytes = ep.take_tlog();
+                if !bytes.is_empty() {
+                    f.write_all(&bytes).with_context(|| format!("{}: write failed", p.display()))?;
+                }
+            }
+            if outcome.is_some() {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(1)).await;
+        }
+        let s = ep.stats;
+        eprintln!(
+            "rcaapf sim: run ended ({}); frames in {}, out {}, dropped: garbage {}, bad crc {}, truncated {}, unknown {}, invalid {}, outbox overflow {}",
+            outcome.map(|o| o.name()).unwrap_or("?"),
+            s.frames_in,
+            s.frames_out,
+            s.garbage,
+            s.bad_crc,
+            s.truncated,
+            s.unknown_messages,
+            s.invalid_fields,
+            s.dropped_out
+        );
+        Ok(ServeReport { outcome, sim_time_s: sim.time().as_secs_f64(), wall_time_s: start.elapsed().as_secs_f64() })
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn link_urls() {
+        let l = parse_link("gcs", "udpout:127.0.0.1:14550", 18570)
+            .unwrap()
+            .unwrap();
+        assert_eq!(l.bind, "0.0.0.0:18570".parse().unwrap());
+        assert_eq!(l.remote, Some("127.0.0.1:14550".parse().unwrap()));
+        let l = parse_link("api", "udpin:0.0.0.0:14581", 14580)
+            .unwrap()
+            .unwrap();
+        assert_eq!((l.bind, l.remote), ("0.0.0.0:14581".parse().unwrap(), None));
+        assert!(parse_link("x", "none", 1).unwrap().is_none());
+        assert!(parse_link("x", "tcp:1.2.3.4:5", 1).is_err());
+        assert!(parse_link("x", "udpout:nohost", 1).is_err());
+    }
+}
