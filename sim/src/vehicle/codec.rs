@@ -198,6 +198,40 @@ pub fn encode_v2(msg: &AnyMessage, system_id: u8, component_id: u8, sequence: u8
     out
 }
 
+/// A MAVLink 2 frame around a raw payload (for fields the dialect's enums cannot hold, such
+/// as the command id of an unknown command being acknowledged). Trailing zeros are trimmed.
+pub fn encode_v2_raw(
+    message_id: u32,
+    payload: &[u8],
+    extra_crc: u8,
+    system_id: u8,
+    component_id: u8,
+    sequence: u8,
+) -> Vec<u8> {
+    let mut len = payload.len().min(255);
+    while len > 1 && payload[len - 1] == 0 {
+        len -= 1;
+    }
+    let id = message_id;
+    let mut out = Vec::with_capacity(12 + len);
+    out.extend_from_slice(&[
+        0xFD,
+        len as u8,
+        0,
+        0,
+        sequence,
+        system_id,
+        component_id,
+        (id & 0xFF) as u8,
+        ((id >> 8) & 0xFF) as u8,
+        ((id >> 16) & 0xFF) as u8,
+    ]);
+    out.extend_from_slice(&payload[..len]);
+    let crc = calculate_crc(&out[1..], extra_crc);
+    out.extend_from_slice(&crc.to_le_bytes());
+    out
+}
+
 /// Serialises `msg` as a MAVLink 1 frame (for tests of v1 acceptance; the vehicle sends v2).
 pub fn encode_v1(
     msg: &common::MavMessage,

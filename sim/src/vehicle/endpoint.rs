@@ -25,6 +25,9 @@ use crate::params::{ParamInfo, ParamTable, ParamType, ParamValue};
 use crate::runner::Simulation;
 use crate::time::SimTime;
 
+/// `command` returns this when it has sent the ACK itself (before a reply message).
+const ALREADY_ACKED: u32 = u32::MAX;
+
 /// Our system and component id.
 pub const SYSTEM_ID: u8 = 1;
 pub const COMPONENT_ID: u8 = 1;
@@ -337,6 +340,25 @@ impl VehicleEndpoint {
     }
 
     fn ack(&mut self, now: SimTime, link: usize, f: &Frame, command: u16, result: u32) {
+        if c::MavCmd::from_u32(command as u32).is_none() {
+            // COMMAND_ACK payload: command u16, result u8, then the extensions progress u8,
+            // result_param2 i32, target_system u8, target_component u8.
+            let mut p = [0u8; 10];
+            p[..2].copy_from_slice(&command.to_le_bytes());
+            p[2] = result as u8;
+            p[8] = f.header.system_id;
+            p[9] = f.header.component_id;
+            let extra = <M as mavlink_core::Message>::extra_crc(77);
+            let bytes = codec::encode_v2_raw(77, &p, extra, SYSTEM_ID, COMPONENT_ID, self.seq);
+            self.seq = self.seq.wrapping_add(1);
+            self.log(now, &bytes);
+            self.stats.frames_out += 1;
+            self.outbox.push_back(Outgoing {
+                link: Some(link),
+                bytes,
+            });
+            return;
+        }
         let msg = M::COMMAND_ACK(c::COMMAND_ACK_DATA {
             command: e(command as u32),
             result: e(result),
@@ -378,7 +400,9 @@ impl VehicleEndpoint {
                     ];
                     let pos = geo_from_float(sim, d.param5 as f64, d.param6 as f64, d.param7);
                     let r = self.command(sim, link, f, cmd, params, pos);
-                    self.ack(now, link, f, cmd, r);
+                    if r != ALREADY_ACKED {
+                        self.ack(now, link, f, cmd, r);
+                    }
                 }
             }
             M::COMMAND_INT(d) => {
@@ -389,7 +413,9 @@ impl VehicleEndpoint {
                     ];
                     let pos = geo_from_int(sim, d.x, d.y, d.z, d.frame as u32 as u8);
                     let r = self.command(sim, link, f, cmd, params, pos);
-                    self.ack(now, link, f, cmd, r);
+                    if r != ALREADY_ACKED {
+                        self.ack(now, link, f, cmd, r);
+                    }
                 }
             }
             M::SET_MODE(d) => {
@@ -610,7 +636,7 @@ impl VehicleEndpoint {
                         for m in msgs {
                             self.send(now, Some(link), m);
                         }
-                        u32::MAX
+                        ALREADY_ACKED
                     }
                     None => UNSUPPORTED,
                 }
@@ -619,7 +645,7 @@ impl VehicleEndpoint {
                 self.ack(now, link, f, cmd, ACCEPTED);
                 let v = self.autopilot_version();
                 self.send(now, Some(link), v);
-                u32::MAX
+                ALREADY_ACKED
             }
             410 => {
                 self.ack(now, link, f, cmd, ACCEPTED);
@@ -628,7 +654,7 @@ impl VehicleEndpoint {
                         self.send(now, Some(link), m);
                     }
                 }
-                u32::MAX
+                ALREADY_ACKED
             }
             511 => {
                 let id = p[0] as u32;
