@@ -47,6 +47,8 @@ enum BenchCommand {
     Detect(rcaapf::cli::detect::BenchDetectArgs),
     /// Compute time of the robust planner against the paper's APF and the exact search.
     Plan(rcaapf::cli::plan::BenchPlanArgs),
+    /// Real-time factor while serving MAVLink unpaced; 100-item mission upload time.
+    Mavlink(rcaapf::cli::bench_mavlink::BenchMavlinkArgs),
 }
 
 fn main() -> ExitCode {
@@ -64,6 +66,7 @@ fn main() -> ExitCode {
             BenchCommand::Localize(args) => rcaapf::cli::localize::bench(args),
             BenchCommand::Detect(args) => rcaapf::cli::detect::bench(args),
             BenchCommand::Plan(args) => rcaapf::cli::plan::bench(args),
+            BenchCommand::Mavlink(args) => rcaapf::cli::bench_mavlink::run(args),
         },
     };
     match result {

@@ -5,5 +5,6 @@ pub mod campaign;
 pub mod detect;
 pub mod localize;
 pub mod plan;
+pub mod bench_mavlink;
 pub mod serve;
 pub mod sim;

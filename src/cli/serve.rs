@@ -75,6 +75,9 @@ const PEERS_MAX: usize = 16;
 /// simulation; the kernel drops the rest).
 const RECV_BURST: usize = 256;
 
+/// Speeds at or above this are "as fast as possible" (no pacing, no sleeping).
+pub const MAX_SPEED: f64 = 1e6;
+
 /// What the server did, for the caller's summary.
 pub struct ServeReport {
     pub outcome: Option<Outcome>,
@@ -116,6 +119,8 @@ pub fn serve(
         );
         let start = Instant::now();
         let sim_start = sim.time().as_secs_f64();
+        // `--speed` at or above this runs unpaced.
+        let as_fast_as_possible = speed >= MAX_SPEED;
         let mut buf = vec![0u8; 65536];
         let mut outcome = None;
         loop {
@@ -173,7 +178,20 @@ pub fn serve(
             if outcome.is_some() {
                 break;
             }
-            tokio::time::sleep(Duration::from_millis(1)).await;
+            if as_fast_as_possible {
+                tokio::task::yield_now().await;
+            } else {
+                // Wake on the next datagram on any link, or after a millisecond to pace.
+                let any_readable = std::future::poll_fn(|cx| {
+                    for l in &open {
+                        if l.socket.poll_recv_ready(cx).is_ready() {
+                            return std::task::Poll::Ready(());
+                        }
+                    }
+                    std::task::Poll::Pending
+                });
+                let _ = tokio::time::timeout(Duration::from_millis(1), any_readable).await;
+            }
         }
         let s = ep.stats;
         eprintln!(

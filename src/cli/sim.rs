@@ -26,8 +26,9 @@ pub struct SimArgs {
     /// Fly the scenario's mission without MAVLink and print a summary.
     #[arg(long)]
     pub headless: bool,
-    /// Pace the simulation at N times real time (default: as fast as possible headless).
-    #[arg(long)]
+    /// Pace the simulation at N times real time, or `max` for as fast as possible (default:
+    /// max headless, 1 when serving MAVLink).
+    #[arg(long, value_parser = parse_speed)]
     pub speed: Option<f64>,
     /// Write the truth log (truth, GPS as reported, estimate, IMU, baro, RSS) as CSV.
     #[arg(long)]
@@ -84,6 +85,17 @@ pub struct BenchSimArgs {
     pub reps: usize,
 }
 
+/// `--speed`: a positive number or `max` (unpaced).
+fn parse_speed(s: &str) -> Result<f64, String> {
+    if s == "max" {
+        return Ok(f64::INFINITY);
+    }
+    match s.parse::<f64>() {
+        Ok(v) if v > 0.0 && !v.is_nan() => Ok(v),
+        _ => Err(format!("expected a positive number or `max`, got {s:?}")),
+    }
+}
+
 /// Reads a scenario file (or the embedded default) into a run configuration.
 ///
 /// # Errors
@@ -138,12 +150,6 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
     }
     for f in &args.faults {
         cfg.faults.push(GpsFault::parse_cli(f)?);
-    }
-    if let Some(s) = args.speed {
-        anyhow::ensure!(
-            s.is_finite() && s > 0.0,
-            "--speed must be a positive number, got {s}"
-        );
     }
     anyhow::ensure!(
         args.log_hz.is_finite() && args.log_hz > 0.0 && args.log_hz <= 1000.0,
@@ -203,7 +209,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
                 }
             }
         }
-        if let Some(speed) = speed {
+        if let Some(speed) = speed.filter(|v| v.is_finite()) {
             // The one wall-clock reader: the real-time pacer.
             let target = Duration::from_secs_f64(s.time().as_secs_f64() / speed);
             let elapsed = start.elapsed();
