@@ -5,6 +5,8 @@
 
 pub mod campaign;
 pub mod cli;
+pub mod companion;
 pub mod detect;
+pub mod fly;
 pub mod localize;
 pub mod plan;

@@ -17,6 +17,8 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// The main job: SITL, companion and a scripted ground station in one process.
+    Fly(rcaapf::cli::fly::FlyArgs),
     /// Run the quadcopter SITL (headless with --headless).
     Sim(rcaapf::cli::sim::SimArgs),
     /// Offline RSS localization of the epochs in a JSON file (JSON on stdout).
@@ -54,8 +56,9 @@ enum BenchCommand {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        // With no subcommand: fly the built-in default scenario headless (until `fly` exists).
-        None => rcaapf::cli::sim::run(rcaapf::cli::sim::SimArgs::default_headless()),
+        // With no subcommand: `rcaapf fly` on the built-in default scenario.
+        None => rcaapf::cli::fly::run(rcaapf::cli::fly::FlyArgs::default()),
+        Some(Command::Fly(args)) => rcaapf::cli::fly::run(args),
         Some(Command::Sim(args)) => rcaapf::cli::sim::run(args),
         Some(Command::Localize(args)) => rcaapf::cli::localize::run(args),
         Some(Command::Detect(args)) => rcaapf::cli::detect::run(args),

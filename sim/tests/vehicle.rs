@@ -49,6 +49,11 @@ impl Gcs {
 
     fn drain(&mut self) {
         while let Some(out) = self.ep.poll_transmit() {
+            if !out.goes_to(0) {
+                // Our own frames forwarded to the other link (MAVLink routing): not for us.
+                assert!(out.goes_to(1) && out.skip == Some(0), "{out:?}");
+                continue;
+            }
             assert!(
                 out.link.is_none() || out.link == Some(0),
                 "reply on the link it came from"

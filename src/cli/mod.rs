@@ -6,5 +6,6 @@ pub mod detect;
 pub mod localize;
 pub mod plan;
 pub mod bench_mavlink;
+pub mod fly;
 pub mod serve;
 pub mod sim;

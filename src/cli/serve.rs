@@ -157,7 +157,7 @@ pub fn serve(
             // 3. Output.
             while let Some(out) = ep.poll_transmit() {
                 for (i, link) in open.iter().enumerate() {
-                    if out.link.is_some_and(|l| l != i) {
+                    if !out.goes_to(i) {
                         continue;
                     }
                     if let Some(r) = link.spec.remote {

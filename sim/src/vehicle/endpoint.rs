@@ -74,11 +74,20 @@ pub struct LinkStats {
     pub ignored_other_target: u64,
 }
 
-/// A frame to send: on one link (`Some`), or on every link (`None`).
+/// A frame to send: on one link (`Some`), or on every link (`None`), except `skip` (the link
+/// a forwarded frame came from).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Outgoing {
     pub link: Option<usize>,
+    pub skip: Option<usize>,
     pub bytes: Vec<u8>,
+}
+
+impl Outgoing {
+    /// Whether this frame goes out on link `i`.
+    pub fn goes_to(&self, i: usize) -> bool {
+        self.link.is_none_or(|l| l == i) && self.skip != Some(i)
+    }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -222,7 +231,11 @@ impl VehicleEndpoint {
             self.stats.dropped_out += 1;
         }
         self.stats.frames_out += 1;
-        self.outbox.push_back(Outgoing { link, bytes });
+        self.outbox.push_back(Outgoing {
+            link,
+            skip: None,
+            bytes,
+        });
     }
 
     fn statustext(&mut self, now: SimTime, sev: c::MavSeverity, text: &str) {
@@ -273,6 +286,23 @@ impl VehicleEndpoint {
         }
         for f in &frames {
             self.stats.frames_in += 1;
+            // MAVLink routing as PX4 does with forwarding on: frames from other components
+            // (a companion, a second GCS) go out on the other links too.
+            if (f.header.system_id, f.header.component_id) != (SYSTEM_ID, COMPONENT_ID)
+                && self.links > 1
+                && f.message.is_ok()
+            {
+                let bytes = reframe(f);
+                if self.outbox.len() >= OUTBOX_MAX {
+                    self.outbox.pop_front();
+                    self.stats.dropped_out += 1;
+                }
+                self.outbox.push_back(Outgoing {
+                    link: None,
+                    skip: Some(link),
+                    bytes,
+                });
+            }
             if self.tlog.is_some() {
                 let raw = reframe(f);
                 self.log(now, &raw);
@@ -355,6 +385,7 @@ impl VehicleEndpoint {
             self.stats.frames_out += 1;
             self.outbox.push_back(Outgoing {
                 link: Some(link),
+                skip: None,
                 bytes,
             });
             return;
@@ -1324,6 +1355,11 @@ impl VehicleEndpoint {
 
     fn battery_remaining_pct(&self) -> i8 {
         (100.0 * (1.0 - self.battery_used_mah / 5000.0)).clamp(0.0, 100.0) as i8
+    }
+
+    /// The mission, fence and rally lists the vehicle holds.
+    pub fn stores_ref(&self) -> &MissionStores {
+        &self.stores
     }
 
     pub(crate) fn stores(&mut self) -> &mut MissionStores {

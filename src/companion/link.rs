@@ -1,0 +1,396 @@
+//! Client side of the MAVLink protocols the companion (and scripted ground stations) need,
+//! sans-IO: commands with acknowledgement and retries, parameter writes confirmed by their
+//! echo, mission download and upload. Time is the vehicle's (simulation) time, in µs.
+
+use mavlink::dialects::common::{self as c, MavMessage as M};
+use num_traits::FromPrimitive;
+use rcaapf_sim::vehicle::codec::{self, AnyMessage};
+
+pub(crate) fn e<T: FromPrimitive + Default>(v: u32) -> T {
+    T::from_u32(v).unwrap_or_default()
+}
+
+/// Retry period of commands, parameter writes and mission transfers (µs of vehicle time).
+pub const RETRY_US: u64 = 500_000;
+/// Attempts before giving up.
+pub const ATTEMPTS: u32 = 6;
+
+/// Frames out, with our identity and sequence numbers.
+#[derive(Debug, Clone)]
+pub struct Outbox {
+    pub system_id: u8,
+    pub component_id: u8,
+    seq: u8,
+    frames: std::collections::VecDeque<Vec<u8>>,
+}
+
+impl Outbox {
+    pub fn new(system_id: u8, component_id: u8) -> Self {
+        Self {
+            system_id,
+            component_id,
+            seq: 0,
+            frames: Default::default(),
+        }
+    }
+    pub fn send(&mut self, m: impl Into<AnyMessage>) {
+        let bytes = codec::encode_v2(&m.into(), self.system_id, self.component_id, self.seq);
+        self.seq = self.seq.wrapping_add(1);
+        if self.frames.len() >= 4096 {
+            self.frames.pop_front();
+        }
+        self.frames.push_back(bytes);
+    }
+    pub fn pop(&mut self) -> Option<Vec<u8>> {
+        self.frames.pop_front()
+    }
+}
+
+/// An operation that completes, fails, or is still under way.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Progress<T> {
+    Pending,
+    Done(T),
+    Failed(String),
+}
+
+/// A COMMAND_LONG awaiting its ACK.
+#[derive(Debug, Clone)]
+pub struct PendingCommand {
+    pub command: u16,
+    params: [f32; 7],
+    sent_us: u64,
+    attempts: u32,
+}
+
+impl PendingCommand {
+    pub fn start(out: &mut Outbox, now_us: u64, command: u16, params: [f32; 7]) -> Self {
+        let mut p = Self {
+            command,
+            params,
+            sent_us: now_us,
+            attempts: 0,
+        };
+        p.send(out, now_us);
+        p
+    }
+    /// The command's parameters.
+    pub fn params(&self) -> [f32; 7] {
+        self.params
+    }
+
+    fn send(&mut self, out: &mut Outbox, now_us: u64) {
+        let p = self.params;
+        out.send(M::COMMAND_LONG(c::COMMAND_LONG_DATA {
+            param1: p[0],
+            param2: p[1],
+            param3: p[2],
+            param4: p[3],
+            param5: p[4],
+            param6: p[5],
+            param7: p[6],
+            command: e(self.command as u32),
+            target_system: 1,
+            target_component: 1,
+            confirmation: self.attempts.min(255) as u8,
+        }));
+        self.sent_us = now_us;
+        self.attempts += 1;
+    }
+    /// Feeds a message; `Done(result)` on our ACK.
+    pub fn on_message(&mut self, m: &M) -> Progress<u32> {
+        match m {
+            M::COMMAND_ACK(a) if a.command as u32 == self.command as u32 => match a.result as u32 {
+                5 => Progress::Pending, // IN_PROGRESS
+                0 => Progress::Done(0),
+                r => Progress::Failed(format!(
+                    "command {} refused with MAV_RESULT {r}",
+                    self.command
+                )),
+            },
+            _ => Progress::Pending,
+        }
+    }
+    pub fn poll(&mut self, out: &mut Outbox, now_us: u64) -> Progress<u32> {
+        if now_us.saturating_sub(self.sent_us) < RETRY_US {
+            return Progress::Pending;
+        }
+        if self.attempts >= ATTEMPTS {
+            return Progress::Failed(format!("command {} not acknowledged", self.command));
+        }
+        self.send(out, now_us);
+        Progress::Pending
+    }
+}
+
+/// A PARAM_SET confirmed by the PARAM_VALUE echo of the same value.
+#[derive(Debug, Clone)]
+pub struct PendingParam {
+    pub name: String,
+    value_bits: u32,
+    ty: u32,
+    sent_us: u64,
+    attempts: u32,
+}
+
+impl PendingParam {
+    /// An INT32 write (carried bytewise).
+    pub fn int(out: &mut Outbox, now_us: u64, name: &str, value: i32) -> Self {
+        let mut p = Self {
+            name: name.to_string(),
+            value_bits: value as u32,
+            ty: 6,
+            sent_us: now_us,
+            attempts: 0,
+        };
+        p.send(out, now_us);
+        p
+    }
+    pub fn real(out: &mut Outbox, now_us: u64, name: &str, value: f32) -> Self {
+        let mut p = Self {
+            name: name.to_string(),
+            value_bits: value.to_bits(),
+            ty: 9,
+            sent_us: now_us,
+            attempts: 0,
+        };
+        p.send(out, now_us);
+        p
+    }
+    fn send(&mut self, out: &mut Outbox, now_us: u64) {
+        out.send(M::PARAM_SET(c::PARAM_SET_DATA {
+            param_value: f32::from_bits(self.value_bits),
+            target_system: 1,
+            target_component: 1,
+            param_id: self.name.as_str().into(),
+            param_type: e(self.ty),
+        }));
+        self.sent_us = now_us;
+        self.attempts += 1;
+    }
+    pub fn on_message(&mut self, m: &M) -> Progress<()> {
+        match m {
+            M::PARAM_VALUE(v) => {
+                let name = String::from_utf8_lossy(v.param_id.as_ref())
+                    .trim_end_matches('\0')
+                    .to_string();
+                if name == self.name && v.param_value.to_bits() == self.value_bits {
+                    Progress::Done(())
+                } else {
+                    Progress::Pending
+                }
+            }
+            _ => Progress::Pending,
+        }
+    }
+    pub fn poll(&mut self, out: &mut Outbox, now_us: u64) -> Progress<()> {
+        if now_us.saturating_sub(self.sent_us) < RETRY_US {
+            return Progress::Pending;
+        }
+        if self.attempts >= ATTEMPTS {
+            return Progress::Failed(format!("parameter {} not confirmed", self.name));
+        }
+        self.send(out, now_us);
+        Progress::Pending
+    }
+}
+
+/// Downloads one list (mission, fence or rally).
+#[derive(Debug, Clone)]
+pub struct Download {
+    pub mission_type: u8,
+    count: Option<u16>,
+    items: Vec<c::MISSION_ITEM_INT_DATA>,
+    sent_us: u64,
+    attempts: u32,
+}
+
+impl Download {
+    pub fn start(out: &mut Outbox, now_us: u64, mission_type: u8) -> Self {
+        let mut d = Self {
+            mission_type,
+            count: None,
+            items: Vec::new(),
+            sent_us: now_us,
+            attempts: 0,
+        };
+        d.request(out, now_us);
+        d
+    }
+    fn request(&mut self, out: &mut Outbox, now_us: u64) {
+        let t = e(self.mission_type as u32);
+        match self.count {
+            None => out.send(M::MISSION_REQUEST_LIST(c::MISSION_REQUEST_LIST_DATA {
+                target_system: 1,
+                target_component: 1,
+                mission_type: t,
+            })),
+            Some(_) => out.send(M::MISSION_REQUEST_INT(c::MISSION_REQUEST_INT_DATA {
+                seq: self.items.len() as u16,
+                target_system: 1,
+                target_component: 1,
+                mission_type: t,
+            })),
+        }
+        self.sent_us = now_us;
+        self.attempts += 1;
+    }
+    pub fn on_message(
+        &mut self,
+        out: &mut Outbox,
+        now_us: u64,
+        m: &M,
+    ) -> Progress<Vec<c::MISSION_ITEM_INT_DATA>> {
+        match m {
+            M::MISSION_COUNT(cnt)
+                if cnt.mission_type as u32 == self.mission_type as u32 && self.count.is_none() =>
+            {
+                self.count = Some(cnt.count);
+                self.attempts = 0;
+                if cnt.count == 0 {
+                    return Progress::Done(Vec::new());
+                }
+                self.request(out, now_us);
+            }
+            M::MISSION_ITEM_INT(it)
+                if it.mission_type as u32 == self.mission_type as u32
+                    && Some(it.seq as usize) == Some(self.items.len())
+                    && self.count.is_some() =>
+            {
+                self.items.push(it.clone());
+                self.attempts = 0;
+                if Some(self.items.len() as u16) == self.count {
+                    out.send(M::MISSION_ACK(c::MISSION_ACK_DATA {
+                        target_system: 1,
+                        target_component: 1,
+                        mavtype: e(0),
+                        mission_type: e(self.mission_type as u32),
+                        opaque_id: 0,
+                    }));
+                    return Progress::Done(std::mem::take(&mut self.items));
+                }
+                self.request(out, now_us);
+            }
+            _ => {}
+        }
+        Progress::Pending
+    }
+    pub fn poll(
+        &mut self,
+        out: &mut Outbox,
+        now_us: u64,
+    ) -> Progress<Vec<c::MISSION_ITEM_INT_DATA>> {
+        if now_us.saturating_sub(self.sent_us) < RETRY_US {
+            return Progress::Pending;
+        }
+        if self.attempts >= ATTEMPTS {
+            return Progress::Failed(format!(
+                "download of list type {} timed out",
+                self.mission_type
+            ));
+        }
+        self.request(out, now_us);
+        Progress::Pending
+    }
+}
+
+/// Uploads one list; the vehicle keeps its previous list unless this completes.
+#[derive(Debug, Clone)]
+pub struct Upload {
+    pub mission_type: u8,
+    items: Vec<c::MISSION_ITEM_INT_DATA>,
+    sent_us: u64,
+    attempts: u32,
+}
+
+impl Upload {
+    pub fn start(
+        out: &mut Outbox,
+        now_us: u64,
+        mission_type: u8,
+        items: Vec<c::MISSION_ITEM_INT_DATA>,
+    ) -> Self {
+        let mut u = Self {
+            mission_type,
+            items,
+            sent_us: now_us,
+            attempts: 0,
+        };
+        u.count(out, now_us);
+        u
+    }
+    fn count(&mut self, out: &mut Outbox, now_us: u64) {
+        out.send(M::MISSION_COUNT(c::MISSION_COUNT_DATA {
+            count: self.items.len() as u16,
+            target_system: 1,
+            target_component: 1,
+            mission_type: e(self.mission_type as u32),
+            opaque_id: 0,
+        }));
+        self.sent_us = now_us;
+        self.attempts += 1;
+    }
+    pub fn on_message(&mut self, out: &mut Outbox, now_us: u64, m: &M) -> Progress<()> {
+        match m {
+            M::MISSION_REQUEST_INT(r) if r.mission_type as u32 == self.mission_type as u32 => {
+                if let Some(it) = self.items.get(r.seq as usize) {
+                    let mut it = it.clone();
+                    it.seq = r.seq;
+                    it.target_system = 1;
+                    it.target_component = 1;
+                    it.mission_type = e(self.mission_type as u32);
+                    out.send(M::MISSION_ITEM_INT(it));
+                    self.sent_us = now_us;
+                    self.attempts = 0;
+                }
+            }
+            M::MISSION_ACK(a) if a.mission_type as u32 == self.mission_type as u32 => {
+                return match a.mavtype as u32 {
+                    0 => Progress::Done(()),
+                    r => Progress::Failed(format!("upload rejected with MAV_MISSION_RESULT {r}")),
+                };
+            }
+            _ => {}
+        }
+        Progress::Pending
+    }
+    pub fn poll(&mut self, out: &mut Outbox, now_us: u64) -> Progress<()> {
+        // The vehicle drives an upload with its requests; we only resend the count when it
+        // has said nothing for a while (a lost MISSION_COUNT).
+        if now_us.saturating_sub(self.sent_us) < 2 * RETRY_US {
+            return Progress::Pending;
+        }
+        if self.attempts >= ATTEMPTS {
+            return Progress::Failed("upload timed out".into());
+        }
+        self.count(out, now_us);
+        Progress::Pending
+    }
+}
+
+/// A mission item at a position (relative altitude frame).
+pub fn waypoint_item(
+    command: u16,
+    lat_deg: f64,
+    lon_deg: f64,
+    alt_rel_m: f32,
+    params: [f32; 4],
+) -> c::MISSION_ITEM_INT_DATA {
+    c::MISSION_ITEM_INT_DATA {
+        param1: params[0],
+        param2: params[1],
+        param3: params[2],
+        param4: params[3],
+        x: rcaapf_sim::geo::units::deg_to_e7(lat_deg),
+        y: rcaapf_sim::geo::units::deg_to_e7(lon_deg),
+        z: alt_rel_m,
+        seq: 0,
+        command: e(command as u32),
+        target_system: 1,
+        target_component: 1,
+        frame: e(3),
+        current: 0,
+        autocontinue: 1,
+        mission_type: e(0),
+    }
+}

@@ -1,0 +1,1157 @@
+//! The companion: the RCA-APF resilience loop as an onboard process speaking MAVLink to the
+//! autopilot, sans-IO. Datagrams in ([`Companion::handle_datagram`]), frames out
+//! ([`Companion::poll_transmit`]), [`Companion::poll`] after each batch. Its clock is the
+//! vehicle's: the latest timestamp it has received (HIGHRES_IMU, SYSTEM_TIME), never the wall.
+//!
+//! Phases: `Connecting -> Syncing -> Nominal (-> Suspect) -> FaultConfirmed -> Recovering ->
+//! Resumed -> Landed`, or `Failed`. In order:
+//! 1. Syncing: streams requested (IMU and attitude at 250 Hz, GPS at 10 Hz), home, mission and
+//!    geofence downloaded with the mission protocol, GBS sites learnt from `RCAAPF_GBS`.
+//! 2. Nominal: the GPS monitor of [`crate::detect::monitor`] tests every fix against the
+//!    IMU-propagated navigation filter; RSS readings and baro are fused all along.
+//! 3. FaultConfirmed: the first alarm rewinds the filter to before the onset and distrusts GPS.
+//! 4. Recovering: `EKF2_EV_CTRL` = 1 and `EKF2_GPS_CTRL` = 0 (PARAM_SET, confirmed by echo);
+//!    the RSS/IMU estimate streams as ODOMETRY; AUTO.LOITER; the robust planner plans from the
+//!    estimate to the mission's goal around the fence inflated by 3 sigma; the new mission is
+//!    uploaded (the old one stays if that fails).
+//! 5. Resumed: MISSION_START; replans when the uncertainty grows or the vehicle drifts from
+//!    the plan.
+//! Every transition goes out as STATUSTEXT with the prefix [`STATUS_PREFIX`] and into the
+//! event log ([`Companion::drain_events`]).
+
+pub mod link;
+
+use std::collections::{BTreeMap, VecDeque};
+
+use mavlink::dialects::common::{self as c, MavMessage as M};
+use nalgebra::{UnitQuaternion, Vector2, Vector3};
+use rcaapf_sim::geo::{units, GeoPoint, LocalFrame};
+use rcaapf_sim::vehicle::codec::{self, AnyMessage};
+use rcaapf_sim::vehicle::dialect;
+use rcaapf_sim::world::Obstacle;
+
+use crate::detect::monitor::{GpsMonitor, MonitorParams};
+use crate::detect::Alarm;
+use crate::localize::nav::{GpsFix, ImuInput, NavFilter, NavInit, NavParams};
+use crate::localize::rss::PathLoss;
+use crate::localize::Gbs;
+use crate::plan::robust::RobustPlanner;
+use crate::plan::world::{Area, Inflation, World};
+use crate::plan::{Outcome as PlanOutcome, Planner};
+use link::{e, Download, Outbox, PendingCommand, PendingParam, Progress, Upload};
+
+/// Every STATUSTEXT of the companion starts with this, so scripts can parse them:
+/// `RCAAPF: <event> key=value ...`.
+pub const STATUS_PREFIX: &str = "RCAAPF:";
+/// MAV_COMP_ID_ONBOARD_COMPUTER.
+pub const COMPONENT_ID: u8 = 191;
+
+/// Settings.
+#[derive(Debug, Clone)]
+pub struct CompanionConfig {
+    /// Act on a fault (switch the source, replan); false: detect and report only.
+    pub recovery: bool,
+    /// ODOMETRY rate while recovering (Hz). Default 30.
+    pub odometry_hz: f64,
+    /// Obstacles are inflated by this many standard deviations of the position estimate.
+    /// Default 3.
+    pub inflation_sigma: f64,
+    /// Vehicle radius for planning (m). Default 0.5.
+    pub vehicle_radius_m: f64,
+    /// Requested IMU / attitude stream rate (Hz). Default 250.
+    pub imu_rate_hz: f64,
+    pub monitor: MonitorParams,
+    pub nav: NavParams,
+    /// Replan when the position sigma has grown by this factor since the last plan. Default 1.5.
+    pub replan_sigma_growth: f64,
+}
+
+impl Default for CompanionConfig {
+    fn default() -> Self {
+        Self {
+            recovery: true,
+            odometry_hz: 30.0,
+            inflation_sigma: 3.0,
+            vehicle_radius_m: 0.5,
+            imu_rate_hz: 250.0,
+            monitor: MonitorParams::default(),
+            nav: NavParams::default(),
+            replan_sigma_growth: 1.5,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    Connecting,
+    Syncing,
+    Nominal,
+    /// The autopilot's own EKF rejects GPS while the companion's tests have not fired.
+    Suspect,
+    FaultConfirmed,
+    Recovering,
+    Resumed,
+    Landed,
+    Failed,
+}
+
+/// One line of the event log.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Event {
+    /// Vehicle time (s).
+    pub t_s: f64,
+    pub event: &'static str,
+    pub phase: Phase,
+    #[serde(flatten)]
+    pub detail: serde_json::Map<String, serde_json::Value>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Step {
+    SwitchSource,
+    Hold,
+    Plan,
+    Upload,
+    Start,
+    Flying,
+}
+
+enum Nav {
+    Monitor(Box<GpsMonitor>),
+    /// After a restart mid-recovery: a GPS-free filter started from the autopilot's estimate.
+    Filter(Box<NavFilter>),
+}
+
+impl Nav {
+    fn filter(&self) -> &NavFilter {
+        match self {
+            Nav::Monitor(m) => m.nav(),
+            Nav::Filter(f) => f,
+        }
+    }
+}
+
+/// The goal of the mission: the last position item (NE, m; altitude above home, m) and
+/// whether the mission lands there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Goal {
+    ne_m: Vector2<f64>,
+    alt_m: f64,
+    land: bool,
+}
+
+pub struct Companion {
+    pub cfg: CompanionConfig,
+    out: Outbox,
+    now_us: u64,
+    phase: Phase,
+    home: Option<GeoPoint>,
+    frame: Option<LocalFrame>,
+    mission: Option<Vec<c::MISSION_ITEM_INT_DATA>>,
+    fence: Option<Vec<c::MISSION_ITEM_INT_DATA>>,
+    gbs: BTreeMap<u8, dialect::RCAAPF_GBS_DATA>,
+    gbs_count: Option<u8>,
+    nav: Option<Nav>,
+    q: Option<UnitQuaternion<f64>>,
+    last_imu_us: Option<u64>,
+    last_baro_alt: Option<f64>,
+    last_gps_us: Option<u64>,
+    rss_batch: Option<(u64, Vec<(u32, f64)>)>,
+    vehicle_seen: bool,
+    armed: bool,
+    landed_state: u8,
+    was_flying: bool,
+    gps_health: bool,
+    vehicle_pos_ned: Option<Vector3<f64>>,
+    setup_queue: VecDeque<(u16, [f32; 7])>,
+    setup: Option<PendingCommand>,
+    gps_ctrl_read: Option<i32>,
+    read_sent_us: Option<u64>,
+    download: Option<Download>,
+    upload: Option<Upload>,
+    param_queue: VecDeque<(&'static str, i32)>,
+    params: Option<PendingParam>,
+    command: Option<PendingCommand>,
+    step: Option<Step>,
+    alarm: Option<Alarm>,
+    next_odom_us: u64,
+    next_hb_us: u64,
+    plan_ne: Vec<Vector2<f64>>,
+    plan_sigma_m: f64,
+    last_plan_us: u64,
+    events: Vec<Event>,
+    rejoined: bool,
+}
+
+fn detail(pairs: &[(&str, serde_json::Value)]) -> serde_json::Map<String, serde_json::Value> {
+    pairs
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.clone()))
+        .collect()
+}
+
+impl Companion {
+    pub fn new(cfg: CompanionConfig) -> Self {
+        Self {
+            cfg,
+            out: Outbox::new(1, COMPONENT_ID),
+            now_us: 0,
+            phase: Phase::Connecting,
+            home: None,
+            frame: None,
+            mission: None,
+            fence: None,
+            gbs: BTreeMap::new(),
+            gbs_count: None,
+            nav: None,
+            q: None,
+            last_imu_us: None,
+            last_baro_alt: None,
+            last_gps_us: None,
+            rss_batch: None,
+            vehicle_seen: false,
+            armed: false,
+            landed_state: 1,
+            was_flying: false,
+            gps_health: true,
+            vehicle_pos_ned: None,
+            setup_queue: VecDeque::new(),
+            setup: None,
+            gps_ctrl_read: None,
+            read_sent_us: None,
+            download: None,
+            upload: None,
+            param_queue: VecDeque::new(),
+            params: None,
+            command: None,
+            step: None,
+            alarm: None,
+            next_odom_us: 0,
+            next_hb_us: 0,
+            plan_ne: Vec::new(),
+            plan_sigma_m: 0.0,
+            last_plan_us: 0,
+            events: Vec::new(),
+            rejoined: false,
+        }
+    }
+
+    pub fn phase(&self) -> Phase {
+        self.phase
+    }
+    pub fn time_s(&self) -> f64 {
+        self.now_us as f64 * 1e-6
+    }
+    pub fn alarm(&self) -> Option<&Alarm> {
+        self.alarm.as_ref()
+    }
+    /// The companion's position estimate (NED, m) and its horizontal sigma (m).
+    pub fn estimate(&self) -> Option<(Vector3<f64>, f64)> {
+        let f = self.nav.as_ref()?.filter();
+        let p = f.pos_cov_m2();
+        Some((
+            f.pos_ned_m(),
+            (0.5 * (p[(0, 0)] + p[(1, 1)])).max(0.0).sqrt(),
+        ))
+    }
+    /// The current plan's waypoints (NE, m).
+    pub fn plan(&self) -> &[Vector2<f64>] {
+        &self.plan_ne
+    }
+    pub fn poll_transmit(&mut self) -> Option<Vec<u8>> {
+        self.out.pop()
+    }
+    pub fn drain_events(&mut self) -> Vec<Event> {
+        std::mem::take(&mut self.events)
+    }
+
+    fn set_phase(&mut self, p: Phase) {
+        self.phase = p;
+    }
+
+    fn emit(&mut self, event: &'static str, pairs: &[(&str, serde_json::Value)]) {
+        let d = detail(pairs);
+        let mut text = format!("{STATUS_PREFIX} {event}");
+        for (k, v) in &d {
+            let s = match v {
+                serde_json::Value::Number(n) => n
+                    .as_f64()
+                    .map(|x| format!("{x:.2}"))
+                    .unwrap_or_else(|| n.to_string()),
+                serde_json::Value::String(s) => s.clone(),
+                other => other.to_string(),
+            };
+            text.push_str(&format!(" {k}={s}"));
+        }
+        let sev = if matches!(event, "fault_detected" | "failed") {
+            c::MavSeverity::MAV_SEVERITY_CRITICAL
+        } else {
+            c::MavSeverity::MAV_SEVERITY_NOTICE
+        };
+        let bytes = text.as_bytes();
+        if bytes.len() <= 50 {
+            self.out.send(M::STATUSTEXT(c::STATUSTEXT_DATA {
+                severity: sev,
+                text: text.as_str().into(),
+                id: 0,
+                chunk_seq: 0,
+            }));
+        } else {
+            let id = (self.events.len() as u16).wrapping_add(1).max(1);
+            for (k, chunk) in bytes.chunks(50).enumerate() {
+                let mut arr = [0u8; 50];
+                arr[..chunk.len()].copy_from_slice(chunk);
+                self.out.send(M::STATUSTEXT(c::STATUSTEXT_DATA {
+                    severity: sev,
+                    text: arr.into(),
+                    id,
+                    chunk_seq: k as u8,
+                }));
+            }
+        }
+        self.events.push(Event {
+            t_s: self.time_s(),
+            event,
+            phase: self.phase,
+            detail: d,
+        });
+    }
+
+    // ----- input -------------------------------------------------------------------------
+
+    pub fn handle_datagram(&mut self, bytes: &[u8]) {
+        let (mut frames, mut errors) = (Vec::new(), Vec::new());
+        codec::decode_datagram(bytes, &mut frames, &mut errors);
+        for f in frames {
+            if (f.header.system_id, f.header.component_id) != (1, 1) {
+                continue;
+            }
+            match f.message {
+                Ok(AnyMessage::Common(m)) => self.on_message(&m),
+                Ok(AnyMessage::Rcaapf(m)) => self.on_project_message(&m),
+                Err(_) => {}
+            }
+        }
+    }
+
+    fn advance_time(&mut self, t_us: u64) {
+        self.now_us = self.now_us.max(t_us);
+    }
+
+    fn on_project_message(&mut self, m: &dialect::MavMessage) {
+        match m {
+            dialect::MavMessage::RCAAPF_GBS(g) => {
+                self.gbs_count = Some(g.count);
+                self.gbs.insert(g.gbs_id, g.clone());
+            }
+            dialect::MavMessage::RCAAPF_RSS(r) => {
+                self.advance_time(r.time_usec);
+                match self.rss_batch.as_mut() {
+                    Some((t, v)) if *t == r.time_usec => {
+                        v.push((r.gbs_id as u32, r.rss_dbm as f64))
+                    }
+                    _ => {
+                        self.flush_rss();
+                        self.rss_batch =
+                            Some((r.time_usec, vec![(r.gbs_id as u32, r.rss_dbm as f64)]));
+                    }
+                }
+            }
+        }
+    }
+
+    fn flush_rss(&mut self) {
+        let Some((t, readings)) = self.rss_batch.take() else {
+            return;
+        };
+        let t_s = t as f64 * 1e-6;
+        match self.nav.as_mut() {
+            Some(Nav::Monitor(m)) => m.on_rss(t_s, readings),
+            Some(Nav::Filter(f)) => {
+                f.fuse_rss(&readings);
+            }
+            None => {}
+        }
+    }
+
+    fn on_message(&mut self, m: &M) {
+        // Pending operations see every message first.
+        if let Some(p) = self.setup.as_mut() {
+            if !matches!(p.on_message(m), Progress::Pending) {
+                self.setup = None;
+                self.next_setup();
+            }
+        }
+        if let Some(p) = self.params.as_mut() {
+            if p.on_message(m) == Progress::Done(()) {
+                let name = p.name.clone();
+                self.params = None;
+                self.next_param();
+                self.on_param_confirmed(&name);
+            }
+        }
+        if let Some(cmd) = self.command.as_mut() {
+            match cmd.on_message(m) {
+                Progress::Done(_) => {
+                    let c = cmd.command;
+                    self.command = None;
+                    self.on_command_done(c);
+                }
+                Progress::Failed(why) => {
+                    self.command = None;
+                    self.emit("command_failed", &[("reason", why.into())]);
+                }
+                Progress::Pending => {}
+            }
+        }
+        if let Some(d) = self.download.as_mut() {
+            let now = self.now_us;
+            match d.on_message(&mut self.out, now, m) {
+                Progress::Done(items) => {
+                    let t = d.mission_type;
+                    self.download = None;
+                    self.on_download(t, items);
+                }
+                Progress::Failed(why) => {
+                    self.download = None;
+                    self.emit("download_failed", &[("reason", why.into())]);
+                }
+                Progress::Pending => {}
+            }
+        }
+        if let Some(u) = self.upload.as_mut() {
+            let now = self.now_us;
+            match u.on_message(&mut self.out, now, m) {
+                Progress::Done(()) => {
+                    self.upload = None;
+                    self.emit(
+                        "upload_done",
+                        &[("waypoints", (self.plan_ne.len().saturating_sub(1)).into())],
+                    );
+                    self.step = Some(Step::Start);
+                    self.command = Some(PendingCommand::start(&mut self.out, now, 300, [0.0; 7]));
+                }
+                Progress::Failed(why) => {
+                    self.upload = None;
+                    self.emit("upload_failed", &[("reason", why.into())]);
+                    self.step = Some(Step::Plan); // try again with a fresh plan
+                }
+                Progress::Pending => {}
+            }
+        }
+        match m {
+            M::HEARTBEAT(h) => {
+                self.armed = h.base_mode.bits() & 128 != 0;
+                if !self.vehicle_seen {
+                    self.vehicle_seen = true;
+                    self.start_sync();
+                }
+            }
+            M::SYSTEM_TIME(t) => self.advance_time(t.time_boot_ms as u64 * 1000),
+            M::HOME_POSITION(h) => {
+                if self.home.is_none() {
+                    let home = GeoPoint::new(
+                        units::e7_to_deg(h.latitude),
+                        units::e7_to_deg(h.longitude),
+                        h.altitude as f64 * 1e-3,
+                    );
+                    self.home = Some(home);
+                    self.frame = Some(LocalFrame::new(home));
+                }
+            }
+            M::ATTITUDE_QUATERNION(a) => {
+                self.q = Some(UnitQuaternion::new_normalize(nalgebra::Quaternion::new(
+                    a.q1 as f64,
+                    a.q2 as f64,
+                    a.q3 as f64,
+                    a.q4 as f64,
+                )));
+            }
+            M::EXTENDED_SYS_STATE(s) => {
+                self.landed_state = s.landed_state as u8;
+                if self.landed_state == 2 {
+                    self.was_flying = true;
+                }
+            }
+            M::SYS_STATUS(s) => {
+                let healthy = s.onboard_control_sensors_health.bits() & 32 != 0;
+                if self.phase == Phase::Nominal && !healthy && self.gps_health {
+                    self.set_phase(Phase::Suspect);
+                    self.emit(
+                        "suspect",
+                        &[("reason", "autopilot reports GPS unhealthy".into())],
+                    );
+                } else if self.phase == Phase::Suspect && healthy {
+                    self.set_phase(Phase::Nominal);
+                }
+                self.gps_health = healthy;
+            }
+            M::LOCAL_POSITION_NED(p) => {
+                self.vehicle_pos_ned = Some(Vector3::new(p.x as f64, p.y as f64, p.z as f64))
+            }
+            M::PARAM_VALUE(v) => {
+                let name = String::from_utf8_lossy(v.param_id.as_ref())
+                    .trim_end_matches('\0')
+                    .to_string();
+                if name == "EKF2_GPS_CTRL" && self.gps_ctrl_read.is_none() {
+                    self.gps_ctrl_read = Some(v.param_value.to_bits() as i32);
+                }
+            }
+            M::MISSION_ITEM_REACHED(r) => {
+                if matches!(self.phase, Phase::Resumed) {
+                    self.emit("item_reached", &[("seq", r.seq.into())]);
+                }
+            }
+            M::HIGHRES_IMU(i) => self.on_imu(i),
+            M::GPS_RAW_INT(g) => self.on_gps(g),
+            _ => {}
+        }
+    }
+
+    fn next_setup(&mut self) {
+        if let Some((cmd, p)) = self.setup_queue.pop_front() {
+            self.setup = Some(PendingCommand::start(&mut self.out, self.now_us, cmd, p));
+        }
+    }
+
+    fn next_param(&mut self) {
+        if let Some((name, v)) = self.param_queue.pop_front() {
+            self.params = Some(PendingParam::int(&mut self.out, self.now_us, name, v));
+        }
+    }
+
+    fn start_sync(&mut self) {
+        self.set_phase(Phase::Syncing);
+        let now = self.now_us;
+        let iv = (1e6 / self.cfg.imu_rate_hz).round() as f32;
+        let cmds = [
+            (511u16, [105.0, iv, 0.0, 0.0, 0.0, 0.0, 0.0]),
+            (511, [31.0, iv, 0.0, 0.0, 0.0, 0.0, 0.0]),
+            (511, [24.0, 100_000.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+            (511, [32.0, 100_000.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+            (512, [242.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+            (512, [52601.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
+        ];
+        self.setup_queue.extend(cmds);
+        self.next_setup();
+        self.out
+            .send(M::PARAM_REQUEST_READ(c::PARAM_REQUEST_READ_DATA {
+                param_index: -1,
+                target_system: 1,
+                target_component: 1,
+                param_id: "EKF2_GPS_CTRL".into(),
+            }));
+        self.read_sent_us = Some(now);
+        self.download = Some(Download::start(&mut self.out, now, 0));
+        self.emit("connected", &[]);
+    }
+
+    fn on_download(&mut self, mission_type: u8, items: Vec<c::MISSION_ITEM_INT_DATA>) {
+        let now = self.now_us;
+        match mission_type {
+            0 => {
+                self.emit("mission_downloaded", &[("items", items.len().into())]);
+                self.mission = Some(items);
+                self.download = Some(Download::start(&mut self.out, now, 1));
+            }
+            _ => {
+                self.emit("fence_downloaded", &[("items", items.len().into())]);
+                self.fence = Some(items);
+            }
+        }
+    }
+
+    fn synced(&self) -> bool {
+        self.home.is_some()
+            && self.mission.is_some()
+            && self.fence.is_some()
+            && self.gbs_count.is_some_and(|n| self.gbs.len() >= n as usize)
+            && self.gps_ctrl_read.is_some()
+    }
+
+    fn gbs_list(&self) -> Vec<Gbs> {
+        self.gbs
+            .values()
+            .map(|g| Gbs {
+                id: g.gbs_id as u32,
+                pos_ned_m: Vector3::new(g.north_m as f64, g.east_m as f64, -(g.up_m as f64)),
+                path_loss: PathLoss {
+                    p0_dbm: g.p0_dbm as f64,
+                    alpha: g.alpha as f64,
+                },
+            })
+            .collect()
+    }
+
+    fn on_imu(&mut self, i: &c::HIGHRES_IMU_DATA) {
+        self.advance_time(i.time_usec);
+        let Some(q) = self.q else { return };
+        let prev = self.last_imu_us.replace(i.time_usec);
+        let Some(prev) = prev else { return };
+        if i.time_usec <= prev {
+            return;
+        }
+        self.flush_rss();
+        let imu = ImuInput {
+            t_s: i.time_usec as f64 * 1e-6,
+            dt_s: (i.time_usec - prev) as f64 * 1e-6,
+            accel_b_m_s2: Vector3::new(i.xacc as f64, i.yacc as f64, i.zacc as f64),
+            q_nb: q,
+        };
+        let home_alt = self.home.map(|h| h.alt_m);
+        let baro = home_alt.map(|h| i.pressure_alt as f64 - h);
+        let baro_new = baro.filter(|b| self.last_baro_alt != Some(*b));
+        if baro_new.is_some() {
+            self.last_baro_alt = baro_new;
+        }
+        let mut alarms = Vec::new();
+        match self.nav.as_mut() {
+            Some(Nav::Monitor(m)) => {
+                alarms = m.on_imu(imu);
+                if let Some(b) = baro_new {
+                    m.on_baro(imu.t_s, b);
+                }
+            }
+            Some(Nav::Filter(f)) => {
+                f.predict(&imu);
+                if let Some(b) = baro_new {
+                    f.fuse_baro(b);
+                }
+            }
+            None => {}
+        }
+        self.on_alarms(alarms);
+    }
+
+    fn on_gps(&mut self, g: &c::GPS_RAW_INT_DATA) {
+        if (g.fix_type as u32) < 3 || self.last_gps_us == Some(g.time_usec) {
+            return;
+        }
+        self.last_gps_us = Some(g.time_usec);
+        let Some(frame) = self.frame else { return };
+        let pos = frame.to_ned(GeoPoint::new(
+            units::e7_to_deg(g.lat),
+            units::e7_to_deg(g.lon),
+            g.alt as f64 * 1e-3,
+        ));
+        let t_s = g.time_usec as f64 * 1e-6;
+        if self.nav.is_none() {
+            if self.synced() && self.q.is_some() && self.gps_ctrl_read != Some(0) {
+                let init = NavInit {
+                    t_s,
+                    pos_ned_m: pos,
+                    pos_sigma_m: 3.0,
+                    vel_ned_m_s: Vector3::zeros(),
+                    vel_sigma_m_s: 1.0,
+                };
+                let m = GpsMonitor::new(
+                    self.cfg.monitor,
+                    self.cfg.nav.clone(),
+                    self.gbs_list(),
+                    init,
+                );
+                self.nav = Some(Nav::Monitor(Box::new(m)));
+                self.set_phase(Phase::Nominal);
+                self.emit("monitoring", &[("gbs", self.gbs.len().into())]);
+            }
+            return;
+        }
+        if let Some(Nav::Monitor(m)) = self.nav.as_mut() {
+            // GPS_RAW_INT carries no vertical speed: the fix is tested on position.
+            let alarms = m.on_gps(GpsFix {
+                t_s,
+                pos_ned_m: pos,
+                vel_ned_m_s: None,
+            });
+            self.on_alarms(alarms);
+        }
+    }
+
+    fn on_alarms(&mut self, alarms: Vec<Alarm>) {
+        if alarms.is_empty() || self.alarm.is_some() {
+            return;
+        }
+        let a = alarms
+            .iter()
+            .min_by(|x, y| x.t_detect_s.total_cmp(&y.t_detect_s))
+            .cloned()
+            .unwrap_or_else(|| alarms[0].clone());
+        self.set_phase(Phase::FaultConfirmed);
+        self.emit(
+            "fault_detected",
+            &[
+                ("kind", format!("{:?}", a.kind).to_lowercase().into()),
+                ("onset_s", a.t_onset_est_s.into()),
+                ("detect_s", a.t_detect_s.into()),
+                ("statistic", a.statistic.into()),
+            ],
+        );
+        self.alarm = Some(a);
+        if self.cfg.recovery {
+            self.begin_recovery();
+        }
+    }
+
+    fn begin_recovery(&mut self) {
+        self.set_phase(Phase::Recovering);
+        self.step = Some(Step::SwitchSource);
+        let now = self.now_us;
+        // External position on first, then GPS off, each confirmed before the next.
+        self.param_queue = VecDeque::from([("EKF2_EV_CTRL", 1), ("EKF2_GPS_CTRL", 0)]);
+        self.params = None;
+        self.next_param();
+        self.next_odom_us = now;
+    }
+
+    fn on_param_confirmed(&mut self, name: &str) {
+        if name == "EKF2_GPS_CTRL" && self.step == Some(Step::SwitchSource) {
+            self.emit("source_switched", &[("source", "rss_imu".into())]);
+            self.step = Some(Step::Hold);
+            let now = self.now_us;
+            self.command = Some(PendingCommand::start(
+                &mut self.out,
+                now,
+                176,
+                [1.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0],
+            ));
+        }
+    }
+
+    fn on_command_done(&mut self, cmd: u16) {
+        match (self.step, cmd) {
+            (Some(Step::Hold), 176) => {
+                self.emit("holding", &[]);
+                self.step = Some(Step::Plan);
+            }
+            (Some(Step::Start), 300) => {
+                self.step = Some(Step::Flying);
+                self.set_phase(Phase::Resumed);
+                self.emit("mission_resumed", &[]);
+            }
+            _ => {}
+        }
+    }
+
+    // ----- planning ----------------------------------------------------------------------
+
+    fn goal(&self) -> Option<Goal> {
+        let frame = self.frame?;
+        let home = frame.home();
+        let items = self.mission.as_ref()?;
+        let mut goal = None;
+        let mut alt = 0.0;
+        for it in items {
+            let cmd = it.command as u32;
+            let ne = |it: &c::MISSION_ITEM_INT_DATA| {
+                frame
+                    .to_ned(GeoPoint::new(
+                        units::e7_to_deg(it.x),
+                        units::e7_to_deg(it.y),
+                        home.alt_m,
+                    ))
+                    .xy()
+            };
+            match cmd {
+                16 | 19 => {
+                    alt = it.z as f64;
+                    goal = Some(Goal {
+                        ne_m: ne(it),
+                        alt_m: alt,
+                        land: false,
+                    });
+                }
+                21 => {
+                    let p = if it.x == 0 && it.y == 0 {
+                        goal.map(|g| g.ne_m)
+                    } else {
+                        Some(ne(it))
+                    };
+                    if let Some(p) = p {
+                        goal = Some(Goal {
+                            ne_m: p,
+                            alt_m: alt,
+                            land: true,
+                        });
+                    }
+                }
+                22 => alt = it.z as f64,
+                _ => {}
+            }
+        }
+        goal
+    }
+
+    fn obstacles(&self) -> Vec<Obstacle> {
+        let (Some(frame), Some(fence)) = (self.frame, self.fence.as_ref()) else {
+            return Vec::new();
+        };
+        let home_alt = frame.home().alt_m;
+        let ne = |it: &c::MISSION_ITEM_INT_DATA| {
+            frame
+                .to_ned(GeoPoint::new(
+                    units::e7_to_deg(it.x),
+                    units::e7_to_deg(it.y),
+                    home_alt,
+                ))
+                .xy()
+        };
+        let mut out = Vec::new();
+        let mut i = 0;
+        while i < fence.len() {
+            let it = &fence[i];
+            match it.command as u32 {
+                5004 => {
+                    out.push(Obstacle::Circle {
+                        center_ne_m: ne(it),
+                        radius_m: it.param1 as f64,
+                    });
+                    i += 1;
+                }
+                5002 => {
+                    let n = (it.param1 as usize).max(1);
+                    let verts: Vec<_> = fence[i..(i + n).min(fence.len())].iter().map(ne).collect();
+                    out.push(Obstacle::Polygon {
+                        vertices_ne_m: verts,
+                    });
+                    i += n;
+                }
+                _ => i += 1,
+            }
+        }
+        out
+    }
+
+    fn area(&self, obstacles: &[Obstacle], start: Vector2<f64>, goal: Vector2<f64>) -> Area {
+        let mut pts = vec![Vector2::zeros(), start, goal];
+        for o in obstacles {
+            match o {
+                Obstacle::Circle {
+                    center_ne_m,
+                    radius_m,
+                } => {
+                    pts.push(center_ne_m + Vector2::repeat(*radius_m));
+                    pts.push(center_ne_m - Vector2::repeat(*radius_m));
+                }
+                Obstacle::Polygon { vertices_ne_m } => pts.extend(vertices_ne_m.iter().copied()),
+            }
+        }
+        let (mut lo, mut hi) = (pts[0], pts[0]);
+        for p in &pts {
+            lo = lo.inf(p);
+            hi = hi.sup(p);
+        }
+        Area {
+            north_min_m: lo.x - 100.0,
+            north_max_m: hi.x + 100.0,
+            east_min_m: lo.y - 100.0,
+            east_max_m: hi.y + 100.0,
+        }
+    }
+
+    /// Plans from the estimate to the goal with the largest inflation (3, 2, 1, 0 sigma) that
+    /// leaves the start free and a path.
+    fn replan(&mut self) -> bool {
+        let (Some((pos, sigma)), Some(goal)) = (self.estimate(), self.goal()) else {
+            return false;
+        };
+        let start = pos.xy();
+        let obstacles = self.obstacles();
+        let area = self.area(&obstacles, start, goal.ne_m);
+        let t0 = std::time::Instant::now();
+        let planner = RobustPlanner::default();
+        for k in [self.cfg.inflation_sigma, 2.0, 1.0, 0.0] {
+            let margin = k * sigma;
+            let Ok(world) = World::new(
+                area,
+                obstacles.clone(),
+                Inflation {
+                    vehicle_radius_m: self.cfg.vehicle_radius_m,
+                    margin_m: margin,
+                },
+            ) else {
+                continue;
+            };
+            let Ok(plan) = planner.plan(&world, start, goal.ne_m) else {
+                continue;
+            };
+            if plan.outcome != PlanOutcome::Reached {
+                continue;
+            }
+            // Wall time of the planner: reported, never used for decisions.
+            let ms = t0.elapsed().as_secs_f64() * 1e3;
+            self.plan_ne = plan.waypoints.clone();
+            self.plan_sigma_m = sigma;
+            self.last_plan_us = self.now_us;
+            let wps: Vec<serde_json::Value> = plan
+                .waypoints
+                .iter()
+                .map(|w| serde_json::json!([w.x, w.y]))
+                .collect();
+            self.emit(
+                "replan",
+                &[
+                    ("sigma_m", sigma.into()),
+                    ("inflation_m", (margin + self.cfg.vehicle_radius_m).into()),
+                    ("waypoints", serde_json::Value::Array(wps)),
+                    ("compute_ms", ms.into()),
+                ],
+            );
+            return true;
+        }
+        false
+    }
+
+    fn upload_plan(&mut self) {
+        let (Some(frame), Some(goal)) = (self.frame, self.goal()) else {
+            return;
+        };
+        let acc = self.plan_sigma_m.clamp(2.0, 10.0) as f32;
+        let mut items: Vec<_> = self
+            .plan_ne
+            .iter()
+            .skip(1)
+            .map(|w| {
+                let g = frame.to_geo(Vector3::new(w.x, w.y, 0.0));
+                link::waypoint_item(
+                    16,
+                    g.lat_deg,
+                    g.lon_deg,
+                    goal.alt_m as f32,
+                    [0.0, acc, 0.0, f32::NAN],
+                )
+            })
+            .collect();
+        if goal.land {
+            let g = frame.to_geo(Vector3::new(goal.ne_m.x, goal.ne_m.y, 0.0));
+            items.push(link::waypoint_item(
+                21,
+                g.lat_deg,
+                g.lon_deg,
+                0.0,
+                [0.0, 0.0, 0.0, f32::NAN],
+            ));
+        }
+        for (i, it) in items.iter_mut().enumerate() {
+            it.seq = i as u16;
+        }
+        let now = self.now_us;
+        self.upload = Some(Upload::start(&mut self.out, now, 0, items));
+        self.step = Some(Step::Upload);
+    }
+
+    fn off_plan(&self) -> bool {
+        let Some((pos, sigma)) = self.estimate() else {
+            return false;
+        };
+        if self.plan_ne.len() < 2 {
+            return false;
+        }
+        let p = pos.xy();
+        let d = self
+            .plan_ne
+            .windows(2)
+            .map(|w| seg_dist(&p, &w[0], &w[1]))
+            .fold(f64::INFINITY, f64::min);
+        d > 3.0 * sigma + 10.0
+    }
+
+    // ----- clock-driven work -------------------------------------------------------------
+
+    pub fn poll(&mut self) {
+        let now = self.now_us;
+        if now >= self.next_hb_us {
+            self.next_hb_us = now + 1_000_000;
+            self.out.send(M::HEARTBEAT(c::HEARTBEAT_DATA {
+                custom_mode: 0,
+                mavtype: c::MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+                autopilot: c::MavAutopilot::MAV_AUTOPILOT_INVALID,
+                base_mode: c::MavModeFlag::empty(),
+                system_status: c::MavState::MAV_STATE_ACTIVE,
+                mavlink_version: 3,
+            }));
+        }
+        if !self.vehicle_seen {
+            return;
+        }
+        if let Some(p) = self.setup.as_mut() {
+            if let Progress::Failed(_) = p.poll(&mut self.out, now) {
+                self.setup = None;
+                self.next_setup();
+            }
+        }
+        if self.gps_ctrl_read.is_none()
+            && self
+                .read_sent_us
+                .is_some_and(|t| now.saturating_sub(t) > link::RETRY_US)
+        {
+            self.out
+                .send(M::PARAM_REQUEST_READ(c::PARAM_REQUEST_READ_DATA {
+                    param_index: -1,
+                    target_system: 1,
+                    target_component: 1,
+                    param_id: "EKF2_GPS_CTRL".into(),
+                }));
+            self.read_sent_us = Some(now);
+        }
+        if let Some(d) = self.download.as_mut() {
+            if let Progress::Failed(why) = d.poll(&mut self.out, now) {
+                let t = d.mission_type;
+                self.download = Some(Download::start(&mut self.out, now, t));
+                let _ = why;
+            }
+        }
+        if let Some(p) = self.params.as_mut() {
+            if let Progress::Failed(why) = p.poll(&mut self.out, now) {
+                self.params = None;
+                self.param_queue.clear();
+                self.fail(&why);
+            }
+        }
+        if let Some(cmd) = self.command.as_mut() {
+            if let Progress::Failed(why) = cmd.poll(&mut self.out, now) {
+                self.command = None;
+                self.emit("command_failed", &[("reason", why.into())]);
+            }
+        }
+        if let Some(u) = self.upload.as_mut() {
+            if let Progress::Failed(why) = u.poll(&mut self.out, now) {
+                self.upload = None;
+                self.emit("upload_failed", &[("reason", why.into())]);
+                self.step = Some(Step::Plan);
+            }
+        }
+        // Rejoin after a restart: the autopilot is already off GPS.
+        if self.nav.is_none() && self.synced() && self.gps_ctrl_read == Some(0) && !self.rejoined {
+            if let (Some(p), Some(_)) = (self.vehicle_pos_ned, self.q) {
+                let init = NavInit {
+                    t_s: self.time_s(),
+                    pos_ned_m: p,
+                    pos_sigma_m: 15.0,
+                    vel_ned_m_s: Vector3::zeros(),
+                    vel_sigma_m_s: 2.0,
+                };
+                self.nav = Some(Nav::Filter(Box::new(NavFilter::new(
+                    self.cfg.nav.clone(),
+                    self.gbs_list(),
+                    init,
+                ))));
+                self.rejoined = true;
+                self.set_phase(Phase::Resumed);
+                self.step = Some(Step::Flying);
+                self.next_odom_us = now;
+                self.emit("rejoined", &[("source", "rss_imu".into())]);
+            }
+        }
+        let recovering = matches!(
+            self.step,
+            Some(
+                Step::SwitchSource
+                    | Step::Hold
+                    | Step::Plan
+                    | Step::Upload
+                    | Step::Start
+                    | Step::Flying
+            )
+        );
+        if recovering && now >= self.next_odom_us {
+            self.next_odom_us = now + (1e6 / self.cfg.odometry_hz) as u64;
+            self.send_odometry();
+        }
+        match self.step {
+            Some(Step::Plan) if self.command.is_none() => {
+                if self.replan() {
+                    self.upload_plan();
+                } else if now.saturating_sub(self.last_plan_us) > 5_000_000 {
+                    self.last_plan_us = now;
+                    self.emit("no_path", &[]);
+                }
+            }
+            Some(Step::Flying) => {
+                let grown = self.estimate().is_some_and(|(_, s)| {
+                    s > self.cfg.replan_sigma_growth * self.plan_sigma_m.max(1.0)
+                });
+                let recent = now.saturating_sub(self.last_plan_us) < 10_000_000;
+                if (grown || self.off_plan())
+                    && !recent
+                    && self.armed
+                    && self.landed_state == 2
+                    && !self.rejoined_without_plan()
+                {
+                    self.step = Some(Step::Plan);
+                }
+                if self.was_flying
+                    && !self.armed
+                    && self.landed_state == 1
+                    && self.phase != Phase::Landed
+                {
+                    self.set_phase(Phase::Landed);
+                    self.emit("landed", &[]);
+                }
+            }
+            _ => {}
+        }
+        if self.phase == Phase::FaultConfirmed
+            && !self.cfg.recovery
+            && self.was_flying
+            && !self.armed
+            && self.landed_state == 1
+        {
+            self.set_phase(Phase::Landed);
+            self.emit("landed", &[]);
+        }
+    }
+
+    fn rejoined_without_plan(&self) -> bool {
+        self.rejoined && self.plan_ne.is_empty() && false
+    }
+
+    fn fail(&mut self, why: &str) {
+        self.set_phase(Phase::Failed);
+        self.step = None;
+        self.emit("failed", &[("reason", why.to_string().into())]);
+    }
+
+    fn send_odometry(&mut self) {
+        let Some(nav) = self.nav.as_ref() else { return };
+        let f = nav.filter();
+        let (p, v, cov) = (f.pos_ned_m(), f.vel_ned_m_s(), f.pos_cov_m2());
+        let mut pose_cov = [0.0f32; 21];
+        pose_cov[0] = cov[(0, 0)] as f32;
+        pose_cov[6] = cov[(1, 1)] as f32;
+        pose_cov[11] = cov[(2, 2)] as f32;
+        let q = self.q.unwrap_or_else(UnitQuaternion::identity);
+        let qq = q.quaternion();
+        self.out.send(M::ODOMETRY(c::ODOMETRY_DATA {
+            time_usec: self.now_us,
+            x: p.x as f32,
+            y: p.y as f32,
+            z: p.z as f32,
+            q: [qq.w as f32, qq.i as f32, qq.j as f32, qq.k as f32],
+            vx: v.x as f32,
+            vy: v.y as f32,
+            vz: v.z as f32,
+            rollspeed: f32::NAN,
+            pitchspeed: f32::NAN,
+            yawspeed: f32::NAN,
+            pose_covariance: pose_cov,
+            velocity_covariance: [f32::NAN; 21],
+            frame_id: e(1),
+            child_frame_id: e(12),
+            reset_counter: 0,
+            estimator_type: e(2),
+            quality: -1,
+        }));
+    }
+}
+
+fn seg_dist(p: &Vector2<f64>, a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
+    let ab = b - a;
+    let l2 = ab.norm_squared();
+    let t = if l2 > 0.0 {
+        ((p - a).dot(&ab) / l2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (a + ab * t - p).norm()
+}

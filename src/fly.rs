@@ -1,0 +1,322 @@
+//! `rcaapf fly` in-process: the SITL, its MAVLink endpoint, the companion and a scripted
+//! ground station in one lockstep loop. The frames between them are the bytes the UDP drivers
+//! carry between processes; only the transport differs (an in-memory hand-over, one tick of
+//! latency), so a seed reproduces a run bit for bit.
+
+use mavlink::dialects::common::MavMessage as M;
+use nalgebra::{Vector2, Vector3};
+use rcaapf_sim::headless::{Judge, Summary, TruthLog};
+use rcaapf_sim::mission::MissionItem;
+use rcaapf_sim::runner::{Outcome, SimConfig, Simulation};
+use rcaapf_sim::vehicle::codec::{self, AnyMessage};
+use rcaapf_sim::vehicle::endpoint::VehicleEndpoint;
+
+use crate::companion::link::{Outbox, PendingCommand, Progress, Upload};
+use crate::companion::{Companion, CompanionConfig, Event};
+
+/// Link numbers of the in-process vehicle.
+pub const GCS_LINK: usize = 0;
+pub const ONBOARD_LINK: usize = 1;
+
+/// The ground station of `rcaapf fly`: uploads the scenario's mission and fence, starts the
+/// mission (which arms), and waits for the vehicle to land and disarm.
+pub struct ScriptedGcs {
+    out: Outbox,
+    now_us: u64,
+    step: u8,
+    mission: Vec<mavlink::dialects::common::MISSION_ITEM_INT_DATA>,
+    fence: Vec<mavlink::dialects::common::MISSION_ITEM_INT_DATA>,
+    upload: Option<Upload>,
+    command: Option<PendingCommand>,
+    armed: bool,
+    flew: bool,
+    done: bool,
+    pub statustexts: Vec<(f64, String)>,
+}
+
+impl ScriptedGcs {
+    /// The lists to upload are the vehicle's own initial ones (the scenario's plan).
+    pub fn new(sim: &Simulation) -> Self {
+        let ep = VehicleEndpoint::new(1, sim);
+        let (mission, fence) = (
+            ep.stores_ref().items(0).to_vec(),
+            ep.stores_ref().items(1).to_vec(),
+        );
+        Self {
+            out: Outbox::new(255, 190),
+            now_us: 0,
+            step: 0,
+            mission,
+            fence,
+            upload: None,
+            command: None,
+            armed: false,
+            flew: false,
+            done: false,
+            statustexts: Vec::new(),
+        }
+    }
+    pub fn finished(&self) -> bool {
+        self.done
+    }
+    pub fn handle_datagram(&mut self, bytes: &[u8]) {
+        let (mut frames, mut errors) = (Vec::new(), Vec::new());
+        codec::decode_datagram(bytes, &mut frames, &mut errors);
+        for f in frames {
+            let Ok(AnyMessage::Common(m)) = f.message else {
+                continue;
+            };
+            if let M::STATUSTEXT(s) = &m {
+                let text = String::from_utf8_lossy(s.text.as_ref())
+                    .trim_end_matches('\0')
+                    .to_string();
+                self.statustexts.push((self.now_us as f64 * 1e-6, text));
+            }
+            if f.header.component_id != 1 {
+                continue;
+            }
+            match &m {
+                M::SYSTEM_TIME(t) => self.now_us = self.now_us.max(t.time_boot_ms as u64 * 1000),
+                M::HEARTBEAT(h) => {
+                    self.armed = h.base_mode.bits() & 128 != 0;
+                    if self.armed {
+                        self.flew = true;
+                    }
+                }
+                _ => {}
+            }
+            let now = self.now_us;
+            if let Some(u) = self.upload.as_mut() {
+                match u.on_message(&mut self.out, now, &m) {
+                    Progress::Done(()) => {
+                        self.upload = None;
+                        self.step += 1;
+                    }
+                    Progress::Failed(_) => self.upload = None, // retried by poll
+                    Progress::Pending => {}
+                }
+            }
+            if let Some(c) = self.command.as_mut() {
+                if !matches!(c.on_message(&m), Progress::Pending) {
+                    self.command = None;
+                    self.step += 1;
+                }
+            }
+        }
+    }
+    pub fn poll(&mut self) {
+        let now = self.now_us;
+        if now == 0 {
+            return;
+        }
+        if let Some(u) = self.upload.as_mut() {
+            if let Progress::Failed(_) = u.poll(&mut self.out, now) {
+                self.upload = None;
+            }
+        }
+        if let Some(c) = self.command.as_mut() {
+            if let Progress::Failed(_) = c.poll(&mut self.out, now) {
+                self.command = None;
+            }
+        }
+        match self.step {
+            // Let the estimator converge before arming (as a pilot waits for a fix).
+            0 if self.upload.is_none() && now > 3_000_000 => {
+                self.upload = Some(Upload::start(&mut self.out, now, 0, self.mission.clone()))
+            }
+            1 if self.upload.is_none() => {
+                self.upload = Some(Upload::start(&mut self.out, now, 1, self.fence.clone()))
+            }
+            2 if self.command.is_none() => {
+                self.command = Some(PendingCommand::start(&mut self.out, now, 300, [0.0; 7]))
+            }
+            3 if self.flew && !self.armed => self.done = true,
+            _ => {}
+        }
+    }
+    pub fn poll_transmit(&mut self) -> Option<Vec<u8>> {
+        self.out.pop()
+    }
+}
+
+/// The result of a flight, judged from the truth.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct FlyReport {
+    #[serde(flatten)]
+    pub summary: Summary,
+    /// Landed within `goal_radius_m` of the mission's goal, with no collision.
+    pub reached_goal: bool,
+    pub goal_radius_m: f64,
+    pub final_distance_to_goal_m: f64,
+    pub fault_onset_s: Option<f64>,
+    pub detection_time_s: Option<f64>,
+    pub detection_delay_s: Option<f64>,
+    pub detected_kind: Option<String>,
+    /// Horizontal error of the companion's estimate against the truth from detection on (m).
+    pub nav_rmse_m: Option<f64>,
+    pub nav_max_m: Option<f64>,
+    pub replans: usize,
+    pub companion_phase: String,
+    pub recovery: bool,
+}
+
+/// What the run leaves behind for files and plots.
+#[derive(Default)]
+pub struct FlyLogs {
+    pub truth_csv: Option<String>,
+    pub events: Vec<Event>,
+    pub tlog: Vec<u8>,
+    /// Sampled at 2 Hz: (t_s, truth NE, GPS NE as reported, companion estimate NE).
+    pub track: Vec<(
+        f64,
+        Vector2<f64>,
+        Option<Vector2<f64>>,
+        Option<Vector2<f64>>,
+    )>,
+    /// (t_s, gbs id, rss dBm), every reading.
+    pub rss: Vec<(f64, u8, f64)>,
+    pub plans: Vec<Vec<Vector2<f64>>>,
+}
+
+/// The mission's goal: its last position (NE, m).
+pub fn mission_goal(sim: &Simulation) -> Option<Vector2<f64>> {
+    let frame = sim.autopilot().frame();
+    let home = frame.home();
+    let mut goal = None;
+    for it in sim.autopilot().mission() {
+        if let Some(p) = it.position() {
+            goal = Some(frame.to_ned(p.to_geo(&home)).xy());
+        }
+        if let MissionItem::Land {
+            lat_lon_deg: Some((lat, lon)),
+        } = it
+        {
+            goal = Some(
+                frame
+                    .to_ned(rcaapf_sim::geo::GeoPoint::new(*lat, *lon, home.alt_m))
+                    .xy(),
+            );
+        }
+    }
+    goal
+}
+
+/// Flies `config` with the companion; `log_hz` > 0 records the truth CSV.
+///
+/// # Errors
+/// A configuration the simulator refuses.
+pub fn fly(
+    config: SimConfig,
+    companion: CompanionConfig,
+    goal_radius_m: f64,
+    log_hz: f64,
+    tlog: bool,
+) -> Result<(FlyReport, FlyLogs), String> {
+    let onset = config.faults.iter().map(|f| f.onset_s()).reduce(f64::min);
+    let recovery = companion.recovery;
+    let mut sim = Simulation::new(config).map_err(|e| e.to_string())?;
+    let mut ep = VehicleEndpoint::new(2, &sim);
+    if tlog {
+        ep.enable_tlog();
+    }
+    let mut comp = Companion::new(companion);
+    let mut gcs = ScriptedGcs::new(&sim);
+    let mut judge = Judge::new(&sim);
+    let goal = mission_goal(&sim);
+    let mut logs = FlyLogs::default();
+    let mut truth_log = (log_hz > 0.0).then(|| TruthLog::new(log_hz, &sim));
+    let mut csv = truth_log.as_ref().map(|l| format!("{}\n", l.header()));
+    let (mut sq_err, mut n_err, mut max_err) = (0.0, 0usize, 0.0f64);
+    let mut next_track_us = 0u64;
+    loop {
+        let done = sim.step().is_some();
+        judge.observe(&sim);
+        if let (Some(l), Some(s)) = (truth_log.as_mut(), csv.as_mut()) {
+            l.maybe_row(&sim, s);
+        }
+        for r in sim.new_rss() {
+            logs.rss.push((r.time.as_secs_f64(), r.gbs_id, r.rss_dbm));
+        }
+        ep.poll(&mut sim);
+        while let Some(o) = ep.poll_transmit() {
+            if o.goes_to(GCS_LINK) {
+                gcs.handle_datagram(&o.bytes);
+            }
+            if o.goes_to(ONBOARD_LINK) {
+                comp.handle_datagram(&o.bytes);
+            }
+        }
+        comp.poll();
+        gcs.poll();
+        while let Some(b) = comp.poll_transmit() {
+            ep.handle_datagram(&mut sim, ONBOARD_LINK, &b);
+        }
+        while let Some(b) = gcs.poll_transmit() {
+            ep.handle_datagram(&mut sim, GCS_LINK, &b);
+        }
+        for ev in comp.drain_events() {
+            if ev.event == "replan" {
+                logs.plans.push(comp.plan().to_vec());
+            }
+            logs.events.push(ev);
+        }
+        let truth = sim.truth().pos_ned_m;
+        if comp.alarm().is_some() && sim.autopilot().armed() {
+            if let Some((p, _)) = comp.estimate() {
+                let d = (p - truth).xy().norm();
+                sq_err += d * d;
+                n_err += 1;
+                max_err = max_err.max(d);
+            }
+        }
+        let now_us = sim.time().0;
+        if now_us >= next_track_us {
+            next_track_us = now_us + 500_000;
+            logs.track.push((
+                sim.time().as_secs_f64(),
+                truth.xy(),
+                sim.last_gps()
+                    .filter(|_| sim.gps_valid())
+                    .map(|g| g.pos_ned_m.xy()),
+                comp.estimate().map(|(p, _)| p.xy()),
+            ));
+        }
+        if done {
+            break;
+        }
+        if gcs.finished() {
+            sim.finish(Outcome::Landed);
+            break;
+        }
+    }
+    logs.tlog = ep.take_tlog();
+    logs.truth_csv = csv;
+    let summary = judge.summary(&sim);
+    let final_d = goal
+        .map(|g| (sim.truth().pos_ned_m.xy() - g).norm())
+        .unwrap_or(f64::NAN);
+    let alarm = comp.alarm().cloned();
+    let reached_goal = summary.outcome == "landed" && final_d <= goal_radius_m;
+    let _ = Vector3::<f64>::zeros();
+    let report = FlyReport {
+        reached_goal,
+        goal_radius_m,
+        final_distance_to_goal_m: final_d,
+        fault_onset_s: onset,
+        detection_time_s: alarm.as_ref().map(|a| a.t_detect_s),
+        detection_delay_s: match (&alarm, onset) {
+            (Some(a), Some(t0)) => Some(a.t_detect_s - t0),
+            _ => None,
+        },
+        detected_kind: alarm
+            .as_ref()
+            .map(|a| format!("{:?}", a.kind).to_lowercase()),
+        nav_rmse_m: (n_err > 0).then(|| (sq_err / n_err as f64).sqrt()),
+        nav_max_m: (n_err > 0).then_some(max_err),
+        replans: logs.plans.len(),
+        companion_phase: format!("{:?}", comp.phase()).to_lowercase(),
+        recovery,
+        summary,
+    };
+    Ok((report, logs))
+}
