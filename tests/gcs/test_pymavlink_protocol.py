@@ -227,8 +227,9 @@ def test_flight_by_commands(link, vehicle):
 
 
 @pytest.mark.timeout_s(240)
-def test_landing_after_gps_loss(link, vehicle):
-    """GPS off in a hover: PX4 fails safe into Descend (reported as AUTO.LAND) and a LAND command
+@pytest.mark.parametrize("command_land", [False, True], ids=["failsafe", "LAND-command"])
+def test_landing_after_gps_loss(link, vehicle, command_land):
+    """GPS off in a hover: PX4 fails safe into Descend (reported as AUTO.LAND), and a LAND command
     keeps it landing; it must come down where it is, be detected landed and disarm, and the
     served simulation must keep running. Without horizontal position control the only drift is
     from attitude error: 15 m allows 0.6 m/s on average over a ~25 s descent from 20 m."""
@@ -247,8 +248,9 @@ def test_landing_after_gps_loss(link, vehicle):
     assert link.command(M.MAV_CMD_INJECT_FAILURE, (4, 1, 0)).result == M.MAV_RESULT_ACCEPTED
     link.recv("SYS_STATUS", lambda s: not s.onboard_control_sensors_health & GPS_BIT,
               30 / speed + 3, "SYS_STATUS GPS health bit cleared")
-    ack = link.command(M.MAV_CMD_NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, math.nan))
-    print(f"LAND after GPS off: {MAV_RESULT.get(ack.result)}")
+    if command_land:
+        ack = link.command(M.MAV_CMD_NAV_LAND, (0, 0, 0, math.nan, math.nan, math.nan, math.nan))
+        print(f"LAND after GPS off: {MAV_RESULT.get(ack.result)}")
     problems = []
     modes = set()
     t_land = time.monotonic()
@@ -271,7 +273,7 @@ def test_landing_after_gps_loss(link, vehicle):
                         f"{link.last['EXTENDED_SYS_STATE'].landed_state}, armed {link.armed()})")
     modes.discard("AUTO.LOITER")
     if modes - {"AUTO.LAND"}:
-        problems.append(f"modes after GPS off and LAND (boot_ms, mode): {seq}; PX4 reports Land and its "
+        problems.append(f"modes after GPS off (boot_ms, mode): {seq}; PX4 reports Land and its "
                         f"no-position Descend as AUTO.LAND ({PX4_MODE['AUTO.LAND']})")
     if not problems and vehicle.alive():
         try:
@@ -282,7 +284,7 @@ def test_landing_after_gps_loss(link, vehicle):
         t = link.truth[-1]
         n, e = truth_ne(home, t)
         problems.append(
-            f"the vehicle exited {time.monotonic() - t_land:.1f} s after LAND without GPS "
+            f"the vehicle exited {time.monotonic() - t_land:.1f} s after losing GPS "
             f"(modes {seq}, last landed_state {link.last['EXTENDED_SYS_STATE'].landed_state}, "
             f"armed {link.armed()}, last truth {n - n0:.1f} m N {e - e0:.1f} m E of the GPS-loss "
             f"point at {t.alt - home.alt:.1f} m, {math.hypot(t.vn, t.ve):.1f} m/s):\n"
