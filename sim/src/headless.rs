@@ -184,11 +184,7 @@ impl Judge {
                 .fold(f64::INFINITY, f64::min);
             self.max_track = self.max_track.max(d);
         }
-        self.min_clear = self.min_clear.min(
-            sim.config
-                .world
-                .clearance_m(&truth.pos_ned_m, sim.config.airframe.radius_m),
-        );
+        self.min_clear = self.min_clear.min(sim.clearance_m());
         if ap.estimate().hpos_valid && ap.armed() {
             self.max_est_err = self
                 .max_est_err

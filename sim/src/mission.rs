@@ -37,11 +37,13 @@ impl RelPoint {
 pub enum MissionItem {
     /// NAV_TAKEOFF: climb to `alt_rel_m` above home (None: `MIS_TAKEOFF_ALT`).
     Takeoff { alt_rel_m: Option<f64> },
-    /// NAV_WAYPOINT: param1 hold (s), param2 acceptance radius (m; None: `NAV_ACC_RAD`).
+    /// NAV_WAYPOINT: param1 hold (s), param2 acceptance radius (m; None: `NAV_ACC_RAD`),
+    /// param4 yaw (deg; None, MAVLink NaN: face the direction of travel).
     Waypoint {
         pos: RelPoint,
         hold_s: f64,
         acceptance_m: Option<f64>,
+        yaw_deg: Option<f64>,
     },
     /// NAV_LOITER_TIME: hold at `pos` for `time_s`.
     LoiterTime { pos: RelPoint, time_s: f64 },
@@ -131,6 +133,16 @@ impl RawItem {
             }
         };
         let pos = || -> Result<RelPoint, ItemError> {
+            // The frame first: in an unsupported frame x/y are not latitude/longitude.
+            if !matches!(
+                self.frame,
+                frame::GLOBAL
+                    | frame::GLOBAL_INT
+                    | frame::GLOBAL_RELATIVE_ALT
+                    | frame::GLOBAL_RELATIVE_ALT_INT
+            ) {
+                return Err(ItemError::UnsupportedFrame);
+            }
             if !(self.lat_deg.is_finite() && self.lat_deg.abs() <= 90.0) {
                 return Err(ItemError::InvalidX);
             }
@@ -157,10 +169,15 @@ impl RawItem {
             cmd::NAV_WAYPOINT => {
                 let hold_s = nonneg(0)?;
                 let acc = nonneg(1)?;
+                let yaw = p[3];
+                if yaw.is_infinite() {
+                    return Err(ItemError::InvalidParam(4));
+                }
                 Ok(MissionItem::Waypoint {
                     pos: pos()?,
                     hold_s,
                     acceptance_m: (acc > 0.0).then_some(acc),
+                    yaw_deg: yaw.is_finite().then_some(yaw as f64),
                 })
             }
             cmd::NAV_LOITER_TIME => Ok(MissionItem::LoiterTime {
@@ -226,8 +243,14 @@ impl MissionItem {
                 pos,
                 hold_s,
                 acceptance_m,
+                yaw_deg,
             } => RawItem {
-                params: [hold_s as f32, acceptance_m.unwrap_or(0.0) as f32, 0.0, nan],
+                params: [
+                    hold_s as f32,
+                    acceptance_m.unwrap_or(0.0) as f32,
+                    0.0,
+                    yaw_deg.map(|y| y as f32).unwrap_or(nan),
+                ],
                 lat_deg: pos.lat_deg,
                 lon_deg: pos.lon_deg,
                 alt_m: pos.alt_rel_m as f32,
@@ -284,7 +307,8 @@ mod tests {
                     alt_rel_m: 30.0
                 },
                 hold_s: 0.0,
-                acceptance_m: Some(3.0)
+                acceptance_m: Some(3.0),
+                yaw_deg: None
             }
         );
         assert_eq!(item.to_raw().to_item(488.0).unwrap(), item);

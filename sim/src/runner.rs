@@ -178,6 +178,9 @@ pub struct Simulation {
     gps_new: Option<GpsSolution>,
     clearance_m: f64,
     outcome: Option<Outcome>,
+    /// After the run ended: the wreck lies still, the clock and the sensors go on (served
+    /// MAVLink keeps talking, as a crashed PX4 SITL vehicle does).
+    frozen: bool,
 }
 
 /// A configuration that cannot run.
@@ -272,6 +275,7 @@ impl Simulation {
             gps_new: None,
             clearance_m: f64::INFINITY,
             outcome: None,
+            frozen: false,
             config,
         })
     }
@@ -294,6 +298,20 @@ impl Simulation {
     pub fn outcome(&self) -> Option<Outcome> {
         self.outcome
     }
+    /// After the run has ended: keep the clock, the sensors and the autopilot running with the
+    /// vehicle lying where it ended, disarmed; [`Simulation::step`] then returns `None` again
+    /// and [`Simulation::outcome`] keeps the outcome.
+    pub fn continue_after_end(&mut self) {
+        if self.outcome.is_some() && !self.frozen {
+            self.frozen = true;
+            self.truth.vel_ned_m_s = Vector3::zeros();
+            self.truth.omega_b_rad_s = Vector3::zeros();
+            self.truth.acc_ned_m_s2 = Vector3::zeros();
+            self.truth.pos_ned_m.z = self.truth.pos_ned_m.z.min(0.0);
+            let _ = self.autopilot.disarm(true);
+        }
+    }
+
     /// Ends the run (the driver decides when a mission is over).
     pub fn finish(&mut self, outcome: Outcome) {
         self.outcome.get_or_insert(outcome);
@@ -351,7 +369,7 @@ impl Simulation {
     /// Advances one physics tick. Returns the outcome once the run has ended (and keeps
     /// returning it).
     pub fn step(&mut self) -> Option<Outcome> {
-        if self.outcome.is_some() {
+        if self.outcome.is_some() && !self.frozen {
             return self.outcome;
         }
         self.time = self.time.plus_micros(self.tick_us);
@@ -424,6 +442,9 @@ impl Simulation {
         } else {
             Vector4::zeros()
         };
+        if self.frozen {
+            return None;
+        }
         let touchdown = self
             .dynamics
             .step(&mut self.truth, &cmd, &self.wind_ned_m_s, dt);
@@ -435,11 +456,12 @@ impl Simulation {
                 });
             }
         }
-        if let Some((i, _)) = self
+        let (clearance, nearest) = self
             .config
             .world
-            .collision(&self.truth.pos_ned_m, self.config.airframe.radius_m)
-        {
+            .nearest_obstacle(&self.truth.pos_ned_m, self.config.airframe.radius_m);
+        self.clearance_m = clearance;
+        if let (true, Some(i)) = (clearance < 0.0, nearest) {
             self.outcome = Some(Outcome::Collision { obstacle: i });
         } else if !self.config.world.area.contains(&self.truth.pos_ned_m) {
             self.outcome = Some(Outcome::OutOfBounds);

@@ -85,3 +85,26 @@ fn ten_metre_step_settles_without_more_than_10_percent_overshoot() {
         tilt_max.to_degrees()
     );
 }
+
+#[test]
+fn land_after_gps_loss_descends_level_and_disarms() {
+    // Regression: a LAND commanded after GPS loss held a dead-reckoned position and flew off.
+    let mut sim = rcaapf_sim::runner::Simulation::new(config(vec![])).unwrap();
+    takeoff(&mut sim, 20.0, 3.0);
+    let t = sim.time().as_secs_f64();
+    sim.inject_fault(rcaapf_sim::faults::GpsFault::Dropout { onset_s: t });
+    sim.autopilot_mut().land().expect("land accepted");
+    let start = sim.truth().pos_ned_m;
+    let mut max_speed: f64 = 0.0;
+    while sim.autopilot().armed() && sim.time().as_secs_f64() < t + 120.0 {
+        assert!(sim.step().is_none(), "{:?}", sim.outcome());
+        max_speed = max_speed.max(sim.truth().vel_ned_m_s.xy().norm());
+    }
+    assert!(!sim.autopilot().armed(), "landed and disarmed");
+    assert!(sim.truth().on_ground);
+    let drift = (sim.truth().pos_ned_m - start).xy().norm();
+    assert!(
+        drift < 30.0 && max_speed < 5.0,
+        "drift {drift:.1} m, max speed {max_speed:.1} m/s"
+    );
+}

@@ -446,6 +446,12 @@ fn invalid_items_and_abandoned_uploads_leave_the_previous_mission() {
     g.send(M::MISSION_ITEM_INT(bad));
     assert_eq!(mission_acks(&mut g), vec![10]);
     assert_eq!(g.sim.autopilot().mission(), before.as_slice());
+    // An item in a local frame (LOCAL_ENU, 4) is an unsupported frame, not a bad latitude.
+    g.send(count(1, 0));
+    let mut local = wp_item(0, 0.0, 0.0, 10.0);
+    local.frame = e(4);
+    g.send(M::MISSION_ITEM_INT(local));
+    assert_eq!(mission_acks(&mut g), vec![2]);
     // A fence item inside a mission upload: UNSUPPORTED.
     g.send(count(1, 0));
     let mut fence = wp_item(0, 0.0, 0.0, 0.0);

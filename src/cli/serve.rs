@@ -149,7 +149,14 @@ pub fn serve(
             while sim.time().as_secs_f64() < target_s && steps < 2000 {
                 if let Some(o) = sim.step() {
                     outcome = Some(o);
-                    break;
+                    if o == Outcome::Timeout {
+                        break;
+                    }
+                    // A crash is a result, not the end of the vehicle: it lies there, disarmed,
+                    // and keeps talking.
+                    eprintln!("rcaapf sim: run ended at {:.1} s: {}; still serving", sim.time().as_secs_f64(), o.name());
+                    ep.status_text(sim.time(), &format!("SIM: run ended: {}", o.name()));
+                    sim.continue_after_end();
                 }
                 ep.poll(&mut sim);
                 steps += 1;
@@ -175,7 +182,7 @@ pub fn serve(
                     f.write_all(&bytes).with_context(|| format!("{}: write failed", p.display()))?;
                 }
             }
-            if outcome.is_some() {
+            if outcome == Some(Outcome::Timeout) || sim.time().as_secs_f64() >= sim.config.max_duration_s {
                 break;
             }
             if as_fast_as_possible {

@@ -64,6 +64,11 @@ pub struct CompanionConfig {
     pub nav: NavParams,
     /// Replan when the position sigma has grown by this factor since the last plan. Default 1.5.
     pub replan_sigma_growth: f64,
+    /// Fly the recovery at the heading of the fault (waypoint param4). Default false.
+    pub hold_heading: bool,
+    /// Test and fuse GPS fixes with their horizontal velocity too (from GPS_RAW_INT speed and
+    /// course). Default true.
+    pub gps_velocity: bool,
 }
 
 impl Default for CompanionConfig {
@@ -75,8 +80,12 @@ impl Default for CompanionConfig {
             vehicle_radius_m: 0.5,
             imu_rate_hz: 250.0,
             monitor: MonitorParams::default(),
+            // LOS everywhere (NavParams::default()): measured in 12 fault flights, the LOS/NLOS
+            // mixture of eq. (1) gave a larger navigation error with GPS velocity on.
             nav: NavParams::default(),
             replan_sigma_growth: 1.5,
+            hold_heading: false,
+            gps_velocity: true,
         }
     }
 }
@@ -182,6 +191,8 @@ pub struct Companion {
     last_plan_us: u64,
     events: Vec<Event>,
     rejoined: bool,
+    /// Heading to keep during the recovery (deg).
+    hold_yaw_deg: Option<f64>,
 }
 
 fn detail(pairs: &[(&str, serde_json::Value)]) -> serde_json::Map<String, serde_json::Value> {
@@ -234,6 +245,7 @@ impl Companion {
             last_plan_us: 0,
             events: Vec::new(),
             rejoined: false,
+            hold_yaw_deg: None,
         }
     }
 
@@ -658,11 +670,15 @@ impl Companion {
             return;
         }
         if let Some(Nav::Monitor(m)) = self.nav.as_mut() {
-            // GPS_RAW_INT carries no vertical speed: the fix is tested on position.
+            // GPS_RAW_INT carries ground speed and course, no vertical speed (NaN: unmeasured).
+            let v = g.vel as f64 * 0.01;
+            let cog = (g.cog as f64 * 0.01).to_radians();
+            let vel = (self.cfg.gps_velocity && g.vel != u16::MAX && g.cog != u16::MAX)
+                .then(|| Vector3::new(v * cog.cos(), v * cog.sin(), f64::NAN));
             let alarms = m.on_gps(GpsFix {
                 t_s,
                 pos_ned_m: pos,
-                vel_ned_m_s: None,
+                vel_ned_m_s: vel,
             });
             self.on_alarms(alarms);
         }
@@ -688,6 +704,10 @@ impl Companion {
             ],
         );
         self.alarm = Some(a);
+        self.hold_yaw_deg = self
+            .q
+            .filter(|_| self.cfg.hold_heading)
+            .map(|q| q.euler_angles().2.to_degrees());
         if self.cfg.recovery {
             self.begin_recovery();
         }
@@ -907,6 +927,10 @@ impl Companion {
             return;
         };
         let acc = self.plan_sigma_m.clamp(2.0, 10.0) as f32;
+        // Keep the heading the vehicle had at the fault: the accelerometer bias the IMU
+        // integration has learnt (as a tilt and a bias in NED) only stays valid while the
+        // body does not turn under it.
+        let yaw_deg = self.hold_yaw_deg.map(|y| y as f32).unwrap_or(f32::NAN);
         let mut items: Vec<_> = self
             .plan_ne
             .iter()
@@ -918,7 +942,7 @@ impl Companion {
                     g.lat_deg,
                     g.lon_deg,
                     goal.alt_m as f32,
-                    [0.0, acc, 0.0, f32::NAN],
+                    [0.0, acc, 0.0, yaw_deg],
                 )
             })
             .collect();

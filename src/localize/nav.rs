@@ -76,6 +76,34 @@ pub struct NavParams {
     /// RSS innovation gate, standard deviations; a reading beyond it (an NLOS jump) is not fused.
     /// Default 4.
     pub rss_gate_sd: f64,
+    /// LOS/NLOS mixture of the paper's eq. (1), when the environment is known: each reading
+    /// is then predicted with the mixture mean, `P_LOS` mean_LOS + (1 - P_LOS)(mean_LOS - L),
+    /// and the mixture variance beyond the LOS shadowing added to its noise. `None` (default):
+    /// every link is taken as LOS, and NLOS readings must be caught by the gate.
+    pub los_mixture: Option<LosMixture>,
+}
+
+/// The environment's LOS model (eq. (1)) and NLOS excess loss, as the radio planner knows it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LosMixture {
+    /// Constants a, b of eq. (1) (elevation in degrees). Urban: 9.61, 0.16.
+    pub a: f64,
+    pub b: f64,
+    /// Extra NLOS attenuation (dB). Default 10.
+    pub nlos_extra_db: f64,
+    /// NLOS shadowing (dB, 1 sigma). Default 4.
+    pub sigma_nlos_db: f64,
+}
+
+impl Default for LosMixture {
+    fn default() -> Self {
+        Self {
+            a: 9.61,
+            b: 0.16,
+            nlos_extra_db: 10.0,
+            sigma_nlos_db: 4.0,
+        }
+    }
 }
 
 impl Default for NavParams {
@@ -97,6 +125,7 @@ impl Default for NavParams {
             rss_white_db: 0.5,
             rss_corr_dist_m: 20.0,
             rss_gate_sd: 4.0,
+            los_mixture: None,
         }
     }
 }
@@ -334,10 +363,15 @@ impl NavFilter {
     }
 
     /// The innovation of a GPS fix (position, and velocity when present), not yet fused:
-    /// `z_p - (p - latency v + e_gps)`, `z_v - v`.
+    /// `z_p - (p - latency v + e_gps)`, `z_v - v`. A NaN velocity component is not measured
+    /// (GPS_RAW_INT carries ground speed and course, no vertical speed) and gets no row.
     pub fn gps_innovation(&self, fix: &GpsFix) -> Innovation {
         let n = self.x.len();
-        let rows = if fix.vel_ned_m_s.is_some() { 6 } else { 3 };
+        let vel_rows: Vec<usize> = fix
+            .vel_ned_m_s
+            .map(|v| (0..3).filter(|k| v[*k].is_finite()).collect())
+            .unwrap_or_default();
+        let rows = 3 + vel_rows.len();
         let mut h = DMatrix::zeros(rows, n);
         let mut nu = DVector::zeros(rows);
         let mut r = DMatrix::zeros(rows, rows);
@@ -353,10 +387,10 @@ impl NavFilter {
         }
         if let Some(vz) = fix.vel_ned_m_s {
             let v = self.vel_ned_m_s();
-            for k in 0..3 {
-                h[(3 + k, IV + k)] = 1.0;
-                nu[3 + k] = vz[k] - v[k];
-                r[(3 + k, 3 + k)] = self.params.gps_vel_sigma_m_s.powi(2);
+            for (row, &k) in vel_rows.iter().enumerate() {
+                h[(3 + row, IV + k)] = 1.0;
+                nu[3 + row] = vz[k] - v[k];
+                r[(3 + row, 3 + row)] = self.params.gps_vel_sigma_m_s.powi(2);
             }
         }
         self.innovation(h, nu, r)
@@ -417,7 +451,24 @@ impl NavFilter {
             let pos = self.pos_ned_m();
             let delta = pos - g.pos_ned_m;
             let d = delta.norm().max(MIN_DISTANCE_M);
-            let pred = g.path_loss.mean_rss_dbm(d) + self.x[IS + k];
+            let mut pred = g.path_loss.mean_rss_dbm(d) + self.x[IS + k];
+            let mut extra_var = 0.0;
+            if let Some(mx) = self.params.los_mixture {
+                // Eq. (1) at the estimate's elevation above the GBS antenna.
+                let h = -delta.z;
+                let r_h = delta.xy().norm().max(1e-6);
+                let theta_deg = h.atan2(r_h).to_degrees();
+                let p_los = 1.0 / (1.0 + mx.a * (-mx.b * (theta_deg - mx.a)).exp());
+                let (sl, sn, l) = (
+                    self.params.rss_shadow_sigma_db,
+                    mx.sigma_nlos_db,
+                    mx.nlos_extra_db,
+                );
+                pred -= (1.0 - p_los) * l;
+                let var = p_los * sl * sl + (1.0 - p_los) * (sn * sn + l * l)
+                    - ((1.0 - p_los) * l).powi(2);
+                extra_var = (var - sl * sl).max(0.0);
+            }
             let grad = delta * (-10.0 * g.path_loss.alpha / (LN_10 * d * d));
             let mut h = DMatrix::zeros(1, n);
             for j in 0..3 {
@@ -425,7 +476,7 @@ impl NavFilter {
             }
             h[(0, IS + k)] = 1.0;
             let nu = DVector::from_element(1, rss_dbm - pred);
-            let r = DMatrix::from_element(1, 1, self.params.rss_white_db.powi(2));
+            let r = DMatrix::from_element(1, 1, self.params.rss_white_db.powi(2) + extra_var);
             let innov = self.innovation(h, nu, r);
             if innov.nis <= self.params.rss_gate_sd.powi(2) {
                 self.fuse(&innov);

@@ -745,7 +745,7 @@ impl Autopilot {
                         return;
                     }
                 }
-                let level = matches!(self.plan.front(), Some(Maneuver::Descend { ne: None, .. }));
+                let level = self.level_descent();
                 self.att_sp = if level {
                     self.pos_ctl.update_level(&self.params.pos, &kin, &sp, dt)
                 } else {
@@ -758,6 +758,16 @@ impl Autopilot {
             }
         }
         self.land_detector(dt, &est);
+    }
+
+    /// Descending level (no horizontal control): PX4's Descend, and any landing without a
+    /// horizontal position to hold (a LAND after GPS loss must not chase a drifting estimate).
+    fn level_descent(&self) -> bool {
+        match self.plan.front() {
+            Some(Maneuver::Descend { ne: None, .. }) => true,
+            Some(Maneuver::Descend { .. }) => !self.estimate().hpos_valid,
+            _ => false,
+        }
     }
 
     fn land_detector(&mut self, dt: f64, est: &Estimate) {
@@ -780,7 +790,7 @@ impl Autopilot {
                 // PX4-like: no vertical motion while the controller asks for well under hover
                 // thrust, for a second.
                 // (A level descent has no horizontal velocity to trust: vertical only.)
-                let level = matches!(self.plan.front(), Some(Maneuver::Descend { ne: None, .. }));
+                let level = self.level_descent();
                 let still =
                     est.vel_ned_m_s.z.abs() < 0.25 && (level || est.vel_ned_m_s.xy().norm() < 0.5);
                 if descending && still && self.att_sp.thrust_n < 0.7 * hover {
@@ -958,6 +968,7 @@ impl Autopilot {
                 pos_ned_m,
                 hold_s,
                 acceptance_m,
+                yaw_rad,
             } => {
                 let start = match self.plan.back() {
                     Some(Maneuver::Fly { leg, .. }) => leg.end,
@@ -978,7 +989,10 @@ impl Autopilot {
                 } else {
                     est.vel_ned_m_s.dot(&dir.normalize()).clamp(0.0, cruise)
                 };
-                let leg = Leg::new(start, pos_ned_m, v0, end_speed, yaw);
+                let mut leg = Leg::new(start, pos_ned_m, v0, end_speed, yaw);
+                if let Some(y) = yaw_rad {
+                    leg.yaw_rad = y;
+                }
                 let leg_yaw = leg.yaw_rad;
                 self.plan.push_back(Maneuver::Fly { leg, acceptance_m });
                 if hold_s > 0.0 {

@@ -40,7 +40,8 @@ impl FlightMode {
             FlightMode::Mission => (4, 4),
             FlightMode::Rtl => (4, 5),
             FlightMode::Land => (4, 6),
-            FlightMode::Descend => (4, 10),
+            // PX4 reports its no-position Descend as AUTO.LAND (sub 10 is VTOL takeoff).
+            FlightMode::Descend => (4, 6),
             FlightMode::Offboard => (6, 0),
         }
     }
@@ -61,7 +62,6 @@ impl FlightMode {
             (4, 4) => FlightMode::Mission,
             (4, 5) => FlightMode::Rtl,
             (4, 6) => FlightMode::Land,
-            (4, 10) => FlightMode::Descend,
             (6, _) => FlightMode::Offboard,
             _ => return None,
         })
@@ -104,6 +104,8 @@ pub enum LocalItem {
         pos_ned_m: Vector3<f64>,
         hold_s: f64,
         acceptance_m: f64,
+        /// Fixed heading (rad); None: face the direction of travel.
+        yaw_rad: Option<f64>,
     },
     Land {
         ne_m: Option<Vector2<f64>>,
@@ -135,15 +137,18 @@ pub fn localize_mission(
                 pos,
                 hold_s,
                 acceptance_m,
+                yaw_deg,
             } => LocalItem::Waypoint {
                 pos_ned_m: ned(pos),
                 hold_s: *hold_s,
                 acceptance_m: acceptance_m.unwrap_or(p.nav.acc_rad_m),
+                yaw_rad: yaw_deg.map(f64::to_radians),
             },
             MissionItem::LoiterTime { pos, time_s } => LocalItem::Waypoint {
                 pos_ned_m: ned(pos),
                 hold_s: *time_s,
                 acceptance_m: p.nav.acc_rad_m,
+                yaw_rad: None,
             },
             MissionItem::Land { lat_lon_deg } => LocalItem::Land {
                 ne_m: lat_lon_deg.map(|(lat, lon)| {
@@ -316,7 +321,7 @@ mod tests {
             FlightMode::Mission,
             FlightMode::Rtl,
             FlightMode::Offboard,
-            FlightMode::Descend,
+            FlightMode::Land,
         ] {
             let (a, b) = m.px4_main_sub();
             assert_eq!(FlightMode::from_px4_main_sub(a, b), Some(m));

@@ -33,8 +33,8 @@ impl Default for ImuParams {
             rate_hz: 500.0,
             accel_noise_m_s2: 0.05,
             gyro_noise_rad_s: 0.003,
-            accel_bias_rw_m_s2_sqrt_s: 0.002,
-            gyro_bias_rw_rad_s_sqrt_s: 0.0002,
+            accel_bias_rw_m_s2_sqrt_s: 0.0002,
+            gyro_bias_rw_rad_s_sqrt_s: 0.00002,
             accel_bias_init_m_s2: 0.05,
             gyro_bias_init_rad_s: 0.002,
         }

@@ -1366,6 +1366,11 @@ impl VehicleEndpoint {
         &mut self.stores
     }
 
+    /// Queues a STATUSTEXT (warning) on every link.
+    pub fn status_text(&mut self, now: SimTime, text: &str) {
+        self.statustext(now, c::MavSeverity::MAV_SEVERITY_WARNING, text);
+    }
+
     pub(crate) fn status(&mut self, now: SimTime, text: &str) {
         self.statustext(now, c::MavSeverity::MAV_SEVERITY_WARNING, text);
     }

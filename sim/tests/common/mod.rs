@@ -29,6 +29,7 @@ pub fn open_world() -> World {
 pub fn wp(north_m: f64, east_m: f64, alt_m: f64) -> MissionItem {
     let g = LocalFrame::new(home()).to_geo(Vector3::new(north_m, east_m, 0.0));
     MissionItem::Waypoint {
+        yaw_deg: None,
         pos: RelPoint {
             lat_deg: g.lat_deg,
             lon_deg: g.lon_deg,
