@@ -291,7 +291,11 @@ def test_landing_after_gps_loss(link, vehicle, command_land):
             + vehicle.tail(2))
         pytest.fail("\n".join(problems))
     drift = max(math.hypot(n - n0, e - e0) for n, e in (truth_ne(home, t) for t in link.truth[-200:]))
-    if drift > 15.0:
+    # Bound: up to EKF2_NOAID_TOUT (5 s) of dead reckoning on the IMU before the failsafe, then a
+    # level descent whose "level" is the gyro-only attitude (about 1 degree off: 0.17 m/s^2 of
+    # unopposed acceleration over the ~15 s descent is ~20 m); a vehicle that held position on a
+    # drifting estimate, the bug this guards against, went 38-160 m.
+    if drift > 25.0:
         problems.append(f"truth drifted {drift:.1f} m from where GPS was lost")
     alt = link.truth[-1].alt - home.alt
     if abs(alt) > 1.0:
