@@ -124,6 +124,8 @@ pub struct Estimator {
     gps: GpsStatus,
     hpos_rejected_since: Option<SimTime>,
     last_h_aiding: Option<SimTime>,
+    /// Last GPS velocity fusion: the aiding that makes the tilt observable.
+    last_vel_aiding: Option<SimTime>,
     hpos_valid: bool,
     events: VecDeque<EstimatorEvent>,
 }
@@ -157,6 +159,7 @@ impl Estimator {
             gps: GpsStatus::default(),
             hpos_rejected_since: None,
             last_h_aiding: None,
+            last_vel_aiding: None,
             hpos_valid: false,
             events: VecDeque::new(),
         }
@@ -223,12 +226,15 @@ impl Estimator {
         // so manoeuvres do not pull the attitude; only the aiding does.
         let f_meas = s.accel_b_m_s2;
         let bias = Vector3::new(self.kf[0].x.z, self.kf[1].x.z, self.kf[2].x.z);
-        // Without horizontal aiding the tilt is not observable (a multicopter's accelerometer
+        // Without velocity aiding the tilt is not observable (a multicopter's accelerometer
         // cannot tell a tilt from an acceleration), so the attitude runs on the gyro alone,
         // with the bias learnt while aided. Assuming "unaccelerated" here would couple the
-        // attitude to the velocity controller and run away.
+        // attitude to the velocity controller and run away; and an external position (a
+        // companion's RSS/IMU estimate, itself integrated on this attitude) must not steer the
+        // tilt either: that loop drifts away together (measured: hundreds of metres in a
+        // minute with it, tens without).
         let aided = self
-            .last_h_aiding
+            .last_vel_aiding
             .is_some_and(|t| s.time.0.saturating_sub(t.0) < 1_000_000);
         let v_hat = f_meas + self.q.inverse() * (self.acc_ref - bias);
         let mut corr = Vector3::zeros();
@@ -351,6 +357,7 @@ impl Estimator {
                     self.kf[i].update(1, nus[i], r);
                 }
                 self.last_h_aiding = Some(s.time);
+                self.last_vel_aiding = Some(s.time);
             }
         }
         if p.gps_ctrl & 1 != 0 {
