@@ -21,6 +21,9 @@ enum Command {
     Fly(rcaapf::cli::fly::FlyArgs),
     /// Run the quadcopter SITL (headless with --headless).
     Sim(rcaapf::cli::sim::SimArgs),
+    /// The companion as a process: MAVLink to the autopilot's onboard link over UDP; events as
+    /// JSON lines on stdout; runs until killed.
+    Companion(rcaapf::cli::companion::CompanionArgs),
     /// Offline RSS localization of the epochs in a JSON file (JSON on stdout).
     Localize(rcaapf::cli::localize::LocalizeArgs),
     /// GPS fault detection over a flight log (alarms as JSON lines on stdout).
@@ -60,6 +63,7 @@ fn main() -> ExitCode {
         None => rcaapf::cli::fly::run(rcaapf::cli::fly::FlyArgs::default()),
         Some(Command::Fly(args)) => rcaapf::cli::fly::run(args),
         Some(Command::Sim(args)) => rcaapf::cli::sim::run(args),
+        Some(Command::Companion(args)) => rcaapf::cli::companion::run(args),
         Some(Command::Localize(args)) => rcaapf::cli::localize::run(args),
         Some(Command::Detect(args)) => rcaapf::cli::detect::run(args),
         Some(Command::Plan(args)) => rcaapf::cli::plan::run(args),

@@ -1,7 +1,9 @@
-//! Monte Carlo campaigns over generated worlds. [`table1`] reproduces the paper's Table 1.
+//! Monte Carlo campaigns. [`table1`] reproduces the paper's Table 1 over generated worlds;
+//! [`faults`] flies full missions under drawn GPS faults, with and without recovery.
 //!
 //! A campaign is deterministic: each world is drawn from its own `ChaCha8Rng`, seeded from the
 //! campaign seed and the world's identity (not from a shared stream), so the thread that happens
 //! to run it does not matter. Only the compute times vary from run to run.
 
+pub mod faults;
 pub mod table1;

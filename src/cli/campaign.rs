@@ -1,5 +1,6 @@
 //! `rcaapf campaign table1`: the paper's Table 1 over generated worlds, on all cores, with a
 //! progress bar; Markdown tables on stdout, optional per-world CSV and world files.
+//! `rcaapf campaign faults`: full missions under drawn GPS faults ([`crate::campaign::faults`]).
 
 use std::io::Write;
 use std::path::PathBuf;
@@ -16,6 +17,10 @@ use crate::cli::plan::WorldFile;
 pub enum CampaignCommand {
     /// The paper's Table 1: 10, 25, 50, 75, 100 random obstacles, 3 GBSs, `--runs` worlds each.
     Table1(Table1Args),
+    /// Full missions under drawn GPS faults (offset, drift, freeze, delay, dropout, noise,
+    /// intermittent) with the companion, per kind: success, collision, detection, delay,
+    /// navigation error, runs per second.
+    Faults(FaultsArgs),
 }
 
 /// Which planners the campaign runs.
@@ -67,6 +72,7 @@ pub struct Table1Args {
 pub fn run(cmd: CampaignCommand) -> anyhow::Result<ExitCode> {
     match cmd {
         CampaignCommand::Table1(args) => table1_cmd(args),
+        CampaignCommand::Faults(args) => faults_cmd(args),
     }
 }
 
@@ -208,6 +214,179 @@ fn table1_cmd(args: Table1Args) -> anyhow::Result<ExitCode> {
                     r.min_clearance_m
                 )?;
             }
+        }
+        f.flush()
+            .with_context(|| format!("{}: cannot write", csv.display()))?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// Arguments of `rcaapf campaign faults`.
+#[derive(clap::Args, Debug)]
+pub struct FaultsArgs {
+    /// Draws per fault kind (each a full mission; doubled by --no-recovery-too). The default
+    /// takes about half a minute in release on 2 cores.
+    #[arg(long, default_value_t = 40)]
+    pub runs: usize,
+    /// Campaign seed: draw `run` of kind `k` uses ChaCha8 seeded with it on stream
+    /// `k << 32 | run` (fault, onset, magnitude and the simulation's seed).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Write one CSV row per run to this file.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Also fly every draw without recovery (detect and report only).
+    #[arg(long)]
+    pub no_recovery_too: bool,
+    /// Fault kinds, comma-separated (default: all seven).
+    #[arg(long, value_delimiter = ',')]
+    pub kinds: Vec<String>,
+    /// Scenario files to fly (their faults are replaced by the drawn one; run r flies scenario
+    /// r mod count). Default: the built-in default scenario (mission_plans/default.toml).
+    #[arg(long = "scenario")]
+    pub scenarios: Vec<PathBuf>,
+    /// Success: landed within this distance of the mission's goal with no collision (m).
+    #[arg(long, default_value_t = 10.0)]
+    pub goal_radius: f64,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+fn faults_cmd(args: FaultsArgs) -> anyhow::Result<ExitCode> {
+    use crate::campaign::faults::{self as fc, FaultCampaignConfig, FaultKind, FaultRanges};
+    anyhow::ensure!(args.runs > 0, "--runs must be at least 1");
+    anyhow::ensure!(
+        args.goal_radius.is_finite() && args.goal_radius > 0.0,
+        "--goal-radius must be a finite number > 0, got {}",
+        args.goal_radius
+    );
+    if cfg!(debug_assertions) {
+        eprintln!("warning: debug build; runs per second are only meaningful with --release");
+    }
+    let kinds = if args.kinds.is_empty() {
+        fc::KINDS.to_vec()
+    } else {
+        let mut v = Vec::new();
+        for name in &args.kinds {
+            let k = FaultKind::parse(name.trim()).with_context(|| {
+                format!(
+                    "--kinds: unknown fault kind {name:?} (one of {})",
+                    fc::KINDS.map(FaultKind::name).join(", ")
+                )
+            })?;
+            if !v.contains(&k) {
+                v.push(k);
+            }
+        }
+        v.sort();
+        v
+    };
+    let scenarios = if args.scenarios.is_empty() {
+        vec![crate::cli::sim::load_config(None)?]
+    } else {
+        args.scenarios
+            .iter()
+            .map(|p| crate::cli::sim::load_config(Some(p)))
+            .collect::<anyhow::Result<Vec<_>>>()?
+    };
+    let cfg = FaultCampaignConfig {
+        runs: args.runs,
+        seed: args.seed,
+        kinds,
+        no_recovery_too: args.no_recovery_too,
+        scenarios,
+        ranges: FaultRanges::default(),
+        goal_radius_m: args.goal_radius,
+    };
+    let total = fc::jobs(&cfg).len() as u64;
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(total)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} missions, {per_sec}, {elapsed} elapsed, ETA {eta}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let t0 = std::time::Instant::now();
+    let results = fc::run(&cfg, &|| bar.inc(1)).map_err(|e| anyhow::anyhow!(e))?;
+    bar.finish_and_clear();
+    let wall_s = t0.elapsed().as_secs_f64();
+    let rows = fc::rows(&results);
+    let r = &cfg.ranges;
+    println!(
+        "Fault campaign: seed {}, {} draws per kind, recovery on{}; scenarios {}; onset {}-{} s, \
+         offset {}-{} m, drift {}-{} m/s, delay {}-{} s, noise {}-{} m, intermittent off {}-{} s \
+         on {}-{} s; success = landed within {} m of the goal, no collision",
+        cfg.seed,
+        cfg.runs,
+        if cfg.no_recovery_too { " and off" } else { "" },
+        cfg.scenarios
+            .iter()
+            .map(|(n, _)| n.as_str())
+            .collect::<Vec<_>>()
+            .join(", "),
+        r.onset_s.0,
+        r.onset_s.1,
+        r.offset_m.0,
+        r.offset_m.1,
+        r.drift_m_s.0,
+        r.drift_m_s.1,
+        r.delay_s.0,
+        r.delay_s.1,
+        r.noise_m.0,
+        r.noise_m.1,
+        r.intermittent_off_s.0,
+        r.intermittent_off_s.1,
+        r.intermittent_on_s.0,
+        r.intermittent_on_s.1,
+        cfg.goal_radius_m
+    );
+    println!(
+        "{} missions in {:.1} s on {} threads: {:.1} missions/s\n",
+        results.len(),
+        wall_s,
+        rayon::current_num_threads(),
+        results.len() as f64 / wall_s.max(1e-9)
+    );
+    print!("{}", fc::markdown(&rows));
+    let big: Vec<f64> = results
+        .iter()
+        .filter(|x| x.spec.kind == FaultKind::Offset && x.spec.magnitude >= 20.0 && x.detected())
+        .filter_map(|x| x.report.detection_delay_s)
+        .collect();
+    let n_big = results
+        .iter()
+        .filter(|x| x.spec.kind == FaultKind::Offset && x.spec.magnitude >= 20.0)
+        .count();
+    if n_big > 0 {
+        println!(
+            "\nOffsets of 20 m or more: {}/{} detected, median delay {} s (target <= 0.5 s)",
+            big.len(),
+            n_big,
+            fc::median(&big)
+                .map(|d| format!("{d:.2}"))
+                .unwrap_or_else(|| "-".into())
+        );
+    }
+    println!(
+        "Detection delay: first alarm minus onset, over the runs whose alarm came at or after \
+         the onset; nav RMSE: the companion's horizontal estimate against the truth from \
+         detection on. Fly one run of the built-in scenario again: rcaapf fly --scenario \
+         mission_plans/no_fault.toml --seed SIM_SEED --fault FAULT (CSV columns)."
+    );
+    if let Some(csv) = &args.csv {
+        let mut f = std::io::BufWriter::new(
+            std::fs::File::create(csv)
+                .with_context(|| format!("{}: cannot create", csv.display()))?,
+        );
+        writeln!(f, "{}", fc::CSV_HEADER)?;
+        for x in &results {
+            let name = &cfg.scenarios[x.spec.scenario].0;
+            writeln!(f, "{}", fc::csv_row(x, name))?;
         }
         f.flush()
             .with_context(|| format!("{}: cannot write", csv.display()))?;

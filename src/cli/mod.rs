@@ -2,6 +2,7 @@
 //! values to the math crates.
 
 pub mod campaign;
+pub mod companion;
 pub mod detect;
 pub mod localize;
 pub mod plan;

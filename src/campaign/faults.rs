@@ -1,0 +1,569 @@
+//! The fault campaign: Monte Carlo over GPS fault kinds, onsets and magnitudes on the shipped
+//! scenarios, each run a full in-process mission ([`crate::fly::fly`]: SITL + MAVLink vehicle +
+//! companion + scripted ground station, lockstep), with and without recovery.
+//!
+//! Determinism: run `run` of kind `k` draws its fault and its simulation seed from ChaCha8
+//! seeded with the campaign seed on stream `k << 32 | run` (`k` is the kind's fixed index in
+//! [`KINDS`], so choosing fewer kinds does not change the others' draws). The runs with and
+//! without recovery of one draw fly the same fault on the same seed. Results come back in job
+//! order whatever the thread that ran them; only the wall times vary.
+
+use std::time::Instant;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use rcaapf_sim::faults::GpsFault;
+use rcaapf_sim::runner::SimConfig;
+
+use crate::companion::CompanionConfig;
+use crate::fly::{fly, FlyReport};
+
+/// The fault kinds of the campaign.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FaultKind {
+    Offset,
+    Drift,
+    Freeze,
+    Delay,
+    Dropout,
+    Noise,
+    Intermittent,
+}
+
+/// Every kind, in table order; a kind's position here is its random stream.
+pub const KINDS: [FaultKind; 7] = [
+    FaultKind::Offset,
+    FaultKind::Drift,
+    FaultKind::Freeze,
+    FaultKind::Delay,
+    FaultKind::Dropout,
+    FaultKind::Noise,
+    FaultKind::Intermittent,
+];
+
+impl FaultKind {
+    /// The name, as in scenario files and `--fault`.
+    pub fn name(self) -> &'static str {
+        match self {
+            FaultKind::Offset => "offset",
+            FaultKind::Drift => "drift",
+            FaultKind::Freeze => "freeze",
+            FaultKind::Delay => "delay",
+            FaultKind::Dropout => "dropout",
+            FaultKind::Noise => "noise",
+            FaultKind::Intermittent => "intermittent",
+        }
+    }
+
+    /// The kind called `name`.
+    pub fn parse(name: &str) -> Option<FaultKind> {
+        KINDS.into_iter().find(|k| k.name() == name)
+    }
+
+    fn index(self) -> u64 {
+        KINDS.iter().position(|k| *k == self).unwrap_or(0) as u64
+    }
+
+    /// What the magnitude column means for this kind.
+    pub fn magnitude_unit(self) -> &'static str {
+        match self {
+            FaultKind::Offset => "m",
+            FaultKind::Drift => "m/s",
+            FaultKind::Delay => "s delay",
+            FaultKind::Noise => "m sigma",
+            FaultKind::Intermittent => "s off",
+            FaultKind::Freeze | FaultKind::Dropout => "-",
+        }
+    }
+}
+
+/// The ranges faults are drawn from (uniform in each; directions uniform on the circle).
+/// Every drawn number is rounded to 0.01 so that the printed `--fault` form is exact.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FaultRanges {
+    /// Onset (s of simulation time). Default 30..120: the default mission flies from about
+    /// 5 s to 190 s, so every fault strikes in flight.
+    pub onset_s: (f64, f64),
+    /// Horizontal offset length (m). Default 10..50 (the paper's attack: 25 m).
+    pub offset_m: (f64, f64),
+    /// Drift rate (m/s). Default 0.2..2.
+    pub drift_m_s: (f64, f64),
+    /// The paper's delay T (s). Default 2..15.
+    pub delay_s: (f64, f64),
+    /// Added position noise (m, 1 sigma). Default 5..25.
+    pub noise_m: (f64, f64),
+    /// Intermittent: seconds without fix, then with it. Default 1..5 each.
+    pub intermittent_off_s: (f64, f64),
+    pub intermittent_on_s: (f64, f64),
+}
+
+impl Default for FaultRanges {
+    fn default() -> Self {
+        Self {
+            onset_s: (30.0, 120.0),
+            offset_m: (10.0, 50.0),
+            drift_m_s: (0.2, 2.0),
+            delay_s: (2.0, 15.0),
+            noise_m: (5.0, 25.0),
+            intermittent_off_s: (1.0, 5.0),
+            intermittent_on_s: (1.0, 5.0),
+        }
+    }
+}
+
+/// A campaign.
+#[derive(Debug, Clone)]
+pub struct FaultCampaignConfig {
+    /// Draws per fault kind.
+    pub runs: usize,
+    pub seed: u64,
+    pub kinds: Vec<FaultKind>,
+    /// Also fly every draw with `recovery: false`.
+    pub no_recovery_too: bool,
+    /// The scenarios (name, configuration; their own faults are replaced by the drawn one);
+    /// run `r` flies scenario `r % len`.
+    pub scenarios: Vec<(String, SimConfig)>,
+    pub ranges: FaultRanges,
+    /// A mission succeeds when the vehicle lands within this distance of the goal with no
+    /// collision (m). Default 10.
+    pub goal_radius_m: f64,
+}
+
+/// One run to fly.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunSpec {
+    pub kind: FaultKind,
+    pub run: usize,
+    pub recovery: bool,
+    pub scenario: usize,
+    pub sim_seed: u64,
+    pub fault: GpsFault,
+    /// The kind's size (see [`FaultKind::magnitude_unit`]); 0 for freeze and dropout.
+    pub magnitude: f64,
+}
+
+impl RunSpec {
+    /// The fault in `--fault` form: `rcaapf fly --seed SIM_SEED --fault SPEC` (on the same
+    /// scenario) flies this run again.
+    pub fn fault_spec(&self) -> String {
+        fault_spec(&self.fault)
+    }
+}
+
+/// `fault` in the `KIND[:P1,P2,...]@ONSET_S` form of [`GpsFault::parse_cli`].
+pub fn fault_spec(fault: &GpsFault) -> String {
+    match *fault {
+        GpsFault::Offset {
+            onset_s,
+            north_m,
+            east_m,
+            down_m,
+        } => format!("offset:{north_m},{east_m},{down_m}@{onset_s}"),
+        GpsFault::Drift {
+            onset_s,
+            north_m_s,
+            east_m_s,
+            down_m_s,
+        } => format!("drift:{north_m_s},{east_m_s},{down_m_s}@{onset_s}"),
+        GpsFault::DriftToward {
+            onset_s,
+            target_north_m,
+            target_east_m,
+            speed_m_s,
+        } => format!("drift_toward:{target_north_m},{target_east_m},{speed_m_s}@{onset_s}"),
+        GpsFault::Freeze { onset_s } => format!("freeze@{onset_s}"),
+        GpsFault::Delay { onset_s, delay_s } => format!("delay:{delay_s}@{onset_s}"),
+        GpsFault::Dropout { onset_s } => format!("dropout@{onset_s}"),
+        GpsFault::Noise { onset_s, sigma_m } => format!("noise:{sigma_m}@{onset_s}"),
+        GpsFault::Intermittent {
+            onset_s,
+            off_s,
+            on_s,
+        } => format!("intermittent:{off_s},{on_s}@{onset_s}"),
+    }
+}
+
+fn round2(x: f64) -> f64 {
+    (x * 100.0).round() / 100.0
+}
+
+fn uniform(rng: &mut ChaCha8Rng, (lo, hi): (f64, f64)) -> f64 {
+    round2(lo + (hi - lo) * rng.random::<f64>())
+}
+
+/// The fault, its magnitude and the simulation seed of draw `run` of `kind`.
+pub fn draw(ranges: &FaultRanges, seed: u64, kind: FaultKind, run: usize) -> (GpsFault, f64, u64) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(kind.index() << 32 | run as u64);
+    let sim_seed = rng.random::<u64>() >> 1; // positive as an i64 too, for CSV readers
+    let onset_s = uniform(&mut rng, ranges.onset_s);
+    let dir = rng.random::<f64>() * std::f64::consts::TAU;
+    let (c, s) = (dir.cos(), dir.sin());
+    let (fault, magnitude) = match kind {
+        FaultKind::Offset => {
+            let m = uniform(&mut rng, ranges.offset_m);
+            (
+                GpsFault::Offset {
+                    onset_s,
+                    north_m: round2(m * c),
+                    east_m: round2(m * s),
+                    down_m: 0.0,
+                },
+                m,
+            )
+        }
+        FaultKind::Drift => {
+            let v = uniform(&mut rng, ranges.drift_m_s);
+            (
+                GpsFault::Drift {
+                    onset_s,
+                    north_m_s: round2(v * c),
+                    east_m_s: round2(v * s),
+                    down_m_s: 0.0,
+                },
+                v,
+            )
+        }
+        FaultKind::Freeze => (GpsFault::Freeze { onset_s }, 0.0),
+        FaultKind::Delay => {
+            let t = uniform(&mut rng, ranges.delay_s);
+            (
+                GpsFault::Delay {
+                    onset_s,
+                    delay_s: t,
+                },
+                t,
+            )
+        }
+        FaultKind::Dropout => (GpsFault::Dropout { onset_s }, 0.0),
+        FaultKind::Noise => {
+            let m = uniform(&mut rng, ranges.noise_m);
+            (
+                GpsFault::Noise {
+                    onset_s,
+                    sigma_m: m,
+                },
+                m,
+            )
+        }
+        FaultKind::Intermittent => {
+            let off_s = uniform(&mut rng, ranges.intermittent_off_s);
+            let on_s = uniform(&mut rng, ranges.intermittent_on_s);
+            (
+                GpsFault::Intermittent {
+                    onset_s,
+                    off_s,
+                    on_s,
+                },
+                off_s,
+            )
+        }
+    };
+    (fault, magnitude, sim_seed)
+}
+
+/// The campaign's runs, in table order: kind, draw, recovery on then off.
+pub fn jobs(cfg: &FaultCampaignConfig) -> Vec<RunSpec> {
+    let mut out = Vec::new();
+    let n_scen = cfg.scenarios.len().max(1);
+    for &kind in &cfg.kinds {
+        for run in 0..cfg.runs {
+            let (fault, magnitude, sim_seed) = draw(&cfg.ranges, cfg.seed, kind, run);
+            for recovery in [true, false] {
+                if !recovery && !cfg.no_recovery_too {
+                    continue;
+                }
+                out.push(RunSpec {
+                    kind,
+                    run,
+                    recovery,
+                    scenario: run % n_scen,
+                    sim_seed,
+                    fault: fault.clone(),
+                    magnitude,
+                });
+            }
+        }
+    }
+    out
+}
+
+/// One flown run.
+#[derive(Debug, Clone)]
+pub struct RunResult {
+    pub spec: RunSpec,
+    pub report: FlyReport,
+    /// Wall time of this run on its thread (s).
+    pub wall_s: f64,
+}
+
+impl RunResult {
+    pub fn collision(&self) -> bool {
+        self.report.summary.outcome == "collision"
+    }
+    /// The companion's first alarm came at or after the onset.
+    pub fn detected(&self) -> bool {
+        self.report.detection_delay_s.is_some_and(|d| d >= -1e-6)
+    }
+    /// The companion's first alarm came before the onset (a false alarm).
+    pub fn early_alarm(&self) -> bool {
+        self.report.detection_delay_s.is_some_and(|d| d < -1e-6)
+    }
+}
+
+/// Flies the campaign on rayon's pool; `progress` is called after each run.
+///
+/// # Errors
+/// A scenario the simulator refuses (the message names it).
+pub fn run(
+    cfg: &FaultCampaignConfig,
+    progress: &(dyn Fn() + Sync),
+) -> Result<Vec<RunResult>, String> {
+    if cfg.scenarios.is_empty() {
+        return Err("no scenario".into());
+    }
+    jobs(cfg)
+        .into_par_iter()
+        .map(|spec| {
+            let (name, base) = &cfg.scenarios[spec.scenario];
+            let mut sim = base.clone();
+            sim.seed = spec.sim_seed;
+            sim.faults = vec![spec.fault.clone()];
+            let companion = CompanionConfig {
+                recovery: spec.recovery,
+                ..CompanionConfig::default()
+            };
+            let t0 = Instant::now();
+            let (report, _) = fly(sim, companion, cfg.goal_radius_m, 0.0, false)
+                .map_err(|e| format!("{name}: {e}"))?;
+            let wall_s = t0.elapsed().as_secs_f64();
+            progress();
+            Ok(RunResult {
+                spec,
+                report,
+                wall_s,
+            })
+        })
+        .collect()
+}
+
+/// One row of the table: one fault kind, with or without recovery.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Row {
+    pub kind: FaultKind,
+    pub recovery: bool,
+    pub runs: usize,
+    /// Landed within the goal radius, no collision (%).
+    pub success_pct: f64,
+    pub collision_pct: f64,
+    /// First alarm at or after the onset (%).
+    pub detected_pct: f64,
+    /// Runs whose first alarm came before the onset.
+    pub early_alarms: usize,
+    /// Detection delay over the detected runs (s).
+    pub delay_median_s: Option<f64>,
+    pub delay_p95_s: Option<f64>,
+    /// Median over the detected runs of the companion's horizontal RMSE from detection on (m).
+    pub nav_rmse_median_m: Option<f64>,
+    /// Runs per outcome of the judge (landed, collision, timeout, ...), most frequent first.
+    pub outcomes: Vec<(String, usize)>,
+    /// Runs per second of one core (runs over the sum of their wall times).
+    pub runs_per_s_per_core: f64,
+}
+
+/// Nearest-rank percentile `p` (0..1) of `v`; `None` when empty.
+pub fn percentile(v: &[f64], p: f64) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let k = ((p * s.len() as f64).ceil() as usize).clamp(1, s.len());
+    Some(s[k - 1])
+}
+
+/// The median (mean of the middle two for an even count); `None` when empty.
+pub fn median(v: &[f64]) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let n = s.len();
+    Some(if n % 2 == 1 {
+        s[n / 2]
+    } else {
+        0.5 * (s[n / 2 - 1] + s[n / 2])
+    })
+}
+
+/// Aggregates `results` by kind (in [`KINDS`] order) and recovery (on first).
+pub fn rows(results: &[RunResult]) -> Vec<Row> {
+    let mut out = Vec::new();
+    for kind in KINDS {
+        for recovery in [true, false] {
+            let rs: Vec<&RunResult> = results
+                .iter()
+                .filter(|r| r.spec.kind == kind && r.spec.recovery == recovery)
+                .collect();
+            if rs.is_empty() {
+                continue;
+            }
+            let n = rs.len();
+            let pct = |k: usize| 100.0 * k as f64 / n as f64;
+            let delays: Vec<f64> = rs
+                .iter()
+                .filter(|r| r.detected())
+                .filter_map(|r| r.report.detection_delay_s)
+                .collect();
+            let rmse: Vec<f64> = rs
+                .iter()
+                .filter(|r| r.detected())
+                .filter_map(|r| r.report.nav_rmse_m)
+                .collect();
+            let mut outcomes: Vec<(String, usize)> = Vec::new();
+            for r in &rs {
+                let o = &r.report.summary.outcome;
+                match outcomes.iter_mut().find(|(name, _)| name == o) {
+                    Some((_, c)) => *c += 1,
+                    None => outcomes.push((o.clone(), 1)),
+                }
+            }
+            outcomes.sort_by(|a, b| b.1.cmp(&a.1).then_with(|| a.0.cmp(&b.0)));
+            let wall: f64 = rs.iter().map(|r| r.wall_s).sum();
+            out.push(Row {
+                kind,
+                recovery,
+                runs: n,
+                success_pct: pct(rs.iter().filter(|r| r.report.reached_goal).count()),
+                collision_pct: pct(rs.iter().filter(|r| r.collision()).count()),
+                detected_pct: pct(rs.iter().filter(|r| r.detected()).count()),
+                early_alarms: rs.iter().filter(|r| r.early_alarm()).count(),
+                delay_median_s: median(&delays),
+                delay_p95_s: percentile(&delays, 0.95),
+                nav_rmse_median_m: median(&rmse),
+                outcomes,
+                runs_per_s_per_core: n as f64 / wall.max(1e-9),
+            });
+        }
+    }
+    out
+}
+
+/// The table in Markdown.
+pub fn markdown(rows: &[Row]) -> String {
+    let opt = |v: Option<f64>, digits: usize| match v {
+        Some(x) => format!("{x:.digits$}"),
+        None => "-".into(),
+    };
+    let mut s = String::from(
+        "| fault | recovery | runs | success | collision | detected | delay median s | delay p95 s | nav RMSE median m | outcomes | runs/s/core |\n\
+         |---|---|---:|---:|---:|---:|---:|---:|---:|:---|---:|\n",
+    );
+    for r in rows {
+        let mut outcomes: Vec<String> =
+            r.outcomes.iter().map(|(o, n)| format!("{o} {n}")).collect();
+        if r.early_alarms > 0 {
+            outcomes.push(format!("early alarm {}", r.early_alarms));
+        }
+        s.push_str(&format!(
+            "| {} | {} | {} | {:.1}% | {:.1}% | {:.1}% | {} | {} | {} | {} | {:.1} |\n",
+            r.kind.name(),
+            if r.recovery { "on" } else { "off" },
+            r.runs,
+            r.success_pct,
+            r.collision_pct,
+            r.detected_pct,
+            opt(r.delay_median_s, 2),
+            opt(r.delay_p95_s, 2),
+            opt(r.nav_rmse_median_m, 1),
+            outcomes.join(", "),
+            r.runs_per_s_per_core
+        ));
+    }
+    s
+}
+
+/// The CSV header of [`csv_row`].
+pub const CSV_HEADER: &str = "kind,run,recovery,scenario,sim_seed,fault,onset_s,magnitude,magnitude_unit,outcome,obstacle,reached_goal,collision,detected,detection_delay_s,detected_kind,nav_rmse_m,nav_max_m,replans,companion_phase,flight_time_s,final_distance_to_goal_m,min_obstacle_clearance_m,wall_ms";
+
+/// One CSV line (no newline) for `r`, flown on scenario `scenario_name`. The fault (which
+/// holds commas) is quoted.
+pub fn csv_row(r: &RunResult, scenario_name: &str) -> String {
+    let o = |v: Option<f64>| v.map(|x| format!("{x:.4}")).unwrap_or_default();
+    let rep = &r.report;
+    format!(
+        "{},{},{},{},{},\"{}\",{},{},{},{},{},{},{},{},{},{},{},{},{},{},{:.3},{:.3},{:.4},{:.2}",
+        r.spec.kind.name(),
+        r.spec.run,
+        r.spec.recovery,
+        scenario_name,
+        r.spec.sim_seed,
+        r.spec.fault_spec(),
+        r.spec.fault.onset_s(),
+        r.spec.magnitude,
+        r.spec.kind.magnitude_unit(),
+        rep.summary.outcome,
+        rep.summary
+            .obstacle
+            .map(|o| o.to_string())
+            .unwrap_or_default(),
+        rep.reached_goal,
+        r.collision(),
+        r.detected(),
+        o(rep.detection_delay_s),
+        rep.detected_kind.clone().unwrap_or_default(),
+        o(rep.nav_rmse_m),
+        o(rep.nav_max_m),
+        rep.replans,
+        rep.companion_phase,
+        rep.summary.flight_time_s,
+        rep.final_distance_to_goal_m,
+        rep.summary.min_obstacle_clearance_m,
+        r.wall_s * 1e3
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn draws_are_deterministic_in_range_and_reparse_exactly() {
+        let r = FaultRanges::default();
+        for kind in KINDS {
+            for run in 0..20 {
+                let (f, m, s) = draw(&r, 7, kind, run);
+                assert_eq!((f.clone(), m, s), draw(&r, 7, kind, run));
+                assert_eq!(f.kind_name(), kind.name());
+                assert!((30.0..=120.0).contains(&f.onset_s()));
+                let back = GpsFault::parse_cli(&fault_spec(&f)).unwrap();
+                assert_eq!(back, f, "{}", fault_spec(&f));
+                if kind == FaultKind::Offset {
+                    assert!((10.0..=50.0).contains(&m));
+                }
+            }
+        }
+        assert_ne!(
+            draw(&r, 7, FaultKind::Offset, 0),
+            draw(&r, 7, FaultKind::Offset, 1)
+        );
+        assert_ne!(
+            draw(&r, 7, FaultKind::Offset, 0),
+            draw(&r, 8, FaultKind::Offset, 0)
+        );
+    }
+
+    #[test]
+    fn statistics() {
+        assert_eq!(median(&[3.0, 1.0, 2.0]), Some(2.0));
+        assert_eq!(median(&[4.0, 1.0, 2.0, 3.0]), Some(2.5));
+        assert_eq!(median(&[]), None);
+        let v: Vec<f64> = (1..=100).map(f64::from).collect();
+        assert_eq!(percentile(&v, 0.95), Some(95.0));
+        assert_eq!(percentile(&[5.0], 0.95), Some(5.0));
+        assert_eq!(percentile(&[], 0.5), None);
+    }
+}
