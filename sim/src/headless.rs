@@ -262,7 +262,7 @@ impl TruthLog {
 
     pub fn header(&self) -> String {
         let mut h = String::from(
-            "t_s,north_m,east_m,down_m,vn_m_s,ve_m_s,vd_m_s,roll_rad,pitch_rad,yaw_rad,gps_north_m,gps_east_m,gps_down_m,gps_vn_m_s,gps_ve_m_s,gps_vd_m_s,gps_valid,gps_fault,est_north_m,est_east_m,est_down_m,est_vn_m_s,est_ve_m_s,est_vd_m_s,mode,imu_ax_m_s2,imu_ay_m_s2,imu_az_m_s2,imu_p_rad_s,imu_q_rad_s,imu_r_rad_s,baro_alt_m",
+            "t_s,north_m,east_m,down_m,vn_m_s,ve_m_s,vd_m_s,roll_rad,pitch_rad,yaw_rad,gps_north_m,gps_east_m,gps_down_m,gps_vn_m_s,gps_ve_m_s,gps_vd_m_s,gps_valid,gps_fault,est_north_m,est_east_m,est_down_m,est_vn_m_s,est_ve_m_s,est_vd_m_s,est_roll_rad,est_pitch_rad,est_yaw_rad,mode,imu_ax_m_s2,imu_ay_m_s2,imu_az_m_s2,imu_p_rad_s,imu_q_rad_s,imu_r_rad_s,baro_alt_m",
         );
         for id in &self.gbs_ids {
             let _ = write!(h, ",rss_gbs{id}_dbm");
@@ -307,6 +307,8 @@ impl TruthLog {
         let est = sim.autopilot().estimate();
         v3(Some(est.pos_ned_m), out);
         v3(Some(est.vel_ned_m_s), out);
+        let (er, ep, ey) = est.q_nb.euler_angles();
+        let _ = write!(out, ",{},{},{}", f(er), f(ep), f(ey));
         let _ = write!(out, ",{}", sim.mode_name());
         let imu = sim.last_imu();
         v3(imu.map(|s| s.accel_b_m_s2), out);

@@ -24,6 +24,9 @@ pub struct FlyArgs {
     /// Detect and report, but do not act.
     #[arg(long)]
     pub no_recovery: bool,
+    /// During the recovery, keep the heading the vehicle had at the fault.
+    #[arg(long)]
+    pub hold_heading: bool,
     #[arg(long)]
     pub seed: Option<u64>,
     /// Add a GPS fault: KIND[:P1,P2,...]@ONSET_S (see `rcaapf sim --help`).
@@ -46,6 +49,7 @@ impl Default for FlyArgs {
             scenario: None,
             out: PathBuf::from("out"),
             no_recovery: false,
+            hold_heading: false,
             seed: None,
             faults: Vec::new(),
             goal_radius: 10.0,
@@ -69,6 +73,7 @@ pub fn run(args: FlyArgs) -> anyhow::Result<ExitCode> {
     let world = cfg.world.clone();
     let companion = CompanionConfig {
         recovery: !args.no_recovery,
+        hold_heading: args.hold_heading,
         ..CompanionConfig::default()
     };
     let t0 = Instant::now();

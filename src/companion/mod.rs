@@ -64,6 +64,9 @@ pub struct CompanionConfig {
     pub nav: NavParams,
     /// Replan when the position sigma has grown by this factor since the last plan. Default 1.5.
     pub replan_sigma_growth: f64,
+    /// During the recovery, fly gently: (`MPC_XY_CRUISE` m/s, `MPC_TILTMAX_AIR` deg,
+    /// `MPC_ACC_HOR` m/s^2). Default (3, 20, 2); None keeps the autopilot's.
+    pub gentle_flight: Option<(f32, f32, f32)>,
     /// Fly the recovery at the heading of the fault (waypoint param4). Default false.
     pub hold_heading: bool,
     /// Test and fuse GPS fixes with their horizontal velocity too (from GPS_RAW_INT speed and
@@ -86,6 +89,7 @@ impl Default for CompanionConfig {
             replan_sigma_growth: 1.5,
             hold_heading: false,
             gps_velocity: true,
+            gentle_flight: Some((3.0, 20.0, 2.0)),
         }
     }
 }
@@ -179,7 +183,8 @@ pub struct Companion {
     read_sent_us: Option<u64>,
     download: Option<Download>,
     upload: Option<Upload>,
-    param_queue: VecDeque<(&'static str, i32)>,
+    /// Parameter writes still to make, in order: (name, INT32 value or REAL32 value).
+    param_queue: VecDeque<(&'static str, Result<i32, f32>)>,
     params: Option<PendingParam>,
     command: Option<PendingCommand>,
     step: Option<Step>,
@@ -529,7 +534,10 @@ impl Companion {
 
     fn next_param(&mut self) {
         if let Some((name, v)) = self.param_queue.pop_front() {
-            self.params = Some(PendingParam::int(&mut self.out, self.now_us, name, v));
+            self.params = Some(match v {
+                Ok(i) => PendingParam::int(&mut self.out, self.now_us, name, i),
+                Err(r) => PendingParam::real(&mut self.out, self.now_us, name, r),
+            });
         }
     }
 
@@ -718,7 +726,16 @@ impl Companion {
         self.step = Some(Step::SwitchSource);
         let now = self.now_us;
         // External position on first, then GPS off, each confirmed before the next.
-        self.param_queue = VecDeque::from([("EKF2_EV_CTRL", 1), ("EKF2_GPS_CTRL", 0)]);
+        self.param_queue = VecDeque::from([("EKF2_EV_CTRL", Ok(1)), ("EKF2_GPS_CTRL", Ok(0))]);
+        // Fly the recovery gently: every manoeuvre a dead-reckoned vehicle makes is error its
+        // estimate has to absorb (measured: 45-degree, 11 m/s chases ran the estimate away).
+        if let Some((cruise, tilt, acc)) = self.cfg.gentle_flight {
+            self.param_queue.extend([
+                ("MPC_XY_CRUISE", Err(cruise)),
+                ("MPC_TILTMAX_AIR", Err(tilt)),
+                ("MPC_ACC_HOR", Err(acc)),
+            ]);
+        }
         self.params = None;
         self.next_param();
         self.next_odom_us = now;

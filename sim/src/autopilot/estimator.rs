@@ -124,6 +124,8 @@ pub struct Estimator {
     gps: GpsStatus,
     hpos_rejected_since: Option<SimTime>,
     last_h_aiding: Option<SimTime>,
+    /// Start-up gyro calibration in progress: sum and count of still samples.
+    gyro_cal: Option<(Vector3<f64>, u32)>,
     /// Last GPS velocity fusion: the aiding that makes the tilt observable.
     last_vel_aiding: Option<SimTime>,
     hpos_valid: bool,
@@ -131,6 +133,8 @@ pub struct Estimator {
 }
 
 const HISTORY_S: f64 = 0.5;
+/// Still samples averaged by the start-up gyro calibration.
+const GYRO_CAL_SAMPLES: u32 = 1000;
 
 fn wrap_pi(a: f64) -> f64 {
     (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
@@ -160,6 +164,7 @@ impl Estimator {
             hpos_rejected_since: None,
             last_h_aiding: None,
             last_vel_aiding: None,
+            gyro_cal: Some((Vector3::zeros(), 0)),
             hpos_valid: false,
             events: VecDeque::new(),
         }
@@ -207,6 +212,22 @@ impl Estimator {
         if dt <= 0.0 || dt > 0.1 {
             return;
         }
+        // Start-up gyro calibration, as PX4 does at boot: while the vehicle stands still on the
+        // ground, the mean gyro reading is its bias (2 s at 500 Hz: ~1e-4 rad/s).
+        if let Some((sum, n)) = self.gyro_cal.as_mut() {
+            let still =
+                s.gyro_b_rad_s.norm() < 0.05 && (s.accel_b_m_s2.norm() - GRAVITY_M_S2).abs() < 0.3;
+            if still {
+                *sum += s.gyro_b_rad_s;
+                *n += 1;
+                if *n >= GYRO_CAL_SAMPLES {
+                    self.gyro_bias = *sum / *n as f64;
+                    self.gyro_cal = None;
+                }
+            } else {
+                self.gyro_cal = None; // moved: fall back to the in-flight estimate
+            }
+        }
         // Velocity change since the end of the last prediction: the aiding corrections alone.
         // Low-passed, they are the error of the IMU-derived acceleration, i.e. what a tilt
         // error causes.
@@ -241,7 +262,7 @@ impl Estimator {
         if aided && f_meas.norm() > 1.0 && v_hat.norm() > 1.0 {
             let e = f_meas.normalize().cross(&v_hat.normalize());
             corr += e * 0.5;
-            self.gyro_bias -= e * 0.02 * dt;
+            self.gyro_bias -= e * 0.005 * dt;
         }
         self.omega = s.gyro_b_rad_s - self.gyro_bias;
         let w = self.omega + corr;
