@@ -17,9 +17,10 @@ pub struct ImuParams {
     pub accel_noise_m_s2: f64,
     /// Gyro white noise per sample (rad/s, 1 sigma). Default 0.003.
     pub gyro_noise_rad_s: f64,
-    /// Accelerometer bias random walk (m/s^2/sqrt(s)). Default 0.002.
+    /// Accelerometer bias random walk (m/s^2/sqrt(s)). Default 0.0002 (in-run stability of a
+    /// consumer MEMS part; a bias that wanders faster could not be flown dead-reckoned at all).
     pub accel_bias_rw_m_s2_sqrt_s: f64,
-    /// Gyro bias random walk (rad/s/sqrt(s)). Default 0.0002.
+    /// Gyro bias random walk (rad/s/sqrt(s)). Default 0.00002 (about 4 deg/h after an hour).
     pub gyro_bias_rw_rad_s_sqrt_s: f64,
     /// Initial accelerometer bias (m/s^2, 1 sigma per axis). Default 0.05.
     pub accel_bias_init_m_s2: f64,
