@@ -353,13 +353,16 @@ fn faults_cmd(args: FaultsArgs) -> anyhow::Result<ExitCode> {
         results.len() as f64 / wall_s.max(1e-9)
     );
     print!("{}", fc::markdown(&rows));
+    // One count per draw: the run without recovery saw the same fault up to the alarm.
     let big: Vec<f64> = results
         .iter()
+        .filter(|x| x.spec.recovery)
         .filter(|x| x.spec.kind == FaultKind::Offset && x.spec.magnitude >= 20.0 && x.detected())
         .filter_map(|x| x.report.detection_delay_s)
         .collect();
     let n_big = results
         .iter()
+        .filter(|x| x.spec.recovery)
         .filter(|x| x.spec.kind == FaultKind::Offset && x.spec.magnitude >= 20.0)
         .count();
     if n_big > 0 {
