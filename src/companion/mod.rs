@@ -1117,7 +1117,6 @@ impl Companion {
                     && !recent
                     && self.armed
                     && self.landed_state == 2
-                    && !self.rejoined_without_plan()
                 {
                     self.step = Some(Step::Plan);
                 }
@@ -1141,10 +1140,6 @@ impl Companion {
             self.set_phase(Phase::Landed);
             self.emit("landed", &[]);
         }
-    }
-
-    fn rejoined_without_plan(&self) -> bool {
-        self.rejoined && self.plan_ne.is_empty() && false
     }
 
     fn fail(&mut self, why: &str) {
