@@ -291,12 +291,16 @@ def test_landing_after_gps_loss(link, vehicle, command_land):
             + vehicle.tail(2))
         pytest.fail("\n".join(problems))
     drift = max(math.hypot(n - n0, e - e0) for n, e in (truth_ne(home, t) for t in link.truth[-200:]))
-    # Bound: up to EKF2_NOAID_TOUT (5 s) of dead reckoning on the IMU before the failsafe, then a
-    # level descent whose "level" is the gyro-only attitude (about 1 degree off: 0.17 m/s^2 of
-    # unopposed acceleration over the ~15 s descent is ~20 m); a vehicle that held position on a
-    # drifting estimate, the bug this guards against, went 38-160 m.
-    if drift > 25.0:
+    top_speed = max(math.hypot(t.vn, t.ve) for t in link.truth[-400:])
+    # Bounds from the physics of a level descent without position: "level" is the estimated
+    # attitude, off by the tilt that absorbed the accelerometer bias (b/g: 0.8 degree for this
+    # seed's 0.14 m/s^2) plus gyro-only drift, so the vehicle accelerates at ~0.1-0.15 m/s^2 for
+    # the ~26 s from GPS loss to touchdown: 35-50 m and 3-4 m/s at most. A vehicle that held a
+    # drifting position estimate, the bug this guards against, went 38-160 m at up to 17.8 m/s.
+    if drift > 50.0:
         problems.append(f"truth drifted {drift:.1f} m from where GPS was lost")
+    if top_speed > 5.0:
+        problems.append(f"horizontal speed reached {top_speed:.1f} m/s after GPS loss")
     alt = link.truth[-1].alt - home.alt
     if abs(alt) > 1.0:
         problems.append(f"truth altitude {alt:.1f} m at the end")
