@@ -103,6 +103,17 @@ DEFAULT_CIRCLES = [(55.0, 60.0, 10.0), (95.0, 15.0, 10.0), (180.0, 80.0, 14.0), 
 DEFAULT_POLYGONS = [[(140.0, 100.0), (160.0, 100.0), (165.0, 125.0), (140.0, 130.0)]]
 assert all(path_dist((n, e), DEFAULT_PATH) - r > 12.0 for (n, e, r) in DEFAULT_CIRCLES)
 
+# Six GBSs within ~100 m of the default route (an experiment beside the paper's three).
+GBS6 = "".join(f"""
+[[gbs]]
+id = {i + 1}
+north_m = {n}
+east_m = {e}
+up_m = 10.0
+p0_dbm = -30.0
+alpha = {a}
+""" for i, (n, e, a) in enumerate([(0.0, 60.0, 2.2), (120.0, 0.0, 2.0), (200.0, 110.0, 2.4), (300.0, 0.0, 2.2), (420.0, 140.0, 2.2), (320.0, 250.0, 2.2)]))
+
 AREA = """
 [area]
 north_min_m = -100.0
@@ -113,14 +124,14 @@ alt_max_m = 300.0
 """
 
 
-def scenario(name, description, plan_file, faults="", seed=1, extra=""):
+def scenario(name, description, plan_file, faults="", seed=1, extra="", gbs=None):
     return f"""# {description}
 name = "{name}"
 description = "{description}"
 plan = "{plan_file}"
 seed = {seed}
 max_duration_s = 900.0
-{AREA}{GBS3}{extra}{faults}"""
+{AREA}{GBS3 if gbs is None else gbs}{extra}{faults}"""
 
 
 def main():
@@ -128,6 +139,7 @@ def main():
     offset = "\n[[faults]]\nkind = \"offset\"\nonset_s = 60.0\nnorth_m = 0.0\neast_m = 25.0\n"
     write("default.toml", scenario("default", "Mission among obstacles at 60 m; a 25 m GPS offset east at t = 60 s (the paper's attack r = r~ + e)", "default.plan", offset))
     write("no_fault.toml", scenario("no_fault", "The default mission without any GPS fault", "default.plan"))
+    write("dense_gbs.toml", scenario("dense_gbs", "The default mission and offset with six GBSs within about 100 m of the route", "default.plan", offset, gbs=GBS6))
     faults = {
         "offset": ("25 m offset east at 60 s", 'kind = "offset"\nonset_s = 60.0\nnorth_m = 0.0\neast_m = 25.0'),
         "drift": ("Spoofer dragging the fix 0.5 m/s west from 60 s", 'kind = "drift"\nonset_s = 60.0\nnorth_m_s = 0.0\neast_m_s = -0.5'),
