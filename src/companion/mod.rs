@@ -1113,11 +1113,7 @@ impl Companion {
                     s > self.cfg.replan_sigma_growth * self.plan_sigma_m.max(1.0)
                 });
                 let recent = now.saturating_sub(self.last_plan_us) < 10_000_000;
-                if (grown || self.off_plan())
-                    && !recent
-                    && self.armed
-                    && self.landed_state == 2
-                {
+                if (grown || self.off_plan()) && !recent && self.armed && self.landed_state == 2 {
                     self.step = Some(Step::Plan);
                 }
                 if self.was_flying

@@ -179,23 +179,15 @@ pub fn encode_v2(msg: &AnyMessage, system_id: u8, component_id: u8, sequence: u8
             dialect::MavMessage::extra_crc(m.message_id()),
         ),
     };
-    let mut out = Vec::with_capacity(12 + len);
-    out.extend_from_slice(&[
-        0xFD,
-        len as u8,
-        0,
-        0,
-        sequence,
+    // `ser` has already trimmed the trailing zeros (MAVLink 2 payload truncation).
+    encode_v2_raw(
+        id,
+        &payload[..len],
+        extra,
         system_id,
         component_id,
-        (id & 0xFF) as u8,
-        ((id >> 8) & 0xFF) as u8,
-        ((id >> 16) & 0xFF) as u8,
-    ]);
-    out.extend_from_slice(&payload[..len]);
-    let crc = calculate_crc(&out[1..], extra);
-    out.extend_from_slice(&crc.to_le_bytes());
-    out
+        sequence,
+    )
 }
 
 /// A MAVLink 2 frame around a raw payload (for fields the dialect's enums cannot hold, such
