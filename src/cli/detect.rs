@@ -447,12 +447,90 @@ pub fn bench(args: BenchDetectArgs) -> anyhow::Result<ExitCode> {
 #[derive(clap::Args, Debug)]
 pub struct DetectArgs {
     /// Truth CSV of `rcaapf sim --headless --truth-csv` (only its sensed columns are read).
+    #[arg(long, conflicts_with = "tlog", required_unless_present = "tlog")]
+    pub truth_csv: Option<PathBuf>,
+    /// A MAVLink .tlog (`rcaapf sim --tlog`, `rcaapf fly`'s flight.tlog, or any ground
+    /// station's), replayed through the companion's monitor: the vehicle's GPS_RAW_INT,
+    /// HIGHRES_IMU, ATTITUDE_QUATERNION, HOME_POSITION and RCAAPF_GBS / RCAAPF_RSS frames.
     #[arg(long)]
-    pub truth_csv: PathBuf,
+    pub tlog: Option<PathBuf>,
     /// Scenario the log was flown in (GBS sites for the RSS columns, sensor models). Without it
     /// the RSS columns are ignored and default sensor models assumed.
     #[arg(long)]
     pub scenario: Option<PathBuf>,
+}
+
+/// Splits a .tlog into its frames: each record is an 8-byte big-endian timestamp (µs) and one
+/// MAVLink frame, whose length its header gives.
+///
+/// # Errors
+/// A record that is not a MAVLink frame or runs past the end, with its byte offset.
+pub fn tlog_frames(bytes: &[u8]) -> Result<Vec<&[u8]>, String> {
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < bytes.len() {
+        let f = bytes
+            .get(i + 8..)
+            .filter(|f| !f.is_empty())
+            .ok_or_else(|| format!("offset {i}: truncated record"))?;
+        let len = match f[0] {
+            0xFD if f.len() >= 3 => 12 + f[1] as usize + if f[2] & 1 != 0 { 13 } else { 0 },
+            0xFE if f.len() >= 2 => 8 + f[1] as usize,
+            b => {
+                return Err(format!(
+                    "offset {}: 0x{b:02X} is not the start of a MAVLink frame",
+                    i + 8
+                ))
+            }
+        };
+        let frame = f
+            .get(..len)
+            .ok_or_else(|| format!("offset {}: frame runs past the end", i + 8))?;
+        out.push(frame);
+        i += 8 + len;
+    }
+    Ok(out)
+}
+
+/// `rcaapf detect --tlog`: alarms of the companion's GPS monitor over a recorded flight, as
+/// JSON lines (the first alarm: the monitor latches and rewinds on it).
+fn run_tlog(path: &Path) -> anyhow::Result<ExitCode> {
+    use crate::companion::{Companion, CompanionConfig};
+    let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    let frames = tlog_frames(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    let mut comp = Companion::new(CompanionConfig {
+        recovery: false,
+        detect_only: true,
+        ..CompanionConfig::default()
+    });
+    for f in frames {
+        comp.handle_datagram(f);
+        comp.poll();
+        while comp.poll_transmit().is_some() {}
+        for ev in comp.drain_events() {
+            if ev.event == "fault_detected" {
+                let mut o = serde_json::Map::new();
+                o.insert(
+                    "kind".into(),
+                    ev.detail.get("kind").cloned().unwrap_or_default(),
+                );
+                o.insert(
+                    "t_detect_s".into(),
+                    ev.detail.get("detect_s").cloned().unwrap_or_default(),
+                );
+                o.insert(
+                    "t_onset_est_s".into(),
+                    ev.detail.get("onset_s").cloned().unwrap_or_default(),
+                );
+                o.insert(
+                    "statistic".into(),
+                    ev.detail.get("statistic").cloned().unwrap_or_default(),
+                );
+                println!("{}", serde_json::Value::Object(o));
+            }
+        }
+    }
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Sensed columns the detector needs.
@@ -513,7 +591,12 @@ impl GyroAttitude {
 /// # Errors
 /// An unreadable or malformed CSV (missing column, unparsable number), named with its line.
 pub fn run(args: DetectArgs) -> anyhow::Result<ExitCode> {
-    let file = &args.truth_csv;
+    if let Some(t) = &args.tlog {
+        return run_tlog(t);
+    }
+    let Some(file) = args.truth_csv.as_ref() else {
+        bail!("give --truth-csv FILE or --tlog FILE");
+    };
     let text = std::fs::read_to_string(file)
         .with_context(|| format!("{}: cannot read the truth CSV", file.display()))?;
     let (config, gbs) = match &args.scenario {

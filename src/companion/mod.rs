@@ -72,6 +72,9 @@ pub struct CompanionConfig {
     /// Test and fuse GPS fixes with their horizontal velocity too (from GPS_RAW_INT speed and
     /// course). Default true.
     pub gps_velocity: bool,
+    /// Monitor only (replaying a log): no mission or fence download, no recovery; monitoring
+    /// starts once home and the GBS sites are known. Default false.
+    pub detect_only: bool,
 }
 
 impl Default for CompanionConfig {
@@ -90,6 +93,7 @@ impl Default for CompanionConfig {
             hold_heading: false,
             gps_velocity: true,
             gentle_flight: Some((3.0, 20.0, 2.0)),
+            detect_only: false,
         }
     }
 }
@@ -563,7 +567,9 @@ impl Companion {
                 param_id: "EKF2_GPS_CTRL".into(),
             }));
         self.read_sent_us = Some(now);
-        self.download = Some(Download::start(&mut self.out, now, 0));
+        if !self.cfg.detect_only {
+            self.download = Some(Download::start(&mut self.out, now, 0));
+        }
         self.emit("connected", &[]);
     }
 
@@ -583,6 +589,10 @@ impl Companion {
     }
 
     fn synced(&self) -> bool {
+        if self.cfg.detect_only {
+            return self.home.is_some()
+                && self.gbs_count.is_some_and(|n| self.gbs.len() >= n as usize);
+        }
         self.home.is_some()
             && self.mission.is_some()
             && self.fence.is_some()

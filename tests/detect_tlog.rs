@@ -1,0 +1,72 @@
+//! `rcaapf detect --tlog`: a recorded MAVLink flight replayed through the companion's monitor.
+
+use std::path::Path;
+use std::process::Command;
+
+fn tlog_of(scenario: &str, dir: &Path) -> std::path::PathBuf {
+    let out = dir.join(scenario);
+    let scen = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("mission_plans")
+        .join(format!("{scenario}.toml"));
+    let st = Command::new(env!("CARGO_BIN_EXE_rcaapf"))
+        .args(["fly", "--no-recovery", "--log-hz", "0", "--scenario"])
+        .arg(&scen)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("runs");
+    assert!(
+        st.status.success(),
+        "{}",
+        String::from_utf8_lossy(&st.stderr)
+    );
+    out.join("flight.tlog")
+}
+
+fn detect(tlog: &Path) -> (i32, String, String) {
+    let o = Command::new(env!("CARGO_BIN_EXE_rcaapf"))
+        .arg("detect")
+        .arg("--tlog")
+        .arg(tlog)
+        .output()
+        .expect("runs");
+    (
+        o.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+    )
+}
+
+#[test]
+fn an_offset_in_a_recorded_flight_is_found_and_a_clean_flight_stays_silent() {
+    let dir = std::env::temp_dir().join(format!("rcaapf-detect-tlog-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // The default scenario: a 25 m offset at 60 s.
+    let (code, out, err) = detect(&tlog_of("default", &dir));
+    assert_eq!(code, 0, "{err}");
+    let lines: Vec<serde_json::Value> = out
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("JSON line"))
+        .collect();
+    assert_eq!(lines.len(), 1, "{out}");
+    let t = lines[0]["t_detect_s"].as_f64().unwrap();
+    assert!((60.0..60.5).contains(&t), "detected at {t}");
+    assert!(lines[0]["t_onset_est_s"].as_f64().unwrap() <= t);
+    let (code, out, _) = detect(&tlog_of("no_fault", &dir));
+    assert_eq!(code, 0);
+    assert!(
+        out.trim().is_empty(),
+        "false alarm on a fault-free flight: {out}"
+    );
+    // Malformed files: exit 2 naming the file and the offset.
+    let bad = dir.join("bad.tlog");
+    let mut bytes = vec![0u8; 8];
+    bytes.extend_from_slice(b"not mavlink at all");
+    std::fs::write(&bad, bytes).unwrap();
+    let (code, _, err) = detect(&bad);
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("bad.tlog") && err.contains("offset 8"),
+        "{err}"
+    );
+}
