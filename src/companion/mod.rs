@@ -86,9 +86,15 @@ impl Default for CompanionConfig {
             vehicle_radius_m: 0.5,
             imu_rate_hz: 250.0,
             monitor: MonitorParams::default(),
-            // LOS everywhere (NavParams::default()): measured in 12 fault flights, the LOS/NLOS
-            // mixture of eq. (1) gave a larger navigation error with GPS velocity on.
-            nav: NavParams::default(),
+            // The LOS/NLOS mixture of eq. (1) with the urban constants the radio survey gives
+            // (the SITL's defaults): measured on default, fault_freeze, fault_dropout and
+            // dense_gbs, it halves the navigation RMSE after a fault (109/122/133/45 m with every
+            // link taken as LOS, 54/52/52/30 m with the mixture). Skipping the links likelier
+            // NLOS than 0.3 or 0.5 instead was worse (167-195 m).
+            nav: NavParams {
+                los_mixture: Some(crate::localize::nav::LosMixture::default()),
+                ..NavParams::default()
+            },
             replan_sigma_growth: 1.5,
             hold_heading: false,
             gps_velocity: true,
