@@ -495,23 +495,10 @@ pub(crate) fn angle_on(c: V2, p: V2) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plan::world::{Inflation, Obstacle};
+    use crate::plan::world::Obstacle;
 
     fn world(obstacles: Vec<Obstacle>) -> World {
-        World::new(
-            Area {
-                north_min_m: 0.0,
-                north_max_m: 100.0,
-                east_min_m: 0.0,
-                east_max_m: 100.0,
-            },
-            obstacles,
-            Inflation {
-                vehicle_radius_m: 1.0,
-                margin_m: 0.0,
-            },
-        )
-        .unwrap()
+        World::square_100_m(obstacles, 1.0)
     }
 
     #[test]

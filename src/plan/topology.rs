@@ -239,23 +239,10 @@ pub(crate) fn connected(cs: &CSpace<'_>, s: V2, g: V2) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::plan::world::{Area, Inflation, Obstacle, World};
+    use crate::plan::world::{Obstacle, World};
 
     fn world(obstacles: Vec<Obstacle>) -> World {
-        World::new(
-            Area {
-                north_min_m: 0.0,
-                north_max_m: 100.0,
-                east_min_m: 0.0,
-                east_max_m: 100.0,
-            },
-            obstacles,
-            Inflation {
-                vehicle_radius_m: 0.0,
-                margin_m: 0.0,
-            },
-        )
-        .unwrap()
+        World::square_100_m(obstacles, 0.0)
     }
 
     fn circle(n: f64, e: f64, r: f64) -> Obstacle {

@@ -170,6 +170,25 @@ pub struct World {
 }
 
 impl World {
+    /// Test fixture: a 100 m x 100 m area from the origin, no margin.
+    #[cfg(test)]
+    pub(crate) fn square_100_m(obstacles: Vec<Obstacle>, vehicle_radius_m: f64) -> World {
+        World::new(
+            Area {
+                north_min_m: 0.0,
+                north_max_m: 100.0,
+                east_min_m: 0.0,
+                east_max_m: 100.0,
+            },
+            obstacles,
+            Inflation {
+                vehicle_radius_m,
+                margin_m: 0.0,
+            },
+        )
+        .expect("a valid test world")
+    }
+
     /// Validates and builds a world.
     ///
     /// # Errors
