@@ -109,17 +109,6 @@ pub struct Judge {
     max_est_err: f64,
 }
 
-fn dist_to_segment(p: &Vector2<f64>, a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
-    let ab = b - a;
-    let l2 = ab.norm_squared();
-    let t = if l2 > 0.0 {
-        ((p - a).dot(&ab) / l2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    (a + ab * t - p).norm()
-}
-
 impl Judge {
     /// The mission path: home, then every position item in order.
     pub fn new(sim: &Simulation) -> Self {
@@ -180,7 +169,7 @@ impl Judge {
             let d = self
                 .path_ne
                 .windows(2)
-                .map(|w| dist_to_segment(&p, &w[0], &w[1]))
+                .map(|w| crate::world::segment_distance(&p, &w[0], &w[1]))
                 .fold(f64::INFINITY, f64::min);
             self.max_track = self.max_track.max(d);
         }

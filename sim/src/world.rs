@@ -14,7 +14,8 @@ pub enum Obstacle {
     Polygon { vertices_ne_m: Vec<Vector2<f64>> },
 }
 
-fn segment_distance(p: &Vector2<f64>, a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
+/// Distance from `p` to the segment `a`-`b` (m).
+pub fn segment_distance(p: &Vector2<f64>, a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
     let ab = b - a;
     let l2 = ab.norm_squared();
     let t = if l2 > 0.0 {

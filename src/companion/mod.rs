@@ -316,26 +316,9 @@ impl Companion {
         } else {
             c::MavSeverity::MAV_SEVERITY_NOTICE
         };
-        let bytes = text.as_bytes();
-        if bytes.len() <= 50 {
-            self.out.send(M::STATUSTEXT(c::STATUSTEXT_DATA {
-                severity: sev,
-                text: text.as_str().into(),
-                id: 0,
-                chunk_seq: 0,
-            }));
-        } else {
-            let id = (self.events.len() as u16).wrapping_add(1).max(1);
-            for (k, chunk) in bytes.chunks(50).enumerate() {
-                let mut arr = [0u8; 50];
-                arr[..chunk.len()].copy_from_slice(chunk);
-                self.out.send(M::STATUSTEXT(c::STATUSTEXT_DATA {
-                    severity: sev,
-                    text: arr.into(),
-                    id,
-                    chunk_seq: k as u8,
-                }));
-            }
+        let chunk_id = (self.events.len() as u16).wrapping_add(1).max(1);
+        for msg in codec::statustext(sev, &text, chunk_id) {
+            self.out.send(msg);
         }
         self.events.push(Event {
             t_s: self.time_s(),
@@ -1008,7 +991,7 @@ impl Companion {
         let d = self
             .plan_ne
             .windows(2)
-            .map(|w| seg_dist(&p, &w[0], &w[1]))
+            .map(|w| rcaapf_sim::world::segment_distance(&p, &w[0], &w[1]))
             .fold(f64::INFINITY, f64::min);
         d > 3.0 * sigma + 10.0
     }
@@ -1191,15 +1174,4 @@ impl Companion {
             quality: -1,
         }));
     }
-}
-
-fn seg_dist(p: &Vector2<f64>, a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
-    let ab = b - a;
-    let l2 = ab.norm_squared();
-    let t = if l2 > 0.0 {
-        ((p - a).dot(&ab) / l2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    (a + ab * t - p).norm()
 }

@@ -241,6 +241,38 @@ pub fn encode_v1(
     out
 }
 
+/// STATUSTEXT for `text`: one message when it fits in 50 bytes, else 50-byte chunks sharing
+/// `chunk_id` (MAVLink's STATUSTEXT chunking; the last chunk's trailing zeros end the text).
+pub fn statustext(
+    severity: common::MavSeverity,
+    text: &str,
+    chunk_id: u16,
+) -> Vec<common::MavMessage> {
+    let bytes = text.as_bytes();
+    if bytes.len() <= 50 {
+        return vec![common::MavMessage::STATUSTEXT(common::STATUSTEXT_DATA {
+            severity,
+            text: text.into(),
+            id: 0,
+            chunk_seq: 0,
+        })];
+    }
+    bytes
+        .chunks(50)
+        .enumerate()
+        .map(|(k, chunk)| {
+            let mut arr = [0u8; 50];
+            arr[..chunk.len()].copy_from_slice(chunk);
+            common::MavMessage::STATUSTEXT(common::STATUSTEXT_DATA {
+                severity,
+                text: arr.into(),
+                id: chunk_id,
+                chunk_seq: k as u8,
+            })
+        })
+        .collect()
+}
+
 /// Little-endian field readers for raw payloads (zero-extended: MAVLink 2 trims trailing
 /// zeros). Used to answer messages whose enum fields hold values the dialect does not know.
 pub fn payload_u16(p: &[u8], offset: usize) -> u16 {

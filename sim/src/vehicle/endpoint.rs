@@ -239,27 +239,10 @@ impl VehicleEndpoint {
     }
 
     fn statustext(&mut self, now: SimTime, sev: c::MavSeverity, text: &str) {
-        let bytes = text.as_bytes();
-        if bytes.len() <= 50 {
-            let msg = M::STATUSTEXT(c::STATUSTEXT_DATA {
-                severity: sev,
-                text: text.into(),
-                id: 0,
-                chunk_seq: 0,
-            });
-            self.send(now, None, msg.into());
-            return;
+        if text.len() > 50 {
+            self.statustext_id = self.statustext_id.wrapping_add(1).max(1);
         }
-        self.statustext_id = self.statustext_id.wrapping_add(1).max(1);
-        for (k, chunk) in bytes.chunks(50).enumerate() {
-            let mut arr = [0u8; 50];
-            arr[..chunk.len()].copy_from_slice(chunk);
-            let msg = M::STATUSTEXT(c::STATUSTEXT_DATA {
-                severity: sev,
-                text: arr.into(),
-                id: self.statustext_id,
-                chunk_seq: k as u8,
-            });
+        for msg in codec::statustext(sev, text, self.statustext_id) {
             self.send(now, None, msg.into());
         }
     }
