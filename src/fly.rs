@@ -164,6 +164,9 @@ pub struct FlyReport {
 #[derive(Default)]
 pub struct FlyLogs {
     pub truth_csv: Option<String>,
+    /// The companion's estimate beside the truth, at the truth log's rate (see
+    /// [`ESTIMATE_CSV_HEADER`]).
+    pub estimate_csv: Option<String>,
     pub events: Vec<Event>,
     pub tlog: Vec<u8>,
     /// Sampled at 2 Hz: (t_s, truth NE, GPS NE as reported, companion estimate NE).
@@ -176,6 +179,73 @@ pub struct FlyLogs {
     /// (t_s, gbs id, rss dBm), every reading.
     pub rss: Vec<(f64, u8, f64)>,
     pub plans: Vec<Vec<Vector2<f64>>>,
+}
+
+/// Columns of `estimate.csv`: the companion's navigation filter against the truth. Attitude
+/// and gyro-bias columns are the filter's strapdown state (empty without it); `sigma_h_m` is
+/// the horizontal position standard deviation the filter claims.
+pub const ESTIMATE_CSV_HEADER: &str =
+    "t_s,north_m,east_m,down_m,est_north_m,est_east_m,est_down_m,\
+vn_m_s,ve_m_s,est_vn_m_s,est_ve_m_s,sigma_h_m,roll_rad,pitch_rad,yaw_rad,est_roll_rad,\
+est_pitch_rad,est_yaw_rad,est_gyro_bias_x_rad_s,est_gyro_bias_y_rad_s,est_gyro_bias_z_rad_s,\
+est_accel_bias_x_m_s2,est_accel_bias_y_m_s2,est_accel_bias_z_m_s2,gps_trusted,\
+sigma_tilt_rad,sigma_yaw_rad,sigma_gyro_bias_xy_rad_s";
+
+fn estimate_row(out: &mut String, sim: &Simulation, comp: &Companion) {
+    use std::fmt::Write as _;
+    let Some(f) = comp.nav_filter() else { return };
+    let t = sim.truth();
+    let p = f.pos_ned_m();
+    let v = f.vel_ned_m_s();
+    let c = f.pos_cov_m2();
+    let (r, pi, y) = t.q_nb.euler_angles();
+    let att = f
+        .attitude()
+        .map(|q| {
+            let (a, b, c) = q.euler_angles();
+            format!("{a},{b},{c}")
+        })
+        .unwrap_or_else(|| ",,".into());
+    let bg = f
+        .gyro_bias_rad_s()
+        .map(|b| format!("{},{},{}", b.x, b.y, b.z))
+        .unwrap_or_else(|| ",,".into());
+    let ba = f.accel_bias_m_s2();
+    let sig = match (f.attitude_cov_rad2(), f.gyro_bias_cov()) {
+        (Some(a), Some(b)) => format!(
+            "{},{},{}",
+            (0.5 * (a[(0, 0)] + a[(1, 1)])).max(0.0).sqrt(),
+            a[(2, 2)].max(0.0).sqrt(),
+            (0.5 * (b[(0, 0)] + b[(1, 1)])).max(0.0).sqrt()
+        ),
+        _ => ",,".into(),
+    };
+    let _ = writeln!(
+        out,
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        sim.time().as_secs_f64(),
+        t.pos_ned_m.x,
+        t.pos_ned_m.y,
+        t.pos_ned_m.z,
+        p.x,
+        p.y,
+        p.z,
+        t.vel_ned_m_s.x,
+        t.vel_ned_m_s.y,
+        v.x,
+        v.y,
+        (0.5 * (c[(0, 0)] + c[(1, 1)])).max(0.0).sqrt(),
+        r,
+        pi,
+        y,
+        att,
+        bg,
+        ba.x,
+        ba.y,
+        ba.z,
+        u8::from(comp.alarm().is_none()),
+        sig,
+    );
 }
 
 /// The mission's goal: its last position (NE, m).
@@ -228,6 +298,13 @@ pub fn fly(
     let mut csv = truth_log.as_ref().map(|l| format!("{}\n", l.header()));
     let (mut sq_err, mut n_err, mut max_err) = (0.0, 0usize, 0.0f64);
     let mut next_track_us = 0u64;
+    let mut est_csv = (log_hz > 0.0).then(|| format!("{ESTIMATE_CSV_HEADER}\n"));
+    let est_period_us = if log_hz > 0.0 {
+        (1e6 / log_hz) as u64
+    } else {
+        u64::MAX
+    };
+    let mut next_est_us = 0u64;
     loop {
         let done = sim.step().is_some();
         judge.observe(&sim);
@@ -270,6 +347,10 @@ pub fn fly(
             }
         }
         let now_us = sim.time().0;
+        if let Some(s) = est_csv.as_mut().filter(|_| now_us >= next_est_us) {
+            next_est_us = now_us + est_period_us;
+            estimate_row(s, &sim, &comp);
+        }
         if now_us >= next_track_us {
             next_track_us = now_us + 500_000;
             logs.track.push((
@@ -291,6 +372,7 @@ pub fn fly(
     }
     logs.tlog = ep.take_tlog();
     logs.truth_csv = csv;
+    logs.estimate_csv = est_csv;
     let summary = judge.summary(&sim);
     let final_d = goal
         .map(|g| (sim.truth().pos_ned_m.xy() - g).norm())

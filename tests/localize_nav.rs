@@ -94,6 +94,7 @@ impl World {
             t_s: t,
             dt_s: dt,
             accel_b_m_s2: q.inverse() * f_ned + self.bias_b + noise,
+            gyro_b_rad_s: Vector3::zeros(),
             q_nb: self.tilt * q,
         }
     }

@@ -155,6 +155,7 @@ pub fn monitor_flight(
                     t_s: imu.time.as_secs_f64(),
                     dt_s: imu.dt_s,
                     accel_b_m_s2: imu.accel_b_m_s2,
+                    gyro_b_rad_s: imu.gyro_b_rad_s,
                     q_nb: q,
                 }));
             }
@@ -740,6 +741,7 @@ pub fn run(args: DetectArgs) -> anyhow::Result<ExitCode> {
             t_s: t,
             dt_s: dt,
             accel_b_m_s2: accel,
+            gyro_b_rad_s: gyro,
             q_nb: att.q,
         });
         if let Some(b) = num("baro_alt_m")? {

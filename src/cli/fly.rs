@@ -24,9 +24,11 @@ pub struct FlyArgs {
     /// Detect and report, but do not act.
     #[arg(long)]
     pub no_recovery: bool,
-    /// During the recovery, keep the heading the vehicle had at the fault.
+    /// During the recovery, let the vehicle yaw toward each waypoint (by default it keeps the
+    /// heading it had at the fault, under which the companion's INS learnt its tilt and
+    /// accelerometer bias).
     #[arg(long)]
-    pub hold_heading: bool,
+    pub free_heading: bool,
     #[arg(long)]
     pub seed: Option<u64>,
     /// Add a GPS fault: KIND[:P1,P2,...]@ONSET_S (see `rcaapf sim --help`).
@@ -49,7 +51,7 @@ impl Default for FlyArgs {
             scenario: None,
             out: PathBuf::from("out"),
             no_recovery: false,
-            hold_heading: false,
+            free_heading: false,
             seed: None,
             faults: Vec::new(),
             goal_radius: 10.0,
@@ -73,7 +75,7 @@ pub fn run(args: FlyArgs) -> anyhow::Result<ExitCode> {
     let world = cfg.world.clone();
     let companion = CompanionConfig {
         recovery: !args.no_recovery,
-        hold_heading: args.hold_heading,
+        hold_heading: !args.free_heading,
         ..CompanionConfig::default()
     };
     let t0 = Instant::now();
@@ -149,7 +151,7 @@ fn print_summary(name: &str, r: &FlyReport, wall_s: f64, args: &FlyArgs) {
         "real-time factor          {:.0}x ({:.1} s simulated in {:.2} s)",
         rtf, r.summary.sim_time_s, wall_s
     );
-    println!("outputs                   {}/ (truth.csv, events.jsonl, flight.tlog, map.svg, rss.svg, summary.json)", args.out.display());
+    println!("outputs                   {}/ (truth.csv, estimate.csv, events.jsonl, flight.tlog, map.svg, rss.svg, summary.json)", args.out.display());
 }
 
 fn write_outputs(
@@ -161,6 +163,9 @@ fn write_outputs(
     std::fs::create_dir_all(dir)?;
     if let Some(csv) = &logs.truth_csv {
         std::fs::write(dir.join("truth.csv"), csv)?;
+    }
+    if let Some(csv) = &logs.estimate_csv {
+        std::fs::write(dir.join("estimate.csv"), csv)?;
     }
     let mut ev = String::new();
     for e in &logs.events {

@@ -32,7 +32,9 @@ use rcaapf_sim::world::Obstacle;
 
 use crate::detect::monitor::{GpsMonitor, MonitorParams};
 use crate::detect::Alarm;
-use crate::localize::nav::{GpsFix, ImuInput, NavFilter, NavInit, NavParams};
+use crate::localize::nav::{
+    GpsFix, ImuInput, InsParams, LosMixture, NavFilter, NavInit, NavInput, NavParams, Rewindable,
+};
 use crate::localize::rss::PathLoss;
 use crate::localize::Gbs;
 use crate::plan::robust::RobustPlanner;
@@ -61,7 +63,14 @@ pub struct CompanionConfig {
     /// Requested IMU / attitude stream rate (Hz). Default 250.
     pub imu_rate_hz: f64,
     pub monitor: MonitorParams,
+    /// The monitor's filter: the detectors' residuals come from it. Default: the autopilot's
+    /// attitude, the eq. (1) LOS/NLOS mixture.
     pub nav: NavParams,
+    /// The filter that navigates after the fault, when different from the monitor's: fed the
+    /// same inputs from the start, rewound to before the onset on the alarm. Default: the
+    /// strapdown INS ([`NavParams::ins`]) with the LOS/NLOS mixture; None navigates on the
+    /// monitor's filter.
+    pub recovery_nav: Option<NavParams>,
     /// Replan when the position sigma has grown by this factor since the last plan. Default 1.5.
     pub replan_sigma_growth: f64,
     /// During the recovery, fly gently: (`MPC_XY_CRUISE` m/s, `MPC_TILTMAX_AIR` deg,
@@ -92,11 +101,22 @@ impl Default for CompanionConfig {
             // link taken as LOS, 54/52/52/30 m with the mixture). Skipping the links likelier
             // NLOS than 0.3 or 0.5 instead was worse (167-195 m).
             nav: NavParams {
-                los_mixture: Some(crate::localize::nav::LosMixture::default()),
+                los_mixture: Some(LosMixture::default()),
                 ..NavParams::default()
             },
+            recovery_nav: Some(NavParams {
+                los_mixture: Some(LosMixture::default()),
+                ins: Some(InsParams::default()),
+                // With its own attitude the filter needs far less than the 0.3 that covers the
+                // autopilot's attitude error, but more than the SITL accelerometer's 0.002: the
+                // tilt/bias split a hover cannot observe shows at every yaw change. Measured on
+                // the default scenario (as the monitor's filter): 0.01-0.03 diverged at the
+                // first yaw change, 0.05 held.
+                accel_noise_m_s2_sqrt_hz: 0.05,
+                ..NavParams::default()
+            }),
             replan_sigma_growth: 1.5,
-            hold_heading: false,
+            hold_heading: true,
             gps_velocity: true,
             gentle_flight: Some((3.0, 20.0, 2.0)),
             detect_only: false,
@@ -176,6 +196,9 @@ pub struct Companion {
     gbs: BTreeMap<u8, dialect::RCAAPF_GBS_DATA>,
     gbs_count: Option<u8>,
     nav: Option<Nav>,
+    /// The navigation filter for the recovery ([`CompanionConfig::recovery_nav`]), run beside
+    /// the monitor's from the start and rewound to before the onset on the alarm.
+    recovery_nav: Option<Box<Rewindable>>,
     q: Option<UnitQuaternion<f64>>,
     last_imu_us: Option<u64>,
     last_baro_alt: Option<f64>,
@@ -253,6 +276,7 @@ impl Companion {
             command: None,
             step: None,
             alarm: None,
+            recovery_nav: None,
             next_odom_us: 0,
             next_hb_us: 0,
             plan_ne: Vec::new(),
@@ -281,6 +305,10 @@ impl Companion {
             f.pos_ned_m(),
             (0.5 * (p[(0, 0)] + p[(1, 1)])).max(0.0).sqrt(),
         ))
+    }
+    /// The companion's navigation filter, once monitoring.
+    pub fn nav_filter(&self) -> Option<&NavFilter> {
+        Some(self.nav.as_ref()?.filter())
     }
     /// The current plan's waypoints (NE, m).
     pub fn plan(&self) -> &[Vector2<f64>] {
@@ -376,6 +404,12 @@ impl Companion {
             return;
         };
         let t_s = t as f64 * 1e-6;
+        if let Some(r) = self.recovery_nav.as_mut() {
+            r.push(NavInput::Rss {
+                t_s,
+                readings: readings.clone(),
+            });
+        }
         match self.nav.as_mut() {
             Some(Nav::Monitor(m)) => m.on_rss(t_s, readings),
             Some(Nav::Filter(f)) => {
@@ -616,6 +650,7 @@ impl Companion {
             t_s: i.time_usec as f64 * 1e-6,
             dt_s: (i.time_usec - prev) as f64 * 1e-6,
             accel_b_m_s2: Vector3::new(i.xacc as f64, i.yacc as f64, i.zacc as f64),
+            gyro_b_rad_s: Vector3::new(i.xgyro as f64, i.ygyro as f64, i.zgyro as f64),
             q_nb: q,
         };
         let home_alt = self.home.map(|h| h.alt_m);
@@ -630,6 +665,15 @@ impl Companion {
                 alarms = m.on_imu(imu);
                 if let Some(b) = baro_new {
                     m.on_baro(imu.t_s, b);
+                }
+                if let Some(r) = self.recovery_nav.as_mut() {
+                    r.push(NavInput::Imu(imu));
+                    if let Some(b) = baro_new {
+                        r.push(NavInput::Baro {
+                            t_s: imu.t_s,
+                            alt_m: b,
+                        });
+                    }
                 }
             }
             Some(Nav::Filter(f)) => {
@@ -671,6 +715,10 @@ impl Companion {
                     init,
                 );
                 self.nav = Some(Nav::Monitor(Box::new(m)));
+                self.recovery_nav = self.cfg.recovery_nav.clone().map(|p| {
+                    let f = NavFilter::new(p, self.gbs_list(), init);
+                    Box::new(Rewindable::new(f, self.cfg.monitor.history_s, 0.5))
+                });
                 self.set_phase(Phase::Nominal);
                 self.emit("monitoring", &[("gbs", self.gbs.len().into())]);
             }
@@ -682,11 +730,15 @@ impl Companion {
             let cog = (g.cog as f64 * 0.01).to_radians();
             let vel = (self.cfg.gps_velocity && g.vel != u16::MAX && g.cog != u16::MAX)
                 .then(|| Vector3::new(v * cog.cos(), v * cog.sin(), f64::NAN));
-            let alarms = m.on_gps(GpsFix {
+            let fix = GpsFix {
                 t_s,
                 pos_ned_m: pos,
                 vel_ned_m_s: vel,
-            });
+            };
+            if let Some(r) = self.recovery_nav.as_mut() {
+                r.push(NavInput::Gps(fix));
+            }
+            let alarms = m.on_gps(fix);
             self.on_alarms(alarms);
         }
     }
@@ -710,6 +762,11 @@ impl Companion {
                 ("statistic", a.statistic.into()),
             ],
         );
+        // Navigate on the recovery filter from here on, restarted from before the onset.
+        if let Some(mut r) = self.recovery_nav.take() {
+            r.rewind_without_gps(a.t_onset_est_s - self.cfg.monitor.rewind_margin_s);
+            self.nav = Some(Nav::Filter(Box::new(r.filter)));
+        }
         self.alarm = Some(a);
         self.hold_yaw_deg = self
             .q
@@ -896,24 +953,38 @@ impl Companion {
         let area = self.area(&obstacles, start, goal.ne_m);
         let t0 = std::time::Instant::now();
         let planner = RobustPlanner::default();
-        for k in [self.cfg.inflation_sigma, 2.0, 1.0, 0.0] {
-            let margin = k * sigma;
-            let Ok(world) = World::new(
+        let try_margin = |margin: f64| {
+            let world = World::new(
                 area,
                 obstacles.clone(),
                 Inflation {
                     vehicle_radius_m: self.cfg.vehicle_radius_m,
                     margin_m: margin,
                 },
-            ) else {
-                continue;
-            };
-            let Ok(plan) = planner.plan(&world, start, goal.ne_m) else {
-                continue;
-            };
-            if plan.outcome != PlanOutcome::Reached {
-                continue;
+            )
+            .ok()?;
+            let plan = planner.plan(&world, start, goal.ne_m).ok()?;
+            (plan.outcome == PlanOutcome::Reached).then_some(plan)
+        };
+        // The full margin (inflation_sigma sigma) when a path keeps it; else the largest margin
+        // that still leaves a path, by bisection (1/64 of the full margin, 8 planner calls).
+        let full = self.cfg.inflation_sigma * sigma;
+        let found = try_margin(full).map(|p| (full, p)).or_else(|| {
+            let mut best = try_margin(0.0).map(|p| (0.0, p))?;
+            let (mut lo, mut hi) = (0.0, full);
+            for _ in 0..6 {
+                let mid = 0.5 * (lo + hi);
+                match try_margin(mid) {
+                    Some(p) => {
+                        best = (mid, p);
+                        lo = mid;
+                    }
+                    None => hi = mid,
+                }
             }
+            Some(best)
+        });
+        if let Some((margin, plan)) = found {
             // Wall time of the planner: reported, never used for decisions.
             let ms = t0.elapsed().as_secs_f64() * 1e3;
             self.plan_ne = plan.waypoints.clone();

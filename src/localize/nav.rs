@@ -12,6 +12,18 @@
 //! | 9-11 | GPS position error `e_gps` | first-order Gauss-Markov (receiver's slow error) |
 //! | 12 | baro drift | first-order Gauss-Markov |
 //! | 13.. | shadowing of each GBS, dB | Gauss-Markov in distance travelled (Gudmundson 1991) |
+//! | then 3 | attitude error `dtheta` (NED), rad, only with [`NavParams::ins`] | `dtheta' = -R_nb db_g` |
+//! | then 3 | gyro bias `b_g` (body), rad/s, only with [`NavParams::ins`] | random walk |
+//!
+//! Without [`NavParams::ins`] the specific force is rotated by the attitude given with each IMU
+//! sample (the autopilot's). With it the filter is a strapdown INS: it integrates the gyro into
+//! its own attitude (initialised from the first given attitude), and the attitude error and gyro
+//! bias are estimated from the aiding (GPS velocity and position make the tilt observable, since
+//! a tilt error `dtheta` turns into an acceleration error `-[f_n]x dtheta`), with the given
+//! attitude's heading as a weak compass reference. This matters after GPS loss: an autopilot
+//! attitude filter that absorbed the accelerometer bias into its tilt is only right at the
+//! heading it learnt it at, and a GPS fault pulls it before it is rejected; an INS with the tilt
+//! and both biases separated, restarted from before the onset, dead-reckons on the gyro alone.
 //!
 //! Modelling the receiver's slow error and the shadowing as states is what keeps the filter
 //! consistent: both are strongly correlated in time, and fusing them as white noise at 10 Hz would
@@ -78,9 +90,49 @@ pub struct NavParams {
     pub rss_gate_sd: f64,
     /// LOS/NLOS mixture of the paper's eq. (1), when the environment is known: each reading
     /// is then predicted with the mixture mean, `P_LOS` mean_LOS + (1 - P_LOS)(mean_LOS - L),
-    /// and the mixture variance beyond the LOS shadowing added to its noise. `None` (default):
-    /// every link is taken as LOS, and NLOS readings must be caught by the gate.
+    /// and the link's shadowing state takes the mixture variance as its stationary variance:
+    /// the LOS/NLOS state of a link is as spatially correlated as its shadowing, so its
+    /// excess must not be fused as white noise. `None` (default): every link is taken as LOS,
+    /// and NLOS readings must be caught by the gate.
     pub los_mixture: Option<LosMixture>,
+    /// Strapdown mode: the filter's own attitude and gyro bias (see the module documentation).
+    /// `None` (default): rotate by the attitude given with each IMU sample.
+    pub ins: Option<InsParams>,
+}
+
+/// The strapdown part of the filter ([`NavParams::ins`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InsParams {
+    /// Gyro angle random walk, rad/s/sqrt(Hz): the IMU's datasheet figure. Default 1.5e-4 (the
+    /// SITL's 0.003 rad/s per sample at 500 Hz is 1.3e-4).
+    pub gyro_noise_rad_s_sqrt_hz: f64,
+    /// Gyro bias random walk, rad/s/sqrt(s). Default 2e-5 (the SITL's).
+    pub gyro_bias_rw_rad_s_sqrt_s: f64,
+    /// Initial gyro bias standard deviation, rad/s. Default 0.003.
+    pub gyro_bias_init_rad_s: f64,
+    /// Initial tilt and heading standard deviations of the given attitude, rad. Default 2 deg
+    /// and 5 deg.
+    pub tilt_init_rad: f64,
+    pub yaw_init_rad: f64,
+    /// Noise of the given attitude's heading as a reference, rad. Default 3 deg.
+    pub yaw_ref_sigma_rad: f64,
+    /// Interval between heading-reference updates, s (the reference is itself filtered, so it is
+    /// not fused at the IMU rate). Default 0.5.
+    pub yaw_ref_interval_s: f64,
+}
+
+impl Default for InsParams {
+    fn default() -> Self {
+        Self {
+            gyro_noise_rad_s_sqrt_hz: 1.5e-4,
+            gyro_bias_rw_rad_s_sqrt_s: 2e-5,
+            gyro_bias_init_rad_s: 0.003,
+            tilt_init_rad: 2f64.to_radians(),
+            yaw_init_rad: 5f64.to_radians(),
+            yaw_ref_sigma_rad: 3f64.to_radians(),
+            yaw_ref_interval_s: 0.5,
+        }
+    }
 }
 
 /// The environment's LOS model (eq. (1)) and NLOS excess loss, as the radio planner knows it.
@@ -126,6 +178,7 @@ impl Default for NavParams {
             rss_corr_dist_m: 20.0,
             rss_gate_sd: 4.0,
             los_mixture: None,
+            ins: None,
         }
     }
 }
@@ -139,7 +192,10 @@ pub struct ImuInput {
     pub dt_s: f64,
     /// Specific force, body FRD, m/s^2 (`-g` along z at rest).
     pub accel_b_m_s2: Vector3<f64>,
-    /// Body-to-NED attitude at the sample.
+    /// Angular rate, body FRD, rad/s (used by the strapdown mode, [`NavParams::ins`]).
+    pub gyro_b_rad_s: Vector3<f64>,
+    /// Body-to-NED attitude at the sample (the autopilot's): rotates the specific force, or in
+    /// the strapdown mode initialises the attitude and gives the heading reference.
     pub q_nb: UnitQuaternion<f64>,
 }
 
@@ -185,6 +241,35 @@ pub struct NavFilter {
     p: DMatrix<f64>,
     t_s: f64,
     last_accel_ned_m_s2: Vector3<f64>,
+    /// Strapdown attitude (body to NED), once initialised.
+    q_nb: Option<UnitQuaternion<f64>>,
+    /// Time of the last heading-reference update, s.
+    last_yaw_ref_s: f64,
+    /// Stationary variance of each link's shadowing state, dB^2 (the LOS shadowing, or the
+    /// LOS/NLOS mixture's variance at the last reading's elevation).
+    shadow_var_db2: Vec<f64>,
+}
+
+/// Variance of the eq. (1) LOS/NLOS mixture about its mean, dB^2:
+/// `P sl^2 + (1 - P)(sn^2 + L^2) - ((1 - P) L)^2`.
+fn mixture_var_db2(p_los: f64, sigma_los_db: f64, m: &LosMixture) -> f64 {
+    let (sl, sn, l) = (sigma_los_db, m.sigma_nlos_db, m.nlos_extra_db);
+    p_los * sl * sl + (1.0 - p_los) * (sn * sn + l * l) - ((1.0 - p_los) * l).powi(2)
+}
+
+/// `[v]x`, the cross-product matrix.
+fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+}
+
+fn wrap_pi(a: f64) -> f64 {
+    let mut a = a % std::f64::consts::TAU;
+    if a > std::f64::consts::PI {
+        a -= std::f64::consts::TAU;
+    } else if a < -std::f64::consts::PI {
+        a += std::f64::consts::TAU;
+    }
+    a
 }
 
 /// Initial state of [`NavFilter::new`].
@@ -204,7 +289,7 @@ impl NavFilter {
     /// A filter at `init`, with shadowing states for the given GBSs (the order of `gbs` is the
     /// order of the shadowing states; RSS readings name their GBS by id).
     pub fn new(params: NavParams, gbs: Vec<Gbs>, init: NavInit) -> Self {
-        let n = IS + gbs.len();
+        let n = IS + gbs.len() + if params.ins.is_some() { 6 } else { 0 };
         let mut x = DVector::zeros(n);
         x.fixed_rows_mut::<3>(IP).copy_from(&init.pos_ned_m);
         x.fixed_rows_mut::<3>(IV).copy_from(&init.vel_ned_m_s);
@@ -219,8 +304,23 @@ impl NavFilter {
         set(&mut p, IG + 1, params.gps_gm_sigma_h_m.powi(2));
         set(&mut p, IG + 2, params.gps_gm_sigma_v_m.powi(2));
         set(&mut p, IBARO, params.baro_drift_m.powi(2));
+        // Before the first reading the elevation is unknown: the mixture at P_LOS = 1/2.
+        let shadow_var0 = match params.los_mixture {
+            Some(m) => mixture_var_db2(0.5, params.rss_shadow_sigma_db, &m),
+            None => params.rss_shadow_sigma_db.powi(2),
+        };
         for k in 0..gbs.len() {
-            set(&mut p, IS + k, params.rss_shadow_sigma_db.powi(2));
+            set(&mut p, IS + k, shadow_var0);
+        }
+        let shadow_var_db2 = vec![shadow_var0; gbs.len()];
+        if let Some(ins) = params.ins {
+            let ia = IS + gbs.len();
+            set(&mut p, ia, ins.tilt_init_rad.powi(2));
+            set(&mut p, ia + 1, ins.tilt_init_rad.powi(2));
+            set(&mut p, ia + 2, ins.yaw_init_rad.powi(2));
+            for k in 0..3 {
+                set(&mut p, ia + 3 + k, ins.gyro_bias_init_rad_s.powi(2));
+            }
         }
         Self {
             params,
@@ -229,7 +329,38 @@ impl NavFilter {
             p,
             t_s: init.t_s,
             last_accel_ned_m_s2: Vector3::zeros(),
+            q_nb: None,
+            last_yaw_ref_s: f64::NEG_INFINITY,
+            shadow_var_db2,
         }
+    }
+
+    /// Index of the attitude-error states, in the strapdown mode.
+    fn ia(&self) -> Option<usize> {
+        self.params.ins.map(|_| IS + self.gbs.len())
+    }
+
+    /// The strapdown attitude (body to NED), in the strapdown mode once initialised.
+    pub fn attitude(&self) -> Option<UnitQuaternion<f64>> {
+        self.q_nb
+    }
+
+    /// Gyro bias estimate, body rad/s, in the strapdown mode.
+    pub fn gyro_bias_rad_s(&self) -> Option<Vector3<f64>> {
+        self.ia()
+            .map(|ia| self.x.fixed_rows::<3>(ia + 3).into_owned())
+    }
+
+    /// Gyro bias covariance (body, (rad/s)^2), in the strapdown mode.
+    pub fn gyro_bias_cov(&self) -> Option<Matrix3<f64>> {
+        self.ia()
+            .map(|ia| self.p.fixed_view::<3, 3>(ia + 3, ia + 3).into_owned())
+    }
+
+    /// Attitude error covariance (NED, rad^2), in the strapdown mode.
+    pub fn attitude_cov_rad2(&self) -> Option<Matrix3<f64>> {
+        self.ia()
+            .map(|ia| self.p.fixed_view::<3, 3>(ia, ia).into_owned())
     }
 
     /// Time of the state, s.
@@ -269,13 +400,32 @@ impl NavFilter {
     /// `v += a dt`, Gauss-Markov decay of the GPS error, baro drift and shadowing (the latter over
     /// the distance travelled), and `P = F P F^T + Q`. Samples with `dt_s` outside (0, 0.1] s
     /// only move the clock.
+    ///
+    /// In the strapdown mode the attitude is first advanced by `(w_b - b_g) dt`, and the
+    /// attitude-error rows are `dtheta += -R db_g dt`, `dv += -[R f]x dtheta dt`.
     pub fn predict(&mut self, imu: &ImuInput) {
         let dt = imu.dt_s;
-        if !(dt > 0.0 && dt <= 0.1) || !imu.accel_b_m_s2.iter().all(|v| v.is_finite()) {
+        let ins = self.params.ins;
+        if self.q_nb.is_none() && ins.is_some() {
+            self.q_nb = Some(imu.q_nb);
+        }
+        let finite = imu.accel_b_m_s2.iter().all(|v| v.is_finite())
+            && (ins.is_none() || imu.gyro_b_rad_s.iter().all(|v| v.is_finite()));
+        if !(dt > 0.0 && dt <= 0.1) || !finite {
             self.t_s = imu.t_s;
             return;
         }
-        let r = imu.q_nb.to_rotation_matrix().into_inner();
+        let ia = self.ia();
+        let q_used = match (ia, self.q_nb) {
+            (Some(ia), Some(q)) => {
+                let w = imu.gyro_b_rad_s - self.x.fixed_rows::<3>(ia + 3).into_owned();
+                let q = q * UnitQuaternion::from_scaled_axis(w * dt);
+                self.q_nb = Some(q);
+                q
+            }
+            _ => imu.q_nb,
+        };
+        let r = q_used.to_rotation_matrix().into_inner();
         let f_corr = imu.accel_b_m_s2 - self.accel_bias_m_s2();
         let a = r * f_corr + Vector3::new(0.0, 0.0, GRAVITY_M_S2);
         self.last_accel_ned_m_s2 = a;
@@ -298,7 +448,8 @@ impl NavFilter {
             self.x[IG + k] *= rho_g;
         }
         self.x[IBARO] *= rho_b;
-        for k in IS..n {
+        let n_s = IS + self.gbs.len();
+        for k in IS..n_s {
             self.x[k] *= rho_s;
         }
         // Transition matrix.
@@ -317,8 +468,18 @@ impl NavFilter {
             f[(IG + k, IG + k)] = rho_g;
         }
         f[(IBARO, IBARO)] = rho_b;
-        for k in IS..n {
+        for k in IS..n_s {
             f[(k, k)] = rho_s;
+        }
+        if let Some(ia) = ia {
+            let fx = skew(&(r * f_corr));
+            for i in 0..3 {
+                for j in 0..3 {
+                    f[(IV + i, ia + j)] = -fx[(i, j)] * dt;
+                    f[(IP + i, ia + j)] = -fx[(i, j)] * 0.5 * dt * dt;
+                    f[(ia + i, ia + 3 + j)] = -r[(i, j)] * dt;
+                }
+            }
         }
         let mut q = DMatrix::<f64>::zeros(n, n);
         let qa = pr.accel_noise_m_s2_sqrt_hz.powi(2);
@@ -339,12 +500,42 @@ impl NavFilter {
             q[(IG + k, IG + k)] = sg[k].powi(2) * (1.0 - rho_g * rho_g);
         }
         q[(IBARO, IBARO)] = pr.baro_drift_m.powi(2) * (1.0 - rho_b * rho_b);
-        for k in IS..n {
-            q[(k, k)] = pr.rss_shadow_sigma_db.powi(2) * (1.0 - rho_s * rho_s);
+        for k in IS..n_s {
+            q[(k, k)] = self.shadow_var_db2[k - IS] * (1.0 - rho_s * rho_s);
+        }
+        if let (Some(ia), Some(ins)) = (ia, ins) {
+            for k in 0..3 {
+                q[(ia + k, ia + k)] = ins.gyro_noise_rad_s_sqrt_hz.powi(2) * dt;
+                q[(ia + 3 + k, ia + 3 + k)] = ins.gyro_bias_rw_rad_s_sqrt_s.powi(2) * dt;
+            }
         }
         self.p = &f * &self.p * f.transpose() + q;
         self.symmetrise();
         self.t_s = imu.t_s;
+        if let Some(ins) = ins {
+            if imu.t_s - self.last_yaw_ref_s >= ins.yaw_ref_interval_s {
+                self.last_yaw_ref_s = imu.t_s;
+                self.fuse_heading(imu.q_nb.euler_angles().2, ins.yaw_ref_sigma_rad);
+            }
+        }
+    }
+
+    /// Fuses a heading reference (rad, e.g. the autopilot's compass-aided yaw) in the strapdown
+    /// mode: `z = yaw(q) + dtheta_z` to first order in the tilt. No-op without it.
+    pub fn fuse_heading(&mut self, yaw_rad: f64, sigma_rad: f64) -> Option<Innovation> {
+        let ia = self.ia()?;
+        let q = self.q_nb?;
+        if !yaw_rad.is_finite() {
+            return None;
+        }
+        let n = self.x.len();
+        let mut h = DMatrix::zeros(1, n);
+        h[(0, ia + 2)] = 1.0;
+        let nu = DVector::from_element(1, wrap_pi(yaw_rad - q.euler_angles().2));
+        let r = DMatrix::from_element(1, 1, sigma_rad.powi(2));
+        let innov = self.innovation(h, nu, r);
+        self.fuse(&innov);
+        Some(innov)
     }
 
     fn symmetrise(&mut self) {
@@ -398,17 +589,37 @@ impl NavFilter {
 
     /// Fuses an innovation computed from this state (Joseph form, so `P` stays positive).
     pub fn fuse(&mut self, innov: &Innovation) {
+        self.fuse_rows(innov, None);
+    }
+
+    /// [`NavFilter::fuse`], correcting only the states in `rows` when given (a Schmidt, or
+    /// "consider", update: the other states keep their estimate, and the Joseph form keeps the
+    /// covariance right for that suboptimal gain).
+    fn fuse_rows(&mut self, innov: &Innovation, rows: Option<&[usize]>) {
         let Some(chol) = innov.s.clone().cholesky() else {
             return;
         };
         // K = P H^T S^-1.
         let pht = &self.p * innov.h.transpose();
-        let k = chol.solve(&pht.transpose()).transpose();
+        let mut k = chol.solve(&pht.transpose()).transpose();
+        if let Some(rows) = rows {
+            for i in 0..k.nrows() {
+                if !rows.contains(&i) {
+                    k.row_mut(i).fill(0.0);
+                }
+            }
+        }
         self.x += &k * &innov.nu;
         let n = self.x.len();
         let ikh = DMatrix::<f64>::identity(n, n) - &k * &innov.h;
         self.p = &ikh * &self.p * ikh.transpose() + &k * &innov.r * k.transpose();
         self.symmetrise();
+        // Strapdown: move the attitude error into the attitude (R <- Exp(dtheta) R).
+        if let (Some(ia), Some(q)) = (self.ia(), self.q_nb) {
+            let d = self.x.fixed_rows::<3>(ia).into_owned();
+            self.q_nb = Some(UnitQuaternion::from_scaled_axis(d) * q);
+            self.x.fixed_rows_mut::<3>(ia).fill(0.0);
+        }
     }
 
     /// Fuses a GPS fix unconditionally and returns its innovation.
@@ -452,22 +663,15 @@ impl NavFilter {
             let delta = pos - g.pos_ned_m;
             let d = delta.norm().max(MIN_DISTANCE_M);
             let mut pred = g.path_loss.mean_rss_dbm(d) + self.x[IS + k];
-            let mut extra_var = 0.0;
             if let Some(mx) = self.params.los_mixture {
                 // Eq. (1) at the estimate's elevation above the GBS antenna.
                 let h = -delta.z;
                 let r_h = delta.xy().norm().max(1e-6);
                 let theta_deg = h.atan2(r_h).to_degrees();
                 let p_los = 1.0 / (1.0 + mx.a * (-mx.b * (theta_deg - mx.a)).exp());
-                let (sl, sn, l) = (
-                    self.params.rss_shadow_sigma_db,
-                    mx.sigma_nlos_db,
-                    mx.nlos_extra_db,
-                );
-                pred -= (1.0 - p_los) * l;
-                let var = p_los * sl * sl + (1.0 - p_los) * (sn * sn + l * l)
-                    - ((1.0 - p_los) * l).powi(2);
-                extra_var = (var - sl * sl).max(0.0);
+                pred -= (1.0 - p_los) * mx.nlos_extra_db;
+                self.shadow_var_db2[k] =
+                    mixture_var_db2(p_los, self.params.rss_shadow_sigma_db, &mx);
             }
             let grad = delta * (-10.0 * g.path_loss.alpha / (LN_10 * d * d));
             let mut h = DMatrix::zeros(1, n);
@@ -476,10 +680,16 @@ impl NavFilter {
             }
             h[(0, IS + k)] = 1.0;
             let nu = DVector::from_element(1, rss_dbm - pred);
-            let r = DMatrix::from_element(1, 1, self.params.rss_white_db.powi(2) + extra_var);
+            let r = DMatrix::from_element(1, 1, self.params.rss_white_db.powi(2));
             let innov = self.innovation(h, nu, r);
             if innov.nis <= self.params.rss_gate_sd.powi(2) {
-                self.fuse(&innov);
+                // An RSS reading corrects the position, velocity and its link's shadowing only:
+                // through their correlations with a position error of tens of metres, a
+                // reading in dB would otherwise also move the tilt and the biases, whose
+                // errors then feed back into the dead reckoning (measured: divergence to
+                // kilometres on dense_gbs).
+                let rows = [IP, IP + 1, IP + 2, IV, IV + 1, IV + 2, IS + k];
+                self.fuse_rows(&innov, Some(&rows));
                 fused += 1;
             }
         }
