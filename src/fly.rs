@@ -182,14 +182,16 @@ pub struct FlyLogs {
 }
 
 /// Columns of `estimate.csv`: the companion's navigation filter against the truth. Attitude
-/// and gyro-bias columns are the filter's strapdown state (empty without it); `sigma_h_m` is
-/// the horizontal position standard deviation the filter claims.
+/// and gyro-bias columns are the recovery filter's strapdown state (empty without it), also
+/// before the alarm; `sigma_h_m` is the horizontal position standard deviation the filter
+/// claims; the last three columns are the simulated IMU's true gyro bias.
 pub const ESTIMATE_CSV_HEADER: &str =
     "t_s,north_m,east_m,down_m,est_north_m,est_east_m,est_down_m,\
 vn_m_s,ve_m_s,est_vn_m_s,est_ve_m_s,sigma_h_m,roll_rad,pitch_rad,yaw_rad,est_roll_rad,\
 est_pitch_rad,est_yaw_rad,est_gyro_bias_x_rad_s,est_gyro_bias_y_rad_s,est_gyro_bias_z_rad_s,\
 est_accel_bias_x_m_s2,est_accel_bias_y_m_s2,est_accel_bias_z_m_s2,gps_trusted,\
-sigma_tilt_rad,sigma_yaw_rad,sigma_gyro_bias_xy_rad_s";
+sigma_tilt_rad,sigma_yaw_rad,sigma_gyro_bias_xy_rad_s,gyro_bias_x_rad_s,gyro_bias_y_rad_s,\
+gyro_bias_z_rad_s";
 
 fn estimate_row(out: &mut String, sim: &Simulation, comp: &Companion) {
     use std::fmt::Write as _;
@@ -199,19 +201,20 @@ fn estimate_row(out: &mut String, sim: &Simulation, comp: &Companion) {
     let v = f.vel_ned_m_s();
     let c = f.pos_cov_m2();
     let (r, pi, y) = t.q_nb.euler_angles();
-    let att = f
+    let ins = comp.recovery_filter().unwrap_or(f);
+    let att = ins
         .attitude()
         .map(|q| {
             let (a, b, c) = q.euler_angles();
             format!("{a},{b},{c}")
         })
         .unwrap_or_else(|| ",,".into());
-    let bg = f
+    let bg = ins
         .gyro_bias_rad_s()
         .map(|b| format!("{},{},{}", b.x, b.y, b.z))
         .unwrap_or_else(|| ",,".into());
     let ba = f.accel_bias_m_s2();
-    let sig = match (f.attitude_cov_rad2(), f.gyro_bias_cov()) {
+    let sig = match (ins.attitude_cov_rad2(), ins.gyro_bias_cov()) {
         (Some(a), Some(b)) => format!(
             "{},{},{}",
             (0.5 * (a[(0, 0)] + a[(1, 1)])).max(0.0).sqrt(),
@@ -222,7 +225,7 @@ fn estimate_row(out: &mut String, sim: &Simulation, comp: &Companion) {
     };
     let _ = writeln!(
         out,
-        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
         sim.time().as_secs_f64(),
         t.pos_ned_m.x,
         t.pos_ned_m.y,
@@ -245,6 +248,9 @@ fn estimate_row(out: &mut String, sim: &Simulation, comp: &Companion) {
         ba.z,
         u8::from(comp.alarm().is_none()),
         sig,
+        sim.imu().gyro_bias().x,
+        sim.imu().gyro_bias().y,
+        sim.imu().gyro_bias().z,
     );
 }
 

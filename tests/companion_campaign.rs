@@ -14,6 +14,7 @@ fn config(no_recovery_too: bool) -> FaultCampaignConfig {
         scenarios: vec![rcaapf::cli::sim::load_config(None).expect("built-in scenario")],
         ranges: FaultRanges::default(),
         goal_radius_m: 10.0,
+        companion: rcaapf::companion::CompanionConfig::default(),
     }
 }
 

@@ -129,6 +129,8 @@ pub struct FaultCampaignConfig {
     /// A mission succeeds when the vehicle lands within this distance of the goal with no
     /// collision (m). Default 10.
     pub goal_radius_m: f64,
+    /// The companion's settings; `recovery` is set per run.
+    pub companion: CompanionConfig,
 }
 
 /// One run to fly.
@@ -333,7 +335,7 @@ pub fn run(
             sim.faults = vec![spec.fault.clone()];
             let companion = CompanionConfig {
                 recovery: spec.recovery,
-                ..CompanionConfig::default()
+                ..cfg.companion.clone()
             };
             let t0 = Instant::now();
             let (report, _) = fly(sim, companion, cfg.goal_radius_m, 0.0, false)

@@ -251,6 +251,9 @@ pub struct FaultsArgs {
     /// No progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// Companion settings (TOML; the keys of `rcaapf companion --config`).
+    #[arg(long)]
+    pub companion_config: Option<PathBuf>,
 }
 
 fn faults_cmd(args: FaultsArgs) -> anyhow::Result<ExitCode> {
@@ -298,6 +301,10 @@ fn faults_cmd(args: FaultsArgs) -> anyhow::Result<ExitCode> {
         scenarios,
         ranges: FaultRanges::default(),
         goal_radius_m: args.goal_radius,
+        companion: match &args.companion_config {
+            Some(p) => crate::companion::config::load(p)?,
+            None => crate::companion::CompanionConfig::default(),
+        },
     };
     let total = fc::jobs(&cfg).len() as u64;
     let bar = if args.quiet {

@@ -42,6 +42,9 @@ pub struct CompanionArgs {
     /// Also append the events (JSON lines) to this file.
     #[arg(long)]
     pub events: Option<PathBuf>,
+    /// Settings (TOML, every key optional; see `src/companion/config.rs` and the README).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
 }
 
 /// Where the companion's link goes.
@@ -130,10 +133,13 @@ pub fn run(args: CompanionArgs) -> anyhow::Result<ExitCode> {
         )),
         None => None,
     };
-    let cfg = CompanionConfig {
-        recovery: !args.no_recovery,
-        ..CompanionConfig::default()
+    let mut cfg = match &args.config {
+        Some(p) => crate::companion::config::load(p)?,
+        None => CompanionConfig::default(),
     };
+    if args.no_recovery {
+        cfg.recovery = false;
+    }
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()

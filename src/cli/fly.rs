@@ -40,6 +40,9 @@ pub struct FlyArgs {
     /// Print the summary as one JSON object.
     #[arg(long)]
     pub json: bool,
+    /// Companion settings (TOML; the keys of `rcaapf companion --config`).
+    #[arg(long)]
+    pub companion_config: Option<PathBuf>,
     /// Truth CSV rows per second (0: none).
     #[arg(long, default_value_t = 10.0)]
     pub log_hz: f64,
@@ -52,6 +55,7 @@ impl Default for FlyArgs {
             out: PathBuf::from("out"),
             no_recovery: false,
             free_heading: false,
+            companion_config: None,
             seed: None,
             faults: Vec::new(),
             goal_radius: 10.0,
@@ -73,11 +77,16 @@ pub fn run(args: FlyArgs) -> anyhow::Result<ExitCode> {
     }
     anyhow::ensure!(args.goal_radius > 0.0, "--goal-radius must be > 0");
     let world = cfg.world.clone();
-    let companion = CompanionConfig {
-        recovery: !args.no_recovery,
-        hold_heading: !args.free_heading,
-        ..CompanionConfig::default()
+    let mut companion = match &args.companion_config {
+        Some(p) => crate::companion::config::load(p)?,
+        None => CompanionConfig::default(),
     };
+    if args.no_recovery {
+        companion.recovery = false;
+    }
+    if args.free_heading {
+        companion.hold_heading = false;
+    }
     let t0 = Instant::now();
     let (report, logs) = fly(cfg, companion, args.goal_radius, args.log_hz, true)
         .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;

@@ -19,6 +19,7 @@
 //! Every transition goes out as STATUSTEXT with the prefix [`STATUS_PREFIX`] and into the
 //! event log ([`Companion::drain_events`]).
 
+pub mod config;
 pub mod link;
 
 use std::collections::{BTreeMap, VecDeque};
@@ -309,6 +310,15 @@ impl Companion {
     /// The companion's navigation filter, once monitoring.
     pub fn nav_filter(&self) -> Option<&NavFilter> {
         Some(self.nav.as_ref()?.filter())
+    }
+    /// The recovery filter while it runs beside the monitor's (before the alarm); after the
+    /// alarm it is [`Companion::nav_filter`].
+    pub fn recovery_filter(&self) -> Option<&NavFilter> {
+        match (&self.recovery_nav, &self.nav) {
+            (Some(r), _) => Some(&r.filter),
+            (None, Some(Nav::Filter(f))) => Some(f),
+            _ => None,
+        }
     }
     /// The current plan's waypoints (NE, m).
     pub fn plan(&self) -> &[Vector2<f64>] {

@@ -1,0 +1,252 @@
+//! The companion's configuration file (`rcaapf companion --config FILE`, `rcaapf fly
+//! --companion-config FILE`, `rcaapf campaign faults --companion-config FILE`): TOML, every key
+//! optional, each one overriding [`CompanionConfig::default`]. Unknown keys and bad values are
+//! errors that name the file, the key and the reason.
+//!
+//! ```toml
+//! recovery = true
+//! odometry_hz = 30.0
+//! inflation_sigma = 3.0
+//! vehicle_radius_m = 0.5
+//! imu_rate_hz = 250.0
+//! replan_sigma_growth = 1.5
+//! hold_heading = true
+//! gps_velocity = true
+//!
+//! [gentle_flight]          # enabled = false keeps the autopilot's own limits
+//! enabled = true
+//! cruise_m_s = 3.0
+//! tilt_max_deg = 20.0
+//! acc_hor_m_s2 = 2.0
+//!
+//! [recovery_nav]           # the filter that navigates after the fault
+//! enabled = true           # false: navigate on the monitor's filter
+//! strapdown = true         # its own attitude and gyro bias (NavParams::ins)
+//! los_mixture = true       # eq. (1) LOS/NLOS mixture in the RSS model
+//! accel_noise_m_s2_sqrt_hz = 0.05
+//! accel_bias_rw_m_s2_sqrt_s = 0.003
+//! gyro_noise_rad_s_sqrt_hz = 1.5e-4
+//! gyro_bias_rw_rad_s_sqrt_s = 2e-5
+//! rss_shadow_sigma_db = 2.0
+//! rss_corr_dist_m = 20.0
+//! rss_gate_sd = 4.0
+//! ```
+
+use std::path::Path;
+
+use serde::Deserialize;
+
+use super::CompanionConfig;
+use crate::localize::nav::{InsParams, LosMixture, NavParams};
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct File {
+    recovery: Option<bool>,
+    odometry_hz: Option<f64>,
+    inflation_sigma: Option<f64>,
+    vehicle_radius_m: Option<f64>,
+    imu_rate_hz: Option<f64>,
+    replan_sigma_growth: Option<f64>,
+    hold_heading: Option<bool>,
+    gps_velocity: Option<bool>,
+    gentle_flight: Option<Gentle>,
+    recovery_nav: Option<RecoveryNav>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Gentle {
+    enabled: Option<bool>,
+    cruise_m_s: Option<f32>,
+    tilt_max_deg: Option<f32>,
+    acc_hor_m_s2: Option<f32>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RecoveryNav {
+    enabled: Option<bool>,
+    strapdown: Option<bool>,
+    los_mixture: Option<bool>,
+    accel_noise_m_s2_sqrt_hz: Option<f64>,
+    accel_bias_rw_m_s2_sqrt_s: Option<f64>,
+    gyro_noise_rad_s_sqrt_hz: Option<f64>,
+    gyro_bias_rw_rad_s_sqrt_s: Option<f64>,
+    rss_shadow_sigma_db: Option<f64>,
+    rss_corr_dist_m: Option<f64>,
+    rss_gate_sd: Option<f64>,
+}
+
+/// Reads a configuration file over the defaults.
+///
+/// # Errors
+/// Unreadable file, bad TOML, unknown key or out-of-range value; the message names the file and
+/// the key.
+pub fn load(path: &Path) -> anyhow::Result<CompanionConfig> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| anyhow::anyhow!("{}: cannot read: {e}", path.display()))?;
+    parse(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+/// Parses a configuration over the defaults (see the module documentation).
+///
+/// # Errors
+/// Bad TOML, unknown key or out-of-range value, naming the key.
+pub fn parse(text: &str) -> Result<CompanionConfig, String> {
+    let de = toml::Deserializer::new(text);
+    let f: File = serde_path_to_error::deserialize(de).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner();
+        let msg = inner.message().to_string();
+        if path.is_empty() || path == "." {
+            msg
+        } else {
+            format!("{path}: {msg}")
+        }
+    })?;
+    let mut cfg = CompanionConfig::default();
+    let positive = |key: &str, v: f64| -> Result<f64, String> {
+        if v.is_finite() && v > 0.0 {
+            Ok(v)
+        } else {
+            Err(format!("{key}: must be a finite number > 0, got {v}"))
+        }
+    };
+    let non_negative = |key: &str, v: f64| -> Result<f64, String> {
+        if v.is_finite() && v >= 0.0 {
+            Ok(v)
+        } else {
+            Err(format!("{key}: must be a finite number >= 0, got {v}"))
+        }
+    };
+    if let Some(v) = f.recovery {
+        cfg.recovery = v;
+    }
+    if let Some(v) = f.odometry_hz {
+        cfg.odometry_hz = positive("odometry_hz", v)?;
+    }
+    if let Some(v) = f.inflation_sigma {
+        cfg.inflation_sigma = non_negative("inflation_sigma", v)?;
+    }
+    if let Some(v) = f.vehicle_radius_m {
+        cfg.vehicle_radius_m = non_negative("vehicle_radius_m", v)?;
+    }
+    if let Some(v) = f.imu_rate_hz {
+        cfg.imu_rate_hz = positive("imu_rate_hz", v)?;
+    }
+    if let Some(v) = f.replan_sigma_growth {
+        cfg.replan_sigma_growth = positive("replan_sigma_growth", v)?;
+    }
+    if let Some(v) = f.hold_heading {
+        cfg.hold_heading = v;
+    }
+    if let Some(v) = f.gps_velocity {
+        cfg.gps_velocity = v;
+    }
+    if let Some(g) = f.gentle_flight {
+        if g.enabled == Some(false) {
+            cfg.gentle_flight = None;
+        } else {
+            let (c, t, a) = cfg.gentle_flight.unwrap_or((3.0, 20.0, 2.0));
+            let c = g.cruise_m_s.unwrap_or(c);
+            let t = g.tilt_max_deg.unwrap_or(t);
+            let a = g.acc_hor_m_s2.unwrap_or(a);
+            positive("gentle_flight.cruise_m_s", c as f64)?;
+            positive("gentle_flight.acc_hor_m_s2", a as f64)?;
+            if !(t > 0.0 && t <= 90.0) {
+                return Err(format!(
+                    "gentle_flight.tilt_max_deg: must be in (0, 90], got {t}"
+                ));
+            }
+            cfg.gentle_flight = Some((c, t, a));
+        }
+    }
+    if let Some(r) = f.recovery_nav {
+        if r.enabled == Some(false) {
+            cfg.recovery_nav = None;
+        } else {
+            let mut p = cfg.recovery_nav.clone().unwrap_or_else(NavParams::default);
+            if let Some(s) = r.strapdown {
+                p.ins = s.then(|| p.ins.unwrap_or_default());
+            }
+            if let Some(m) = r.los_mixture {
+                p.los_mixture = m.then(|| p.los_mixture.unwrap_or_else(LosMixture::default));
+            }
+            if let Some(v) = r.accel_noise_m_s2_sqrt_hz {
+                p.accel_noise_m_s2_sqrt_hz = positive("recovery_nav.accel_noise_m_s2_sqrt_hz", v)?;
+            }
+            if let Some(v) = r.accel_bias_rw_m_s2_sqrt_s {
+                p.accel_bias_rw_m_s2_sqrt_s =
+                    positive("recovery_nav.accel_bias_rw_m_s2_sqrt_s", v)?;
+            }
+            let ins_key = |key: &str, p: &mut NavParams| -> Result<InsParams, String> {
+                p.ins
+                    .ok_or_else(|| format!("recovery_nav.{key}: needs strapdown = true"))
+            };
+            if let Some(v) = r.gyro_noise_rad_s_sqrt_hz {
+                let mut i = ins_key("gyro_noise_rad_s_sqrt_hz", &mut p)?;
+                i.gyro_noise_rad_s_sqrt_hz = positive("recovery_nav.gyro_noise_rad_s_sqrt_hz", v)?;
+                p.ins = Some(i);
+            }
+            if let Some(v) = r.gyro_bias_rw_rad_s_sqrt_s {
+                let mut i = ins_key("gyro_bias_rw_rad_s_sqrt_s", &mut p)?;
+                i.gyro_bias_rw_rad_s_sqrt_s =
+                    positive("recovery_nav.gyro_bias_rw_rad_s_sqrt_s", v)?;
+                p.ins = Some(i);
+            }
+            if let Some(v) = r.rss_shadow_sigma_db {
+                p.rss_shadow_sigma_db = positive("recovery_nav.rss_shadow_sigma_db", v)?;
+            }
+            if let Some(v) = r.rss_corr_dist_m {
+                p.rss_corr_dist_m = non_negative("recovery_nav.rss_corr_dist_m", v)?;
+            }
+            if let Some(v) = r.rss_gate_sd {
+                p.rss_gate_sd = positive("recovery_nav.rss_gate_sd", v)?;
+            }
+            cfg.recovery_nav = Some(p);
+        }
+    }
+    Ok(cfg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn empty_file_is_the_default() {
+        let c = parse("").expect("empty");
+        let d = CompanionConfig::default();
+        assert_eq!(c.recovery_nav, d.recovery_nav);
+        assert_eq!(c.gentle_flight, d.gentle_flight);
+        assert_eq!(c.hold_heading, d.hold_heading);
+    }
+
+    #[test]
+    fn keys_override_the_defaults() {
+        let c = parse(
+            "hold_heading = false\n[gentle_flight]\nenabled = false\n[recovery_nav]\n\
+             strapdown = false\naccel_noise_m_s2_sqrt_hz = 0.3\n",
+        )
+        .expect("valid");
+        assert!(!c.hold_heading);
+        assert_eq!(c.gentle_flight, None);
+        let n = c.recovery_nav.expect("recovery filter");
+        assert_eq!(n.ins, None);
+        assert_eq!(n.accel_noise_m_s2_sqrt_hz, 0.3);
+    }
+
+    #[test]
+    fn errors_name_the_key() {
+        let e = parse("[recovery_nav]\nrss_gate_sd = -1.0\n").expect_err("negative gate");
+        assert!(e.contains("recovery_nav.rss_gate_sd"), "{e}");
+        let e = parse("odometry_hz = \"fast\"\n").expect_err("string");
+        assert!(e.contains("odometry_hz"), "{e}");
+        let e = parse("[recovery_nav]\nspeed = 1\n").expect_err("unknown key");
+        assert!(e.contains("speed"), "{e}");
+        let e = parse("[recovery_nav]\nstrapdown = false\ngyro_noise_rad_s_sqrt_hz = 1e-4\n")
+            .expect_err("gyro without strapdown");
+        assert!(e.contains("strapdown"), "{e}");
+    }
+}
