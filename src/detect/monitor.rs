@@ -51,8 +51,37 @@ pub struct MonitorParams {
     pub rewind_margin_s: f64,
     /// History kept for the rewind, s. Default 30 (above the paper's 16.32 s detection delay).
     pub history_s: f64,
+    /// Longest IMU interval that is integrated (split into sub-steps of at most
+    /// [`NAV_MAX_STEP_S`]), s. Default 0.5. Longer gaps only move the filter's clock.
+    pub imu_max_gap_s: f64,
     /// Which tests run (all by default); for ablations and per-test false-alarm counts.
     pub enabled: EnabledTests,
+}
+
+/// The longest step [`NavFilter::predict`] integrates, s (it only moves the clock beyond).
+pub const NAV_MAX_STEP_S: f64 = 0.1;
+
+/// `imu` split into `n = ceil(dt / NAV_MAX_STEP_S)` equal sub-steps of the same specific force
+/// and attitude ending at `imu.t_s` (zero-order hold), when `NAV_MAX_STEP_S < dt <= max_gap_s`
+/// (`n` rounded up further if float rounding leaves `dt / n` a few ulps above the limit, as for
+/// the 0.1 s + 2e-15 intervals of a 10 Hz log); `imu` itself otherwise.
+pub fn imu_substeps(imu: &ImuInput, max_gap_s: f64) -> Vec<ImuInput> {
+    let dt = imu.dt_s;
+    if !(dt > NAV_MAX_STEP_S && dt <= max_gap_s) {
+        return vec![*imu];
+    }
+    let mut n = (dt / NAV_MAX_STEP_S).ceil().max(1.0) as usize;
+    while dt / n as f64 > NAV_MAX_STEP_S {
+        n += 1;
+    }
+    let h = dt / n as f64;
+    (0..n)
+        .map(|i| ImuInput {
+            t_s: imu.t_s - dt + h * (i + 1) as f64,
+            dt_s: h,
+            ..*imu
+        })
+        .collect()
 }
 
 /// Switches for the individual tests.
@@ -104,6 +133,7 @@ impl Default for MonitorParams {
             warmup_s: 10.0,
             rewind_margin_s: 0.5,
             history_s: 30.0,
+            imu_max_gap_s: 0.5,
             enabled: EnabledTests::default(),
         }
     }
@@ -186,8 +216,15 @@ impl GpsMonitor {
 
     /// An IMU sample (with the attitude it is to be rotated by). Returns a dropout alarm when the
     /// fix has been silent too long.
+    ///
+    /// A sample whose interval exceeds the filter's step limit ([`NAV_MAX_STEP_S`], as in a log
+    /// recorded at 10 Hz, where float time stamps make `dt` 0.1 s plus a few ulps) is split into
+    /// equal sub-steps holding the same specific force and attitude (zero-order hold), up to
+    /// [`MonitorParams::imu_max_gap_s`]; longer gaps only move the filter's clock.
     pub fn on_imu(&mut self, imu: ImuInput) -> Vec<Alarm> {
-        self.nav.push(NavInput::Imu(imu));
+        for step in imu_substeps(&imu, self.params.imu_max_gap_s) {
+            self.nav.push(NavInput::Imu(step));
+        }
         self.poll(imu.t_s)
     }
 
