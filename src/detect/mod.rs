@@ -9,6 +9,7 @@
 //! | [`freeze::FreezeTest`] | a frozen fix while the IMU says the vehicle moves | repeated fix vs IMU displacement, and a windowed displacement test |
 //! | [`rss_consistency::RssConsistency`] | slow drags that stay inside the innovation gate | CUSUM of the GPS-vs-RSS-fix NIS |
 //! | [`dropout::DropoutTimeout`] | no fix | time since the last fix |
+//! | [`velocity_step::VelocityStep`] | a consistent drag (the GPS velocity steps, the IMU felt nothing) | Wald test of a step in GPS velocity minus IMU-integrated velocity, linear trend removed |
 //!
 //! All are sans-IO structs: `update(...)` takes plain values and returns an [`Alarm`] when one
 //! fires. [`monitor::GpsMonitor`] wires them to the filter, stops fusing GPS on the first alarm and
@@ -21,6 +22,7 @@ pub mod gate;
 pub mod monitor;
 pub mod rss_consistency;
 pub mod stats;
+pub mod velocity_step;
 
 /// Which test fired.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -35,6 +37,8 @@ pub enum AlarmKind {
     RssInconsistent,
     /// No fix for longer than the timeout.
     Dropout,
+    /// A step in the GPS velocity that the IMU did not feel.
+    VelocityStep,
 }
 
 impl AlarmKind {
@@ -46,6 +50,7 @@ impl AlarmKind {
             AlarmKind::Freeze => "freeze",
             AlarmKind::RssInconsistent => "rss_inconsistent",
             AlarmKind::Dropout => "dropout",
+            AlarmKind::VelocityStep => "velocity_step",
         }
     }
 }

@@ -17,8 +17,11 @@ use super::freeze::{FreezeParams, FreezeTest};
 use super::gate::ChiSquareGate;
 use super::rss_consistency::{RssConsistency, RssConsistencyParams};
 use super::stats::cusum_threshold;
+use super::velocity_step::{VelocityStep, VelocityStepParams};
 use super::{Alarm, AlarmKind};
-use crate::localize::nav::{GpsFix, ImuInput, NavFilter, NavInit, NavInput, NavParams, Rewindable};
+use crate::localize::nav::{
+    GpsFix, ImuInput, NavFilter, NavInit, NavInput, NavParams, Rewindable, GRAVITY_M_S2,
+};
 use crate::localize::{Fix, Gbs};
 
 /// Settings of [`GpsMonitor`].
@@ -41,6 +44,9 @@ pub struct MonitorParams {
     pub freeze: FreezeParams,
     /// GPS-vs-RSS test.
     pub rss: RssConsistencyParams,
+    /// GPS-velocity step against the IMU (its `latency_s` and `vel_sigma_m_s` are taken from the
+    /// filter's parameters).
+    pub velocity_step: VelocityStepParams,
     /// Dropout timeout, s. Default 0.5.
     pub dropout_timeout_s: f64,
     /// Receiver fix period, s. Default 0.1.
@@ -92,6 +98,7 @@ pub struct EnabledTests {
     pub freeze: bool,
     pub rss: bool,
     pub dropout: bool,
+    pub velocity_step: bool,
 }
 
 impl Default for EnabledTests {
@@ -102,6 +109,7 @@ impl Default for EnabledTests {
             freeze: true,
             rss: true,
             dropout: true,
+            velocity_step: true,
         }
     }
 }
@@ -115,6 +123,7 @@ impl EnabledTests {
             freeze: kind == AlarmKind::Freeze,
             rss: kind == AlarmKind::RssInconsistent,
             dropout: kind == AlarmKind::Dropout,
+            velocity_step: kind == AlarmKind::VelocityStep,
         }
     }
 }
@@ -128,6 +137,7 @@ impl Default for MonitorParams {
             hold_fraction: 0.8,
             freeze: FreezeParams::default(),
             rss: RssConsistencyParams::default(),
+            velocity_step: VelocityStepParams::default(),
             dropout_timeout_s: 0.5,
             gps_period_s: 0.1,
             warmup_s: 10.0,
@@ -149,6 +159,7 @@ pub struct GpsMonitor {
     freeze: FreezeTest,
     rss: RssConsistency,
     dropout: DropoutTimeout,
+    velocity_step: VelocityStep,
     fired: Vec<AlarmKind>,
     t_first_fix_s: Option<f64>,
     last_fix: Option<GpsFix>,
@@ -160,6 +171,11 @@ impl GpsMonitor {
     /// A monitor around a new navigation filter.
     pub fn new(params: MonitorParams, nav_params: NavParams, gbs: Vec<Gbs>, init: NavInit) -> Self {
         let gps_var = nav_params.gps_gm_sigma_h_m.powi(2) + nav_params.gps_white_m.powi(2);
+        let vs_params = VelocityStepParams {
+            latency_s: nav_params.gps_latency_s,
+            vel_sigma_m_s: nav_params.gps_vel_sigma_m_s,
+            ..params.velocity_step
+        };
         let filter = NavFilter::new(nav_params, gbs, init);
         let cusum_h = cusum_threshold(params.cusum_k, params.cusum_arl0_fixes);
         Self {
@@ -170,6 +186,7 @@ impl GpsMonitor {
             freeze: FreezeTest::new(params.freeze),
             rss: RssConsistency::new(params.rss),
             dropout: DropoutTimeout::new(params.dropout_timeout_s, params.gps_period_s),
+            velocity_step: VelocityStep::new(vs_params),
             fired: Vec::new(),
             t_first_fix_s: None,
             last_fix: None,
@@ -185,6 +202,10 @@ impl GpsMonitor {
     /// Whether GPS is still trusted (no alarm yet).
     pub fn gps_trusted(&self) -> bool {
         self.nav.gps_trusted
+    }
+    /// The GPS-velocity step test (its statistic, for diagnostics).
+    pub fn velocity_step(&self) -> &VelocityStep {
+        &self.velocity_step
     }
     /// The CUSUM threshold in use (innovation sigmas).
     pub fn cusum_threshold(&self) -> f64 {
@@ -224,6 +245,10 @@ impl GpsMonitor {
     pub fn on_imu(&mut self, imu: ImuInput) -> Vec<Alarm> {
         for step in imu_substeps(&imu, self.params.imu_max_gap_s) {
             self.nav.push(NavInput::Imu(step));
+        }
+        if self.params.enabled.velocity_step {
+            let a = imu.q_nb * imu.accel_b_m_s2 + Vector3::new(0.0, 0.0, GRAVITY_M_S2);
+            self.velocity_step.on_imu(imu.t_s, imu.dt_s, &a);
         }
         self.poll(imu.t_s)
     }
@@ -287,7 +312,21 @@ impl GpsMonitor {
             None => (Vector3::zeros(), 0.0),
         };
         let mut candidates = Vec::new();
+        // The velocity-step test fills its window from the first fix; it raises once armed.
+        let low = -self.nav.filter.pos_ned_m().z < self.params.velocity_step.min_height_m;
+        let vs = match fix
+            .vel_ned_m_s
+            .filter(|_| self.params.enabled.velocity_step)
+        {
+            Some(_) if low => {
+                self.velocity_step.clear_window();
+                None
+            }
+            Some(v) => self.velocity_step.update(t, v.xy()),
+            None => None,
+        };
         if self.armed(t) {
+            candidates.extend(vs);
             let on = self.params.enabled;
             if let Some(a) = self
                 .params

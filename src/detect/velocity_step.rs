@@ -1,0 +1,324 @@
+//! IMU velocity consistency: a step in the GPS velocity that the accelerometer did not feel.
+//!
+//! A consistent spoofer drags the fix at a rate `r` and reports the dragged velocity, so the GPS
+//! velocity jumps by `r` at the onset while the vehicle does not accelerate. The navigation filter
+//! follows such a drag within a few fixes (its process noise is sized for manoeuvres), so its
+//! innovation never shows it; this test therefore keeps its own reference, the horizontal velocity
+//! integrated from the rotated specific force alone, `V(t) = int (R_nb f_b + g) dt` (no GPS, no
+//! filter), and looks for a step in `d_k = v_gps,k - V(t_k - latency)`.
+//!
+//! Over the fixes of the last `window_s`, per horizontal axis, with `tau` the time since the
+//! window's first fix:
+//!
+//! `d(tau) = a + b tau + c H(tau - tau_s) + w(tau) + e`                                       (1)
+//!
+//! - `a`: the integration constant (the unknown initial velocity);
+//! - `b`: a constant acceleration error over the window (accelerometer bias, `g` times the tilt
+//!   error of the attitude estimate);
+//! - `c`: the step at the candidate change time `tau_s`;
+//! - `w`: the velocity error of the acceleration error that is not constant, a random walk whose
+//!   variance grows by `q_a^2 dt + (sigma_a dt)^2` per IMU interval `dt` (`q_a` the white
+//!   acceleration error density; `sigma_a` the error of one point sample held over the interval,
+//!   which dominates when the IMU is sparse, e.g. a 10 Hz log): `cov(w_i, w_j) = W(min(t_i, t_j))`;
+//! - `e`: the receiver's white velocity noise, `sigma_v` per axis.
+//!
+//! Generalised least squares (Aitken 1935) with `Sigma = sigma_v^2 I + W`, `X = [1, tau, H]`:
+//! `beta = (X^T Sigma^-1 X)^-1 X^T Sigma^-1 d`, `var(c_hat) = [(X^T Sigma^-1 X)^-1]_33`, the same for
+//! both axes. The Wald statistic `(c_N^2 + c_E^2) / var(c_hat)` is chi-square with 2 dof under H0
+//! (no step); it is tested for each candidate `tau_s` with `after_s` (a grid from `min_after_s` to
+//! `max_after_s`) of fixes after it, at `p_false_alarm / number of candidates` each (Bonferroni).
+//! The onset estimate is the candidate change time that crossed.
+//!
+//! A 0.5 m/s step against `sigma_v` = 0.1 m/s: with 2 s after the split and 4 s before it the
+//! step is estimated to ~0.05 m/s, i.e. ~10 sigma, far above the ~6.9 sigma threshold.
+
+use std::collections::VecDeque;
+
+use nalgebra::{DMatrix, Vector2, Vector3};
+
+use super::stats::chi2_threshold;
+use super::{Alarm, AlarmKind};
+
+/// Settings of [`VelocityStep`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VelocityStepParams {
+    /// Window of fixes the model (1) is fitted to, s. Default 8.
+    pub window_s: f64,
+    /// Shortest and longest time after the candidate change, s, and the grid step between
+    /// candidates. Defaults 1.0, 4.0, 0.5 (seven candidates).
+    pub min_after_s: f64,
+    pub max_after_s: f64,
+    pub after_step_s: f64,
+    /// Receiver velocity white noise per axis, m/s. Default 0.1.
+    pub vel_sigma_m_s: f64,
+    /// Time from the receiver's measurement to the fix's arrival, s. Default 0.1.
+    pub latency_s: f64,
+    /// White acceleration error density `q_a` (attitude-estimate error times `g`, not constant
+    /// over the window), m/s^2/sqrt(Hz). Default 0.02.
+    pub accel_noise_m_s2_sqrt_hz: f64,
+    /// Error of one held point sample of the specific force, m/s^2 (vibration and manoeuvre
+    /// content between samples). Default 0.3.
+    pub accel_sample_sigma_m_s2: f64,
+    /// False-alarm probability per fix, split over the candidates. Default 1e-9.
+    pub p_false_alarm: f64,
+    /// Degree of the polynomial trend removed with the step: 1 (constant acceleration error
+    /// over the window) or 2 (one that also changes linearly). Default 2: the tilt error of the
+    /// autopilot's attitude estimate (up to ~1 deg, i.e. 0.17 m/s^2, in the SITL) drifts during
+    /// manoeuvres; removing its linear change lets `accel_noise_m_s2_sqrt_hz` stay small.
+    pub trend_degree: usize,
+    /// Below this height above the origin (the filter's estimate), m, the window is emptied and
+    /// nothing is tested: ground contact stops the vehicle without the IMU feeling it in the SITL
+    /// (velocity zeroed, attitude levelled), and a real touchdown is no spoofing case. Default 5.
+    pub min_height_m: f64,
+}
+
+impl Default for VelocityStepParams {
+    fn default() -> Self {
+        Self {
+            window_s: 8.0,
+            min_after_s: 1.0,
+            max_after_s: 4.0,
+            after_step_s: 0.5,
+            vel_sigma_m_s: 0.1,
+            latency_s: 0.1,
+            accel_noise_m_s2_sqrt_hz: 0.02,
+            accel_sample_sigma_m_s2: 0.3,
+            p_false_alarm: 1e-9,
+            trend_degree: 2,
+            min_height_m: 5.0,
+        }
+    }
+}
+
+impl VelocityStepParams {
+    /// The candidate times after the change, s.
+    pub fn candidates_after_s(&self) -> Vec<f64> {
+        let step = self.after_step_s.max(0.05);
+        let mut out = Vec::new();
+        let mut a = self.min_after_s.max(step);
+        while a <= self.max_after_s + 1e-9 && a < self.window_s {
+            out.push(a);
+            a += step;
+        }
+        out
+    }
+
+    /// The chi-square (2 dof) threshold of each candidate.
+    pub fn threshold(&self) -> f64 {
+        let n = self.candidates_after_s().len().max(1);
+        chi2_threshold(self.p_false_alarm / n as f64, 2)
+    }
+}
+
+/// One point of the integrated reference: time, horizontal velocity, accumulated variance `W`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct RefPoint {
+    t_s: f64,
+    vel_ne_m_s: Vector2<f64>,
+    var_m2_s2: f64,
+}
+
+/// One fix in the window: time, residual `d`, reference variance `W` at the measurement time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Sample {
+    t_s: f64,
+    d_ne_m_s: Vector2<f64>,
+    var_m2_s2: f64,
+}
+
+/// The test. `&mut`: it integrates the IMU and keeps the window of residuals.
+#[derive(Debug, Clone, PartialEq)]
+pub struct VelocityStep {
+    /// Settings.
+    pub params: VelocityStepParams,
+    threshold: f64,
+    reference: VecDeque<RefPoint>,
+    window: VecDeque<Sample>,
+    last_statistic: f64,
+}
+
+impl VelocityStep {
+    /// A test with the given settings.
+    pub fn new(params: VelocityStepParams) -> Self {
+        Self {
+            params,
+            threshold: params.threshold(),
+            reference: VecDeque::new(),
+            window: VecDeque::new(),
+            last_statistic: 0.0,
+        }
+    }
+
+    /// The chi-square threshold of each candidate.
+    pub fn threshold(&self) -> f64 {
+        self.threshold
+    }
+
+    /// The largest statistic over the candidates at the last fix (0 before the window fills).
+    pub fn statistic(&self) -> f64 {
+        self.last_statistic
+    }
+
+    /// Forgets the reference and the window (e.g. after a gap in the IMU stream).
+    pub fn reset(&mut self) {
+        self.reference.clear();
+        self.clear_window();
+    }
+
+    /// Forgets the window of residuals (not the reference): nothing is tested until it refills.
+    pub fn clear_window(&mut self) {
+        self.window.clear();
+        self.last_statistic = 0.0;
+    }
+
+    /// One IMU interval ending at `t_s`, of `dt_s`, with the rotated specific force plus gravity
+    /// (`R_nb f_b + g`, NED m/s^2), held over the interval. Non-finite input or a non-positive
+    /// interval is ignored; an interval longer than the window restarts the reference.
+    pub fn on_imu(&mut self, t_s: f64, dt_s: f64, accel_ned_m_s2: &Vector3<f64>) {
+        if !(dt_s > 0.0) || !t_s.is_finite() || !accel_ned_m_s2.iter().all(|v| v.is_finite()) {
+            return;
+        }
+        if dt_s > self.params.window_s {
+            self.reset();
+        }
+        let p = self.params;
+        let prev = self.reference.back().copied().unwrap_or(RefPoint {
+            t_s: t_s - dt_s,
+            vel_ne_m_s: Vector2::zeros(),
+            var_m2_s2: 0.0,
+        });
+        let var_step =
+            p.accel_noise_m_s2_sqrt_hz.powi(2) * dt_s + (p.accel_sample_sigma_m_s2 * dt_s).powi(2);
+        self.reference.push_back(RefPoint {
+            t_s,
+            vel_ne_m_s: prev.vel_ne_m_s + accel_ned_m_s2.xy() * dt_s,
+            var_m2_s2: prev.var_m2_s2 + var_step,
+        });
+        // Keep what the latency needs, plus a margin.
+        let keep_s = p.latency_s.max(0.0) + 1.0;
+        while self.reference.len() > 2 && self.reference[1].t_s < t_s - keep_s {
+            self.reference.pop_front();
+        }
+    }
+
+    /// The reference at `t_s`, linearly interpolated; `None` outside the kept history.
+    fn reference_at(&self, t_s: f64) -> Option<(Vector2<f64>, f64)> {
+        let first = self.reference.front()?;
+        let last = self.reference.back()?;
+        if t_s < first.t_s - 1e-9 || t_s > last.t_s + 1e-9 {
+            return None;
+        }
+        let i = self.reference.partition_point(|r| r.t_s < t_s);
+        let b = self.reference.get(i).copied().unwrap_or(*last);
+        let a = if i == 0 { b } else { self.reference[i - 1] };
+        let span = b.t_s - a.t_s;
+        let u = if span > 1e-12 {
+            ((t_s - a.t_s) / span).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        Some((
+            a.vel_ne_m_s + (b.vel_ne_m_s - a.vel_ne_m_s) * u,
+            a.var_m2_s2 + (b.var_m2_s2 - a.var_m2_s2) * u,
+        ))
+    }
+
+    /// One fix arriving at `t_s` with its horizontal velocity, NED m/s. Returns an alarm when
+    /// a candidate step of the model (1) is significant.
+    pub fn update(&mut self, t_s: f64, vel_ne_m_s: Vector2<f64>) -> Option<Alarm> {
+        if !vel_ne_m_s.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        let p = self.params;
+        let (v_ref, var) = self.reference_at(t_s - p.latency_s)?;
+        if self.window.back().is_some_and(|s| t_s <= s.t_s) {
+            return None;
+        }
+        self.window.push_back(Sample {
+            t_s,
+            d_ne_m_s: vel_ne_m_s - v_ref,
+            var_m2_s2: var,
+        });
+        while self
+            .window
+            .front()
+            .is_some_and(|s| t_s - s.t_s > p.window_s + 1e-9)
+        {
+            self.window.pop_front();
+        }
+        let (stat, t_change) = self.best_step()?;
+        self.last_statistic = stat;
+        (stat > self.threshold).then_some(Alarm {
+            kind: AlarmKind::VelocityStep,
+            t_detect_s: t_s,
+            t_onset_est_s: t_change,
+            statistic: stat,
+            threshold: self.threshold,
+        })
+    }
+
+    /// The largest Wald statistic over the candidates and the change time it puts the step at.
+    fn best_step(&self) -> Option<(f64, f64)> {
+        let p = self.params;
+        let n = self.window.len();
+        let first = self.window.front()?;
+        let last = self.window.back()?;
+        let span = last.t_s - first.t_s;
+        // The window must reach back far enough for the shortest candidate plus a baseline.
+        if n < 8 || span < p.min_after_s + 1.0 {
+            return None;
+        }
+        let w0 = first.var_m2_s2;
+        // Sigma = sigma_v^2 I + W(min(t_i, t_j)) (reference variance since the window start).
+        let sv2 = p.vel_sigma_m_s.powi(2).max(1e-12);
+        let sigma = DMatrix::from_fn(n, n, |i, j| {
+            let w = (self.window[i.min(j)].var_m2_s2 - w0).max(0.0);
+            w + if i == j { sv2 } else { 0.0 }
+        });
+        let chol = sigma.cholesky()?;
+        let l = chol.l();
+        let whiten = |col: DMatrix<f64>| l.solve_lower_triangular(&col);
+        let tau: Vec<f64> = self.window.iter().map(|s| s.t_s - first.t_s).collect();
+        let deg = p.trend_degree.clamp(1, 2);
+        let span_s = span.max(1e-6);
+        let mut cols: Vec<DMatrix<f64>> = Vec::with_capacity(deg + 2);
+        for k in 0..=deg {
+            // tau scaled to the window for conditioning.
+            cols.push(whiten(DMatrix::from_fn(n, 1, |i, _| {
+                (tau[i] / span_s).powi(k as i32)
+            }))?);
+        }
+        let d = whiten(DMatrix::from_fn(n, 2, |i, k| self.window[i].d_ne_m_s[k]))?;
+        let m_dim = deg + 2;
+        let mut best: Option<(f64, f64)> = None;
+        for after in p.candidates_after_s() {
+            let t_split = last.t_s - after;
+            // The step starts at the first fix after the split; it needs a baseline before it.
+            let k0 = self.window.partition_point(|s| s.t_s <= t_split + 1e-9);
+            if k0 < 4 || n - k0 < 2 {
+                continue;
+            }
+            let step = whiten(DMatrix::from_fn(n, 1, |i, _| f64::from(u8::from(i >= k0))))?;
+            let all: Vec<&DMatrix<f64>> = cols.iter().chain(std::iter::once(&step)).collect();
+            let m = DMatrix::from_fn(m_dim, m_dim, |i, j| all[i].dot(all[j]));
+            let Some(m_inv) = m.try_inverse() else {
+                continue;
+            };
+            let var_c = m_inv[(m_dim - 1, m_dim - 1)];
+            if !(var_c > 0.0) {
+                continue;
+            }
+            let mut stat = 0.0;
+            for axis in 0..2 {
+                let y = d.column(axis);
+                let xty = nalgebra::DVector::from_fn(m_dim, |i, _| all[i].column(0).dot(&y));
+                let c = (&m_inv * xty)[m_dim - 1];
+                stat += c * c / var_c;
+            }
+            if best.is_none_or(|b| stat > b.0) {
+                best = Some((stat, self.window[k0].t_s));
+            }
+        }
+        best
+    }
+}
