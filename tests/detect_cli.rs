@@ -121,3 +121,59 @@ fn malformed_logs_exit_2_naming_file_line_and_column() {
         );
     }
 }
+
+/// `rcaapf sim --headless` of a shipped scenario, its truth CSV logged at `log_hz`.
+fn sim_log(scenario: &str, log_hz: u32) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("rcaapf-detect-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let path = dir.join(format!("{scenario}-{log_hz}hz.csv"));
+    let scen = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("mission_plans")
+        .join(format!("{scenario}.toml"));
+    let out = Command::new(env!("CARGO_BIN_EXE_rcaapf"))
+        .args(["sim", "--headless", "--scenario"])
+        .arg(&scen)
+        .arg("--truth-csv")
+        .arg(&path)
+        .args(["--log-hz", &log_hz.to_string()])
+        .output()
+        .expect("run sim");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    path
+}
+
+fn detect_alarms(path: &std::path::Path) -> Vec<serde_json::Value> {
+    let out = Command::new(env!("CARGO_BIN_EXE_rcaapf"))
+        .args(["detect", "--truth-csv"])
+        .arg(path)
+        .output()
+        .expect("run detect");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("JSON line"))
+        .collect()
+}
+
+#[test]
+fn a_10_hz_sitl_log_replays_honestly() {
+    // Given SITL truth CSVs logged at 10 Hz (one IMU sample per 0.1 s row, row intervals of
+    // 0.1 s plus float jitter), when they are replayed: the fault-free flight gives no alarm, and
+    // the 25 m offset at 60 s is caught at its first fix with the onset there.
+    let clean = detect_alarms(&sim_log("no_fault", 10));
+    assert!(clean.is_empty(), "false alarms: {clean:?}");
+    let faulty = detect_alarms(&sim_log("fault_offset", 10));
+    let first = faulty.first().expect("the offset is detected");
+    let t = first["t_detect_s"].as_f64().expect("t_detect_s");
+    let onset = first["t_onset_est_s"].as_f64().expect("t_onset_est_s");
+    assert!((60.0..=60.5).contains(&t), "{first}");
+    assert!((onset - 60.0).abs() <= 0.2, "{first}");
+}

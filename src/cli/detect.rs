@@ -302,6 +302,15 @@ pub fn bench(args: BenchDetectArgs) -> anyhow::Result<ExitCode> {
         ),
         ("freeze", GpsFault::Freeze { onset_s: onset }),
         (
+            "drift 1 m/s",
+            GpsFault::Drift {
+                onset_s: onset,
+                north_m_s: 0.0,
+                east_m_s: 1.0,
+                down_m_s: 0.0,
+            },
+        ),
+        (
             "drift 0.5 m/s",
             GpsFault::Drift {
                 onset_s: onset,
@@ -636,7 +645,11 @@ pub fn run(args: DetectArgs) -> anyhow::Result<ExitCode> {
         (Some(a), Some(b), Some(c)) => Some((a, b, c)),
         _ => None,
     };
-    let params = MonitorParams::default();
+    // Without the autopilot's attitude the tilt error of our own gyro integration reaches
+    // degrees, far beyond the velocity-step test's model (g times it is the reference error it
+    // allows for): that test is off then.
+    let mut params = MonitorParams::default();
+    params.enabled.velocity_step = est_att_cols.is_some();
     let mut monitor: Option<GpsMonitor> = None;
     let mut att = GyroAttitude {
         q: UnitQuaternion::identity(),

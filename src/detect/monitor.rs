@@ -3,7 +3,9 @@
 //! position fixes and GPS fixes in time order; it returns alarms.
 //!
 //! Per GPS fix: the innovation against the IMU-propagated prediction is tested by the chi-square
-//! gate, the CUSUM of its whitened components and the freeze test. The fix is fused only when no
+//! gate, the CUSUM of its whitened components and the freeze test; the fix's velocity, by the
+//! velocity-step test against the IMU-integrated velocity (its own reference, independent of the
+//! filter, so a drag the filter follows still shows). The fix is fused only when no
 //! test objects and the CUSUM is below `hold_fraction` of its threshold (so a slow shift is not
 //! absorbed by the filter before the CUSUM has seen it). On the first alarm GPS is no longer
 //! trusted and the filter rewinds to the last checkpoint before the estimated onset (minus a

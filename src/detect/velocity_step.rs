@@ -29,8 +29,9 @@
 //! `max_after_s`) of fixes after it, at `p_false_alarm / number of candidates` each (Bonferroni).
 //! The onset estimate is the candidate change time that crossed.
 //!
-//! A 0.5 m/s step against `sigma_v` = 0.1 m/s: with 2 s after the split and 4 s before it the
-//! step is estimated to ~0.05 m/s, i.e. ~10 sigma, far above the ~6.9 sigma threshold.
+//! The model is checked, not assumed: `tests/detect_velocity_step.rs` measures the statistic's
+//! tail under (1), and `rcaapf bench detect` counts false alarms over 10 h of SITL flight, where
+//! the reference error is the autopilot's real tilt error (up to ~1 deg).
 
 use std::collections::VecDeque;
 
