@@ -176,7 +176,11 @@ impl VelocityStep {
     /// (`R_nb f_b + g`, NED m/s^2), held over the interval. Non-finite input or a non-positive
     /// interval is ignored; an interval longer than the window restarts the reference.
     pub fn on_imu(&mut self, t_s: f64, dt_s: f64, accel_ned_m_s2: &Vector3<f64>) {
-        if !(dt_s > 0.0) || !t_s.is_finite() || !accel_ned_m_s2.iter().all(|v| v.is_finite()) {
+        if dt_s.is_nan()
+            || dt_s <= 0.0
+            || !t_s.is_finite()
+            || !accel_ned_m_s2.iter().all(|v| v.is_finite())
+        {
             return;
         }
         if dt_s > self.params.window_s {
@@ -306,7 +310,7 @@ impl VelocityStep {
                 continue;
             };
             let var_c = m_inv[(m_dim - 1, m_dim - 1)];
-            if !(var_c > 0.0) {
+            if var_c.is_nan() || var_c <= 0.0 {
                 continue;
             }
             let mut stat = 0.0;
