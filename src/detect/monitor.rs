@@ -3,7 +3,9 @@
 //! position fixes and GPS fixes in time order; it returns alarms.
 //!
 //! Per GPS fix: the innovation against the IMU-propagated prediction is tested by the chi-square
-//! gate, the CUSUM of its whitened components and the freeze test. The fix is fused only when no
+//! gate, the CUSUM of its whitened components and the freeze test; the fix's velocity, by the
+//! velocity-step test against the IMU-integrated velocity (its own reference, independent of the
+//! filter, so a drag the filter follows still shows). The fix is fused only when no
 //! test objects and the CUSUM is below `hold_fraction` of its threshold (so a slow shift is not
 //! absorbed by the filter before the CUSUM has seen it). On the first alarm GPS is no longer
 //! trusted and the filter rewinds to the last checkpoint before the estimated onset (minus a
@@ -17,8 +19,11 @@ use super::freeze::{FreezeParams, FreezeTest};
 use super::gate::ChiSquareGate;
 use super::rss_consistency::{RssConsistency, RssConsistencyParams};
 use super::stats::cusum_threshold;
+use super::velocity_step::{VelocityStep, VelocityStepParams};
 use super::{Alarm, AlarmKind};
-use crate::localize::nav::{GpsFix, ImuInput, NavFilter, NavInit, NavInput, NavParams, Rewindable};
+use crate::localize::nav::{
+    GpsFix, ImuInput, NavFilter, NavInit, NavInput, NavParams, Rewindable, GRAVITY_M_S2,
+};
 use crate::localize::{Fix, Gbs};
 
 /// Settings of [`GpsMonitor`].
@@ -41,6 +46,9 @@ pub struct MonitorParams {
     pub freeze: FreezeParams,
     /// GPS-vs-RSS test.
     pub rss: RssConsistencyParams,
+    /// GPS-velocity step against the IMU (its `latency_s` and `vel_sigma_m_s` are taken from the
+    /// filter's parameters).
+    pub velocity_step: VelocityStepParams,
     /// Dropout timeout, s. Default 0.5.
     pub dropout_timeout_s: f64,
     /// Receiver fix period, s. Default 0.1.
@@ -51,8 +59,37 @@ pub struct MonitorParams {
     pub rewind_margin_s: f64,
     /// History kept for the rewind, s. Default 30 (above the paper's 16.32 s detection delay).
     pub history_s: f64,
+    /// Longest IMU interval that is integrated (split into sub-steps of at most
+    /// [`NAV_MAX_STEP_S`]), s. Default 0.5. Longer gaps only move the filter's clock.
+    pub imu_max_gap_s: f64,
     /// Which tests run (all by default); for ablations and per-test false-alarm counts.
     pub enabled: EnabledTests,
+}
+
+/// The longest step [`NavFilter::predict`] integrates, s (it only moves the clock beyond).
+pub const NAV_MAX_STEP_S: f64 = 0.1;
+
+/// `imu` split into `n = ceil(dt / NAV_MAX_STEP_S)` equal sub-steps of the same specific force
+/// and attitude ending at `imu.t_s` (zero-order hold), when `NAV_MAX_STEP_S < dt <= max_gap_s`
+/// (`n` rounded up further if float rounding leaves `dt / n` a few ulps above the limit, as for
+/// the 0.1 s + 2e-15 intervals of a 10 Hz log); `imu` itself otherwise.
+pub fn imu_substeps(imu: &ImuInput, max_gap_s: f64) -> Vec<ImuInput> {
+    let dt = imu.dt_s;
+    if !(dt > NAV_MAX_STEP_S && dt <= max_gap_s) {
+        return vec![*imu];
+    }
+    let mut n = (dt / NAV_MAX_STEP_S).ceil().max(1.0) as usize;
+    while dt / n as f64 > NAV_MAX_STEP_S {
+        n += 1;
+    }
+    let h = dt / n as f64;
+    (0..n)
+        .map(|i| ImuInput {
+            t_s: imu.t_s - dt + h * (i + 1) as f64,
+            dt_s: h,
+            ..*imu
+        })
+        .collect()
 }
 
 /// Switches for the individual tests.
@@ -63,6 +100,7 @@ pub struct EnabledTests {
     pub freeze: bool,
     pub rss: bool,
     pub dropout: bool,
+    pub velocity_step: bool,
 }
 
 impl Default for EnabledTests {
@@ -73,6 +111,7 @@ impl Default for EnabledTests {
             freeze: true,
             rss: true,
             dropout: true,
+            velocity_step: true,
         }
     }
 }
@@ -86,6 +125,7 @@ impl EnabledTests {
             freeze: kind == AlarmKind::Freeze,
             rss: kind == AlarmKind::RssInconsistent,
             dropout: kind == AlarmKind::Dropout,
+            velocity_step: kind == AlarmKind::VelocityStep,
         }
     }
 }
@@ -99,11 +139,13 @@ impl Default for MonitorParams {
             hold_fraction: 0.8,
             freeze: FreezeParams::default(),
             rss: RssConsistencyParams::default(),
+            velocity_step: VelocityStepParams::default(),
             dropout_timeout_s: 0.5,
             gps_period_s: 0.1,
             warmup_s: 10.0,
             rewind_margin_s: 0.5,
             history_s: 30.0,
+            imu_max_gap_s: 0.5,
             enabled: EnabledTests::default(),
         }
     }
@@ -119,6 +161,7 @@ pub struct GpsMonitor {
     freeze: FreezeTest,
     rss: RssConsistency,
     dropout: DropoutTimeout,
+    velocity_step: VelocityStep,
     fired: Vec<AlarmKind>,
     t_first_fix_s: Option<f64>,
     last_fix: Option<GpsFix>,
@@ -130,6 +173,11 @@ impl GpsMonitor {
     /// A monitor around a new navigation filter.
     pub fn new(params: MonitorParams, nav_params: NavParams, gbs: Vec<Gbs>, init: NavInit) -> Self {
         let gps_var = nav_params.gps_gm_sigma_h_m.powi(2) + nav_params.gps_white_m.powi(2);
+        let vs_params = VelocityStepParams {
+            latency_s: nav_params.gps_latency_s,
+            vel_sigma_m_s: nav_params.gps_vel_sigma_m_s,
+            ..params.velocity_step
+        };
         let filter = NavFilter::new(nav_params, gbs, init);
         let cusum_h = cusum_threshold(params.cusum_k, params.cusum_arl0_fixes);
         Self {
@@ -140,6 +188,7 @@ impl GpsMonitor {
             freeze: FreezeTest::new(params.freeze),
             rss: RssConsistency::new(params.rss),
             dropout: DropoutTimeout::new(params.dropout_timeout_s, params.gps_period_s),
+            velocity_step: VelocityStep::new(vs_params),
             fired: Vec::new(),
             t_first_fix_s: None,
             last_fix: None,
@@ -155,6 +204,10 @@ impl GpsMonitor {
     /// Whether GPS is still trusted (no alarm yet).
     pub fn gps_trusted(&self) -> bool {
         self.nav.gps_trusted
+    }
+    /// The GPS-velocity step test (its statistic, for diagnostics).
+    pub fn velocity_step(&self) -> &VelocityStep {
+        &self.velocity_step
     }
     /// The CUSUM threshold in use (innovation sigmas).
     pub fn cusum_threshold(&self) -> f64 {
@@ -186,8 +239,19 @@ impl GpsMonitor {
 
     /// An IMU sample (with the attitude it is to be rotated by). Returns a dropout alarm when the
     /// fix has been silent too long.
+    ///
+    /// A sample whose interval exceeds the filter's step limit ([`NAV_MAX_STEP_S`], as in a log
+    /// recorded at 10 Hz, where float time stamps make `dt` 0.1 s plus a few ulps) is split into
+    /// equal sub-steps holding the same specific force and attitude (zero-order hold), up to
+    /// [`MonitorParams::imu_max_gap_s`]; longer gaps only move the filter's clock.
     pub fn on_imu(&mut self, imu: ImuInput) -> Vec<Alarm> {
-        self.nav.push(NavInput::Imu(imu));
+        for step in imu_substeps(&imu, self.params.imu_max_gap_s) {
+            self.nav.push(NavInput::Imu(step));
+        }
+        if self.params.enabled.velocity_step {
+            let a = imu.q_nb * imu.accel_b_m_s2 + Vector3::new(0.0, 0.0, GRAVITY_M_S2);
+            self.velocity_step.on_imu(imu.t_s, imu.dt_s, &a);
+        }
         self.poll(imu.t_s)
     }
 
@@ -250,7 +314,21 @@ impl GpsMonitor {
             None => (Vector3::zeros(), 0.0),
         };
         let mut candidates = Vec::new();
+        // The velocity-step test fills its window from the first fix; it raises once armed.
+        let low = -self.nav.filter.pos_ned_m().z < self.params.velocity_step.min_height_m;
+        let vs = match fix
+            .vel_ned_m_s
+            .filter(|_| self.params.enabled.velocity_step)
+        {
+            Some(_) if low => {
+                self.velocity_step.clear_window();
+                None
+            }
+            Some(v) => self.velocity_step.update(t, v.xy()),
+            None => None,
+        };
         if self.armed(t) {
+            candidates.extend(vs);
             let on = self.params.enabled;
             if let Some(a) = self
                 .params
