@@ -145,6 +145,7 @@ fn sparse_imu_intervals_are_split_into_filter_steps() {
         t_s: 20.0,
         dt_s,
         accel_b_m_s2: Vector3::new(0.1, 0.2, -9.8),
+        gyro_b_rad_s: Vector3::zeros(),
         q_nb: UnitQuaternion::identity(),
     };
     // A 10 Hz log: 0.1 s plus float jitter (the filter's predict() skips anything above 0.1 s).

@@ -103,6 +103,13 @@ DEFAULT_CIRCLES = [(55.0, 60.0, 10.0), (95.0, 15.0, 10.0), (180.0, 80.0, 14.0), 
 DEFAULT_POLYGONS = [[(140.0, 100.0), (160.0, 100.0), (165.0, 125.0), (140.0, 130.0)]]
 assert all(path_dist((n, e), DEFAULT_PATH) - r > 12.0 for (n, e, r) in DEFAULT_CIRCLES)
 
+# Figure 12: route north then north-east; obstacles on the route shifted 25 m west (hit by a
+# vehicle that believes a 25 m east offset), two more further east.
+FIG12_PATH = [(0.0, 0.0), (150.0, 0.0), (300.0, 60.0)]
+FIG12_CIRCLES = [(90.0, -25.0, 8.0), (150.0, -25.0, 8.0), (215.0, 1.0, 8.0), (270.0, 23.0, 8.0),
+                 (110.0, 40.0, 10.0), (240.0, 75.0, 10.0)]
+assert all(path_dist((n, e), FIG12_PATH) - r > 12.0 for (n, e, r) in FIG12_CIRCLES)
+
 # Six GBSs within ~100 m of the default route (an experiment beside the paper's three).
 GBS6 = "".join(f"""
 [[gbs]]
@@ -152,6 +159,11 @@ def main():
     }
     for kind, (desc, body) in faults.items():
         write(f"fault_{kind}.toml", scenario(f"fault_{kind}", desc, "default.plan", "\n[[faults]]\n" + body + "\n"))
+
+    # The paper's Figure 12: a short route past a row of obstacles 25 m to the west of it, and
+    # the 25 m offset east that, believed, shifts the flown path onto them.
+    write("fig12.plan", plan(FIG12_PATH[1:], 60.0, FIG12_CIRCLES))
+    write("fig12.toml", scenario("fig12", "The paper's Figure 12: obstacles 25 m west of a short route; a 25 m GPS offset east at t = 55 s, which shifts the flown path onto them unless the companion takes over", "fig12.plan", offset.replace("60.0", "55.0")))
 
     # Obstacle fields: start (0, 0) to goal (400, 300) with a dog-leg, N random circles.
     field_path = [(0.0, 0.0), (200.0, 100.0), (400.0, 300.0)]

@@ -171,6 +171,9 @@ pub struct Simulation {
     radio_t: Periodic,
     last_imu_time: Option<SimTime>,
     last_imu: Option<ImuSample>,
+    /// Running sums of the IMU samples (specific force, rate) and their count, for streams
+    /// that report the mean over their interval.
+    imu_sums: (Vector3<f64>, Vector3<f64>, u64),
     last_baro: Option<BaroSample>,
     last_gps: Option<GpsSolution>,
     rss_latest: Vec<Option<RssReading>>,
@@ -269,6 +272,7 @@ impl Simulation {
             time: SimTime::ZERO,
             last_imu_time: None,
             last_imu: None,
+            imu_sums: (Vector3::zeros(), Vector3::zeros(), 0),
             last_baro: None,
             last_gps: None,
             rss_new: Vec::new(),
@@ -343,6 +347,12 @@ impl Simulation {
     }
     pub fn last_imu(&self) -> Option<ImuSample> {
         self.last_imu
+    }
+    /// Running sums of every IMU sample so far: (specific force, angular rate, count). The
+    /// difference of two snapshots over its count is the mean over that interval, as an
+    /// autopilot's sensor stream reports it (PX4 integrates its IMU between publications).
+    pub fn imu_sums(&self) -> (Vector3<f64>, Vector3<f64>, u64) {
+        self.imu_sums
     }
     pub fn last_baro(&self) -> Option<BaroSample> {
         self.last_baro
@@ -419,6 +429,9 @@ impl Simulation {
             self.last_imu_time = Some(now);
             let s = self.imu.measure(now, &self.truth, dt);
             self.last_imu = Some(s);
+            self.imu_sums.0 += s.accel_b_m_s2;
+            self.imu_sums.1 += s.gyro_b_rad_s;
+            self.imu_sums.2 += 1;
             self.autopilot.on_imu(&s);
         }
 

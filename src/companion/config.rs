@@ -27,6 +27,7 @@
 //! accel_bias_rw_m_s2_sqrt_s = 0.003
 //! gyro_noise_rad_s_sqrt_hz = 1.5e-4
 //! gyro_bias_rw_rad_s_sqrt_s = 2e-5
+//! yaw_ref_sigma_deg = 3.0    # the autopilot's heading as a reference
 //! rss_shadow_sigma_db = 2.0
 //! rss_corr_dist_m = 20.0
 //! rss_gate_sd = 4.0
@@ -73,6 +74,7 @@ struct RecoveryNav {
     accel_bias_rw_m_s2_sqrt_s: Option<f64>,
     gyro_noise_rad_s_sqrt_hz: Option<f64>,
     gyro_bias_rw_rad_s_sqrt_s: Option<f64>,
+    yaw_ref_sigma_deg: Option<f64>,
     rss_shadow_sigma_db: Option<f64>,
     rss_corr_dist_m: Option<f64>,
     rss_gate_sd: Option<f64>,
@@ -193,6 +195,11 @@ pub fn parse(text: &str) -> Result<CompanionConfig, String> {
                 let mut i = ins_key("gyro_bias_rw_rad_s_sqrt_s", &mut p)?;
                 i.gyro_bias_rw_rad_s_sqrt_s =
                     positive("recovery_nav.gyro_bias_rw_rad_s_sqrt_s", v)?;
+                p.ins = Some(i);
+            }
+            if let Some(v) = r.yaw_ref_sigma_deg {
+                let mut i = ins_key("yaw_ref_sigma_deg", &mut p)?;
+                i.yaw_ref_sigma_rad = positive("recovery_nav.yaw_ref_sigma_deg", v)?.to_radians();
                 p.ins = Some(i);
             }
             if let Some(v) = r.rss_shadow_sigma_db {

@@ -766,7 +766,7 @@ impl Companion {
         self.emit(
             "fault_detected",
             &[
-                ("kind", format!("{:?}", a.kind).to_lowercase().into()),
+                ("kind", a.kind.name().into()),
                 ("onset_s", a.t_onset_est_s.into()),
                 ("detect_s", a.t_detect_s.into()),
                 ("statistic", a.statistic.into()),
@@ -952,16 +952,44 @@ impl Companion {
         }
     }
 
-    /// Plans from the estimate to the goal with the largest inflation (3, 2, 1, 0 sigma) that
-    /// leaves the start free and a path.
+    /// Plans from the estimate to the goal with [`Companion::best_margin`] and records it.
     fn replan(&mut self) -> bool {
-        let (Some((pos, sigma)), Some(goal)) = (self.estimate(), self.goal()) else {
+        let Some((pos, sigma)) = self.estimate() else {
             return false;
         };
-        let start = pos.xy();
+        let t0 = std::time::Instant::now();
+        let Some((margin, plan)) = self.best_margin(pos.xy(), sigma) else {
+            return false;
+        };
+        // Wall time of the planner: reported, never used for decisions.
+        let ms = t0.elapsed().as_secs_f64() * 1e3;
+        self.plan_ne = plan.waypoints.clone();
+        self.plan_sigma_m = sigma;
+        self.last_plan_us = self.now_us;
+        let wps: Vec<serde_json::Value> = plan
+            .waypoints
+            .iter()
+            .map(|w| serde_json::json!([w.x, w.y]))
+            .collect();
+        self.emit(
+            "replan",
+            &[
+                ("sigma_m", sigma.into()),
+                ("inflation_m", (margin + self.cfg.vehicle_radius_m).into()),
+                ("waypoints", serde_json::Value::Array(wps)),
+                ("compute_ms", ms.into()),
+            ],
+        );
+        true
+    }
+
+    /// A robust plan from `start` to the goal with the largest margin up to
+    /// `inflation_sigma sigma`: the full margin when a path keeps it, else the largest that
+    /// still leaves a path, by bisection (1/64 of the full margin, 8 planner calls).
+    fn best_margin(&self, start: Vector2<f64>, sigma: f64) -> Option<(f64, crate::plan::Plan)> {
+        let goal = self.goal()?;
         let obstacles = self.obstacles();
         let area = self.area(&obstacles, start, goal.ne_m);
-        let t0 = std::time::Instant::now();
         let planner = RobustPlanner::default();
         let try_margin = |margin: f64| {
             let world = World::new(
@@ -976,10 +1004,8 @@ impl Companion {
             let plan = planner.plan(&world, start, goal.ne_m).ok()?;
             (plan.outcome == PlanOutcome::Reached).then_some(plan)
         };
-        // The full margin (inflation_sigma sigma) when a path keeps it; else the largest margin
-        // that still leaves a path, by bisection (1/64 of the full margin, 8 planner calls).
         let full = self.cfg.inflation_sigma * sigma;
-        let found = try_margin(full).map(|p| (full, p)).or_else(|| {
+        try_margin(full).map(|p| (full, p)).or_else(|| {
             let mut best = try_margin(0.0).map(|p| (0.0, p))?;
             let (mut lo, mut hi) = (0.0, full);
             for _ in 0..6 {
@@ -993,30 +1019,7 @@ impl Companion {
                 }
             }
             Some(best)
-        });
-        if let Some((margin, plan)) = found {
-            // Wall time of the planner: reported, never used for decisions.
-            let ms = t0.elapsed().as_secs_f64() * 1e3;
-            self.plan_ne = plan.waypoints.clone();
-            self.plan_sigma_m = sigma;
-            self.last_plan_us = self.now_us;
-            let wps: Vec<serde_json::Value> = plan
-                .waypoints
-                .iter()
-                .map(|w| serde_json::json!([w.x, w.y]))
-                .collect();
-            self.emit(
-                "replan",
-                &[
-                    ("sigma_m", sigma.into()),
-                    ("inflation_m", (margin + self.cfg.vehicle_radius_m).into()),
-                    ("waypoints", serde_json::Value::Array(wps)),
-                    ("compute_ms", ms.into()),
-                ],
-            );
-            return true;
-        }
-        false
+        })
     }
 
     fn upload_plan(&mut self) {
@@ -1059,6 +1062,82 @@ impl Companion {
         let now = self.now_us;
         self.upload = Some(Upload::start(&mut self.out, now, 0, items));
         self.step = Some(Step::Upload);
+    }
+
+    /// The rest of the current plan from the estimate on: the estimate, then the waypoints
+    /// after the plan segment nearest to it.
+    fn remaining_plan(&self) -> Vec<Vector2<f64>> {
+        let Some((pos, _)) = self.estimate() else {
+            return Vec::new();
+        };
+        let p = pos.xy();
+        let nearest = self
+            .plan_ne
+            .windows(2)
+            .map(|w| rcaapf_sim::world::segment_distance(&p, &w[0], &w[1]))
+            .enumerate()
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(i, _)| i);
+        let mut out = vec![p];
+        if let Some(i) = nearest {
+            out.extend(self.plan_ne.iter().skip(i + 1).copied());
+        }
+        out
+    }
+
+    /// Clearance of the rest of the plan from the fence obstacles (m, vehicle radius taken off,
+    /// no margin); `+inf` without a plan or obstacles.
+    fn remaining_clearance_m(&self) -> f64 {
+        let Some(goal) = self.goal() else {
+            return f64::INFINITY;
+        };
+        let path = self.remaining_plan();
+        if path.len() < 2 {
+            return f64::INFINITY;
+        }
+        let obstacles = self.obstacles();
+        let area = self.area(&obstacles, path[0], goal.ne_m);
+        World::new(
+            area,
+            obstacles,
+            Inflation {
+                vehicle_radius_m: self.cfg.vehicle_radius_m,
+                margin_m: 0.0,
+            },
+        )
+        .map(|w| w.path_clearance_m(&path))
+        .unwrap_or(f64::INFINITY)
+    }
+
+    /// Whether the current plan is kept although its margin shrank under the grown sigma: when
+    /// the rest of it is still free of the obstacles, a new plan must keep more clearance and
+    /// must not be more than 20 % longer. The dead-reckoning error grows with the cube of the
+    /// time without GPS, so a detour for margin at today's sigma is paid for with a larger
+    /// sigma at its end; and every upload restarts the mission (the vehicle slows to its
+    /// first waypoint).
+    fn keep_plan(&mut self) -> bool {
+        if self.plan_ne.len() < 2 || self.off_plan() {
+            return false;
+        }
+        let Some((pos, sigma)) = self.estimate() else {
+            return false;
+        };
+        let current = self.remaining_clearance_m();
+        let Some((margin, plan)) = self.best_margin(pos.xy(), sigma) else {
+            return true; // no path at all: the current one is as good as any
+        };
+        let len = |p: &[Vector2<f64>]| p.windows(2).map(|w| (w[1] - w[0]).norm()).sum::<f64>();
+        let longer = len(&plan.waypoints) > 1.2 * len(&self.remaining_plan());
+        if current < 0.0 || (margin > current + 1.0 && !longer) {
+            return false;
+        }
+        self.plan_sigma_m = sigma;
+        self.last_plan_us = self.now_us;
+        self.emit(
+            "plan_kept",
+            &[("sigma_m", sigma.into()), ("clearance_m", current.into())],
+        );
+        true
     }
 
     fn off_plan(&self) -> bool {
@@ -1181,7 +1260,9 @@ impl Companion {
         }
         match self.step {
             Some(Step::Plan) if self.command.is_none() => {
-                if self.replan() {
+                if self.keep_plan() {
+                    self.step = Some(Step::Flying);
+                } else if self.replan() {
                     self.upload_plan();
                 } else if now.saturating_sub(self.last_plan_us) > 5_000_000 {
                     self.last_plan_us = now;
@@ -1193,7 +1274,11 @@ impl Companion {
                     s > self.cfg.replan_sigma_growth * self.plan_sigma_m.max(1.0)
                 });
                 let recent = now.saturating_sub(self.last_plan_us) < 10_000_000;
-                if (grown || self.off_plan()) && !recent && self.armed && self.landed_state == 2 {
+                let tight = grown
+                    && self.estimate().is_some_and(|(_, s)| {
+                        self.remaining_clearance_m() < self.cfg.inflation_sigma * s
+                    });
+                if (tight || self.off_plan()) && !recent && self.armed && self.landed_state == 2 {
                     self.step = Some(Step::Plan);
                 }
                 if self.was_flying

@@ -411,7 +411,8 @@ impl NavFilter {
         }
         let finite = imu.accel_b_m_s2.iter().all(|v| v.is_finite())
             && (ins.is_none() || imu.gyro_b_rad_s.iter().all(|v| v.is_finite()));
-        if !(dt > 0.0 && dt <= 0.1) || !finite {
+        // 0.1 s plus float jitter (log rows 0.1 s apart come out 0.1 + 2e-14).
+        if !(dt > 0.0 && dt <= 0.1 + 1e-9) || !finite {
             self.t_s = imu.t_s;
             return;
         }
@@ -577,7 +578,9 @@ impl NavFilter {
             r[(k, k)] = self.params.gps_white_m.powi(2);
         }
         if let Some(vz) = fix.vel_ned_m_s {
-            let v = self.vel_ned_m_s();
+            // The velocity at the measurement time, `v - latency a` (a lag of 0.1 s at 2 m/s^2
+            // is 0.2 m/s, twice the receiver's noise, and would be read as a tilt error).
+            let v = self.vel_ned_m_s() - self.last_accel_ned_m_s2 * lat;
             for (row, &k) in vel_rows.iter().enumerate() {
                 h[(3 + row, IV + k)] = 1.0;
                 nu[3 + row] = vz[k] - v[k];

@@ -130,6 +130,11 @@ pub struct VehicleEndpoint {
     pub failure: FailureParams,
     stores: MissionStores,
     tlog: Option<Vec<u8>>,
+    /// IMU sums at the last HIGHRES_IMU, and the mean since the one before it (specific
+    /// force, rate): HIGHRES_IMU reports the mean over its interval, not one sample, so a
+    /// stream slower than the IMU does not alias its vibration into a bias.
+    imu_prev_sums: (Vector3<f64>, Vector3<f64>, u64),
+    imu_mean: Option<(Vector3<f64>, Vector3<f64>)>,
     battery_used_mah: f64,
     last_poll: Option<SimTime>,
     statustext_id: u16,
@@ -184,6 +189,8 @@ impl VehicleEndpoint {
             failure: FailureParams::default(),
             stores: MissionStores::from_sim(sim),
             tlog: None,
+            imu_prev_sums: (Vector3::zeros(), Vector3::zeros(), 0),
+            imu_mean: None,
             battery_used_mah: 0.0,
             last_poll: None,
             statustext_id: 0,
@@ -898,6 +905,15 @@ impl VehicleEndpoint {
             .map(|(id, _)| *id)
             .collect();
         for id in ids {
+            if id == 105 {
+                let (a, g, n) = sim.imu_sums();
+                let (pa, pg, pn) = self.imu_prev_sums;
+                if n > pn {
+                    let k = 1.0 / (n - pn) as f64;
+                    self.imu_mean = Some(((a - pa) * k, (g - pg) * k));
+                }
+                self.imu_prev_sums = (a, g, n);
+            }
             if let Some(s) = self.streams.get_mut(&id) {
                 let iv = s.interval_us.unwrap_or(u64::MAX);
                 s.next_us = if s.next_us + iv <= now.0 {
@@ -1061,11 +1077,10 @@ impl VehicleEndpoint {
                             units::deg_to_e7(geo.lon_deg),
                             units::m_to_mm(home.alt_m - g.pos_ned_m.z),
                             (gs * 100.0).round().min(65534.0) as u16,
-                            if gs > 0.1 {
-                                units::rad_to_cdeg_heading(v.y.atan2(v.x))
-                            } else {
-                                0
-                            },
+                            // Course of the measured velocity at any speed (a receiver's
+                            // heading of motion is noisy when slow, never undefined): with
+                            // the ground speed it gives back the velocity vector.
+                            units::rad_to_cdeg_heading(v.y.atan2(v.x)),
                             (g.eph_m * 100.0).min(65534.0) as u16,
                             (g.epv_m * 100.0).min(65534.0) as u16,
                             g.satellites,
@@ -1184,7 +1199,9 @@ impl VehicleEndpoint {
                 let imu = sim.last_imu()?;
                 let baro = sim.last_baro();
                 let yaw = est.q_nb.euler_angles().2;
-                let (a, g) = (imu.accel_b_m_s2, imu.gyro_b_rad_s);
+                let (a, g) = self
+                    .imu_mean
+                    .unwrap_or((imu.accel_b_m_s2, imu.gyro_b_rad_s));
                 // A 0.5 gauss field pointing north, dip ignored, in the body frame.
                 let m_b = est.q_nb.inverse() * Vector3::new(0.5, 0.0, 0.0);
                 let alt = baro.map(|b| b.alt_m).unwrap_or(0.0);
