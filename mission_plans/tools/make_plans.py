@@ -163,6 +163,7 @@ def main():
     # The paper's Figure 12: a short route past a row of obstacles 25 m to the west of it, and
     # the 25 m offset east that, believed, shifts the flown path onto them.
     write("fig12.plan", plan(FIG12_PATH[1:], 60.0, FIG12_CIRCLES))
+    write("fig12_no_fault.toml", scenario("fig12_no_fault", "The Figure 12 route and obstacles without a fault (for faults injected over MAVLink or drawn by a campaign)", "fig12.plan"))
     write("fig12.toml", scenario("fig12", "The paper's Figure 12: obstacles 25 m west of a short route; a 25 m GPS offset east at t = 55 s, which shifts the flown path onto them unless the companion takes over", "fig12.plan", offset.replace("60.0", "55.0")))
 
     # Obstacle fields: start (0, 0) to goal (400, 300) with a dog-leg, N random circles.

@@ -131,6 +131,9 @@ pub struct RigidBodyState {
     pub motor_rad_s: Vector4<f64>,
     /// Acceleration of the last step (NED, m/s^2), for the accelerometer.
     pub acc_ned_m_s2: Vector3<f64>,
+    /// Body rate of the last step (rad/s, FRD), for the gyro (zero while resting on the
+    /// ground).
+    pub gyro_rate_b_rad_s: Vector3<f64>,
     /// On the ground with the weight carried by the ground.
     pub on_ground: bool,
 }
@@ -144,6 +147,7 @@ impl RigidBodyState {
             omega_b_rad_s: Vector3::zeros(),
             motor_rad_s: Vector4::zeros(),
             acc_ned_m_s2: Vector3::zeros(),
+            gyro_rate_b_rad_s: Vector3::zeros(),
             on_ground: pos_ned_m.z >= 0.0,
         }
     }
@@ -296,12 +300,22 @@ impl Dynamics {
         s.omega_b_rad_s = w0 + (k1.dw + k2.dw * 2.0 + k3.dw * 2.0 + k4.dw) * c;
         s.motor_rad_s = n0 + (k1.dn + k2.dn * 2.0 + k3.dn * 2.0 + k4.dn) * c;
         s.acc_ned_m_s2 = (s.vel_ned_m_s - v0) / dt_s;
-        self.ground_contact(s)
+        s.gyro_rate_b_rad_s = s.omega_b_rad_s;
+        self.ground_contact(s, &v0, dt_s)
     }
 
     /// The ground is the plane down = 0 (flat terrain at home altitude). It pushes back but
     /// never pulls: the vehicle rests on it while its thrust is below its weight.
-    fn ground_contact(&self, s: &mut RigidBodyState) -> Option<Touchdown> {
+    ///
+    /// What the ground does within the step shows in the step's acceleration (the IMU's
+    /// truth): a touchdown's velocity change is a deceleration an inertial navigator must feel,
+    /// or it keeps flying at the touchdown velocity.
+    fn ground_contact(
+        &self,
+        s: &mut RigidBodyState,
+        v0: &Vector3<f64>,
+        dt_s: f64,
+    ) -> Option<Touchdown> {
         let af = &self.airframe;
         let (thrust, _) = s.motor_wrench(af);
         let lifting = thrust * (s.q_nb * Vector3::z()).z.abs() > af.mass_kg * GRAVITY_M_S2;
@@ -318,14 +332,15 @@ impl Dynamics {
             s.vel_ned_m_s.z = 0.0;
         }
         if !lifting {
-            // Resting: friction stops sliding, the airframe settles level on its legs.
+            // Resting: friction stops sliding and turning. (The airframe keeps the small tilt
+            // it touched down with: settling it level within a step would be a gyro spike
+            // that the rate controller, still armed, answers with full torque.)
             s.on_ground = true;
             s.vel_ned_m_s = Vector3::zeros();
             s.omega_b_rad_s = Vector3::zeros();
-            s.acc_ned_m_s2 = Vector3::zeros();
-            let (_, _, yaw) = s.q_nb.euler_angles();
-            s.q_nb = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw);
+            s.gyro_rate_b_rad_s = Vector3::zeros();
         }
+        s.acc_ned_m_s2 = (s.vel_ned_m_s - v0) / dt_s;
         impact
     }
 }

@@ -12,6 +12,7 @@
 //! replan_sigma_growth = 1.5
 //! hold_heading = true
 //! gps_velocity = true
+//! approach_alt_m = 15.0    # descend along the recovery route to this (0: mission altitude)
 //!
 //! [gentle_flight]          # enabled = false keeps the autopilot's own limits
 //! enabled = true
@@ -31,6 +32,7 @@
 //! rss_shadow_sigma_db = 2.0
 //! rss_corr_dist_m = 20.0
 //! rss_gate_sd = 4.0
+//! rss_los_posterior = false  # LOS/NLOS mode of each reading by its posterior
 //! ```
 
 use std::path::Path;
@@ -51,6 +53,7 @@ struct File {
     replan_sigma_growth: Option<f64>,
     hold_heading: Option<bool>,
     gps_velocity: Option<bool>,
+    approach_alt_m: Option<f64>,
     gentle_flight: Option<Gentle>,
     recovery_nav: Option<RecoveryNav>,
 }
@@ -78,6 +81,7 @@ struct RecoveryNav {
     rss_shadow_sigma_db: Option<f64>,
     rss_corr_dist_m: Option<f64>,
     rss_gate_sd: Option<f64>,
+    rss_los_posterior: Option<bool>,
 }
 
 /// Reads a configuration file over the defaults.
@@ -143,6 +147,10 @@ pub fn parse(text: &str) -> Result<CompanionConfig, String> {
     if let Some(v) = f.hold_heading {
         cfg.hold_heading = v;
     }
+    if let Some(v) = f.approach_alt_m {
+        // 0 flies the recovery at the mission's altitude.
+        cfg.approach_alt_m = (non_negative("approach_alt_m", v)? > 0.0).then_some(v);
+    }
     if let Some(v) = f.gps_velocity {
         cfg.gps_velocity = v;
     }
@@ -207,6 +215,9 @@ pub fn parse(text: &str) -> Result<CompanionConfig, String> {
             }
             if let Some(v) = r.rss_corr_dist_m {
                 p.rss_corr_dist_m = non_negative("recovery_nav.rss_corr_dist_m", v)?;
+            }
+            if let Some(v) = r.rss_los_posterior {
+                p.rss_los_posterior = v;
             }
             if let Some(v) = r.rss_gate_sd {
                 p.rss_gate_sd = positive("recovery_nav.rss_gate_sd", v)?;

@@ -10,7 +10,7 @@
 //! 2. Nominal: the GPS monitor of [`crate::detect::monitor`] tests every fix against the
 //!    IMU-propagated navigation filter; RSS readings and baro are fused all along.
 //! 3. FaultConfirmed: the first alarm rewinds the filter to before the onset and distrusts GPS.
-//! 4. Recovering: `EKF2_EV_CTRL` = 1 and `EKF2_GPS_CTRL` = 0 (PARAM_SET, confirmed by echo);
+//! 4. Recovering: `EKF2_EV_CTRL` = 5 (position and velocity) and `EKF2_GPS_CTRL` = 0 (PARAM_SET, confirmed by echo);
 //!    the RSS/IMU estimate streams as ODOMETRY; AUTO.LOITER; the robust planner plans from the
 //!    estimate to the mission's goal around the fence inflated by 3 sigma; the new mission is
 //!    uploaded (the old one stays if that fails).
@@ -77,8 +77,11 @@ pub struct CompanionConfig {
     /// During the recovery, fly gently: (`MPC_XY_CRUISE` m/s, `MPC_TILTMAX_AIR` deg,
     /// `MPC_ACC_HOR` m/s^2). Default (3, 20, 2); None keeps the autopilot's.
     pub gentle_flight: Option<(f32, f32, f32)>,
-    /// Fly the recovery at the heading of the fault (waypoint param4). Default false.
+    /// Fly the recovery at the heading of the fault (waypoint param4). Default true.
     pub hold_heading: bool,
+    /// Descend along the recovery route to this altitude above home at the goal (m), so the
+    /// landing there is short; None flies at the mission's altitude. Default 15.
+    pub approach_alt_m: Option<f64>,
     /// Test and fuse GPS fixes with their horizontal velocity too (from GPS_RAW_INT speed and
     /// course). Default true.
     pub gps_velocity: bool,
@@ -118,6 +121,7 @@ impl Default for CompanionConfig {
             }),
             replan_sigma_growth: 1.5,
             hold_heading: true,
+            approach_alt_m: Some(15.0),
             gps_velocity: true,
             gentle_flight: Some((3.0, 20.0, 2.0)),
             detect_only: false,
@@ -792,7 +796,8 @@ impl Companion {
         self.step = Some(Step::SwitchSource);
         let now = self.now_us;
         // External position on first, then GPS off, each confirmed before the next.
-        self.param_queue = VecDeque::from([("EKF2_EV_CTRL", Ok(1)), ("EKF2_GPS_CTRL", Ok(0))]);
+        // EV horizontal position (bit 0) and velocity (bit 2).
+        self.param_queue = VecDeque::from([("EKF2_EV_CTRL", Ok(5)), ("EKF2_GPS_CTRL", Ok(0))]);
         // Fly the recovery gently: every manoeuvre a dead-reckoned vehicle makes is error its
         // estimate has to absorb (measured: 45-degree, 11 m/s chases ran the estimate away).
         if let Some((cruise, tilt, acc)) = self.cfg.gentle_flight {
@@ -1031,17 +1036,46 @@ impl Companion {
         // integration has learnt (as a tilt and a bias in NED) only stays valid while the
         // body does not turn under it.
         let yaw_deg = self.hold_yaw_deg.map(|y| y as f32).unwrap_or(f32::NAN);
+        // Descend along the way to the approach altitude (never above the mission's): the
+        // landing at the goal is then short, and every second without GPS counts.
+        let alt_start = self
+            .estimate()
+            .map(|(p, _)| -p.z)
+            .unwrap_or(goal.alt_m)
+            .min(goal.alt_m);
+        let seg: Vec<f64> = self
+            .plan_ne
+            .windows(2)
+            .map(|w| (w[1] - w[0]).norm())
+            .collect();
+        let total: f64 = seg.iter().sum::<f64>().max(1e-6);
+        // At most 1 m down per 4 m along: the leg's descent must not be what limits its speed
+        // (PX4 slows a leg to keep its vertical speed under MPC_Z_VEL_MAX_DN, 1.5 m/s, against
+        // a cruise of 3-5 m/s).
+        let alt_end = self
+            .cfg
+            .approach_alt_m
+            .map(|a| a.min(alt_start).max(alt_start - 0.25 * total))
+            .unwrap_or(goal.alt_m);
+        let mut along = 0.0;
         let mut items: Vec<_> = self
             .plan_ne
             .iter()
             .skip(1)
-            .map(|w| {
+            .zip(seg.iter())
+            .map(|(w, s)| {
+                along += s;
+                let alt = if self.cfg.approach_alt_m.is_some() {
+                    alt_start + (alt_end - alt_start) * (along / total)
+                } else {
+                    goal.alt_m
+                };
                 let g = frame.to_geo(Vector3::new(w.x, w.y, 0.0));
                 link::waypoint_item(
                     16,
                     g.lat_deg,
                     g.lon_deg,
-                    goal.alt_m as f32,
+                    alt as f32,
                     [0.0, acc, 0.0, yaw_deg],
                 )
             })
@@ -1313,10 +1347,15 @@ impl Companion {
         let Some(nav) = self.nav.as_ref() else { return };
         let f = nav.filter();
         let (p, v, cov) = (f.pos_ned_m(), f.vel_ned_m_s(), f.pos_cov_m2());
+        let vcov = f.vel_cov_m2_s2();
         let mut pose_cov = [0.0f32; 21];
         pose_cov[0] = cov[(0, 0)] as f32;
         pose_cov[6] = cov[(1, 1)] as f32;
         pose_cov[11] = cov[(2, 2)] as f32;
+        let mut vel_cov = [0.0f32; 21];
+        vel_cov[0] = vcov[(0, 0)] as f32;
+        vel_cov[6] = vcov[(1, 1)] as f32;
+        vel_cov[11] = vcov[(2, 2)] as f32;
         let q = self.q.unwrap_or_else(UnitQuaternion::identity);
         let qq = q.quaternion();
         self.out.send(M::ODOMETRY(c::ODOMETRY_DATA {
@@ -1332,9 +1371,10 @@ impl Companion {
             pitchspeed: f32::NAN,
             yawspeed: f32::NAN,
             pose_covariance: pose_cov,
-            velocity_covariance: [f32::NAN; 21],
+            velocity_covariance: vel_cov,
             frame_id: e(1),
-            child_frame_id: e(12),
+            // The velocity is NED, as the position.
+            child_frame_id: e(1),
             reset_counter: 0,
             estimator_type: e(2),
             quality: -1,

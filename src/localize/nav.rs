@@ -98,6 +98,10 @@ pub struct NavParams {
     /// Strapdown mode: the filter's own attitude and gyro bias (see the module documentation).
     /// `None` (default): rotate by the attitude given with each IMU sample.
     pub ins: Option<InsParams>,
+    /// With [`NavParams::los_mixture`]: weigh each reading's LOS and NLOS modes by their
+    /// posterior (moment-matched), the shadowing state modelling the LOS shadowing only; else
+    /// (default) predict with the prior mixture and let the shadowing state carry its variance.
+    pub rss_los_posterior: bool,
 }
 
 /// The strapdown part of the filter ([`NavParams::ins`]).
@@ -179,6 +183,7 @@ impl Default for NavParams {
             rss_gate_sd: 4.0,
             los_mixture: None,
             ins: None,
+            rss_los_posterior: false,
         }
     }
 }
@@ -306,8 +311,10 @@ impl NavFilter {
         set(&mut p, IBARO, params.baro_drift_m.powi(2));
         // Before the first reading the elevation is unknown: the mixture at P_LOS = 1/2.
         let shadow_var0 = match params.los_mixture {
-            Some(m) => mixture_var_db2(0.5, params.rss_shadow_sigma_db, &m),
-            None => params.rss_shadow_sigma_db.powi(2),
+            Some(m) if !params.rss_los_posterior => {
+                mixture_var_db2(0.5, params.rss_shadow_sigma_db, &m)
+            }
+            _ => params.rss_shadow_sigma_db.powi(2),
         };
         for k in 0..gbs.len() {
             set(&mut p, IS + k, shadow_var0);
@@ -666,24 +673,49 @@ impl NavFilter {
             let delta = pos - g.pos_ned_m;
             let d = delta.norm().max(MIN_DISTANCE_M);
             let mut pred = g.path_loss.mean_rss_dbm(d) + self.x[IS + k];
-            if let Some(mx) = self.params.los_mixture {
-                // Eq. (1) at the estimate's elevation above the GBS antenna.
-                let h = -delta.z;
-                let r_h = delta.xy().norm().max(1e-6);
-                let theta_deg = h.atan2(r_h).to_degrees();
-                let p_los = 1.0 / (1.0 + mx.a * (-mx.b * (theta_deg - mx.a)).exp());
-                pred -= (1.0 - p_los) * mx.nlos_extra_db;
-                self.shadow_var_db2[k] =
-                    mixture_var_db2(p_los, self.params.rss_shadow_sigma_db, &mx);
-            }
             let grad = delta * (-10.0 * g.path_loss.alpha / (LN_10 * d * d));
             let mut h = DMatrix::zeros(1, n);
             for j in 0..3 {
                 h[(0, IP + j)] = grad[j];
             }
             h[(0, IS + k)] = 1.0;
+            let mut r_var = self.params.rss_white_db.powi(2);
+            if let Some(mx) = self.params.los_mixture {
+                // Eq. (1) at the estimate's elevation above the GBS antenna.
+                let el = -delta.z;
+                let r_h = delta.xy().norm().max(1e-6);
+                let theta_deg = el.atan2(r_h).to_degrees();
+                let p_los = 1.0 / (1.0 + mx.a * (-mx.b * (theta_deg - mx.a)).exp());
+                let l = mx.nlos_extra_db;
+                if self.params.rss_los_posterior {
+                    // Posterior LOS/NLOS weights of this reading, each mode a Gaussian about
+                    // its own mean: the link's state is read off the reading instead of
+                    // taking the prior mixture's mean, whose residual for a reading in either
+                    // mode is ~(1 - P) L or P L, at face value a position error.
+                    let hph = (&h * &self.p * h.transpose())[(0, 0)];
+                    let extra = (mx.sigma_nlos_db.powi(2)
+                        - self.params.rss_shadow_sigma_db.powi(2))
+                    .max(0.0);
+                    let (s_l, s_n) = (hph + r_var, hph + r_var + extra);
+                    let (nu_l, nu_n) = (rss_dbm - pred, rss_dbm - (pred - l));
+                    let lik = |nu: f64, s: f64| (-0.5 * nu * nu / s).exp() / s.sqrt();
+                    let a = p_los * lik(nu_l, s_l);
+                    let b = (1.0 - p_los) * lik(nu_n, s_n);
+                    let w_n = if a + b > 0.0 {
+                        b / (a + b)
+                    } else {
+                        1.0 - p_los
+                    };
+                    pred -= w_n * l;
+                    r_var += w_n * extra + w_n * (1.0 - w_n) * l * l;
+                } else {
+                    pred -= (1.0 - p_los) * l;
+                    self.shadow_var_db2[k] =
+                        mixture_var_db2(p_los, self.params.rss_shadow_sigma_db, &mx);
+                }
+            }
             let nu = DVector::from_element(1, rss_dbm - pred);
-            let r = DMatrix::from_element(1, 1, self.params.rss_white_db.powi(2));
+            let r = DMatrix::from_element(1, 1, r_var);
             let innov = self.innovation(h, nu, r);
             if innov.nis <= self.params.rss_gate_sd.powi(2) {
                 // An RSS reading corrects the position, velocity and its link's shadowing only:

@@ -508,6 +508,42 @@ impl Estimator {
         }
         fused
     }
+
+    /// An external velocity (NED, m/s, with its variance), fused per axis when `EKF2_EV_CTRL`
+    /// bit 2 is set (PX4's EV velocity fusion), against the state at its time and gated at
+    /// `EKF2_EVP_GATE`. Without it the velocity comes from the IMU alone between external
+    /// positions, and an unaided tilt error drives it off (the position then lags the external
+    /// one). It does not aid the tilt (see [`Estimator::on_imu`]).
+    pub fn on_external_velocity(
+        &mut self,
+        p: &EstimatorParams,
+        time: SimTime,
+        vel_ned_m_s: &Vector3<f64>,
+        var_ned_m2_s2: &Vector3<f64>,
+    ) -> bool {
+        if p.ev_ctrl & 4 == 0 || !self.initialised_pos {
+            return false;
+        }
+        let t = if time > self.now { self.now } else { time };
+        let x_del = self.delayed_state(t);
+        let mut fused = false;
+        for i in 0..3 {
+            if !vel_ned_m_s[i].is_finite() {
+                continue;
+            }
+            let r = if var_ned_m2_s2[i].is_finite() {
+                var_ned_m2_s2[i].max(p.evp_noise.powi(2) * 0.01)
+            } else {
+                (p.evp_noise * 0.5).powi(2)
+            };
+            let nu = vel_ned_m_s[i] - x_del[i].y;
+            if nu * nu <= p.evp_gate.powi(2) * self.kf[i].s(1, r) {
+                self.kf[i].update(1, nu, r);
+                fused = true;
+            }
+        }
+        fused
+    }
 }
 
 #[cfg(test)]

@@ -603,6 +603,17 @@ impl Autopilot {
             .on_external_position(&self.params.ekf, time, pos_ned_m, var_ned_m2)
     }
 
+    /// An external velocity (NED), see [`Estimator::on_external_velocity`].
+    pub fn on_external_velocity(
+        &mut self,
+        time: SimTime,
+        vel_ned_m_s: &Vector3<f64>,
+        var_ned_m2_s2: &Vector3<f64>,
+    ) -> bool {
+        self.estimator
+            .on_external_velocity(&self.params.ekf, time, vel_ned_m_s, var_ned_m2_s2)
+    }
+
     /// An offboard setpoint (SET_POSITION_TARGET_LOCAL_NED).
     pub fn set_offboard_setpoint(&mut self, sp: PositionSetpoint) {
         self.offboard = Some(Offboard { time: self.now, sp });
@@ -746,6 +757,7 @@ impl Autopilot {
                     }
                 }
                 let level = self.level_descent();
+                self.pos_ctl.landing = self.landed == LandedState::Landing;
                 self.att_sp = if level {
                     self.pos_ctl.update_level(&self.params.pos, &kin, &sp, dt)
                 } else {
@@ -791,8 +803,9 @@ impl Autopilot {
                 // thrust, for a second.
                 // (A level descent has no horizontal velocity to trust: vertical only.)
                 let level = self.level_descent();
+                // PX4's LNDMC_XY_VEL_MAX is 1.5 m/s.
                 let still =
-                    est.vel_ned_m_s.z.abs() < 0.25 && (level || est.vel_ned_m_s.xy().norm() < 0.5);
+                    est.vel_ned_m_s.z.abs() < 0.25 && (level || est.vel_ned_m_s.xy().norm() < 1.5);
                 if descending && still && self.att_sp.thrust_n < 0.7 * hover {
                     self.land_timer_s += dt;
                 } else {

@@ -54,6 +54,8 @@ pub struct PositionControl {
     mass_kg: f64,
     thrust_max_n: f64,
     vel_int: Vector3<f64>,
+    /// Landing: the tilt limit is `MPC_TILTMAX_LND` (PX4 applies it in the land phase).
+    pub landing: bool,
 }
 
 impl PositionControl {
@@ -63,6 +65,7 @@ impl PositionControl {
             mass_kg,
             thrust_max_n,
             vel_int: Vector3::zeros(),
+            landing: false,
         }
     }
 
@@ -151,7 +154,12 @@ impl PositionControl {
         } else {
             up
         };
-        let tilt_max = p.tiltmax_air_deg.to_radians();
+        let tilt_max = if self.landing {
+            p.tiltmax_air_deg.min(p.tiltmax_lnd_deg)
+        } else {
+            p.tiltmax_air_deg
+        }
+        .to_radians();
         let tilt = dir.dot(&up).clamp(-1.0, 1.0).acos();
         let tilt_limited = tilt > tilt_max;
         if tilt_limited {

@@ -105,7 +105,7 @@ impl Imu {
         ImuSample {
             time,
             accel_b_m_s2: f_b + self.accel_bias + an,
-            gyro_b_rad_s: truth.omega_b_rad_s + self.gyro_bias + gn,
+            gyro_b_rad_s: truth.gyro_rate_b_rad_s + self.gyro_bias + gn,
             dt_s,
         }
     }

@@ -506,6 +506,23 @@ impl VehicleEndpoint {
                     let pos = Vector3::new(d.x as f64, d.y as f64, d.z as f64);
                     let t = stamp(now, d.time_usec);
                     sim.autopilot_mut().on_external_position(t, &pos, &var);
+                    // Twist in the child frame: local NED as is, body FRD rotated by the
+                    // estimated attitude.
+                    let v = Vector3::new(d.vx as f64, d.vy as f64, d.vz as f64);
+                    let vvar = Vector3::new(
+                        d.velocity_covariance[0] as f64,
+                        d.velocity_covariance[6] as f64,
+                        d.velocity_covariance[11] as f64,
+                    );
+                    let child = d.child_frame_id as u32;
+                    let v_ned = match child {
+                        1 => Some(v),
+                        12 => Some(sim.autopilot().estimate().q_nb * v),
+                        _ => None,
+                    };
+                    if let Some(v_ned) = v_ned.filter(|v| v.iter().all(|c| c.is_finite())) {
+                        sim.autopilot_mut().on_external_velocity(t, &v_ned, &vvar);
+                    }
                 }
             }
             M::VISION_POSITION_ESTIMATE(d) => {

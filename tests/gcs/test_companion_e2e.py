@@ -1,0 +1,186 @@
+"""Three processes over loopback UDP: `rcaapf sim`, `rcaapf companion` on the vehicle's onboard
+link, and this pymavlink ground station on the GCS link.
+
+The script uploads the Figure 12 plan (mission and fence) from mission_plans/fig12.plan, arms,
+starts the mission, and once the vehicle is on its first leg injects a GPS fault with
+MAV_CMD_INJECT_FAILURE. It judges the flight from SIM_STATE (the truth):
+
+- with the companion recovering (offset, drag, freeze, the paper's delay): the companion's
+  STATUSTEXT reports the fault, the source switch and the resumed mission, and for the next 25 s
+  of simulated time the vehicle's own position (GLOBAL_POSITION_INT, now fed by the companion's
+  RSS/IMU estimate) stays within 10 m of the truth and the vehicle out of every obstacle
+  (reaching the goal is not asserted: the README's campaign gives how often it does);
+- with `rcaapf companion --no-recovery`, the same offset is reported but nothing is switched,
+  and the vehicle's position, following the faulty GPS, is 15 m or more off the truth within
+  those 25 s, which diverts the vehicle towards the obstacle row west of its route.
+"""
+
+import ctypes
+import json
+import math
+import signal
+import subprocess
+import threading
+
+import pytest
+
+from conftest import BIN, PLANS, REPO
+from mavhelpers import FENCE, MISSION, M, Link, polygon_clearance, truth_ne
+from test_qgc_plan import qgc_plan_items
+
+PREFIX = "RCAAPF:"
+WINDOW_S = 25.0
+
+
+def _die_with_parent():
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)
+    except OSError:
+        pass
+
+
+class CompanionProcess:
+    """`rcaapf companion` on the default onboard link; its event lines are kept."""
+
+    def __init__(self, args, log_path):
+        self.cmd = [str(BIN), "companion", *args]
+        self.log = open(log_path, "w", encoding="utf-8", errors="replace")
+        self.lines = []
+        self.proc = subprocess.Popen(self.cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, preexec_fn=_die_with_parent,
+                                     cwd=REPO)
+        self.reader = threading.Thread(target=self._read, daemon=True)
+        self.reader.start()
+
+    def _read(self):
+        for raw in self.proc.stdout:
+            line = raw.decode("utf-8", "replace").rstrip("\n")
+            self.lines.append(line)
+            self.log.write(line + "\n")
+            self.log.flush()
+
+    def events(self):
+        out = []
+        for line in list(self.lines):
+            try:
+                out.append(json.loads(line))
+            except ValueError:
+                pass
+        return out
+
+    def stop(self):
+        rc = self.proc.poll()
+        if rc is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+        self.reader.join(5)
+        self.log.close()
+        return rc
+
+
+def _clearance(home, fence, p):
+    best = math.inf
+    for f in fence:
+        if f.command == 5004:
+            c = home.to_ne(f.lat, f.lon)
+            best = min(best, math.hypot(p[0] - c[0], p[1] - c[1]) - f.params[0])
+    polys, cur = [], []
+    for f in fence:
+        if f.command == 5002:
+            cur.append(home.to_ne(f.lat, f.lon))
+            if len(cur) == int(f.params[0]):
+                polys.append(cur)
+                cur = []
+    for poly in polys:
+        best = min(best, polygon_clearance(p, poly))
+    return best
+
+
+def _fly_with_fault(sim, tmp_path, failure_type, params, companion_args):
+    vehicle = sim("fig12_no_fault.toml")
+    companion = CompanionProcess(companion_args, tmp_path / "companion.log")
+    link = Link("udpin:0.0.0.0:14550")
+    try:
+        link.set_message_interval(M.MAVLINK_MSG_ID_SIM_STATE, 20)
+        home = link.home()
+        plan = json.loads((PLANS / "fig12.plan").read_text())
+        mission, fence = qgc_plan_items(plan)
+        link.clear(MISSION)
+        link.clear(FENCE)
+        link.upload_ok(mission, MISSION)
+        link.upload_ok(fence, FENCE)
+        # The companion syncs (mission and fence download) before the flight starts.
+        link.wait(lambda: any("monitoring" in e.get("event", "") for e in companion.events()),
+                  30.0, "the companion's `monitoring` event")
+        for name, value in params:
+            link.param_set(name, value, M.MAV_PARAM_TYPE_REAL32)
+        link.param_set("SYS_FAILURE_EN", 1, M.MAV_PARAM_TYPE_INT32)
+        link.command_ok(M.MAV_CMD_COMPONENT_ARM_DISARM, (1,), "ARM")
+        link.wait_armed(True, 5.0)
+        link.command_ok(M.MAV_CMD_MISSION_START, (0, 0), "MISSION_START")
+        link.wait_mode("AUTO.MISSION", 5.0)
+        # On the first leg, 50 m out, before the obstacle row.
+        link.wait(lambda: link.truth and truth_ne(home, link.truth[-1])[0] >= 50.0,
+                  120.0 / vehicle.speed + 30, "the vehicle 50 m along its first leg")
+        ack = link.command(M.MAV_CMD_INJECT_FAILURE, (4, failure_type, 0))
+        assert ack.result == M.MAV_RESULT_ACCEPTED, f"INJECT_FAILURE: {ack.result}"
+        t0_ms = link.truth[-1].boot_ms
+        i0 = len(link.truth)
+        # The vehicle's estimate against the truth received just before it.
+        est_err = []
+        while link.truth[-1].boot_ms - t0_ms < WINDOW_S * 1e3:
+            msg = link.recv("GLOBAL_POSITION_INT", timeout=WINDOW_S / vehicle.speed + 30,
+                            what=f"{WINDOW_S} s of flight after the fault")
+            tn = truth_ne(home, link.truth[-1])
+            en = home.to_ne(msg.lat * 1e-7, msg.lon * 1e-7)
+            est_err.append(math.hypot(tn[0] - en[0], tn[1] - en[1]))
+        window = link.truth[i0:]
+        clearance = min(_clearance(home, fence, truth_ne(home, t)) for t in window)
+        texts = [t for t in link.statustext if t.startswith(PREFIX)]
+        return max(est_err), clearance, texts, companion.events()
+    finally:
+        link.close()
+        rc = companion.stop()
+        assert rc is None, f"the companion exited by itself with {rc}:\n" + "\n".join(
+            companion.lines[-20:])
+
+
+# MAV_CMD_INJECT_FAILURE types (PX4's FAILURE_TYPE) and the SIM_GPS_* magnitudes they take.
+FAULTS = {
+    "offset": (4, [("SIM_GPS_WRONG_N", 0.0), ("SIM_GPS_WRONG_E", 25.0)]),
+    "drag": (5, [("SIM_GPS_SLOW_N", 0.0), ("SIM_GPS_SLOW_E", -1.0)]),
+    "freeze": (2, []),
+    "delay": (6, [("SIM_GPS_DELAY", 10.0)]),
+}
+
+
+@pytest.mark.timeout_s(240)
+@pytest.mark.parametrize("kind", list(FAULTS))
+def test_companion_recovers_from_an_injected_fault(sim, tmp_path, kind):
+    ftype, params = FAULTS[kind]
+    err, clearance, texts, events = _fly_with_fault(sim, tmp_path, ftype, params, [])
+    names = [e.get("event") for e in events]
+    assert any(t.startswith(f"{PREFIX} fault_detected") for t in texts), \
+        f"no fault_detected STATUSTEXT; companion said: {texts}"
+    for ev in ("fault_detected", "source_switched", "mission_resumed"):
+        assert ev in names, f"no {ev} event: {names}"
+    print(f"{kind}: position error {err:.1f} m at most, clearance {clearance:.1f} m")
+    assert clearance > 0.0, f"hit an obstacle (clearance {clearance:.1f} m)"
+    assert err <= 10.0, f"the vehicle's position {err:.1f} m off within {WINDOW_S} s of the fault"
+
+
+@pytest.mark.timeout_s(240)
+def test_without_recovery_the_offset_diverts_the_vehicle(sim, tmp_path):
+    ftype, params = FAULTS["offset"]
+    err, clearance, texts, events = _fly_with_fault(sim, tmp_path, ftype, params,
+                                                    ["--no-recovery"])
+    names = [e.get("event") for e in events]
+    assert any(t.startswith(f"{PREFIX} fault_detected") for t in texts), \
+        f"no fault_detected STATUSTEXT; companion said: {texts}"
+    assert "source_switched" not in names, names
+    print(f"no recovery: position error {err:.1f} m at most, clearance {clearance:.1f} m")
+    assert err >= 15.0, f"the vehicle's position only {err:.1f} m off: not fooled"
