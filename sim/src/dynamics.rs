@@ -301,7 +301,7 @@ impl Dynamics {
         s.motor_rad_s = n0 + (k1.dn + k2.dn * 2.0 + k3.dn * 2.0 + k4.dn) * c;
         s.acc_ned_m_s2 = (s.vel_ned_m_s - v0) / dt_s;
         s.gyro_rate_b_rad_s = s.omega_b_rad_s;
-        self.ground_contact(s, &v0, dt_s)
+        self.ground_contact(s, &v0, &UnitQuaternion::new_normalize(q0), dt_s)
     }
 
     /// The ground is the plane down = 0 (flat terrain at home altitude). It pushes back but
@@ -314,6 +314,7 @@ impl Dynamics {
         &self,
         s: &mut RigidBodyState,
         v0: &Vector3<f64>,
+        q0: &UnitQuaternion<f64>,
         dt_s: f64,
     ) -> Option<Touchdown> {
         let af = &self.airframe;
@@ -332,13 +333,25 @@ impl Dynamics {
             s.vel_ned_m_s.z = 0.0;
         }
         if !lifting {
-            // Resting: friction stops sliding and turning. (The airframe keeps the small tilt
-            // it touched down with: settling it level within a step would be a gyro spike
-            // that the rate controller, still armed, answers with full torque.)
+            // Resting: friction stops sliding, and the airframe tips level onto its legs at
+            // up to 20 deg/s from where it was at the start of the step (the motors' torque
+            // does not turn it on the ground), a rate the gyro sees. (Settling level within a
+            // step would be a gyro spike the still-armed rate controller answers with full
+            // torque.)
             s.on_ground = true;
             s.vel_ned_m_s = Vector3::zeros();
             s.omega_b_rad_s = Vector3::zeros();
-            s.gyro_rate_b_rad_s = Vector3::zeros();
+            let (_, _, yaw) = q0.euler_angles();
+            let to_level =
+                (q0.inverse() * UnitQuaternion::from_euler_angles(0.0, 0.0, yaw)).scaled_axis();
+            let max_step = 20f64.to_radians() * dt_s;
+            let step = if to_level.norm() > max_step {
+                to_level * (max_step / to_level.norm())
+            } else {
+                to_level
+            };
+            s.q_nb = q0 * UnitQuaternion::from_scaled_axis(step);
+            s.gyro_rate_b_rad_s = step / dt_s;
         }
         s.acc_ned_m_s2 = (s.vel_ned_m_s - v0) / dt_s;
         impact

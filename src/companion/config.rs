@@ -14,8 +14,13 @@
 //! gps_velocity = true
 //! approach_alt_m = 15.0    # descend along the recovery route to this (0: mission altitude)
 //!
-//! [gentle_flight]          # enabled = false keeps the autopilot's own limits
+//! [fast_descent]           # MPC_Z_VEL_MAX_DN / MPC_LAND_SPEED during the recovery
 //! enabled = true
+//! z_vel_max_dn_m_s = 3.0
+//! land_speed_m_s = 1.2
+//!
+//! [gentle_flight]          # off by default: the autopilot's own limits
+//! enabled = false
 //! cruise_m_s = 3.0
 //! tilt_max_deg = 20.0
 //! acc_hor_m_s2 = 2.0
@@ -54,8 +59,17 @@ struct File {
     hold_heading: Option<bool>,
     gps_velocity: Option<bool>,
     approach_alt_m: Option<f64>,
+    fast_descent: Option<FastDescent>,
     gentle_flight: Option<Gentle>,
     recovery_nav: Option<RecoveryNav>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FastDescent {
+    enabled: Option<bool>,
+    z_vel_max_dn_m_s: Option<f32>,
+    land_speed_m_s: Option<f32>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -151,6 +165,18 @@ pub fn parse(text: &str) -> Result<CompanionConfig, String> {
         // 0 flies the recovery at the mission's altitude.
         cfg.approach_alt_m = (non_negative("approach_alt_m", v)? > 0.0).then_some(v);
     }
+    if let Some(d) = f.fast_descent {
+        if d.enabled == Some(false) {
+            cfg.fast_descent = None;
+        } else {
+            let (z, l) = cfg.fast_descent.unwrap_or((3.0, 1.2));
+            let z = d.z_vel_max_dn_m_s.unwrap_or(z);
+            let l = d.land_speed_m_s.unwrap_or(l);
+            positive("fast_descent.z_vel_max_dn_m_s", z as f64)?;
+            positive("fast_descent.land_speed_m_s", l as f64)?;
+            cfg.fast_descent = Some((z, l));
+        }
+    }
     if let Some(v) = f.gps_velocity {
         cfg.gps_velocity = v;
     }
@@ -158,6 +184,7 @@ pub fn parse(text: &str) -> Result<CompanionConfig, String> {
         if g.enabled == Some(false) {
             cfg.gentle_flight = None;
         } else {
+            // Enabling it without values flies (3, 20, 2).
             let (c, t, a) = cfg.gentle_flight.unwrap_or((3.0, 20.0, 2.0));
             let c = g.cruise_m_s.unwrap_or(c);
             let t = g.tilt_max_deg.unwrap_or(t);
@@ -244,12 +271,13 @@ mod tests {
     #[test]
     fn keys_override_the_defaults() {
         let c = parse(
-            "hold_heading = false\n[gentle_flight]\nenabled = false\n[recovery_nav]\n\
-             strapdown = false\naccel_noise_m_s2_sqrt_hz = 0.3\n",
+            "hold_heading = false\n[gentle_flight]\ncruise_m_s = 4.0\n[fast_descent]\n\
+             enabled = false\n[recovery_nav]\nstrapdown = false\naccel_noise_m_s2_sqrt_hz = 0.3\n",
         )
         .expect("valid");
         assert!(!c.hold_heading);
-        assert_eq!(c.gentle_flight, None);
+        assert_eq!(c.gentle_flight, Some((4.0, 20.0, 2.0)));
+        assert_eq!(c.fast_descent, None);
         let n = c.recovery_nav.expect("recovery filter");
         assert_eq!(n.ins, None);
         assert_eq!(n.accel_noise_m_s2_sqrt_hz, 0.3);

@@ -75,13 +75,17 @@ pub struct CompanionConfig {
     /// Replan when the position sigma has grown by this factor since the last plan. Default 1.5.
     pub replan_sigma_growth: f64,
     /// During the recovery, fly gently: (`MPC_XY_CRUISE` m/s, `MPC_TILTMAX_AIR` deg,
-    /// `MPC_ACC_HOR` m/s^2). Default (3, 20, 2); None keeps the autopilot's.
+    /// `MPC_ACC_HOR` m/s^2). None (default) keeps the autopilot's; e.g. (3, 20, 2).
     pub gentle_flight: Option<(f32, f32, f32)>,
     /// Fly the recovery at the heading of the fault (waypoint param4). Default true.
     pub hold_heading: bool,
     /// Descend along the recovery route to this altitude above home at the goal (m), so the
     /// landing there is short; None flies at the mission's altitude. Default 15.
     pub approach_alt_m: Option<f64>,
+    /// During the recovery, descend faster: (`MPC_Z_VEL_MAX_DN`, `MPC_LAND_SPEED`), m/s.
+    /// Default (3, 1.2): touchdown well under the 3 m/s a landing gear takes. None keeps the
+    /// autopilot's.
+    pub fast_descent: Option<(f32, f32)>,
     /// Test and fuse GPS fixes with their horizontal velocity too (from GPS_RAW_INT speed and
     /// course). Default true.
     pub gps_velocity: bool,
@@ -122,8 +126,12 @@ impl Default for CompanionConfig {
             replan_sigma_growth: 1.5,
             hold_heading: true,
             approach_alt_m: Some(15.0),
+            fast_descent: Some((3.0, 1.2)),
             gps_velocity: true,
-            gentle_flight: Some((3.0, 20.0, 2.0)),
+            // Measured on fig12_no_fault (10 draws each of offset, freeze, delay): with the
+            // INS, flying the recovery at the autopilot's own 5 m/s beat (3, 20, 2): success
+            // 10/0/20 % against 0/0/0 %, collisions 0/30/30 % against 30/40/10 %.
+            gentle_flight: None,
             detect_only: false,
         }
     }
@@ -204,6 +212,7 @@ pub struct Companion {
     /// The navigation filter for the recovery ([`CompanionConfig::recovery_nav`]), run beside
     /// the monitor's from the start and rewound to before the onset on the alarm.
     recovery_nav: Option<Box<Rewindable>>,
+    last_zupt_s: f64,
     q: Option<UnitQuaternion<f64>>,
     last_imu_us: Option<u64>,
     last_baro_alt: Option<f64>,
@@ -282,6 +291,7 @@ impl Companion {
             step: None,
             alarm: None,
             recovery_nav: None,
+            last_zupt_s: f64::NEG_INFINITY,
             next_odom_us: 0,
             next_hb_us: 0,
             plan_ne: Vec::new(),
@@ -695,6 +705,17 @@ impl Companion {
                 if let Some(b) = baro_new {
                     f.fuse_baro(b);
                 }
+                // Zero-velocity update while resting on the ground (within 0.5 m of home
+                // altitude, the IMU still): without it the INS keeps the drift it had at
+                // touchdown, the vehicle's EV-fused estimate moves with it, and its land
+                // detector never sees it stop.
+                let still = imu.gyro_b_rad_s.norm() < 0.05
+                    && (imu.accel_b_m_s2.norm() - crate::localize::nav::GRAVITY_M_S2).abs() < 0.3;
+                let low = self.last_baro_alt.is_some_and(|a| a < 0.5);
+                if still && low && imu.t_s - self.last_zupt_s >= 0.1 {
+                    self.last_zupt_s = imu.t_s;
+                    f.fuse_velocity_ned(&Vector3::zeros(), 0.05);
+                }
             }
             None => {}
         }
@@ -805,6 +826,14 @@ impl Companion {
                 ("MPC_XY_CRUISE", Err(cruise)),
                 ("MPC_TILTMAX_AIR", Err(tilt)),
                 ("MPC_ACC_HOR", Err(acc)),
+            ]);
+        }
+        // Come down quickly at the goal: the descent is time without GPS too (60 m at PX4's
+        // 1.5 / 0.7 m/s is 47 s).
+        if let Some((down, land)) = self.cfg.fast_descent {
+            self.param_queue.extend([
+                ("MPC_Z_VEL_MAX_DN", Err(down)),
+                ("MPC_LAND_SPEED", Err(land)),
             ]);
         }
         self.params = None;

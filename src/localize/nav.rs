@@ -253,6 +253,10 @@ pub struct NavFilter {
     /// Stationary variance of each link's shadowing state, dB^2 (the LOS shadowing, or the
     /// LOS/NLOS mixture's variance at the last reading's elevation).
     shadow_var_db2: Vec<f64>,
+    /// Probability that each link is LOS, tracked over time in the posterior mode
+    /// ([`NavParams::rss_los_posterior`]): a two-state Markov chain that forgets towards eq. (1)
+    /// over the shadowing's decorrelation distance (NaN: not yet read).
+    los_prob: Vec<f64>,
 }
 
 /// Variance of the eq. (1) LOS/NLOS mixture about its mean, dB^2:
@@ -320,6 +324,7 @@ impl NavFilter {
             set(&mut p, IS + k, shadow_var0);
         }
         let shadow_var_db2 = vec![shadow_var0; gbs.len()];
+        let n_gbs = gbs.len();
         if let Some(ins) = params.ins {
             let ia = IS + gbs.len();
             set(&mut p, ia, ins.tilt_init_rad.powi(2));
@@ -339,6 +344,7 @@ impl NavFilter {
             q_nb: None,
             last_yaw_ref_s: f64::NEG_INFINITY,
             shadow_var_db2,
+            los_prob: vec![f64::NAN; n_gbs],
         }
     }
 
@@ -459,6 +465,12 @@ impl NavFilter {
         let n_s = IS + self.gbs.len();
         for k in IS..n_s {
             self.x[k] *= rho_s;
+        }
+        for pk in self.los_prob.iter_mut() {
+            // Forgets towards 1/2 here; fuse_rss mixes in eq. (1) at the elevation.
+            if pk.is_finite() {
+                *pk = 0.5 + (*pk - 0.5) * rho_s;
+            }
         }
         // Transition matrix.
         let mut f = DMatrix::<f64>::identity(n, n);
@@ -699,13 +711,23 @@ impl NavFilter {
                     let (s_l, s_n) = (hph + r_var, hph + r_var + extra);
                     let (nu_l, nu_n) = (rss_dbm - pred, rss_dbm - (pred - l));
                     let lik = |nu: f64, s: f64| (-0.5 * nu * nu / s).exp() / s.sqrt();
-                    let a = p_los * lik(nu_l, s_l);
-                    let b = (1.0 - p_los) * lik(nu_n, s_n);
+                    // Prior of this reading: the link's tracked state, pulled towards eq. (1)
+                    // by what it forgot since the last reading.
+                    let tracked = self.los_prob[k];
+                    let prior = if tracked.is_finite() {
+                        let keep = (2.0 * (tracked - 0.5)).abs();
+                        keep * tracked + (1.0 - keep) * p_los
+                    } else {
+                        p_los
+                    };
+                    let a = prior * lik(nu_l, s_l);
+                    let b = (1.0 - prior) * lik(nu_n, s_n);
                     let w_n = if a + b > 0.0 {
                         b / (a + b)
                     } else {
-                        1.0 - p_los
+                        1.0 - prior
                     };
+                    self.los_prob[k] = (1.0 - w_n).clamp(0.001, 0.999);
                     pred -= w_n * l;
                     r_var += w_n * extra + w_n * (1.0 - w_n) * l * l;
                 } else {
@@ -729,6 +751,22 @@ impl NavFilter {
             }
         }
         fused
+    }
+
+    /// Fuses a velocity measurement (NED, m/s, per-axis sigma), e.g. a zero-velocity update
+    /// while the vehicle rests on the ground.
+    pub fn fuse_velocity_ned(&mut self, vel_ned_m_s: &Vector3<f64>, sigma_m_s: f64) -> Innovation {
+        let n = self.x.len();
+        let mut h = DMatrix::zeros(3, n);
+        let v = self.vel_ned_m_s();
+        for k in 0..3 {
+            h[(k, IV + k)] = 1.0;
+        }
+        let nu = DVector::from_iterator(3, (0..3).map(|k| vel_ned_m_s[k] - v[k]));
+        let r = DMatrix::from_diagonal_element(3, 3, sigma_m_s.powi(2));
+        let innov = self.innovation(h, nu, r);
+        self.fuse(&innov);
+        innov
     }
 
     /// Fuses an external horizontal position fix (e.g. a snapshot RSS [`super::Fix`]) with its
