@@ -396,9 +396,7 @@ pub fn fly(
             (Some(a), Some(t0)) => Some(a.t_detect_s - t0),
             _ => None,
         },
-        detected_kind: alarm
-            .as_ref()
-            .map(|a| format!("{:?}", a.kind).to_lowercase()),
+        detected_kind: alarm.as_ref().map(|a| a.kind.name().to_string()),
         nav_rmse_m: (n_err > 0).then(|| (sq_err / n_err as f64).sqrt()),
         nav_max_m: (n_err > 0).then_some(max_err),
         replans: logs.plans.len(),

@@ -52,6 +52,22 @@ fn an_offset_in_a_recorded_flight_is_found_and_a_clean_flight_stays_silent() {
     let t = lines[0]["t_detect_s"].as_f64().unwrap();
     assert!((60.0..60.5).contains(&t), "detected at {t}");
     assert!(lines[0]["t_onset_est_s"].as_f64().unwrap() <= t);
+    // A freeze trips several tests: one line per alarm, each kind once, the freeze first.
+    let (code, out, err) = detect(&tlog_of("fault_freeze", &dir));
+    assert_eq!(code, 0, "{err}");
+    let kinds: Vec<String> = out
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).expect("JSON line");
+            assert!(v["t_detect_s"].as_f64().unwrap() >= 60.0, "{l}");
+            v["kind"].as_str().unwrap().to_string()
+        })
+        .collect();
+    assert!(kinds.len() >= 2 && kinds[0] == "freeze", "{out}");
+    let mut unique = kinds.clone();
+    unique.sort();
+    unique.dedup();
+    assert_eq!(unique.len(), kinds.len(), "a kind reported twice: {out}");
     let (code, out, _) = detect(&tlog_of("no_fault", &dir));
     assert_eq!(code, 0);
     assert!(

@@ -503,7 +503,7 @@ pub fn tlog_frames(bytes: &[u8]) -> Result<Vec<&[u8]>, String> {
 }
 
 /// `rcaapf detect --tlog`: alarms of the companion's GPS monitor over a recorded flight, as
-/// JSON lines (the first alarm: the monitor latches and rewinds on it).
+/// JSON lines, one per alarm (the monitor latches one per kind; it rewinds on the first).
 fn run_tlog(path: &Path) -> anyhow::Result<ExitCode> {
     use crate::companion::{Companion, CompanionConfig};
     let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
@@ -518,7 +518,7 @@ fn run_tlog(path: &Path) -> anyhow::Result<ExitCode> {
         comp.poll();
         while comp.poll_transmit().is_some() {}
         for ev in comp.drain_events() {
-            if ev.event == "fault_detected" {
+            if ev.event == "fault_detected" || ev.event == "alarm" {
                 let mut o = serde_json::Map::new();
                 o.insert(
                     "kind".into(),

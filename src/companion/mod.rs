@@ -779,7 +779,22 @@ impl Companion {
     }
 
     fn on_alarms(&mut self, alarms: Vec<Alarm>) {
-        if alarms.is_empty() || self.alarm.is_some() {
+        if alarms.is_empty() {
+            return;
+        }
+        if self.alarm.is_some() {
+            // Later alarms (the monitor latches one per kind) are reported, not acted on.
+            for a in alarms {
+                self.emit(
+                    "alarm",
+                    &[
+                        ("kind", a.kind.name().into()),
+                        ("onset_s", a.t_onset_est_s.into()),
+                        ("detect_s", a.t_detect_s.into()),
+                        ("statistic", a.statistic.into()),
+                    ],
+                );
+            }
             return;
         }
         let a = alarms
@@ -797,8 +812,9 @@ impl Companion {
                 ("statistic", a.statistic.into()),
             ],
         );
-        // Navigate on the recovery filter from here on, restarted from before the onset.
-        if let Some(mut r) = self.recovery_nav.take() {
+        // Navigate on the recovery filter from here on, restarted from before the onset (a
+        // log replay keeps the monitor, for the alarms that follow).
+        if let Some(mut r) = self.recovery_nav.take().filter(|_| !self.cfg.detect_only) {
             r.rewind_without_gps(a.t_onset_est_s - self.cfg.monitor.rewind_margin_s);
             self.nav = Some(Nav::Filter(Box::new(r.filter)));
         }

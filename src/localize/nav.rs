@@ -246,6 +246,9 @@ pub struct NavFilter {
     p: DMatrix<f64>,
     t_s: f64,
     last_accel_ned_m_s2: Vector3<f64>,
+    /// The acceleration averaged over the GPS latency (first-order, time constant
+    /// `gps_latency_s`): `v - latency a_avg` is the velocity a latency ago.
+    accel_avg_ned_m_s2: Vector3<f64>,
     /// Strapdown attitude (body to NED), once initialised.
     q_nb: Option<UnitQuaternion<f64>>,
     /// Time of the last heading-reference update, s.
@@ -341,6 +344,7 @@ impl NavFilter {
             p,
             t_s: init.t_s,
             last_accel_ned_m_s2: Vector3::zeros(),
+            accel_avg_ned_m_s2: Vector3::zeros(),
             q_nb: None,
             last_yaw_ref_s: f64::NEG_INFINITY,
             shadow_var_db2,
@@ -443,6 +447,8 @@ impl NavFilter {
         let f_corr = imu.accel_b_m_s2 - self.accel_bias_m_s2();
         let a = r * f_corr + Vector3::new(0.0, 0.0, GRAVITY_M_S2);
         self.last_accel_ned_m_s2 = a;
+        let tau = self.params.gps_latency_s.max(1e-3);
+        self.accel_avg_ned_m_s2 += (a - self.accel_avg_ned_m_s2) * (dt / tau).min(1.0);
         let v = self.vel_ned_m_s();
         let speed = v.norm();
         let n = self.x.len();
@@ -597,9 +603,11 @@ impl NavFilter {
             r[(k, k)] = self.params.gps_white_m.powi(2);
         }
         if let Some(vz) = fix.vel_ned_m_s {
-            // The velocity at the measurement time, `v - latency a` (a lag of 0.1 s at 2 m/s^2
-            // is 0.2 m/s, twice the receiver's noise, and would be read as a tilt error).
-            let v = self.vel_ned_m_s() - self.last_accel_ned_m_s2 * lat;
+            // The velocity at the measurement time, `v - latency a` with `a` averaged over the
+            // latency (a lag of 0.1 s at 2 m/s^2 is 0.2 m/s, twice the receiver's noise, and
+            // would be read as a tilt error; one sample's `a` would turn a touchdown's
+            // one-sample deceleration into a 35 m/s velocity).
+            let v = self.vel_ned_m_s() - self.accel_avg_ned_m_s2 * lat;
             for (row, &k) in vel_rows.iter().enumerate() {
                 h[(3 + row, IV + k)] = 1.0;
                 nu[3 + row] = vz[k] - v[k];
