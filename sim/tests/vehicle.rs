@@ -50,8 +50,12 @@ impl Gcs {
     fn drain(&mut self) {
         while let Some(out) = self.ep.poll_transmit() {
             if !out.goes_to(0) {
-                // Our own frames forwarded to the other link (MAVLink routing): not for us.
-                assert!(out.goes_to(1) && out.skip == Some(0), "{out:?}");
+                // Our own frames forwarded to the other link (MAVLink routing), or the other
+                // link's own telemetry streams: not for us.
+                assert!(
+                    out.link == Some(1) || (out.goes_to(1) && out.skip == Some(0)),
+                    "{out:?}"
+                );
                 continue;
             }
             assert!(
@@ -593,4 +597,69 @@ fn a_mission_flown_over_mavlink_reports_every_item_reached() {
         "back home: {:?}",
         g.sim.truth().pos_ned_m
     );
+}
+
+#[test]
+fn message_intervals_are_per_link_and_highres_imu_is_the_interval_mean() {
+    // SET_MESSAGE_INTERVAL(HIGHRES_IMU, 10 ms) from link 0 sets link 0 only; link 1 keeps the
+    // default 10 Hz. And each HIGHRES_IMU carries the mean of the IMU samples since the previous
+    // one on its link: at rest its gyro noise is that of 5 samples (100 Hz from 500 Hz), not one.
+    let mut sim = Simulation::new(common::config(vec![])).unwrap();
+    let mut ep = VehicleEndpoint::new(2, &sim);
+    // Once the IMU has sampled (before, HIGHRES_IMU has nothing to carry: UNSUPPORTED).
+    while sim.time().as_secs_f64() < 0.5 {
+        assert!(sim.step().is_none());
+        ep.poll(&mut sim);
+        while ep.poll_transmit().is_some() {}
+    }
+    let cmd = M::COMMAND_LONG(c::COMMAND_LONG_DATA {
+        param1: 105.0,
+        param2: 10_000.0,
+        target_system: 1,
+        target_component: 1,
+        command: c::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        ..Default::default()
+    });
+    ep.handle_datagram(&mut sim, 0, &codec::encode_v2(&cmd.into(), 245, 190, 0));
+    let mut acked = false;
+    while let Some(out) = ep.poll_transmit() {
+        let (mut frames, mut errors) = (Vec::new(), Vec::new());
+        codec::decode_datagram(&out.bytes, &mut frames, &mut errors);
+        for f in frames {
+            if let Ok(AnyMessage::Common(M::COMMAND_ACK(a))) = f.message {
+                acked |= a.result == c::MavResult::MAV_RESULT_ACCEPTED;
+            }
+        }
+    }
+    assert!(acked, "SET_MESSAGE_INTERVAL accepted");
+    let mut counts = [0usize; 2];
+    let mut gyro_x = Vec::new();
+    let t_end = 4.0;
+    while sim.time().as_secs_f64() < t_end {
+        assert!(sim.step().is_none());
+        ep.poll(&mut sim);
+        while let Some(out) = ep.poll_transmit() {
+            let (mut frames, mut errors) = (Vec::new(), Vec::new());
+            codec::decode_datagram(&out.bytes, &mut frames, &mut errors);
+            for f in frames {
+                if let Ok(AnyMessage::Common(M::HIGHRES_IMU(h))) = f.message {
+                    for (l, n) in counts.iter_mut().enumerate() {
+                        if out.goes_to(l) {
+                            *n += 1;
+                        }
+                    }
+                    if out.goes_to(0) && sim.time().as_secs_f64() > 1.0 {
+                        gyro_x.push(h.xgyro as f64);
+                    }
+                }
+            }
+        }
+    }
+    // 3.5 s at 100 Hz and at 10 Hz.
+    assert!((340..=360).contains(&counts[0]), "link 0: {counts:?}");
+    assert!((33..=37).contains(&counts[1]), "link 1: {counts:?}");
+    let m = gyro_x.iter().sum::<f64>() / gyro_x.len() as f64;
+    let sd = (gyro_x.iter().map(|g| (g - m).powi(2)).sum::<f64>() / gyro_x.len() as f64).sqrt();
+    // One sample: 0.003 rad/s; the mean of 5: 0.0013.
+    assert!(sd < 0.002 && sd > 0.0008, "HIGHRES_IMU gyro scatter {sd}");
 }

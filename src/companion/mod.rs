@@ -61,7 +61,9 @@ pub struct CompanionConfig {
     pub inflation_sigma: f64,
     /// Vehicle radius for planning (m). Default 0.5.
     pub vehicle_radius_m: f64,
-    /// Requested IMU / attitude stream rate (Hz). Default 250.
+    /// Requested IMU / attitude stream rate (Hz). Default 100: HIGHRES_IMU carries the mean over
+    /// its interval, and measured on fig12_no_fault and no_fault (12 draws of four kinds) 100 Hz
+    /// flew as well as 250 Hz at 1.5x the missions per second.
     pub imu_rate_hz: f64,
     pub monitor: MonitorParams,
     /// The monitor's filter: the detectors' residuals come from it. Default: the autopilot's
@@ -101,7 +103,7 @@ impl Default for CompanionConfig {
             odometry_hz: 30.0,
             inflation_sigma: 3.0,
             vehicle_radius_m: 0.5,
-            imu_rate_hz: 250.0,
+            imu_rate_hz: 100.0,
             monitor: MonitorParams::default(),
             // The LOS/NLOS mixture of eq. (1) with the urban constants the radio survey gives
             // (the SITL's defaults): measured on default, fault_freeze, fault_dropout and

@@ -565,8 +565,14 @@ impl NavFilter {
     }
 
     fn symmetrise(&mut self) {
-        let pt = self.p.transpose();
-        self.p = (&self.p + pt) * 0.5;
+        let n = self.p.nrows();
+        for i in 0..n {
+            for j in (i + 1)..n {
+                let m = 0.5 * (self.p[(i, j)] + self.p[(j, i)]);
+                self.p[(i, j)] = m;
+                self.p[(j, i)] = m;
+            }
+        }
     }
 
     fn innovation(&self, h: DMatrix<f64>, nu: DVector<f64>, r: DMatrix<f64>) -> Innovation {

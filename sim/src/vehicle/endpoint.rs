@@ -123,7 +123,9 @@ const RSS_ID: u32 = 52600;
 pub struct VehicleEndpoint {
     links: usize,
     seq: u8,
-    streams: BTreeMap<u32, Stream>,
+    /// Telemetry streams per (link, message id): SET_MESSAGE_INTERVAL sets the rate on the
+    /// link it came from, as PX4 does per MAVLink instance.
+    streams: BTreeMap<(usize, u32), Stream>,
     rss_enabled: bool,
     outbox: VecDeque<Outgoing>,
     pub stats: LinkStats,
@@ -133,7 +135,7 @@ pub struct VehicleEndpoint {
     /// IMU sums at the last HIGHRES_IMU, and the mean since the one before it (specific
     /// force, rate): HIGHRES_IMU reports the mean over its interval, not one sample, so a
     /// stream slower than the IMU does not alias its vibration into a bias.
-    imu_prev_sums: (Vector3<f64>, Vector3<f64>, u64),
+    imu_prev_sums: BTreeMap<usize, (Vector3<f64>, Vector3<f64>, u64)>,
     imu_mean: Option<(Vector3<f64>, Vector3<f64>)>,
     battery_used_mah: f64,
     last_poll: Option<SimTime>,
@@ -170,14 +172,16 @@ impl VehicleEndpoint {
     /// the simulation's mission and the world's obstacles as the geofence.
     pub fn new(links: usize, sim: &Simulation) -> Self {
         let mut streams = BTreeMap::new();
-        for &(id, hz) in DEFAULT_RATES {
-            streams.insert(
-                id,
-                Stream {
-                    interval_us: Some((1e6 / hz) as u64),
-                    next_us: 0,
-                },
-            );
+        for link in 0..links.max(1) {
+            for &(id, hz) in DEFAULT_RATES {
+                streams.insert(
+                    (link, id),
+                    Stream {
+                        interval_us: Some((1e6 / hz) as u64),
+                        next_us: 0,
+                    },
+                );
+            }
         }
         Self {
             links: links.max(1),
@@ -189,7 +193,7 @@ impl VehicleEndpoint {
             failure: FailureParams::default(),
             stores: MissionStores::from_sim(sim),
             tlog: None,
-            imu_prev_sums: (Vector3::zeros(), Vector3::zeros(), 0),
+            imu_prev_sums: BTreeMap::new(),
             imu_mean: None,
             battery_used_mah: 0.0,
             last_poll: None,
@@ -716,7 +720,7 @@ impl VehicleEndpoint {
                     Some((interval as u64).max(1000))
                 };
                 self.streams.insert(
-                    id,
+                    (link, id),
                     Stream {
                         interval_us: iv,
                         next_us: now.0,
@@ -915,23 +919,25 @@ impl VehicleEndpoint {
                 }
             }
         }
-        let ids: Vec<u32> = self
+        let due: Vec<(usize, u32)> = self
             .streams
             .iter()
             .filter(|(_, s)| s.interval_us.is_some() && s.next_us <= now.0)
-            .map(|(id, _)| *id)
+            .map(|(k, _)| *k)
             .collect();
-        for id in ids {
+        for (link, id) in due {
             if id == 105 {
+                // The mean since this link's previous HIGHRES_IMU.
                 let (a, g, n) = sim.imu_sums();
-                let (pa, pg, pn) = self.imu_prev_sums;
-                if n > pn {
+                let prev = self.imu_prev_sums.entry(link).or_insert((a, g, n));
+                let (pa, pg, pn) = *prev;
+                self.imu_mean = (n > pn).then(|| {
                     let k = 1.0 / (n - pn) as f64;
-                    self.imu_mean = Some(((a - pa) * k, (g - pg) * k));
-                }
-                self.imu_prev_sums = (a, g, n);
+                    ((a - pa) * k, (g - pg) * k)
+                });
+                *prev = (a, g, n);
             }
-            if let Some(s) = self.streams.get_mut(&id) {
+            if let Some(s) = self.streams.get_mut(&(link, id)) {
                 let iv = s.interval_us.unwrap_or(u64::MAX);
                 s.next_us = if s.next_us + iv <= now.0 {
                     now.0 + iv
@@ -941,7 +947,7 @@ impl VehicleEndpoint {
             }
             if let Some(ms) = self.make_message(sim, id) {
                 for m in ms {
-                    self.send(now, None, m);
+                    self.send(now, Some(link), m);
                 }
             }
         }
