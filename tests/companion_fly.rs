@@ -196,3 +196,53 @@ fn without_recovery_it_detects_but_does_not_act() {
         .iter()
         .any(|(_, f)| matches!(f.message, Ok(AnyMessage::Common(M::ODOMETRY(_))))));
 }
+
+fn scenario(name: &str) -> rcaapf_sim::runner::SimConfig {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("mission_plans")
+        .join(format!("{name}.toml"));
+    rcaapf::cli::sim::load_config(Some(&path))
+        .expect("scenario")
+        .1
+}
+
+#[test]
+fn a_lost_fix_gets_its_grace_and_a_returning_one_restarts_the_monitor() {
+    let grace = CompanionConfig::default().dropout_grace_s;
+    assert!(grace > 0.0);
+    // Permanent dropout at 60 s: `gps_gap` at the alarm, the take-over `grace` later.
+    let (_, logs) = fly(
+        scenario("fault_dropout"),
+        CompanionConfig::default(),
+        10.0,
+        0.0,
+        false,
+    )
+    .expect("flies");
+    let t = |name: &str| logs.events.iter().find(|e| e.event == name).map(|e| e.t_s);
+    let gap = t("gps_gap").expect("gps_gap");
+    let det = t("fault_detected").expect("fault_detected");
+    assert!((60.0..61.0).contains(&gap), "gap at {gap}");
+    assert!(
+        (det - gap - grace).abs() < 0.05,
+        "taken over at {det}, gap at {gap}"
+    );
+    assert!(t("source_switched").is_some_and(|s| s >= det));
+    // Intermittent (3 s off, 2 s on from 60 s): every gap shorter than the grace, so the fix
+    // comes back each time and the companion never takes over.
+    let (_, logs) = fly(
+        scenario("fault_intermittent"),
+        CompanionConfig::default(),
+        10.0,
+        0.0,
+        false,
+    )
+    .expect("flies");
+    let names: Vec<&str> = logs.events.iter().map(|e| &*e.event).collect();
+    assert!(
+        names.contains(&"gps_gap") && names.contains(&"gps_back"),
+        "{names:?}"
+    );
+    assert!(!names.contains(&"fault_detected"), "{names:?}");
+    assert!(!names.contains(&"source_switched"), "{names:?}");
+}

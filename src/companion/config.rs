@@ -12,6 +12,7 @@
 //! replan_sigma_growth = 1.5
 //! hold_heading = true
 //! gps_velocity = true
+//! dropout_grace_s = 4.0    # a lost fix must stay lost this long before the take-over
 //! approach_alt_m = 15.0    # descend along the recovery route to this (0: mission altitude)
 //!
 //! [fast_descent]           # MPC_Z_VEL_MAX_DN / MPC_LAND_SPEED during the recovery
@@ -57,6 +58,7 @@ struct File {
     imu_rate_hz: Option<f64>,
     replan_sigma_growth: Option<f64>,
     hold_heading: Option<bool>,
+    dropout_grace_s: Option<f64>,
     gps_velocity: Option<bool>,
     approach_alt_m: Option<f64>,
     fast_descent: Option<FastDescent>,
@@ -176,6 +178,9 @@ pub fn parse(text: &str) -> Result<CompanionConfig, String> {
             positive("fast_descent.land_speed_m_s", l as f64)?;
             cfg.fast_descent = Some((z, l));
         }
+    }
+    if let Some(v) = f.dropout_grace_s {
+        cfg.dropout_grace_s = non_negative("dropout_grace_s", v)?;
     }
     if let Some(v) = f.gps_velocity {
         cfg.gps_velocity = v;

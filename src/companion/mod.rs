@@ -79,6 +79,11 @@ pub struct CompanionConfig {
     /// During the recovery, fly gently: (`MPC_XY_CRUISE` m/s, `MPC_TILTMAX_AIR` deg,
     /// `MPC_ACC_HOR` m/s^2). None (default) keeps the autopilot's; e.g. (3, 20, 2).
     pub gentle_flight: Option<(f32, f32, f32)>,
+    /// A dropout (no fix) is acted on only if the fix stays away this long (s); a fix that
+    /// returns sooner restarts the monitor. Default 4 (under PX4's 5 s `EKF2_NOAID_TOUT`);
+    /// 0 acts at once. Measured (default scenario, 40 intermittent draws): recovery on every
+    /// gap succeeded in 1 of 40, the autopilot alone in 29 of 40.
+    pub dropout_grace_s: f64,
     /// Fly the recovery at the heading of the fault (waypoint param4). Default true.
     pub hold_heading: bool,
     /// Descend along the recovery route to this altitude above home at the goal (m), so the
@@ -127,6 +132,7 @@ impl Default for CompanionConfig {
             }),
             replan_sigma_growth: 1.5,
             hold_heading: true,
+            dropout_grace_s: 4.0,
             approach_alt_m: Some(15.0),
             fast_descent: Some((3.0, 1.2)),
             gps_velocity: true,
@@ -214,6 +220,8 @@ pub struct Companion {
     /// The navigation filter for the recovery ([`CompanionConfig::recovery_nav`]), run beside
     /// the monitor's from the start and rewound to before the onset on the alarm.
     recovery_nav: Option<Box<Rewindable>>,
+    /// A dropout alarm waiting out its grace: the alarm and when it came (s).
+    gps_gap: Option<(Alarm, f64)>,
     last_zupt_s: f64,
     q: Option<UnitQuaternion<f64>>,
     last_imu_us: Option<u64>,
@@ -293,6 +301,7 @@ impl Companion {
             step: None,
             alarm: None,
             recovery_nav: None,
+            gps_gap: None,
             last_zupt_s: f64::NEG_INFINITY,
             next_odom_us: 0,
             next_hb_us: 0,
@@ -761,6 +770,31 @@ impl Companion {
             }
             return;
         }
+        if self.gps_gap.is_some() && self.alarm.is_none() {
+            // The fix is back within the grace: a fresh monitor from here (it latched the
+            // dropout and stopped trusting GPS), the recovery filter's velocity to start from.
+            self.gps_gap = None;
+            let vel = self
+                .recovery_nav
+                .as_ref()
+                .map(|r| r.filter.vel_ned_m_s())
+                .unwrap_or_else(Vector3::zeros);
+            let init = NavInit {
+                t_s,
+                pos_ned_m: pos,
+                pos_sigma_m: 3.0,
+                vel_ned_m_s: vel,
+                vel_sigma_m_s: 0.5,
+            };
+            let m = GpsMonitor::new(
+                self.cfg.monitor,
+                self.cfg.nav.clone(),
+                self.gbs_list(),
+                init,
+            );
+            self.nav = Some(Nav::Monitor(Box::new(m)));
+            self.emit("gps_back", &[]);
+        }
         if let Some(Nav::Monitor(m)) = self.nav.as_mut() {
             // GPS_RAW_INT carries ground speed and course, no vertical speed (NaN: unmeasured).
             let v = g.vel as f64 * 0.01;
@@ -804,6 +838,24 @@ impl Companion {
             .min_by(|x, y| x.t_detect_s.total_cmp(&y.t_detect_s))
             .cloned()
             .unwrap_or_else(|| alarms[0].clone());
+        // A fix that stops coming is not a fix that lies: give it `dropout_grace_s` to come
+        // back before taking over (the autopilot dead-reckons a short gap itself).
+        if a.kind == crate::detect::AlarmKind::Dropout
+            && self.cfg.dropout_grace_s > 0.0
+            && self.cfg.recovery
+        {
+            if self.gps_gap.is_none() {
+                self.emit("gps_gap", &[("detect_s", a.t_detect_s.into())]);
+                self.gps_gap = Some((a, self.time_s()));
+            }
+            return;
+        }
+        self.act_on_alarm(a);
+    }
+
+    /// The first alarm taken as a permanent fault.
+    fn act_on_alarm(&mut self, a: Alarm) {
+        self.gps_gap = None;
         self.set_phase(Phase::FaultConfirmed);
         self.emit(
             "fault_detected",
@@ -1241,6 +1293,11 @@ impl Companion {
 
     pub fn poll(&mut self) {
         let now = self.now_us;
+        if let Some((a, t0)) = self.gps_gap.clone() {
+            if self.time_s() - t0 >= self.cfg.dropout_grace_s {
+                self.act_on_alarm(a);
+            }
+        }
         if now >= self.next_hb_us {
             self.next_hb_us = now + 1_000_000;
             self.out.send(M::HEARTBEAT(c::HEARTBEAT_DATA {
