@@ -733,6 +733,25 @@ impl Companion {
         self.on_alarms(alarms);
     }
 
+    fn new_monitor(&self, init: NavInit) -> Nav {
+        Nav::Monitor(Box::new(GpsMonitor::new(
+            self.cfg.monitor,
+            self.cfg.nav.clone(),
+            self.gbs_list(),
+            init,
+        )))
+    }
+
+    /// An alarm's fields for the event log and STATUSTEXT.
+    fn alarm_fields(a: &Alarm) -> [(&'static str, serde_json::Value); 4] {
+        [
+            ("kind", a.kind.name().into()),
+            ("onset_s", a.t_onset_est_s.into()),
+            ("detect_s", a.t_detect_s.into()),
+            ("statistic", a.statistic.into()),
+        ]
+    }
+
     fn on_gps(&mut self, g: &c::GPS_RAW_INT_DATA) {
         if (g.fix_type as u32) < 3 || self.last_gps_us == Some(g.time_usec) {
             return;
@@ -754,13 +773,7 @@ impl Companion {
                     vel_ned_m_s: Vector3::zeros(),
                     vel_sigma_m_s: 1.0,
                 };
-                let m = GpsMonitor::new(
-                    self.cfg.monitor,
-                    self.cfg.nav.clone(),
-                    self.gbs_list(),
-                    init,
-                );
-                self.nav = Some(Nav::Monitor(Box::new(m)));
+                self.nav = Some(self.new_monitor(init));
                 self.recovery_nav = self.cfg.recovery_nav.clone().map(|p| {
                     let f = NavFilter::new(p, self.gbs_list(), init);
                     Box::new(Rewindable::new(f, self.cfg.monitor.history_s, 0.5))
@@ -786,13 +799,7 @@ impl Companion {
                 vel_ned_m_s: vel,
                 vel_sigma_m_s: 0.5,
             };
-            let m = GpsMonitor::new(
-                self.cfg.monitor,
-                self.cfg.nav.clone(),
-                self.gbs_list(),
-                init,
-            );
-            self.nav = Some(Nav::Monitor(Box::new(m)));
+            self.nav = Some(self.new_monitor(init));
             self.emit("gps_back", &[]);
         }
         if let Some(Nav::Monitor(m)) = self.nav.as_mut() {
@@ -821,15 +828,7 @@ impl Companion {
         if self.alarm.is_some() {
             // Later alarms (the monitor latches one per kind) are reported, not acted on.
             for a in alarms {
-                self.emit(
-                    "alarm",
-                    &[
-                        ("kind", a.kind.name().into()),
-                        ("onset_s", a.t_onset_est_s.into()),
-                        ("detect_s", a.t_detect_s.into()),
-                        ("statistic", a.statistic.into()),
-                    ],
-                );
+                self.emit("alarm", &Self::alarm_fields(&a));
             }
             return;
         }
@@ -857,15 +856,7 @@ impl Companion {
     fn act_on_alarm(&mut self, a: Alarm) {
         self.gps_gap = None;
         self.set_phase(Phase::FaultConfirmed);
-        self.emit(
-            "fault_detected",
-            &[
-                ("kind", a.kind.name().into()),
-                ("onset_s", a.t_onset_est_s.into()),
-                ("detect_s", a.t_detect_s.into()),
-                ("statistic", a.statistic.into()),
-            ],
-        );
+        self.emit("fault_detected", &Self::alarm_fields(&a));
         // Navigate on the recovery filter from here on, restarted from before the onset (a
         // log replay keeps the monitor, for the alarms that follow).
         if let Some(mut r) = self.recovery_nav.take().filter(|_| !self.cfg.detect_only) {
