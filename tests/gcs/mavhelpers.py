@@ -561,6 +561,29 @@ def decode_param(pv):
 
 # ---------------------------------------------------------------- truth checks
 
+def fence_exclusions(home, fence):
+    """The exclusion circles ((n, e), r) and polygons [(n, e), ...] of fence items, NE metres."""
+    circles = [(home.to_ne(f.lat, f.lon), f.params[0]) for f in fence if f.command == 5004]
+    polys, cur = [], []
+    for f in fence:
+        if f.command == 5002:
+            cur.append(home.to_ne(f.lat, f.lon))
+            if len(cur) == int(f.params[0]):
+                polys.append(cur)
+                cur = []
+    return circles, polys
+
+
+def fence_clearance(circles, polys, p):
+    """Distance (m) from p to the nearest exclusion (negative inside a circle)."""
+    best = math.inf
+    for (cn, ce), r in circles:
+        best = min(best, math.hypot(p[0] - cn, p[1] - ce) - r)
+    for poly in polys:
+        best = min(best, polygon_clearance(p, poly))
+    return best
+
+
 def truth_ne(home, t):
     return home.to_ne(t.lat, t.lon)
 

@@ -25,7 +25,7 @@ import threading
 import pytest
 
 from conftest import BIN, PLANS, REPO
-from mavhelpers import FENCE, MISSION, M, Link, polygon_clearance, truth_ne
+from mavhelpers import FENCE, MISSION, M, Link, fence_clearance, fence_exclusions, truth_ne
 from test_qgc_plan import qgc_plan_items
 
 PREFIX = "RCAAPF:"
@@ -82,24 +82,6 @@ class CompanionProcess:
         return rc
 
 
-def _clearance(home, fence, p):
-    best = math.inf
-    for f in fence:
-        if f.command == 5004:
-            c = home.to_ne(f.lat, f.lon)
-            best = min(best, math.hypot(p[0] - c[0], p[1] - c[1]) - f.params[0])
-    polys, cur = [], []
-    for f in fence:
-        if f.command == 5002:
-            cur.append(home.to_ne(f.lat, f.lon))
-            if len(cur) == int(f.params[0]):
-                polys.append(cur)
-                cur = []
-    for poly in polys:
-        best = min(best, polygon_clearance(p, poly))
-    return best
-
-
 def _fly_with_fault(sim, tmp_path, failure_type, params, companion_args):
     vehicle = sim("fig12_no_fault.toml")
     companion = CompanionProcess(companion_args, tmp_path / "companion.log")
@@ -139,7 +121,8 @@ def _fly_with_fault(sim, tmp_path, failure_type, params, companion_args):
             en = home.to_ne(msg.lat * 1e-7, msg.lon * 1e-7)
             est_err.append(math.hypot(tn[0] - en[0], tn[1] - en[1]))
         window = link.truth[i0:]
-        clearance = min(_clearance(home, fence, truth_ne(home, t)) for t in window)
+        circles, polys = fence_exclusions(home, fence)
+        clearance = min(fence_clearance(circles, polys, truth_ne(home, t)) for t in window)
         texts = [t for t in link.statustext if t.startswith(PREFIX)]
         return max(est_err), clearance, texts, companion.events()
     finally:

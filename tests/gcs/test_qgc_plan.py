@@ -14,8 +14,8 @@ import pytest
 
 from conftest import PLANS
 from mavhelpers import (FENCE, MISSION, M, MAV_FRAME_GLOBAL, Item, Link,
-                        check_waypoints_passed, compare_items, deg_e7, polygon_clearance,
-                        truth_ne)
+                        check_waypoints_passed, compare_items, deg_e7, fence_clearance,
+                        fence_exclusions, truth_ne)
 
 
 def qgc_plan_items(plan):
@@ -105,19 +105,6 @@ def _fly(link, vehicle, plan, mission, fence):
     assert abs(truth[-1].alt - home.alt) < 1.0
 
     # Kept out of every fence exclusion (the plan's obstacles), with the vehicle's radius.
-    circles = [(home.to_ne(f.lat, f.lon), f.params[0]) for f in fence if f.command == 5004]
-    polys, cur = [], []
-    for f in fence:
-        if f.command == 5002:
-            cur.append(home.to_ne(f.lat, f.lon))
-            if len(cur) == int(f.params[0]):
-                polys.append(cur)
-                cur = []
-    clearance = math.inf
-    for t in truth:
-        p = truth_ne(home, t)
-        for (cn, ce), r in circles:
-            clearance = min(clearance, math.hypot(p[0] - cn, p[1] - ce) - r)
-        for poly in polys:
-            clearance = min(clearance, polygon_clearance(p, poly))
+    circles, polys = fence_exclusions(home, fence)
+    clearance = min(fence_clearance(circles, polys, truth_ne(home, t)) for t in truth)
     assert clearance > 0.3, f"truth came {clearance:.2f} m from a fence exclusion (radius 0.3 m)"
