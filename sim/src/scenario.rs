@@ -5,7 +5,7 @@
 
 use std::collections::BTreeMap;
 
-use nalgebra::Vector3;
+use nalgebra::{Vector2, Vector3};
 
 use crate::dynamics::Airframe;
 use crate::faults::GpsFault;
@@ -337,7 +337,7 @@ impl Scenario {
         let area = match self.area {
             Some(a) => a,
             None => {
-                let mut pts: Vec<nalgebra::Vector2<f64>> = vec![nalgebra::Vector2::zeros()];
+                let mut pts: Vec<Vector2<f64>> = vec![Vector2::zeros()];
                 let home = plan.home;
                 for it in &plan.items {
                     if let Some(p) = it.position() {
@@ -357,16 +357,13 @@ impl Scenario {
                         }
                     }
                 }
-                let (mut lo, mut hi) = (pts[0], pts[0]);
-                for p in &pts {
-                    lo = lo.inf(p);
-                    hi = hi.sup(p);
-                }
+                let (lo, hi) = crate::world::padded_bounds(&pts, 100.0)
+                    .unwrap_or((Vector2::zeros(), Vector2::zeros()));
                 Area {
-                    north_min_m: lo.x - 100.0,
-                    north_max_m: hi.x + 100.0,
-                    east_min_m: lo.y - 100.0,
-                    east_max_m: hi.y + 100.0,
+                    north_min_m: lo.x,
+                    north_max_m: hi.x,
+                    east_min_m: lo.y,
+                    east_max_m: hi.y,
                     alt_max_m: 500.0,
                 }
             }

@@ -14,6 +14,16 @@ pub enum Obstacle {
     Polygon { vertices_ne_m: Vec<Vector2<f64>> },
 }
 
+/// The bounding box (south-west, north-east corners, NE m) of `pts` grown by `pad_m` on every
+/// side; `None` without points.
+pub fn padded_bounds(pts: &[Vector2<f64>], pad_m: f64) -> Option<(Vector2<f64>, Vector2<f64>)> {
+    let first = *pts.first()?;
+    let (lo, hi) = pts
+        .iter()
+        .fold((first, first), |(lo, hi), p| (lo.inf(p), hi.sup(p)));
+    Some((lo - Vector2::repeat(pad_m), hi + Vector2::repeat(pad_m)))
+}
+
 /// Distance from `p` to the segment `a`-`b` (m).
 pub fn segment_distance(p: &Vector2<f64>, a: &Vector2<f64>, b: &Vector2<f64>) -> f64 {
     let ab = b - a;
@@ -147,6 +157,21 @@ impl World {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn padded_bounds_cover_the_points_with_the_pad() {
+        let pts = [
+            Vector2::new(3.0, -2.0),
+            Vector2::new(-1.0, 5.0),
+            Vector2::new(0.0, 0.0),
+        ];
+        let (lo, hi) = padded_bounds(&pts, 10.0).expect("points");
+        assert_eq!(
+            (lo, hi),
+            (Vector2::new(-11.0, -12.0), Vector2::new(13.0, 15.0))
+        );
+        assert!(padded_bounds(&[], 1.0).is_none());
+    }
 
     #[test]
     fn polygon_and_circle_distances() {

@@ -222,23 +222,23 @@ pub fn parse(text: &str) -> Result<CompanionConfig, String> {
                 p.accel_bias_rw_m_s2_sqrt_s =
                     positive("recovery_nav.accel_bias_rw_m_s2_sqrt_s", v)?;
             }
-            let ins_key = |key: &str, p: &mut NavParams| -> Result<InsParams, String> {
+            let ins_key = |key: &str, p: &NavParams| -> Result<InsParams, String> {
                 p.ins
                     .ok_or_else(|| format!("recovery_nav.{key}: needs strapdown = true"))
             };
             if let Some(v) = r.gyro_noise_rad_s_sqrt_hz {
-                let mut i = ins_key("gyro_noise_rad_s_sqrt_hz", &mut p)?;
+                let mut i = ins_key("gyro_noise_rad_s_sqrt_hz", &p)?;
                 i.gyro_noise_rad_s_sqrt_hz = positive("recovery_nav.gyro_noise_rad_s_sqrt_hz", v)?;
                 p.ins = Some(i);
             }
             if let Some(v) = r.gyro_bias_rw_rad_s_sqrt_s {
-                let mut i = ins_key("gyro_bias_rw_rad_s_sqrt_s", &mut p)?;
+                let mut i = ins_key("gyro_bias_rw_rad_s_sqrt_s", &p)?;
                 i.gyro_bias_rw_rad_s_sqrt_s =
                     positive("recovery_nav.gyro_bias_rw_rad_s_sqrt_s", v)?;
                 p.ins = Some(i);
             }
             if let Some(v) = r.yaw_ref_sigma_deg {
-                let mut i = ins_key("yaw_ref_sigma_deg", &mut p)?;
+                let mut i = ins_key("yaw_ref_sigma_deg", &p)?;
                 i.yaw_ref_sigma_rad = positive("recovery_nav.yaw_ref_sigma_deg", v)?.to_radians();
                 p.ins = Some(i);
             }

@@ -1034,16 +1034,13 @@ impl Companion {
                 Obstacle::Polygon { vertices_ne_m } => pts.extend(vertices_ne_m.iter().copied()),
             }
         }
-        let (mut lo, mut hi) = (pts[0], pts[0]);
-        for p in &pts {
-            lo = lo.inf(p);
-            hi = hi.sup(p);
-        }
+        let (lo, hi) = rcaapf_sim::world::padded_bounds(&pts, 100.0)
+            .unwrap_or((Vector2::zeros(), Vector2::zeros()));
         Area {
-            north_min_m: lo.x - 100.0,
-            north_max_m: hi.x + 100.0,
-            east_min_m: lo.y - 100.0,
-            east_max_m: hi.y + 100.0,
+            north_min_m: lo.x,
+            north_max_m: hi.x,
+            east_min_m: lo.y,
+            east_max_m: hi.y,
         }
     }
 
@@ -1399,16 +1396,17 @@ impl Companion {
                 }
             }
             Some(Step::Flying) => {
-                let grown = self.estimate().is_some_and(|(_, s)| {
-                    s > self.cfg.replan_sigma_growth * self.plan_sigma_m.max(1.0)
-                });
+                // The cheap conditions first: the clearance check builds a world, and this runs
+                // on every tick.
                 let recent = now.saturating_sub(self.last_plan_us) < 10_000_000;
-                let tight = grown
-                    && self.estimate().is_some_and(|(_, s)| {
-                        self.remaining_clearance_m() < self.cfg.inflation_sigma * s
+                if !recent && self.armed && self.landed_state == 2 {
+                    let tight = self.estimate().is_some_and(|(_, s)| {
+                        s > self.cfg.replan_sigma_growth * self.plan_sigma_m.max(1.0)
+                            && self.remaining_clearance_m() < self.cfg.inflation_sigma * s
                     });
-                if (tight || self.off_plan()) && !recent && self.armed && self.landed_state == 2 {
-                    self.step = Some(Step::Plan);
+                    if tight || self.off_plan() {
+                        self.step = Some(Step::Plan);
+                    }
                 }
                 if self.was_flying
                     && !self.armed

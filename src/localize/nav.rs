@@ -445,7 +445,8 @@ impl NavFilter {
         };
         let r = q_used.to_rotation_matrix().into_inner();
         let f_corr = imu.accel_b_m_s2 - self.accel_bias_m_s2();
-        let a = r * f_corr + Vector3::new(0.0, 0.0, GRAVITY_M_S2);
+        let f_ned = r * f_corr;
+        let a = f_ned + Vector3::new(0.0, 0.0, GRAVITY_M_S2);
         self.last_accel_ned_m_s2 = a;
         let tau = self.params.gps_latency_s.max(1e-3);
         self.accel_avg_ned_m_s2 += (a - self.accel_avg_ned_m_s2) * (dt / tau).min(1.0);
@@ -498,7 +499,7 @@ impl NavFilter {
             f[(k, k)] = rho_s;
         }
         if let Some(ia) = ia {
-            let fx = skew(&(r * f_corr));
+            let fx = skew(&f_ned);
             for i in 0..3 {
                 for j in 0..3 {
                     f[(IV + i, ia + j)] = -fx[(i, j)] * dt;
