@@ -38,12 +38,33 @@ VEHICLE_ONBOARD_PORT, ONBOARD_PORT = 14280, 14030
 _PR_SET_PDEATHSIG = 1
 
 
-def _die_with_parent():
-    """preexec_fn: the vehicle gets SIGKILL when pytest dies (e.g. the hard watchdog)."""
+def die_with_parent():
+    """preexec_fn: the child gets SIGKILL when pytest dies (e.g. the hard watchdog)."""
     try:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
     except OSError:
         pass
+
+
+def read_lines(proc, lines, log, on_line=None):
+    """Reader thread body: the child's output lines into `lines` and the open `log`."""
+    for raw in proc.stdout:
+        line = raw.decode("utf-8", "replace").rstrip("\n")
+        lines.append(line)
+        log.write(line + "\n")
+        log.flush()
+        if on_line is not None:
+            on_line(line)
+
+
+def terminate(proc):
+    """SIGTERM, then SIGKILL after 5 s."""
+    proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(5)
 
 
 class Vehicle:
@@ -70,7 +91,7 @@ class Vehicle:
         self.t_start = time.monotonic()
         self.proc = subprocess.Popen(
             self.cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT, preexec_fn=_die_with_parent, cwd=REPO)
+            stderr=subprocess.STDOUT, preexec_fn=die_with_parent, cwd=REPO)
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
         deadline = time.monotonic() + READY_TIMEOUT_S
@@ -85,13 +106,8 @@ class Vehicle:
         return self
 
     def _read(self):
-        for raw in self.proc.stdout:
-            line = raw.decode("utf-8", "replace").rstrip("\n")
-            self.lines.append(line)
-            self._log.write(line + "\n")
-            self._log.flush()
-            if READY_LINE in line:
-                self.ready.set()
+        read_lines(self.proc, self.lines, self._log,
+                   lambda line: self.ready.set() if READY_LINE in line else None)
 
     def alive(self):
         return self.proc is not None and self.proc.poll() is None
@@ -108,12 +124,7 @@ class Vehicle:
         if rc is not None:
             problems.append(f"the vehicle exited by itself during the test with code {rc}")
         else:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
+            terminate(self.proc)
         if self._reader is not None:
             self._reader.join(5)
         self._log.close()

@@ -15,28 +15,19 @@ MAV_CMD_INJECT_FAILURE. It judges the flight from SIM_STATE (the truth):
   those 25 s, which diverts the vehicle towards the obstacle row west of its route.
 """
 
-import ctypes
 import json
 import math
-import signal
 import subprocess
 import threading
 
 import pytest
 
-from conftest import BIN, PLANS, REPO
+from conftest import BIN, PLANS, REPO, die_with_parent, read_lines, terminate
 from mavhelpers import FENCE, MISSION, M, Link, fence_clearance, fence_exclusions, truth_ne
 from test_qgc_plan import qgc_plan_items
 
 PREFIX = "RCAAPF:"
 WINDOW_S = 25.0
-
-
-def _die_with_parent():
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)
-    except OSError:
-        pass
 
 
 class CompanionProcess:
@@ -47,17 +38,11 @@ class CompanionProcess:
         self.log = open(log_path, "w", encoding="utf-8", errors="replace")
         self.lines = []
         self.proc = subprocess.Popen(self.cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-                                     stderr=subprocess.STDOUT, preexec_fn=_die_with_parent,
+                                     stderr=subprocess.STDOUT, preexec_fn=die_with_parent,
                                      cwd=REPO)
-        self.reader = threading.Thread(target=self._read, daemon=True)
+        self.reader = threading.Thread(target=read_lines, args=(self.proc, self.lines, self.log),
+                                       daemon=True)
         self.reader.start()
-
-    def _read(self):
-        for raw in self.proc.stdout:
-            line = raw.decode("utf-8", "replace").rstrip("\n")
-            self.lines.append(line)
-            self.log.write(line + "\n")
-            self.log.flush()
 
     def events(self):
         out = []
@@ -71,12 +56,7 @@ class CompanionProcess:
     def stop(self):
         rc = self.proc.poll()
         if rc is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
+            terminate(self.proc)
         self.reader.join(5)
         self.log.close()
         return rc
