@@ -39,6 +39,7 @@
 //! rss_corr_dist_m = 20.0
 //! rss_gate_sd = 4.0
 //! rss_los_posterior = false  # LOS/NLOS mode of each reading by its posterior
+//! drag = true              # the accelerometer's drag reading as a velocity (NavParams::drag)
 //! ```
 
 use std::path::Path;
@@ -98,6 +99,7 @@ struct RecoveryNav {
     rss_corr_dist_m: Option<f64>,
     rss_gate_sd: Option<f64>,
     rss_los_posterior: Option<bool>,
+    drag: Option<bool>,
 }
 
 /// Reads a configuration file over the defaults.
@@ -214,6 +216,9 @@ pub fn parse(text: &str) -> Result<CompanionConfig, String> {
             }
             if let Some(m) = r.los_mixture {
                 p.los_mixture = m.then(|| p.los_mixture.unwrap_or_else(LosMixture::default));
+            }
+            if let Some(d) = r.drag {
+                p.drag = d.then(|| p.drag.unwrap_or_default());
             }
             if let Some(v) = r.accel_noise_m_s2_sqrt_hz {
                 p.accel_noise_m_s2_sqrt_hz = positive("recovery_nav.accel_noise_m_s2_sqrt_hz", v)?;

@@ -34,7 +34,8 @@ use rcaapf_sim::world::Obstacle;
 use crate::detect::monitor::{GpsMonitor, MonitorParams};
 use crate::detect::Alarm;
 use crate::localize::nav::{
-    GpsFix, ImuInput, InsParams, LosMixture, NavFilter, NavInit, NavInput, NavParams, Rewindable,
+    DragParams, GpsFix, ImuInput, InsParams, LosMixture, NavFilter, NavInit, NavInput, NavParams,
+    Rewindable,
 };
 use crate::localize::rss::PathLoss;
 use crate::localize::Gbs;
@@ -128,6 +129,7 @@ impl Default for CompanionConfig {
                 // the default scenario (as the monitor's filter): 0.01-0.03 diverged at the
                 // first yaw change, 0.05 held.
                 accel_noise_m_s2_sqrt_hz: 0.05,
+                drag: Some(DragParams::default()),
                 ..NavParams::default()
             }),
             replan_sigma_growth: 1.5,

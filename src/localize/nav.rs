@@ -14,6 +14,8 @@
 //! | 13.. | shadowing of each GBS, dB | Gauss-Markov in distance travelled (Gudmundson 1991) |
 //! | then 3 | attitude error `dtheta` (NED), rad, only with [`NavParams::ins`] | `dtheta' = -R_nb db_g` |
 //! | then 3 | gyro bias `b_g` (body), rad/s, only with [`NavParams::ins`] | random walk |
+//! | then 1 | drag coefficient `k`, 1/m, only with [`NavParams::drag`] | random walk |
+//! | then 2 | wind `w` (north, east), m/s, only with [`NavParams::drag`] | random walk |
 //!
 //! Without [`NavParams::ins`] the specific force is rotated by the attitude given with each IMU
 //! sample (the autopilot's). With it the filter is a strapdown INS: it integrates the gyro into
@@ -24,6 +26,13 @@
 //! attitude filter that absorbed the accelerometer bias into its tilt is only right at the
 //! heading it learnt it at, and a GPS fault pulls it before it is rejected; an INS with the tilt
 //! and both biases separated, restarted from before the onset, dead-reckons on the gyro alone.
+//!
+//! With [`NavParams::drag`] the accelerometer is also a velocity sensor (multirotor drag fusion,
+//! as PX4's `EKF2_DRAG_CTRL`): a multirotor's thrust acts along body z only, so the body-x/y
+//! specific force is the air drag, `f_xy = [R^T (-k |u| u)]_xy + b_a,xy` with `u = v - w` the
+//! air-relative velocity. The coefficient `k` and the wind `w` are states, learnt while GPS
+//! aids the filter; after GPS loss the drag bounds the velocity error and, through it, the tilt
+//! error (the `g sigma_b t^3 / 6` growth of pure dead reckoning becomes linear in time).
 //!
 //! Modelling the receiver's slow error and the shadowing as states is what keeps the filter
 //! consistent: both are strongly correlated in time, and fusing them as white noise at 10 Hz would
@@ -102,6 +111,48 @@ pub struct NavParams {
     /// posterior (moment-matched), the shadowing state modelling the LOS shadowing only; else
     /// (default) predict with the prior mixture and let the shadowing state carry its variance.
     pub rss_los_posterior: bool,
+    /// Drag fusion: the body-x/y specific force measures the air-relative velocity (see the
+    /// module documentation). `None` (default): off.
+    pub drag: Option<DragParams>,
+}
+
+/// Drag fusion ([`NavParams::drag`]): the quadratic (bluff-body) drag model `a = -k |u| u` of
+/// the air-relative velocity `u`, PX4's `EKF2_BCOEF_XY` model with `k = rho / (2 BCOEF)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DragParams {
+    /// Initial drag coefficient and its standard deviation, 1/m. Default 0.05 +- 0.05 (an F450
+    /// with Cd 0.1 N/(m/s)^2 at 1.2 kg is 0.083).
+    pub k_init_per_m: f64,
+    pub k_sigma_per_m: f64,
+    /// Random walk of the coefficient, 1/m/sqrt(s). Default 1e-5.
+    pub k_rw_per_m_sqrt_s: f64,
+    /// Initial wind standard deviation per horizontal axis, m/s. Default 3.
+    pub wind_sigma_m_s: f64,
+    /// Wind random walk, m/s/sqrt(s). Default 0.02.
+    pub wind_rw_m_s_sqrt_s: f64,
+    /// Noise of the averaged body-x/y specific force, m/s^2: the accelerometer's noise over the
+    /// window plus the model's error (gusts, rotor drag). Default 0.05.
+    pub accel_sigma_m_s2: f64,
+    /// Averaging window of the specific force, s (one update per window). Default 0.1.
+    pub interval_s: f64,
+    /// Innovation gate, standard deviations (a touchdown's contact force is not drag).
+    /// Default 5.
+    pub gate_sd: f64,
+}
+
+impl Default for DragParams {
+    fn default() -> Self {
+        Self {
+            k_init_per_m: 0.05,
+            k_sigma_per_m: 0.05,
+            k_rw_per_m_sqrt_s: 1e-5,
+            wind_sigma_m_s: 3.0,
+            wind_rw_m_s_sqrt_s: 0.02,
+            accel_sigma_m_s2: 0.05,
+            interval_s: 0.1,
+            gate_sd: 5.0,
+        }
+    }
 }
 
 /// The strapdown part of the filter ([`NavParams::ins`]).
@@ -184,6 +235,7 @@ impl Default for NavParams {
             los_mixture: None,
             ins: None,
             rss_los_posterior: false,
+            drag: None,
         }
     }
 }
@@ -260,6 +312,10 @@ pub struct NavFilter {
     /// ([`NavParams::rss_los_posterior`]): a two-state Markov chain that forgets towards eq. (1)
     /// over the shadowing's decorrelation distance (NaN: not yet read).
     los_prob: Vec<f64>,
+    /// Drag fusion: the specific force summed over the current window (body, m/s^2 * s) and
+    /// the window's length, s.
+    drag_sum_b: Vector3<f64>,
+    drag_window_s: f64,
 }
 
 /// Variance of the eq. (1) LOS/NLOS mixture about its mean, dB^2:
@@ -301,7 +357,10 @@ impl NavFilter {
     /// A filter at `init`, with shadowing states for the given GBSs (the order of `gbs` is the
     /// order of the shadowing states; RSS readings name their GBS by id).
     pub fn new(params: NavParams, gbs: Vec<Gbs>, init: NavInit) -> Self {
-        let n = IS + gbs.len() + if params.ins.is_some() { 6 } else { 0 };
+        let n = IS
+            + gbs.len()
+            + if params.ins.is_some() { 6 } else { 0 }
+            + if params.drag.is_some() { 3 } else { 0 };
         let mut x = DVector::zeros(n);
         x.fixed_rows_mut::<3>(IP).copy_from(&init.pos_ned_m);
         x.fixed_rows_mut::<3>(IV).copy_from(&init.vel_ned_m_s);
@@ -337,6 +396,13 @@ impl NavFilter {
                 set(&mut p, ia + 3 + k, ins.gyro_bias_init_rad_s.powi(2));
             }
         }
+        if let Some(d) = params.drag {
+            let id = n - 3;
+            x[id] = d.k_init_per_m;
+            set(&mut p, id, d.k_sigma_per_m.powi(2));
+            set(&mut p, id + 1, d.wind_sigma_m_s.powi(2));
+            set(&mut p, id + 2, d.wind_sigma_m_s.powi(2));
+        }
         Self {
             params,
             gbs,
@@ -349,7 +415,24 @@ impl NavFilter {
             last_yaw_ref_s: f64::NEG_INFINITY,
             shadow_var_db2,
             los_prob: vec![f64::NAN; n_gbs],
+            drag_sum_b: Vector3::zeros(),
+            drag_window_s: 0.0,
         }
+    }
+
+    /// Index of the drag states (coefficient, wind north, wind east), with drag fusion.
+    fn idrag(&self) -> Option<usize> {
+        self.params.drag.map(|_| self.x.len() - 3)
+    }
+
+    /// The drag coefficient `k` (1/m) and the wind (NED, m/s, no vertical part), with drag
+    /// fusion ([`NavParams::drag`]).
+    pub fn drag_k_and_wind(&self) -> Option<(f64, Vector3<f64>)> {
+        let id = self.idrag()?;
+        Some((
+            self.x[id],
+            Vector3::new(self.x[id + 1], self.x[id + 2], 0.0),
+        ))
     }
 
     /// Index of the attitude-error states, in the strapdown mode.
@@ -536,15 +619,86 @@ impl NavFilter {
                 q[(ia + 3 + k, ia + 3 + k)] = ins.gyro_bias_rw_rad_s_sqrt_s.powi(2) * dt;
             }
         }
+        if let (Some(id), Some(d)) = (self.idrag(), pr.drag) {
+            q[(id, id)] = d.k_rw_per_m_sqrt_s.powi(2) * dt;
+            q[(id + 1, id + 1)] = d.wind_rw_m_s_sqrt_s.powi(2) * dt;
+            q[(id + 2, id + 2)] = d.wind_rw_m_s_sqrt_s.powi(2) * dt;
+        }
         self.p = &f * &self.p * f.transpose() + q;
         self.symmetrise();
         self.t_s = imu.t_s;
+        if let Some(d) = self.params.drag {
+            self.drag_sum_b += imu.accel_b_m_s2 * dt;
+            self.drag_window_s += dt;
+            if self.drag_window_s >= d.interval_s - 1e-9 {
+                let f_mean_b = self.drag_sum_b / self.drag_window_s;
+                self.drag_sum_b = Vector3::zeros();
+                self.drag_window_s = 0.0;
+                self.fuse_drag(&f_mean_b, &r);
+            }
+        }
         if let Some(ins) = ins {
             if imu.t_s - self.last_yaw_ref_s >= ins.yaw_ref_interval_s {
                 self.last_yaw_ref_s = imu.t_s;
                 self.fuse_heading(imu.q_nb.euler_angles().2, ins.yaw_ref_sigma_rad);
             }
         }
+    }
+
+    /// Fuses the body-x/y specific force averaged over a window (`f_mean_b`, m/s^2) as the air
+    /// drag, gated: `z = [R^T (-k |u| u)]_xy + b_a,xy`, `u = v - w` (see the module
+    /// documentation). `r_nb` is the attitude used for the last prediction. Returns the
+    /// innovation, or `None` without drag fusion or when gated out.
+    fn fuse_drag(&mut self, f_mean_b: &Vector3<f64>, r_nb: &Matrix3<f64>) -> Option<Innovation> {
+        let d = self.params.drag?;
+        let id = self.idrag()?;
+        if !f_mean_b.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        let k = self.x[id].max(0.0);
+        let u = self.vel_ned_m_s() - Vector3::new(self.x[id + 1], self.x[id + 2], 0.0);
+        let speed = u.norm();
+        let g = -k * speed * u;
+        let rt = r_nb.transpose();
+        let ba = self.accel_bias_m_s2();
+        let pred_b = rt * g + ba;
+        // dg/du = -k (|u| I + u u^T / |u|).
+        let dg_du = if speed > 1e-6 {
+            -k * (Matrix3::identity() * speed + u * u.transpose() / speed)
+        } else {
+            Matrix3::zeros()
+        };
+        let dh_du = rt * dg_du;
+        let dh_dk = rt * (-speed * u);
+        let n = self.x.len();
+        let mut h = DMatrix::zeros(2, n);
+        let mut nu = DVector::zeros(2);
+        for row in 0..2 {
+            for j in 0..3 {
+                h[(row, IV + j)] = dh_du[(row, j)];
+            }
+            h[(row, id + 1)] = -dh_du[(row, 0)];
+            h[(row, id + 2)] = -dh_du[(row, 1)];
+            h[(row, id)] = dh_dk[row];
+            h[(row, IB + row)] = 1.0;
+            nu[row] = f_mean_b[row] - pred_b[row];
+        }
+        if let Some(ia) = self.ia() {
+            // R = Exp(dtheta) R_hat: R^T g = R_hat^T g + R_hat^T [g]x dtheta.
+            let dh_dth = rt * skew(&g);
+            for row in 0..2 {
+                for j in 0..3 {
+                    h[(row, ia + j)] = dh_dth[(row, j)];
+                }
+            }
+        }
+        let r = DMatrix::from_diagonal_element(2, 2, d.accel_sigma_m_s2.powi(2));
+        let innov = self.innovation(h, nu, r);
+        if innov.nis > d.gate_sd.powi(2) * 2.0 {
+            return None;
+        }
+        self.fuse(&innov);
+        Some(innov)
     }
 
     /// Fuses a heading reference (rad, e.g. the autopilot's compass-aided yaw) in the strapdown
