@@ -15,6 +15,9 @@ use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3, Vector4};
 /// Standard gravity (m/s^2).
 pub const GRAVITY_M_S2: f64 = 9.80665;
 
+/// ISA sea-level air density, kg/m^3 (relates `drag_coeff` to PX4's ballistic coefficient).
+pub const AIR_DENSITY_KG_M3: f64 = 1.225;
+
 /// Airframe and motor parameters. Defaults: the F450-class frame of bobzwik/Quadcopter_SimCon.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]

@@ -295,6 +295,10 @@ px4_params! {
         noaid_tout_us: i32 = 5_000_000, "EKF2_NOAID_TOUT", "us", [500_000, 50_000_000];
         /// Time a continuously rejected GPS is tolerated before the filter resets to it (us).
         gps_reset_tout_us: i32 = 7_000_000, "EKF2_GPS_RST_TO", "us", [1_000_000, 60_000_000];
+        /// Ballistic coefficient along body x (kg/m^2), drag acceleration `0.5 rho v^2 / BCOEF`: set from the scenario's airframe (`0.5 rho m / Cd`, 7.35 for the default F450) as an operator sets it from a flight log; this EKF does not fuse drag, a companion reads it.
+        bcoef_x: f64 = 7.35, "EKF2_BCOEF_X", "kg/m^2", [1.0, 200.0];
+        /// Ballistic coefficient along body y (kg/m^2), as `EKF2_BCOEF_X`.
+        bcoef_y: f64 = 7.35, "EKF2_BCOEF_Y", "kg/m^2", [1.0, 200.0];
     }
 }
 

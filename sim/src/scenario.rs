@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 
 use nalgebra::{Vector2, Vector3};
 
-use crate::dynamics::Airframe;
+use crate::dynamics::{Airframe, AIR_DENSITY_KG_M3};
 use crate::faults::GpsFault;
 use crate::geo::{GeoPoint, LocalFrame};
 use crate::plan::{Plan, PlanError};
@@ -326,6 +326,14 @@ impl Scenario {
             .collect();
         let obstacles = plan.obstacles(&frame);
         let mut params = crate::params::AutopilotParams::default();
+        if self.airframe.drag_coeff > 0.0 {
+            // The vehicle's drag as PX4 states it (EKF2_BCOEF_*), unless [params] says otherwise.
+            let bcoef = (0.5 * AIR_DENSITY_KG_M3 * self.airframe.mass_kg
+                / self.airframe.drag_coeff)
+                .clamp(1.0, 200.0);
+            params.ekf.bcoef_x = bcoef;
+            params.ekf.bcoef_y = bcoef;
+        }
         if let Some(c) = plan.cruise_speed_m_s {
             params.pos.xy_cruise = c.clamp(3.0, 20.0);
         }

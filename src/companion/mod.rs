@@ -50,6 +50,19 @@ pub const STATUS_PREFIX: &str = "RCAAPF:";
 /// MAV_COMP_ID_ONBOARD_COMPUTER.
 pub const COMPONENT_ID: u8 = 191;
 
+/// The vehicle parameter that states its drag (PX4's ballistic coefficient, kg/m^2).
+const BCOEF_PARAM: &str = "EKF2_BCOEF_X";
+/// How many times the companion asks for it.
+const BCOEF_TRIES: u8 = 3;
+/// ISA sea-level air density, kg/m^3.
+const AIR_DENSITY_KG_M3: f64 = 1.225;
+
+/// The quadratic drag coefficient `k` (1/m, drag acceleration `k v^2`) of a ballistic
+/// coefficient `BCOEF` (kg/m^2, drag acceleration `0.5 rho v^2 / BCOEF`): `k = rho / (2 BCOEF)`.
+pub fn drag_k_per_m(bcoef_kg_m2: f64) -> f64 {
+    AIR_DENSITY_KG_M3 / (2.0 * bcoef_kg_m2)
+}
+
 /// Settings.
 #[derive(Debug, Clone)]
 pub struct CompanionConfig {
@@ -75,6 +88,10 @@ pub struct CompanionConfig {
     /// strapdown INS ([`NavParams::ins`]) with the LOS/NLOS mixture; None navigates on the
     /// monitor's filter.
     pub recovery_nav: Option<NavParams>,
+    /// Relative uncertainty of the vehicle's stated drag (`EKF2_BCOEF_X`) as the recovery
+    /// filter's prior on its drag coefficient (it is refined in flight while GPS aids).
+    /// Default 0.15.
+    pub bcoef_rel_sigma: f64,
     /// Replan when the position sigma has grown by this factor since the last plan. Default 1.5.
     pub replan_sigma_growth: f64,
     /// During the recovery, fly gently: (`MPC_XY_CRUISE` m/s, `MPC_TILTMAX_AIR` deg,
@@ -132,6 +149,7 @@ impl Default for CompanionConfig {
                 drag: Some(DragParams::default()),
                 ..NavParams::default()
             }),
+            bcoef_rel_sigma: 0.15,
             replan_sigma_growth: 1.5,
             hold_heading: true,
             dropout_grace_s: 4.0,
@@ -240,6 +258,10 @@ pub struct Companion {
     setup: Option<PendingCommand>,
     gps_ctrl_read: Option<i32>,
     read_sent_us: Option<u64>,
+    /// The vehicle's `EKF2_BCOEF_X` (kg/m^2), for the recovery filter's drag model; asked
+    /// [`BCOEF_TRIES`] times (a vehicle without it leaves the filter to learn the drag).
+    bcoef_kg_m2: Option<f64>,
+    bcoef_tries: u8,
     download: Option<Download>,
     upload: Option<Upload>,
     /// Parameter writes still to make, in order: (name, INT32 value or REAL32 value).
@@ -294,6 +316,8 @@ impl Companion {
             setup_queue: VecDeque::new(),
             setup: None,
             gps_ctrl_read: None,
+            bcoef_kg_m2: None,
+            bcoef_tries: 0,
             read_sent_us: None,
             download: None,
             upload: None,
@@ -578,6 +602,16 @@ impl Companion {
                 if name == "EKF2_GPS_CTRL" && self.gps_ctrl_read.is_none() {
                     self.gps_ctrl_read = Some(v.param_value.to_bits() as i32);
                 }
+                if name == BCOEF_PARAM && self.bcoef_kg_m2.is_none() {
+                    let b = v.param_value as f64;
+                    if b.is_finite() && b > 0.0 {
+                        self.bcoef_kg_m2 = Some(b);
+                        let sigma = self.cfg.bcoef_rel_sigma;
+                        if let Some(r) = self.recovery_nav.as_mut().filter(|r| r.gps_trusted) {
+                            r.filter.set_drag_coefficient(drag_k_per_m(b), sigma);
+                        }
+                    }
+                }
             }
             M::MISSION_ITEM_REACHED(r) => {
                 if matches!(self.phase, Phase::Resumed) {
@@ -588,6 +622,17 @@ impl Companion {
             M::GPS_RAW_INT(g) => self.on_gps(g),
             _ => {}
         }
+    }
+
+    fn send_bcoef_read(&mut self) {
+        self.bcoef_tries = self.bcoef_tries.saturating_add(1);
+        self.out
+            .send(M::PARAM_REQUEST_READ(c::PARAM_REQUEST_READ_DATA {
+                param_index: -1,
+                target_system: 1,
+                target_component: 1,
+                param_id: BCOEF_PARAM.into(),
+            }));
     }
 
     fn next_setup(&mut self) {
@@ -626,6 +671,7 @@ impl Companion {
                 target_component: 1,
                 param_id: "EKF2_GPS_CTRL".into(),
             }));
+        self.send_bcoef_read();
         self.read_sent_us = Some(now);
         if !self.cfg.detect_only {
             self.download = Some(Download::start(&mut self.out, now, 0));
@@ -776,8 +822,14 @@ impl Companion {
                     vel_sigma_m_s: 1.0,
                 };
                 self.nav = Some(self.new_monitor(init));
+                let drag = self
+                    .bcoef_kg_m2
+                    .map(|b| (drag_k_per_m(b), self.cfg.bcoef_rel_sigma));
                 self.recovery_nav = self.cfg.recovery_nav.clone().map(|p| {
-                    let f = NavFilter::new(p, self.gbs_list(), init);
+                    let mut f = NavFilter::new(p, self.gbs_list(), init);
+                    if let Some((k, sigma)) = drag {
+                        f.set_drag_coefficient(k, sigma);
+                    }
                     Box::new(Rewindable::new(f, self.cfg.monitor.history_s, 0.5))
                 });
                 self.set_phase(Phase::Nominal);
@@ -1320,6 +1372,16 @@ impl Companion {
                     target_component: 1,
                     param_id: "EKF2_GPS_CTRL".into(),
                 }));
+            self.read_sent_us = Some(now);
+        }
+        if self.bcoef_kg_m2.is_none()
+            && self.bcoef_tries > 0
+            && self.bcoef_tries < BCOEF_TRIES
+            && self
+                .read_sent_us
+                .is_some_and(|t| now.saturating_sub(t) > link::RETRY_US)
+        {
+            self.send_bcoef_read();
             self.read_sent_us = Some(now);
         }
         if let Some(d) = self.download.as_mut() {

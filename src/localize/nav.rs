@@ -425,6 +425,20 @@ impl NavFilter {
         self.params.drag.map(|_| self.x.len() - 3)
     }
 
+    /// Restarts the drag coefficient's estimate at `k_per_m` with relative standard deviation
+    /// `rel_sigma` (e.g. from the vehicle's stated ballistic coefficient), uncorrelated with the
+    /// other states. No-op without drag fusion or for a non-positive `k_per_m`.
+    pub fn set_drag_coefficient(&mut self, k_per_m: f64, rel_sigma: f64) {
+        let Some(id) = self.idrag() else { return };
+        if !(k_per_m.is_finite() && k_per_m > 0.0 && rel_sigma.is_finite()) {
+            return;
+        }
+        self.x[id] = k_per_m;
+        self.p.row_mut(id).fill(0.0);
+        self.p.column_mut(id).fill(0.0);
+        self.p[(id, id)] = (k_per_m * rel_sigma.abs()).powi(2);
+    }
+
     /// The drag coefficient `k` (1/m) and the wind (NED, m/s, no vertical part), with drag
     /// fusion ([`NavParams::drag`]).
     pub fn drag_k_and_wind(&self) -> Option<(f64, Vector3<f64>)> {
