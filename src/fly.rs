@@ -184,14 +184,17 @@ pub struct FlyLogs {
 /// Columns of `estimate.csv`: the companion's navigation filter against the truth. Attitude
 /// and gyro-bias columns are the recovery filter's strapdown state (empty without it), also
 /// before the alarm; `sigma_h_m` is the horizontal position standard deviation the filter
-/// claims; the last three columns are the simulated IMU's true gyro bias.
+/// claims; then the simulated IMU's true gyro bias; then the recovery filter's drag coefficient
+/// and wind (empty without drag fusion) beside the airframe's true coefficient (drag / mass) and
+/// the true wind.
 pub const ESTIMATE_CSV_HEADER: &str =
     "t_s,north_m,east_m,down_m,est_north_m,est_east_m,est_down_m,\
 vn_m_s,ve_m_s,est_vn_m_s,est_ve_m_s,sigma_h_m,roll_rad,pitch_rad,yaw_rad,est_roll_rad,\
 est_pitch_rad,est_yaw_rad,est_gyro_bias_x_rad_s,est_gyro_bias_y_rad_s,est_gyro_bias_z_rad_s,\
 est_accel_bias_x_m_s2,est_accel_bias_y_m_s2,est_accel_bias_z_m_s2,gps_trusted,\
 sigma_tilt_rad,sigma_yaw_rad,sigma_gyro_bias_xy_rad_s,gyro_bias_x_rad_s,gyro_bias_y_rad_s,\
-gyro_bias_z_rad_s";
+gyro_bias_z_rad_s,est_drag_k_per_m,est_wind_n_m_s,est_wind_e_m_s,drag_k_per_m,wind_n_m_s,\
+wind_e_m_s";
 
 fn estimate_row(out: &mut String, sim: &Simulation, comp: &Companion) {
     use std::fmt::Write as _;
@@ -223,9 +226,15 @@ fn estimate_row(out: &mut String, sim: &Simulation, comp: &Companion) {
         ),
         _ => ",,".into(),
     };
+    let drag = ins
+        .drag_k_and_wind()
+        .map(|(k, w)| format!("{k},{},{}", w.x, w.y))
+        .unwrap_or_else(|| ",,".into());
+    let af = &sim.config.airframe;
+    let wind = sim.wind_ned_m_s();
     let _ = writeln!(
         out,
-        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
         sim.time().as_secs_f64(),
         t.pos_ned_m.x,
         t.pos_ned_m.y,
@@ -251,6 +260,10 @@ fn estimate_row(out: &mut String, sim: &Simulation, comp: &Companion) {
         sim.imu().gyro_bias().x,
         sim.imu().gyro_bias().y,
         sim.imu().gyro_bias().z,
+        drag,
+        af.drag_coeff / af.mass_kg,
+        wind.x,
+        wind.y,
     );
 }
 

@@ -40,6 +40,11 @@
 //! rss_gate_sd = 4.0
 //! rss_los_posterior = false  # LOS/NLOS mode of each reading by its posterior
 //! drag = true              # the accelerometer's drag reading as a velocity (NavParams::drag)
+//! drag_accel_sigma_m_s2 = 0.05
+//! drag_wind_sigma_m_s = 3.0
+//! drag_wind_rw_m_s_sqrt_s = 0.02
+//! drag_k_rw_per_m_sqrt_s = 1e-5
+//! bcoef_rel_sigma = 0.15   # trust in the vehicle's EKF2_BCOEF_X as the drag prior
 //! ```
 
 use std::path::Path;
@@ -47,7 +52,7 @@ use std::path::Path;
 use serde::Deserialize;
 
 use super::CompanionConfig;
-use crate::localize::nav::{InsParams, LosMixture, NavParams};
+use crate::localize::nav::{DragParams, InsParams, LosMixture, NavParams};
 
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -100,6 +105,11 @@ struct RecoveryNav {
     rss_gate_sd: Option<f64>,
     rss_los_posterior: Option<bool>,
     drag: Option<bool>,
+    drag_accel_sigma_m_s2: Option<f64>,
+    drag_wind_sigma_m_s: Option<f64>,
+    drag_wind_rw_m_s_sqrt_s: Option<f64>,
+    drag_k_rw_per_m_sqrt_s: Option<f64>,
+    bcoef_rel_sigma: Option<f64>,
 }
 
 /// Reads a configuration file over the defaults.
@@ -258,6 +268,33 @@ pub fn parse(text: &str) -> Result<CompanionConfig, String> {
             }
             if let Some(v) = r.rss_gate_sd {
                 p.rss_gate_sd = positive("recovery_nav.rss_gate_sd", v)?;
+            }
+            let drag_key = |key: &str, p: &NavParams| -> Result<DragParams, String> {
+                p.drag
+                    .ok_or_else(|| format!("recovery_nav.{key}: needs drag = true"))
+            };
+            if let Some(v) = r.drag_accel_sigma_m_s2 {
+                let mut d = drag_key("drag_accel_sigma_m_s2", &p)?;
+                d.accel_sigma_m_s2 = positive("recovery_nav.drag_accel_sigma_m_s2", v)?;
+                p.drag = Some(d);
+            }
+            if let Some(v) = r.drag_wind_sigma_m_s {
+                let mut d = drag_key("drag_wind_sigma_m_s", &p)?;
+                d.wind_sigma_m_s = positive("recovery_nav.drag_wind_sigma_m_s", v)?;
+                p.drag = Some(d);
+            }
+            if let Some(v) = r.drag_wind_rw_m_s_sqrt_s {
+                let mut d = drag_key("drag_wind_rw_m_s_sqrt_s", &p)?;
+                d.wind_rw_m_s_sqrt_s = non_negative("recovery_nav.drag_wind_rw_m_s_sqrt_s", v)?;
+                p.drag = Some(d);
+            }
+            if let Some(v) = r.drag_k_rw_per_m_sqrt_s {
+                let mut d = drag_key("drag_k_rw_per_m_sqrt_s", &p)?;
+                d.k_rw_per_m_sqrt_s = non_negative("recovery_nav.drag_k_rw_per_m_sqrt_s", v)?;
+                p.drag = Some(d);
+            }
+            if let Some(v) = r.bcoef_rel_sigma {
+                cfg.bcoef_rel_sigma = positive("recovery_nav.bcoef_rel_sigma", v)?;
             }
             cfg.recovery_nav = Some(p);
         }

@@ -646,9 +646,10 @@ impl NavFilter {
             self.drag_window_s += dt;
             if self.drag_window_s >= d.interval_s - 1e-9 {
                 let f_mean_b = self.drag_sum_b / self.drag_window_s;
+                let window_s = self.drag_window_s;
                 self.drag_sum_b = Vector3::zeros();
                 self.drag_window_s = 0.0;
-                self.fuse_drag(&f_mean_b, &r);
+                self.fuse_drag(&f_mean_b, window_s, &r);
             }
         }
         if let Some(ins) = ins {
@@ -661,16 +662,24 @@ impl NavFilter {
 
     /// Fuses the body-x/y specific force averaged over a window (`f_mean_b`, m/s^2) as the air
     /// drag, gated: `z = [R^T (-k |u| u)]_xy + b_a,xy`, `u = v - w` (see the module
-    /// documentation). `r_nb` is the attitude used for the last prediction. Returns the
-    /// innovation, or `None` without drag fusion or when gated out.
-    fn fuse_drag(&mut self, f_mean_b: &Vector3<f64>, r_nb: &Matrix3<f64>) -> Option<Innovation> {
+    /// documentation), `u` taken at the middle of the `window_s` the force was averaged over
+    /// (`v - a window / 2`: at 2 m/s^2 and 4 m/s the end of a 0.1 s window reads 0.07 m/s^2 more
+    /// drag than its mean, more than the noise). `r_nb` is the attitude used for the last
+    /// prediction. Returns the innovation, or `None` without drag fusion or when gated out.
+    fn fuse_drag(
+        &mut self,
+        f_mean_b: &Vector3<f64>,
+        window_s: f64,
+        r_nb: &Matrix3<f64>,
+    ) -> Option<Innovation> {
         let d = self.params.drag?;
         let id = self.idrag()?;
         if !f_mean_b.iter().all(|v| v.is_finite()) {
             return None;
         }
         let k = self.x[id].max(0.0);
-        let u = self.vel_ned_m_s() - Vector3::new(self.x[id + 1], self.x[id + 2], 0.0);
+        let v_mid = self.vel_ned_m_s() - self.accel_avg_ned_m_s2 * (0.5 * window_s);
+        let u = v_mid - Vector3::new(self.x[id + 1], self.x[id + 2], 0.0);
         let speed = u.norm();
         let g = -k * speed * u;
         let rt = r_nb.transpose();
