@@ -102,6 +102,14 @@ pub struct CompanionConfig {
     /// 0 acts at once. Measured (default scenario, 40 intermittent draws): recovery on every
     /// gap succeeded in 1 of 40, the autopilot alone in 29 of 40.
     pub dropout_grace_s: f64,
+    /// A second dropout within this long (s) of the last one's end is an intermittent receiver:
+    /// acted on at once, without the grace (the autopilot's own filter is left to bridge gap
+    /// after gap otherwise). Default 120; 0: every gap gets the grace.
+    pub intermittent_window_s: f64,
+    /// After a dropout take-over, fixes that return and agree with the recovery filter (NIS
+    /// under `readmit_gate_sd`^2 per row) are fused again: a receiver that lost the sky, not
+    /// one that lies. Default Some(3); None: never.
+    pub readmit_gate_sd: Option<f64>,
     /// Fly the recovery at the heading of the fault (waypoint param4). Default true.
     pub hold_heading: bool,
     /// Descend along the recovery route to this altitude above home at the goal (m), so the
@@ -153,6 +161,8 @@ impl Default for CompanionConfig {
             replan_sigma_growth: 1.5,
             hold_heading: true,
             dropout_grace_s: 4.0,
+            intermittent_window_s: 120.0,
+            readmit_gate_sd: Some(3.0),
             approach_alt_m: Some(15.0),
             fast_descent: Some((3.0, 1.2)),
             gps_velocity: true,
@@ -242,6 +252,10 @@ pub struct Companion {
     recovery_nav: Option<Box<Rewindable>>,
     /// A dropout alarm waiting out its grace: the alarm and when it came (s).
     gps_gap: Option<(Alarm, f64)>,
+    /// When the last dropout within the grace ended (s).
+    last_gap_end_s: Option<f64>,
+    /// GPS fixes fused again after a dropout take-over ([`CompanionConfig::readmit_gate_sd`]).
+    gps_readmitted: u64,
     last_zupt_s: f64,
     q: Option<UnitQuaternion<f64>>,
     last_imu_us: Option<u64>,
@@ -328,6 +342,8 @@ impl Companion {
             alarm: None,
             recovery_nav: None,
             gps_gap: None,
+            last_gap_end_s: None,
+            gps_readmitted: 0,
             last_zupt_s: f64::NEG_INFINITY,
             next_odom_us: 0,
             next_hb_us: 0,
@@ -854,7 +870,29 @@ impl Companion {
                 vel_sigma_m_s: 0.5,
             };
             self.nav = Some(self.new_monitor(init));
+            self.last_gap_end_s = Some(t_s);
             self.emit("gps_back", &[]);
+        }
+        if let (Some(Nav::Filter(f)), Some(a), Some(gate)) = (
+            self.nav.as_mut(),
+            self.alarm.as_ref(),
+            self.cfg.readmit_gate_sd,
+        ) {
+            if a.kind == crate::detect::AlarmKind::Dropout && !self.rejoined {
+                let fix = GpsFix {
+                    t_s,
+                    pos_ned_m: pos,
+                    vel_ned_m_s: None,
+                };
+                let innov = f.gps_innovation(&fix);
+                if innov.nis < gate * gate * innov.nu.len() as f64 {
+                    f.fuse(&innov);
+                    self.gps_readmitted += 1;
+                    if self.gps_readmitted == 1 {
+                        self.emit("gps_readmitted", &[("nis", innov.nis.into())]);
+                    }
+                }
+            }
         }
         if let Some(Nav::Monitor(m)) = self.nav.as_mut() {
             // GPS_RAW_INT carries ground speed and course, no vertical speed (NaN: unmeasured).
@@ -897,11 +935,17 @@ impl Companion {
             && self.cfg.dropout_grace_s > 0.0
             && self.cfg.recovery
         {
-            if self.gps_gap.is_none() {
-                self.emit("gps_gap", &[("detect_s", a.t_detect_s.into())]);
-                self.gps_gap = Some((a, self.time_s()));
+            let intermittent = self.cfg.intermittent_window_s > 0.0
+                && self
+                    .last_gap_end_s
+                    .is_some_and(|t| self.time_s() - t <= self.cfg.intermittent_window_s);
+            if !intermittent {
+                if self.gps_gap.is_none() {
+                    self.emit("gps_gap", &[("detect_s", a.t_detect_s.into())]);
+                    self.gps_gap = Some((a, self.time_s()));
+                }
+                return;
             }
-            return;
         }
         self.act_on_alarm(a);
     }

@@ -542,6 +542,13 @@ impl Estimator {
                 fused = true;
             }
         }
+        if fused {
+            // A velocity from outside this filter's attitude makes the tilt observable, as GPS
+            // velocity does (EKF2 fuses EV velocity into its whole state): without it the
+            // attitude ran on the gyro alone for the rest of the flight (measured 0.2 deg/s,
+            // 20 deg after 100 s, on a freeze at 33 s).
+            self.last_vel_aiding = Some(self.now);
+        }
         fused
     }
 }
