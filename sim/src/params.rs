@@ -287,6 +287,10 @@ px4_params! {
         evp_noise: f64 = 0.1, "EKF2_EVP_NOISE", "m", [0.01, 10.0];
         /// External vision position gate (SD).
         evp_gate: f64 = 5.0, "EKF2_EVP_GATE", "SD", [1.0, 10.0];
+        /// Minimum external vision velocity noise (m/s): the floor under the sender's variance.
+        evv_noise: f64 = 0.1, "EKF2_EVV_NOISE", "m/s", [0.01, 2.0];
+        /// External vision velocity innovation gate (SD).
+        evv_gate: f64 = 3.0, "EKF2_EVV_GATE", "SD", [1.0, 10.0];
         /// Barometer noise (m).
         baro_noise: f64 = 3.5, "EKF2_BARO_NOISE", "m", [0.01, 15.0];
         /// Accelerometer process noise (m/s^2).

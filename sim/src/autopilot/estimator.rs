@@ -62,6 +62,16 @@ impl AxisKf {
         self.p[(i, i)] + r
     }
 
+    /// Resets the velocity to `vel` with variance `var`, uncorrelated with the rest.
+    fn reset_velocity(&mut self, vel: f64, var: f64) {
+        self.x.y = vel;
+        for j in [0, 2] {
+            self.p[(1, j)] = 0.0;
+            self.p[(j, 1)] = 0.0;
+        }
+        self.p[(1, 1)] = var;
+    }
+
     /// Scalar update of state `i` with innovation `nu` and noise variance `r`.
     fn update(&mut self, i: usize, nu: f64, r: f64) {
         let s = self.s(i, r);
@@ -128,11 +138,16 @@ pub struct Estimator {
     gyro_cal: Option<(Vector3<f64>, u32)>,
     /// Last GPS velocity fusion: the aiding that makes the tilt observable.
     last_vel_aiding: Option<SimTime>,
+    /// Last external velocity fused, and since when each axis's has been rejected.
+    last_ev_vel: Option<SimTime>,
+    ev_vel_rejected_since: [Option<SimTime>; 3],
     hpos_valid: bool,
     events: VecDeque<EstimatorEvent>,
 }
 
 const HISTORY_S: f64 = 0.5;
+/// An external velocity rejected this long, as the only velocity source, is reset to (us).
+const EV_VEL_RESET_US: u64 = 1_000_000;
 /// Still samples averaged by the start-up gyro calibration.
 const GYRO_CAL_SAMPLES: u32 = 1000;
 
@@ -164,6 +179,8 @@ impl Estimator {
             hpos_rejected_since: None,
             last_h_aiding: None,
             last_vel_aiding: None,
+            last_ev_vel: None,
+            ev_vel_rejected_since: [None; 3],
             gyro_cal: Some((Vector3::zeros(), 0)),
             hpos_valid: false,
             events: VecDeque::new(),
@@ -527,20 +544,45 @@ impl Estimator {
         let t = if time > self.now { self.now } else { time };
         let x_del = self.delayed_state(t);
         let mut fused = false;
+        // As EKF2 does, reset the velocity to the EV's when its fusion starts without GPS
+        // velocity, and when it has been rejected for EV_VEL_RESET_US as the only velocity
+        // source (EKF2 waits up to 7 s; 1 s here): the filter's own velocity, dead-reckoned
+        // through a gap, can be a metre per second off and would reject every EV after it.
+        let starting = p.gps_ctrl & 4 == 0
+            && self
+                .last_ev_vel
+                .is_none_or(|t0| self.now.0.saturating_sub(t0.0) > 1_000_000);
         for i in 0..3 {
             if !vel_ned_m_s[i].is_finite() {
                 continue;
             }
+            // EKF2's floor: the sender's variance, but never under EKF2_EVV_NOISE (a companion
+            // claiming 1 cm/s made every manoeuvre's lag an outlier and the velocity ran off).
             let r = if var_ned_m2_s2[i].is_finite() {
-                var_ned_m2_s2[i].max(p.evp_noise.powi(2) * 0.01)
+                var_ned_m2_s2[i].max(p.evv_noise.powi(2))
             } else {
-                (p.evp_noise * 0.5).powi(2)
+                p.evv_noise.powi(2)
             };
             let nu = vel_ned_m_s[i] - x_del[i].y;
-            if nu * nu <= p.evp_gate.powi(2) * self.kf[i].s(1, r) {
-                self.kf[i].update(1, nu, r);
+            let stuck = p.gps_ctrl & 4 == 0
+                && self.ev_vel_rejected_since[i]
+                    .is_some_and(|t0| self.now.0.saturating_sub(t0.0) >= EV_VEL_RESET_US);
+            if starting || stuck {
+                // The delayed state's velocity becomes the EV's; the change since then is kept.
+                let v_now = self.kf[i].x.y + nu;
+                self.kf[i].reset_velocity(v_now, r);
+                self.ev_vel_rejected_since[i] = None;
                 fused = true;
+            } else if nu * nu <= p.evv_gate.powi(2) * self.kf[i].s(1, r) {
+                self.kf[i].update(1, nu, r);
+                self.ev_vel_rejected_since[i] = None;
+                fused = true;
+            } else if self.ev_vel_rejected_since[i].is_none() {
+                self.ev_vel_rejected_since[i] = Some(self.now);
             }
+        }
+        if fused {
+            self.last_ev_vel = Some(self.now);
         }
         if fused {
             // A velocity from outside this filter's attitude makes the tilt observable, as GPS
