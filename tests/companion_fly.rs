@@ -228,16 +228,14 @@ fn a_lost_fix_gets_its_grace_and_a_returning_one_restarts_the_monitor() {
         "taken over at {det}, gap at {gap}"
     );
     assert!(t("source_switched").is_some_and(|s| s >= det));
-    // Intermittent (3 s off, 2 s on from 60 s): every gap shorter than the grace, so the fix
-    // comes back each time and the companion never takes over.
-    let (_, logs) = fly(
-        scenario("fault_intermittent"),
-        CompanionConfig::default(),
-        10.0,
-        0.0,
-        false,
-    )
-    .expect("flies");
+    // Intermittent (3 s off, 2 s on from 60 s): every gap shorter than the grace. With
+    // `intermittent_window_s` 0 the fix comes back each time and the companion never takes
+    // over.
+    let patient = CompanionConfig {
+        intermittent_window_s: 0.0,
+        ..CompanionConfig::default()
+    };
+    let (_, logs) = fly(scenario("fault_intermittent"), patient, 10.0, 0.0, false).expect("flies");
     let names: Vec<&str> = logs.events.iter().map(|e| &*e.event).collect();
     assert!(
         names.contains(&"gps_gap") && names.contains(&"gps_back"),
@@ -245,4 +243,25 @@ fn a_lost_fix_gets_its_grace_and_a_returning_one_restarts_the_monitor() {
     );
     assert!(!names.contains(&"fault_detected"), "{names:?}");
     assert!(!names.contains(&"source_switched"), "{names:?}");
+    // By default the first gap gets the grace and the second, within the window, is taken as
+    // an intermittent receiver at once; the fixes that come back and agree are fused again.
+    let (report, logs) = fly(
+        scenario("fault_intermittent"),
+        CompanionConfig::default(),
+        10.0,
+        0.0,
+        false,
+    )
+    .expect("flies");
+    let t = |name: &str| logs.events.iter().find(|e| e.event == name).map(|e| e.t_s);
+    let back = t("gps_back").expect("gps_back");
+    let det = t("fault_detected").expect("fault_detected");
+    assert!(back < det, "back at {back}, taken over at {det}");
+    assert!(
+        (65.0..66.0).contains(&det),
+        "taken over at {det}: the second gap starts at 65 s"
+    );
+    let readmit = t("gps_readmitted").expect("gps_readmitted");
+    assert!(readmit > det && t("source_switched").is_some_and(|s| s >= det));
+    assert!(report.reached_goal, "{report:?}");
 }

@@ -5,7 +5,9 @@
 //!
 //! Equations (per RK4 stage):
 //!   p' = v
-//!   v' = g e_z + (1/m) (R(q) [0, 0, -sum T_i] + F_drag)      F_drag = -Cd |v - w| (v - w)
+//!   v' = g e_z + (1/m) (R(q) [0, 0, -sum T_i] + F_drag) + R(q) a_rotor
+//!        F_drag = -Cd |v - w| (v - w)                          (bluff body, quadratic)
+//!        a_rotor = -mu (T / m g) [u_x, u_y, 0],  u = R(q)^T (v - w)   (rotor drag, body x/y)
 //!   q' = 1/2 q (x) [0, w]
 //!   J w' = tau - w x J w - c_w w
 //!   n_i' = (n_cmd_i - n_i) / tau_m                            T_i = kT n_i^2, Q_i = kQ n_i^2
@@ -39,6 +41,11 @@ pub struct Airframe {
     pub motor_tau_s: f64,
     /// Quadratic translational drag coefficient (N/(m/s)^2). Default 0.1.
     pub drag_coeff: f64,
+    /// Rotor drag (momentum drag) at hover thrust, 1/s: the body-x/y deceleration per m/s of
+    /// body-x/y airspeed, proportional to the thrust (blade flapping and induced drag; Martin &
+    /// Salaun 2010). It is what makes a multirotor's accelerometer read its airspeed at low
+    /// speed. Default 0.15 (PX4's `EKF2_MCOEF` default).
+    pub rotor_drag_per_s: f64,
     /// Linear rotational damping (N m/(rad/s)). Default 1e-4.
     pub rot_damping: f64,
     /// Radius of the vehicle including propellers, for collisions (m). Default 0.3.
@@ -57,6 +64,7 @@ impl Default for Airframe {
             motor_speed_max_rad_s: 925.0,
             motor_tau_s: 0.015,
             drag_coeff: 0.1,
+            rotor_drag_per_s: 0.15,
             rot_damping: 1e-4,
             radius_m: 0.3,
         }
@@ -111,8 +119,8 @@ impl Airframe {
         {
             return Err("motor_speed_min_rad_s must be in [0, motor_speed_max_rad_s)".into());
         }
-        if !(self.drag_coeff >= 0.0 && self.rot_damping >= 0.0) {
-            return Err("drag_coeff and rot_damping must be >= 0".into());
+        if !(self.drag_coeff >= 0.0 && self.rot_damping >= 0.0 && self.rotor_drag_per_s >= 0.0) {
+            return Err("drag_coeff, rotor_drag_per_s and rot_damping must be >= 0".into());
         }
         if 4.0 * self.motor_thrust_max_n() < 1.2 * self.mass_kg * GRAVITY_M_S2 {
             return Err("the motors cannot lift the vehicle (thrust/weight < 1.2)".into());
@@ -239,7 +247,11 @@ impl Dynamics {
         let v_rel = v - wind_ned_m_s;
         let drag = -af.drag_coeff * v_rel.norm() * v_rel;
         let f_thrust = uq * Vector3::new(0.0, 0.0, -thrust);
-        let dv = Vector3::new(0.0, 0.0, GRAVITY_M_S2) + (f_thrust + drag) / af.mass_kg;
+        let u_b = uq.inverse() * v_rel;
+        let rotor = uq
+            * Vector3::new(u_b.x, u_b.y, 0.0)
+            * (-af.rotor_drag_per_s * thrust / (af.mass_kg * GRAVITY_M_S2));
+        let dv = Vector3::new(0.0, 0.0, GRAVITY_M_S2) + (f_thrust + drag) / af.mass_kg + rotor;
         let dq = q * Quaternion::new(0.0, w.x, w.y, w.z) * 0.5;
         let dw = self.inertia_inv * (tau - w.cross(&(self.inertia * w)) - af.rot_damping * w);
         let dn = (n_cmd - n) / af.motor_tau_s;
@@ -382,6 +394,7 @@ mod tests {
     fn free_fall_matches_analytic_and_stops_at_ground() {
         let dynamics = Dynamics::new(Airframe {
             drag_coeff: 0.0,
+            rotor_drag_per_s: 0.0,
             ..Airframe::default()
         });
         let mut s = RigidBodyState::at_rest(Vector3::new(0.0, 0.0, -20.0), 0.0);

@@ -303,6 +303,8 @@ px4_params! {
         bcoef_x: f64 = 7.35, "EKF2_BCOEF_X", "kg/m^2", [1.0, 200.0];
         /// Ballistic coefficient along body y (kg/m^2), as `EKF2_BCOEF_X`.
         bcoef_y: f64 = 7.35, "EKF2_BCOEF_Y", "kg/m^2", [1.0, 200.0];
+        /// Rotor momentum drag coefficient (1/s): set from the scenario's airframe (`rotor_drag_per_s`); read by a companion.
+        mcoef: f64 = 0.15, "EKF2_MCOEF", "1/s", [0.0, 1.0];
     }
 }
 

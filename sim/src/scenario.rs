@@ -334,6 +334,7 @@ impl Scenario {
             params.ekf.bcoef_x = bcoef;
             params.ekf.bcoef_y = bcoef;
         }
+        params.ekf.mcoef = self.airframe.rotor_drag_per_s.clamp(0.0, 1.0);
         if let Some(c) = plan.cruise_speed_m_s {
             params.pos.xy_cruise = c.clamp(3.0, 20.0);
         }

@@ -50,8 +50,10 @@ pub const STATUS_PREFIX: &str = "RCAAPF:";
 /// MAV_COMP_ID_ONBOARD_COMPUTER.
 pub const COMPONENT_ID: u8 = 191;
 
-/// The vehicle parameter that states its drag (PX4's ballistic coefficient, kg/m^2).
+/// The vehicle parameters that state its drag: PX4's ballistic coefficient (kg/m^2) and rotor
+/// momentum drag coefficient (1/s).
 const BCOEF_PARAM: &str = "EKF2_BCOEF_X";
+const MCOEF_PARAM: &str = "EKF2_MCOEF";
 /// How many times the companion asks for it.
 const BCOEF_TRIES: u8 = 3;
 /// ISA sea-level air density, kg/m^3.
@@ -275,6 +277,8 @@ pub struct Companion {
     /// The vehicle's `EKF2_BCOEF_X` (kg/m^2), for the recovery filter's drag model; asked
     /// [`BCOEF_TRIES`] times (a vehicle without it leaves the filter to learn the drag).
     bcoef_kg_m2: Option<f64>,
+    /// The vehicle's `EKF2_MCOEF` (1/s), likewise.
+    mcoef_per_s: Option<f64>,
     bcoef_tries: u8,
     download: Option<Download>,
     upload: Option<Upload>,
@@ -331,6 +335,7 @@ impl Companion {
             setup: None,
             gps_ctrl_read: None,
             bcoef_kg_m2: None,
+            mcoef_per_s: None,
             bcoef_tries: 0,
             read_sent_us: None,
             download: None,
@@ -628,6 +633,16 @@ impl Companion {
                         }
                     }
                 }
+                if name == MCOEF_PARAM && self.mcoef_per_s.is_none() {
+                    let m = v.param_value as f64;
+                    if m.is_finite() && m > 0.0 {
+                        self.mcoef_per_s = Some(m);
+                        let sigma = self.cfg.bcoef_rel_sigma;
+                        if let Some(r) = self.recovery_nav.as_mut().filter(|r| r.gps_trusted) {
+                            r.filter.set_rotor_drag(m, sigma);
+                        }
+                    }
+                }
             }
             M::MISSION_ITEM_REACHED(r) => {
                 if matches!(self.phase, Phase::Resumed) {
@@ -648,6 +663,13 @@ impl Companion {
                 target_system: 1,
                 target_component: 1,
                 param_id: BCOEF_PARAM.into(),
+            }));
+        self.out
+            .send(M::PARAM_REQUEST_READ(c::PARAM_REQUEST_READ_DATA {
+                param_index: -1,
+                target_system: 1,
+                target_component: 1,
+                param_id: MCOEF_PARAM.into(),
             }));
     }
 
@@ -841,10 +863,14 @@ impl Companion {
                 let drag = self
                     .bcoef_kg_m2
                     .map(|b| (drag_k_per_m(b), self.cfg.bcoef_rel_sigma));
+                let (mcoef, sigma_rel) = (self.mcoef_per_s, self.cfg.bcoef_rel_sigma);
                 self.recovery_nav = self.cfg.recovery_nav.clone().map(|p| {
                     let mut f = NavFilter::new(p, self.gbs_list(), init);
                     if let Some((k, sigma)) = drag {
                         f.set_drag_coefficient(k, sigma);
+                    }
+                    if let Some(m) = mcoef {
+                        f.set_rotor_drag(m, sigma_rel);
                     }
                     Box::new(Rewindable::new(f, self.cfg.monitor.history_s, 0.5))
                 });
@@ -1418,7 +1444,7 @@ impl Companion {
                 }));
             self.read_sent_us = Some(now);
         }
-        if self.bcoef_kg_m2.is_none()
+        if (self.bcoef_kg_m2.is_none() || self.mcoef_per_s.is_none())
             && self.bcoef_tries > 0
             && self.bcoef_tries < BCOEF_TRIES
             && self

@@ -286,9 +286,11 @@ impl GpsMonitor {
         }
     }
 
-    /// Checks the dropout timeout at `t_s` (also done on every IMU sample).
+    /// Checks the dropout timeout at `t_s` (also done on every IMU sample). A timeout has no
+    /// statistics to warm up: it is armed from the first fix (a monitor restarted when a fix
+    /// came back must see the next gap at once).
     pub fn poll(&mut self, t_s: f64) -> Vec<Alarm> {
-        if !self.params.enabled.dropout || !self.armed(t_s) {
+        if !self.params.enabled.dropout || self.t_first_fix_s.is_none() {
             return Vec::new();
         }
         match self.dropout.poll(t_s) {

@@ -15,6 +15,7 @@
 //! | then 3 | attitude error `dtheta` (NED), rad, only with [`NavParams::ins`] | `dtheta' = -R_nb db_g` |
 //! | then 3 | gyro bias `b_g` (body), rad/s, only with [`NavParams::ins`] | random walk |
 //! | then 1 | drag coefficient `k`, 1/m, only with [`NavParams::drag`] | random walk |
+//! | then 1 | rotor drag `mu`, 1/s, only with [`NavParams::drag`] | random walk |
 //! | then 2 | wind `w` (north, east), m/s, only with [`NavParams::drag`] | random walk |
 //!
 //! Without [`NavParams::ins`] the specific force is rotated by the attitude given with each IMU
@@ -29,9 +30,11 @@
 //!
 //! With [`NavParams::drag`] the accelerometer is also a velocity sensor (multirotor drag fusion,
 //! as PX4's `EKF2_DRAG_CTRL`): a multirotor's thrust acts along body z only, so the body-x/y
-//! specific force is the air drag, `f_xy = [R^T (-k |u| u)]_xy + b_a,xy` with `u = v - w` the
-//! air-relative velocity. The coefficient `k` and the wind `w` are states, learnt while GPS
-//! aids the filter; after GPS loss the drag bounds the velocity error and, through it, the tilt
+//! specific force is the air drag, `f_xy = [R^T (-k |u| u - mu s u)]_xy + b_a,xy` with
+//! `u = v - w` the air-relative velocity and `s = -f_z / g` the thrust over the hover thrust:
+//! the bluff-body drag (quadratic, PX4's `EKF2_BCOEF_*`) and the rotor drag (linear and
+//! proportional to thrust, PX4's `EKF2_MCOEF`), which is what reads a low airspeed. The
+//! coefficients `k`, `mu` and the wind `w` are states, learnt while GPS aids the filter; after GPS loss the drag bounds the velocity error and, through it, the tilt
 //! error (the `g sigma_b t^3 / 6` growth of pure dead reckoning becomes linear in time).
 //!
 //! Modelling the receiver's slow error and the shadowing as states is what keeps the filter
@@ -116,8 +119,9 @@ pub struct NavParams {
     pub drag: Option<DragParams>,
 }
 
-/// Drag fusion ([`NavParams::drag`]): the quadratic (bluff-body) drag model `a = -k |u| u` of
-/// the air-relative velocity `u`, PX4's `EKF2_BCOEF_XY` model with `k = rho / (2 BCOEF)`.
+/// Drag fusion ([`NavParams::drag`]): the quadratic (bluff-body) drag `a = -k |u| u` of the
+/// air-relative velocity `u` (PX4's `EKF2_BCOEF_*` with `k = rho / (2 BCOEF)`) plus the rotor
+/// drag `-mu s u` in body x/y at thrust ratio `s` (PX4's `EKF2_MCOEF`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DragParams {
     /// Initial drag coefficient and its standard deviation, 1/m. Default 0.05 +- 0.05 (an F450
@@ -126,6 +130,12 @@ pub struct DragParams {
     pub k_sigma_per_m: f64,
     /// Random walk of the coefficient, 1/m/sqrt(s). Default 1e-5.
     pub k_rw_per_m_sqrt_s: f64,
+    /// Initial rotor drag coefficient and its standard deviation, 1/s. Default 0.15 +- 0.15
+    /// (PX4's `EKF2_MCOEF` default).
+    pub mu_init_per_s: f64,
+    pub mu_sigma_per_s: f64,
+    /// Random walk of the rotor drag, 1/s/sqrt(s). Default 1e-5.
+    pub mu_rw_per_s_sqrt_s: f64,
     /// Initial wind standard deviation per horizontal axis, m/s. Default 3.
     pub wind_sigma_m_s: f64,
     /// Wind random walk, m/s/sqrt(s). Default 0.02.
@@ -146,6 +156,9 @@ impl Default for DragParams {
             k_init_per_m: 0.05,
             k_sigma_per_m: 0.05,
             k_rw_per_m_sqrt_s: 1e-5,
+            mu_init_per_s: 0.15,
+            mu_sigma_per_s: 0.15,
+            mu_rw_per_s_sqrt_s: 1e-5,
             wind_sigma_m_s: 3.0,
             wind_rw_m_s_sqrt_s: 0.02,
             accel_sigma_m_s2: 0.05,
@@ -360,7 +373,7 @@ impl NavFilter {
         let n = IS
             + gbs.len()
             + if params.ins.is_some() { 6 } else { 0 }
-            + if params.drag.is_some() { 3 } else { 0 };
+            + if params.drag.is_some() { 4 } else { 0 };
         let mut x = DVector::zeros(n);
         x.fixed_rows_mut::<3>(IP).copy_from(&init.pos_ned_m);
         x.fixed_rows_mut::<3>(IV).copy_from(&init.vel_ned_m_s);
@@ -397,11 +410,13 @@ impl NavFilter {
             }
         }
         if let Some(d) = params.drag {
-            let id = n - 3;
+            let id = n - 4;
             x[id] = d.k_init_per_m;
+            x[id + 1] = d.mu_init_per_s;
             set(&mut p, id, d.k_sigma_per_m.powi(2));
-            set(&mut p, id + 1, d.wind_sigma_m_s.powi(2));
+            set(&mut p, id + 1, d.mu_sigma_per_s.powi(2));
             set(&mut p, id + 2, d.wind_sigma_m_s.powi(2));
+            set(&mut p, id + 3, d.wind_sigma_m_s.powi(2));
         }
         Self {
             params,
@@ -420,23 +435,42 @@ impl NavFilter {
         }
     }
 
-    /// Index of the drag states (coefficient, wind north, wind east), with drag fusion.
+    /// Index of the drag states (coefficient, rotor drag, wind north, wind east), with drag
+    /// fusion.
     fn idrag(&self) -> Option<usize> {
-        self.params.drag.map(|_| self.x.len() - 3)
+        self.params.drag.map(|_| self.x.len() - 4)
     }
 
     /// Restarts the drag coefficient's estimate at `k_per_m` with relative standard deviation
     /// `rel_sigma` (e.g. from the vehicle's stated ballistic coefficient), uncorrelated with the
     /// other states. No-op without drag fusion or for a non-positive `k_per_m`.
     pub fn set_drag_coefficient(&mut self, k_per_m: f64, rel_sigma: f64) {
-        let Some(id) = self.idrag() else { return };
-        if !(k_per_m.is_finite() && k_per_m > 0.0 && rel_sigma.is_finite()) {
+        if let Some(id) = self.idrag() {
+            self.restart_state(id, k_per_m, rel_sigma);
+        }
+    }
+
+    /// Restarts the rotor drag's estimate at `mu_per_s` (e.g. from the vehicle's `EKF2_MCOEF`)
+    /// with relative standard deviation `rel_sigma`, as [`NavFilter::set_drag_coefficient`].
+    pub fn set_rotor_drag(&mut self, mu_per_s: f64, rel_sigma: f64) {
+        if let Some(id) = self.idrag() {
+            self.restart_state(id + 1, mu_per_s, rel_sigma);
+        }
+    }
+
+    fn restart_state(&mut self, i: usize, value: f64, rel_sigma: f64) {
+        if !(value.is_finite() && value > 0.0 && rel_sigma.is_finite()) {
             return;
         }
-        self.x[id] = k_per_m;
-        self.p.row_mut(id).fill(0.0);
-        self.p.column_mut(id).fill(0.0);
-        self.p[(id, id)] = (k_per_m * rel_sigma.abs()).powi(2);
+        self.x[i] = value;
+        self.p.row_mut(i).fill(0.0);
+        self.p.column_mut(i).fill(0.0);
+        self.p[(i, i)] = (value * rel_sigma.abs()).powi(2);
+    }
+
+    /// The rotor drag coefficient `mu` (1/s), with drag fusion.
+    pub fn rotor_drag_per_s(&self) -> Option<f64> {
+        self.idrag().map(|id| self.x[id + 1])
     }
 
     /// The drag coefficient `k` (1/m) and the wind (NED, m/s, no vertical part), with drag
@@ -445,7 +479,7 @@ impl NavFilter {
         let id = self.idrag()?;
         Some((
             self.x[id],
-            Vector3::new(self.x[id + 1], self.x[id + 2], 0.0),
+            Vector3::new(self.x[id + 2], self.x[id + 3], 0.0),
         ))
     }
 
@@ -635,8 +669,9 @@ impl NavFilter {
         }
         if let (Some(id), Some(d)) = (self.idrag(), pr.drag) {
             q[(id, id)] = d.k_rw_per_m_sqrt_s.powi(2) * dt;
-            q[(id + 1, id + 1)] = d.wind_rw_m_s_sqrt_s.powi(2) * dt;
+            q[(id + 1, id + 1)] = d.mu_rw_per_s_sqrt_s.powi(2) * dt;
             q[(id + 2, id + 2)] = d.wind_rw_m_s_sqrt_s.powi(2) * dt;
+            q[(id + 3, id + 3)] = d.wind_rw_m_s_sqrt_s.powi(2) * dt;
         }
         self.p = &f * &self.p * f.transpose() + q;
         self.symmetrise();
@@ -661,7 +696,7 @@ impl NavFilter {
     }
 
     /// Fuses the body-x/y specific force averaged over a window (`f_mean_b`, m/s^2) as the air
-    /// drag, gated: `z = [R^T (-k |u| u)]_xy + b_a,xy`, `u = v - w` (see the module
+    /// drag, gated: `z = [R^T (-k |u| u - mu s u)]_xy + b_a,xy`, `u = v - w`, `s = -f_z / g` (see the module
     /// documentation), `u` taken at the middle of the `window_s` the force was averaged over
     /// (`v - a window / 2`: at 2 m/s^2 and 4 m/s the end of a 0.1 s window reads 0.07 m/s^2 more
     /// drag than its mean, more than the noise). `r_nb` is the attitude used for the last
@@ -678,21 +713,27 @@ impl NavFilter {
             return None;
         }
         let k = self.x[id].max(0.0);
+        let mu = self.x[id + 1].max(0.0);
+        // Thrust over hover thrust, from the measured specific force along body z.
+        let s = (-(f_mean_b.z - self.accel_bias_m_s2().z) / GRAVITY_M_S2).max(0.0);
         let v_mid = self.vel_ned_m_s() - self.accel_avg_ned_m_s2 * (0.5 * window_s);
-        let u = v_mid - Vector3::new(self.x[id + 1], self.x[id + 2], 0.0);
+        let u = v_mid - Vector3::new(self.x[id + 2], self.x[id + 3], 0.0);
         let speed = u.norm();
-        let g = -k * speed * u;
+        // The body-x/y rows of R^T g, g = -k |u| u - mu s u (the rotor drag has no body-z part,
+        // and only the x/y rows are measured).
+        let g = -k * speed * u - mu * s * u;
         let rt = r_nb.transpose();
         let ba = self.accel_bias_m_s2();
         let pred_b = rt * g + ba;
-        // dg/du = -k (|u| I + u u^T / |u|).
+        // dg/du = -k (|u| I + u u^T / |u|) - mu s I.
         let dg_du = if speed > 1e-6 {
             -k * (Matrix3::identity() * speed + u * u.transpose() / speed)
         } else {
             Matrix3::zeros()
-        };
+        } - Matrix3::identity() * (mu * s);
         let dh_du = rt * dg_du;
         let dh_dk = rt * (-speed * u);
+        let dh_dmu = rt * (-s * u);
         let n = self.x.len();
         let mut h = DMatrix::zeros(2, n);
         let mut nu = DVector::zeros(2);
@@ -700,9 +741,10 @@ impl NavFilter {
             for j in 0..3 {
                 h[(row, IV + j)] = dh_du[(row, j)];
             }
-            h[(row, id + 1)] = -dh_du[(row, 0)];
-            h[(row, id + 2)] = -dh_du[(row, 1)];
+            h[(row, id + 2)] = -dh_du[(row, 0)];
+            h[(row, id + 3)] = -dh_du[(row, 1)];
             h[(row, id)] = dh_dk[row];
+            h[(row, id + 1)] = dh_dmu[row];
             h[(row, IB + row)] = 1.0;
             nu[row] = f_mean_b[row] - pred_b[row];
         }
