@@ -146,6 +146,12 @@ def main():
     offset = "\n[[faults]]\nkind = \"offset\"\nonset_s = 60.0\nnorth_m = 0.0\neast_m = 25.0\n"
     write("default.toml", scenario("default", "Mission among obstacles at 60 m; a 25 m GPS offset east at t = 60 s (the paper's attack r = r~ + e)", "default.plan", offset))
     write("no_fault.toml", scenario("no_fault", "The default mission without any GPS fault", "default.plan"))
+    # Beyond the paper: the drag-aided recovery against wind and against a vehicle whose stated
+    # drag (EKF2_BCOEF_*, EKF2_MCOEF) is off by 20 %.
+    wind = "\n[wind]\nnorth_m_s = 3.0\neast_m_s = -2.0\ngust_sigma_m_s = 1.0\ngust_tau_s = 4.0\n"
+    write("windy_no_fault.toml", scenario("windy_no_fault", "The default mission in a 3.6 m/s wind from the south-east with 1 m/s gusts, no fault", "default.plan", extra=wind))
+    mistuned = "\n[params]\nEKF2_BCOEF_X = 8.8\nEKF2_BCOEF_Y = 8.8\nEKF2_MCOEF = 0.12\n"
+    write("mistuned_drag_no_fault.toml", scenario("mistuned_drag_no_fault", "The default mission, no fault, the vehicle stating its drag 20 % off (EKF2_BCOEF_X/Y 8.8 for 7.35, EKF2_MCOEF 0.12 for 0.15)", "default.plan", extra=mistuned))
     write("dense_gbs.toml", scenario("dense_gbs", "The default mission and offset with six GBSs within about 100 m of the route", "default.plan", offset, gbs=GBS6))
     faults = {
         "offset": ("25 m offset east at 60 s", 'kind = "offset"\nonset_s = 60.0\nnorth_m = 0.0\neast_m = 25.0'),

@@ -44,6 +44,8 @@
 //! drag_wind_sigma_m_s = 3.0
 //! drag_wind_rw_m_s_sqrt_s = 0.02
 //! drag_k_rw_per_m_sqrt_s = 1e-5
+//! drag_gust_sigma_m_s = 0.0  # gusts as a Gauss-Markov state (0: none)
+//! drag_gust_tau_s = 4.0
 //! bcoef_rel_sigma = 0.15   # trust in the vehicle's EKF2_BCOEF_X as the drag prior
 //! ```
 
@@ -109,6 +111,8 @@ struct RecoveryNav {
     drag_wind_sigma_m_s: Option<f64>,
     drag_wind_rw_m_s_sqrt_s: Option<f64>,
     drag_k_rw_per_m_sqrt_s: Option<f64>,
+    drag_gust_sigma_m_s: Option<f64>,
+    drag_gust_tau_s: Option<f64>,
     bcoef_rel_sigma: Option<f64>,
 }
 
@@ -291,6 +295,16 @@ pub fn parse(text: &str) -> Result<CompanionConfig, String> {
             if let Some(v) = r.drag_k_rw_per_m_sqrt_s {
                 let mut d = drag_key("drag_k_rw_per_m_sqrt_s", &p)?;
                 d.k_rw_per_m_sqrt_s = non_negative("recovery_nav.drag_k_rw_per_m_sqrt_s", v)?;
+                p.drag = Some(d);
+            }
+            if let Some(v) = r.drag_gust_sigma_m_s {
+                let mut d = drag_key("drag_gust_sigma_m_s", &p)?;
+                d.gust_sigma_m_s = non_negative("recovery_nav.drag_gust_sigma_m_s", v)?;
+                p.drag = Some(d);
+            }
+            if let Some(v) = r.drag_gust_tau_s {
+                let mut d = drag_key("drag_gust_tau_s", &p)?;
+                d.gust_tau_s = positive("recovery_nav.drag_gust_tau_s", v)?;
                 p.drag = Some(d);
             }
             if let Some(v) = r.bcoef_rel_sigma {

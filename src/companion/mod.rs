@@ -781,6 +781,8 @@ impl Companion {
             self.last_baro_alt = baro_new;
         }
         let mut alarms = Vec::new();
+        // The drag is air drag only in the air (MAV_LANDED_STATE_IN_AIR).
+        let airborne = self.landed_state == 2;
         match self.nav.as_mut() {
             Some(Nav::Monitor(m)) => {
                 alarms = m.on_imu(imu);
@@ -788,6 +790,7 @@ impl Companion {
                     m.on_baro(imu.t_s, b);
                 }
                 if let Some(r) = self.recovery_nav.as_mut() {
+                    r.filter.set_airborne(airborne);
                     r.push(NavInput::Imu(imu));
                     if let Some(b) = baro_new {
                         r.push(NavInput::Baro {
@@ -798,6 +801,7 @@ impl Companion {
                 }
             }
             Some(Nav::Filter(f)) => {
+                f.set_airborne(airborne);
                 f.predict(&imu);
                 if let Some(b) = baro_new {
                     f.fuse_baro(b);

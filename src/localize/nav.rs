@@ -16,7 +16,8 @@
 //! | then 3 | gyro bias `b_g` (body), rad/s, only with [`NavParams::ins`] | random walk |
 //! | then 1 | drag coefficient `k`, 1/m, only with [`NavParams::drag`] | random walk |
 //! | then 1 | rotor drag `mu`, 1/s, only with [`NavParams::drag`] | random walk |
-//! | then 2 | wind `w` (north, east), m/s, only with [`NavParams::drag`] | random walk |
+//! | then 2 | mean wind (north, east), m/s, only with [`NavParams::drag`] | random walk |
+//! | then 2 | gust (north, east), m/s, only with [`NavParams::drag`] | first-order Gauss-Markov |
 //!
 //! Without [`NavParams::ins`] the specific force is rotated by the attitude given with each IMU
 //! sample (the autopilot's). With it the filter is a strapdown INS: it integrates the gyro into
@@ -140,6 +141,15 @@ pub struct DragParams {
     pub wind_sigma_m_s: f64,
     /// Wind random walk, m/s/sqrt(s). Default 0.02.
     pub wind_rw_m_s_sqrt_s: f64,
+    /// Gusts on top of the mean wind, per horizontal axis: standard deviation (m/s) and time
+    /// constant (s) of a first-order Gauss-Markov process. Default 0 (calm: the states stay
+    /// at zero) and 4. A gust changes the drag without changing the ground velocity, so in
+    /// gusty air it has to be a state of its own; but it also lets the drag pin the velocity
+    /// less: measured on the default scenario (calm), 0.5 m/s took the landing from 3.4 m to
+    /// 10.9 m off the goal, and in 1 m/s gusts (`windy_no_fault`) neither setting saved the
+    /// flight.
+    pub gust_sigma_m_s: f64,
+    pub gust_tau_s: f64,
     /// Noise of the averaged body-x/y specific force, m/s^2: the accelerometer's noise over the
     /// window plus the model's error (gusts, rotor drag). Default 0.05.
     pub accel_sigma_m_s2: f64,
@@ -161,6 +171,8 @@ impl Default for DragParams {
             mu_rw_per_s_sqrt_s: 1e-5,
             wind_sigma_m_s: 3.0,
             wind_rw_m_s_sqrt_s: 0.02,
+            gust_sigma_m_s: 0.0,
+            gust_tau_s: 4.0,
             accel_sigma_m_s2: 0.05,
             interval_s: 0.1,
             gate_sd: 5.0,
@@ -329,6 +341,11 @@ pub struct NavFilter {
     /// the window's length, s.
     drag_sum_b: Vector3<f64>,
     drag_window_s: f64,
+    /// Whether the vehicle flies ([`NavFilter::set_airborne`]): on the ground the contact
+    /// forces, not the drag, hold it against the wind, and the drag is not fused.
+    airborne: bool,
+    /// Whether the wind has been initialised from a drag reading ([`NavFilter::init_wind`]).
+    wind_initialised: bool,
 }
 
 /// Variance of the eq. (1) LOS/NLOS mixture about its mean, dB^2:
@@ -373,7 +390,7 @@ impl NavFilter {
         let n = IS
             + gbs.len()
             + if params.ins.is_some() { 6 } else { 0 }
-            + if params.drag.is_some() { 4 } else { 0 };
+            + if params.drag.is_some() { 6 } else { 0 };
         let mut x = DVector::zeros(n);
         x.fixed_rows_mut::<3>(IP).copy_from(&init.pos_ned_m);
         x.fixed_rows_mut::<3>(IV).copy_from(&init.vel_ned_m_s);
@@ -410,13 +427,15 @@ impl NavFilter {
             }
         }
         if let Some(d) = params.drag {
-            let id = n - 4;
+            let id = n - 6;
             x[id] = d.k_init_per_m;
             x[id + 1] = d.mu_init_per_s;
             set(&mut p, id, d.k_sigma_per_m.powi(2));
             set(&mut p, id + 1, d.mu_sigma_per_s.powi(2));
             set(&mut p, id + 2, d.wind_sigma_m_s.powi(2));
             set(&mut p, id + 3, d.wind_sigma_m_s.powi(2));
+            set(&mut p, id + 4, d.gust_sigma_m_s.powi(2));
+            set(&mut p, id + 5, d.gust_sigma_m_s.powi(2));
         }
         Self {
             params,
@@ -432,13 +451,91 @@ impl NavFilter {
             los_prob: vec![f64::NAN; n_gbs],
             drag_sum_b: Vector3::zeros(),
             drag_window_s: 0.0,
+            airborne: false,
+            wind_initialised: false,
         }
     }
 
-    /// Index of the drag states (coefficient, rotor drag, wind north, wind east), with drag
-    /// fusion.
+    /// Initialises the mean wind from one drag reading by inverting the drag model for the
+    /// air velocity (the vertical air velocity taken as the vertical velocity: no vertical
+    /// wind), at the first airborne window. An EKF update from the prior (wind 0 +- 3 m/s) would
+    /// linearise the quadratic drag at zero airspeed, where it has no slope, and overshoot: in a
+    /// 3.6 m/s wind its first step put the wind at 10 m/s and halved the drag coefficient.
+    fn init_wind(&mut self, f_mean_b: &Vector3<f64>, r_nb: &Matrix3<f64>, s: f64) {
+        let (Some(id), Some(d)) = (self.idrag(), self.params.drag) else {
+            return;
+        };
+        let k = self.x[id].max(0.0);
+        let mu = self.x[id + 1].max(0.0);
+        let ba = self.accel_bias_m_s2();
+        let f_xy = nalgebra::Vector2::new(f_mean_b.x - ba.x, f_mean_b.y - ba.y);
+        let v = self.vel_ned_m_s();
+        // |f| = (k |u| + mu s) |u_xy|, |u|^2 = |u_xy|^2 + u_z^2, increasing in |u_xy|.
+        let force = |a: f64| (k * (a * a + v.z * v.z).sqrt() + mu * s) * a;
+        let target = f_xy.norm();
+        let (mut lo, mut hi) = (0.0, 1.0);
+        while force(hi) < target && hi < 64.0 {
+            hi *= 2.0;
+        }
+        for _ in 0..50 {
+            let mid = 0.5 * (lo + hi);
+            if force(mid) < target {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        let a = 0.5 * (lo + hi);
+        let c = k * (a * a + v.z * v.z).sqrt() + mu * s;
+        if !(c > 1e-9) || !a.is_finite() {
+            return;
+        }
+        let (ux, uy) = (-f_xy.x / c, -f_xy.y / c);
+        // The body-z air velocity that makes the NED vertical one v_z.
+        let r22 = r_nb[(2, 2)];
+        let uz = if r22.abs() > 0.5 {
+            (v.z - r_nb[(2, 0)] * ux - r_nb[(2, 1)] * uy) / r22
+        } else {
+            0.0
+        };
+        let u_ned = r_nb * Vector3::new(ux, uy, uz);
+        let w = v - u_ned;
+        if !(w.x.is_finite() && w.y.is_finite()) {
+            return;
+        }
+        for (i, wi) in [(id + 2, w.x), (id + 3, w.y)] {
+            self.x[i] = wi;
+            self.p.row_mut(i).fill(0.0);
+            self.p.column_mut(i).fill(0.0);
+            // What one reading leaves: the speed's share of the coefficients' uncertainty.
+            self.p[(i, i)] = (0.2 * a).max(0.5).min(d.wind_sigma_m_s).powi(2);
+        }
+        self.wind_initialised = true;
+    }
+
+    /// Tells the filter whether the vehicle flies (e.g. MAVLink's landed state): the drag is
+    /// fused only in the air ([`NavParams::drag`]). Default false.
+    pub fn set_airborne(&mut self, airborne: bool) {
+        if !airborne {
+            self.drag_sum_b = Vector3::zeros();
+            self.drag_window_s = 0.0;
+        }
+        self.airborne = airborne;
+    }
+
+    /// Index of the drag states (coefficient, rotor drag, mean wind north and east, gust north
+    /// and east), with drag fusion.
     fn idrag(&self) -> Option<usize> {
-        self.params.drag.map(|_| self.x.len() - 4)
+        self.params.drag.map(|_| self.x.len() - 6)
+    }
+
+    /// The wind the drag is taken against: the mean plus the gust (NED, m/s, no vertical part).
+    fn wind_of(&self, id: usize) -> Vector3<f64> {
+        Vector3::new(
+            self.x[id + 2] + self.x[id + 4],
+            self.x[id + 3] + self.x[id + 5],
+            0.0,
+        )
     }
 
     /// Restarts the drag coefficient's estimate at `k_per_m` with relative standard deviation
@@ -477,10 +574,7 @@ impl NavFilter {
     /// fusion ([`NavParams::drag`]).
     pub fn drag_k_and_wind(&self) -> Option<(f64, Vector3<f64>)> {
         let id = self.idrag()?;
-        Some((
-            self.x[id],
-            Vector3::new(self.x[id + 2], self.x[id + 3], 0.0),
-        ))
+        Some((self.x[id], self.wind_of(id)))
     }
 
     /// Index of the attitude-error states, in the strapdown mode.
@@ -629,6 +723,13 @@ impl NavFilter {
         for k in IS..n_s {
             f[(k, k)] = rho_s;
         }
+        if let (Some(id), Some(d)) = (self.idrag(), pr.drag) {
+            let rho = (-dt / d.gust_tau_s.max(1e-3)).exp();
+            for g in [id + 4, id + 5] {
+                self.x[g] *= rho;
+                f[(g, g)] = rho;
+            }
+        }
         if let Some(ia) = ia {
             let fx = skew(&f_ned);
             for i in 0..3 {
@@ -672,11 +773,15 @@ impl NavFilter {
             q[(id + 1, id + 1)] = d.mu_rw_per_s_sqrt_s.powi(2) * dt;
             q[(id + 2, id + 2)] = d.wind_rw_m_s_sqrt_s.powi(2) * dt;
             q[(id + 3, id + 3)] = d.wind_rw_m_s_sqrt_s.powi(2) * dt;
+            let rho = (-dt / d.gust_tau_s.max(1e-3)).exp();
+            for g in [id + 4, id + 5] {
+                q[(g, g)] = d.gust_sigma_m_s.powi(2) * (1.0 - rho * rho);
+            }
         }
         self.p = &f * &self.p * f.transpose() + q;
         self.symmetrise();
         self.t_s = imu.t_s;
-        if let Some(d) = self.params.drag {
+        if let Some(d) = self.params.drag.filter(|_| self.airborne) {
             self.drag_sum_b += imu.accel_b_m_s2 * dt;
             self.drag_window_s += dt;
             if self.drag_window_s >= d.interval_s - 1e-9 {
@@ -684,7 +789,12 @@ impl NavFilter {
                 let window_s = self.drag_window_s;
                 self.drag_sum_b = Vector3::zeros();
                 self.drag_window_s = 0.0;
-                self.fuse_drag(&f_mean_b, window_s, &r);
+                if self.wind_initialised {
+                    self.fuse_drag(&f_mean_b, window_s, &r);
+                } else {
+                    let s = (-(f_mean_b.z - self.accel_bias_m_s2().z) / GRAVITY_M_S2).max(0.0);
+                    self.init_wind(&f_mean_b, &r, s);
+                }
             }
         }
         if let Some(ins) = ins {
@@ -717,7 +827,7 @@ impl NavFilter {
         // Thrust over hover thrust, from the measured specific force along body z.
         let s = (-(f_mean_b.z - self.accel_bias_m_s2().z) / GRAVITY_M_S2).max(0.0);
         let v_mid = self.vel_ned_m_s() - self.accel_avg_ned_m_s2 * (0.5 * window_s);
-        let u = v_mid - Vector3::new(self.x[id + 2], self.x[id + 3], 0.0);
+        let u = v_mid - self.wind_of(id);
         let speed = u.norm();
         // The body-x/y rows of R^T g, g = -k |u| u - mu s u (the rotor drag has no body-z part,
         // and only the x/y rows are measured).
@@ -741,8 +851,10 @@ impl NavFilter {
             for j in 0..3 {
                 h[(row, IV + j)] = dh_du[(row, j)];
             }
-            h[(row, id + 2)] = -dh_du[(row, 0)];
-            h[(row, id + 3)] = -dh_du[(row, 1)];
+            for (mean, gust, axis) in [(id + 2, id + 4, 0), (id + 3, id + 5, 1)] {
+                h[(row, mean)] = -dh_du[(row, axis)];
+                h[(row, gust)] = -dh_du[(row, axis)];
+            }
             h[(row, id)] = dh_dk[row];
             h[(row, id + 1)] = dh_dmu[row];
             h[(row, IB + row)] = 1.0;
