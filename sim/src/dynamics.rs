@@ -417,6 +417,41 @@ mod tests {
     }
 
     #[test]
+    fn rotor_drag_decelerates_the_body_x_y_airspeed_in_proportion_to_thrust() {
+        let af = Airframe {
+            drag_coeff: 0.0,
+            rotor_drag_per_s: 0.15,
+            ..Airframe::default()
+        };
+        let n = hover_speed(&af);
+        let dynamics = Dynamics::new(af);
+        let accel = |vel: Vector3<f64>, wind: Vector3<f64>, n: f64| {
+            let mut s = RigidBodyState::at_rest(Vector3::new(0.0, 0.0, -10.0), 0.0);
+            s.vel_ned_m_s = vel;
+            s.motor_rad_s = Vector4::repeat(n);
+            let dt = 1e-4;
+            dynamics.step(&mut s, &Vector4::repeat(n), &wind, dt);
+            (s.vel_ned_m_s - vel) / dt
+        };
+        // At hover thrust: -0.15 1/s x 2 m/s airspeed, along body x only.
+        let a = accel(Vector3::new(2.0, 0.0, 0.0), Vector3::zeros(), n);
+        assert!(
+            (a.x + 0.3).abs() < 1e-3 && a.y.abs() < 1e-9 && a.z.abs() < 1e-3,
+            "{a}"
+        );
+        // Air moving past a hovering vehicle is the same airspeed.
+        let b = accel(Vector3::zeros(), Vector3::new(-2.0, 0.0, 0.0), n);
+        assert!((b - a).norm() < 1e-3, "{b} against {a}");
+        // Half the thrust (motor speed / sqrt 2), half the rotor drag.
+        let c = accel(
+            Vector3::new(2.0, 0.0, 0.0),
+            Vector3::zeros(),
+            n / 2f64.sqrt(),
+        );
+        assert!((c.x + 0.15).abs() < 1e-3, "{c}");
+    }
+
+    #[test]
     fn hover_thrust_holds_altitude_and_quaternion_stays_unit() {
         let af = Airframe::default();
         let n = hover_speed(&af);

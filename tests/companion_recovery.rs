@@ -1,0 +1,110 @@
+//! The recovery's navigation end to end, in-process (`rcaapf::fly::fly`, lockstep): the
+//! companion's drag-aided INS brings the vehicle to the goal after a permanent GPS fault, with
+//! the drag the vehicle states (`EKF2_BCOEF_X`, `EKF2_MCOEF`) as its prior, and that prior
+//! 20 % off, and in a steady wind; without drag fusion the same flight is lost. Outcomes are
+//! judged from the simulation's truth (`FlyReport`).
+
+use rcaapf::companion::{drag_k_per_m, CompanionConfig};
+use rcaapf::fly::{fly, FlyLogs, FlyReport};
+use rcaapf_sim::faults::GpsFault;
+use rcaapf_sim::runner::SimConfig;
+
+fn scenario(name: &str) -> SimConfig {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("mission_plans")
+        .join(format!("{name}.toml"));
+    rcaapf::cli::sim::load_config(Some(&path))
+        .expect("scenario")
+        .1
+}
+
+/// The default scenario's fault: a 25 m offset east at 60 s.
+fn offset_at_60() -> GpsFault {
+    GpsFault::Offset {
+        onset_s: 60.0,
+        north_m: 0.0,
+        east_m: 25.0,
+        down_m: 0.0,
+    }
+}
+
+fn run(mut cfg: SimConfig, companion: CompanionConfig) -> (FlyReport, FlyLogs) {
+    if cfg.faults.is_empty() {
+        cfg.faults.push(offset_at_60());
+    }
+    fly(cfg, companion, 10.0, 2.0, false).expect("flies")
+}
+
+/// A column of `estimate.csv` at the first row at or after `t_s`.
+fn estimate_at(logs: &FlyLogs, column: &str, t_s: f64) -> f64 {
+    let csv = logs.estimate_csv.as_deref().expect("estimate.csv");
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let col = header
+        .iter()
+        .position(|h| *h == column)
+        .unwrap_or_else(|| panic!("no column {column}"));
+    let t_col = header.iter().position(|h| *h == "t_s").expect("t_s");
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        let t: f64 = f[t_col].parse().expect("t_s");
+        if t >= t_s {
+            return f[col].parse().unwrap_or(f64::NAN);
+        }
+    }
+    panic!("no row at {t_s} s");
+}
+
+#[test]
+fn the_default_fault_is_flown_home_on_drag_aided_navigation_and_lost_without_it() {
+    let (with, logs) = run(scenario("no_fault"), CompanionConfig::default());
+    assert!(with.reached_goal, "{with:?}");
+    let rmse = with.nav_rmse_m.expect("nav rmse");
+    assert!(rmse < 4.0, "nav RMSE {rmse} m (measured 1.6 m)");
+    // The prior came from the vehicle: EKF2_BCOEF_X 7.35 kg/m^2 is k = 0.0833 1/m, EKF2_MCOEF
+    // 0.15 1/s (NavParams' own defaults are 0.05 and 0.15: k tells which was used).
+    let k0 = estimate_at(&logs, "est_drag_k_per_m", 1.0);
+    assert!(
+        (k0 - drag_k_per_m(7.35)).abs() < 1e-4,
+        "drag coefficient at 1 s: {k0}"
+    );
+    let mut no_drag = CompanionConfig::default();
+    if let Some(n) = no_drag.recovery_nav.as_mut() {
+        n.drag = None;
+    }
+    let (without, _) = run(scenario("no_fault"), no_drag);
+    let rmse_without = without.nav_rmse_m.expect("nav rmse");
+    assert!(
+        rmse_without > 5.0 * rmse,
+        "without drag fusion {rmse_without} m, with {rmse} m (measured 71 m and 1.6 m)"
+    );
+    assert!(!without.reached_goal, "{without:?}");
+}
+
+#[test]
+fn a_stated_drag_20_percent_off_still_brings_the_vehicle_home() {
+    let cfg = scenario("mistuned_drag_no_fault");
+    assert!(
+        (cfg.params.ekf.bcoef_x - 8.8).abs() < 1e-5 && (cfg.params.ekf.mcoef - 0.12).abs() < 1e-5
+    );
+    let (report, _) = run(cfg, CompanionConfig::default());
+    assert!(report.reached_goal, "{report:?}");
+    let rmse = report.nav_rmse_m.expect("nav rmse");
+    assert!(rmse < 5.0, "nav RMSE {rmse} m (measured 1.9 m)");
+}
+
+#[test]
+fn a_steady_wind_is_learnt_before_the_fault_and_flown_through() {
+    let mut cfg = scenario("no_fault");
+    cfg.wind.north_m_s = 3.0;
+    cfg.wind.east_m_s = -2.0;
+    let (report, logs) = run(cfg, CompanionConfig::default());
+    assert!(report.reached_goal, "{report:?}");
+    for (column, truth) in [("est_wind_n_m_s", 3.0), ("est_wind_e_m_s", -2.0)] {
+        let w = estimate_at(&logs, column, 59.0);
+        assert!(
+            (w - truth).abs() < 0.5,
+            "{column} {w} at the fault, truth {truth}"
+        );
+    }
+}
