@@ -56,12 +56,18 @@ impl ScriptedGcs {
             statustexts: Vec::new(),
         }
     }
+    /// The message ids it acts on: HEARTBEAT (armed), SYSTEM_TIME (its clock), MISSION_ACK
+    /// and MISSION_REQUEST_INT (uploads), COMMAND_ACK, STATUSTEXT (kept for the report).
+    fn reads(message_id: u32) -> bool {
+        matches!(message_id, 0 | 2 | 47 | 51 | 77 | 253)
+    }
     pub fn finished(&self) -> bool {
         self.done
     }
     pub fn handle_datagram(&mut self, bytes: &[u8]) {
         let (mut frames, mut errors) = (Vec::new(), Vec::new());
-        codec::decode_datagram(bytes, &mut frames, &mut errors);
+        // It reads only what it acts on (the telemetry streams are dropped unread).
+        codec::decode_datagram_where(bytes, Self::reads, &mut frames, &mut errors);
         for f in frames {
             let Ok(AnyMessage::Common(m)) = f.message else {
                 continue;

@@ -3,7 +3,7 @@
 //! frames, unknown ids) becomes a counted [`DecodeError`], never a panic.
 
 use mavlink::dialects::common;
-use mavlink_core::{calculate_crc, MavlinkVersion, Message};
+use mavlink_core::{MavlinkVersion, Message};
 
 use super::dialect;
 
@@ -84,10 +84,82 @@ fn parse(version: MavlinkVersion, id: u32, payload: &[u8]) -> Result<AnyMessage,
         .map_err(|_| DecodeError::InvalidFields(id))
 }
 
+/// MAVLink's checksum (CRC-16/MCRF4XX: polynomial 0x1021 reflected as 0x8408, initial value
+/// 0xFFFF, no final XOR; `crc_accumulate` of the MAVLink C library) over `data` and then the
+/// message's `extra_crc` byte. Same value as `mavlink_core::calculate_crc` (tested), computed
+/// eight bytes at a time with sliced tables ("slicing-by-8", Kounavis and Berry, Intel 2005):
+/// the byte-wise table walk was 8 % of a full in-process mission.
+pub fn calculate_crc(data: &[u8], extra_crc: u8) -> u16 {
+    let mut crc: u16 = 0xFFFF;
+    let mut chunks = data.chunks_exact(8);
+    for c in &mut chunks {
+        let lo = crc ^ u16::from_le_bytes([c[0], c[1]]);
+        crc = CRC_TABLES[7][(lo & 0xFF) as usize]
+            ^ CRC_TABLES[6][(lo >> 8) as usize]
+            ^ CRC_TABLES[5][c[2] as usize]
+            ^ CRC_TABLES[4][c[3] as usize]
+            ^ CRC_TABLES[3][c[4] as usize]
+            ^ CRC_TABLES[2][c[5] as usize]
+            ^ CRC_TABLES[1][c[6] as usize]
+            ^ CRC_TABLES[0][c[7] as usize];
+    }
+    for &b in chunks.remainder().iter().chain(std::iter::once(&extra_crc)) {
+        crc = (crc >> 8) ^ CRC_TABLES[0][((crc ^ u16::from(b)) & 0xFF) as usize];
+    }
+    crc
+}
+
+/// `CRC_TABLES[0][b]`: the CRC register after shifting byte `b` through it from zero;
+/// `CRC_TABLES[k][b]`: the same followed by `k` zero bytes.
+static CRC_TABLES: [[u16; 256]; 8] = crc_tables();
+
+const fn crc_tables() -> [[u16; 256]; 8] {
+    let mut t = [[0u16; 256]; 8];
+    let mut i = 0;
+    while i < 256 {
+        let mut c = i as u16;
+        let mut bit = 0;
+        while bit < 8 {
+            c = if c & 1 != 0 {
+                (c >> 1) ^ 0x8408
+            } else {
+                c >> 1
+            };
+            bit += 1;
+        }
+        t[0][i] = c;
+        i += 1;
+    }
+    let mut k = 1;
+    while k < 8 {
+        let mut i = 0;
+        while i < 256 {
+            let prev = t[k - 1][i];
+            t[k][i] = (prev >> 8) ^ t[0][(prev & 0xFF) as usize];
+            i += 1;
+        }
+        k += 1;
+    }
+    t
+}
+
 /// Splits a datagram into frames. Valid frames with unknown ids or invalid fields are returned
 /// with an error in `message` (their header is still useful); garbage, truncation and CRC
 /// failures are returned in `errors`.
 pub fn decode_datagram(bytes: &[u8], frames: &mut Vec<Frame>, errors: &mut Vec<DecodeError>) {
+    decode_datagram_where(bytes, |_| true, frames, errors);
+}
+
+/// [`decode_datagram`] for a client that reads only some messages: frames whose id `wanted`
+/// refuses are stepped over as framed (by their length byte), without checking their CRC or
+/// parsing them, as a receiver that drops them unread would. Every frame it keeps is checked
+/// and parsed exactly as [`decode_datagram`] does.
+pub fn decode_datagram_where(
+    bytes: &[u8],
+    wanted: impl Fn(u32) -> bool,
+    frames: &mut Vec<Frame>,
+    errors: &mut Vec<DecodeError>,
+) {
     let mut i = 0;
     let mut in_garbage = false;
     while i < bytes.len() {
@@ -123,6 +195,10 @@ pub fn decode_datagram(bytes: &[u8], frames: &mut Vec<Frame>, errors: &mut Vec<D
         if b.len() < total {
             errors.push(DecodeError::Truncated);
             return;
+        }
+        if !wanted(msgid) {
+            i += total;
+            continue;
         }
         let Some(extra) = extra_crc(msgid) else {
             // Unknown message: its CRC cannot be checked; skip the frame as framed.
@@ -293,6 +369,51 @@ mod tests {
             custom_mode: 7,
             ..Default::default()
         })
+    }
+
+    #[test]
+    fn crc_matches_the_mavlink_crate_on_every_length() {
+        // Given byte strings of every length a frame can have (0..=300) and every extra byte
+        // class, when both checksums run, then they agree.
+        let mut x: u32 = 7;
+        for len in 0..=300usize {
+            let data: Vec<u8> = (0..len)
+                .map(|_| {
+                    x = x.wrapping_mul(1_103_515_245).wrapping_add(12345);
+                    (x >> 16) as u8
+                })
+                .collect();
+            for extra in [0u8, 50, 124, 255] {
+                assert_eq!(
+                    calculate_crc(&data, extra),
+                    mavlink_core::calculate_crc(&data, extra),
+                    "len {len} extra {extra}"
+                );
+            }
+        }
+        // The check value of CRC-16/MCRF4XX ("123456789" without an extra byte is 0x6F91):
+        // feeding '9' as the extra byte gives the same register.
+        assert_eq!(calculate_crc(b"12345678", b'9'), 0x6F91);
+    }
+
+    #[test]
+    fn a_reader_of_some_ids_gets_exactly_those_frames() {
+        // Given a datagram with a heartbeat, an RSS reading and a second heartbeat, when a
+        // client that reads only heartbeats decodes it, then it gets both heartbeats, parsed
+        // as decode_datagram parses them, and no error for the frame it stepped over.
+        let rss = dialect::MavMessage::RCAAPF_RSS(dialect::RCAAPF_RSS_DATA {
+            time_usec: 42,
+            rss_dbm: -71.5,
+            gbs_id: 2,
+        });
+        let mut dgram = encode_v2(&heartbeat().into(), 1, 1, 0);
+        dgram.extend(encode_v2(&rss.into(), 1, 1, 1));
+        dgram.extend(encode_v2(&heartbeat().into(), 1, 1, 2));
+        let (mut all, mut some, mut errors) = (Vec::new(), Vec::new(), Vec::new());
+        decode_datagram(&dgram, &mut all, &mut errors);
+        decode_datagram_where(&dgram, |id| id == 0, &mut some, &mut errors);
+        assert!(errors.is_empty(), "{errors:?}");
+        assert_eq!(some, vec![all[0].clone(), all[2].clone()]);
     }
 
     #[test]

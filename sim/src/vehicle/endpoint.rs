@@ -126,6 +126,11 @@ pub struct VehicleEndpoint {
     /// Telemetry streams per (link, message id): SET_MESSAGE_INTERVAL sets the rate on the
     /// link it came from, as PX4 does per MAVLink instance.
     streams: BTreeMap<(usize, u32), Stream>,
+    /// The earliest `next_us` of an enabled stream: `poll` looks at the streams only from
+    /// then on (it runs every physics step; most steps have nothing due).
+    streams_due_us: u64,
+    /// Scratch list of the streams due in one `poll` (kept to reuse its allocation).
+    due: Vec<(usize, u32)>,
     rss_enabled: bool,
     outbox: VecDeque<Outgoing>,
     pub stats: LinkStats,
@@ -187,6 +192,8 @@ impl VehicleEndpoint {
             links: links.max(1),
             seq: 0,
             streams,
+            streams_due_us: 0,
+            due: Vec::new(),
             rss_enabled: true,
             outbox: VecDeque::new(),
             stats: LinkStats::default(),
@@ -726,6 +733,7 @@ impl VehicleEndpoint {
                         next_us: now.0,
                     },
                 );
+                self.streams_due_us = self.streams_due_us.min(now.0);
                 ACCEPTED
             }
             420 => {
@@ -919,13 +927,34 @@ impl VehicleEndpoint {
                 }
             }
         }
-        let due: Vec<(usize, u32)> = self
-            .streams
-            .iter()
-            .filter(|(_, s)| s.interval_us.is_some() && s.next_us <= now.0)
-            .map(|(k, _)| *k)
-            .collect();
-        for (link, id) in due {
+        if now.0 >= self.streams_due_us {
+            self.poll_streams(sim, now);
+        }
+        if self.rss_enabled {
+            for i in 0..sim.new_rss().len() {
+                let r = sim.new_rss()[i];
+                let msg = dialect::MavMessage::RCAAPF_RSS(dialect::RCAAPF_RSS_DATA {
+                    time_usec: r.time.0,
+                    rss_dbm: r.rss_dbm as f32,
+                    gbs_id: r.gbs_id,
+                });
+                self.send(now, None, msg.into());
+            }
+        }
+        transfer::poll(self, sim);
+    }
+
+    /// Sends every stream that is due, in (link, id) order, and notes when the next one is.
+    fn poll_streams(&mut self, sim: &Simulation, now: SimTime) {
+        let mut due = std::mem::take(&mut self.due);
+        due.clear();
+        due.extend(
+            self.streams
+                .iter()
+                .filter(|(_, s)| s.interval_us.is_some() && s.next_us <= now.0)
+                .map(|(k, _)| *k),
+        );
+        for &(link, id) in &due {
             if id == 105 {
                 // The mean since this link's previous HIGHRES_IMU.
                 let (a, g, n) = sim.imu_sums();
@@ -951,18 +980,14 @@ impl VehicleEndpoint {
                 }
             }
         }
-        if self.rss_enabled {
-            let readings: Vec<_> = sim.new_rss().to_vec();
-            for r in readings {
-                let msg = dialect::MavMessage::RCAAPF_RSS(dialect::RCAAPF_RSS_DATA {
-                    time_usec: r.time.0,
-                    rss_dbm: r.rss_dbm as f32,
-                    gbs_id: r.gbs_id,
-                });
-                self.send(now, None, msg.into());
-            }
-        }
-        transfer::poll(self, sim);
+        self.due = due;
+        self.streams_due_us = self
+            .streams
+            .values()
+            .filter(|s| s.interval_us.is_some())
+            .map(|s| s.next_us)
+            .min()
+            .unwrap_or(u64::MAX);
     }
 
     fn update_battery(&mut self, sim: &Simulation, dt: f64) {
@@ -1413,7 +1438,7 @@ fn reframe(f: &Frame) -> Vec<u8> {
             id as u8,
         ];
         out.extend_from_slice(&f.payload);
-        let crc = mavlink_core::calculate_crc(&out[1..], extra);
+        let crc = codec::calculate_crc(&out[1..], extra);
         out.extend_from_slice(&crc.to_le_bytes());
         out
     } else {
@@ -1430,7 +1455,7 @@ fn reframe(f: &Frame) -> Vec<u8> {
             ((id >> 16) & 0xFF) as u8,
         ];
         out.extend_from_slice(&f.payload);
-        let crc = mavlink_core::calculate_crc(&out[1..], extra);
+        let crc = codec::calculate_crc(&out[1..], extra);
         out.extend_from_slice(&crc.to_le_bytes());
         out
     }
