@@ -51,6 +51,9 @@ enum Command {
 enum BenchCommand {
     /// Headless real-time factor of the SITL on the default scenario.
     Sim(rcaapf::cli::sim::BenchSimArgs),
+    /// Where a full in-process mission's time goes: SITL, MAVLink path, companion (layers
+    /// timed in the same run), and the frame CRC against mavlink_core's.
+    Fly(rcaapf::cli::bench_fly::BenchFlyArgs),
     /// RMSE / CRLB of the RSS estimators over shadowing, GBS count and geometry.
     Localize(rcaapf::cli::localize::BenchLocalizeArgs),
     /// Detection delay per GPS fault kind and false alarms per hour on the SITL's sensor models.
@@ -75,6 +78,7 @@ fn main() -> ExitCode {
         Some(Command::Campaign { which }) => rcaapf::cli::campaign::run(which),
         Some(Command::Bench { which }) => match which {
             BenchCommand::Sim(args) => rcaapf::cli::sim::bench(args),
+            BenchCommand::Fly(args) => rcaapf::cli::bench_fly::run(args),
             BenchCommand::Localize(args) => rcaapf::cli::localize::bench(args),
             BenchCommand::Detect(args) => rcaapf::cli::detect::bench(args),
             BenchCommand::Plan(args) => rcaapf::cli::plan::bench(args),
