@@ -300,6 +300,19 @@ pub fn encode_v2_raw(
     out
 }
 
+/// Gives an unsigned MAVLink 2 frame of [`encode_v2`] another sequence number and the CRC
+/// that goes with it (`extra_crc`: its message's CRC_EXTRA). Frames too short to be one are
+/// left as they are.
+pub fn restamp_v2(frame: &mut [u8], sequence: u8, extra_crc: u8) {
+    let n = frame.len();
+    if n < 12 || frame[0] != 0xFD {
+        return;
+    }
+    frame[4] = sequence;
+    let crc = calculate_crc(&frame[1..n - 2], extra_crc);
+    frame[n - 2..].copy_from_slice(&crc.to_le_bytes());
+}
+
 /// Serialises `msg` as a MAVLink 1 frame (for tests of v1 acceptance; the vehicle sends v2).
 pub fn encode_v1(
     msg: &common::MavMessage,
@@ -414,6 +427,19 @@ mod tests {
         decode_datagram_where(&dgram, |id| id == 0, &mut some, &mut errors);
         assert!(errors.is_empty(), "{errors:?}");
         assert_eq!(some, vec![all[0].clone(), all[2].clone()]);
+    }
+
+    #[test]
+    fn a_restamped_frame_is_the_frame_encoded_with_that_sequence() {
+        // Given a frame encoded with sequence 3, when it is restamped with 200, then it is
+        // byte for byte the frame encoded with 200 (and it still decodes).
+        let m: AnyMessage = heartbeat().into();
+        let mut f = encode_v2(&m, 1, 1, 3);
+        restamp_v2(&mut f, 200, common::MavMessage::extra_crc(0));
+        assert_eq!(f, encode_v2(&m, 1, 1, 200));
+        let (mut frames, mut errors) = (Vec::new(), Vec::new());
+        decode_datagram(&f, &mut frames, &mut errors);
+        assert!(errors.is_empty() && frames[0].header.sequence == 200);
     }
 
     #[test]

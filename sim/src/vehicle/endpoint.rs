@@ -131,6 +131,9 @@ pub struct VehicleEndpoint {
     streams_due_us: u64,
     /// Scratch list of the streams due in one `poll` (kept to reuse its allocation).
     due: Vec<(usize, u32)>,
+    /// The stream frames sent in one `poll`, by message id, for the links that want the same
+    /// message in the same poll (kept to reuse its allocation).
+    sent_streams: Vec<(u32, Vec<u8>)>,
     rss_enabled: bool,
     outbox: VecDeque<Outgoing>,
     pub stats: LinkStats,
@@ -194,6 +197,7 @@ impl VehicleEndpoint {
             streams,
             streams_due_us: 0,
             due: Vec::new(),
+            sent_streams: Vec::new(),
             rss_enabled: true,
             outbox: VecDeque::new(),
             stats: LinkStats::default(),
@@ -243,6 +247,11 @@ impl VehicleEndpoint {
     pub(crate) fn send(&mut self, now: SimTime, link: Option<usize>, msg: AnyMessage) {
         let bytes = codec::encode_v2(&msg, SYSTEM_ID, COMPONENT_ID, self.seq);
         self.seq = self.seq.wrapping_add(1);
+        self.queue(now, link, bytes);
+    }
+
+    /// Queues an encoded frame of ours (its sequence number already taken).
+    fn queue(&mut self, now: SimTime, link: Option<usize>, bytes: Vec<u8>) {
         self.log(now, &bytes);
         if self.outbox.len() >= OUTBOX_MAX {
             self.outbox.pop_front();
@@ -945,8 +954,16 @@ impl VehicleEndpoint {
     }
 
     /// Sends every stream that is due, in (link, id) order, and notes when the next one is.
+    ///
+    /// A message due on several links in the same poll is built and serialised once: nothing
+    /// it is made of changes between the links (`make_message` reads the simulation and the
+    /// battery, which a poll does not change), so the later links get the first link's
+    /// frame with their own sequence number and CRC, the bytes `make_message` and `encode_v2`
+    /// would give. HIGHRES_IMU is the exception (its mean is per link) and is built per link.
     fn poll_streams(&mut self, sim: &Simulation, now: SimTime) {
         let mut due = std::mem::take(&mut self.due);
+        let mut sent = std::mem::take(&mut self.sent_streams);
+        sent.clear();
         due.clear();
         due.extend(
             self.streams
@@ -974,13 +991,29 @@ impl VehicleEndpoint {
                     s.next_us + iv
                 };
             }
+            if id != 105 && sent.iter().any(|(i, _)| *i == id) {
+                let extra = codec_extra(id);
+                for (_, frame) in sent.iter().filter(|(i, _)| *i == id) {
+                    let mut bytes = frame.clone();
+                    codec::restamp_v2(&mut bytes, self.seq, extra);
+                    self.seq = self.seq.wrapping_add(1);
+                    self.queue(now, Some(link), bytes);
+                }
+                continue;
+            }
             if let Some(ms) = self.make_message(sim, id) {
                 for m in ms {
-                    self.send(now, Some(link), m);
+                    let bytes = codec::encode_v2(&m, SYSTEM_ID, COMPONENT_ID, self.seq);
+                    self.seq = self.seq.wrapping_add(1);
+                    if id != 105 {
+                        sent.push((id, bytes.clone()));
+                    }
+                    self.queue(now, Some(link), bytes);
                 }
             }
         }
         self.due = due;
+        self.sent_streams = sent;
         self.streams_due_us = self
             .streams
             .values()
