@@ -146,6 +146,8 @@ pub struct VehicleEndpoint {
     imu_prev_sums: BTreeMap<usize, (Vector3<f64>, Vector3<f64>, u64)>,
     imu_mean: Option<(Vector3<f64>, Vector3<f64>)>,
     battery_used_mah: f64,
+    /// (bits of x, x^1.5) of the last battery current computed ([`Self::thrust_pow_1_5`]).
+    thrust_pow: std::cell::Cell<(u64, f64)>,
     last_poll: Option<SimTime>,
     statustext_id: u16,
     frames: Vec<Frame>,
@@ -207,6 +209,7 @@ impl VehicleEndpoint {
             imu_prev_sums: BTreeMap::new(),
             imu_mean: None,
             battery_used_mah: 0.0,
+            thrust_pow: std::cell::Cell::new((f64::NAN.to_bits(), f64::NAN)),
             last_poll: None,
             statustext_id: 0,
             frames: Vec::new(),
@@ -1024,24 +1027,31 @@ impl VehicleEndpoint {
     }
 
     fn update_battery(&mut self, sim: &Simulation, dt: f64) {
-        let ap = sim.autopilot();
-        let hover = sim.config.airframe.mass_kg * crate::dynamics::GRAVITY_M_S2;
-        let current_a = if ap.armed() {
-            1.0 + 14.0 * (ap.attitude_setpoint().thrust_n / hover).max(0.0).powf(1.5)
-        } else {
-            0.4
-        };
+        let current_a = self.battery_current_a(sim);
         self.battery_used_mah += current_a * dt / 3.6;
     }
 
+    /// Battery current (A): 0.4 disarmed, 1 + 14 (thrust / hover thrust)^1.5 armed.
     fn battery_current_a(&self, sim: &Simulation) -> f64 {
         let ap = sim.autopilot();
         let hover = sim.config.airframe.mass_kg * crate::dynamics::GRAVITY_M_S2;
         if ap.armed() {
-            1.0 + 14.0 * (ap.attitude_setpoint().thrust_n / hover).max(0.0).powf(1.5)
+            1.0 + 14.0 * self.thrust_pow_1_5((ap.attitude_setpoint().thrust_n / hover).max(0.0))
         } else {
             0.4
         }
+    }
+
+    /// `x.powf(1.5)`, remembered for the last `x`: it runs every physics step, and the thrust
+    /// setpoint changes only when the controller runs.
+    fn thrust_pow_1_5(&self, x: f64) -> f64 {
+        let (bits, y) = self.thrust_pow.get();
+        if bits == x.to_bits() {
+            return y;
+        }
+        let y = x.powf(1.5);
+        self.thrust_pow.set((x.to_bits(), y));
+        y
     }
 
     fn autopilot_version(&self) -> AnyMessage {
