@@ -126,6 +126,14 @@ pub struct VehicleEndpoint {
     /// Telemetry streams per (link, message id): SET_MESSAGE_INTERVAL sets the rate on the
     /// link it came from, as PX4 does per MAVLink instance.
     streams: BTreeMap<(usize, u32), Stream>,
+    /// The earliest `next_us` of an enabled stream: `poll` looks at the streams only from
+    /// then on (it runs every physics step; most steps have nothing due).
+    streams_due_us: u64,
+    /// Scratch list of the streams due in one `poll` (kept to reuse its allocation).
+    due: Vec<(usize, u32)>,
+    /// The stream frames sent in one `poll`, by message id, for the links that want the same
+    /// message in the same poll (kept to reuse its allocation).
+    sent_streams: Vec<(u32, Vec<u8>)>,
     rss_enabled: bool,
     outbox: VecDeque<Outgoing>,
     pub stats: LinkStats,
@@ -138,6 +146,8 @@ pub struct VehicleEndpoint {
     imu_prev_sums: BTreeMap<usize, (Vector3<f64>, Vector3<f64>, u64)>,
     imu_mean: Option<(Vector3<f64>, Vector3<f64>)>,
     battery_used_mah: f64,
+    /// (bits of x, x^1.5) of the last battery current computed ([`Self::thrust_pow_1_5`]).
+    thrust_pow: std::cell::Cell<(u64, f64)>,
     last_poll: Option<SimTime>,
     statustext_id: u16,
     frames: Vec<Frame>,
@@ -187,6 +197,9 @@ impl VehicleEndpoint {
             links: links.max(1),
             seq: 0,
             streams,
+            streams_due_us: 0,
+            due: Vec::new(),
+            sent_streams: Vec::new(),
             rss_enabled: true,
             outbox: VecDeque::new(),
             stats: LinkStats::default(),
@@ -196,6 +209,7 @@ impl VehicleEndpoint {
             imu_prev_sums: BTreeMap::new(),
             imu_mean: None,
             battery_used_mah: 0.0,
+            thrust_pow: std::cell::Cell::new((f64::NAN.to_bits(), f64::NAN)),
             last_poll: None,
             statustext_id: 0,
             frames: Vec::new(),
@@ -236,6 +250,11 @@ impl VehicleEndpoint {
     pub(crate) fn send(&mut self, now: SimTime, link: Option<usize>, msg: AnyMessage) {
         let bytes = codec::encode_v2(&msg, SYSTEM_ID, COMPONENT_ID, self.seq);
         self.seq = self.seq.wrapping_add(1);
+        self.queue(now, link, bytes);
+    }
+
+    /// Queues an encoded frame of ours (its sequence number already taken).
+    fn queue(&mut self, now: SimTime, link: Option<usize>, bytes: Vec<u8>) {
         self.log(now, &bytes);
         if self.outbox.len() >= OUTBOX_MAX {
             self.outbox.pop_front();
@@ -726,6 +745,7 @@ impl VehicleEndpoint {
                         next_us: now.0,
                     },
                 );
+                self.streams_due_us = self.streams_due_us.min(now.0);
                 ACCEPTED
             }
             420 => {
@@ -919,13 +939,42 @@ impl VehicleEndpoint {
                 }
             }
         }
-        let due: Vec<(usize, u32)> = self
-            .streams
-            .iter()
-            .filter(|(_, s)| s.interval_us.is_some() && s.next_us <= now.0)
-            .map(|(k, _)| *k)
-            .collect();
-        for (link, id) in due {
+        if now.0 >= self.streams_due_us {
+            self.poll_streams(sim, now);
+        }
+        if self.rss_enabled {
+            for i in 0..sim.new_rss().len() {
+                let r = sim.new_rss()[i];
+                let msg = dialect::MavMessage::RCAAPF_RSS(dialect::RCAAPF_RSS_DATA {
+                    time_usec: r.time.0,
+                    rss_dbm: r.rss_dbm as f32,
+                    gbs_id: r.gbs_id,
+                });
+                self.send(now, None, msg.into());
+            }
+        }
+        transfer::poll(self, sim);
+    }
+
+    /// Sends every stream that is due, in (link, id) order, and notes when the next one is.
+    ///
+    /// A message due on several links in the same poll is built and serialised once: nothing
+    /// it is made of changes between the links (`make_message` reads the simulation and the
+    /// battery, which a poll does not change), so the later links get the first link's
+    /// frame with their own sequence number and CRC, the bytes `make_message` and `encode_v2`
+    /// would give. HIGHRES_IMU is the exception (its mean is per link) and is built per link.
+    fn poll_streams(&mut self, sim: &Simulation, now: SimTime) {
+        let mut due = std::mem::take(&mut self.due);
+        let mut sent = std::mem::take(&mut self.sent_streams);
+        sent.clear();
+        due.clear();
+        due.extend(
+            self.streams
+                .iter()
+                .filter(|(_, s)| s.interval_us.is_some() && s.next_us <= now.0)
+                .map(|(k, _)| *k),
+        );
+        for &(link, id) in &due {
             if id == 105 {
                 // The mean since this link's previous HIGHRES_IMU.
                 let (a, g, n) = sim.imu_sums();
@@ -945,45 +994,64 @@ impl VehicleEndpoint {
                     s.next_us + iv
                 };
             }
+            if id != 105 && sent.iter().any(|(i, _)| *i == id) {
+                let extra = codec_extra(id);
+                for (_, frame) in sent.iter().filter(|(i, _)| *i == id) {
+                    let mut bytes = frame.clone();
+                    codec::restamp_v2(&mut bytes, self.seq, extra);
+                    self.seq = self.seq.wrapping_add(1);
+                    self.queue(now, Some(link), bytes);
+                }
+                continue;
+            }
             if let Some(ms) = self.make_message(sim, id) {
                 for m in ms {
-                    self.send(now, Some(link), m);
+                    let bytes = codec::encode_v2(&m, SYSTEM_ID, COMPONENT_ID, self.seq);
+                    self.seq = self.seq.wrapping_add(1);
+                    if id != 105 {
+                        sent.push((id, bytes.clone()));
+                    }
+                    self.queue(now, Some(link), bytes);
                 }
             }
         }
-        if self.rss_enabled {
-            let readings: Vec<_> = sim.new_rss().to_vec();
-            for r in readings {
-                let msg = dialect::MavMessage::RCAAPF_RSS(dialect::RCAAPF_RSS_DATA {
-                    time_usec: r.time.0,
-                    rss_dbm: r.rss_dbm as f32,
-                    gbs_id: r.gbs_id,
-                });
-                self.send(now, None, msg.into());
-            }
-        }
-        transfer::poll(self, sim);
+        self.due = due;
+        self.sent_streams = sent;
+        self.streams_due_us = self
+            .streams
+            .values()
+            .filter(|s| s.interval_us.is_some())
+            .map(|s| s.next_us)
+            .min()
+            .unwrap_or(u64::MAX);
     }
 
     fn update_battery(&mut self, sim: &Simulation, dt: f64) {
-        let ap = sim.autopilot();
-        let hover = sim.config.airframe.mass_kg * crate::dynamics::GRAVITY_M_S2;
-        let current_a = if ap.armed() {
-            1.0 + 14.0 * (ap.attitude_setpoint().thrust_n / hover).max(0.0).powf(1.5)
-        } else {
-            0.4
-        };
+        let current_a = self.battery_current_a(sim);
         self.battery_used_mah += current_a * dt / 3.6;
     }
 
+    /// Battery current (A): 0.4 disarmed, 1 + 14 (thrust / hover thrust)^1.5 armed.
     fn battery_current_a(&self, sim: &Simulation) -> f64 {
         let ap = sim.autopilot();
         let hover = sim.config.airframe.mass_kg * crate::dynamics::GRAVITY_M_S2;
         if ap.armed() {
-            1.0 + 14.0 * (ap.attitude_setpoint().thrust_n / hover).max(0.0).powf(1.5)
+            1.0 + 14.0 * self.thrust_pow_1_5((ap.attitude_setpoint().thrust_n / hover).max(0.0))
         } else {
             0.4
         }
+    }
+
+    /// `x.powf(1.5)`, remembered for the last `x`: it runs every physics step, and the thrust
+    /// setpoint changes only when the controller runs.
+    fn thrust_pow_1_5(&self, x: f64) -> f64 {
+        let (bits, y) = self.thrust_pow.get();
+        if bits == x.to_bits() {
+            return y;
+        }
+        let y = x.powf(1.5);
+        self.thrust_pow.set((x.to_bits(), y));
+        y
     }
 
     fn autopilot_version(&self) -> AnyMessage {
@@ -1413,7 +1481,7 @@ fn reframe(f: &Frame) -> Vec<u8> {
             id as u8,
         ];
         out.extend_from_slice(&f.payload);
-        let crc = mavlink_core::calculate_crc(&out[1..], extra);
+        let crc = codec::calculate_crc(&out[1..], extra);
         out.extend_from_slice(&crc.to_le_bytes());
         out
     } else {
@@ -1430,7 +1498,7 @@ fn reframe(f: &Frame) -> Vec<u8> {
             ((id >> 16) & 0xFF) as u8,
         ];
         out.extend_from_slice(&f.payload);
-        let crc = mavlink_core::calculate_crc(&out[1..], extra);
+        let crc = codec::calculate_crc(&out[1..], extra);
         out.extend_from_slice(&crc.to_le_bytes());
         out
     }
