@@ -355,6 +355,37 @@ fn mixture_var_db2(p_los: f64, sigma_los_db: f64, m: &LosMixture) -> f64 {
     p_los * sl * sl + (1.0 - p_los) * (sn * sn + l * l) - ((1.0 - p_los) * l).powi(2)
 }
 
+/// `F P F^T` for a transition `F` given by its diagonal `fd` and off-diagonal entries `fo`
+/// (row, column, value): `O(n (n + nnz))` instead of the dense `O(n^3)` (the INS transition has
+/// some 60 entries off the diagonal in a 28-state filter).
+fn propagate(p: &DMatrix<f64>, fd: &[f64], fo: &[(usize, usize, f64)]) -> DMatrix<f64> {
+    let n = p.nrows();
+    // A = F P.
+    let mut a = p.clone();
+    for (i, d) in fd.iter().enumerate() {
+        if *d != 1.0 {
+            a.row_mut(i).scale_mut(*d);
+        }
+    }
+    for &(i, j, v) in fo {
+        for c in 0..n {
+            a[(i, c)] += v * p[(j, c)];
+        }
+    }
+    // B = A F^T.
+    let mut b = a.clone();
+    for (i, d) in fd.iter().enumerate() {
+        if *d != 1.0 {
+            b.column_mut(i).scale_mut(*d);
+        }
+    }
+    for &(i, j, v) in fo {
+        let col = a.column(j).clone_owned();
+        b.column_mut(i).axpy(v, &col, 1.0);
+    }
+    b
+}
+
 /// `[v]x`, the cross-product matrix.
 fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
@@ -705,50 +736,52 @@ impl NavFilter {
             }
         }
         // Transition matrix.
-        let mut f = DMatrix::<f64>::identity(n, n);
+        // Sparse: the diagonal and the off-diagonal entries of F, and the entries of Q.
+        let mut fd = vec![1.0; n];
+        let mut fo: Vec<(usize, usize, f64)> = Vec::with_capacity(64);
         for k in 0..3 {
-            f[(IP + k, IV + k)] = dt;
+            fo.push((IP + k, IV + k, dt));
         }
         // d v / d b_a = -R dt, d p / d b_a = -R dt^2 / 2.
         for i in 0..3 {
             for j in 0..3 {
-                f[(IV + i, IB + j)] = -r[(i, j)] * dt;
-                f[(IP + i, IB + j)] = -r[(i, j)] * 0.5 * dt * dt;
+                fo.push((IV + i, IB + j, -r[(i, j)] * dt));
+                fo.push((IP + i, IB + j, -r[(i, j)] * 0.5 * dt * dt));
             }
         }
         for k in 0..3 {
-            f[(IG + k, IG + k)] = rho_g;
+            fd[IG + k] = rho_g;
         }
-        f[(IBARO, IBARO)] = rho_b;
+        fd[IBARO] = rho_b;
         for k in IS..n_s {
-            f[(k, k)] = rho_s;
+            fd[k] = rho_s;
         }
         if let (Some(id), Some(d)) = (self.idrag(), pr.drag) {
             let rho = (-dt / d.gust_tau_s.max(1e-3)).exp();
             for g in [id + 4, id + 5] {
                 self.x[g] *= rho;
-                f[(g, g)] = rho;
+                fd[g] = rho;
             }
         }
         if let Some(ia) = ia {
             let fx = skew(&f_ned);
             for i in 0..3 {
                 for j in 0..3 {
-                    f[(IV + i, ia + j)] = -fx[(i, j)] * dt;
-                    f[(IP + i, ia + j)] = -fx[(i, j)] * 0.5 * dt * dt;
-                    f[(ia + i, ia + 3 + j)] = -r[(i, j)] * dt;
+                    fo.push((IV + i, ia + j, -fx[(i, j)] * dt));
+                    fo.push((IP + i, ia + j, -fx[(i, j)] * 0.5 * dt * dt));
+                    fo.push((ia + i, ia + 3 + j, -r[(i, j)] * dt));
                 }
             }
         }
-        let mut q = DMatrix::<f64>::zeros(n, n);
+        let mut qv: Vec<(usize, usize, f64)> = Vec::with_capacity(n + 8);
         let qa = pr.accel_noise_m_s2_sqrt_hz.powi(2);
         for k in 0..3 {
             // White acceleration of PSD qa: exact discretisation for (p, v).
-            q[(IP + k, IP + k)] = qa * dt.powi(3) / 3.0;
-            q[(IP + k, IV + k)] = qa * dt.powi(2) / 2.0;
-            q[(IV + k, IP + k)] = qa * dt.powi(2) / 2.0;
-            q[(IV + k, IV + k)] = qa * dt;
-            q[(IB + k, IB + k)] = pr.accel_bias_rw_m_s2_sqrt_s.powi(2) * dt;
+            qv.push((IP + k, IP + k, qa * dt.powi(3) / 3.0));
+            qv.push((IP + k, IV + k, qa * dt.powi(2) / 2.0));
+            qv.push((IV + k, IP + k, qa * dt.powi(2) / 2.0));
+            qv.push((IV + k, IV + k, qa * dt));
+            qv.push((IB + k, IB + k, pr.accel_bias_rw_m_s2_sqrt_s.powi(2) * dt));
         }
         let sg = [
             pr.gps_gm_sigma_h_m,
@@ -756,29 +789,40 @@ impl NavFilter {
             pr.gps_gm_sigma_v_m,
         ];
         for k in 0..3 {
-            q[(IG + k, IG + k)] = sg[k].powi(2) * (1.0 - rho_g * rho_g);
+            qv.push((IG + k, IG + k, sg[k].powi(2) * (1.0 - rho_g * rho_g)));
         }
-        q[(IBARO, IBARO)] = pr.baro_drift_m.powi(2) * (1.0 - rho_b * rho_b);
+        qv.push((
+            IBARO,
+            IBARO,
+            pr.baro_drift_m.powi(2) * (1.0 - rho_b * rho_b),
+        ));
         for k in IS..n_s {
-            q[(k, k)] = self.shadow_var_db2[k - IS] * (1.0 - rho_s * rho_s);
+            qv.push((k, k, self.shadow_var_db2[k - IS] * (1.0 - rho_s * rho_s)));
         }
         if let (Some(ia), Some(ins)) = (ia, ins) {
             for k in 0..3 {
-                q[(ia + k, ia + k)] = ins.gyro_noise_rad_s_sqrt_hz.powi(2) * dt;
-                q[(ia + 3 + k, ia + 3 + k)] = ins.gyro_bias_rw_rad_s_sqrt_s.powi(2) * dt;
+                qv.push((ia + k, ia + k, ins.gyro_noise_rad_s_sqrt_hz.powi(2) * dt));
+                qv.push((
+                    ia + 3 + k,
+                    ia + 3 + k,
+                    ins.gyro_bias_rw_rad_s_sqrt_s.powi(2) * dt,
+                ));
             }
         }
         if let (Some(id), Some(d)) = (self.idrag(), pr.drag) {
-            q[(id, id)] = d.k_rw_per_m_sqrt_s.powi(2) * dt;
-            q[(id + 1, id + 1)] = d.mu_rw_per_s_sqrt_s.powi(2) * dt;
-            q[(id + 2, id + 2)] = d.wind_rw_m_s_sqrt_s.powi(2) * dt;
-            q[(id + 3, id + 3)] = d.wind_rw_m_s_sqrt_s.powi(2) * dt;
+            qv.push((id, id, d.k_rw_per_m_sqrt_s.powi(2) * dt));
+            qv.push((id + 1, id + 1, d.mu_rw_per_s_sqrt_s.powi(2) * dt));
+            qv.push((id + 2, id + 2, d.wind_rw_m_s_sqrt_s.powi(2) * dt));
+            qv.push((id + 3, id + 3, d.wind_rw_m_s_sqrt_s.powi(2) * dt));
             let rho = (-dt / d.gust_tau_s.max(1e-3)).exp();
             for g in [id + 4, id + 5] {
-                q[(g, g)] = d.gust_sigma_m_s.powi(2) * (1.0 - rho * rho);
+                qv.push((g, g, d.gust_sigma_m_s.powi(2) * (1.0 - rho * rho)));
             }
         }
-        self.p = &f * &self.p * f.transpose() + q;
+        self.p = propagate(&self.p, &fd, &fo);
+        for (i, j, v) in qv {
+            self.p[(i, j)] += v;
+        }
         self.symmetrise();
         self.t_s = imu.t_s;
         if let Some(d) = self.params.drag.filter(|_| self.airborne) {
@@ -978,9 +1022,15 @@ impl NavFilter {
             }
         }
         self.x += &k * &innov.nu;
-        let n = self.x.len();
-        let ikh = DMatrix::<f64>::identity(n, n) - &k * &innov.h;
-        self.p = &ikh * &self.p * ikh.transpose() + &k * &innov.r * k.transpose();
+        // Joseph form, expanded: (I - K H) P (I - K H)^T + K R K^T
+        // = P - K (H P) - (H P)^T K^T + K S K^T, valid for any gain (the Schmidt one too), in
+        // O(n^2 m) for m rows instead of O(n^3).
+        let hp = pht.transpose();
+        let khp = &k * &hp;
+        let ks = &k * &innov.s;
+        self.p -= &khp;
+        self.p -= khp.transpose();
+        self.p.gemm(1.0, &ks, &k.transpose(), 1.0);
         self.symmetrise();
         // Strapdown: move the attitude error into the attitude (R <- Exp(dtheta) R).
         if let (Some(ia), Some(q)) = (self.ia(), self.q_nb) {
