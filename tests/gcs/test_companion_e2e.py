@@ -8,8 +8,8 @@ MAV_CMD_INJECT_FAILURE. It judges the flight from SIM_STATE (the truth):
 - with the companion recovering (offset, drag, freeze, the paper's delay): the companion's
   STATUSTEXT reports the fault, the source switch and the resumed mission, and for the next 25 s
   of simulated time the vehicle's own position (GLOBAL_POSITION_INT, now fed by the companion's
-  RSS/IMU estimate) stays within 10 m of the truth and the vehicle out of every obstacle
-  (reaching the goal is not asserted: the README's campaign gives how often it does);
+  RSS/IMU estimate) stays within 10 m of the truth, and the vehicle lands within 10 m of the
+  mission's goal without touching an obstacle on the way;
 - with `rcaapf companion --no-recovery`, the same offset is reported but nothing is switched,
   and the vehicle's position, following the faulty GPS, is 15 m or more off the truth within
   those 25 s, which diverts the vehicle towards the obstacle row west of its route.
@@ -62,7 +62,13 @@ class CompanionProcess:
         return rc
 
 
-def _fly_with_fault(sim, tmp_path, failure_type, params, companion_args):
+def _goal_ne(home, mission):
+    """The mission's last position (NE, m from home)."""
+    last = [it for it in mission if it.x != 0 or it.y != 0][-1]
+    return home.to_ne(last.x * 1e-7, last.y * 1e-7)
+
+
+def _fly_with_fault(sim, tmp_path, failure_type, params, companion_args, to_landing=False):
     vehicle = sim("fig12_no_fault.toml")
     companion = CompanionProcess(companion_args, tmp_path / "companion.log")
     link = Link("udpin:0.0.0.0:14550")
@@ -100,11 +106,19 @@ def _fly_with_fault(sim, tmp_path, failure_type, params, companion_args):
             tn = truth_ne(home, link.truth[-1])
             en = home.to_ne(msg.lat * 1e-7, msg.lon * 1e-7)
             est_err.append(math.hypot(tn[0] - en[0], tn[1] - en[1]))
+        goal_m = None
+        if to_landing:
+            # On to the landing (the companion reports it), the truth kept all the way.
+            link.wait(lambda: any(e.get("event") == "landed" for e in companion.events()),
+                      200.0 / vehicle.speed + 60, "the companion's `landed` event")
+            tn = truth_ne(home, link.truth[-1])
+            gn = _goal_ne(home, mission)
+            goal_m = math.hypot(tn[0] - gn[0], tn[1] - gn[1])
         window = link.truth[i0:]
         circles, polys = fence_exclusions(home, fence)
         clearance = min(fence_clearance(circles, polys, truth_ne(home, t)) for t in window)
         texts = [t for t in link.statustext if t.startswith(PREFIX)]
-        return max(est_err), clearance, texts, companion.events()
+        return max(est_err), clearance, texts, companion.events(), goal_m
     finally:
         link.close()
         rc = companion.stop()
@@ -125,22 +139,25 @@ FAULTS = {
 @pytest.mark.parametrize("kind", list(FAULTS))
 def test_companion_recovers_from_an_injected_fault(sim, tmp_path, kind):
     ftype, params = FAULTS[kind]
-    err, clearance, texts, events = _fly_with_fault(sim, tmp_path, ftype, params, [])
+    err, clearance, texts, events, goal_m = _fly_with_fault(sim, tmp_path, ftype, params, [],
+                                                            to_landing=True)
     names = [e.get("event") for e in events]
     assert any(t.startswith(f"{PREFIX} fault_detected") for t in texts), \
         f"no fault_detected STATUSTEXT; companion said: {texts}"
     for ev in ("fault_detected", "source_switched", "mission_resumed"):
         assert ev in names, f"no {ev} event: {names}"
-    print(f"{kind}: position error {err:.1f} m at most, clearance {clearance:.1f} m")
+    print(f"{kind}: position error {err:.1f} m at most, clearance {clearance:.1f} m, "
+          f"landed {goal_m:.1f} m from the goal")
     assert clearance > 0.0, f"hit an obstacle (clearance {clearance:.1f} m)"
     assert err <= 10.0, f"the vehicle's position {err:.1f} m off within {WINDOW_S} s of the fault"
+    assert goal_m <= 10.0, f"landed {goal_m:.1f} m from the goal"
 
 
 @pytest.mark.timeout_s(240)
 def test_without_recovery_the_offset_diverts_the_vehicle(sim, tmp_path):
     ftype, params = FAULTS["offset"]
-    err, clearance, texts, events = _fly_with_fault(sim, tmp_path, ftype, params,
-                                                    ["--no-recovery"])
+    err, clearance, texts, events, _ = _fly_with_fault(sim, tmp_path, ftype, params,
+                                                       ["--no-recovery"])
     names = [e.get("event") for e in events]
     assert any(t.startswith(f"{PREFIX} fault_detected") for t in texts), \
         f"no fault_detected STATUSTEXT; companion said: {texts}"
