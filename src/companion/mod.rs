@@ -270,6 +270,7 @@ pub struct Companion {
     was_flying: bool,
     gps_health: bool,
     vehicle_pos_ned: Option<Vector3<f64>>,
+    vehicle_vel_ned: Option<Vector3<f64>>,
     setup_queue: VecDeque<(u16, [f32; 7])>,
     setup: Option<PendingCommand>,
     gps_ctrl_read: Option<i32>,
@@ -331,6 +332,7 @@ impl Companion {
             was_flying: false,
             gps_health: true,
             vehicle_pos_ned: None,
+            vehicle_vel_ned: None,
             setup_queue: VecDeque::new(),
             setup: None,
             gps_ctrl_read: None,
@@ -614,7 +616,8 @@ impl Companion {
                 self.gps_health = healthy;
             }
             M::LOCAL_POSITION_NED(p) => {
-                self.vehicle_pos_ned = Some(Vector3::new(p.x as f64, p.y as f64, p.z as f64))
+                self.vehicle_pos_ned = Some(Vector3::new(p.x as f64, p.y as f64, p.z as f64));
+                self.vehicle_vel_ned = Some(Vector3::new(p.vx as f64, p.vy as f64, p.vz as f64));
             }
             M::PARAM_VALUE(v) => {
                 let name = String::from_utf8_lossy(v.param_id.as_ref())
@@ -1488,18 +1491,32 @@ impl Companion {
         // Rejoin after a restart: the autopilot is already off GPS.
         if self.nav.is_none() && self.synced() && self.gps_ctrl_read == Some(0) && !self.rejoined {
             if let (Some(p), Some(_)) = (self.vehicle_pos_ned, self.q) {
+                // From the vehicle's estimate (the previous instance's, fed to it as EV), on
+                // the recovery filter's model (the INS with drag) when there is one; the wind
+                // is learnt again from the first airborne drag reading.
+                let vel = self
+                    .vehicle_vel_ned
+                    .filter(|v| v.iter().all(|c| c.is_finite()));
                 let init = NavInit {
                     t_s: self.time_s(),
                     pos_ned_m: p,
-                    pos_sigma_m: 15.0,
-                    vel_ned_m_s: Vector3::zeros(),
-                    vel_sigma_m_s: 2.0,
+                    pos_sigma_m: 5.0,
+                    vel_ned_m_s: vel.unwrap_or_else(Vector3::zeros),
+                    vel_sigma_m_s: if vel.is_some() { 0.5 } else { 2.0 },
                 };
-                self.nav = Some(Nav::Filter(Box::new(NavFilter::new(
-                    self.cfg.nav.clone(),
-                    self.gbs_list(),
-                    init,
-                ))));
+                let params = self
+                    .cfg
+                    .recovery_nav
+                    .clone()
+                    .unwrap_or_else(|| self.cfg.nav.clone());
+                let mut f = NavFilter::new(params, self.gbs_list(), init);
+                if let Some(b) = self.bcoef_kg_m2 {
+                    f.set_drag_coefficient(drag_k_per_m(b), self.cfg.bcoef_rel_sigma);
+                }
+                if let Some(m) = self.mcoef_per_s {
+                    f.set_rotor_drag(m, self.cfg.bcoef_rel_sigma);
+                }
+                self.nav = Some(Nav::Filter(Box::new(f)));
                 self.rejoined = true;
                 self.set_phase(Phase::Resumed);
                 self.step = Some(Step::Flying);
