@@ -10,6 +10,8 @@ MAV_CMD_INJECT_FAILURE. It judges the flight from SIM_STATE (the truth):
   of simulated time the vehicle's own position (GLOBAL_POSITION_INT, now fed by the companion's
   RSS/IMU estimate) stays within 10 m of the truth, and the vehicle lands within 10 m of the
   mission's goal without touching an obstacle on the way;
+- a companion killed 35 s after the offset and started again rejoins and still lands the vehicle
+  within 10 m of the goal;
 - with `rcaapf companion --no-recovery`, the same offset is reported but nothing is switched,
   and the vehicle's position, following the faulty GPS, is 15 m or more off the truth within
   those 25 s, which diverts the vehicle towards the obstacle row west of its route.
@@ -68,9 +70,11 @@ def _goal_ne(home, mission):
     return home.to_ne(last.x * 1e-7, last.y * 1e-7)
 
 
-def _fly_with_fault(sim, tmp_path, failure_type, params, companion_args, to_landing=False):
+def _fly_with_fault(sim, tmp_path, failure_type, params, companion_args, to_landing=False,
+                    restart_after_s=None):
     vehicle = sim("fig12_no_fault.toml")
     companion = CompanionProcess(companion_args, tmp_path / "companion.log")
+    first = None
     link = Link("udpin:0.0.0.0:14550")
     try:
         link.set_message_interval(M.MAVLINK_MSG_ID_SIM_STATE, 20)
@@ -107,6 +111,17 @@ def _fly_with_fault(sim, tmp_path, failure_type, params, companion_args, to_land
             en = home.to_ne(msg.lat * 1e-7, msg.lon * 1e-7)
             est_err.append(math.hypot(tn[0] - en[0], tn[1] - en[1]))
         goal_m = None
+        if restart_after_s is not None:
+            # Kill the companion mid-recovery and start another on the same link: it must
+            # rejoin (the autopilot is off GPS) and bring the vehicle home.
+            link.wait(lambda: link.truth[-1].boot_ms - t0_ms >= restart_after_s * 1e3,
+                      restart_after_s / vehicle.speed + 30, "the restart time")
+            first = companion
+            rc = first.stop()
+            assert rc is None, f"the first companion exited by itself with {rc}"
+            companion = CompanionProcess(companion_args, tmp_path / "companion2.log")
+            link.wait(lambda: any(e.get("event") == "rejoined" for e in companion.events()),
+                      60.0, "the restarted companion's `rejoined` event")
         if to_landing:
             # On to the landing (the companion reports it), the truth kept all the way.
             link.wait(lambda: any(e.get("event") == "landed" for e in companion.events()),
@@ -164,3 +179,16 @@ def test_without_recovery_the_offset_diverts_the_vehicle(sim, tmp_path):
     assert "source_switched" not in names, names
     print(f"no recovery: position error {err:.1f} m at most, clearance {clearance:.1f} m")
     assert err >= 15.0, f"the vehicle's position only {err:.1f} m off: not fooled"
+
+
+@pytest.mark.timeout_s(300)
+def test_a_companion_restarted_mid_recovery_still_brings_the_vehicle_home(sim, tmp_path):
+    ftype, params = FAULTS["offset"]
+    # Killed 10 s after the window of the recovery checks (35 s after the fault).
+    err, clearance, texts, events, goal_m = _fly_with_fault(
+        sim, tmp_path, ftype, params, [], to_landing=True, restart_after_s=WINDOW_S + 10.0)
+    names = [e.get("event") for e in events]
+    assert "rejoined" in names and "monitoring" not in names, names
+    print(f"restarted: clearance {clearance:.1f} m, landed {goal_m:.1f} m from the goal")
+    assert clearance > 0.0, f"hit an obstacle (clearance {clearance:.1f} m)"
+    assert goal_m <= 10.0, f"landed {goal_m:.1f} m from the goal"
