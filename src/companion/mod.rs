@@ -784,8 +784,10 @@ impl Companion {
             self.last_baro_alt = baro_new;
         }
         let mut alarms = Vec::new();
-        // The drag is air drag only in the air (MAV_LANDED_STATE_IN_AIR).
-        let airborne = self.landed_state == 2;
+        // The drag is air drag only in the air: MAV_LANDED_STATE_IN_AIR, or TAKEOFF / LANDING
+        // clear of the ground (the descent at the goal is flown on it too).
+        let clear = self.last_baro_alt.is_some_and(|a| a > 1.0);
+        let airborne = self.landed_state == 2 || (matches!(self.landed_state, 3 | 4) && clear);
         match self.nav.as_mut() {
             Some(Nav::Monitor(m)) => {
                 alarms = m.on_imu(imu);
