@@ -273,38 +273,57 @@ pub fn parse(text: &str) -> Result<CompanionConfig, String> {
             if let Some(v) = r.rss_gate_sd {
                 p.rss_gate_sd = positive("recovery_nav.rss_gate_sd", v)?;
             }
-            let drag_key = |key: &str, p: &NavParams| -> Result<DragParams, String> {
-                p.drag
-                    .ok_or_else(|| format!("recovery_nav.{key}: needs drag = true"))
-            };
-            if let Some(v) = r.drag_accel_sigma_m_s2 {
-                let mut d = drag_key("drag_accel_sigma_m_s2", &p)?;
-                d.accel_sigma_m_s2 = positive("recovery_nav.drag_accel_sigma_m_s2", v)?;
-                p.drag = Some(d);
-            }
-            if let Some(v) = r.drag_wind_sigma_m_s {
-                let mut d = drag_key("drag_wind_sigma_m_s", &p)?;
-                d.wind_sigma_m_s = positive("recovery_nav.drag_wind_sigma_m_s", v)?;
-                p.drag = Some(d);
-            }
-            if let Some(v) = r.drag_wind_rw_m_s_sqrt_s {
-                let mut d = drag_key("drag_wind_rw_m_s_sqrt_s", &p)?;
-                d.wind_rw_m_s_sqrt_s = non_negative("recovery_nav.drag_wind_rw_m_s_sqrt_s", v)?;
-                p.drag = Some(d);
-            }
-            if let Some(v) = r.drag_k_rw_per_m_sqrt_s {
-                let mut d = drag_key("drag_k_rw_per_m_sqrt_s", &p)?;
-                d.k_rw_per_m_sqrt_s = non_negative("recovery_nav.drag_k_rw_per_m_sqrt_s", v)?;
-                p.drag = Some(d);
-            }
-            if let Some(v) = r.drag_gust_sigma_m_s {
-                let mut d = drag_key("drag_gust_sigma_m_s", &p)?;
-                d.gust_sigma_m_s = non_negative("recovery_nav.drag_gust_sigma_m_s", v)?;
-                p.drag = Some(d);
-            }
-            if let Some(v) = r.drag_gust_tau_s {
-                let mut d = drag_key("drag_gust_tau_s", &p)?;
-                d.gust_tau_s = positive("recovery_nav.drag_gust_tau_s", v)?;
+            // (value, key, must be > 0 (else >= 0), field)
+            type SetDrag = fn(&mut DragParams, f64);
+            let drag_keys: [(Option<f64>, &str, bool, SetDrag); 6] = [
+                (
+                    r.drag_accel_sigma_m_s2,
+                    "drag_accel_sigma_m_s2",
+                    true,
+                    |d, v| d.accel_sigma_m_s2 = v,
+                ),
+                (
+                    r.drag_wind_sigma_m_s,
+                    "drag_wind_sigma_m_s",
+                    true,
+                    |d, v| d.wind_sigma_m_s = v,
+                ),
+                (
+                    r.drag_wind_rw_m_s_sqrt_s,
+                    "drag_wind_rw_m_s_sqrt_s",
+                    false,
+                    |d, v| d.wind_rw_m_s_sqrt_s = v,
+                ),
+                (
+                    r.drag_k_rw_per_m_sqrt_s,
+                    "drag_k_rw_per_m_sqrt_s",
+                    false,
+                    |d, v| d.k_rw_per_m_sqrt_s = v,
+                ),
+                (
+                    r.drag_gust_sigma_m_s,
+                    "drag_gust_sigma_m_s",
+                    false,
+                    |d, v| d.gust_sigma_m_s = v,
+                ),
+                (r.drag_gust_tau_s, "drag_gust_tau_s", true, |d, v| {
+                    d.gust_tau_s = v
+                }),
+            ];
+            for (value, key, strictly, set) in drag_keys {
+                let Some(v) = value else { continue };
+                let mut d = p
+                    .drag
+                    .ok_or_else(|| format!("recovery_nav.{key}: needs drag = true"))?;
+                let name = format!("recovery_nav.{key}");
+                set(
+                    &mut d,
+                    if strictly {
+                        positive(&name, v)?
+                    } else {
+                        non_negative(&name, v)?
+                    },
+                );
                 p.drag = Some(d);
             }
             if let Some(v) = r.bcoef_rel_sigma {

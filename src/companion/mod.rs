@@ -626,23 +626,29 @@ impl Companion {
                 if name == "EKF2_GPS_CTRL" && self.gps_ctrl_read.is_none() {
                     self.gps_ctrl_read = Some(v.param_value.to_bits() as i32);
                 }
-                if name == BCOEF_PARAM && self.bcoef_kg_m2.is_none() {
-                    let b = v.param_value as f64;
-                    if b.is_finite() && b > 0.0 {
-                        self.bcoef_kg_m2 = Some(b);
-                        let sigma = self.cfg.bcoef_rel_sigma;
-                        if let Some(r) = self.recovery_nav.as_mut().filter(|r| r.gps_trusted) {
-                            r.filter.set_drag_coefficient(drag_k_per_m(b), sigma);
+                // The vehicle's stated drag: the recovery filter's prior while GPS still aids it.
+                let value = v.param_value as f64;
+                let fresh = match name.as_str() {
+                    BCOEF_PARAM => self.bcoef_kg_m2.is_none(),
+                    MCOEF_PARAM => self.mcoef_per_s.is_none(),
+                    _ => false,
+                };
+                if fresh && value.is_finite() && value > 0.0 {
+                    let sigma = self.cfg.bcoef_rel_sigma;
+                    let filter = self
+                        .recovery_nav
+                        .as_mut()
+                        .filter(|r| r.gps_trusted)
+                        .map(|r| &mut r.filter);
+                    if name == BCOEF_PARAM {
+                        self.bcoef_kg_m2 = Some(value);
+                        if let Some(f) = filter {
+                            f.set_drag_coefficient(drag_k_per_m(value), sigma);
                         }
-                    }
-                }
-                if name == MCOEF_PARAM && self.mcoef_per_s.is_none() {
-                    let m = v.param_value as f64;
-                    if m.is_finite() && m > 0.0 {
-                        self.mcoef_per_s = Some(m);
-                        let sigma = self.cfg.bcoef_rel_sigma;
-                        if let Some(r) = self.recovery_nav.as_mut().filter(|r| r.gps_trusted) {
-                            r.filter.set_rotor_drag(m, sigma);
+                    } else {
+                        self.mcoef_per_s = Some(value);
+                        if let Some(f) = filter {
+                            f.set_rotor_drag(value, sigma);
                         }
                     }
                 }
