@@ -108,3 +108,49 @@ fn a_steady_wind_is_learnt_before_the_fault_and_flown_through() {
         );
     }
 }
+
+#[test]
+fn a_slow_drag_is_caught_by_the_air_data_test_and_flown_home() {
+    // The campaign draw that no detector caught before the air-data test: a 0.37 m/s drag.
+    let mut cfg = scenario("no_fault");
+    cfg.seed = 8194935392876938222;
+    cfg.faults.push(GpsFault::Drift {
+        onset_s: 98.53,
+        north_m_s: -0.25,
+        east_m_s: -0.28,
+        down_m_s: 0.0,
+    });
+    let (report, _) = run(cfg, CompanionConfig::default());
+    assert_eq!(
+        report.detected_kind.as_deref(),
+        Some("air_data"),
+        "{report:?}"
+    );
+    let delay = report.detection_delay_s.expect("delay");
+    assert!(
+        delay < 10.0,
+        "caught {delay} s after the onset (measured 4.9 s)"
+    );
+    assert!(report.reached_goal, "{report:?}");
+}
+
+#[test]
+fn fault_free_flights_in_calm_and_gusty_air_raise_no_alarm() {
+    for name in ["no_fault", "windy_no_fault"] {
+        for seed in 1..=3 {
+            let mut cfg = scenario(name);
+            cfg.seed = seed;
+            let (report, _) =
+                fly(cfg, CompanionConfig::default(), 10.0, 0.0, false).expect("flies");
+            assert_eq!(
+                report.detection_time_s, None,
+                "{name} seed {seed}: {report:?}"
+            );
+            // In 1 m/s gusts the autopilot itself, on GPS, may land off the goal (seed 3:
+            // 15.9 m), so only the calm flights are held to it.
+            if name == "no_fault" {
+                assert!(report.reached_goal, "{name} seed {seed}: {report:?}");
+            }
+        }
+    }
+}

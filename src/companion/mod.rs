@@ -31,6 +31,7 @@ use rcaapf_sim::vehicle::codec::{self, AnyMessage};
 use rcaapf_sim::vehicle::dialect;
 use rcaapf_sim::world::Obstacle;
 
+use crate::detect::air_data::{WindStep, WindStepParams};
 use crate::detect::monitor::{GpsMonitor, MonitorParams};
 use crate::detect::Alarm;
 use crate::localize::nav::{
@@ -90,6 +91,9 @@ pub struct CompanionConfig {
     /// strapdown INS ([`NavParams::ins`]) with the LOS/NLOS mixture; None navigates on the
     /// monitor's filter.
     pub recovery_nav: Option<NavParams>,
+    /// The air-data check of GPS velocity ([`crate::detect::air_data`]), run on the recovery
+    /// filter's drag airspeed. Default on.
+    pub air_data: Option<WindStepParams>,
     /// Relative uncertainty of the vehicle's stated drag (`EKF2_BCOEF_X`) as the recovery
     /// filter's prior on its drag coefficient (it is refined in flight while GPS aids).
     /// Default 0.15.
@@ -160,6 +164,7 @@ impl Default for CompanionConfig {
                 ..NavParams::default()
             }),
             bcoef_rel_sigma: 0.15,
+            air_data: Some(WindStepParams::default()),
             replan_sigma_growth: 1.5,
             hold_heading: true,
             dropout_grace_s: 4.0,
@@ -254,6 +259,8 @@ pub struct Companion {
     recovery_nav: Option<Box<Rewindable>>,
     /// A dropout alarm waiting out its grace: the alarm and when it came (s).
     gps_gap: Option<(Alarm, f64)>,
+    /// The air-data test ([`CompanionConfig::air_data`]).
+    wind_step: Option<WindStep>,
     /// When the last dropout within the grace ended (s).
     last_gap_end_s: Option<f64>,
     /// GPS fixes fused again after a dropout take-over ([`CompanionConfig::readmit_gate_sd`]).
@@ -309,6 +316,7 @@ fn detail(pairs: &[(&str, serde_json::Value)]) -> serde_json::Map<String, serde_
 
 impl Companion {
     pub fn new(cfg: CompanionConfig) -> Self {
+        let wind_step = cfg.air_data.map(WindStep::new);
         Self {
             cfg,
             out: Outbox::new(1, COMPONENT_ID),
@@ -350,6 +358,7 @@ impl Companion {
             recovery_nav: None,
             gps_gap: None,
             last_gap_end_s: None,
+            wind_step,
             gps_readmitted: 0,
             last_zupt_s: f64::NEG_INFINITY,
             next_odom_us: 0,
@@ -949,7 +958,24 @@ impl Companion {
             if let Some(r) = self.recovery_nav.as_mut() {
                 r.push(NavInput::Gps(fix));
             }
-            let alarms = m.on_gps(fix);
+            let mut alarms = m.on_gps(fix);
+            // The air-data check: GPS velocity (at its measurement time) against the airspeed
+            // the recovery filter's drag reading gives.
+            if let (Some(v), Some(r), Some(w)) =
+                (vel, self.recovery_nav.as_ref(), self.wind_step.as_mut())
+            {
+                let lat = self.cfg.nav.gps_latency_s;
+                // Only in steady cruise: the drag coefficients are learnt there, and a
+                // manoeuvre's transients (tilting, the averaging window) are not wind.
+                let steady = r.filter.accel_ned_m_s2().xy().norm() < 0.3;
+                if let Some(u) = r.filter.drag_airspeed_at(t_s - lat) {
+                    if steady && u.xy().norm() > 2.0 {
+                        if let Some(a) = w.update(t_s, Vector2::new(v.x - u.x, v.y - u.y)) {
+                            alarms.push(a);
+                        }
+                    }
+                }
+            }
             self.on_alarms(alarms);
         }
     }

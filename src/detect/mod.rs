@@ -10,11 +10,13 @@
 //! | [`rss_consistency::RssConsistency`] | slow drags that stay inside the innovation gate | CUSUM of the GPS-vs-RSS-fix NIS |
 //! | [`dropout::DropoutTimeout`] | no fix | time since the last fix |
 //! | [`velocity_step::VelocityStep`] | a consistent drag (the GPS velocity steps, the IMU felt nothing) | Wald test of a step in GPS velocity minus IMU-integrated velocity, linear trend removed |
+//! | [`air_data::WindStep`] | a slow consistent drag (run by the companion, from its drag-aided filter) | CUSUM of the apparent wind, GPS velocity minus the accelerometer's drag airspeed |
 //!
 //! All are sans-IO structs: `update(...)` takes plain values and returns an [`Alarm`] when one
 //! fires. [`monitor::GpsMonitor`] wires them to the filter, stops fusing GPS on the first alarm and
 //! rewinds the filter to the last trusted state before the estimated onset.
 
+pub mod air_data;
 pub mod cusum;
 pub mod dropout;
 pub mod freeze;
@@ -39,6 +41,8 @@ pub enum AlarmKind {
     Dropout,
     /// A step in the GPS velocity that the IMU did not feel.
     VelocityStep,
+    /// A step in the apparent wind (GPS velocity minus the drag-read airspeed).
+    WindStep,
 }
 
 impl AlarmKind {
@@ -51,6 +55,7 @@ impl AlarmKind {
             AlarmKind::RssInconsistent => "rss_inconsistent",
             AlarmKind::Dropout => "dropout",
             AlarmKind::VelocityStep => "velocity_step",
+            AlarmKind::WindStep => "air_data",
         }
     }
 }

@@ -346,6 +346,8 @@ pub struct NavFilter {
     airborne: bool,
     /// Whether the wind has been initialised from a drag reading ([`NavFilter::init_wind`]).
     wind_initialised: bool,
+    /// The air velocity each recent drag window read on its own (window end time, NED m/s).
+    airspeeds: VecDeque<(f64, Vector3<f64>)>,
 }
 
 /// Variance of the eq. (1) LOS/NLOS mixture about its mean, dB^2:
@@ -484,6 +486,7 @@ impl NavFilter {
             drag_window_s: 0.0,
             airborne: false,
             wind_initialised: false,
+            airspeeds: VecDeque::new(),
         }
     }
 
@@ -496,12 +499,40 @@ impl NavFilter {
         let (Some(id), Some(d)) = (self.idrag(), self.params.drag) else {
             return;
         };
+        let Some(u_ned) = self.invert_drag(f_mean_b, r_nb, s) else {
+            return;
+        };
+        let w = self.vel_ned_m_s() - u_ned;
+        if !(w.x.is_finite() && w.y.is_finite()) {
+            return;
+        }
+        let a = u_ned.xy().norm();
+        for (i, wi) in [(id + 2, w.x), (id + 3, w.y)] {
+            self.x[i] = wi;
+            self.p.row_mut(i).fill(0.0);
+            self.p.column_mut(i).fill(0.0);
+            // What one reading leaves: the speed's share of the coefficients' uncertainty.
+            self.p[(i, i)] = (0.2 * a).max(0.5).min(d.wind_sigma_m_s).powi(2);
+        }
+        self.wind_initialised = true;
+    }
+
+    /// The air velocity (NED, m/s) one drag reading gives on its own, by inverting the drag
+    /// model with the current coefficients, accelerometer bias and attitude: `|f| = (k |u| + mu
+    /// s) |u_xy|` is increasing in `|u_xy|` (bisection), the vertical air velocity taken as the
+    /// vertical velocity (no vertical wind). `None` without drag fusion or when degenerate.
+    fn invert_drag(
+        &self,
+        f_mean_b: &Vector3<f64>,
+        r_nb: &Matrix3<f64>,
+        s: f64,
+    ) -> Option<Vector3<f64>> {
+        let id = self.idrag()?;
         let k = self.x[id].max(0.0);
         let mu = self.x[id + 1].max(0.0);
         let ba = self.accel_bias_m_s2();
         let f_xy = nalgebra::Vector2::new(f_mean_b.x - ba.x, f_mean_b.y - ba.y);
         let v = self.vel_ned_m_s();
-        // |f| = (k |u| + mu s) |u_xy|, |u|^2 = |u_xy|^2 + u_z^2, increasing in |u_xy|.
         let force = |a: f64| (k * (a * a + v.z * v.z).sqrt() + mu * s) * a;
         let target = f_xy.norm();
         let (mut lo, mut hi) = (0.0, 1.0);
@@ -519,7 +550,7 @@ impl NavFilter {
         let a = 0.5 * (lo + hi);
         let c = k * (a * a + v.z * v.z).sqrt() + mu * s;
         if !(c > 1e-9) || !a.is_finite() {
-            return;
+            return None;
         }
         let (ux, uy) = (-f_xy.x / c, -f_xy.y / c);
         // The body-z air velocity that makes the NED vertical one v_z.
@@ -529,19 +560,20 @@ impl NavFilter {
         } else {
             0.0
         };
-        let u_ned = r_nb * Vector3::new(ux, uy, uz);
-        let w = v - u_ned;
-        if !(w.x.is_finite() && w.y.is_finite()) {
-            return;
-        }
-        for (i, wi) in [(id + 2, w.x), (id + 3, w.y)] {
-            self.x[i] = wi;
-            self.p.row_mut(i).fill(0.0);
-            self.p.column_mut(i).fill(0.0);
-            // What one reading leaves: the speed's share of the coefficients' uncertainty.
-            self.p[(i, i)] = (0.2 * a).max(0.5).min(d.wind_sigma_m_s).powi(2);
-        }
-        self.wind_initialised = true;
+        let u = r_nb * Vector3::new(ux, uy, uz);
+        u.iter().all(|c| c.is_finite()).then_some(u)
+    }
+
+    /// The air velocity (NED, m/s) the drag read on its own in the window ending nearest
+    /// `t_s` (within 0.15 s; the last eight windows are kept), for an air-data check of GPS
+    /// ([`crate::detect::air_data`]). `None` without drag fusion, on the ground, or when no
+    /// window is that close.
+    pub fn drag_airspeed_at(&self, t_s: f64) -> Option<Vector3<f64>> {
+        self.airspeeds
+            .iter()
+            .filter(|(t, _)| (t - t_s).abs() <= 0.15)
+            .min_by(|a, b| (a.0 - t_s).abs().total_cmp(&(b.0 - t_s).abs()))
+            .map(|(_, u)| *u)
     }
 
     /// Tells the filter whether the vehicle flies (e.g. MAVLink's landed state): the drag is
@@ -550,6 +582,7 @@ impl NavFilter {
         if !airborne {
             self.drag_sum_b = Vector3::zeros();
             self.drag_window_s = 0.0;
+            self.airspeeds.clear();
         }
         self.airborne = airborne;
     }
@@ -833,10 +866,17 @@ impl NavFilter {
                 let window_s = self.drag_window_s;
                 self.drag_sum_b = Vector3::zeros();
                 self.drag_window_s = 0.0;
+                let s = (-(f_mean_b.z - self.accel_bias_m_s2().z) / GRAVITY_M_S2).max(0.0);
+                if let Some(u) = self.invert_drag(&f_mean_b, &r, s) {
+                    // At the window's middle, as the drag is fused.
+                    self.airspeeds.push_back((imu.t_s - 0.5 * window_s, u));
+                    if self.airspeeds.len() > 8 {
+                        self.airspeeds.pop_front();
+                    }
+                }
                 if self.wind_initialised {
                     self.fuse_drag(&f_mean_b, window_s, &r);
                 } else {
-                    let s = (-(f_mean_b.z - self.accel_bias_m_s2().z) / GRAVITY_M_S2).max(0.0);
                     self.init_wind(&f_mean_b, &r, s);
                 }
             }
