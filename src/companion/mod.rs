@@ -55,6 +55,8 @@ pub const COMPONENT_ID: u8 = 191;
 /// momentum drag coefficient (1/s).
 const BCOEF_PARAM: &str = "EKF2_BCOEF_X";
 const MCOEF_PARAM: &str = "EKF2_MCOEF";
+/// Returning fixes gated out this long after a dropout take-over are reset to (s).
+const READMIT_RESET_S: f64 = 1.0;
 /// How many times the companion asks for it.
 const BCOEF_TRIES: u8 = 3;
 /// ISA sea-level air density, kg/m^3.
@@ -265,6 +267,9 @@ pub struct Companion {
     last_gap_end_s: Option<f64>,
     /// GPS fixes fused again after a dropout take-over ([`CompanionConfig::readmit_gate_sd`]).
     gps_readmitted: u64,
+    /// Since when returning fixes have been gated out after a dropout take-over (s), and how
+    /// many.
+    readmit_rejected: Option<(f64, usize)>,
     last_zupt_s: f64,
     q: Option<UnitQuaternion<f64>>,
     last_imu_us: Option<u64>,
@@ -360,6 +365,7 @@ impl Companion {
             last_gap_end_s: None,
             wind_step,
             gps_readmitted: 0,
+            readmit_rejected: None,
             last_zupt_s: f64::NEG_INFINITY,
             next_odom_us: 0,
             next_hb_us: 0,
@@ -937,9 +943,24 @@ impl Companion {
                 let innov = f.gps_innovation(&fix);
                 if innov.nis < gate * gate * innov.nu.len() as f64 {
                     f.fuse(&innov);
+                    self.readmit_rejected = None;
                     self.gps_readmitted += 1;
                     if self.gps_readmitted == 1 {
                         self.emit("gps_readmitted", &[("nis", innov.nis.into())]);
+                    }
+                } else {
+                    // The receiver only lost the sky: if its fixes keep coming and keep
+                    // disagreeing, it is the dead reckoning that drifted (gusts): reset to them,
+                    // as EKF2 resets to a GPS it has rejected for EKF2_GPS_RST_TO.
+                    let (since, n) = self.readmit_rejected.get_or_insert((t_s, 0));
+                    *n += 1;
+                    if t_s - *since >= READMIT_RESET_S && *n as f64 >= 5.0 * READMIT_RESET_S {
+                        let lat = self.cfg.nav.gps_latency_s;
+                        let p_now = pos + f.vel_ned_m_s() * lat;
+                        let jump = (p_now.xy() - f.pos_ned_m().xy()).norm();
+                        f.reset_horizontal_position(&p_now.xy(), self.cfg.nav.gps_gm_sigma_h_m);
+                        self.readmit_rejected = None;
+                        self.emit("gps_reset", &[("jump_m", jump.into())]);
                     }
                 }
             }

@@ -602,6 +602,20 @@ impl NavFilter {
         )
     }
 
+    /// Resets the horizontal position to `pos_ne_m` with standard deviation `sigma_m`,
+    /// uncorrelated with the rest (a trusted source after a long outage, as EKF2's reset to GPS).
+    pub fn reset_horizontal_position(&mut self, pos_ne_m: &nalgebra::Vector2<f64>, sigma_m: f64) {
+        if !(pos_ne_m.iter().all(|v| v.is_finite()) && sigma_m.is_finite()) {
+            return;
+        }
+        for (k, v) in [(IP, pos_ne_m.x), (IP + 1, pos_ne_m.y)] {
+            self.x[k] = v;
+            self.p.row_mut(k).fill(0.0);
+            self.p.column_mut(k).fill(0.0);
+            self.p[(k, k)] = sigma_m * sigma_m;
+        }
+    }
+
     /// Restarts the drag coefficient's estimate at `k_per_m` with relative standard deviation
     /// `rel_sigma` (e.g. from the vehicle's stated ballistic coefficient), uncorrelated with the
     /// other states. No-op without drag fusion or for a non-positive `k_per_m`.
