@@ -155,6 +155,9 @@ pub struct DragParams {
     pub accel_sigma_m_s2: f64,
     /// Averaging window of the specific force, s (one update per window). Default 0.1.
     pub interval_s: f64,
+    /// Time constant of the adaptive drag noise (the innovations' mean square, s); 0: fixed
+    /// noise. Default 10.
+    pub adaptive_tau_s: f64,
     /// Innovation gate, standard deviations (a touchdown's contact force is not drag).
     /// Default 5.
     pub gate_sd: f64,
@@ -175,6 +178,7 @@ impl Default for DragParams {
             gust_tau_s: 4.0,
             accel_sigma_m_s2: 0.05,
             interval_s: 0.1,
+            adaptive_tau_s: 10.0,
             gate_sd: 5.0,
         }
     }
@@ -346,6 +350,8 @@ pub struct NavFilter {
     airborne: bool,
     /// Whether the wind has been initialised from a drag reading ([`NavFilter::init_wind`]).
     wind_initialised: bool,
+    /// Mean square of the drag innovations per row, m^2/s^4 ([`DragParams::adaptive_tau_s`]).
+    drag_nu2: [f64; 2],
     /// The air velocity each recent drag window read on its own (window end time, NED m/s).
     airspeeds: VecDeque<(f64, Vector3<f64>)>,
 }
@@ -487,6 +493,7 @@ impl NavFilter {
             airborne: false,
             wind_initialised: false,
             airspeeds: VecDeque::new(),
+            drag_nu2: [0.0; 2],
         }
     }
 
@@ -967,7 +974,19 @@ impl NavFilter {
                 }
             }
         }
-        let r = DMatrix::from_diagonal_element(2, 2, d.accel_sigma_m_s2.powi(2));
+        // Innovation-based adaptive noise (Mehra 1972): E[nu^2] = H P H^T + R, so the excess of
+        // the innovations' mean square over H P H^T is noise the model does not have (gusts
+        // read as drag): the drag is trusted less in gusty air, not at all differently in calm.
+        let mut r = DMatrix::from_diagonal_element(2, 2, d.accel_sigma_m_s2.powi(2));
+        if d.adaptive_tau_s > 0.0 {
+            let hph = &h * &self.p * h.transpose();
+            let a = (d.interval_s / d.adaptive_tau_s).min(1.0);
+            for row in 0..2 {
+                self.drag_nu2[row] += (nu[row] * nu[row] - self.drag_nu2[row]) * a;
+                let extra = self.drag_nu2[row] - hph[(row, row)];
+                r[(row, row)] = r[(row, row)].max(extra);
+            }
+        }
         let innov = self.innovation(h, nu, r);
         if innov.nis > d.gate_sd.powi(2) * 2.0 {
             return None;
