@@ -62,6 +62,10 @@ const IG: usize = 9;
 const IBARO: usize = 12;
 const IS: usize = 13;
 
+/// Most rows of an update whose products are written out ([`NavFilter::innovation`]); nalgebra
+/// hands products with all four dimensions above 5 to matrixmultiply, whose sums differ.
+const SMALL_ROWS: usize = 5;
+
 /// Filter parameters. Defaults match a consumer MEMS IMU, a u-blox M8-class receiver, a MEMS baro
 /// and 2 dB LOS shadowing with a 20 m decorrelation distance.
 #[derive(Debug, Clone, PartialEq)]
@@ -303,6 +307,21 @@ pub struct Innovation {
     pub nis: f64,
     h: DMatrix<f64>,
     r: DMatrix<f64>,
+    /// `H P` at the state it was computed from (`m x n`): the transpose of the `P H^T` the gain
+    /// needs, to the bit, since `P` is kept exactly symmetric (see [`NavFilter::symmetrise`]).
+    hp: DMatrix<f64>,
+}
+
+/// A scalar innovation (one measurement row): `z - h(x)`, `H P H^T + R` and `nu^2 / s`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScalarInnovation {
+    /// `z - h(x)`.
+    pub nu: f64,
+    /// `H P H^T + R`.
+    pub s: f64,
+    /// Normalised innovation squared (chi-square with 1 dof under H0; infinite when `s` is not
+    /// positive).
+    pub nis: f64,
 }
 
 impl Innovation {
@@ -346,6 +365,38 @@ pub struct NavFilter {
     airborne: bool,
     /// Whether the wind has been initialised from a drag reading ([`NavFilter::init_wind`]).
     wind_initialised: bool,
+    /// Work buffers, so that the 100 Hz prediction and the scalar updates do not allocate.
+    scratch: Scratch,
+}
+
+/// Work buffers of [`NavFilter`]: not part of its state. A clone starts empty (a checkpoint of
+/// [`Rewindable`] carries no buffers) and any two compare equal.
+#[derive(Debug, Default)]
+struct Scratch {
+    /// The transition's diagonal, off-diagonal entries (row, column, value) and the entries of
+    /// `Q`, of [`NavFilter::predict`].
+    fd: Vec<f64>,
+    fo: Vec<(usize, usize, f64)>,
+    qv: Vec<(usize, usize, f64)>,
+    /// `F P`, of [`propagate`].
+    fp: DMatrix<f64>,
+    /// `H P` and the gain of a scalar update ([`NavFilter::fuse_scalar`]), and which states
+    /// a Schmidt update corrects.
+    hp: Vec<f64>,
+    k: Vec<f64>,
+    corrected: Vec<bool>,
+}
+
+impl Clone for Scratch {
+    fn clone(&self) -> Self {
+        Self::default()
+    }
+}
+
+impl PartialEq for Scratch {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
 }
 
 /// Variance of the eq. (1) LOS/NLOS mixture about its mean, dB^2:
@@ -355,35 +406,50 @@ fn mixture_var_db2(p_los: f64, sigma_los_db: f64, m: &LosMixture) -> f64 {
     p_los * sl * sl + (1.0 - p_los) * (sn * sn + l * l) - ((1.0 - p_los) * l).powi(2)
 }
 
-/// `F P F^T` for a transition `F` given by its diagonal `fd` and off-diagonal entries `fo`
+/// `P <- F P F^T` for a transition `F` given by its diagonal `fd` and off-diagonal entries `fo`
 /// (row, column, value): `O(n (n + nnz))` instead of the dense `O(n^3)` (the INS transition has
-/// some 60 entries off the diagonal in a 28-state filter).
-fn propagate(p: &DMatrix<f64>, fd: &[f64], fo: &[(usize, usize, f64)]) -> DMatrix<f64> {
+/// some 60 entries off the diagonal in a 28-state filter). `fp` is a work buffer (`F P`). Every
+/// entry is summed in the order of `fo`, as the first version (which allocated `F P`, `F P F^T`
+/// and a column per entry) did: the same bits.
+fn propagate(p: &mut DMatrix<f64>, fp: &mut DMatrix<f64>, fd: &[f64], fo: &[(usize, usize, f64)]) {
     let n = p.nrows();
     // A = F P.
-    let mut a = p.clone();
+    if fp.shape() == p.shape() {
+        fp.copy_from(p);
+    } else {
+        *fp = p.clone();
+    }
     for (i, d) in fd.iter().enumerate() {
         if *d != 1.0 {
-            a.row_mut(i).scale_mut(*d);
+            fp.row_mut(i).scale_mut(*d);
         }
     }
-    for &(i, j, v) in fo {
+    {
+        let ps = p.as_slice();
+        let a = fp.as_mut_slice();
+        // Column by column (contiguous); within an entry (i, c) the terms keep fo's order.
         for c in 0..n {
-            a[(i, c)] += v * p[(j, c)];
+            let (pc, ac) = (&ps[c * n..(c + 1) * n], &mut a[c * n..(c + 1) * n]);
+            for &(i, j, v) in fo {
+                ac[i] += v * pc[j];
+            }
         }
     }
-    // B = A F^T.
-    let mut b = a.clone();
+    // B = A F^T, into p.
+    p.copy_from(fp);
     for (i, d) in fd.iter().enumerate() {
         if *d != 1.0 {
-            b.column_mut(i).scale_mut(*d);
+            p.column_mut(i).scale_mut(*d);
         }
     }
+    let a = fp.as_slice();
+    let b = p.as_mut_slice();
     for &(i, j, v) in fo {
-        let col = a.column(j).clone_owned();
-        b.column_mut(i).axpy(v, &col, 1.0);
+        let (bi, aj) = (i * n, j * n);
+        for r in 0..n {
+            b[bi + r] += v * a[aj + r];
+        }
     }
-    b
 }
 
 /// `[v]x`, the cross-product matrix.
@@ -484,6 +550,7 @@ impl NavFilter {
             drag_window_s: 0.0,
             airborne: false,
             wind_initialised: false,
+            scratch: Scratch::default(),
         }
     }
 
@@ -737,8 +804,11 @@ impl NavFilter {
         }
         // Transition matrix.
         // Sparse: the diagonal and the off-diagonal entries of F, and the entries of Q.
-        let mut fd = vec![1.0; n];
-        let mut fo: Vec<(usize, usize, f64)> = Vec::with_capacity(64);
+        let mut fd = std::mem::take(&mut self.scratch.fd);
+        fd.clear();
+        fd.resize(n, 1.0);
+        let mut fo = std::mem::take(&mut self.scratch.fo);
+        fo.clear();
         for k in 0..3 {
             fo.push((IP + k, IV + k, dt));
         }
@@ -773,7 +843,8 @@ impl NavFilter {
                 }
             }
         }
-        let mut qv: Vec<(usize, usize, f64)> = Vec::with_capacity(n + 8);
+        let mut qv = std::mem::take(&mut self.scratch.qv);
+        qv.clear();
         let qa = pr.accel_noise_m_s2_sqrt_hz.powi(2);
         for k in 0..3 {
             // White acceleration of PSD qa: exact discretisation for (p, v).
@@ -819,10 +890,13 @@ impl NavFilter {
                 qv.push((g, g, d.gust_sigma_m_s.powi(2) * (1.0 - rho * rho)));
             }
         }
-        self.p = propagate(&self.p, &fd, &fo);
-        for (i, j, v) in qv {
+        propagate(&mut self.p, &mut self.scratch.fp, &fd, &fo);
+        for &(i, j, v) in &qv {
             self.p[(i, j)] += v;
         }
+        self.scratch.fd = fd;
+        self.scratch.fo = fo;
+        self.scratch.qv = qv;
         self.symmetrise();
         self.t_s = imu.t_s;
         if let Some(d) = self.params.drag.filter(|_| self.airborne) {
@@ -951,14 +1025,159 @@ impl NavFilter {
         }
     }
 
+    /// The innovation of the rows `h` (`m x n`) with noise `r`. Up to [`SMALL_ROWS`] rows the
+    /// products `H P` and `(H P) H^T` run over the non-zero columns of `h` only: for these shapes
+    /// nalgebra's dense products are plain loops (it calls matrixmultiply only when all four
+    /// dimensions exceed 5) that add the same terms in the same order plus exact zeros, so the
+    /// result is the same to the bit. Beyond, the dense products.
     fn innovation(&self, h: DMatrix<f64>, nu: DVector<f64>, r: DMatrix<f64>) -> Innovation {
-        let s = &h * &self.p * h.transpose() + &r;
+        let (m, n) = h.shape();
+        let (hp, s) = if m <= SMALL_ROWS {
+            let mut hp = DMatrix::zeros(m, n);
+            let mut s = DMatrix::zeros(m, m);
+            let ps = self.p.as_slice();
+            let hs = h.as_slice();
+            for k in 0..n {
+                let hk = &hs[k * m..(k + 1) * m];
+                if hk.iter().all(|v| *v == 0.0) {
+                    continue;
+                }
+                for j in 0..n {
+                    let pkj = ps[j * n + k];
+                    for a in 0..m {
+                        hp[(a, j)] += hk[a] * pkj;
+                    }
+                }
+            }
+            for k in 0..n {
+                let hk = &hs[k * m..(k + 1) * m];
+                if hk.iter().all(|v| *v == 0.0) {
+                    continue;
+                }
+                for b in 0..m {
+                    for a in 0..m {
+                        s[(a, b)] += hp[(a, k)] * hk[b];
+                    }
+                }
+            }
+            s += &r;
+            (hp, s)
+        } else {
+            let hp = &h * &self.p;
+            let s = &hp * h.transpose() + &r;
+            (hp, s)
+        };
         let nis = s
             .clone()
             .cholesky()
             .map(|c| nu.dot(&c.solve(&nu)))
             .unwrap_or(f64::INFINITY);
-        Innovation { nu, s, nis, h, r }
+        Innovation {
+            nu,
+            s,
+            nis,
+            h,
+            r,
+            hp,
+        }
+    }
+
+    /// `H P` of one sparse row `h` ((state, value), in increasing state order, no repeats) into
+    /// the scratch, and returns `H P H^T`: the sums of [`NavFilter::innovation`], in its order.
+    fn scalar_hp(&mut self, h: &[(usize, f64)]) -> f64 {
+        let n = self.x.len();
+        let hp = &mut self.scratch.hp;
+        hp.clear();
+        hp.resize(n, 0.0);
+        let ps = self.p.as_slice();
+        for &(k, hk) in h {
+            for (j, v) in hp.iter_mut().enumerate() {
+                *v += hk * ps[j * n + k];
+            }
+        }
+        let mut hph = 0.0;
+        for &(k, hk) in h {
+            hph += hp[k] * hk;
+        }
+        hph
+    }
+
+    /// One scalar measurement `nu = z - h(x)` with the sparse row `h` (as
+    /// [`NavFilter::scalar_hp`]) and noise variance `r_var`, fused when `accept` takes its
+    /// innovation (and `s > 0`), correcting only `rows` when given (a Schmidt update): the
+    /// arithmetic of [`NavFilter::innovation`] and [`NavFilter::fuse_rows`] for `m = 1`, term for
+    /// term, without allocating and touching only the covariance entries a Schmidt gain
+    /// changes. Returns the innovation and whether `accept` took it.
+    fn fuse_scalar(
+        &mut self,
+        h: &[(usize, f64)],
+        nu: f64,
+        r_var: f64,
+        rows: Option<&[usize]>,
+        accept: impl FnOnce(&ScalarInnovation) -> bool,
+    ) -> (ScalarInnovation, bool) {
+        let s = self.scalar_hp(h) + r_var;
+        // The Cholesky factor of [s] (nalgebra's: none unless s > 0), and nu S^-1 nu as its
+        // two triangular solves.
+        let l = (s > 0.0).then(|| s.sqrt());
+        let nis = l.map_or(f64::INFINITY, |l| nu * ((nu / l) / l));
+        let innov = ScalarInnovation { nu, s, nis };
+        if !accept(&innov) {
+            return (innov, false);
+        }
+        let Some(l) = l else {
+            return (innov, true);
+        };
+        let n = self.x.len();
+        let corrected = &mut self.scratch.corrected;
+        corrected.clear();
+        match rows {
+            Some(rows) => {
+                corrected.resize(n, false);
+                for &i in rows {
+                    if i < n {
+                        corrected[i] = true;
+                    }
+                }
+            }
+            None => corrected.resize(n, true),
+        }
+        let hp = &self.scratch.hp;
+        let k = &mut self.scratch.k;
+        k.clear();
+        k.extend((0..n).map(|i| if corrected[i] { (hp[i] / l) / l } else { 0.0 }));
+        for i in 0..n {
+            self.x[i] += k[i] * nu;
+        }
+        // Joseph form, expanded (as fuse_rows): P - K (H P) - (H P)^T K^T + K S K^T. With a
+        // Schmidt gain only the rows and columns of the corrected states change.
+        let ps = self.p.as_mut_slice();
+        let all = rows.is_none();
+        for j in 0..n {
+            for i in 0..n {
+                if !(all || corrected[i] || corrected[j]) {
+                    continue;
+                }
+                let e = &mut ps[j * n + i];
+                let v = (*e - k[i] * hp[j]) - k[j] * hp[i];
+                *e = (k[i] * s) * k[j] + v;
+            }
+        }
+        if all {
+            self.symmetrise();
+        } else {
+            for i in 0..n {
+                for j in (i + 1)..n {
+                    if corrected[i] || corrected[j] {
+                        let m = 0.5 * (ps[j * n + i] + ps[i * n + j]);
+                        ps[j * n + i] = m;
+                        ps[i * n + j] = m;
+                    }
+                }
+            }
+        }
+        self.fold_attitude();
+        (innov, true)
     }
 
     /// The innovation of a GPS fix (position, and velocity when present), not yet fused:
@@ -1007,7 +1226,86 @@ impl NavFilter {
     /// [`NavFilter::fuse`], correcting only the states in `rows` when given (a Schmidt, or
     /// "consider", update: the other states keep their estimate, and the Joseph form keeps the
     /// covariance right for that suboptimal gain).
+    ///
+    /// Up to [`SMALL_ROWS`] rows the products are written out (nalgebra's for these shapes are
+    /// plain loops: the same terms in the same order), `P H^T` is taken from the innovation's
+    /// `H P` (its transpose to the bit: `P` is exactly symmetric) instead of computed again, and
+    /// a Schmidt gain updates only the rows and columns of the states it corrects.
     fn fuse_rows(&mut self, innov: &Innovation, rows: Option<&[usize]>) {
+        let m = innov.nu.len();
+        if m > SMALL_ROWS {
+            self.fuse_rows_dense(innov, rows);
+            return;
+        }
+        let Some(chol) = innov.s.clone().cholesky() else {
+            return;
+        };
+        let n = self.x.len();
+        // K^T = S^-1 (H P), i.e. K = P H^T S^-1.
+        let mut kt = innov.hp.clone();
+        chol.solve_mut(&mut kt);
+        let mut corrected = vec![true; n];
+        if let Some(rows) = rows {
+            for (i, c) in corrected.iter_mut().enumerate() {
+                if !rows.contains(&i) {
+                    *c = false;
+                    kt.column_mut(i).fill(0.0);
+                }
+            }
+        }
+        let kt = kt.as_slice();
+        let hp = innov.hp.as_slice();
+        // K_i . v over the m rows, summed as nalgebra's gemv: first term, then the others.
+        let dot = |i: usize, v: &dyn Fn(usize) -> f64| {
+            let mut acc = kt[i * m] * v(0);
+            for a in 1..m {
+                acc += kt[i * m + a] * v(a);
+            }
+            acc
+        };
+        for i in 0..n {
+            let dx = dot(i, &|a| innov.nu[a]);
+            self.x[i] += dx;
+        }
+        // Joseph form, expanded: (I - K H) P (I - K H)^T + K R K^T
+        // = P - K (H P) - (H P)^T K^T + K S K^T, valid for any gain (the Schmidt one too), in
+        // O(n^2 m) for m rows instead of O(n^3).
+        let mut ks = vec![0.0; n * m];
+        for i in 0..n {
+            for b in 0..m {
+                ks[i * m + b] = dot(i, &|a| innov.s[(a, b)]);
+            }
+        }
+        let all = rows.is_none();
+        let ps = self.p.as_mut_slice();
+        for j in 0..n {
+            for i in 0..n {
+                if !(all || corrected[i] || corrected[j]) {
+                    continue;
+                }
+                let khp_ij = dot(i, &|a| hp[j * m + a]);
+                let khp_ji = dot(j, &|a| hp[i * m + a]);
+                let mut v = (ps[j * n + i] - khp_ij) - khp_ji;
+                for a in 0..m {
+                    v += ks[i * m + a] * kt[j * m + a];
+                }
+                ps[j * n + i] = v;
+            }
+        }
+        for i in 0..n {
+            for j in (i + 1)..n {
+                if all || corrected[i] || corrected[j] {
+                    let mean = 0.5 * (ps[j * n + i] + ps[i * n + j]);
+                    ps[j * n + i] = mean;
+                    ps[i * n + j] = mean;
+                }
+            }
+        }
+        self.fold_attitude();
+    }
+
+    /// [`NavFilter::fuse_rows`] with nalgebra's dense products (more than [`SMALL_ROWS`] rows).
+    fn fuse_rows_dense(&mut self, innov: &Innovation, rows: Option<&[usize]>) {
         let Some(chol) = innov.s.clone().cholesky() else {
             return;
         };
@@ -1022,9 +1320,6 @@ impl NavFilter {
             }
         }
         self.x += &k * &innov.nu;
-        // Joseph form, expanded: (I - K H) P (I - K H)^T + K R K^T
-        // = P - K (H P) - (H P)^T K^T + K S K^T, valid for any gain (the Schmidt one too), in
-        // O(n^2 m) for m rows instead of O(n^3).
         let hp = pht.transpose();
         let khp = &k * &hp;
         let ks = &k * &innov.s;
@@ -1032,7 +1327,11 @@ impl NavFilter {
         self.p -= khp.transpose();
         self.p.gemm(1.0, &ks, &k.transpose(), 1.0);
         self.symmetrise();
-        // Strapdown: move the attitude error into the attitude (R <- Exp(dtheta) R).
+        self.fold_attitude();
+    }
+
+    /// Strapdown: moves the attitude error into the attitude (R <- Exp(dtheta) R).
+    fn fold_attitude(&mut self) {
         if let (Some(ia), Some(q)) = (self.ia(), self.q_nb) {
             let d = self.x.fixed_rows::<3>(ia).into_owned();
             self.q_nb = Some(UnitQuaternion::from_scaled_axis(d) * q);
@@ -1047,19 +1346,14 @@ impl NavFilter {
         innov
     }
 
-    /// Fuses a baro altitude (m above the origin, up positive): `z = -p_d + drift`.
-    pub fn fuse_baro(&mut self, alt_m: f64) -> Innovation {
-        let n = self.x.len();
-        let mut h = DMatrix::zeros(1, n);
-        h[(0, IP + 2)] = -1.0;
-        h[(0, IBARO)] = 1.0;
-        let nu = DVector::from_element(1, alt_m - (-self.x[IP + 2] + self.x[IBARO]));
-        let r = DMatrix::from_element(1, 1, self.params.baro_noise_m.powi(2));
-        let innov = self.innovation(h, nu, r);
-        if alt_m.is_finite() {
-            self.fuse(&innov);
-        }
-        innov
+    /// Fuses a baro altitude (m above the origin, up positive): `z = -p_d + drift`. A
+    /// non-finite altitude is not fused (its innovation is returned all the same).
+    pub fn fuse_baro(&mut self, alt_m: f64) -> ScalarInnovation {
+        let h = [(IP + 2, -1.0), (IBARO, 1.0)];
+        let nu = alt_m - (-self.x[IP + 2] + self.x[IBARO]);
+        let r_var = self.params.baro_noise_m.powi(2);
+        self.fuse_scalar(&h, nu, r_var, None, |_| alt_m.is_finite())
+            .0
     }
 
     /// Fuses RSS readings `(gbs id, rss dBm)` directly in dB: `z_k = P0 - 10 alpha log10 d_k(p) +
@@ -1068,7 +1362,6 @@ impl NavFilter {
     /// GBSs or non-finite values are skipped.
     pub fn fuse_rss(&mut self, readings: &[(u32, f64)]) -> usize {
         let mut fused = 0;
-        let n = self.x.len();
         for &(id, rss_dbm) in readings {
             let Some(k) = self.gbs.iter().position(|g| g.id == id) else {
                 continue;
@@ -1082,11 +1375,12 @@ impl NavFilter {
             let d = delta.norm().max(MIN_DISTANCE_M);
             let mut pred = g.path_loss.mean_rss_dbm(d) + self.x[IS + k];
             let grad = delta * (-10.0 * g.path_loss.alpha / (LN_10 * d * d));
-            let mut h = DMatrix::zeros(1, n);
-            for j in 0..3 {
-                h[(0, IP + j)] = grad[j];
-            }
-            h[(0, IS + k)] = 1.0;
+            let h = [
+                (IP, grad[0]),
+                (IP + 1, grad[1]),
+                (IP + 2, grad[2]),
+                (IS + k, 1.0),
+            ];
             let mut r_var = self.params.rss_white_db.powi(2);
             if let Some(mx) = self.params.los_mixture {
                 // Eq. (1) at the estimate's elevation above the GBS antenna.
@@ -1100,7 +1394,7 @@ impl NavFilter {
                     // its own mean: the link's state is read off the reading instead of
                     // taking the prior mixture's mean, whose residual for a reading in either
                     // mode is ~(1 - P) L or P L, at face value a position error.
-                    let hph = (&h * &self.p * h.transpose())[(0, 0)];
+                    let hph = self.scalar_hp(&h);
                     let extra = (mx.sigma_nlos_db.powi(2)
                         - self.params.rss_shadow_sigma_db.powi(2))
                     .max(0.0);
@@ -1132,17 +1426,15 @@ impl NavFilter {
                         mixture_var_db2(p_los, self.params.rss_shadow_sigma_db, &mx);
                 }
             }
-            let nu = DVector::from_element(1, rss_dbm - pred);
-            let r = DMatrix::from_element(1, 1, r_var);
-            let innov = self.innovation(h, nu, r);
-            if innov.nis <= self.params.rss_gate_sd.powi(2) {
-                // An RSS reading corrects the position, velocity and its link's shadowing only:
-                // through their correlations with a position error of tens of metres, a
-                // reading in dB would otherwise also move the tilt and the biases, whose
-                // errors then feed back into the dead reckoning (measured: divergence to
-                // kilometres on dense_gbs).
-                let rows = [IP, IP + 1, IP + 2, IV, IV + 1, IV + 2, IS + k];
-                self.fuse_rows(&innov, Some(&rows));
+            // An RSS reading corrects the position, velocity and its link's shadowing only:
+            // through their correlations with a position error of tens of metres, a reading in
+            // dB would otherwise also move the tilt and the biases, whose errors then feed back
+            // into the dead reckoning (measured: divergence to kilometres on dense_gbs).
+            let rows = [IP, IP + 1, IP + 2, IV, IV + 1, IV + 2, IS + k];
+            let gate = self.params.rss_gate_sd.powi(2);
+            let (_, accepted) =
+                self.fuse_scalar(&h, rss_dbm - pred, r_var, Some(&rows), |i| i.nis <= gate);
+            if accepted {
                 fused += 1;
             }
         }
