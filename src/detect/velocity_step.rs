@@ -35,7 +35,7 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::{DMatrix, Vector2, Vector3};
+use nalgebra::{DMatrix, DVector, Vector2, Vector3};
 
 use super::stats::chi2_threshold;
 use super::{Alarm, AlarmKind};
@@ -263,6 +263,18 @@ impl VelocityStep {
     }
 
     /// The largest Wald statistic over the candidates and the change time it puts the step at.
+    ///
+    /// Whitening by `Sigma = sigma_v^2 I + W(min(t_i, t_j))` in `O(n)` per column: `Sigma` is
+    /// the covariance of a random walk `w` (increments `W_i - W_(i-1)`, `W_0 = 0`) seen in white
+    /// noise of variance `sigma_v^2`, so `L^-1 x` (`L` its Cholesky factor) is the normalised
+    /// innovation sequence of the scalar Kalman filter of that model (the innovations form of
+    /// the factorisation, `Sigma = U D U^T` with `U` unit lower triangular, `L = U D^(1/2)`;
+    /// Kailath, Sayed and Hassibi 2000, ch. 4): prior variance `P_i^- = P_(i-1)^+ + W_i -
+    /// W_(i-1)`, `S_i = P_i^- + sigma_v^2`, gain `K_i = P_i^- / S_i`, `P_i^+ = P_i^- sigma_v^2 /
+    /// S_i`; a column `x` whitens to `(x_i - m_i) / sqrt(S_i)` with `m_(i+1) = m_i + K_i (x_i -
+    /// m_i)`, `m_1 = 0`. The gains do not depend on the column: computed once per fix. The dense
+    /// Cholesky this replaces (n ~ 80: an n x n factorisation per fix) is kept in the tests as
+    /// the reference (`whitening_matches_the_dense_cholesky`).
     fn best_step(&self) -> Option<(f64, f64)> {
         let p = self.params;
         let n = self.window.len();
@@ -274,32 +286,150 @@ impl VelocityStep {
             return None;
         }
         let w0 = first.var_m2_s2;
-        // Sigma = sigma_v^2 I + W(min(t_i, t_j)) (reference variance since the window start).
         let sv2 = p.vel_sigma_m_s.powi(2).max(1e-12);
-        let sigma = DMatrix::from_fn(n, n, |i, j| {
-            let w = (self.window[i.min(j)].var_m2_s2 - w0).max(0.0);
-            w + if i == j { sv2 } else { 0.0 }
-        });
-        let chol = sigma.cholesky()?;
-        let l = chol.l();
-        let whiten = |col: DMatrix<f64>| l.solve_lower_triangular(&col);
-        let tau: Vec<f64> = self.window.iter().map(|s| s.t_s - first.t_s).collect();
+        // Per fix: the Kalman gain and 1 / sqrt(S_i).
+        let mut gain = Vec::with_capacity(n);
+        let mut inv_sd = Vec::with_capacity(n);
+        let (mut w_prev, mut p_post) = (0.0, 0.0);
+        for s in &self.window {
+            // W(t_i): reference variance since the window start.
+            let w = (s.var_m2_s2 - w0).max(0.0);
+            let p_prior = p_post + (w - w_prev);
+            w_prev = w;
+            let s_i = p_prior + sv2;
+            if !(s_i > 0.0) {
+                return None;
+            }
+            gain.push(p_prior / s_i);
+            inv_sd.push(1.0 / s_i.sqrt());
+            p_post = p_prior * sv2 / s_i;
+        }
+        let whiten = |x: &mut [f64]| {
+            let mut m = 0.0;
+            for i in 0..x.len() {
+                let e = x[i] - m;
+                m += gain[i] * e;
+                x[i] = e * inv_sd[i];
+            }
+        };
         let deg = p.trend_degree.clamp(1, 2);
         let span_s = span.max(1e-6);
-        let mut cols: Vec<DMatrix<f64>> = Vec::with_capacity(deg + 2);
-        for k in 0..=deg {
-            // tau scaled to the window for conditioning.
-            cols.push(whiten(DMatrix::from_fn(n, 1, |i, _| {
-                (tau[i] / span_s).powi(k as i32)
-            }))?);
-        }
-        let d = whiten(DMatrix::from_fn(n, 2, |i, k| self.window[i].d_ne_m_s[k]))?;
         let m_dim = deg + 2;
+        // Whitened columns: the trend (tau scaled to the window for conditioning), the two
+        // residual axes, and the step of the candidate (last).
+        let mut cols: Vec<Vec<f64>> = Vec::with_capacity(m_dim);
+        for k in 0..=deg {
+            let mut c: Vec<f64> = self
+                .window
+                .iter()
+                .map(|s| ((s.t_s - first.t_s) / span_s).powi(k as i32))
+                .collect();
+            whiten(&mut c);
+            cols.push(c);
+        }
+        let d: [Vec<f64>; 2] = [0, 1].map(|axis| {
+            let mut c: Vec<f64> = self.window.iter().map(|s| s.d_ne_m_s[axis]).collect();
+            whiten(&mut c);
+            c
+        });
+        let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+        // The trend's block of X^T Sigma^-1 X and X^T Sigma^-1 d, the same for every candidate.
+        let mut m = DMatrix::zeros(m_dim, m_dim);
+        let mut xty = [DVector::zeros(m_dim), DVector::zeros(m_dim)];
+        for i in 0..=deg {
+            for j in 0..=i {
+                let v = dot(&cols[i], &cols[j]);
+                m[(i, j)] = v;
+                m[(j, i)] = v;
+            }
+            for axis in 0..2 {
+                xty[axis][i] = dot(&cols[i], &d[axis]);
+            }
+        }
+        let mut step = vec![0.0; n];
         let mut best: Option<(f64, f64)> = None;
         for after in p.candidates_after_s() {
             let t_split = last.t_s - after;
             // The step starts at the first fix after the split; it needs a baseline before it.
             let k0 = self.window.partition_point(|s| s.t_s <= t_split + 1e-9);
+            if k0 < 4 || n - k0 < 2 {
+                continue;
+            }
+            for (i, v) in step.iter_mut().enumerate() {
+                *v = f64::from(u8::from(i >= k0));
+            }
+            whiten(&mut step);
+            let last_col = m_dim - 1;
+            for (i, c) in cols.iter().enumerate() {
+                let v = dot(c, &step);
+                m[(i, last_col)] = v;
+                m[(last_col, i)] = v;
+            }
+            m[(last_col, last_col)] = dot(&step, &step);
+            for axis in 0..2 {
+                xty[axis][last_col] = dot(&step, &d[axis]);
+            }
+            let Some(m_inv) = m.clone().try_inverse() else {
+                continue;
+            };
+            let var_c = m_inv[(last_col, last_col)];
+            if var_c.is_nan() || var_c <= 0.0 {
+                continue;
+            }
+            let mut stat = 0.0;
+            for y in &xty {
+                let c = (&m_inv * y)[last_col];
+                stat += c * c / var_c;
+            }
+            if best.is_none_or(|b| stat > b.0) {
+                best = Some((stat, self.window[k0].t_s));
+            }
+        }
+        best
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// The first version of [`VelocityStep::best_step`]: the dense `n x n` covariance, its
+    /// Cholesky factor and triangular solves. The reference of the O(n) whitening.
+    fn best_step_dense(vs: &VelocityStep) -> Option<(f64, f64)> {
+        let p = vs.params;
+        let n = vs.window.len();
+        let first = vs.window.front()?;
+        let last = vs.window.back()?;
+        let span = last.t_s - first.t_s;
+        if n < 8 || span < p.min_after_s + 1.0 {
+            return None;
+        }
+        let w0 = first.var_m2_s2;
+        let sv2 = p.vel_sigma_m_s.powi(2).max(1e-12);
+        let sigma = DMatrix::from_fn(n, n, |i, j| {
+            let w = (vs.window[i.min(j)].var_m2_s2 - w0).max(0.0);
+            w + if i == j { sv2 } else { 0.0 }
+        });
+        let chol = sigma.cholesky()?;
+        let l = chol.l();
+        let whiten = |col: DMatrix<f64>| l.solve_lower_triangular(&col);
+        let tau: Vec<f64> = vs.window.iter().map(|s| s.t_s - first.t_s).collect();
+        let deg = p.trend_degree.clamp(1, 2);
+        let span_s = span.max(1e-6);
+        let mut cols: Vec<DMatrix<f64>> = Vec::with_capacity(deg + 2);
+        for k in 0..=deg {
+            cols.push(whiten(DMatrix::from_fn(n, 1, |i, _| {
+                (tau[i] / span_s).powi(k as i32)
+            }))?);
+        }
+        let d = whiten(DMatrix::from_fn(n, 2, |i, k| vs.window[i].d_ne_m_s[k]))?;
+        let m_dim = deg + 2;
+        let mut best: Option<(f64, f64)> = None;
+        for after in p.candidates_after_s() {
+            let t_split = last.t_s - after;
+            let k0 = vs.window.partition_point(|s| s.t_s <= t_split + 1e-9);
             if k0 < 4 || n - k0 < 2 {
                 continue;
             }
@@ -316,14 +446,67 @@ impl VelocityStep {
             let mut stat = 0.0;
             for axis in 0..2 {
                 let y = d.column(axis);
-                let xty = nalgebra::DVector::from_fn(m_dim, |i, _| all[i].column(0).dot(&y));
+                let xty = DVector::from_fn(m_dim, |i, _| all[i].column(0).dot(&y));
                 let c = (&m_inv * xty)[m_dim - 1];
                 stat += c * c / var_c;
             }
             if best.is_none_or(|b| stat > b.0) {
-                best = Some((stat, self.window[k0].t_s));
+                best = Some((stat, vs.window[k0].t_s));
             }
         }
         best
+    }
+
+    #[test]
+    fn whitening_matches_the_dense_cholesky() {
+        // Given random windows (length 8-120 fixes, jittered 10 Hz, random reference variance
+        // growth from negligible to dominant, residuals with and without a step, both trend
+        // degrees), when the statistic is computed by the O(n) Kalman whitening and by the dense
+        // Cholesky of the first version, then they agree to rounding and put the step at the
+        // same fix.
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut compared = 0;
+        for trial in 0..400 {
+            let params = VelocityStepParams {
+                trend_degree: 1 + trial % 2,
+                vel_sigma_m_s: rng.random_range(0.02..0.5),
+                ..VelocityStepParams::default()
+            };
+            let mut vs = VelocityStep::new(params);
+            let n = rng.random_range(8..=120);
+            let q_scale = 10f64.powf(rng.random_range(-6.0..-1.0));
+            let (mut t, mut var) = (rng.random_range(0.0..100.0), rng.random_range(0.0..1.0));
+            let step = Vector2::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0))
+                * f64::from(u8::from(rng.random_bool(0.5)));
+            let t_step = t + rng.random_range(0.0..12.0);
+            for _ in 0..n {
+                t += rng.random_range(0.08..0.12);
+                var += q_scale * rng.random_range(0.0..2.0);
+                let mut d = Vector2::new(rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3));
+                if t >= t_step {
+                    d += step;
+                }
+                vs.window.push_back(Sample {
+                    t_s: t,
+                    d_ne_m_s: d,
+                    var_m2_s2: var,
+                });
+            }
+            let fast = vs.best_step();
+            let dense = best_step_dense(&vs);
+            match (fast, dense) {
+                (Some((a, ta)), Some((b, tb))) => {
+                    assert!(
+                        (a - b).abs() <= 1e-9 * b.abs().max(1.0),
+                        "trial {trial}: {a} against {b}"
+                    );
+                    assert_eq!(ta, tb, "trial {trial}");
+                    compared += 1;
+                }
+                (None, None) => {}
+                other => panic!("trial {trial}: {other:?}"),
+            }
+        }
+        assert!(compared > 300, "{compared}");
     }
 }
