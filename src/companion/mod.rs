@@ -25,6 +25,7 @@ pub mod link;
 use std::collections::{BTreeMap, VecDeque};
 
 use mavlink::dialects::common::{self as c, MavMessage as M};
+use mavlink::MessageData;
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
 use rcaapf_sim::geo::{units, GeoPoint, LocalFrame};
 use rcaapf_sim::vehicle::codec::{self, AnyMessage};
@@ -442,9 +443,36 @@ impl Companion {
 
     // ----- input -------------------------------------------------------------------------
 
+    /// The message ids the companion acts on ([`Companion::on_message`], the pending
+    /// operations of `link.rs`, [`Companion::on_project_message`]); every other frame on the
+    /// link (the vehicle's other telemetry, forwarded traffic) is stepped over unparsed.
+    fn reads(message_id: u32) -> bool {
+        matches!(
+            message_id,
+            c::HEARTBEAT_DATA::ID
+                | c::SYS_STATUS_DATA::ID
+                | c::SYSTEM_TIME_DATA::ID
+                | c::PARAM_VALUE_DATA::ID
+                | c::GPS_RAW_INT_DATA::ID
+                | c::LOCAL_POSITION_NED_DATA::ID
+                | c::MISSION_COUNT_DATA::ID
+                | c::MISSION_ITEM_INT_DATA::ID
+                | c::MISSION_REQUEST_INT_DATA::ID
+                | c::MISSION_ACK_DATA::ID
+                | c::MISSION_ITEM_REACHED_DATA::ID
+                | c::ATTITUDE_QUATERNION_DATA::ID
+                | c::HIGHRES_IMU_DATA::ID
+                | c::COMMAND_ACK_DATA::ID
+                | c::HOME_POSITION_DATA::ID
+                | c::EXTENDED_SYS_STATE_DATA::ID
+                | dialect::RCAAPF_GBS_DATA::ID
+                | dialect::RCAAPF_RSS_DATA::ID
+        )
+    }
+
     pub fn handle_datagram(&mut self, bytes: &[u8]) {
         let (mut frames, mut errors) = (Vec::new(), Vec::new());
-        codec::decode_datagram(bytes, &mut frames, &mut errors);
+        codec::decode_datagram_where(bytes, Self::reads, &mut frames, &mut errors);
         for f in frames {
             if (f.header.system_id, f.header.component_id) != (1, 1) {
                 continue;
