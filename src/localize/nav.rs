@@ -890,6 +890,8 @@ impl NavFilter {
                 qv.push((g, g, d.gust_sigma_m_s.powi(2) * (1.0 - rho * rho)));
             }
         }
+        // Zero entries (the diagonal of [f]x, ...) add exact zeros: dropped.
+        fo.retain(|e| e.2 != 0.0);
         propagate(&mut self.p, &mut self.scratch.fp, &fd, &fo);
         for &(i, j, v) in &qv {
             self.p[(i, j)] += v;
@@ -1014,13 +1016,17 @@ impl NavFilter {
         Some(innov)
     }
 
+    /// `P <- (P + P^T) / 2`: keeps `P` exactly symmetric, which [`NavFilter::innovation`]
+    /// and [`NavFilter::fuse_rows`] rely on (`H P` is then `(P H^T)^T` to the bit).
     fn symmetrise(&mut self) {
         let n = self.p.nrows();
-        for i in 0..n {
-            for j in (i + 1)..n {
-                let m = 0.5 * (self.p[(i, j)] + self.p[(j, i)]);
-                self.p[(i, j)] = m;
-                self.p[(j, i)] = m;
+        let ps = self.p.as_mut_slice();
+        for j in 0..n {
+            for i in 0..j {
+                let (ij, ji) = (j * n + i, i * n + j);
+                let m = 0.5 * (ps[ij] + ps[ji]);
+                ps[ij] = m;
+                ps[ji] = m;
             }
         }
     }
@@ -1149,31 +1155,26 @@ impl NavFilter {
         for i in 0..n {
             self.x[i] += k[i] * nu;
         }
-        // Joseph form, expanded (as fuse_rows): P - K (H P) - (H P)^T K^T + K S K^T. With a
-        // Schmidt gain only the rows and columns of the corrected states change.
+        // Joseph form, expanded (as fuse_rows): P - K (H P) - (H P)^T K^T + K S K^T, then
+        // symmetrised; both triangles' entries are computed in one pass and their mean written
+        // to both, as symmetrise would. With a Schmidt gain only the rows and columns of the
+        // corrected states change (elsewhere every term is an exact zero).
         let ps = self.p.as_mut_slice();
         let all = rows.is_none();
+        let entry =
+            |p: f64, i: usize, j: usize| ((p - k[i] * hp[j]) - k[j] * hp[i]) + (k[i] * s) * k[j];
         for j in 0..n {
-            for i in 0..n {
-                if !(all || corrected[i] || corrected[j]) {
-                    continue;
+            for i in 0..j {
+                if all || corrected[i] || corrected[j] {
+                    let (ij, ji) = (j * n + i, i * n + j);
+                    let mean = 0.5 * (entry(ps[ij], i, j) + entry(ps[ji], j, i));
+                    ps[ij] = mean;
+                    ps[ji] = mean;
                 }
-                let e = &mut ps[j * n + i];
-                let v = (*e - k[i] * hp[j]) - k[j] * hp[i];
-                *e = (k[i] * s) * k[j] + v;
             }
-        }
-        if all {
-            self.symmetrise();
-        } else {
-            for i in 0..n {
-                for j in (i + 1)..n {
-                    if corrected[i] || corrected[j] {
-                        let m = 0.5 * (ps[j * n + i] + ps[i * n + j]);
-                        ps[j * n + i] = m;
-                        ps[i * n + j] = m;
-                    }
-                }
+            if all || corrected[j] {
+                let jj = j * n + j;
+                ps[jj] = entry(ps[jj], j, j);
             }
         }
         self.fold_attitude();
@@ -1255,50 +1256,61 @@ impl NavFilter {
         }
         let kt = kt.as_slice();
         let hp = innov.hp.as_slice();
-        // K_i . v over the m rows, summed as nalgebra's gemv: first term, then the others.
-        let dot = |i: usize, v: &dyn Fn(usize) -> f64| {
-            let mut acc = kt[i * m] * v(0);
+        let s = &innov.s;
+        let nu = &innov.nu;
+        // Row i of K times the column j of an m-row matrix `v` (column-major), summed as
+        // nalgebra's gemv: the first term, then the others in order.
+        let dot = |i: usize, v: &[f64], j: usize| {
+            let (ki, vj) = (&kt[i * m..(i + 1) * m], &v[j * m..(j + 1) * m]);
+            let mut acc = ki[0] * vj[0];
             for a in 1..m {
-                acc += kt[i * m + a] * v(a);
+                acc += ki[a] * vj[a];
             }
             acc
         };
         for i in 0..n {
-            let dx = dot(i, &|a| innov.nu[a]);
+            let dx = dot(i, nu.as_slice(), 0);
             self.x[i] += dx;
         }
         // Joseph form, expanded: (I - K H) P (I - K H)^T + K R K^T
         // = P - K (H P) - (H P)^T K^T + K S K^T, valid for any gain (the Schmidt one too), in
-        // O(n^2 m) for m rows instead of O(n^3).
+        // O(n^2 m) for m rows instead of O(n^3); then symmetrised, both triangles in one pass.
+        // K S (n x m, row-major), K (H P) (n x n, column-major).
         let mut ks = vec![0.0; n * m];
         for i in 0..n {
             for b in 0..m {
-                ks[i * m + b] = dot(i, &|a| innov.s[(a, b)]);
+                ks[i * m + b] = dot(i, s.as_slice(), b);
+            }
+        }
+        let mut khp = vec![0.0; n * n];
+        for j in 0..n {
+            for i in 0..n {
+                if corrected[i] {
+                    khp[j * n + i] = dot(i, hp, j);
+                }
             }
         }
         let all = rows.is_none();
         let ps = self.p.as_mut_slice();
-        for j in 0..n {
-            for i in 0..n {
-                if !(all || corrected[i] || corrected[j]) {
-                    continue;
-                }
-                let khp_ij = dot(i, &|a| hp[j * m + a]);
-                let khp_ji = dot(j, &|a| hp[i * m + a]);
-                let mut v = (ps[j * n + i] - khp_ij) - khp_ji;
-                for a in 0..m {
-                    v += ks[i * m + a] * kt[j * m + a];
-                }
-                ps[j * n + i] = v;
+        let entry = |p: f64, i: usize, j: usize| {
+            let mut v = (p - khp[j * n + i]) - khp[i * n + j];
+            for a in 0..m {
+                v += ks[i * m + a] * kt[j * m + a];
             }
-        }
-        for i in 0..n {
-            for j in (i + 1)..n {
+            v
+        };
+        for j in 0..n {
+            for i in 0..j {
                 if all || corrected[i] || corrected[j] {
-                    let mean = 0.5 * (ps[j * n + i] + ps[i * n + j]);
-                    ps[j * n + i] = mean;
-                    ps[i * n + j] = mean;
+                    let (ij, ji) = (j * n + i, i * n + j);
+                    let mean = 0.5 * (entry(ps[ij], i, j) + entry(ps[ji], j, i));
+                    ps[ij] = mean;
+                    ps[ji] = mean;
                 }
+            }
+            if all || corrected[j] {
+                let jj = j * n + j;
+                ps[jj] = entry(ps[jj], j, j);
             }
         }
         self.fold_attitude();
