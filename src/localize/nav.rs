@@ -408,12 +408,17 @@ fn mixture_var_db2(p_los: f64, sigma_los_db: f64, m: &LosMixture) -> f64 {
 
 /// `P <- F P F^T` for a transition `F` given by its diagonal `fd` and off-diagonal entries `fo`
 /// (row, column, value): `O(n (n + nnz))` instead of the dense `O(n^3)` (the INS transition has
-/// some 60 entries off the diagonal in a 28-state filter). `fp` is a work buffer (`F P`). Every
-/// entry is summed in the order of `fo`, as the first version (which allocated `F P`, `F P F^T`
-/// and a column per entry) did: the same bits.
+/// some 60 entries off the diagonal in a 28-state filter). `fp` is a work buffer.
+///
+/// Every entry is the first version's sum, term for term (scaled by the diagonal, then the
+/// entries of `fo` in order), so the same bits; the work is arranged as contiguous column
+/// operations: `G = (F P)^T = P F^T` column by column, which reads the rows of `P` as its columns
+/// (`P` is exactly symmetric, see [`NavFilter::symmetrise`]), then `B = (F P) F^T` column by
+/// column from `G`'s rows. (The first version's row pass on `F P` ran at the latency of one
+/// add per entry, each on the result of the last.)
 fn propagate(p: &mut DMatrix<f64>, fp: &mut DMatrix<f64>, fd: &[f64], fo: &[(usize, usize, f64)]) {
     let n = p.nrows();
-    // A = F P.
+    // G = (F P)^T: G[:, i] = fd_i P[i, :] + sum v P[j, :], the rows of P read as columns.
     if fp.shape() == p.shape() {
         fp.copy_from(p);
     } else {
@@ -421,33 +426,33 @@ fn propagate(p: &mut DMatrix<f64>, fp: &mut DMatrix<f64>, fd: &[f64], fo: &[(usi
     }
     for (i, d) in fd.iter().enumerate() {
         if *d != 1.0 {
-            fp.row_mut(i).scale_mut(*d);
+            fp.column_mut(i).scale_mut(*d);
         }
     }
     {
         let ps = p.as_slice();
-        let a = fp.as_mut_slice();
-        // Column by column (contiguous); within an entry (i, c) the terms keep fo's order.
-        for c in 0..n {
-            let (pc, ac) = (&ps[c * n..(c + 1) * n], &mut a[c * n..(c + 1) * n]);
-            for &(i, j, v) in fo {
-                ac[i] += v * pc[j];
+        let g = fp.as_mut_slice();
+        for &(i, j, v) in fo {
+            let (gi, pj) = (&mut g[i * n..(i + 1) * n], &ps[j * n..(j + 1) * n]);
+            for (x, y) in gi.iter_mut().zip(pj) {
+                *x += v * y;
             }
         }
     }
-    // B = A F^T, into p.
-    p.copy_from(fp);
+    // B = A F^T with A = F P = G^T, into p: B[:, i] = fd_i A[:, i] + sum v A[:, j].
+    fp.transpose_to(p);
     for (i, d) in fd.iter().enumerate() {
         if *d != 1.0 {
             p.column_mut(i).scale_mut(*d);
         }
     }
-    let a = fp.as_slice();
+    let g = fp.as_slice();
     let b = p.as_mut_slice();
     for &(i, j, v) in fo {
-        let (bi, aj) = (i * n, j * n);
-        for r in 0..n {
-            b[bi + r] += v * a[aj + r];
+        let bi = &mut b[i * n..(i + 1) * n];
+        // A[r, j] = G[j, r].
+        for (r, x) in bi.iter_mut().enumerate() {
+            *x += v * g[r * n + j];
         }
     }
 }
