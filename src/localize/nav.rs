@@ -378,8 +378,9 @@ struct Scratch {
     fd: Vec<f64>,
     fo: Vec<(usize, usize, f64)>,
     qv: Vec<(usize, usize, f64)>,
-    /// `F P`, of [`propagate`].
+    /// `(F P)^T` and `F P`, of [`propagate`].
     fp: DMatrix<f64>,
+    fa: DMatrix<f64>,
     /// `H P` and the gain of a scalar update ([`NavFilter::fuse_scalar`]), and which states
     /// a Schmidt update corrects.
     hp: Vec<f64>,
@@ -408,15 +409,21 @@ fn mixture_var_db2(p_los: f64, sigma_los_db: f64, m: &LosMixture) -> f64 {
 
 /// `P <- F P F^T` for a transition `F` given by its diagonal `fd` and off-diagonal entries `fo`
 /// (row, column, value): `O(n (n + nnz))` instead of the dense `O(n^3)` (the INS transition has
-/// some 60 entries off the diagonal in a 28-state filter). `fp` is a work buffer.
+/// some 60 entries off the diagonal in a 28-state filter). `fp` and `fa` are work buffers.
 ///
 /// Every entry is the first version's sum, term for term (scaled by the diagonal, then the
 /// entries of `fo` in order), so the same bits; the work is arranged as contiguous column
 /// operations: `G = (F P)^T = P F^T` column by column, which reads the rows of `P` as its columns
 /// (`P` is exactly symmetric, see [`NavFilter::symmetrise`]), then `B = (F P) F^T` column by
-/// column from `G`'s rows. (The first version's row pass on `F P` ran at the latency of one
+/// column from `F P = G^T`. (The first version's row pass on `F P` ran at the latency of one
 /// add per entry, each on the result of the last.)
-fn propagate(p: &mut DMatrix<f64>, fp: &mut DMatrix<f64>, fd: &[f64], fo: &[(usize, usize, f64)]) {
+fn propagate(
+    p: &mut DMatrix<f64>,
+    fp: &mut DMatrix<f64>,
+    fa: &mut DMatrix<f64>,
+    fd: &[f64],
+    fo: &[(usize, usize, f64)],
+) {
     let n = p.nrows();
     // G = (F P)^T: G[:, i] = fd_i P[i, :] + sum v P[j, :], the rows of P read as columns.
     if fp.shape() == p.shape() {
@@ -439,20 +446,24 @@ fn propagate(p: &mut DMatrix<f64>, fp: &mut DMatrix<f64>, fd: &[f64], fo: &[(usi
             }
         }
     }
-    // B = A F^T with A = F P = G^T, into p: B[:, i] = fd_i A[:, i] + sum v A[:, j].
-    fp.transpose_to(p);
+    // B = A F^T with A = F P = G^T, into p: B[:, i] = fd_i A[:, i] + sum v A[:, j], from A's
+    // columns (contiguous) in a second buffer.
+    if fa.shape() != p.shape() {
+        *fa = DMatrix::zeros(n, n);
+    }
+    fp.transpose_to(fa);
+    p.copy_from(fa);
     for (i, d) in fd.iter().enumerate() {
         if *d != 1.0 {
             p.column_mut(i).scale_mut(*d);
         }
     }
-    let g = fp.as_slice();
+    let a = fa.as_slice();
     let b = p.as_mut_slice();
     for &(i, j, v) in fo {
-        let bi = &mut b[i * n..(i + 1) * n];
-        // A[r, j] = G[j, r].
-        for (r, x) in bi.iter_mut().enumerate() {
-            *x += v * g[r * n + j];
+        let (bi, aj) = (&mut b[i * n..(i + 1) * n], &a[j * n..(j + 1) * n]);
+        for (x, y) in bi.iter_mut().zip(aj) {
+            *x += v * y;
         }
     }
 }
@@ -897,7 +908,13 @@ impl NavFilter {
         }
         // Zero entries (the diagonal of [f]x, ...) add exact zeros: dropped.
         fo.retain(|e| e.2 != 0.0);
-        propagate(&mut self.p, &mut self.scratch.fp, &fd, &fo);
+        propagate(
+            &mut self.p,
+            &mut self.scratch.fp,
+            &mut self.scratch.fa,
+            &fd,
+            &fo,
+        );
         for &(i, j, v) in &qv {
             self.p[(i, j)] += v;
         }
@@ -1758,8 +1775,8 @@ mod tests {
                 .filter(|(i, j, _)| i != j)
                 .collect();
             let reference = propagate_first(&f.p, &fd, &fo);
-            let (mut p, mut fp) = (f.p.clone(), DMatrix::zeros(0, 0));
-            propagate(&mut p, &mut fp, &fd, &fo);
+            let (mut p, mut fp, mut fa) = (f.p.clone(), DMatrix::zeros(0, 0), DMatrix::zeros(0, 0));
+            propagate(&mut p, &mut fp, &mut fa, &fd, &fo);
             assert_eq!(p.as_slice(), reference.as_slice());
         }
     }
