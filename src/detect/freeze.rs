@@ -68,6 +68,9 @@ pub struct FreezeTest {
     repeat_start_s: f64,
     repeat_disp: Vector2<f64>,
     repeat_var: f64,
+    /// The chi-square threshold and the false-alarm probability it is for (a root search,
+    /// done again only when `params.p_false_alarm` changes).
+    threshold: Option<(f64, f64)>,
 }
 
 impl FreezeTest {
@@ -80,6 +83,7 @@ impl FreezeTest {
             repeat_start_s: 0.0,
             repeat_disp: Vector2::zeros(),
             repeat_var: 0.0,
+            threshold: None,
         }
     }
 
@@ -149,7 +153,14 @@ impl FreezeTest {
             2.0 * p.gps_white_m.powi(2) + 2.0 * p.gps_gm_sigma_m.powi(2) * (1.0 - rho) + var_imu;
         let r = dp_gps - dp_imu;
         let nis = r.norm_squared() / var.max(1e-12);
-        let threshold = chi2_threshold(p.p_false_alarm, 2);
+        let threshold = match self.threshold {
+            Some((p_fa, t)) if p_fa == p.p_false_alarm => t,
+            _ => {
+                let t = chi2_threshold(p.p_false_alarm, 2);
+                self.threshold = Some((p.p_false_alarm, t));
+                t
+            }
+        };
         (nis > threshold).then_some(Alarm {
             kind: AlarmKind::Freeze,
             t_detect_s: t_s,

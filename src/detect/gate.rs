@@ -29,7 +29,13 @@ impl ChiSquareGate {
 
     /// Tests one innovation's NIS; an alarm when it exceeds the threshold (onset: this fix).
     pub fn update(&self, t_s: f64, nis: f64, dof: usize) -> Option<Alarm> {
-        let threshold = self.threshold(dof);
+        Self::test(t_s, nis, self.threshold(dof))
+    }
+
+    /// [`ChiSquareGate::update`] against a threshold already computed by
+    /// [`ChiSquareGate::threshold`] (a root search per call; the monitor keeps its per-dof
+    /// thresholds).
+    pub fn test(t_s: f64, nis: f64, threshold: f64) -> Option<Alarm> {
         (nis > threshold).then_some(Alarm {
             kind: AlarmKind::Gate,
             t_detect_s: t_s,

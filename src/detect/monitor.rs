@@ -167,6 +167,8 @@ pub struct GpsMonitor {
     last_fix: Option<GpsFix>,
     post_fix_pos: Option<(Vector3<f64>, f64)>,
     gps_cov_ne_m2: Matrix2<f64>,
+    /// The gate's threshold per number of rows ([`GpsMonitor::gate_threshold`]).
+    gate_thresholds: Vec<(usize, f64)>,
 }
 
 impl GpsMonitor {
@@ -194,6 +196,7 @@ impl GpsMonitor {
             last_fix: None,
             post_fix_pos: None,
             gps_cov_ne_m2: Matrix2::identity() * gps_var,
+            gate_thresholds: Vec::new(),
         }
     }
 
@@ -212,6 +215,17 @@ impl GpsMonitor {
     /// The CUSUM threshold in use (innovation sigmas).
     pub fn cusum_threshold(&self) -> f64 {
         self.cusum_h
+    }
+
+    /// The gate's threshold for `dof` rows, computed once per dof (the same value every time:
+    /// [`ChiSquareGate::threshold`] is a root search of the chi-square tail).
+    fn gate_threshold(&mut self, dof: usize) -> f64 {
+        if let Some(&(_, t)) = self.gate_thresholds.iter().find(|(d, _)| *d == dof) {
+            return t;
+        }
+        let t = self.params.gate.threshold(dof);
+        self.gate_thresholds.push((dof, t));
+        t
     }
 
     fn armed(&self, t_s: f64) -> bool {
@@ -332,12 +346,8 @@ impl GpsMonitor {
         if self.armed(t) {
             candidates.extend(vs);
             let on = self.params.enabled;
-            if let Some(a) = self
-                .params
-                .gate
-                .update(t, innov.nis, innov.nu.len())
-                .filter(|_| on.gate)
-            {
+            let gate_threshold = self.gate_threshold(innov.nu.len());
+            if let Some(a) = ChiSquareGate::test(t, innov.nis, gate_threshold).filter(|_| on.gate) {
                 candidates.push(a);
             }
             if let Some(w) = innov.whitened().filter(|_| on.cusum) {
