@@ -476,6 +476,32 @@ fn propagate(
     }
 }
 
+/// Writes `P <- entry(P)` over the column-major `n x n` slice `ps` of a symmetric `P`, each
+/// off-diagonal pair set to the mean of its two updated entries (so `P` stays exactly
+/// symmetric); with `all` false only the rows and columns of `corrected` states.
+fn update_symmetric(
+    ps: &mut [f64],
+    n: usize,
+    all: bool,
+    corrected: &[bool],
+    entry: impl Fn(f64, usize, usize) -> f64,
+) {
+    for j in 0..n {
+        for i in 0..j {
+            if all || corrected[i] || corrected[j] {
+                let (ij, ji) = (j * n + i, i * n + j);
+                let mean = 0.5 * (entry(ps[ij], i, j) + entry(ps[ji], j, i));
+                ps[ij] = mean;
+                ps[ji] = mean;
+            }
+        }
+        if all || corrected[j] {
+            let jj = j * n + j;
+            ps[jj] = entry(ps[jj], j, j);
+        }
+    }
+}
+
 /// `[v]x`, the cross-product matrix.
 fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
@@ -1258,20 +1284,7 @@ impl NavFilter {
         let all = rows.is_none();
         let entry =
             |p: f64, i: usize, j: usize| ((p - k[i] * hp[j]) - k[j] * hp[i]) + (k[i] * s) * k[j];
-        for j in 0..n {
-            for i in 0..j {
-                if all || corrected[i] || corrected[j] {
-                    let (ij, ji) = (j * n + i, i * n + j);
-                    let mean = 0.5 * (entry(ps[ij], i, j) + entry(ps[ji], j, i));
-                    ps[ij] = mean;
-                    ps[ji] = mean;
-                }
-            }
-            if all || corrected[j] {
-                let jj = j * n + j;
-                ps[jj] = entry(ps[jj], j, j);
-            }
-        }
+        update_symmetric(ps, n, all, &corrected, entry);
         self.fold_attitude();
         (innov, true)
     }
@@ -1394,20 +1407,7 @@ impl NavFilter {
             }
             v
         };
-        for j in 0..n {
-            for i in 0..j {
-                if all || corrected[i] || corrected[j] {
-                    let (ij, ji) = (j * n + i, i * n + j);
-                    let mean = 0.5 * (entry(ps[ij], i, j) + entry(ps[ji], j, i));
-                    ps[ij] = mean;
-                    ps[ji] = mean;
-                }
-            }
-            if all || corrected[j] {
-                let jj = j * n + j;
-                ps[jj] = entry(ps[jj], j, j);
-            }
-        }
+        update_symmetric(ps, n, all, &corrected, entry);
         self.fold_attitude();
     }
 
