@@ -77,7 +77,7 @@ fn a_slow_drag_is_caught_in_calm_air_with_its_onset_before_the_truth() {
         let (t_detect, t_onset) =
             run(seed, 200.0, 0.12, 0.0, step, 100.0).expect("the drag is caught");
         assert!(
-            t_detect >= 100.0 && t_detect < 103.0,
+            (100.0..103.0).contains(&t_detect),
             "seed {seed}: caught at {t_detect} s"
         );
         assert!(

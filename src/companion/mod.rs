@@ -5,11 +5,16 @@
 //!
 //! Phases: `Connecting -> Syncing -> Nominal (-> Suspect) -> FaultConfirmed -> Recovering ->
 //! Resumed -> Landed`, or `Failed`. In order:
-//! 1. Syncing: streams requested (IMU and attitude at 250 Hz, GPS at 10 Hz), home, mission and
-//!    geofence downloaded with the mission protocol, GBS sites learnt from `RCAAPF_GBS`.
+//! 1. Syncing: streams requested (IMU and attitude at 100 Hz, GPS at 10 Hz), home, mission and
+//!    geofence downloaded with the mission protocol, GBS sites learnt from `RCAAPF_GBS`, the
+//!    vehicle's stated drag read (`EKF2_BCOEF_X`, `EKF2_MCOEF`).
 //! 2. Nominal: the GPS monitor of [`crate::detect::monitor`] tests every fix against the
-//!    IMU-propagated navigation filter; RSS readings and baro are fused all along.
-//! 3. FaultConfirmed: the first alarm rewinds the filter to before the onset and distrusts GPS.
+//!    IMU-propagated navigation filter, and the air-data test ([`crate::detect::air_data`])
+//!    tests its velocity against the drag airspeed of the recovery filter (a strapdown INS with
+//!    drag fusion, run beside it on the same inputs); RSS readings and baro are fused all along.
+//!    A dropout is given a grace, except a second one (an intermittent receiver).
+//! 3. FaultConfirmed: the first alarm rewinds the recovery filter to before the onset and
+//!    distrusts GPS (after a dropout, returning fixes that agree are fused again).
 //! 4. Recovering: `EKF2_EV_CTRL` = 5 (position and velocity) and `EKF2_GPS_CTRL` = 0 (PARAM_SET, confirmed by echo);
 //!    the RSS/IMU estimate streams as ODOMETRY; AUTO.LOITER; the robust planner plans from the
 //!    estimate to the mission's goal around the fence inflated by 3 sigma; the new mission is
