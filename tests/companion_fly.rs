@@ -206,20 +206,23 @@ fn scenario(name: &str) -> rcaapf_sim::runner::SimConfig {
         .1
 }
 
+/// A shipped scenario flown in-process with `companion` (no truth log, no tlog).
+fn fly_scenario(name: &str, companion: CompanionConfig) -> (FlyReport, FlyLogs) {
+    fly(scenario(name), companion, 10.0, 0.0, false).expect("flies")
+}
+
+/// The time of the first event `name`, s.
+fn first_event_s(logs: &FlyLogs, name: &str) -> Option<f64> {
+    logs.events.iter().find(|e| e.event == name).map(|e| e.t_s)
+}
+
 #[test]
 fn a_lost_fix_gets_its_grace_and_a_returning_one_restarts_the_monitor() {
     let grace = CompanionConfig::default().dropout_grace_s;
     assert!(grace > 0.0);
     // Permanent dropout at 60 s: `gps_gap` at the alarm, the take-over `grace` later.
-    let (_, logs) = fly(
-        scenario("fault_dropout"),
-        CompanionConfig::default(),
-        10.0,
-        0.0,
-        false,
-    )
-    .expect("flies");
-    let t = |name: &str| logs.events.iter().find(|e| e.event == name).map(|e| e.t_s);
+    let (_, logs) = fly_scenario("fault_dropout", CompanionConfig::default());
+    let t = |name: &str| first_event_s(&logs, name);
     let gap = t("gps_gap").expect("gps_gap");
     let det = t("fault_detected").expect("fault_detected");
     assert!((60.0..61.0).contains(&gap), "gap at {gap}");
@@ -235,7 +238,7 @@ fn a_lost_fix_gets_its_grace_and_a_returning_one_restarts_the_monitor() {
         intermittent_window_s: 0.0,
         ..CompanionConfig::default()
     };
-    let (_, logs) = fly(scenario("fault_intermittent"), patient, 10.0, 0.0, false).expect("flies");
+    let (_, logs) = fly_scenario("fault_intermittent", patient);
     let names: Vec<&str> = logs.events.iter().map(|e| &*e.event).collect();
     assert!(
         names.contains(&"gps_gap") && names.contains(&"gps_back"),
@@ -245,15 +248,8 @@ fn a_lost_fix_gets_its_grace_and_a_returning_one_restarts_the_monitor() {
     assert!(!names.contains(&"source_switched"), "{names:?}");
     // By default the first gap gets the grace and the second, within the window, is taken as
     // an intermittent receiver at once; the fixes that come back and agree are fused again.
-    let (report, logs) = fly(
-        scenario("fault_intermittent"),
-        CompanionConfig::default(),
-        10.0,
-        0.0,
-        false,
-    )
-    .expect("flies");
-    let t = |name: &str| logs.events.iter().find(|e| e.event == name).map(|e| e.t_s);
+    let (report, logs) = fly_scenario("fault_intermittent", CompanionConfig::default());
+    let t = |name: &str| first_event_s(&logs, name);
     let back = t("gps_back").expect("gps_back");
     let det = t("fault_detected").expect("fault_detected");
     assert!(back < det, "back at {back}, taken over at {det}");

@@ -712,6 +712,17 @@ impl Companion {
         }
     }
 
+    /// The vehicle's stated drag (`EKF2_BCOEF_X`, `EKF2_MCOEF`, as far as read) as `f`'s prior.
+    fn apply_vehicle_drag(&self, f: &mut NavFilter) {
+        let sigma = self.cfg.bcoef_rel_sigma;
+        if let Some(b) = self.bcoef_kg_m2 {
+            f.set_drag_coefficient(drag_k_per_m(b), sigma);
+        }
+        if let Some(m) = self.mcoef_per_s {
+            f.set_rotor_drag(m, sigma);
+        }
+    }
+
     fn send_bcoef_read(&mut self) {
         self.bcoef_tries = self.bcoef_tries.saturating_add(1);
         self.out
@@ -923,18 +934,9 @@ impl Companion {
                     vel_sigma_m_s: 1.0,
                 };
                 self.nav = Some(self.new_monitor(init));
-                let drag = self
-                    .bcoef_kg_m2
-                    .map(|b| (drag_k_per_m(b), self.cfg.bcoef_rel_sigma));
-                let (mcoef, sigma_rel) = (self.mcoef_per_s, self.cfg.bcoef_rel_sigma);
                 self.recovery_nav = self.cfg.recovery_nav.clone().map(|p| {
                     let mut f = NavFilter::new(p, self.gbs_list(), init);
-                    if let Some((k, sigma)) = drag {
-                        f.set_drag_coefficient(k, sigma);
-                    }
-                    if let Some(m) = mcoef {
-                        f.set_rotor_drag(m, sigma_rel);
-                    }
+                    self.apply_vehicle_drag(&mut f);
                     Box::new(Rewindable::new(f, self.cfg.monitor.history_s, 0.5))
                 });
                 self.set_phase(Phase::Nominal);
@@ -1598,12 +1600,7 @@ impl Companion {
                     .clone()
                     .unwrap_or_else(|| self.cfg.nav.clone());
                 let mut f = NavFilter::new(params, self.gbs_list(), init);
-                if let Some(b) = self.bcoef_kg_m2 {
-                    f.set_drag_coefficient(drag_k_per_m(b), self.cfg.bcoef_rel_sigma);
-                }
-                if let Some(m) = self.mcoef_per_s {
-                    f.set_rotor_drag(m, self.cfg.bcoef_rel_sigma);
-                }
+                self.apply_vehicle_drag(&mut f);
                 self.nav = Some(Nav::Filter(Box::new(f)));
                 self.rejoined = true;
                 self.set_phase(Phase::Resumed);

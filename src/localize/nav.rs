@@ -439,21 +439,7 @@ fn propagate(
     } else {
         *fp = p.clone();
     }
-    for (i, d) in fd.iter().enumerate() {
-        if *d != 1.0 {
-            fp.column_mut(i).scale_mut(*d);
-        }
-    }
-    {
-        let ps = p.as_slice();
-        let g = fp.as_mut_slice();
-        for &(i, j, v) in fo {
-            let (gi, pj) = (&mut g[i * n..(i + 1) * n], &ps[j * n..(j + 1) * n]);
-            for (x, y) in gi.iter_mut().zip(pj) {
-                *x += v * y;
-            }
-        }
-    }
+    apply_transition_columns(fp, p.as_slice(), fd, fo);
     // B = A F^T with A = F P = G^T, into p: B[:, i] = fd_i A[:, i] + sum v A[:, j], from A's
     // columns (contiguous) in a second buffer.
     if fa.shape() != p.shape() {
@@ -461,15 +447,26 @@ fn propagate(
     }
     fp.transpose_to(fa);
     p.copy_from(fa);
+    apply_transition_columns(p, fa.as_slice(), fd, fo);
+}
+
+/// One pass of [`propagate`]: `dst` holds a copy of the column-major `src`; its column `i`
+/// becomes `fd_i src[:, i] + sum over (i, j, v) of v src[:, j]`.
+fn apply_transition_columns(
+    dst: &mut DMatrix<f64>,
+    src: &[f64],
+    fd: &[f64],
+    fo: &[(usize, usize, f64)],
+) {
+    let n = dst.nrows();
     for (i, d) in fd.iter().enumerate() {
         if *d != 1.0 {
-            p.column_mut(i).scale_mut(*d);
+            dst.column_mut(i).scale_mut(*d);
         }
     }
-    let a = fa.as_slice();
-    let b = p.as_mut_slice();
+    let b = dst.as_mut_slice();
     for &(i, j, v) in fo {
-        let (bi, aj) = (&mut b[i * n..(i + 1) * n], &a[j * n..(j + 1) * n]);
+        let (bi, aj) = (&mut b[i * n..(i + 1) * n], &src[j * n..(j + 1) * n]);
         for (x, y) in bi.iter_mut().zip(aj) {
             *x += v * y;
         }
@@ -623,13 +620,10 @@ impl NavFilter {
             return;
         }
         let a = u_ned.xy().norm();
-        for (i, wi) in [(id + 2, w.x), (id + 3, w.y)] {
-            self.x[i] = wi;
-            self.p.row_mut(i).fill(0.0);
-            self.p.column_mut(i).fill(0.0);
-            // What one reading leaves: the speed's share of the coefficients' uncertainty.
-            self.p[(i, i)] = (0.2 * a).max(0.5).min(d.wind_sigma_m_s).powi(2);
-        }
+        // What one reading leaves: the speed's share of the coefficients' uncertainty.
+        let var = (0.2 * a).max(0.5).min(d.wind_sigma_m_s).powi(2);
+        self.reset_state(id + 2, w.x, var);
+        self.reset_state(id + 3, w.y, var);
         self.wind_initialised = true;
     }
 
@@ -724,12 +718,8 @@ impl NavFilter {
         if !(pos_ne_m.iter().all(|v| v.is_finite()) && sigma_m.is_finite()) {
             return;
         }
-        for (k, v) in [(IP, pos_ne_m.x), (IP + 1, pos_ne_m.y)] {
-            self.x[k] = v;
-            self.p.row_mut(k).fill(0.0);
-            self.p.column_mut(k).fill(0.0);
-            self.p[(k, k)] = sigma_m * sigma_m;
-        }
+        self.reset_state(IP, pos_ne_m.x, sigma_m * sigma_m);
+        self.reset_state(IP + 1, pos_ne_m.y, sigma_m * sigma_m);
     }
 
     /// Restarts the drag coefficient's estimate at `k_per_m` with relative standard deviation
@@ -753,10 +743,16 @@ impl NavFilter {
         if !(value.is_finite() && value > 0.0 && rel_sigma.is_finite()) {
             return;
         }
+        self.reset_state(i, value, (value * rel_sigma.abs()).powi(2));
+    }
+
+    /// Sets state `i` to `value` with variance `var`, uncorrelated with the others (`P` stays
+    /// exactly symmetric).
+    fn reset_state(&mut self, i: usize, value: f64, var: f64) {
         self.x[i] = value;
         self.p.row_mut(i).fill(0.0);
         self.p.column_mut(i).fill(0.0);
-        self.p[(i, i)] = (value * rel_sigma.abs()).powi(2);
+        self.p[(i, i)] = var;
     }
 
     /// The rotor drag coefficient `mu` (1/s), with drag fusion.
@@ -1011,6 +1007,7 @@ impl NavFilter {
                 let window_s = self.drag_window_s;
                 self.drag_sum_b = Vector3::zeros();
                 self.drag_window_s = 0.0;
+                // Thrust over hover thrust, from the measured specific force along body z.
                 let s = (-(f_mean_b.z - self.accel_bias_m_s2().z) / GRAVITY_M_S2).max(0.0);
                 if let Some(u) = self.invert_drag(&f_mean_b, &r, s) {
                     // At the window's middle, as the drag is fused.
@@ -1020,7 +1017,7 @@ impl NavFilter {
                     }
                 }
                 if self.wind_initialised {
-                    self.fuse_drag(&f_mean_b, window_s, &r);
+                    self.fuse_drag(&f_mean_b, s, window_s, &r);
                 } else {
                     self.init_wind(&f_mean_b, &r, s);
                 }
@@ -1043,6 +1040,7 @@ impl NavFilter {
     fn fuse_drag(
         &mut self,
         f_mean_b: &Vector3<f64>,
+        s: f64,
         window_s: f64,
         r_nb: &Matrix3<f64>,
     ) -> Option<Innovation> {
@@ -1053,8 +1051,6 @@ impl NavFilter {
         }
         let k = self.x[id].max(0.0);
         let mu = self.x[id + 1].max(0.0);
-        // Thrust over hover thrust, from the measured specific force along body z.
-        let s = (-(f_mean_b.z - self.accel_bias_m_s2().z) / GRAVITY_M_S2).max(0.0);
         let v_mid = self.vel_ned_m_s() - self.accel_avg_ned_m_s2 * (0.5 * window_s);
         let u = v_mid - self.wind_of(id);
         let speed = u.norm();

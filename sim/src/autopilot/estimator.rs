@@ -136,7 +136,7 @@ pub struct Estimator {
     last_h_aiding: Option<SimTime>,
     /// Start-up gyro calibration in progress: sum and count of still samples.
     gyro_cal: Option<(Vector3<f64>, u32)>,
-    /// Last GPS velocity fusion: the aiding that makes the tilt observable.
+    /// Last GPS or external velocity fusion: the aiding that makes the tilt observable.
     last_vel_aiding: Option<SimTime>,
     /// Last external velocity fused, and since when each axis's has been rejected.
     last_ev_vel: Option<SimTime>,
@@ -267,10 +267,11 @@ impl Estimator {
         // Without velocity aiding the tilt is not observable (a multicopter's accelerometer
         // cannot tell a tilt from an acceleration), so the attitude runs on the gyro alone,
         // with the bias learnt while aided. Assuming "unaccelerated" here would couple the
-        // attitude to the velocity controller and run away; and an external position (a
-        // companion's RSS/IMU estimate, itself integrated on this attitude) must not steer the
-        // tilt either: that loop drifts away together (measured: hundreds of metres in a
-        // minute with it, tens without).
+        // attitude to the velocity controller and run away; and an external position alone
+        // (a companion's estimate integrated on this attitude) must not steer the tilt either:
+        // that loop drifts away together (measured: hundreds of metres in a minute with it,
+        // tens without). An external velocity does aid it ([`Estimator::on_external_velocity`]):
+        // the companion's comes from its own INS and drag reading, not from this attitude.
         let aided = self
             .last_vel_aiding
             .is_some_and(|t| s.time.0.saturating_sub(t.0) < 1_000_000);
@@ -527,10 +528,11 @@ impl Estimator {
     }
 
     /// An external velocity (NED, m/s, with its variance), fused per axis when `EKF2_EV_CTRL`
-    /// bit 2 is set (PX4's EV velocity fusion), against the state at its time and gated at
-    /// `EKF2_EVP_GATE`. Without it the velocity comes from the IMU alone between external
-    /// positions, and an unaided tilt error drives it off (the position then lags the external
-    /// one). It does not aid the tilt (see [`Estimator::on_imu`]).
+    /// bit 2 is set (PX4's EV velocity fusion), against the state at its time, its variance
+    /// floored at `EKF2_EVV_NOISE` and gated at `EKF2_EVV_GATE`. Without it the velocity comes
+    /// from the IMU alone between external positions, and an unaided tilt error drives it off
+    /// (the position then lags the external one). A fused one also aids the tilt, as a GPS
+    /// velocity does (see [`Estimator::on_imu`]).
     pub fn on_external_velocity(
         &mut self,
         p: &EstimatorParams,
@@ -551,7 +553,7 @@ impl Estimator {
         let starting = p.gps_ctrl & 4 == 0
             && self
                 .last_ev_vel
-                .is_none_or(|t0| self.now.0.saturating_sub(t0.0) > 1_000_000);
+                .is_none_or(|t0| self.now.0.saturating_sub(t0.0) > EV_VEL_RESET_US);
         for i in 0..3 {
             if !vel_ned_m_s[i].is_finite() {
                 continue;
