@@ -63,6 +63,8 @@ const BCOEF_PARAM: &str = "EKF2_BCOEF_X";
 const MCOEF_PARAM: &str = "EKF2_MCOEF";
 /// Returning fixes gated out this long after a dropout take-over are reset to (s).
 const READMIT_RESET_S: f64 = 1.0;
+/// How often a flown plan's clearance is checked against the grown sigma (sim µs).
+const CLEARANCE_CHECK_US: u64 = 200_000;
 /// How many times the companion asks for it.
 const BCOEF_TRIES: u8 = 3;
 /// ISA sea-level air density, kg/m^3.
@@ -312,6 +314,8 @@ pub struct Companion {
     plan_ne: Vec<Vector2<f64>>,
     plan_sigma_m: f64,
     last_plan_us: u64,
+    /// When the plan's clearance was last checked against the grown sigma (sim µs).
+    last_clearance_check_us: u64,
     events: Vec<Event>,
     rejoined: bool,
     /// Heading to keep during the recovery (deg).
@@ -378,6 +382,7 @@ impl Companion {
             plan_ne: Vec::new(),
             plan_sigma_m: 0.0,
             last_plan_us: 0,
+            last_clearance_check_us: 0,
             events: Vec::new(),
             rejoined: false,
             hold_yaw_deg: None,
@@ -1637,12 +1642,20 @@ impl Companion {
             }
             Some(Step::Flying) => {
                 // The cheap conditions first: the clearance check builds a world, and this runs
-                // on every tick.
+                // on every tick; it runs at CLEARANCE_CHECK_US (it was 7 % of a mission's
+                // instructions at the SITL's 500 Hz; the sigma grows over tens of seconds).
                 let recent = now.saturating_sub(self.last_plan_us) < 10_000_000;
                 if !recent && self.armed && self.landed_state == 2 {
-                    let tight = self.estimate().is_some_and(|(_, s)| {
-                        s > self.cfg.replan_sigma_growth * self.plan_sigma_m.max(1.0)
-                            && self.remaining_clearance_m() < self.cfg.inflation_sigma * s
+                    let due =
+                        now.saturating_sub(self.last_clearance_check_us) >= CLEARANCE_CHECK_US;
+                    let growth = self.cfg.replan_sigma_growth * self.plan_sigma_m.max(1.0);
+                    let grown = self
+                        .estimate()
+                        .map(|(_, s)| s)
+                        .filter(|s| due && *s > growth);
+                    let tight = grown.is_some_and(|s| {
+                        self.last_clearance_check_us = now;
+                        self.remaining_clearance_m() < self.cfg.inflation_sigma * s
                     });
                     if tight || self.off_plan() {
                         self.step = Some(Step::Plan);

@@ -122,6 +122,18 @@ pub struct NavParams {
     /// Drag fusion: the body-x/y specific force measures the air-relative velocity (see the
     /// module documentation). `None` (default): off.
     pub drag: Option<DragParams>,
+    /// Longest interval between two covariance propagations, s: the state is integrated on
+    /// every IMU sample, the covariance once over the samples since its last propagation (their
+    /// mean attitude and specific force in the transition, the exact Gauss-Markov decays, the
+    /// exact white-acceleration `Q` of the whole interval), and always before a measurement
+    /// reads it. EKF2 likewise runs its covariance at 100 Hz on down-sampled IMU data. 0
+    /// propagates on every sample. Default 0.1; between two measurements the covariance getters
+    /// ([`NavFilter::pos_cov_m2`], ...) read it as of the last propagation.
+    pub cov_interval_s: f64,
+    /// Baro fusion interval, s: the innovations of the readings in between (each against the
+    /// prediction at its time) are averaged and fused once with the variance of their mean
+    /// (the baro's noise is white; its drift is a state). 0 fuses every reading. Default 0.1.
+    pub baro_interval_s: f64,
 }
 
 /// Drag fusion ([`NavParams::drag`]): the quadratic (bluff-body) drag `a = -k |u| u` of the
@@ -269,6 +281,8 @@ impl Default for NavParams {
             ins: None,
             rss_los_posterior: false,
             drag: None,
+            cov_interval_s: 0.1,
+            baro_interval_s: 0.1,
         }
     }
 }
@@ -373,8 +387,30 @@ pub struct NavFilter {
     drag_nu2: [f64; 2],
     /// The air velocity each recent drag window read on its own (window end time, NED m/s).
     airspeeds: VecDeque<(f64, Vector3<f64>)>,
+    /// The covariance propagation owed ([`NavParams::cov_interval_s`]).
+    pending: PendingCov,
+    /// Baro innovations awaiting fusion (sum, count) and the time of the last baro fusion
+    /// ([`NavParams::baro_interval_s`]).
+    baro_nu_sum_m: f64,
+    baro_n: u32,
+    last_baro_fuse_s: f64,
     /// Work buffers, so that the 100 Hz prediction and the scalar updates do not allocate.
     scratch: Scratch,
+}
+
+/// The IMU samples integrated into the state since the covariance's last propagation
+/// ([`NavParams::cov_interval_s`]): their count, total time, the attitude and NED specific
+/// force integrated over it, the distance flown (the shadowing's decorrelation), and the last
+/// sample's attitude and force (one pending sample propagates exactly as it always did).
+#[derive(Debug, Clone, Default, PartialEq)]
+struct PendingCov {
+    n: u32,
+    dt_s: f64,
+    r_nb_dt_s: Matrix3<f64>,
+    f_ned_dt_m_s: Vector3<f64>,
+    dist_m: f64,
+    last_r_nb: Matrix3<f64>,
+    last_f_ned_m_s2: Vector3<f64>,
 }
 
 /// Work buffers of [`NavFilter`]: not part of its state. A clone starts empty (a checkpoint of
@@ -599,6 +635,10 @@ impl NavFilter {
             wind_initialised: false,
             airspeeds: VecDeque::new(),
             drag_nu2: [0.0; 2],
+            pending: PendingCov::default(),
+            baro_nu_sum_m: 0.0,
+            baro_n: 0,
+            last_baro_fuse_s: f64::NEG_INFINITY,
             scratch: Scratch::default(),
         }
     }
@@ -749,6 +789,7 @@ impl NavFilter {
     /// Sets state `i` to `value` with variance `var`, uncorrelated with the others (`P` stays
     /// exactly symmetric).
     fn reset_state(&mut self, i: usize, value: f64, var: f64) {
+        self.propagate_cov();
         self.x[i] = value;
         self.p.row_mut(i).fill(0.0);
         self.p.column_mut(i).fill(0.0);
@@ -867,7 +908,6 @@ impl NavFilter {
         self.accel_avg_ned_m_s2 += (a - self.accel_avg_ned_m_s2) * (dt / tau).min(1.0);
         let v = self.vel_ned_m_s();
         let speed = v.norm();
-        let n = self.x.len();
         let new_p = self.pos_ned_m() + v * dt + a * (0.5 * dt * dt);
         let new_v = v + a * dt;
         self.x.fixed_rows_mut::<3>(IP).copy_from(&new_p);
@@ -894,7 +934,85 @@ impl NavFilter {
                 *pk = 0.5 + (*pk - 0.5) * rho_s;
             }
         }
-        // Transition matrix.
+        if let (Some(id), Some(d)) = (self.idrag(), self.params.drag) {
+            let rho = (-dt / d.gust_tau_s.max(1e-3)).exp();
+            for g in [id + 4, id + 5] {
+                self.x[g] *= rho;
+            }
+        }
+        let pd = &mut self.pending;
+        pd.n += 1;
+        pd.dt_s += dt;
+        pd.r_nb_dt_s += r * dt;
+        pd.f_ned_dt_m_s += f_ned * dt;
+        pd.dist_m += speed * dt;
+        pd.last_r_nb = r;
+        pd.last_f_ned_m_s2 = f_ned;
+        if pd.dt_s >= self.params.cov_interval_s - 1e-9 {
+            self.propagate_cov();
+        }
+        self.t_s = imu.t_s;
+        if let Some(d) = self.params.drag.filter(|_| self.airborne) {
+            self.drag_sum_b += imu.accel_b_m_s2 * dt;
+            self.drag_window_s += dt;
+            if self.drag_window_s >= d.interval_s - 1e-9 {
+                let f_mean_b = self.drag_sum_b / self.drag_window_s;
+                let window_s = self.drag_window_s;
+                self.drag_sum_b = Vector3::zeros();
+                self.drag_window_s = 0.0;
+                // Thrust over hover thrust, from the measured specific force along body z.
+                let s = (-(f_mean_b.z - self.accel_bias_m_s2().z) / GRAVITY_M_S2).max(0.0);
+                if let Some(u) = self.invert_drag(&f_mean_b, &r, s) {
+                    // At the window's middle, as the drag is fused.
+                    self.airspeeds.push_back((imu.t_s - 0.5 * window_s, u));
+                    if self.airspeeds.len() > 8 {
+                        self.airspeeds.pop_front();
+                    }
+                }
+                if self.wind_initialised {
+                    self.fuse_drag(&f_mean_b, s, window_s, &r);
+                } else {
+                    self.init_wind(&f_mean_b, &r, s);
+                }
+            }
+        }
+        if let Some(ins) = ins {
+            if imu.t_s - self.last_yaw_ref_s >= ins.yaw_ref_interval_s {
+                self.last_yaw_ref_s = imu.t_s;
+                self.fuse_heading(imu.q_nb.euler_angles().2, ins.yaw_ref_sigma_rad);
+            }
+        }
+    }
+
+    /// Propagates the covariance over the IMU samples integrated since its last propagation
+    /// ([`NavParams::cov_interval_s`]): `P <- F P F^T + Q` with the first-order transition of
+    /// the whole interval `dt` (the samples' mean attitude `R` and NED specific force `f`),
+    /// `Q` of white acceleration, gyro noise and the random walks over `dt`, and the Gauss-Markov
+    /// decays `exp(-dt / tau)` (the shadowing's over the distance flown). No-op when nothing
+    /// is pending.
+    fn propagate_cov(&mut self) {
+        let pd = std::mem::take(&mut self.pending);
+        if pd.n == 0 {
+            return;
+        }
+        let dt = pd.dt_s;
+        let (r, f_ned) = if pd.n == 1 {
+            (pd.last_r_nb, pd.last_f_ned_m_s2)
+        } else {
+            (pd.r_nb_dt_s / dt, pd.f_ned_dt_m_s / dt)
+        };
+        let ins = self.params.ins;
+        let ia = self.ia();
+        let n = self.x.len();
+        let n_s = IS + self.gbs.len();
+        let pr = &self.params;
+        let rho_g = (-dt / pr.gps_gm_tau_s.max(1e-6)).exp();
+        let rho_b = (-dt / pr.baro_drift_tau_s.max(1e-6)).exp();
+        let rho_s = if pr.rss_corr_dist_m > 0.0 {
+            (-pd.dist_m / pr.rss_corr_dist_m).exp()
+        } else {
+            0.0
+        };
         // Sparse: the diagonal and the off-diagonal entries of F, and the entries of Q.
         let mut fd = std::mem::take(&mut self.scratch.fd);
         fd.clear();
@@ -921,7 +1039,6 @@ impl NavFilter {
         if let (Some(id), Some(d)) = (self.idrag(), pr.drag) {
             let rho = (-dt / d.gust_tau_s.max(1e-3)).exp();
             for g in [id + 4, id + 5] {
-                self.x[g] *= rho;
                 fd[g] = rho;
             }
         }
@@ -998,37 +1115,6 @@ impl NavFilter {
         self.scratch.fo = fo;
         self.scratch.qv = qv;
         self.symmetrise();
-        self.t_s = imu.t_s;
-        if let Some(d) = self.params.drag.filter(|_| self.airborne) {
-            self.drag_sum_b += imu.accel_b_m_s2 * dt;
-            self.drag_window_s += dt;
-            if self.drag_window_s >= d.interval_s - 1e-9 {
-                let f_mean_b = self.drag_sum_b / self.drag_window_s;
-                let window_s = self.drag_window_s;
-                self.drag_sum_b = Vector3::zeros();
-                self.drag_window_s = 0.0;
-                // Thrust over hover thrust, from the measured specific force along body z.
-                let s = (-(f_mean_b.z - self.accel_bias_m_s2().z) / GRAVITY_M_S2).max(0.0);
-                if let Some(u) = self.invert_drag(&f_mean_b, &r, s) {
-                    // At the window's middle, as the drag is fused.
-                    self.airspeeds.push_back((imu.t_s - 0.5 * window_s, u));
-                    if self.airspeeds.len() > 8 {
-                        self.airspeeds.pop_front();
-                    }
-                }
-                if self.wind_initialised {
-                    self.fuse_drag(&f_mean_b, s, window_s, &r);
-                } else {
-                    self.init_wind(&f_mean_b, &r, s);
-                }
-            }
-        }
-        if let Some(ins) = ins {
-            if imu.t_s - self.last_yaw_ref_s >= ins.yaw_ref_interval_s {
-                self.last_yaw_ref_s = imu.t_s;
-                self.fuse_heading(imu.q_nb.euler_angles().2, ins.yaw_ref_sigma_rad);
-            }
-        }
     }
 
     /// Fuses the body-x/y specific force averaged over a window (`f_mean_b`, m/s^2) as the air
@@ -1049,6 +1135,7 @@ impl NavFilter {
         if !f_mean_b.iter().all(|v| v.is_finite()) {
             return None;
         }
+        self.propagate_cov();
         let k = self.x[id].max(0.0);
         let mu = self.x[id + 1].max(0.0);
         let v_mid = self.vel_ned_m_s() - self.accel_avg_ned_m_s2 * (0.5 * window_s);
@@ -1153,7 +1240,9 @@ impl NavFilter {
     /// nalgebra's dense products are plain loops (it calls matrixmultiply only when all four
     /// dimensions exceed 5) that add the same terms in the same order plus exact zeros, so the
     /// result is the same to the bit. Beyond, the dense products.
-    fn innovation(&self, h: DMatrix<f64>, nu: DVector<f64>, r: DMatrix<f64>) -> Innovation {
+    /// The covariance is first propagated to now ([`NavParams::cov_interval_s`]).
+    fn innovation(&mut self, h: DMatrix<f64>, nu: DVector<f64>, r: DMatrix<f64>) -> Innovation {
+        self.propagate_cov();
         let (m, n) = h.shape();
         let (hp, s) = if m <= SMALL_ROWS {
             let mut hp = DMatrix::zeros(m, n);
@@ -1208,6 +1297,7 @@ impl NavFilter {
     /// `H P` of one sparse row `h` ((state, value), in increasing state order, no repeats) into
     /// the scratch, and returns `H P H^T`: the sums of [`NavFilter::innovation`], in its order.
     fn scalar_hp(&mut self, h: &[(usize, f64)]) -> f64 {
+        self.propagate_cov();
         let n = self.x.len();
         let hp = &mut self.scratch.hp;
         hp.clear();
@@ -1288,7 +1378,7 @@ impl NavFilter {
     /// The innovation of a GPS fix (position, and velocity when present), not yet fused:
     /// `z_p - (p - latency v + e_gps)`, `z_v - v`. A NaN velocity component is not measured
     /// (GPS_RAW_INT carries ground speed and course, no vertical speed) and gets no row.
-    pub fn gps_innovation(&self, fix: &GpsFix) -> Innovation {
+    pub fn gps_innovation(&mut self, fix: &GpsFix) -> Innovation {
         let n = self.x.len();
         let vel_rows: Vec<usize> = fix
             .vel_ned_m_s
@@ -1345,6 +1435,10 @@ impl NavFilter {
         let Some(chol) = innov.s.clone().cholesky() else {
             return;
         };
+        if rows.is_none() {
+            self.fuse_rows_optimal(innov, chol.l_dirty());
+            return;
+        }
         let n = self.x.len();
         // K^T = S^-1 (H P), i.e. K = P H^T S^-1.
         let mut kt = innov.hp.clone();
@@ -1407,6 +1501,56 @@ impl NavFilter {
         self.fold_attitude();
     }
 
+    /// [`NavFilter::fuse_rows`] with the optimal gain `K = P H^T S^-1`, for which the Joseph
+    /// form is `P - K S K^T = P - W^T W` with `W = L^-1 (H P)` (`S = L L^T`, `l` holding `L` in
+    /// its lower triangle): a symmetric rank-`m` downdate in `n^2 m / 2` products (the Joseph
+    /// form's expansion costs some four times that), exactly symmetric by construction (entry
+    /// `(i, j)` and `(j, i)` are the same products), and `x += W^T (L^-1 nu)`.
+    fn fuse_rows_optimal(&mut self, innov: &Innovation, l: &DMatrix<f64>) {
+        let m = innov.nu.len();
+        let n = self.x.len();
+        // Forward substitution, column by column of the m x n `H P` (column-major) and of nu.
+        let forward = |v: &mut [f64]| {
+            for a in 0..m {
+                let mut acc = v[a];
+                for b in 0..a {
+                    acc -= l[(a, b)] * v[b];
+                }
+                v[a] = acc / l[(a, a)];
+            }
+        };
+        let mut w = innov.hp.clone();
+        for col in w.as_mut_slice().chunks_exact_mut(m) {
+            forward(col);
+        }
+        let mut z = innov.nu.clone();
+        forward(z.as_mut_slice());
+        let ws = w.as_slice();
+        for i in 0..n {
+            let wi = &ws[i * m..(i + 1) * m];
+            let mut dx = 0.0;
+            for a in 0..m {
+                dx += wi[a] * z[a];
+            }
+            self.x[i] += dx;
+        }
+        let ps = self.p.as_mut_slice();
+        for j in 0..n {
+            let wj = &ws[j * m..(j + 1) * m];
+            for i in 0..=j {
+                let wi = &ws[i * m..(i + 1) * m];
+                let mut v = 0.0;
+                for a in 0..m {
+                    v += wi[a] * wj[a];
+                }
+                let e = ps[j * n + i] - v;
+                ps[j * n + i] = e;
+                ps[i * n + j] = e;
+            }
+        }
+        self.fold_attitude();
+    }
+
     /// [`NavFilter::fuse_rows`] with nalgebra's dense products (more than [`SMALL_ROWS`] rows).
     fn fuse_rows_dense(&mut self, innov: &Innovation, rows: Option<&[usize]>) {
         let Some(chol) = innov.s.clone().cholesky() else {
@@ -1449,14 +1593,40 @@ impl NavFilter {
         innov
     }
 
-    /// Fuses a baro altitude (m above the origin, up positive): `z = -p_d + drift`. A
-    /// non-finite altitude is not fused (its innovation is returned all the same).
-    pub fn fuse_baro(&mut self, alt_m: f64) -> ScalarInnovation {
+    /// Fuses a baro altitude (m above the origin, up positive): `z = -p_d + drift`. With
+    /// [`NavParams::baro_interval_s`] the innovation is kept, and the mean of those since the
+    /// last fusion is fused once the interval has passed, with the variance of a mean of white
+    /// noise (`sigma^2 / count`); returns the fused innovation, or `None` while it waits. A
+    /// non-finite altitude is not fused (on every reading its innovation is returned all the
+    /// same).
+    pub fn fuse_baro(&mut self, alt_m: f64) -> Option<ScalarInnovation> {
         let h = [(IP + 2, -1.0), (IBARO, 1.0)];
         let nu = alt_m - (-self.x[IP + 2] + self.x[IBARO]);
         let r_var = self.params.baro_noise_m.powi(2);
-        self.fuse_scalar(&h, nu, r_var, None, |_| alt_m.is_finite())
-            .0
+        let interval_s = self.params.baro_interval_s;
+        if interval_s <= 0.0 {
+            return Some(
+                self.fuse_scalar(&h, nu, r_var, None, |_| alt_m.is_finite())
+                    .0,
+            );
+        }
+        if !nu.is_finite() {
+            return None;
+        }
+        self.baro_nu_sum_m += nu;
+        self.baro_n += 1;
+        if self.t_s - self.last_baro_fuse_s < interval_s - 1e-9 {
+            return None;
+        }
+        let count = f64::from(self.baro_n);
+        let nu_mean = self.baro_nu_sum_m / count;
+        self.baro_nu_sum_m = 0.0;
+        self.baro_n = 0;
+        self.last_baro_fuse_s = self.t_s;
+        Some(
+            self.fuse_scalar(&h, nu_mean, r_var / count, None, |_| true)
+                .0,
+        )
     }
 
     /// Fuses RSS readings `(gbs id, rss dBm)` directly in dB: `z_k = P0 - 10 alpha log10 d_k(p) +
@@ -1703,7 +1873,9 @@ impl Rewindable {
 #[cfg(test)]
 mod tests {
     //! The written-out products against the first version's dense nalgebra code (kept here and in
-    //! `fuse_rows_dense`), to the bit: the campaigns' results must not move.
+    //! `fuse_rows_dense`): to the bit where the sums are the same, within rounding where the
+    //! algebra is (the optimal-gain update); and the decimated covariance against the
+    //! per-sample one.
     use super::*;
     use crate::localize::rss::PathLoss;
     use rand::{Rng, SeedableRng};
@@ -1759,6 +1931,23 @@ mod tests {
         }
     }
 
+    /// Within rounding: the optimal-gain update ([`NavFilter::fuse_rows_optimal`]) is the Joseph
+    /// form's algebra, not its sums.
+    fn close(a: &NavFilter, b: &NavFilter, what: &str) {
+        let near = |x: &[f64], y: &[f64], part: &str| {
+            for (k, (u, v)) in x.iter().zip(y).enumerate() {
+                assert!(
+                    (u - v).abs() <= 1e-9 * (1.0 + v.abs()),
+                    "{what}: {part}[{k}] {u} against {v}"
+                );
+            }
+        };
+        near(a.x.as_slice(), b.x.as_slice(), "state");
+        near(a.p.as_slice(), b.p.as_slice(), "covariance");
+        let (qa, qb) = (a.q_nb.expect("strapdown"), b.q_nb.expect("strapdown"));
+        assert!(qa.angle_to(&qb) < 1e-9, "{what}: attitude");
+    }
+
     fn same(a: &NavFilter, b: &NavFilter, what: &str) {
         assert_eq!(a.x.as_slice(), b.x.as_slice(), "{what}: state");
         assert_eq!(a.p.as_slice(), b.p.as_slice(), "{what}: covariance");
@@ -1767,9 +1956,12 @@ mod tests {
 
     /// A strapdown filter with drag fusion and three GBSs, flown through random IMU samples.
     fn flown_filter(rng: &mut ChaCha8Rng) -> NavFilter {
+        // Propagated and fused on every sample, as the first versions were.
         let params = NavParams {
             ins: Some(InsParams::default()),
             drag: Some(DragParams::default()),
+            cov_interval_s: 0.0,
+            baro_interval_s: 0.0,
             ..NavParams::default()
         };
         let gbs = (0..3)
@@ -1851,11 +2043,12 @@ mod tests {
     }
 
     #[test]
-    fn updates_are_the_first_versions_to_the_bit() {
+    fn updates_match_the_first_versions() {
         // Given filters flown through random IMU samples (the covariance full of correlations),
         // when a baro altitude, an RSS reading (Schmidt), a GPS fix with horizontal velocity (5
         // rows) and a heading are fused by the written-out code and by the first version's dense
-        // products, then state, covariance and attitude are the same bits.
+        // products, then state, covariance and attitude are the same bits for the scalar
+        // updates, and within 1e-9 (relative) for the optimal-gain multi-row ones.
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         for trial in 0..20 {
             let mut f = flown_filter(&mut rng);
@@ -1874,7 +2067,7 @@ mod tests {
                 let r = DMatrix::from_element(1, 1, reference.params.baro_noise_m.powi(2));
                 let innov = innovation_first(&reference, h, nu, r);
                 reference.fuse_rows_dense(&innov, None);
-                let got = f.fuse_baro(alt);
+                let got = f.fuse_baro(alt).expect("fused on every reading");
                 assert_eq!(got.nis, innov.nis, "trial {trial}: baro nis");
                 f.fuse_baro(f64::NAN);
                 same(&f, &reference, "baro");
@@ -1929,7 +2122,7 @@ mod tests {
                 assert_eq!(innov.nis, dense.nis, "gps nis");
                 reference.fuse_rows_dense(&dense, None);
                 f.fuse(&innov);
-                same(&f, &reference, "gps");
+                close(&f, &reference, "gps");
 
                 // Heading (one row through the general path).
                 let mut reference = f.clone();
@@ -1942,8 +2135,71 @@ mod tests {
                     innov.r.clone(),
                 );
                 reference.fuse_rows_dense(&dense, None);
-                same(&f, &reference, "heading");
+                close(&f, &reference, "heading");
             }
+        }
+    }
+
+    #[test]
+    fn decimated_covariance_follows_the_per_sample_one() {
+        // Given two strapdown drag filters fed the same 60 s of random IMU samples at 100 Hz,
+        // GPS fixes at 10 Hz and baro at 50 Hz, one propagating its covariance and fusing the
+        // baro on every sample, the other propagating every 0.1 s (the default), when compared
+        // after each fix, then their position and velocity sigmas agree within 1 % and their
+        // estimates within 0.01 sigma; with the baro averaged over 0.1 s too (the default), the
+        // estimates within 0.25 sigma (the mean of the innovations is a different estimator).
+        for (baro_interval_s, est_bound) in [(0.0, 0.01), (0.1, 0.25)] {
+            let mut rng = ChaCha8Rng::seed_from_u64(5);
+            let every = flown_filter(&mut rng);
+            let mut decimated = every.clone();
+            decimated.params.cov_interval_s = 0.1;
+            decimated.params.baro_interval_s = baro_interval_s;
+            let mut f = [every, decimated];
+            let (mut worst_sigma, mut worst_est) = (0.0f64, 0.0f64);
+            for k in 151..=6150u32 {
+                let t = f64::from(k) * 0.01;
+                let imu = random_imu(&mut rng, t);
+                let alt = -f[0].x[IP + 2] + rng.random_range(-0.3..0.3);
+                let noise = Vector3::from_fn(|_, _| rng.random_range(-0.5..0.5));
+                let fix = GpsFix {
+                    t_s: t,
+                    pos_ned_m: f[0].pos_ned_m() + noise,
+                    vel_ned_m_s: Some(f[0].vel_ned_m_s()),
+                };
+                for g in f.iter_mut() {
+                    g.predict(&imu);
+                    if k % 2 == 0 {
+                        g.fuse_baro(alt);
+                    }
+                    if k % 10 == 0 {
+                        g.fuse_gps(&fix);
+                    }
+                }
+                // After the first seconds, once the averaged baro has had a few batches.
+                if k % 10 == 0 && t >= 3.0 {
+                    for (a, b) in [
+                        (f[0].pos_cov_m2(), f[1].pos_cov_m2()),
+                        (f[0].vel_cov_m2_s2(), f[1].vel_cov_m2_s2()),
+                    ] {
+                        for i in 0..3 {
+                            let e = (b[(i, i)] / a[(i, i)]).sqrt().ln().abs();
+                            worst_sigma = worst_sigma.max(e);
+                        }
+                    }
+                    let d = f[1].pos_ned_m() - f[0].pos_ned_m();
+                    for i in 0..3 {
+                        worst_est = worst_est.max(d[i].abs() / f[0].pos_cov_m2()[(i, i)].sqrt());
+                    }
+                }
+            }
+            assert!(
+                worst_sigma < 0.01,
+                "baro {baro_interval_s}: sigma off by {worst_sigma}"
+            );
+            assert!(
+                worst_est < est_bound,
+                "baro {baro_interval_s}: estimates {worst_est} sigma apart"
+            );
         }
     }
 }
