@@ -1186,11 +1186,19 @@ impl NavFilter {
         // read as drag): the drag is trusted less in gusty air, not at all differently in calm.
         let mut r = DMatrix::from_diagonal_element(2, 2, d.accel_sigma_m_s2.powi(2));
         if d.adaptive_tau_s > 0.0 {
-            let hph = &h * &self.p * h.transpose();
             let a = (d.interval_s / d.adaptive_tau_s).min(1.0);
             for row in 0..2 {
+                // (H P H^T)_rr over the row's non-zero entries (a dozen of the n).
+                let nz: Vec<(usize, f64)> = (0..n)
+                    .map(|k| (k, h[(row, k)]))
+                    .filter(|e| e.1 != 0.0)
+                    .collect();
+                let hph: f64 = nz
+                    .iter()
+                    .map(|&(k, hk)| hk * nz.iter().map(|&(l, hl)| self.p[(k, l)] * hl).sum::<f64>())
+                    .sum();
                 self.drag_nu2[row] += (nu[row] * nu[row] - self.drag_nu2[row]) * a;
-                let extra = self.drag_nu2[row] - hph[(row, row)];
+                let extra = self.drag_nu2[row] - hph;
                 r[(row, row)] = r[(row, row)].max(extra);
             }
         }
@@ -1318,9 +1326,10 @@ impl NavFilter {
     /// One scalar measurement `nu = z - h(x)` with the sparse row `h` (as
     /// [`NavFilter::scalar_hp`]) and noise variance `r_var`, fused when `accept` takes its
     /// innovation (and `s > 0`), correcting only `rows` when given (a Schmidt update): the
-    /// arithmetic of [`NavFilter::innovation`] and [`NavFilter::fuse_rows`] for `m = 1`, term for
-    /// term, without allocating and touching only the covariance entries a Schmidt gain
-    /// changes. Returns the innovation and whether `accept` took it.
+    /// arithmetic of [`NavFilter::innovation`] and [`NavFilter::fuse_rows`] for `m = 1` (the
+    /// Schmidt one term for term, touching only the covariance entries its gain changes; the
+    /// optimal one as the rank-one downdate `P - (H P)^T (H P) / s`), without allocating.
+    /// Returns the innovation and whether `accept` took it.
     fn fuse_scalar(
         &mut self,
         h: &[(usize, f64)],
@@ -1342,6 +1351,26 @@ impl NavFilter {
             return (innov, true);
         };
         let n = self.x.len();
+        if rows.is_none() {
+            // The optimal gain: P - (H P)^T (H P) / s, as [`NavFilter::fuse_rows_optimal`].
+            let w = &mut self.scratch.k;
+            w.clear();
+            w.extend(self.scratch.hp.iter().map(|v| v / l));
+            let z = nu / l;
+            for i in 0..n {
+                self.x[i] += w[i] * z;
+            }
+            let ps = self.p.as_mut_slice();
+            for j in 0..n {
+                for i in 0..=j {
+                    let e = ps[j * n + i] - w[i] * w[j];
+                    ps[j * n + i] = e;
+                    ps[i * n + j] = e;
+                }
+            }
+            self.fold_attitude();
+            return (innov, true);
+        }
         let corrected = &mut self.scratch.corrected;
         corrected.clear();
         match rows {
@@ -2047,8 +2076,8 @@ mod tests {
         // Given filters flown through random IMU samples (the covariance full of correlations),
         // when a baro altitude, an RSS reading (Schmidt), a GPS fix with horizontal velocity (5
         // rows) and a heading are fused by the written-out code and by the first version's dense
-        // products, then state, covariance and attitude are the same bits for the scalar
-        // updates, and within 1e-9 (relative) for the optimal-gain multi-row ones.
+        // products, then state, covariance and attitude are the same bits for the Schmidt
+        // update, and within 1e-9 (relative) for the optimal-gain ones.
         let mut rng = ChaCha8Rng::seed_from_u64(11);
         for trial in 0..20 {
             let mut f = flown_filter(&mut rng);
@@ -2070,7 +2099,7 @@ mod tests {
                 let got = f.fuse_baro(alt).expect("fused on every reading");
                 assert_eq!(got.nis, innov.nis, "trial {trial}: baro nis");
                 f.fuse_baro(f64::NAN);
-                same(&f, &reference, "baro");
+                close(&f, &reference, "baro");
 
                 // RSS of GBS 2 (a Schmidt update of position, velocity and its shadowing).
                 let mut reference = f.clone();
