@@ -154,3 +154,34 @@ fn fault_free_flights_in_calm_and_gusty_air_raise_no_alarm() {
         }
     }
 }
+
+#[test]
+fn gusts_seen_before_the_fault_become_states_and_calm_air_stays_without() {
+    // Given the default fault in 1 m/s gusts, when the companion takes over, then it has
+    // measured gusts of about that spread from the apparent wind and says so, and the recovery
+    // filter's tilt under GPS just before the fault is within 0.02 rad (a drag update that
+    // corrects the attitude in gusts read them as 0.07-0.11 rad of roll; measured 0.007 now);
+    // given calm air with a steady wind, no gusts.
+    let (_, logs) = run(scenario("windy_no_fault"), CompanionConfig::default());
+    let gusts: Vec<f64> = logs
+        .events
+        .iter()
+        .filter(|e| e.event == "gusts")
+        .filter_map(|e| e.detail.get("sigma_m_s").and_then(|v| v.as_f64()))
+        .collect();
+    assert_eq!(gusts.len(), 1, "{gusts:?}");
+    assert!(
+        (0.5..2.0).contains(&gusts[0]),
+        "gusts {gusts:?} m/s, truth 1"
+    );
+    for t in [55.0, 59.0] {
+        let err = (estimate_at(&logs, "roll_rad", t) - estimate_at(&logs, "est_roll_rad", t)).abs();
+        assert!(err < 0.02, "roll error {err} rad at {t} s");
+    }
+    let mut calm = scenario("no_fault");
+    calm.wind.north_m_s = 3.0;
+    calm.wind.east_m_s = -2.0;
+    let (report, logs) = run(calm, CompanionConfig::default());
+    assert!(report.reached_goal, "{report:?}");
+    assert!(logs.events.iter().all(|e| e.event != "gusts"));
+}

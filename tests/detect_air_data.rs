@@ -98,3 +98,27 @@ fn in_gusty_air_the_same_drag_is_not_a_number_of_sigmas() {
         );
     }
 }
+
+#[test]
+fn the_gusts_spread_is_read_from_the_lag_one_covariance() {
+    // Given two minutes of apparent wind with 1 m/s Gauss-Markov gusts (4 s) under 0.12 m/s of
+    // white noise, and the same noise alone, when the test has seen them, then the gusts' sigma
+    // it reads is 1 m/s within 25 %, and under 0.1 m/s without gusts.
+    for (gust_sigma, lo, hi) in [(1.0, 0.75, 1.25), (0.0, 0.0, 0.1)] {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut test = WindStep::new(WindStepParams::default());
+        let rho = (-DT_S / 4.0f64).exp();
+        let k = (1.0 - rho * rho).sqrt() * gust_sigma;
+        let mut gust = Vector2::new(gust_sigma * n01(&mut rng), gust_sigma * n01(&mut rng));
+        assert_eq!(test.gust_sigma_m_s(), None);
+        for i in 1..=1200 {
+            gust = gust * rho + Vector2::new(k * n01(&mut rng), k * n01(&mut rng));
+            let white = Vector2::new(0.12 * n01(&mut rng), 0.12 * n01(&mut rng));
+            assert!(test
+                .update(i as f64 * DT_S, Vector2::new(2.0, -1.0) + gust + white)
+                .is_none());
+        }
+        let s = test.gust_sigma_m_s().expect("enough samples");
+        assert!((lo..hi).contains(&s), "gusts {gust_sigma}: read {s}");
+    }
+}

@@ -10,6 +10,7 @@
 //! vehicle_radius_m = 0.5
 //! imu_rate_hz = 100.0
 //! replan_sigma_growth = 1.5
+//! learn_gusts_min_m_s = 0.3  # gusts seen before the fault become filter states (0: never)
 //! hold_heading = true
 //! gps_velocity = true
 //! dropout_grace_s = 4.0    # a lost fix must stay lost this long before the take-over
@@ -65,6 +66,7 @@ struct File {
     vehicle_radius_m: Option<f64>,
     imu_rate_hz: Option<f64>,
     replan_sigma_growth: Option<f64>,
+    learn_gusts_min_m_s: Option<f64>,
     hold_heading: Option<bool>,
     dropout_grace_s: Option<f64>,
     gps_velocity: Option<bool>,
@@ -175,6 +177,10 @@ pub fn parse(text: &str) -> Result<CompanionConfig, String> {
     }
     if let Some(v) = f.replan_sigma_growth {
         cfg.replan_sigma_growth = positive("replan_sigma_growth", v)?;
+    }
+    if let Some(v) = f.learn_gusts_min_m_s {
+        // 0 never takes gusts as states.
+        cfg.learn_gusts_min_m_s = (non_negative("learn_gusts_min_m_s", v)? > 0.0).then_some(v);
     }
     if let Some(v) = f.hold_heading {
         cfg.hold_heading = v;

@@ -104,6 +104,11 @@ pub struct CompanionConfig {
     /// The air-data check of GPS velocity ([`crate::detect::air_data`]), run on the recovery
     /// filter's drag airspeed. Default on.
     pub air_data: Option<WindStepParams>,
+    /// Gusts learnt before the fault: when the air-data test's apparent wind shows gusts of at
+    /// least this standard deviation (m/s, [`WindStep::gust_sigma_m_s`]), the recovery filter
+    /// takes them as Gauss-Markov states of that spread at the take-over
+    /// ([`NavFilter::set_gusts`]); in calm air it stays without. Default 0.3; None: never.
+    pub learn_gusts_min_m_s: Option<f64>,
     /// Relative uncertainty of the vehicle's stated drag (`EKF2_BCOEF_X`) as the recovery
     /// filter's prior on its drag coefficient (it is refined in flight while GPS aids).
     /// Default 0.15.
@@ -175,6 +180,7 @@ impl Default for CompanionConfig {
             }),
             bcoef_rel_sigma: 0.15,
             air_data: Some(WindStepParams::default()),
+            learn_gusts_min_m_s: Some(0.3),
             replan_sigma_growth: 1.5,
             hold_heading: true,
             dropout_grace_s: 4.0,
@@ -1087,6 +1093,15 @@ impl Companion {
         // log replay keeps the monitor, for the alarms that follow).
         if let Some(mut r) = self.recovery_nav.take().filter(|_| !self.cfg.detect_only) {
             r.rewind_without_gps(a.t_onset_est_s - self.cfg.monitor.rewind_margin_s);
+            let gusts = self
+                .wind_step
+                .as_ref()
+                .and_then(WindStep::gust_sigma_m_s)
+                .filter(|s| self.cfg.learn_gusts_min_m_s.is_some_and(|m| *s >= m));
+            if let Some(sigma) = gusts {
+                r.filter.set_gusts(sigma);
+                self.emit("gusts", &[("sigma_m_s", sigma.into())]);
+            }
             self.nav = Some(Nav::Filter(Box::new(r.filter)));
         }
         self.alarm = Some(a);

@@ -94,6 +94,15 @@ impl WindStep {
         }
     }
 
+    /// The gusts' standard deviation per horizontal axis the apparent wind shows (m/s): the
+    /// square root of its lag-one covariance at the 10 Hz of the fixes, which white noise
+    /// (the receiver's, the drag reading's) does not reach and a Gauss-Markov gust of a few
+    /// seconds keeps nearly whole (`exp(-0.1 / 4)` = 0.975 of its variance). `None` before 100
+    /// samples of steady cruise.
+    pub fn gust_sigma_m_s(&self) -> Option<f64> {
+        (self.n >= 100).then(|| self.cov1_m2_s2.max(0.0).sqrt())
+    }
+
     fn restart(&mut self) {
         let params = self.params;
         *self = Self::new(params);

@@ -66,6 +66,12 @@ const IS: usize = 13;
 /// hands products with all four dimensions above 5 to matrixmultiply, whose sums differ.
 const SMALL_ROWS: usize = 5;
 
+/// The drag update leaves the attitude and the IMU biases alone ([`DragParams::corrects_attitude`])
+/// once its adaptive noise variance exceeds the model's by this factor. Measured: in calm air
+/// (the default campaign) it never does, at 1.3, 2 or 4; in 1 m/s gusts 1.3 kept the roll
+/// error before the fault at 0.007 rad, 2 at 0.015, 4 at 0.035.
+const GUST_NOISE_RATIO: f64 = 1.3;
+
 /// Filter parameters. Defaults match a consumer MEMS IMU, a u-blox M8-class receiver, a MEMS baro
 /// and 2 dB LOS shadowing with a 20 m decorrelation distance.
 #[derive(Debug, Clone, PartialEq)]
@@ -177,6 +183,16 @@ pub struct DragParams {
     /// Innovation gate, standard deviations (a touchdown's contact force is not drag).
     /// Default 5.
     pub gate_sd: f64,
+    /// Whether the drag update always corrects the attitude, the gyro bias and the
+    /// accelerometer bias; false (default): only in calm air, and in gusty air (the adaptive
+    /// noise above [`GUST_NOISE_RATIO`] times the model's) a Schmidt update that leaves them to
+    /// the INS and its aiding (the drag then corrects velocity, wind and the coefficients). A
+    /// gust the model lacks shows up in the drag, and through the correlations the full update
+    /// read it as a tilt: 0.07-0.11 rad of roll error under GPS in `windy_no_fault` before the
+    /// fault, 0.007 with the gate. In calm air the full update is what brings the default
+    /// campaign home: always Schmidt, 95-97.5 % of the draws per fault kind reached the goal
+    /// against 100 %.
+    pub corrects_attitude: bool,
 }
 
 impl Default for DragParams {
@@ -196,6 +212,7 @@ impl Default for DragParams {
             interval_s: 0.1,
             adaptive_tau_s: 10.0,
             gate_sd: 5.0,
+            corrects_attitude: false,
         }
     }
 }
@@ -796,6 +813,22 @@ impl NavFilter {
         self.p[(i, i)] = var;
     }
 
+    /// Turns the gust states on with standard deviation `sigma_m_s` per axis (from here on,
+    /// each reset to zero with that variance, uncorrelated); with drag fusion and a positive
+    /// finite sigma, else a no-op.
+    pub fn set_gusts(&mut self, sigma_m_s: f64) {
+        let (Some(id), Some(d)) = (self.idrag(), self.params.drag.as_mut()) else {
+            return;
+        };
+        if !(sigma_m_s.is_finite() && sigma_m_s > 0.0) {
+            return;
+        }
+        d.gust_sigma_m_s = sigma_m_s;
+        for g in [id + 4, id + 5] {
+            self.reset_state(g, 0.0, sigma_m_s * sigma_m_s);
+        }
+    }
+
     /// The rotor drag coefficient `mu` (1/s), with drag fusion.
     pub fn rotor_drag_per_s(&self) -> Option<f64> {
         self.idrag().map(|id| self.x[id + 1])
@@ -1206,7 +1239,19 @@ impl NavFilter {
         if innov.nis > d.gate_sd.powi(2) * 2.0 {
             return None;
         }
-        self.fuse(&innov);
+        // Gusty air: the adaptive noise has grown over the model's (the innovations carry
+        // variance the drag model does not explain).
+        let base = d.accel_sigma_m_s2.powi(2);
+        let gusty = innov.r[(0, 0)].max(innov.r[(1, 1)]) > GUST_NOISE_RATIO * base;
+        match self.ia().filter(|_| !d.corrects_attitude && gusty) {
+            Some(ia) => {
+                let rows: Vec<usize> = (0..n)
+                    .filter(|&i| !(ia..ia + 6).contains(&i) && !(IB..IB + 3).contains(&i))
+                    .collect();
+                self.fuse_rows(&innov, Some(&rows));
+            }
+            None => self.fuse(&innov),
+        }
         Some(innov)
     }
 
