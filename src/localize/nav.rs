@@ -138,7 +138,9 @@ pub struct NavParams {
     pub cov_interval_s: f64,
     /// Baro fusion interval, s: the innovations of the readings in between (each against the
     /// prediction at its time) are averaged and fused once with the variance of their mean
-    /// (the baro's noise is white; its drift is a state). 0 fuses every reading. Default 0.1.
+    /// (the baro's noise is white; its drift is a state), right after the next other
+    /// measurement once the interval has passed (the covariance is current then), or on its own
+    /// after twice the interval. 0 fuses every reading. Default 0.1.
     pub baro_interval_s: f64,
 }
 
@@ -1249,6 +1251,7 @@ impl NavFilter {
                     .filter(|&i| !(ia..ia + 6).contains(&i) && !(IB..IB + 3).contains(&i))
                     .collect();
                 self.fuse_rows(&innov, Some(&rows));
+                self.fuse_baro_alongside();
             }
             None => self.fuse(&innov),
         }
@@ -1490,6 +1493,7 @@ impl NavFilter {
     /// Fuses an innovation computed from this state (Joseph form, so `P` stays positive).
     pub fn fuse(&mut self, innov: &Innovation) {
         self.fuse_rows(innov, None);
+        self.fuse_baro_alongside();
     }
 
     /// [`NavFilter::fuse`], correcting only the states in `rows` when given (a Schmidt, or
@@ -1689,18 +1693,40 @@ impl NavFilter {
         }
         self.baro_nu_sum_m += nu;
         self.baro_n += 1;
-        if self.t_s - self.last_baro_fuse_s < interval_s - 1e-9 {
+        if self.t_s - self.last_baro_fuse_s < 2.0 * interval_s - 1e-9 {
             return None;
         }
+        self.fuse_baro_batch()
+    }
+
+    /// Fuses the mean of the baro innovations kept by [`NavFilter::fuse_baro`], if any.
+    fn fuse_baro_batch(&mut self) -> Option<ScalarInnovation> {
+        if self.baro_n == 0 {
+            return None;
+        }
+        let h = [(IP + 2, -1.0), (IBARO, 1.0)];
         let count = f64::from(self.baro_n);
         let nu_mean = self.baro_nu_sum_m / count;
+        let r_var = self.params.baro_noise_m.powi(2) / count;
         self.baro_nu_sum_m = 0.0;
         self.baro_n = 0;
         self.last_baro_fuse_s = self.t_s;
-        Some(
-            self.fuse_scalar(&h, nu_mean, r_var / count, None, |_| true)
-                .0,
-        )
+        Some(self.fuse_scalar(&h, nu_mean, r_var, None, |_| true).0)
+    }
+
+    /// After another measurement's update, while the covariance is current: the kept baro
+    /// innovations are fused too once [`NavParams::baro_interval_s`] has passed since the last
+    /// baro fusion, so that the baro costs no covariance propagation of its own (it waits at
+    /// most twice the interval, [`NavFilter::fuse_baro`]).
+    fn fuse_baro_alongside(&mut self) {
+        let interval_s = self.params.baro_interval_s;
+        if interval_s > 0.0
+            && self.baro_n > 0
+            && self.pending.n == 0
+            && self.t_s - self.last_baro_fuse_s >= interval_s - 1e-9
+        {
+            self.fuse_baro_batch();
+        }
     }
 
     /// Fuses RSS readings `(gbs id, rss dBm)` directly in dB: `z_k = P0 - 10 alpha log10 d_k(p) +
@@ -1785,6 +1811,7 @@ impl NavFilter {
                 fused += 1;
             }
         }
+        self.fuse_baro_alongside();
         fused
     }
 
