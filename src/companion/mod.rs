@@ -63,6 +63,9 @@ const BCOEF_PARAM: &str = "EKF2_BCOEF_X";
 const MCOEF_PARAM: &str = "EKF2_MCOEF";
 /// Returning fixes gated out this long after a dropout take-over are reset to (s).
 const READMIT_RESET_S: f64 = 1.0;
+/// The longest an RSS epoch waits for the GPS fix it is fused beside (sim µs): 0.1 s is
+/// 0.5 m of flight at 5 m/s, 0.1 dB at 50 m from a GBS against its 2 dB of shadowing.
+const RSS_HOLD_US: u64 = 100_000;
 /// How often a flown plan's clearance is checked against the grown sigma (sim µs).
 const CLEARANCE_CHECK_US: u64 = 200_000;
 /// How many times the companion asks for it.
@@ -718,7 +721,12 @@ impl Companion {
                 }
             }
             M::HIGHRES_IMU(i) => self.on_imu(i),
-            M::GPS_RAW_INT(g) => self.on_gps(g),
+            M::GPS_RAW_INT(g) => {
+                self.on_gps(g);
+                // The radio's readings of the same epoch right after the fix: the filters
+                // propagate their covariance once for both.
+                self.flush_rss();
+            }
             _ => {}
         }
     }
@@ -845,7 +853,15 @@ impl Companion {
         if i.time_usec <= prev {
             return;
         }
-        self.flush_rss();
+        // The readings wait for the next GPS fix (at most RSS_HOLD_US; without GPS they go in
+        // on their own).
+        if self
+            .rss_batch
+            .as_ref()
+            .is_some_and(|(t, _)| i.time_usec.saturating_sub(*t) >= RSS_HOLD_US)
+        {
+            self.flush_rss();
+        }
         let imu = ImuInput {
             t_s: i.time_usec as f64 * 1e-6,
             dt_s: (i.time_usec - prev) as f64 * 1e-6,

@@ -1612,20 +1612,22 @@ impl NavFilter {
             }
             self.x[i] += dx;
         }
+        // Row a of W over the states, contiguous; then column by column of P, one axpy per row:
+        // P[i, j] - W[0, i] W[0, j] - W[1, i] W[1, j] - ..., the same products in the same order
+        // for (j, i), so P stays exactly symmetric.
+        let mut wt = std::mem::take(&mut self.scratch.k);
+        wt.clear();
+        wt.extend((0..m).flat_map(|a| (0..n).map(move |i| ws[i * m + a])));
         let ps = self.p.as_mut_slice();
-        for j in 0..n {
-            let wj = &ws[j * m..(j + 1) * m];
-            for i in 0..=j {
-                let wi = &ws[i * m..(i + 1) * m];
-                let mut v = 0.0;
-                for a in 0..m {
-                    v += wi[a] * wj[a];
+        for (j, col) in ps.chunks_exact_mut(n).enumerate() {
+            for row in wt.chunks_exact(n) {
+                let wj = row[j];
+                for (p, wi) in col.iter_mut().zip(row) {
+                    *p -= wi * wj;
                 }
-                let e = ps[j * n + i] - v;
-                ps[j * n + i] = e;
-                ps[i * n + j] = e;
             }
         }
+        self.scratch.k = wt;
         self.fold_attitude();
     }
 
