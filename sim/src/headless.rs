@@ -236,6 +236,9 @@ pub struct TruthLog {
     period_us: u64,
     next_us: u64,
     gbs_ids: Vec<u8>,
+    /// [`Simulation::imu_sums`] at the last row: the IMU columns are the mean of the samples
+    /// since it.
+    imu_sums_at_row: (Vector3<f64>, Vector3<f64>, u64),
 }
 
 impl TruthLog {
@@ -246,6 +249,7 @@ impl TruthLog {
             period_us,
             next_us: 0,
             gbs_ids: sim.config.world.gbs.iter().map(|g| g.id).collect(),
+            imu_sums_at_row: sim.imu_sums(),
         }
     }
 
@@ -299,9 +303,24 @@ impl TruthLog {
         let (er, ep, ey) = est.q_nb.euler_angles();
         let _ = write!(out, ",{},{},{}", f(er), f(ep), f(ey));
         let _ = write!(out, ",{}", sim.mode_name());
-        let imu = sim.last_imu();
-        v3(imu.map(|s| s.accel_b_m_s2), out);
-        v3(imu.map(|s| s.gyro_b_rad_s), out);
+        // The IMU as a logger of integrated samples records it (PX4 integrates between
+        // publications): the mean since the last row, so a replay at the row rate integrates
+        // the true velocity change. The last sample alone made a 10 Hz log's replay hold a
+        // touchdown's one-tick deceleration spike for a whole row (a false alarm in
+        // tests/detect_cli.rs once the IMU ran at 250 Hz).
+        let sums = sim.imu_sums();
+        let (a0, g0, n0) = self.imu_sums_at_row;
+        self.imu_sums_at_row = sums;
+        let n = sums.2.saturating_sub(n0);
+        let (acc, gyro) = if n > 0 {
+            let k = 1.0 / n as f64;
+            (Some((sums.0 - a0) * k), Some((sums.1 - g0) * k))
+        } else {
+            let imu = sim.last_imu();
+            (imu.map(|s| s.accel_b_m_s2), imu.map(|s| s.gyro_b_rad_s))
+        };
+        v3(acc, out);
+        v3(gyro, out);
         let _ = write!(
             out,
             ",{}",

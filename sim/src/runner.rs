@@ -43,11 +43,16 @@ impl Default for WindParams {
     }
 }
 
+/// The default physics rate (Hz): PX4's Gazebo-classic SITL rate (see [`SimConfig::physics_hz`]).
+pub const DEFAULT_PHYSICS_HZ: f64 = 250.0;
+
 /// Everything a run needs. Build it with a scenario ([`crate::scenario`]) or by hand.
 #[derive(Debug, Clone)]
 pub struct SimConfig {
     pub seed: u64,
-    /// Physics (RK4) rate (Hz). Default 500.
+    /// Physics (RK4) rate (Hz). Default 250: PX4's Gazebo-classic SITL steps its world at 250 Hz
+    /// (`max_step_size` 0.004) with the IMU at the same rate; 500 Hz cost 1.6x the SITL time
+    /// for the same campaign results (README "Throughput").
     pub physics_hz: f64,
     pub home: GeoPoint,
     pub initial_yaw_rad: f64,
@@ -68,11 +73,11 @@ pub struct SimConfig {
 
 impl SimConfig {
     /// Defaults everywhere (F450 airframe, consumer sensors, PX4 parameters, no wind, no
-    /// faults, physics at 500 Hz, 30 min limit) for a world and a mission.
+    /// faults, physics at 250 Hz, 30 min limit) for a world and a mission.
     pub fn new(home: GeoPoint, world: World, mission: Vec<MissionItem>) -> Self {
         Self {
             seed: 1,
-            physics_hz: 500.0,
+            physics_hz: DEFAULT_PHYSICS_HZ,
             home,
             initial_yaw_rad: 0.0,
             airframe: Airframe::default(),

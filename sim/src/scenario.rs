@@ -49,7 +49,7 @@ fn default_alpha() -> f64 {
     2.0
 }
 fn default_physics() -> f64 {
-    500.0
+    crate::runner::DEFAULT_PHYSICS_HZ
 }
 fn default_duration() -> f64 {
     1800.0

@@ -134,8 +134,8 @@ pub struct Estimator {
     gps: GpsStatus,
     hpos_rejected_since: Option<SimTime>,
     last_h_aiding: Option<SimTime>,
-    /// Start-up gyro calibration in progress: sum and count of still samples.
-    gyro_cal: Option<(Vector3<f64>, u32)>,
+    /// Start-up gyro calibration in progress: sum, count and duration (s) of still samples.
+    gyro_cal: Option<(Vector3<f64>, u32, f64)>,
     /// Last GPS or external velocity fusion: the aiding that makes the tilt observable.
     last_vel_aiding: Option<SimTime>,
     /// Last external velocity fused, and since when each axis's has been rejected.
@@ -148,8 +148,9 @@ pub struct Estimator {
 const HISTORY_S: f64 = 0.5;
 /// An external velocity rejected this long, as the only velocity source, is reset to (us).
 const EV_VEL_RESET_US: u64 = 1_000_000;
-/// Still samples averaged by the start-up gyro calibration.
-const GYRO_CAL_SAMPLES: u32 = 1000;
+/// Still time averaged by the start-up gyro calibration (s): a duration rather than a sample
+/// count, so the calibration takes as long at any IMU rate (it was 1000 samples, 2 s at 500 Hz).
+const GYRO_CAL_S: f64 = 2.0;
 
 fn wrap_pi(a: f64) -> f64 {
     (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
@@ -181,7 +182,7 @@ impl Estimator {
             last_vel_aiding: None,
             last_ev_vel: None,
             ev_vel_rejected_since: [None; 3],
-            gyro_cal: Some((Vector3::zeros(), 0)),
+            gyro_cal: Some((Vector3::zeros(), 0, 0.0)),
             hpos_valid: false,
             events: VecDeque::new(),
         }
@@ -230,14 +231,16 @@ impl Estimator {
             return;
         }
         // Start-up gyro calibration, as PX4 does at boot: while the vehicle stands still on the
-        // ground, the mean gyro reading is its bias (2 s at 500 Hz: ~1e-4 rad/s).
-        if let Some((sum, n)) = self.gyro_cal.as_mut() {
+        // ground, the mean gyro reading is its bias (2 s: ~1e-4 rad/s).
+        if let Some((sum, n, t_s)) = self.gyro_cal.as_mut() {
             let still =
                 s.gyro_b_rad_s.norm() < 0.05 && (s.accel_b_m_s2.norm() - GRAVITY_M_S2).abs() < 0.3;
             if still {
                 *sum += s.gyro_b_rad_s;
                 *n += 1;
-                if *n >= GYRO_CAL_SAMPLES {
+                *t_s += dt;
+                // Half a sample of slack: the sum of dt's is not exactly GYRO_CAL_S.
+                if *t_s >= GYRO_CAL_S - 0.5 * dt {
                     self.gyro_bias = *sum / *n as f64;
                     self.gyro_cal = None;
                 }

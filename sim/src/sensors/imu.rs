@@ -7,15 +7,21 @@ use super::gauss;
 use crate::dynamics::{RigidBodyState, GRAVITY_M_S2};
 use crate::time::SimTime;
 
-/// IMU noise model. Defaults are a consumer MEMS IMU (ICM-42688 class) sampled at 500 Hz.
+/// IMU noise model. Defaults are a consumer MEMS IMU (ICM-42688 class) sampled at 250 Hz, the
+/// rate of PX4's Gazebo-classic SITL IMU; its white noise is that of the same part read at
+/// 500 Hz (0.05 m/s^2 and 0.003 rad/s per sample there), i.e. the same noise density
+/// (2.2e-3 m/s^2/sqrt(Hz), 1.3e-4 rad/s/sqrt(Hz)), which is what the companion's INS assumes.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ImuParams {
-    /// Sample rate (Hz). Default 500 (the rate loop runs on each gyro sample, as in PX4).
+    /// Sample rate (Hz). Default 250 (the rate loop runs on each gyro sample, as in PX4).
     pub rate_hz: f64,
-    /// Accelerometer white noise per sample (m/s^2, 1 sigma). Default 0.05.
+    /// Accelerometer white noise per sample (m/s^2, 1 sigma). Default 0.0354 (0.05 sqrt(250/500):
+    /// the density of 0.05 per sample at 500 Hz). Set it with `rate_hz`: the density is
+    /// `accel_noise_m_s2 / sqrt(rate_hz)`.
     pub accel_noise_m_s2: f64,
-    /// Gyro white noise per sample (rad/s, 1 sigma). Default 0.003.
+    /// Gyro white noise per sample (rad/s, 1 sigma). Default 0.00212 (0.003 sqrt(250/500), as
+    /// for the accelerometer).
     pub gyro_noise_rad_s: f64,
     /// Accelerometer bias random walk (m/s^2/sqrt(s)). Default 0.0002 (in-run stability of a
     /// consumer MEMS part; a bias that wanders faster could not be flown dead-reckoned at all).
@@ -31,9 +37,9 @@ pub struct ImuParams {
 impl Default for ImuParams {
     fn default() -> Self {
         Self {
-            rate_hz: 500.0,
-            accel_noise_m_s2: 0.05,
-            gyro_noise_rad_s: 0.003,
+            rate_hz: 250.0,
+            accel_noise_m_s2: 0.05 * std::f64::consts::FRAC_1_SQRT_2,
+            gyro_noise_rad_s: 0.003 * std::f64::consts::FRAC_1_SQRT_2,
             accel_bias_rw_m_s2_sqrt_s: 0.0002,
             gyro_bias_rw_rad_s_sqrt_s: 0.00002,
             accel_bias_init_m_s2: 0.05,
