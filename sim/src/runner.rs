@@ -185,6 +185,10 @@ pub struct Simulation {
     rss_new: Vec<RssReading>,
     gps_new: Option<GpsSolution>,
     clearance_m: f64,
+    /// [`crate::world::Obstacle::bounding_circle`] of each of `config.world`'s obstacles, taken
+    /// at [`Simulation::new`] (the world is fixed for a run): the per-step clearance skips the
+    /// obstacles that cannot be the nearest, with the same result.
+    obstacle_bounds: Vec<Option<(nalgebra::Vector2<f64>, f64)>>,
     outcome: Option<Outcome>,
     /// After the run ended: the wreck lies still, the clock and the sensors go on (served
     /// MAVLink keeps talking, as a crashed PX4 SITL vehicle does).
@@ -283,6 +287,12 @@ impl Simulation {
             rss_new: Vec::new(),
             gps_new: None,
             clearance_m: f64::INFINITY,
+            obstacle_bounds: config
+                .world
+                .obstacles
+                .iter()
+                .map(|o| o.bounding_circle())
+                .collect(),
             outcome: None,
             frozen: false,
             config,
@@ -474,10 +484,11 @@ impl Simulation {
                 });
             }
         }
-        let (clearance, nearest) = self
-            .config
-            .world
-            .nearest_obstacle(&self.truth.pos_ned_m, self.config.airframe.radius_m);
+        let (clearance, nearest) = self.config.world.nearest_obstacle_bounded(
+            &self.truth.pos_ned_m,
+            self.config.airframe.radius_m,
+            &self.obstacle_bounds,
+        );
         self.clearance_m = clearance;
         if let (true, Some(i)) = (clearance < 0.0, nearest) {
             self.outcome = Some(Outcome::Collision { obstacle: i });

@@ -50,6 +50,25 @@ fn point_in_polygon(p: &Vector2<f64>, v: &[Vector2<f64>]) -> bool {
 }
 
 impl Obstacle {
+    /// A circle (centre, radius, m) containing the obstacle, for a cheap lower bound of its
+    /// distance: `|p - c| - r <= signed_distance_m(p)` for every `p`. The radius is grown by a
+    /// relative 1e-9 and 1e-6 m so that rounding never makes the bound exceed the distance.
+    /// `None` for an empty polygon.
+    pub fn bounding_circle(&self) -> Option<(Vector2<f64>, f64)> {
+        match self {
+            Obstacle::Circle {
+                center_ne_m,
+                radius_m,
+            } => Some((*center_ne_m, *radius_m)),
+            Obstacle::Polygon { vertices_ne_m: v } => {
+                let (lo, hi) = padded_bounds(v, 0.0)?;
+                let c = (lo + hi) * 0.5;
+                let r = v.iter().map(|p| (p - c).norm()).fold(0.0, f64::max);
+                Some((c, r * (1.0 + 1e-9) + 1e-6))
+            }
+        }
+    }
+
     /// Signed horizontal distance from `p` to the obstacle's boundary (m): negative inside.
     pub fn signed_distance_m(&self, p: &Vector2<f64>) -> f64 {
         match self {
@@ -145,6 +164,34 @@ impl World {
     }
 
     /// Smallest clearance from the vehicle's edge to any obstacle (m).
+    /// The same result as [`World::nearest_obstacle`], bit for bit, with `bounds` the
+    /// [`Obstacle::bounding_circle`] of each obstacle (in order): an obstacle whose bound is
+    /// already farther than the nearest so far is not measured (a polygon's distance is a loop
+    /// over its edges plus a point-in-polygon test; the runner asks on every physics step).
+    pub fn nearest_obstacle_bounded(
+        &self,
+        p: &Vector3<f64>,
+        radius_m: f64,
+        bounds: &[Option<(Vector2<f64>, f64)>],
+    ) -> (f64, Option<usize>) {
+        let q = p.xy();
+        let mut best = (f64::INFINITY, None);
+        for (i, o) in self.obstacles.iter().enumerate() {
+            // A circle's bound is its distance: only polygons are worth the pre-check.
+            if let (Obstacle::Polygon { .. }, Some(Some((c, r)))) = (o, bounds.get(i)) {
+                // Skipped only when strictly farther: nearest_obstacle keeps the first of ties.
+                if (q - c).norm() - r - radius_m > best.0 {
+                    continue;
+                }
+            }
+            let d = o.signed_distance_m(&q) - radius_m;
+            if d < best.0 {
+                best = (d, Some(i));
+            }
+        }
+        best
+    }
+
     pub fn clearance_m(&self, p: &Vector3<f64>, radius_m: f64) -> f64 {
         let q = p.xy();
         self.obstacles
@@ -171,6 +218,55 @@ mod tests {
             (Vector2::new(-11.0, -12.0), Vector2::new(13.0, 15.0))
         );
         assert!(padded_bounds(&[], 1.0).is_none());
+    }
+
+    #[test]
+    fn the_bounded_nearest_obstacle_is_the_exact_one() {
+        // Given polygons and circles, when the nearest obstacle is asked on a grid of points
+        // (inside, on edges, far away), then the bounded search gives the same bits.
+        let w = World {
+            obstacles: vec![
+                Obstacle::Polygon {
+                    vertices_ne_m: vec![
+                        Vector2::new(0.0, 0.0),
+                        Vector2::new(10.0, 0.0),
+                        Vector2::new(10.0, 10.0),
+                        Vector2::new(0.0, 10.0),
+                    ],
+                },
+                Obstacle::Circle {
+                    center_ne_m: Vector2::new(30.0, 5.0),
+                    radius_m: 4.0,
+                },
+                Obstacle::Polygon {
+                    vertices_ne_m: vec![
+                        Vector2::new(-20.0, -5.0),
+                        Vector2::new(-8.0, -30.0),
+                        Vector2::new(-2.0, -12.0),
+                    ],
+                },
+                Obstacle::Polygon {
+                    vertices_ne_m: vec![],
+                },
+            ],
+            gbs: vec![],
+            area: Area {
+                north_min_m: -100.0,
+                north_max_m: 100.0,
+                east_min_m: -100.0,
+                east_max_m: 100.0,
+                alt_max_m: 100.0,
+            },
+        };
+        let bounds: Vec<_> = w.obstacles.iter().map(|o| o.bounding_circle()).collect();
+        for i in -60..=60 {
+            for j in -60..=60 {
+                let p = Vector3::new(i as f64 * 0.75, j as f64 * 0.75, -5.0);
+                let (d0, i0) = w.nearest_obstacle(&p, 0.3);
+                let (d1, i1) = w.nearest_obstacle_bounded(&p, 0.3, &bounds);
+                assert_eq!((d0.to_bits(), i0), (d1.to_bits(), i1), "{p:?}");
+            }
+        }
     }
 
     #[test]
