@@ -47,13 +47,42 @@ impl AxisKf {
         }
     }
 
+    /// `P = F P F^T + g g^T var_acc` with `F = [[1, dt, -dt^2/2], [0, 1, -dt], [0, 0, 1]]`
+    /// and `g = [dt^2/2, dt, 0]`, written out: nalgebra's `f * p * f.transpose()` summed the
+    /// same products in the same order (`((F_i0 P_0j) + F_i1 P_1j) + F_i2 P_2j`), so this is
+    /// the same bits, without the multiplications by F's zeros and ones (it runs on every
+    /// IMU sample, three axes; the dense products were ~1/4 of the estimator's time).
     fn predict(&mut self, acc: f64, dt: f64, var_acc: f64, var_bias_rate: f64) {
         let a = acc - self.x.z;
         self.x.x += self.x.y * dt + 0.5 * a * dt * dt;
         self.x.y += a * dt;
-        let f = Matrix3::new(1.0, dt, -0.5 * dt * dt, 0.0, 1.0, -dt, 0.0, 0.0, 1.0);
-        let g = Vector3::new(0.5 * dt * dt, dt, 0.0);
-        self.p = f * self.p * f.transpose() + g * g.transpose() * var_acc;
+        let f02 = -0.5 * dt * dt;
+        let f12 = -dt;
+        let p = &self.p;
+        // M = F P, by rows (row 2 of F is e_z: M_2j = P_2j).
+        let mut m = Matrix3::zeros();
+        for j in 0..3 {
+            m[(0, j)] = f02 * p[(2, j)] + (dt * p[(1, j)] + p[(0, j)]);
+            m[(1, j)] = f12 * p[(2, j)] + p[(1, j)];
+            m[(2, j)] = p[(2, j)];
+        }
+        // P = M F^T + g g^T var_acc (g_2 = 0).
+        let g = [0.5 * dt * dt, dt];
+        let mut out = Matrix3::zeros();
+        for i in 0..3 {
+            let c0 = f02 * m[(i, 2)] + (dt * m[(i, 1)] + m[(i, 0)]);
+            let c1 = f12 * m[(i, 2)] + m[(i, 1)];
+            let c2 = m[(i, 2)];
+            if i < 2 {
+                out[(i, 0)] = c0 + g[i] * g[0] * var_acc;
+                out[(i, 1)] = c1 + g[i] * g[1] * var_acc;
+            } else {
+                out[(i, 0)] = c0;
+                out[(i, 1)] = c1;
+            }
+            out[(i, 2)] = c2;
+        }
+        self.p = out;
         self.p[(2, 2)] += var_bias_rate * dt;
     }
 
