@@ -22,7 +22,7 @@ impl AttitudeControl {
         let e_z = q * Vector3::z();
         let e_z_d = q_sp * Vector3::z();
         // Shortest rotation taking the current thrust axis onto the desired one.
-        let q_red = UnitQuaternion::rotation_between(&e_z, &e_z_d).unwrap_or(*q_sp * q.inverse());
+        let q_red = rotation_between_half_way(&e_z, &e_z_d);
         let qd_red = q_red * q;
         // The remaining rotation is (nearly) a pure yaw about body z; weight it.
         let mut q_mix = (qd_red.inverse() * q_sp).into_inner();
@@ -62,9 +62,67 @@ impl AttitudeControl {
     }
 }
 
+/// The shortest rotation taking `src` onto `dst`, as PX4's `Quatf(src, dst)` builds it: the
+/// half-way quaternion `[src.dst + |src||dst|, src x dst]`, normalised, and for opposite vectors
+/// a half turn about an axis perpendicular to `src`. The same rotation as nalgebra's
+/// `rotation_between` to rounding, without its `acos` and `sin_cos` (the attitude loop runs on
+/// every IMU sample; those were a third of its time).
+fn rotation_between_half_way(src: &Vector3<f64>, dst: &Vector3<f64>) -> UnitQuaternion<f64> {
+    let cr = src.cross(dst);
+    let dot = src.dot(dst);
+    let q = if cr.norm() < 1e-5 && dot < 0.0 {
+        let a = src.abs();
+        let axis = if a.x < a.y {
+            if a.x < a.z {
+                Vector3::x()
+            } else {
+                Vector3::z()
+            }
+        } else if a.y < a.z {
+            Vector3::y()
+        } else {
+            Vector3::z()
+        };
+        let c = src.cross(&axis);
+        Quaternion::new(0.0, c.x, c.y, c.z)
+    } else {
+        Quaternion::new(
+            dot + (src.norm_squared() * dst.norm_squared()).sqrt(),
+            cr.x,
+            cr.y,
+            cr.z,
+        )
+    };
+    UnitQuaternion::new_normalize(q)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_half_way_rotation_is_nalgebras_rotation_between() {
+        // Given pairs of unit vectors over the sphere (and opposite ones), when the half-way
+        // rotation is built, then it takes src onto dst and equals nalgebra's to rounding.
+        let mut n = 0;
+        for i in 0..12 {
+            for j in 0..12 {
+                let a = UnitQuaternion::from_euler_angles(0.5 * i as f64, 0.3 * j as f64, 0.1)
+                    * Vector3::z();
+                let b = UnitQuaternion::from_euler_angles(-0.2 * j as f64, 0.7 * i as f64, 0.4)
+                    * Vector3::z();
+                let q = rotation_between_half_way(&a, &b);
+                assert!((q * a - b).norm() < 1e-12, "{a:?} -> {b:?}");
+                if let Some(r) = UnitQuaternion::rotation_between(&a, &b) {
+                    assert!(q.angle_to(&r) < 1e-7, "{a:?} -> {b:?}");
+                    n += 1;
+                }
+                let q = rotation_between_half_way(&a, &-a);
+                assert!((q * a + a).norm() < 1e-12, "half turn of {a:?}");
+            }
+        }
+        assert!(n > 100);
+    }
 
     #[test]
     fn small_errors_give_proportional_rates() {
