@@ -209,8 +209,10 @@ struct Deriv {
 #[derive(Debug, Clone)]
 pub struct Dynamics {
     pub airframe: Airframe,
-    inertia: Matrix3<f64>,
-    inertia_inv: Matrix3<f64>,
+    /// The principal inertia (kg m^2) and its inverse, as diagonals: `J w` is `j.component_mul(w)`
+    /// (the dense 3x3 products with the zeros gave the same bits, at 4x the cost per RK4 stage).
+    inertia_diag: Vector3<f64>,
+    inertia_inv_diag: Vector3<f64>,
 }
 
 /// Outcome of touching the ground in one step.
@@ -222,13 +224,12 @@ pub struct Touchdown {
 
 impl Dynamics {
     pub fn new(airframe: Airframe) -> Self {
-        let inertia = airframe.inertia();
-        let inertia_inv =
-            Matrix3::from_diagonal(&Vector3::from(airframe.inertia_kg_m2).map(|j| 1.0 / j));
+        let inertia_diag = Vector3::from(airframe.inertia_kg_m2);
+        let inertia_inv_diag = inertia_diag.map(|j| 1.0 / j);
         Self {
             airframe,
-            inertia,
-            inertia_inv,
+            inertia_diag,
+            inertia_inv_diag,
         }
     }
 
@@ -253,7 +254,9 @@ impl Dynamics {
             * (-af.rotor_drag_per_s * thrust / (af.mass_kg * GRAVITY_M_S2));
         let dv = Vector3::new(0.0, 0.0, GRAVITY_M_S2) + (f_thrust + drag) / af.mass_kg + rotor;
         let dq = q * Quaternion::new(0.0, w.x, w.y, w.z) * 0.5;
-        let dw = self.inertia_inv * (tau - w.cross(&(self.inertia * w)) - af.rot_damping * w);
+        let dw = self.inertia_inv_diag.component_mul(
+            &(tau - w.cross(&self.inertia_diag.component_mul(w)) - af.rot_damping * w),
+        );
         let dn = (n_cmd - n) / af.motor_tau_s;
         Deriv {
             dp: *v,
