@@ -43,11 +43,16 @@ impl Default for WindParams {
     }
 }
 
+/// The default physics rate (Hz): PX4's Gazebo-classic SITL rate (see [`SimConfig::physics_hz`]).
+pub const DEFAULT_PHYSICS_HZ: f64 = 250.0;
+
 /// Everything a run needs. Build it with a scenario ([`crate::scenario`]) or by hand.
 #[derive(Debug, Clone)]
 pub struct SimConfig {
     pub seed: u64,
-    /// Physics (RK4) rate (Hz). Default 500.
+    /// Physics (RK4) rate (Hz). Default 250: PX4's Gazebo-classic SITL steps its world at 250 Hz
+    /// (`max_step_size` 0.004) with the IMU at the same rate; 500 Hz cost 1.6x the SITL time
+    /// for the same campaign results (README "Throughput").
     pub physics_hz: f64,
     pub home: GeoPoint,
     pub initial_yaw_rad: f64,
@@ -68,11 +73,11 @@ pub struct SimConfig {
 
 impl SimConfig {
     /// Defaults everywhere (F450 airframe, consumer sensors, PX4 parameters, no wind, no
-    /// faults, physics at 500 Hz, 30 min limit) for a world and a mission.
+    /// faults, physics at 250 Hz, 30 min limit) for a world and a mission.
     pub fn new(home: GeoPoint, world: World, mission: Vec<MissionItem>) -> Self {
         Self {
             seed: 1,
-            physics_hz: 500.0,
+            physics_hz: DEFAULT_PHYSICS_HZ,
             home,
             initial_yaw_rad: 0.0,
             airframe: Airframe::default(),
@@ -180,6 +185,10 @@ pub struct Simulation {
     rss_new: Vec<RssReading>,
     gps_new: Option<GpsSolution>,
     clearance_m: f64,
+    /// [`crate::world::Obstacle::bounding_circle`] of each of `config.world`'s obstacles, taken
+    /// at [`Simulation::new`] (the world is fixed for a run): the per-step clearance skips the
+    /// obstacles that cannot be the nearest, with the same result.
+    obstacle_bounds: Vec<Option<(nalgebra::Vector2<f64>, f64)>>,
     outcome: Option<Outcome>,
     /// After the run ended: the wreck lies still, the clock and the sensors go on (served
     /// MAVLink keeps talking, as a crashed PX4 SITL vehicle does).
@@ -278,6 +287,12 @@ impl Simulation {
             rss_new: Vec::new(),
             gps_new: None,
             clearance_m: f64::INFINITY,
+            obstacle_bounds: config
+                .world
+                .obstacles
+                .iter()
+                .map(|o| o.bounding_circle())
+                .collect(),
             outcome: None,
             frozen: false,
             config,
@@ -469,10 +484,11 @@ impl Simulation {
                 });
             }
         }
-        let (clearance, nearest) = self
-            .config
-            .world
-            .nearest_obstacle(&self.truth.pos_ned_m, self.config.airframe.radius_m);
+        let (clearance, nearest) = self.config.world.nearest_obstacle_bounded(
+            &self.truth.pos_ned_m,
+            self.config.airframe.radius_m,
+            &self.obstacle_bounds,
+        );
         self.clearance_m = clearance;
         if let (true, Some(i)) = (clearance < 0.0, nearest) {
             self.outcome = Some(Outcome::Collision { obstacle: i });

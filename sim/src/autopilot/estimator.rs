@@ -47,13 +47,42 @@ impl AxisKf {
         }
     }
 
+    /// `P = F P F^T + g g^T var_acc` with `F = [[1, dt, -dt^2/2], [0, 1, -dt], [0, 0, 1]]`
+    /// and `g = [dt^2/2, dt, 0]`, written out: nalgebra's `f * p * f.transpose()` summed the
+    /// same products in the same order (`((F_i0 P_0j) + F_i1 P_1j) + F_i2 P_2j`), so this is
+    /// the same bits, without the multiplications by F's zeros and ones (it runs on every
+    /// IMU sample, three axes; the dense products were ~1/4 of the estimator's time).
     fn predict(&mut self, acc: f64, dt: f64, var_acc: f64, var_bias_rate: f64) {
         let a = acc - self.x.z;
         self.x.x += self.x.y * dt + 0.5 * a * dt * dt;
         self.x.y += a * dt;
-        let f = Matrix3::new(1.0, dt, -0.5 * dt * dt, 0.0, 1.0, -dt, 0.0, 0.0, 1.0);
-        let g = Vector3::new(0.5 * dt * dt, dt, 0.0);
-        self.p = f * self.p * f.transpose() + g * g.transpose() * var_acc;
+        let f02 = -0.5 * dt * dt;
+        let f12 = -dt;
+        let p = &self.p;
+        // M = F P, by rows (row 2 of F is e_z: M_2j = P_2j).
+        let mut m = Matrix3::zeros();
+        for j in 0..3 {
+            m[(0, j)] = f02 * p[(2, j)] + (dt * p[(1, j)] + p[(0, j)]);
+            m[(1, j)] = f12 * p[(2, j)] + p[(1, j)];
+            m[(2, j)] = p[(2, j)];
+        }
+        // P = M F^T + g g^T var_acc (g_2 = 0).
+        let g = [0.5 * dt * dt, dt];
+        let mut out = Matrix3::zeros();
+        for i in 0..3 {
+            let c0 = f02 * m[(i, 2)] + (dt * m[(i, 1)] + m[(i, 0)]);
+            let c1 = f12 * m[(i, 2)] + m[(i, 1)];
+            let c2 = m[(i, 2)];
+            if i < 2 {
+                out[(i, 0)] = c0 + g[i] * g[0] * var_acc;
+                out[(i, 1)] = c1 + g[i] * g[1] * var_acc;
+            } else {
+                out[(i, 0)] = c0;
+                out[(i, 1)] = c1;
+            }
+            out[(i, 2)] = c2;
+        }
+        self.p = out;
         self.p[(2, 2)] += var_bias_rate * dt;
     }
 
@@ -134,8 +163,8 @@ pub struct Estimator {
     gps: GpsStatus,
     hpos_rejected_since: Option<SimTime>,
     last_h_aiding: Option<SimTime>,
-    /// Start-up gyro calibration in progress: sum and count of still samples.
-    gyro_cal: Option<(Vector3<f64>, u32)>,
+    /// Start-up gyro calibration in progress: sum, count and duration (s) of still samples.
+    gyro_cal: Option<(Vector3<f64>, u32, f64)>,
     /// Last GPS or external velocity fusion: the aiding that makes the tilt observable.
     last_vel_aiding: Option<SimTime>,
     /// Last external velocity fused, and since when each axis's has been rejected.
@@ -148,8 +177,9 @@ pub struct Estimator {
 const HISTORY_S: f64 = 0.5;
 /// An external velocity rejected this long, as the only velocity source, is reset to (us).
 const EV_VEL_RESET_US: u64 = 1_000_000;
-/// Still samples averaged by the start-up gyro calibration.
-const GYRO_CAL_SAMPLES: u32 = 1000;
+/// Still time averaged by the start-up gyro calibration (s): a duration rather than a sample
+/// count, so the calibration takes as long at any IMU rate (it was 1000 samples, 2 s at 500 Hz).
+const GYRO_CAL_S: f64 = 2.0;
 
 fn wrap_pi(a: f64) -> f64 {
     (a + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI) - std::f64::consts::PI
@@ -181,7 +211,7 @@ impl Estimator {
             last_vel_aiding: None,
             last_ev_vel: None,
             ev_vel_rejected_since: [None; 3],
-            gyro_cal: Some((Vector3::zeros(), 0)),
+            gyro_cal: Some((Vector3::zeros(), 0, 0.0)),
             hpos_valid: false,
             events: VecDeque::new(),
         }
@@ -230,14 +260,16 @@ impl Estimator {
             return;
         }
         // Start-up gyro calibration, as PX4 does at boot: while the vehicle stands still on the
-        // ground, the mean gyro reading is its bias (2 s at 500 Hz: ~1e-4 rad/s).
-        if let Some((sum, n)) = self.gyro_cal.as_mut() {
+        // ground, the mean gyro reading is its bias (2 s: ~1e-4 rad/s).
+        if let Some((sum, n, t_s)) = self.gyro_cal.as_mut() {
             let still =
                 s.gyro_b_rad_s.norm() < 0.05 && (s.accel_b_m_s2.norm() - GRAVITY_M_S2).abs() < 0.3;
             if still {
                 *sum += s.gyro_b_rad_s;
                 *n += 1;
-                if *n >= GYRO_CAL_SAMPLES {
+                *t_s += dt;
+                // Half a sample of slack: the sum of dt's is not exactly GYRO_CAL_S.
+                if *t_s >= GYRO_CAL_S - 0.5 * dt {
                     self.gyro_bias = *sum / *n as f64;
                     self.gyro_cal = None;
                 }
