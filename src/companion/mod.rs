@@ -111,6 +111,9 @@ pub struct CompanionConfig {
     /// least this standard deviation (m/s, [`WindStep::gust_sigma_m_s`]), the recovery filter
     /// takes them as Gauss-Markov states of that spread at the take-over
     /// ([`NavFilter::set_gusts`]); in calm air it stays without. Default 0.3; None: never.
+    /// Measured on `windy_no_fault` (40 draws per kind, 250 Hz): with it 5-10 % of the permanent
+    /// kinds home and 22.5-50 % collisions, intermittent 82.5 % home; without it 0-5 %,
+    /// 42.5-67.5 % and 37.5 %. Calm campaigns read 0.01-0.02 m/s and never take it.
     pub learn_gusts_min_m_s: Option<f64>,
     /// Relative uncertainty of the vehicle's stated drag (`EKF2_BCOEF_X`) as the recovery
     /// filter's prior on its drag coefficient (it is refined in flight while GPS aids).

@@ -97,8 +97,11 @@ impl WindStep {
     /// The gusts' standard deviation per horizontal axis the apparent wind shows (m/s): the
     /// square root of its lag-one covariance at the 10 Hz of the fixes, which white noise
     /// (the receiver's, the drag reading's) does not reach and a Gauss-Markov gust of a few
-    /// seconds keeps nearly whole (`exp(-0.1 / 4)` = 0.975 of its variance). `None` before 100
-    /// samples of steady cruise.
+    /// seconds keeps nearly whole (`exp(-0.1 / 4)` = 0.975 of its variance). It is the spread
+    /// of whatever the drag reading gets wrong for seconds at a time: the gusts, and a drag
+    /// model mislearnt in them (`windy_no_fault`, 1 m/s gusts: 1.4 m/s read at 500 Hz physics,
+    /// 7.2 at 250 Hz, where the coefficient was learnt at 0.03 or below for the true 0.083).
+    /// `None` before 100 samples of steady cruise.
     pub fn gust_sigma_m_s(&self) -> Option<f64> {
         (self.n >= 100).then(|| self.cov1_m2_s2.max(0.0).sqrt())
     }

@@ -538,18 +538,31 @@ fn update_symmetric(
     corrected: &[bool],
     entry: impl Fn(f64, usize, usize) -> f64,
 ) {
+    let pair = |ps: &mut [f64], i: usize, j: usize| {
+        let (ij, ji) = (j * n + i, i * n + j);
+        let mean = 0.5 * (entry(ps[ij], i, j) + entry(ps[ji], j, i));
+        ps[ij] = mean;
+        ps[ji] = mean;
+    };
+    // With `all` false, only the pairs with a corrected state: all of a corrected column, the
+    // corrected rows of the others (each entry depends on its own old value only, so the order
+    // of the pairs does not change a bit).
+    let cs: Vec<usize> = if all {
+        Vec::new()
+    } else {
+        (0..n).filter(|&i| corrected[i]).collect()
+    };
     for j in 0..n {
-        for i in 0..j {
-            if all || corrected[i] || corrected[j] {
-                let (ij, ji) = (j * n + i, i * n + j);
-                let mean = 0.5 * (entry(ps[ij], i, j) + entry(ps[ji], j, i));
-                ps[ij] = mean;
-                ps[ji] = mean;
-            }
-        }
         if all || corrected[j] {
+            for i in 0..j {
+                pair(ps, i, j);
+            }
             let jj = j * n + j;
             ps[jj] = entry(ps[jj], j, j);
+        } else {
+            for &i in cs.iter().take_while(|&&i| i < j) {
+                pair(ps, i, j);
+            }
         }
     }
 }
