@@ -200,7 +200,7 @@ est_pitch_rad,est_yaw_rad,est_gyro_bias_x_rad_s,est_gyro_bias_y_rad_s,est_gyro_b
 est_accel_bias_x_m_s2,est_accel_bias_y_m_s2,est_accel_bias_z_m_s2,gps_trusted,\
 sigma_tilt_rad,sigma_yaw_rad,sigma_gyro_bias_xy_rad_s,gyro_bias_x_rad_s,gyro_bias_y_rad_s,\
 gyro_bias_z_rad_s,est_drag_k_per_m,est_wind_n_m_s,est_wind_e_m_s,drag_k_per_m,wind_n_m_s,\
-wind_e_m_s,est_rotor_drag_per_s,rotor_drag_per_s";
+wind_e_m_s,est_rotor_drag_per_s,rotor_drag_per_s,est_gust_sigma_m_s,gust_sigma_m_s";
 
 fn estimate_row(out: &mut String, sim: &Simulation, comp: &Companion) {
     use std::fmt::Write as _;
@@ -240,11 +240,16 @@ fn estimate_row(out: &mut String, sim: &Simulation, comp: &Companion) {
         .rotor_drag_per_s()
         .map(|m| m.to_string())
         .unwrap_or_default();
+    let gust = ins
+        .params()
+        .drag
+        .map(|d| d.gust_sigma_m_s.to_string())
+        .unwrap_or_default();
     let af = &sim.config.airframe;
     let wind = sim.wind_ned_m_s();
     let _ = writeln!(
         out,
-        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
         sim.time().as_secs_f64(),
         t.pos_ned_m.x,
         t.pos_ned_m.y,
@@ -276,6 +281,8 @@ fn estimate_row(out: &mut String, sim: &Simulation, comp: &Companion) {
         wind.y,
         mu,
         af.rotor_drag_per_s,
+        gust,
+        sim.config.wind.gust_sigma_m_s,
     );
 }
 

@@ -177,10 +177,17 @@ fn gusts_seen_before_the_fault_become_states_and_calm_air_stays_without() {
         let err = (estimate_at(&logs, "roll_rad", t) - estimate_at(&logs, "est_roll_rad", t)).abs();
         assert!(err < 0.02, "roll error {err} rad at {t} s");
     }
+    // The drag's adaptive noise switched the gust states on under GPS already.
+    let g = estimate_at(&logs, "est_gust_sigma_m_s", 59.0);
+    assert!(
+        (0.2..=3.0).contains(&g),
+        "gust states {g} m/s before the fault"
+    );
     let mut calm = scenario("no_fault");
     calm.wind.north_m_s = 3.0;
     calm.wind.east_m_s = -2.0;
     let (report, logs) = run(calm, CompanionConfig::default());
     assert!(report.reached_goal, "{report:?}");
     assert!(logs.events.iter().all(|e| e.event != "gusts"));
+    assert_eq!(estimate_at(&logs, "est_gust_sigma_m_s", 100.0), 0.0);
 }

@@ -66,6 +66,11 @@ const IS: usize = 13;
 /// hands products with all four dimensions above 5 to matrixmultiply, whose sums differ.
 const SMALL_ROWS: usize = 5;
 
+/// Spreads of the gust states [`DragParams::auto_gusts`] sets, m/s: not below the first (a
+/// smaller excess is the model's noise), not above the second.
+const MIN_AUTO_GUST_M_S: f64 = 0.2;
+const MAX_AUTO_GUST_M_S: f64 = 3.0;
+
 /// The drag update leaves the attitude and the IMU biases alone ([`DragParams::corrects_attitude`])
 /// once its adaptive noise variance exceeds the model's by this factor. Measured: in calm air
 /// (the default campaign) it never does, at 1.3, 2 or 4; in 1 m/s gusts 1.3 kept the roll
@@ -195,6 +200,10 @@ pub struct DragParams {
     /// campaign home: always Schmidt, 95-97.5 % of the draws per fault kind reached the goal
     /// against 100 %.
     pub corrects_attitude: bool,
+    /// Whether gusty air (the adaptive noise as for `corrects_attitude`) switches the gust
+    /// states on, with the spread the innovations' excess gives (`sigma_g^2 = excess /
+    /// |dh/du_xy|^2`, raised when it grows). Default true; calm air never does.
+    pub auto_gusts: bool,
 }
 
 impl Default for DragParams {
@@ -215,6 +224,7 @@ impl Default for DragParams {
             adaptive_tau_s: 10.0,
             gate_sd: 5.0,
             corrects_attitude: false,
+            auto_gusts: true,
         }
     }
 }
@@ -1233,6 +1243,10 @@ impl NavFilter {
         // the innovations' mean square over H P H^T is noise the model does not have (gusts
         // read as drag): the drag is trusted less in gusty air, not at all differently in calm.
         let mut r = DMatrix::from_diagonal_element(2, 2, d.accel_sigma_m_s2.powi(2));
+        // The gust variance the excess would be, per row: a gust moves the row by
+        // dh/du_xy (per axis, isotropic), so its share of the row's variance is sigma_g^2
+        // |dh/du_xy|^2.
+        let mut gust_var_m2_s2 = 0.0;
         if d.adaptive_tau_s > 0.0 {
             let a = (d.interval_s / d.adaptive_tau_s).min(1.0);
             for row in 0..2 {
@@ -1248,6 +1262,10 @@ impl NavFilter {
                 self.drag_nu2[row] += (nu[row] * nu[row] - self.drag_nu2[row]) * a;
                 let extra = self.drag_nu2[row] - hph;
                 r[(row, row)] = r[(row, row)].max(extra);
+                let slope2 = dh_du[(row, 0)].powi(2) + dh_du[(row, 1)].powi(2);
+                if slope2 > 1e-6 {
+                    gust_var_m2_s2 += 0.5 * extra.max(0.0) / slope2;
+                }
             }
         }
         let innov = self.innovation(h, nu, r);
@@ -1267,6 +1285,14 @@ impl NavFilter {
                 self.fuse_baro_alongside();
             }
             None => self.fuse(&innov),
+        }
+        if d.auto_gusts && gusty {
+            // Gusts from here on, as states whose spread the excess measured (only ever
+            // raised, by a fifth at least, so the states are not reset on every update).
+            let sigma = gust_var_m2_s2.sqrt().min(MAX_AUTO_GUST_M_S);
+            if sigma > 1.2 * d.gust_sigma_m_s && sigma >= MIN_AUTO_GUST_M_S {
+                self.set_gusts(sigma);
+            }
         }
         Some(innov)
     }
