@@ -123,14 +123,17 @@ const RSS_ID: u32 = 52600;
 pub struct VehicleEndpoint {
     links: usize,
     seq: u8,
-    /// Telemetry streams per (link, message id): SET_MESSAGE_INTERVAL sets the rate on the
-    /// link it came from, as PX4 does per MAVLink instance.
-    streams: BTreeMap<(usize, u32), Stream>,
+    /// Telemetry streams per (link, message id), sorted by that key: SET_MESSAGE_INTERVAL
+    /// sets the rate on the link it came from, as PX4 does per MAVLink instance. A flat sorted
+    /// table rather than a map: `poll_streams` walks all of them (a few dozen) at every due
+    /// time, the IMU rate once a companion asks for HIGHRES_IMU, and the tree walk was most of
+    /// the endpoint's own cost.
+    streams: Vec<((usize, u32), Stream)>,
     /// The earliest `next_us` of an enabled stream: `poll` looks at the streams only from
     /// then on (it runs every physics step; most steps have nothing due).
     streams_due_us: u64,
     /// Scratch list of the streams due in one `poll` (kept to reuse its allocation).
-    due: Vec<(usize, u32)>,
+    due: Vec<usize>,
     /// The stream frames sent in one `poll`, by message id, for the links that want the same
     /// message in the same poll (kept to reuse its allocation).
     sent_streams: Vec<(u32, Vec<u8>)>,
@@ -181,18 +184,19 @@ impl VehicleEndpoint {
     /// `links` links (GCS, API, onboard...), numbered from 0. The mission stores start with
     /// the simulation's mission and the world's obstacles as the geofence.
     pub fn new(links: usize, sim: &Simulation) -> Self {
-        let mut streams = BTreeMap::new();
+        let mut streams = Vec::new();
         for link in 0..links.max(1) {
             for &(id, hz) in DEFAULT_RATES {
-                streams.insert(
+                streams.push((
                     (link, id),
                     Stream {
                         interval_us: Some((1e6 / hz) as u64),
                         next_us: 0,
                     },
-                );
+                ));
             }
         }
+        streams.sort_by_key(|(k, _)| *k);
         Self {
             links: links.max(1),
             seq: 0,
@@ -738,13 +742,14 @@ impl VehicleEndpoint {
                 } else {
                     Some((interval as u64).max(1000))
                 };
-                self.streams.insert(
-                    (link, id),
-                    Stream {
-                        interval_us: iv,
-                        next_us: now.0,
-                    },
-                );
+                let stream = Stream {
+                    interval_us: iv,
+                    next_us: now.0,
+                };
+                match self.streams.binary_search_by_key(&(link, id), |(k, _)| *k) {
+                    Ok(i) => self.streams[i].1 = stream,
+                    Err(i) => self.streams.insert(i, ((link, id), stream)),
+                }
                 self.streams_due_us = self.streams_due_us.min(now.0);
                 ACCEPTED
             }
@@ -971,10 +976,20 @@ impl VehicleEndpoint {
         due.extend(
             self.streams
                 .iter()
-                .filter(|(_, s)| s.interval_us.is_some() && s.next_us <= now.0)
-                .map(|(k, _)| *k),
+                .enumerate()
+                .filter(|(_, (_, s))| s.interval_us.is_some() && s.next_us <= now.0)
+                .map(|(i, _)| i),
         );
-        for &(link, id) in &due {
+        // `make_message` and `queue` leave the table as it is: the indices stay valid.
+        for &i in &due {
+            let ((link, id), s) = &mut self.streams[i];
+            let (link, id) = (*link, *id);
+            let iv = s.interval_us.unwrap_or(u64::MAX);
+            s.next_us = if s.next_us + iv <= now.0 {
+                now.0 + iv
+            } else {
+                s.next_us + iv
+            };
             if id == 105 {
                 // The mean since this link's previous HIGHRES_IMU.
                 let (a, g, n) = sim.imu_sums();
@@ -985,14 +1000,6 @@ impl VehicleEndpoint {
                     ((a - pa) * k, (g - pg) * k)
                 });
                 *prev = (a, g, n);
-            }
-            if let Some(s) = self.streams.get_mut(&(link, id)) {
-                let iv = s.interval_us.unwrap_or(u64::MAX);
-                s.next_us = if s.next_us + iv <= now.0 {
-                    now.0 + iv
-                } else {
-                    s.next_us + iv
-                };
             }
             if id != 105 && sent.iter().any(|(i, _)| *i == id) {
                 let extra = codec_extra(id);
@@ -1019,7 +1026,8 @@ impl VehicleEndpoint {
         self.sent_streams = sent;
         self.streams_due_us = self
             .streams
-            .values()
+            .iter()
+            .map(|(_, s)| s)
             .filter(|s| s.interval_us.is_some())
             .map(|s| s.next_us)
             .min()
