@@ -505,18 +505,24 @@ impl Companion {
     }
 
     pub fn handle_datagram(&mut self, bytes: &[u8]) {
-        let (mut frames, mut errors) = (Vec::new(), Vec::new());
-        codec::decode_datagram_where(bytes, Self::reads, &mut frames, &mut errors);
-        for f in frames {
-            if (f.header.system_id, f.header.component_id) != (1, 1) {
-                continue;
-            }
-            match f.message {
-                Ok(AnyMessage::Common(m)) => self.on_message(&m),
-                Ok(AnyMessage::Rcaapf(m)) => self.on_project_message(&m),
-                Err(_) => {}
-            }
-        }
+        // Each message is handled as it is decoded (decoding reads only `bytes`), with no
+        // list of frames or copy of their payloads per datagram; malformed frames are
+        // dropped, as before.
+        codec::visit_datagram_where(
+            bytes,
+            Self::reads,
+            |header, _, message| {
+                if (header.system_id, header.component_id) != (1, 1) {
+                    return;
+                }
+                match message {
+                    Ok(AnyMessage::Common(m)) => self.on_message(&m),
+                    Ok(AnyMessage::Rcaapf(m)) => self.on_project_message(&m),
+                    Err(_) => {}
+                }
+            },
+            |_| {},
+        );
     }
 
     fn advance_time(&mut self, t_us: u64) {

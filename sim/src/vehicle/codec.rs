@@ -160,6 +160,32 @@ pub fn decode_datagram_where(
     frames: &mut Vec<Frame>,
     errors: &mut Vec<DecodeError>,
 ) {
+    visit_datagram_where(
+        bytes,
+        wanted,
+        |header, payload, message| {
+            frames.push(Frame {
+                header,
+                payload: payload.to_vec(),
+                message,
+            })
+        },
+        |e| errors.push(e),
+    );
+}
+
+/// [`decode_datagram_where`] without the lists: each kept frame goes to `on_frame` (its
+/// header, its payload as received and its message, or the reason it has none) and each
+/// error to `on_error`, in the order of the datagram, as they are found. For a client that
+/// acts on the messages and keeps no frame: no payload copy, no list to grow per datagram
+/// (the companion's reading of the vehicle's streams). Same checks, same parse, same order as
+/// [`decode_datagram_where`], which is built on it.
+pub fn visit_datagram_where(
+    bytes: &[u8],
+    wanted: impl Fn(u32) -> bool,
+    mut on_frame: impl FnMut(FrameHeader, &[u8], Result<AnyMessage, DecodeError>),
+    mut on_error: impl FnMut(DecodeError),
+) {
     let mut i = 0;
     let mut in_garbage = false;
     while i < bytes.len() {
@@ -178,12 +204,12 @@ pub fn decode_datagram_where(
             }
             0xFE if b.len() >= 6 => (1u8, 6usize, b[1] as usize, u32::from(b[5]), 0),
             0xFD | 0xFE => {
-                errors.push(DecodeError::Truncated);
+                on_error(DecodeError::Truncated);
                 return;
             }
             _ => {
                 if !in_garbage {
-                    errors.push(DecodeError::Garbage);
+                    on_error(DecodeError::Garbage);
                     in_garbage = true;
                 }
                 i += 1;
@@ -193,7 +219,7 @@ pub fn decode_datagram_where(
         in_garbage = false;
         let total = header_len + len + 2 + sig_len;
         if b.len() < total {
-            errors.push(DecodeError::Truncated);
+            on_error(DecodeError::Truncated);
             return;
         }
         if !wanted(msgid) {
@@ -202,14 +228,14 @@ pub fn decode_datagram_where(
         }
         let Some(extra) = extra_crc(msgid) else {
             // Unknown message: its CRC cannot be checked; skip the frame as framed.
-            errors.push(DecodeError::UnknownMessage(msgid));
+            on_error(DecodeError::UnknownMessage(msgid));
             i += total;
             continue;
         };
         let crc = calculate_crc(&b[1..header_len + len], extra);
         let got = u16::from_le_bytes([b[header_len + len], b[header_len + len + 1]]);
         if crc != got {
-            errors.push(DecodeError::BadCrc);
+            on_error(DecodeError::BadCrc);
             i += 1; // resynchronise on the next magic byte
             continue;
         }
@@ -218,15 +244,15 @@ pub fn decode_datagram_where(
         } else {
             (b[2], b[3], b[4])
         };
-        let payload = b[header_len..header_len + len].to_vec();
+        let payload = &b[header_len..header_len + len];
         let mv = if version == 2 {
             MavlinkVersion::V2
         } else {
             MavlinkVersion::V1
         };
-        let message = parse(mv, msgid, &payload);
-        frames.push(Frame {
-            header: FrameHeader {
+        let message = parse(mv, msgid, payload);
+        on_frame(
+            FrameHeader {
                 version,
                 sequence: seq,
                 system_id: sys,
@@ -235,7 +261,7 @@ pub fn decode_datagram_where(
             },
             payload,
             message,
-        });
+        );
         i += total;
     }
 }
