@@ -353,6 +353,7 @@ pub fn fly(
             if o.goes_to(ONBOARD_LINK) {
                 comp.handle_datagram(&o.bytes);
             }
+            ep.recycle(o.bytes);
         }
         comp.poll();
         gcs.poll();

@@ -125,6 +125,8 @@ fn mavlink_layer(
             }
             if keep_frames {
                 kept.push(o.bytes);
+            } else {
+                ep.recycle(o.bytes);
             }
         }
         if !onboard.asked {

@@ -268,6 +268,20 @@ pub fn visit_datagram_where(
 
 /// Serialises `msg` as a MAVLink 2 frame from `system_id`/`component_id` with `sequence`.
 pub fn encode_v2(msg: &AnyMessage, system_id: u8, component_id: u8, sequence: u8) -> Vec<u8> {
+    let mut out = Vec::new();
+    encode_v2_into(msg, system_id, component_id, sequence, &mut out);
+    out
+}
+
+/// [`encode_v2`] into `out` (cleared first; the same bytes): a sender that recycles its
+/// frame buffers allocates none per frame.
+pub fn encode_v2_into(
+    msg: &AnyMessage,
+    system_id: u8,
+    component_id: u8,
+    sequence: u8,
+    out: &mut Vec<u8>,
+) {
     let mut payload = [0u8; 255];
     let (len, id, extra) = match msg {
         AnyMessage::Common(m) => (
@@ -282,14 +296,15 @@ pub fn encode_v2(msg: &AnyMessage, system_id: u8, component_id: u8, sequence: u8
         ),
     };
     // `ser` has already trimmed the trailing zeros (MAVLink 2 payload truncation).
-    encode_v2_raw(
+    encode_v2_raw_into(
         id,
         &payload[..len],
         extra,
         system_id,
         component_id,
         sequence,
-    )
+        out,
+    );
 }
 
 /// A MAVLink 2 frame around a raw payload (for fields the dialect's enums cannot hold, such
@@ -302,12 +317,36 @@ pub fn encode_v2_raw(
     component_id: u8,
     sequence: u8,
 ) -> Vec<u8> {
+    let mut out = Vec::new();
+    encode_v2_raw_into(
+        message_id,
+        payload,
+        extra_crc,
+        system_id,
+        component_id,
+        sequence,
+        &mut out,
+    );
+    out
+}
+
+/// [`encode_v2_raw`] into `out` (cleared first; the same bytes).
+pub fn encode_v2_raw_into(
+    message_id: u32,
+    payload: &[u8],
+    extra_crc: u8,
+    system_id: u8,
+    component_id: u8,
+    sequence: u8,
+    out: &mut Vec<u8>,
+) {
     let mut len = payload.len().min(255);
     while len > 1 && payload[len - 1] == 0 {
         len -= 1;
     }
     let id = message_id;
-    let mut out = Vec::with_capacity(12 + len);
+    out.clear();
+    out.reserve(12 + len);
     out.extend_from_slice(&[
         0xFD,
         len as u8,
@@ -323,7 +362,6 @@ pub fn encode_v2_raw(
     out.extend_from_slice(&payload[..len]);
     let crc = calculate_crc(&out[1..], extra_crc);
     out.extend_from_slice(&crc.to_le_bytes());
-    out
 }
 
 /// Gives an unsigned MAVLink 2 frame of [`encode_v2`] another sequence number and the CRC

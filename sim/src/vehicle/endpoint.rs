@@ -116,6 +116,9 @@ const DEFAULT_RATES: &[(u32, f64)] = &[
     (52601, 0.5), // RCAAPF_GBS
 ];
 
+/// Most recycled frame buffers kept (more than the frames of one poll).
+const SPARE_MAX: usize = 256;
+
 /// The RSS readings go out as they are taken (one per GBS at the radio rate) unless a client
 /// disables them with SET_MESSAGE_INTERVAL(52600, -1).
 const RSS_ID: u32 = 52600;
@@ -137,6 +140,12 @@ pub struct VehicleEndpoint {
     /// The stream frames sent in one `poll`, by message id, for the links that want the same
     /// message in the same poll (kept to reuse its allocation).
     sent_streams: Vec<(u32, Vec<u8>)>,
+    /// Number of entries of `sent_streams` in use in the current poll (the rest keep their
+    /// buffers for the next one).
+    sent_len: usize,
+    /// Frame buffers handed back by the transport ([`VehicleEndpoint::recycle`]), reused for
+    /// the next frames: no allocation per frame once the loop runs.
+    spare: Vec<Vec<u8>>,
     rss_enabled: bool,
     outbox: VecDeque<Outgoing>,
     pub stats: LinkStats,
@@ -204,6 +213,8 @@ impl VehicleEndpoint {
             streams_due_us: 0,
             due: Vec::new(),
             sent_streams: Vec::new(),
+            sent_len: 0,
+            spare: Vec::new(),
             rss_enabled: true,
             outbox: VecDeque::new(),
             stats: LinkStats::default(),
@@ -250,9 +261,26 @@ impl VehicleEndpoint {
         self.outbox.len()
     }
 
+    /// Hands back the buffer of a frame from [`VehicleEndpoint::poll_transmit`] once it has
+    /// been delivered, for the endpoint to write a later frame into (optional: a transport
+    /// that keeps or drops its frames works the same, allocating a buffer per frame).
+    pub fn recycle(&mut self, bytes: Vec<u8>) {
+        if self.spare.len() < SPARE_MAX {
+            self.spare.push(bytes);
+        }
+    }
+
+    /// An empty frame buffer: a recycled one when there is one.
+    fn buffer(&mut self) -> Vec<u8> {
+        let mut b = self.spare.pop().unwrap_or_default();
+        b.clear();
+        b
+    }
+
     /// Queues a message.
     pub(crate) fn send(&mut self, now: SimTime, link: Option<usize>, msg: AnyMessage) {
-        let bytes = codec::encode_v2(&msg, SYSTEM_ID, COMPONENT_ID, self.seq);
+        let mut bytes = self.buffer();
+        codec::encode_v2_into(&msg, SYSTEM_ID, COMPONENT_ID, self.seq, &mut bytes);
         self.seq = self.seq.wrapping_add(1);
         self.queue(now, link, bytes);
     }
@@ -971,7 +999,7 @@ impl VehicleEndpoint {
     fn poll_streams(&mut self, sim: &Simulation, now: SimTime) {
         let mut due = std::mem::take(&mut self.due);
         let mut sent = std::mem::take(&mut self.sent_streams);
-        sent.clear();
+        self.sent_len = 0;
         due.clear();
         due.extend(
             self.streams
@@ -1001,10 +1029,14 @@ impl VehicleEndpoint {
                 });
                 *prev = (a, g, n);
             }
-            if id != 105 && sent.iter().any(|(i, _)| *i == id) {
+            if id != 105 && sent[..self.sent_len].iter().any(|(i, _)| *i == id) {
                 let extra = codec_extra(id);
-                for (_, frame) in sent.iter().filter(|(i, _)| *i == id) {
-                    let mut bytes = frame.clone();
+                for k in 0..self.sent_len {
+                    if sent[k].0 != id {
+                        continue;
+                    }
+                    let mut bytes = self.buffer();
+                    bytes.extend_from_slice(&sent[k].1);
                     codec::restamp_v2(&mut bytes, self.seq, extra);
                     self.seq = self.seq.wrapping_add(1);
                     self.queue(now, Some(link), bytes);
@@ -1013,10 +1045,19 @@ impl VehicleEndpoint {
             }
             if let Some(ms) = self.make_message(sim, id) {
                 for m in ms {
-                    let bytes = codec::encode_v2(&m, SYSTEM_ID, COMPONENT_ID, self.seq);
+                    let mut bytes = self.buffer();
+                    codec::encode_v2_into(&m, SYSTEM_ID, COMPONENT_ID, self.seq, &mut bytes);
                     self.seq = self.seq.wrapping_add(1);
                     if id != 105 {
-                        sent.push((id, bytes.clone()));
+                        // Kept in this poll's list, reusing the buffer an earlier poll left.
+                        if let Some((i, b)) = sent.get_mut(self.sent_len) {
+                            *i = id;
+                            b.clear();
+                            b.extend_from_slice(&bytes);
+                        } else {
+                            sent.push((id, bytes.clone()));
+                        }
+                        self.sent_len += 1;
                     }
                     self.queue(now, Some(link), bytes);
                 }
