@@ -116,6 +116,9 @@ const DEFAULT_RATES: &[(u32, f64)] = &[
     (52601, 0.5), // RCAAPF_GBS
 ];
 
+/// Most recycled frame buffers kept (more than the frames of one poll).
+const SPARE_MAX: usize = 256;
+
 /// The RSS readings go out as they are taken (one per GBS at the radio rate) unless a client
 /// disables them with SET_MESSAGE_INTERVAL(52600, -1).
 const RSS_ID: u32 = 52600;
@@ -123,17 +126,26 @@ const RSS_ID: u32 = 52600;
 pub struct VehicleEndpoint {
     links: usize,
     seq: u8,
-    /// Telemetry streams per (link, message id): SET_MESSAGE_INTERVAL sets the rate on the
-    /// link it came from, as PX4 does per MAVLink instance.
-    streams: BTreeMap<(usize, u32), Stream>,
+    /// Telemetry streams per (link, message id), sorted by that key: SET_MESSAGE_INTERVAL
+    /// sets the rate on the link it came from, as PX4 does per MAVLink instance. A flat sorted
+    /// table rather than a map: `poll_streams` walks all of them (a few dozen) at every due
+    /// time, the IMU rate once a companion asks for HIGHRES_IMU, and the tree walk was most of
+    /// the endpoint's own cost.
+    streams: Vec<((usize, u32), Stream)>,
     /// The earliest `next_us` of an enabled stream: `poll` looks at the streams only from
     /// then on (it runs every physics step; most steps have nothing due).
     streams_due_us: u64,
     /// Scratch list of the streams due in one `poll` (kept to reuse its allocation).
-    due: Vec<(usize, u32)>,
+    due: Vec<usize>,
     /// The stream frames sent in one `poll`, by message id, for the links that want the same
     /// message in the same poll (kept to reuse its allocation).
     sent_streams: Vec<(u32, Vec<u8>)>,
+    /// Number of entries of `sent_streams` in use in the current poll (the rest keep their
+    /// buffers for the next one).
+    sent_len: usize,
+    /// Frame buffers handed back by the transport ([`VehicleEndpoint::recycle`]), reused for
+    /// the next frames: no allocation per frame once the loop runs.
+    spare: Vec<Vec<u8>>,
     rss_enabled: bool,
     outbox: VecDeque<Outgoing>,
     pub stats: LinkStats,
@@ -181,18 +193,19 @@ impl VehicleEndpoint {
     /// `links` links (GCS, API, onboard...), numbered from 0. The mission stores start with
     /// the simulation's mission and the world's obstacles as the geofence.
     pub fn new(links: usize, sim: &Simulation) -> Self {
-        let mut streams = BTreeMap::new();
+        let mut streams = Vec::new();
         for link in 0..links.max(1) {
             for &(id, hz) in DEFAULT_RATES {
-                streams.insert(
+                streams.push((
                     (link, id),
                     Stream {
                         interval_us: Some((1e6 / hz) as u64),
                         next_us: 0,
                     },
-                );
+                ));
             }
         }
+        streams.sort_by_key(|(k, _)| *k);
         Self {
             links: links.max(1),
             seq: 0,
@@ -200,6 +213,8 @@ impl VehicleEndpoint {
             streams_due_us: 0,
             due: Vec::new(),
             sent_streams: Vec::new(),
+            sent_len: 0,
+            spare: Vec::new(),
             rss_enabled: true,
             outbox: VecDeque::new(),
             stats: LinkStats::default(),
@@ -246,9 +261,26 @@ impl VehicleEndpoint {
         self.outbox.len()
     }
 
+    /// Hands back the buffer of a frame from [`VehicleEndpoint::poll_transmit`] once it has
+    /// been delivered, for the endpoint to write a later frame into (optional: a transport
+    /// that keeps or drops its frames works the same, allocating a buffer per frame).
+    pub fn recycle(&mut self, bytes: Vec<u8>) {
+        if self.spare.len() < SPARE_MAX {
+            self.spare.push(bytes);
+        }
+    }
+
+    /// An empty frame buffer: a recycled one when there is one.
+    fn buffer(&mut self) -> Vec<u8> {
+        let mut b = self.spare.pop().unwrap_or_default();
+        b.clear();
+        b
+    }
+
     /// Queues a message.
     pub(crate) fn send(&mut self, now: SimTime, link: Option<usize>, msg: AnyMessage) {
-        let bytes = codec::encode_v2(&msg, SYSTEM_ID, COMPONENT_ID, self.seq);
+        let mut bytes = self.buffer();
+        codec::encode_v2_into(&msg, SYSTEM_ID, COMPONENT_ID, self.seq, &mut bytes);
         self.seq = self.seq.wrapping_add(1);
         self.queue(now, link, bytes);
     }
@@ -738,13 +770,14 @@ impl VehicleEndpoint {
                 } else {
                     Some((interval as u64).max(1000))
                 };
-                self.streams.insert(
-                    (link, id),
-                    Stream {
-                        interval_us: iv,
-                        next_us: now.0,
-                    },
-                );
+                let stream = Stream {
+                    interval_us: iv,
+                    next_us: now.0,
+                };
+                match self.streams.binary_search_by_key(&(link, id), |(k, _)| *k) {
+                    Ok(i) => self.streams[i].1 = stream,
+                    Err(i) => self.streams.insert(i, ((link, id), stream)),
+                }
                 self.streams_due_us = self.streams_due_us.min(now.0);
                 ACCEPTED
             }
@@ -966,15 +999,25 @@ impl VehicleEndpoint {
     fn poll_streams(&mut self, sim: &Simulation, now: SimTime) {
         let mut due = std::mem::take(&mut self.due);
         let mut sent = std::mem::take(&mut self.sent_streams);
-        sent.clear();
+        self.sent_len = 0;
         due.clear();
         due.extend(
             self.streams
                 .iter()
-                .filter(|(_, s)| s.interval_us.is_some() && s.next_us <= now.0)
-                .map(|(k, _)| *k),
+                .enumerate()
+                .filter(|(_, (_, s))| s.interval_us.is_some() && s.next_us <= now.0)
+                .map(|(i, _)| i),
         );
-        for &(link, id) in &due {
+        // `make_message` and `queue` leave the table as it is: the indices stay valid.
+        for &i in &due {
+            let ((link, id), s) = &mut self.streams[i];
+            let (link, id) = (*link, *id);
+            let iv = s.interval_us.unwrap_or(u64::MAX);
+            s.next_us = if s.next_us + iv <= now.0 {
+                now.0 + iv
+            } else {
+                s.next_us + iv
+            };
             if id == 105 {
                 // The mean since this link's previous HIGHRES_IMU.
                 let (a, g, n) = sim.imu_sums();
@@ -986,18 +1029,14 @@ impl VehicleEndpoint {
                 });
                 *prev = (a, g, n);
             }
-            if let Some(s) = self.streams.get_mut(&(link, id)) {
-                let iv = s.interval_us.unwrap_or(u64::MAX);
-                s.next_us = if s.next_us + iv <= now.0 {
-                    now.0 + iv
-                } else {
-                    s.next_us + iv
-                };
-            }
-            if id != 105 && sent.iter().any(|(i, _)| *i == id) {
+            if id != 105 && sent[..self.sent_len].iter().any(|(i, _)| *i == id) {
                 let extra = codec_extra(id);
-                for (_, frame) in sent.iter().filter(|(i, _)| *i == id) {
-                    let mut bytes = frame.clone();
+                for k in 0..self.sent_len {
+                    if sent[k].0 != id {
+                        continue;
+                    }
+                    let mut bytes = self.buffer();
+                    bytes.extend_from_slice(&sent[k].1);
                     codec::restamp_v2(&mut bytes, self.seq, extra);
                     self.seq = self.seq.wrapping_add(1);
                     self.queue(now, Some(link), bytes);
@@ -1006,10 +1045,19 @@ impl VehicleEndpoint {
             }
             if let Some(ms) = self.make_message(sim, id) {
                 for m in ms {
-                    let bytes = codec::encode_v2(&m, SYSTEM_ID, COMPONENT_ID, self.seq);
+                    let mut bytes = self.buffer();
+                    codec::encode_v2_into(&m, SYSTEM_ID, COMPONENT_ID, self.seq, &mut bytes);
                     self.seq = self.seq.wrapping_add(1);
                     if id != 105 {
-                        sent.push((id, bytes.clone()));
+                        // Kept in this poll's list, reusing the buffer an earlier poll left.
+                        if let Some((i, b)) = sent.get_mut(self.sent_len) {
+                            *i = id;
+                            b.clear();
+                            b.extend_from_slice(&bytes);
+                        } else {
+                            sent.push((id, bytes.clone()));
+                        }
+                        self.sent_len += 1;
                     }
                     self.queue(now, Some(link), bytes);
                 }
@@ -1019,7 +1067,8 @@ impl VehicleEndpoint {
         self.sent_streams = sent;
         self.streams_due_us = self
             .streams
-            .values()
+            .iter()
+            .map(|(_, s)| s)
             .filter(|s| s.interval_us.is_some())
             .map(|s| s.next_us)
             .min()
