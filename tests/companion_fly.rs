@@ -239,7 +239,7 @@ fn a_lost_fix_gets_its_grace_and_a_returning_one_restarts_the_monitor() {
         ..CompanionConfig::default()
     };
     let (_, logs) = fly_scenario("fault_intermittent", patient);
-    let names: Vec<&str> = logs.events.iter().map(|e| &*e.event).collect();
+    let names: Vec<&str> = logs.events.iter().map(|e| e.event).collect();
     assert!(
         names.contains(&"gps_gap") && names.contains(&"gps_back"),
         "{names:?}"

@@ -30,7 +30,8 @@ fn silent_on_fault_free_flights_of_every_shipped_scenario() {
     assert!(names.len() >= 2, "shipped scenarios: {names:?}");
     let mut flown_s = 0.0;
     for name in &names {
-        for seed in [2] {
+        {
+            let seed = 2;
             let mut c = scenario(name);
             c.faults.clear();
             c.seed = seed;

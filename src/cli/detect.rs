@@ -592,7 +592,7 @@ impl GyroAttitude {
         } else {
             Vector3::zeros()
         };
-        self.q = self.q * UnitQuaternion::from_scaled_axis((gyro_b + corr) * dt);
+        self.q *= UnitQuaternion::from_scaled_axis((gyro_b + corr) * dt);
     }
 }
 

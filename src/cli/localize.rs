@@ -300,7 +300,7 @@ fn unit_scale(_k: usize) -> f64 {
 }
 
 fn alternate_scale(k: usize) -> f64 {
-    if k % 2 == 0 {
+    if k.is_multiple_of(2) {
         1.0
     } else {
         2.0

@@ -648,16 +648,14 @@ impl Companion {
                 }
             }
             M::SYSTEM_TIME(t) => self.advance_time(t.time_boot_ms as u64 * 1000),
-            M::HOME_POSITION(h) => {
-                if self.home.is_none() {
-                    let home = GeoPoint::new(
-                        units::e7_to_deg(h.latitude),
-                        units::e7_to_deg(h.longitude),
-                        h.altitude as f64 * 1e-3,
-                    );
-                    self.home = Some(home);
-                    self.frame = Some(LocalFrame::new(home));
-                }
+            M::HOME_POSITION(h) if self.home.is_none() => {
+                let home = GeoPoint::new(
+                    units::e7_to_deg(h.latitude),
+                    units::e7_to_deg(h.longitude),
+                    h.altitude as f64 * 1e-3,
+                );
+                self.home = Some(home);
+                self.frame = Some(LocalFrame::new(home));
             }
             M::ATTITUDE_QUATERNION(a) => {
                 self.q = Some(UnitQuaternion::new_normalize(nalgebra::Quaternion::new(
@@ -1087,7 +1085,7 @@ impl Companion {
             .iter()
             .min_by(|x, y| x.t_detect_s.total_cmp(&y.t_detect_s))
             .cloned()
-            .unwrap_or_else(|| alarms[0].clone());
+            .unwrap_or_else(|| alarms[0]);
         // A fix that stops coming is not a fix that lies: give it `dropout_grace_s` to come
         // back before taking over (the autopilot dead-reckons a short gap itself).
         if a.kind == crate::detect::AlarmKind::Dropout
@@ -1547,7 +1545,7 @@ impl Companion {
 
     pub fn poll(&mut self) {
         let now = self.now_us;
-        if let Some((a, t0)) = self.gps_gap.clone() {
+        if let Some((a, t0)) = self.gps_gap {
             if self.time_s() - t0 >= self.cfg.dropout_grace_s {
                 self.act_on_alarm(a);
             }

@@ -1486,7 +1486,7 @@ impl NavFilter {
         let all = rows.is_none();
         let entry =
             |p: f64, i: usize, j: usize| ((p - k[i] * hp[j]) - k[j] * hp[i]) + (k[i] * s) * k[j];
-        update_symmetric(ps, n, all, &corrected, entry);
+        update_symmetric(ps, n, all, corrected, entry);
         self.fold_attitude();
         (innov, true)
     }

@@ -311,9 +311,9 @@ impl Autopilot {
         match mode {
             FlightMode::Mission => return self.start_mission_at(self.mission_seq, false),
             FlightMode::Offboard => {
-                if !self
+                if self
                     .offboard
-                    .is_some_and(|o| self.now.0.saturating_sub(o.time.0) < 500_000)
+                    .is_none_or(|o| self.now.0.saturating_sub(o.time.0) >= 500_000)
                 {
                     return Err(CommandError::Denied("no offboard setpoint"));
                 }

@@ -468,74 +468,60 @@ impl VehicleEndpoint {
         let now = sim.time();
         match m {
             M::HEARTBEAT(_) | M::PING(_) | M::SYSTEM_TIME(_) => {}
-            M::COMMAND_LONG(d) => {
-                if self.for_us(d.target_system, d.target_component) {
-                    let cmd = d.command as u32 as u16;
-                    let params = [
-                        d.param1, d.param2, d.param3, d.param4, d.param5, d.param6, d.param7,
-                    ];
-                    let pos = geo_from_float(sim, d.param5 as f64, d.param6 as f64, d.param7);
-                    let r = self.command(sim, link, f, cmd, params, pos);
-                    if r != ALREADY_ACKED {
-                        self.ack(now, link, f, cmd, r);
-                    }
+            M::COMMAND_LONG(d) if self.for_us(d.target_system, d.target_component) => {
+                let cmd = d.command as u32 as u16;
+                let params = [
+                    d.param1, d.param2, d.param3, d.param4, d.param5, d.param6, d.param7,
+                ];
+                let pos = geo_from_float(sim, d.param5 as f64, d.param6 as f64, d.param7);
+                let r = self.command(sim, link, f, cmd, params, pos);
+                if r != ALREADY_ACKED {
+                    self.ack(now, link, f, cmd, r);
                 }
             }
-            M::COMMAND_INT(d) => {
-                if self.for_us(d.target_system, d.target_component) {
-                    let cmd = d.command as u32 as u16;
-                    let params = [
-                        d.param1, d.param2, d.param3, d.param4, d.x as f32, d.y as f32, d.z,
-                    ];
-                    let pos = geo_from_int(sim, d.x, d.y, d.z, d.frame as u32 as u8);
-                    let r = self.command(sim, link, f, cmd, params, pos);
-                    if r != ALREADY_ACKED {
-                        self.ack(now, link, f, cmd, r);
-                    }
+            M::COMMAND_INT(d) if self.for_us(d.target_system, d.target_component) => {
+                let cmd = d.command as u32 as u16;
+                let params = [
+                    d.param1, d.param2, d.param3, d.param4, d.x as f32, d.y as f32, d.z,
+                ];
+                let pos = geo_from_int(sim, d.x, d.y, d.z, d.frame as u32 as u8);
+                let r = self.command(sim, link, f, cmd, params, pos);
+                if r != ALREADY_ACKED {
+                    self.ack(now, link, f, cmd, r);
                 }
             }
-            M::SET_MODE(d) => {
-                if d.target_system == SYSTEM_ID || d.target_system == 0 {
-                    let main = ((d.custom_mode >> 16) & 0xFF) as u8;
-                    let sub = ((d.custom_mode >> 24) & 0xFF) as u8;
-                    if let Some(mode) = FlightMode::from_px4_main_sub(main, sub) {
-                        let _ = sim.autopilot_mut().set_mode(mode);
-                    }
+            M::SET_MODE(d) if (d.target_system == SYSTEM_ID || d.target_system == 0) => {
+                let main = ((d.custom_mode >> 16) & 0xFF) as u8;
+                let sub = ((d.custom_mode >> 24) & 0xFF) as u8;
+                if let Some(mode) = FlightMode::from_px4_main_sub(main, sub) {
+                    let _ = sim.autopilot_mut().set_mode(mode);
                 }
             }
-            M::PARAM_REQUEST_LIST(d) => {
-                if self.for_us(d.target_system, d.target_component) {
-                    let infos = self.param_infos(sim);
-                    for (i, info) in infos.iter().enumerate() {
-                        self.param_value(sim, now, Some(link), info, i, infos.len());
-                    }
+            M::PARAM_REQUEST_LIST(d) if self.for_us(d.target_system, d.target_component) => {
+                let infos = self.param_infos(sim);
+                for (i, info) in infos.iter().enumerate() {
+                    self.param_value(sim, now, Some(link), info, i, infos.len());
                 }
             }
-            M::PARAM_REQUEST_READ(d) => {
-                if self.for_us(d.target_system, d.target_component) {
-                    let infos = self.param_infos(sim);
-                    let name = char_array_str(d.param_id.as_ref());
-                    let idx = if d.param_index >= 0 {
-                        Some(d.param_index as usize).filter(|i| *i < infos.len())
-                    } else {
-                        infos.iter().position(|i| i.name == name)
-                    };
-                    match idx {
-                        Some(i) => {
-                            self.param_value(sim, now, Some(link), &infos[i], i, infos.len())
-                        }
-                        None => self.statustext(
-                            now,
-                            c::MavSeverity::MAV_SEVERITY_WARNING,
-                            &format!("unknown parameter {name}"),
-                        ),
-                    }
+            M::PARAM_REQUEST_READ(d) if self.for_us(d.target_system, d.target_component) => {
+                let infos = self.param_infos(sim);
+                let name = char_array_str(d.param_id.as_ref());
+                let idx = if d.param_index >= 0 {
+                    Some(d.param_index as usize).filter(|i| *i < infos.len())
+                } else {
+                    infos.iter().position(|i| i.name == name)
+                };
+                match idx {
+                    Some(i) => self.param_value(sim, now, Some(link), &infos[i], i, infos.len()),
+                    None => self.statustext(
+                        now,
+                        c::MavSeverity::MAV_SEVERITY_WARNING,
+                        &format!("unknown parameter {name}"),
+                    ),
                 }
             }
-            M::PARAM_SET(d) => {
-                if self.for_us(d.target_system, d.target_component) {
-                    self.param_set(sim, link, d);
-                }
+            M::PARAM_SET(d) if self.for_us(d.target_system, d.target_component) => {
+                self.param_set(sim, link, d);
             }
             M::MISSION_COUNT(_)
             | M::MISSION_ITEM_INT(_)
@@ -590,33 +576,33 @@ impl VehicleEndpoint {
                 sim.autopilot_mut()
                     .on_external_position(stamp(now, d.usec), &pos, &var);
             }
-            M::SET_POSITION_TARGET_LOCAL_NED(d) => {
-                if d.target_system == SYSTEM_ID || d.target_system == 0 {
-                    let mask = d.type_mask.bits();
-                    let pos_ok = mask & 0b111 == 0;
-                    let vel = if mask & 0b111000 == 0 {
-                        Vector3::new(d.vx as f64, d.vy as f64, d.vz as f64)
-                    } else {
-                        Vector3::zeros()
-                    };
-                    let yaw = if mask & 1024 == 0 && d.yaw.is_finite() {
-                        d.yaw as f64
-                    } else {
-                        sim.autopilot().estimate().q_nb.euler_angles().2
-                    };
-                    let sp = PositionSetpoint {
-                        pos_ne_m: pos_ok.then(|| Vector2::new(d.x as f64, d.y as f64)),
-                        pos_d_m: pos_ok.then_some(d.z as f64),
-                        vel_ned_m_s: vel,
-                        acc_ned_m_s2: Vector3::zeros(),
-                        yaw_rad: yaw,
-                    };
-                    if sp.vel_ned_m_s.iter().all(|v| v.is_finite())
-                        && sp.pos_ne_m.is_none_or(|p| p.iter().all(|v| v.is_finite()))
-                        && sp.pos_d_m.is_none_or(f64::is_finite)
-                    {
-                        sim.autopilot_mut().set_offboard_setpoint(sp);
-                    }
+            M::SET_POSITION_TARGET_LOCAL_NED(d)
+                if (d.target_system == SYSTEM_ID || d.target_system == 0) =>
+            {
+                let mask = d.type_mask.bits();
+                let pos_ok = mask & 0b111 == 0;
+                let vel = if mask & 0b111000 == 0 {
+                    Vector3::new(d.vx as f64, d.vy as f64, d.vz as f64)
+                } else {
+                    Vector3::zeros()
+                };
+                let yaw = if mask & 1024 == 0 && d.yaw.is_finite() {
+                    d.yaw as f64
+                } else {
+                    sim.autopilot().estimate().q_nb.euler_angles().2
+                };
+                let sp = PositionSetpoint {
+                    pos_ne_m: pos_ok.then(|| Vector2::new(d.x as f64, d.y as f64)),
+                    pos_d_m: pos_ok.then_some(d.z as f64),
+                    vel_ned_m_s: vel,
+                    acc_ned_m_s2: Vector3::zeros(),
+                    yaw_rad: yaw,
+                };
+                if sp.vel_ned_m_s.iter().all(|v| v.is_finite())
+                    && sp.pos_ne_m.is_none_or(|p| p.iter().all(|v| v.is_finite()))
+                    && sp.pos_d_m.is_none_or(f64::is_finite)
+                {
+                    sim.autopilot_mut().set_offboard_setpoint(sp);
                 }
             }
             _ => {}
