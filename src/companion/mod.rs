@@ -109,8 +109,9 @@ pub struct CompanionConfig {
     pub air_data: Option<WindStepParams>,
     /// Gusts learnt before the fault: when the air-data test's apparent wind shows gusts of at
     /// least this standard deviation (m/s, [`WindStep::gust_sigma_m_s`]), the recovery filter
-    /// takes them as Gauss-Markov states of that spread at the take-over
-    /// ([`NavFilter::set_gusts`]); in calm air it stays without. Default 0.3; None: never.
+    /// raises its gust states to that spread at the take-over (at most 3 m/s,
+    /// [`NavFilter::set_gusts`]; the drag's own adaptive noise may have raised them already);
+    /// in calm air it stays without. Default 0.3; None: never.
     /// Measured on `windy_no_fault` (40 draws per kind, 250 Hz): with it 5-10 % of the permanent
     /// kinds home and 22.5-50 % collisions, intermittent 82.5 % home; without it 0-5 %,
     /// 42.5-67.5 % and 37.5 %. Calm campaigns read 0.01-0.02 m/s and never take it.
@@ -560,8 +561,10 @@ impl Companion {
         };
         let t_s = t as f64 * 1e-6;
         if let Some(r) = self.recovery_nav.as_mut() {
+            // Logged at the filter's time, not the reading's: a held epoch comes after later
+            // IMU samples, and a rewind replays what was logged after its checkpoint's time.
             r.push(NavInput::Rss {
-                t_s,
+                t_s: t_s.max(r.filter.t_s()),
                 readings: readings.clone(),
             });
         }

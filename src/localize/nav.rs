@@ -832,25 +832,33 @@ impl NavFilter {
     /// exactly symmetric).
     fn reset_state(&mut self, i: usize, value: f64, var: f64) {
         self.propagate_cov();
+        let h0 = self.baro_prediction_m();
         self.x[i] = value;
+        self.rebase_kept_baro(h0);
         self.p.row_mut(i).fill(0.0);
         self.p.column_mut(i).fill(0.0);
         self.p[(i, i)] = var;
     }
 
-    /// Turns the gust states on with standard deviation `sigma_m_s` per axis (from here on,
-    /// each reset to zero with that variance, uncorrelated); with drag fusion and a positive
-    /// finite sigma, else a no-op.
+    /// Raises the gust states' standard deviation per axis to `sigma_m_s` (at most
+    /// [`MAX_AUTO_GUST_M_S`]): their Gauss-Markov process from here on, and their variance
+    /// inflated by the difference (the estimates and their correlations kept). With drag
+    /// fusion and a finite sigma above the current one, else a no-op.
     pub fn set_gusts(&mut self, sigma_m_s: f64) {
-        let (Some(id), Some(d)) = (self.idrag(), self.params.drag.as_mut()) else {
+        let (Some(id), Some(d)) = (self.idrag(), self.params.drag) else {
             return;
         };
-        if !(sigma_m_s.is_finite() && sigma_m_s > 0.0) {
+        let sigma = sigma_m_s.min(MAX_AUTO_GUST_M_S);
+        if !(sigma.is_finite() && sigma > d.gust_sigma_m_s) {
             return;
         }
-        d.gust_sigma_m_s = sigma_m_s;
+        self.propagate_cov();
+        let extra = sigma * sigma - d.gust_sigma_m_s * d.gust_sigma_m_s;
         for g in [id + 4, id + 5] {
-            self.reset_state(g, 0.0, sigma_m_s * sigma_m_s);
+            self.p[(g, g)] += extra;
+        }
+        if let Some(d) = self.params.drag.as_mut() {
+            d.gust_sigma_m_s = sigma;
         }
     }
 
@@ -1246,7 +1254,7 @@ impl NavFilter {
         // The gust variance the excess would be, per row: a gust moves the row by
         // dh/du_xy (per axis, isotropic), so its share of the row's variance is sigma_g^2
         // |dh/du_xy|^2.
-        let mut gust_var_m2_s2 = 0.0;
+        let (mut gust_var_m2_s2, mut gust_rows) = (0.0, 0.0);
         if d.adaptive_tau_s > 0.0 {
             let a = (d.interval_s / d.adaptive_tau_s).min(1.0);
             for row in 0..2 {
@@ -1262,9 +1270,12 @@ impl NavFilter {
                 self.drag_nu2[row] += (nu[row] * nu[row] - self.drag_nu2[row]) * a;
                 let extra = self.drag_nu2[row] - hph;
                 r[(row, row)] = r[(row, row)].max(extra);
+                // The excess over the model's own noise.
                 let slope2 = dh_du[(row, 0)].powi(2) + dh_du[(row, 1)].powi(2);
                 if slope2 > 1e-6 {
-                    gust_var_m2_s2 += 0.5 * extra.max(0.0) / slope2;
+                    let excess = extra - d.accel_sigma_m_s2.powi(2);
+                    gust_var_m2_s2 += excess.max(0.0) / slope2;
+                    gust_rows += 1.0;
                 }
             }
         }
@@ -1289,7 +1300,7 @@ impl NavFilter {
         if d.auto_gusts && gusty {
             // Gusts from here on, as states whose spread the excess measured (only ever
             // raised, by a fifth at least, so the states are not reset on every update).
-            let sigma = gust_var_m2_s2.sqrt().min(MAX_AUTO_GUST_M_S);
+            let sigma = (gust_var_m2_s2 / f64::max(gust_rows, 1.0)).sqrt();
             if sigma > 1.2 * d.gust_sigma_m_s && sigma >= MIN_AUTO_GUST_M_S {
                 self.set_gusts(sigma);
             }
@@ -1425,6 +1436,21 @@ impl NavFilter {
         rows: Option<&[usize]>,
         accept: impl FnOnce(&ScalarInnovation) -> bool,
     ) -> (ScalarInnovation, bool) {
+        let h0 = self.baro_prediction_m();
+        let out = self.fuse_scalar_unkept(h, nu, r_var, rows, accept);
+        self.rebase_kept_baro(h0);
+        out
+    }
+
+    /// [`NavFilter::fuse_scalar`] but for the kept baro innovations.
+    fn fuse_scalar_unkept(
+        &mut self,
+        h: &[(usize, f64)],
+        nu: f64,
+        r_var: f64,
+        rows: Option<&[usize]>,
+        accept: impl FnOnce(&ScalarInnovation) -> bool,
+    ) -> (ScalarInnovation, bool) {
         let s = self.scalar_hp(h) + r_var;
         // The Cholesky factor of [s] (nalgebra's: none unless s > 0), and nu S^-1 nu as its
         // two triangular solves.
@@ -1529,7 +1555,9 @@ impl NavFilter {
         self.innovation(h, nu, r)
     }
 
-    /// Fuses an innovation computed from this state (Joseph form, so `P` stays positive).
+    /// Fuses an innovation computed from this state, with the optimal gain (`P - W^T W`, the
+    /// Joseph form's algebra for that gain: exactly symmetric, but it is the innovation's
+    /// `H P` that keeps `P` positive, so the state must not have moved since).
     pub fn fuse(&mut self, innov: &Innovation) {
         self.fuse_rows(innov, None);
         self.fuse_baro_alongside();
@@ -1544,6 +1572,27 @@ impl NavFilter {
     /// `H P` (its transpose to the bit: `P` is exactly symmetric) instead of computed again, and
     /// a Schmidt gain updates only the rows and columns of the states it corrects.
     fn fuse_rows(&mut self, innov: &Innovation, rows: Option<&[usize]>) {
+        let h0 = self.baro_prediction_m();
+        self.fuse_rows_unkept(innov, rows);
+        self.rebase_kept_baro(h0);
+    }
+
+    /// The baro's prediction `-p_d + drift`, m up.
+    fn baro_prediction_m(&self) -> f64 {
+        -self.x[IP + 2] + self.x[IBARO]
+    }
+
+    /// After an update moved the state: the kept baro innovations
+    /// ([`NavParams::baro_interval_s`]) are against the state before it, each off by the
+    /// update's change of the prediction (`h0` before it), which they would count again.
+    fn rebase_kept_baro(&mut self, h0_m: f64) {
+        if self.baro_n > 0 {
+            self.baro_nu_sum_m -= f64::from(self.baro_n) * (self.baro_prediction_m() - h0_m);
+        }
+    }
+
+    /// [`NavFilter::fuse_rows`] but for the kept baro innovations.
+    fn fuse_rows_unkept(&mut self, innov: &Innovation, rows: Option<&[usize]>) {
         let m = innov.nu.len();
         if m > SMALL_ROWS {
             self.fuse_rows_dense(innov, rows);
@@ -1620,9 +1669,10 @@ impl NavFilter {
 
     /// [`NavFilter::fuse_rows`] with the optimal gain `K = P H^T S^-1`, for which the Joseph
     /// form is `P - K S K^T = P - W^T W` with `W = L^-1 (H P)` (`S = L L^T`, `l` holding `L` in
-    /// its lower triangle): a symmetric rank-`m` downdate in `n^2 m / 2` products (the Joseph
-    /// form's expansion costs some four times that), exactly symmetric by construction (entry
-    /// `(i, j)` and `(j, i)` are the same products), and `x += W^T (L^-1 nu)`.
+    /// its lower triangle): a rank-`m` downdate in `n^2 m` products, both triangles as
+    /// contiguous column axpys (the Joseph form's expansion costs about twice that), exactly
+    /// symmetric by construction (entry `(i, j)` and `(j, i)` are the same products), and
+    /// `x += W^T (L^-1 nu)`.
     fn fuse_rows_optimal(&mut self, innov: &Innovation, l: &DMatrix<f64>) {
         let m = innov.nu.len();
         let n = self.x.len();
@@ -1715,9 +1765,10 @@ impl NavFilter {
     /// Fuses a baro altitude (m above the origin, up positive): `z = -p_d + drift`. With
     /// [`NavParams::baro_interval_s`] the innovation is kept, and the mean of those since the
     /// last fusion is fused once the interval has passed, with the variance of a mean of white
-    /// noise (`sigma^2 / count`); returns the fused innovation, or `None` while it waits. A
-    /// non-finite altitude is not fused (on every reading its innovation is returned all the
-    /// same).
+    /// noise (`sigma^2 / count`); the kept innovations are moved by every other update's change
+    /// of the prediction, which they would otherwise count again. Returns the fused innovation,
+    /// or `None` while it waits or for a non-finite altitude (with the interval 0, the
+    /// innovation of every reading, a non-finite one returned but not fused).
     pub fn fuse_baro(&mut self, alt_m: f64) -> Option<ScalarInnovation> {
         let h = [(IP + 2, -1.0), (IBARO, 1.0)];
         let nu = alt_m - (-self.x[IP + 2] + self.x[IBARO]);
@@ -1775,6 +1826,9 @@ impl NavFilter {
     /// each gated at [`NavParams::rss_gate_sd`]. Returns how many were fused; readings of unknown
     /// GBSs or non-finite values are skipped.
     pub fn fuse_rss(&mut self, readings: &[(u32, f64)]) -> usize {
+        // Before the mixture's variance of a link changes: the pending samples' shadowing `Q`
+        // is the variance in force while they were integrated.
+        self.propagate_cov();
         let mut fused = 0;
         for &(id, rss_dbm) in readings {
             let Some(k) = self.gbs.iter().position(|g| g.id == id) else {
