@@ -561,10 +561,8 @@ impl Companion {
         };
         let t_s = t as f64 * 1e-6;
         if let Some(r) = self.recovery_nav.as_mut() {
-            // Logged at the filter's time, not the reading's: a held epoch comes after later
-            // IMU samples, and a rewind replays what was logged after its checkpoint's time.
             r.push(NavInput::Rss {
-                t_s: t_s.max(r.filter.t_s()),
+                t_s,
                 readings: readings.clone(),
             });
         }

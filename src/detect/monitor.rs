@@ -276,9 +276,6 @@ impl GpsMonitor {
 
     /// RSS readings `(gbs id, dBm)`, fused into the filter in dB.
     pub fn on_rss(&mut self, t_s: f64, readings: Vec<(u32, f64)>) {
-        // At the filter's time if the readings were held past it (a rewind replays what was
-        // logged after its checkpoint's time).
-        let t_s = t_s.max(self.nav.filter.t_s());
         self.nav.push(NavInput::Rss { t_s, readings });
     }
 

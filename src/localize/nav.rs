@@ -66,6 +66,9 @@ const IS: usize = 13;
 /// hands products with all four dimensions above 5 to matrixmultiply, whose sums differ.
 const SMALL_ROWS: usize = 5;
 
+/// The baro's measurement row: `z = -p_d + drift`.
+const BARO_H: [(usize, f64); 2] = [(IP + 2, -1.0), (IBARO, 1.0)];
+
 /// Spreads of the gust states [`DragParams::auto_gusts`] sets, m/s: not below the first (a
 /// smaller excess is the model's noise), not above the second.
 const MIN_AUTO_GUST_M_S: f64 = 0.2;
@@ -459,6 +462,8 @@ struct Scratch {
     hp: Vec<f64>,
     k: Vec<f64>,
     corrected: Vec<bool>,
+    /// The corrected states' indices, of [`update_symmetric`].
+    corrected_idx: Vec<usize>,
 }
 
 impl Clone for Scratch {
@@ -546,6 +551,7 @@ fn update_symmetric(
     n: usize,
     all: bool,
     corrected: &[bool],
+    cs: &mut Vec<usize>,
     entry: impl Fn(f64, usize, usize) -> f64,
 ) {
     let pair = |ps: &mut [f64], i: usize, j: usize| {
@@ -557,11 +563,10 @@ fn update_symmetric(
     // With `all` false, only the pairs with a corrected state: all of a corrected column, the
     // corrected rows of the others (each entry depends on its own old value only, so the order
     // of the pairs does not change a bit).
-    let cs: Vec<usize> = if all {
-        Vec::new()
-    } else {
-        (0..n).filter(|&i| corrected[i]).collect()
-    };
+    cs.clear();
+    if !all {
+        cs.extend((0..n).filter(|&i| corrected[i]));
+    }
     for j in 0..n {
         if all || corrected[j] {
             for i in 0..j {
@@ -1287,19 +1292,19 @@ impl NavFilter {
         // variance the drag model does not explain).
         let base = d.accel_sigma_m_s2.powi(2);
         let gusty = innov.r[(0, 0)].max(innov.r[(1, 1)]) > GUST_NOISE_RATIO * base;
-        match self.ia().filter(|_| !d.corrects_attitude && gusty) {
-            Some(ia) => {
-                let rows: Vec<usize> = (0..n)
-                    .filter(|&i| !(ia..ia + 6).contains(&i) && !(IB..IB + 3).contains(&i))
-                    .collect();
-                self.fuse_rows(&innov, Some(&rows));
-                self.fuse_baro_alongside();
-            }
-            None => self.fuse(&innov),
-        }
+        let schmidt: Option<Vec<usize>> =
+            self.ia()
+                .filter(|_| !d.corrects_attitude && gusty)
+                .map(|ia| {
+                    (0..n)
+                        .filter(|&i| !(ia..ia + 6).contains(&i) && !(IB..IB + 3).contains(&i))
+                        .collect()
+                });
+        self.fuse_rows(&innov, schmidt.as_deref());
+        self.fuse_baro_alongside();
         if d.auto_gusts && gusty {
             // Gusts from here on, as states whose spread the excess measured (only ever
-            // raised, by a fifth at least, so the states are not reset on every update).
+            // raised, by a fifth at least, so their variance is not inflated on every update).
             let sigma = (gust_var_m2_s2 / f64::max(gust_rows, 1.0)).sqrt();
             if sigma > 1.2 * d.gust_sigma_m_s && sigma >= MIN_AUTO_GUST_M_S {
                 self.set_gusts(sigma);
@@ -1512,7 +1517,8 @@ impl NavFilter {
         let all = rows.is_none();
         let entry =
             |p: f64, i: usize, j: usize| ((p - k[i] * hp[j]) - k[j] * hp[i]) + (k[i] * s) * k[j];
-        update_symmetric(ps, n, all, corrected, entry);
+        let cs = &mut self.scratch.corrected_idx;
+        update_symmetric(ps, n, all, corrected, cs, entry);
         self.fold_attitude();
         (innov, true)
     }
@@ -1577,7 +1583,7 @@ impl NavFilter {
         self.rebase_kept_baro(h0);
     }
 
-    /// The baro's prediction `-p_d + drift`, m up.
+    /// The baro's prediction `-p_d + drift`, m up (its row is [`BARO_H`]).
     fn baro_prediction_m(&self) -> f64 {
         -self.x[IP + 2] + self.x[IBARO]
     }
@@ -1663,7 +1669,8 @@ impl NavFilter {
             }
             v
         };
-        update_symmetric(ps, n, all, &corrected, entry);
+        let cs = &mut self.scratch.corrected_idx;
+        update_symmetric(ps, n, all, &corrected, cs, entry);
         self.fold_attitude();
     }
 
@@ -1770,13 +1777,12 @@ impl NavFilter {
     /// or `None` while it waits or for a non-finite altitude (with the interval 0, the
     /// innovation of every reading, a non-finite one returned but not fused).
     pub fn fuse_baro(&mut self, alt_m: f64) -> Option<ScalarInnovation> {
-        let h = [(IP + 2, -1.0), (IBARO, 1.0)];
-        let nu = alt_m - (-self.x[IP + 2] + self.x[IBARO]);
-        let r_var = self.params.baro_noise_m.powi(2);
+        let nu = alt_m - self.baro_prediction_m();
         let interval_s = self.params.baro_interval_s;
         if interval_s <= 0.0 {
+            let r_var = self.params.baro_noise_m.powi(2);
             return Some(
-                self.fuse_scalar(&h, nu, r_var, None, |_| alt_m.is_finite())
+                self.fuse_scalar(&BARO_H, nu, r_var, None, |_| alt_m.is_finite())
                     .0,
             );
         }
@@ -1796,14 +1802,13 @@ impl NavFilter {
         if self.baro_n == 0 {
             return None;
         }
-        let h = [(IP + 2, -1.0), (IBARO, 1.0)];
         let count = f64::from(self.baro_n);
         let nu_mean = self.baro_nu_sum_m / count;
         let r_var = self.params.baro_noise_m.powi(2) / count;
         self.baro_nu_sum_m = 0.0;
         self.baro_n = 0;
         self.last_baro_fuse_s = self.t_s;
-        Some(self.fuse_scalar(&h, nu_mean, r_var, None, |_| true).0)
+        Some(self.fuse_scalar(&BARO_H, nu_mean, r_var, None, |_| true).0)
     }
 
     /// After another measurement's update, while the covariance is current: the kept baro
@@ -1980,7 +1985,10 @@ pub struct Rewindable {
     /// Whether GPS fixes are fused (cleared by [`Rewindable::rewind_without_gps`]).
     pub gps_trusted: bool,
     checkpoints: VecDeque<NavFilter>,
-    inputs: VecDeque<NavInput>,
+    /// The inputs since the oldest checkpoint, each with the time it was logged at: its own,
+    /// or the filter's when it came later (an RSS epoch held for the GPS fix beside it), so
+    /// that a rewind replays every input applied after its checkpoint.
+    inputs: VecDeque<(f64, NavInput)>,
     history_s: f64,
     checkpoint_interval_s: f64,
 }
@@ -2020,8 +2028,9 @@ impl Rewindable {
 
     /// Applies one input (GPS only while trusted), records it, and checkpoints when due.
     pub fn push(&mut self, input: NavInput) {
+        let logged_s = input.t_s().max(self.filter.t_s());
         Self::apply(&mut self.filter, &input, self.gps_trusted);
-        self.inputs.push_back(input);
+        self.inputs.push_back((logged_s, input));
         let t = self.filter.t_s();
         if self
             .checkpoints
@@ -2034,7 +2043,7 @@ impl Rewindable {
             self.checkpoints.pop_front();
         }
         let oldest = self.checkpoints.front().map(|c| c.t_s()).unwrap_or(t);
-        while self.inputs.front().is_some_and(|i| i.t_s() <= oldest) {
+        while self.inputs.front().is_some_and(|(t_i, _)| *t_i <= oldest) {
             self.inputs.pop_front();
         }
     }
@@ -2054,7 +2063,7 @@ impl Rewindable {
         };
         let t0 = start.t_s();
         let mut f = start;
-        for input in self.inputs.iter().filter(|i| i.t_s() > t0) {
+        for (_, input) in self.inputs.iter().filter(|(t_i, _)| *t_i > t0) {
             Self::apply(&mut f, input, false);
         }
         self.filter = f;
