@@ -1360,26 +1360,29 @@ impl NavFilter {
             let mut s = DMatrix::zeros(m, m);
             let ps = self.p.as_slice();
             let hs = h.as_slice();
-            for k in 0..n {
-                let hk = &hs[k * m..(k + 1) * m];
-                if hk.iter().all(|v| *v == 0.0) {
-                    continue;
-                }
-                for j in 0..n {
-                    let pkj = ps[j * n + k];
-                    for a in 0..m {
-                        hp[(a, j)] += hk[a] * pkj;
+            // Only the non-zero entries of `h`: each sum starts at +0 and never holds -0, so
+            // an exact zero term left out changes no bit. Row `a` of `H P` gains `h_ak P[k, :]`,
+            // read as the contiguous column `k` (`P` is exactly symmetric).
+            let hps = hp.as_mut_slice();
+            for (k, hk) in hs.chunks_exact(m).enumerate() {
+                let pk = &ps[k * n..(k + 1) * n];
+                for (a, &v) in hk.iter().enumerate() {
+                    if v == 0.0 {
+                        continue;
+                    }
+                    for (col, &pkj) in hps.chunks_exact_mut(m).zip(pk) {
+                        col[a] += v * pkj;
                     }
                 }
             }
-            for k in 0..n {
-                let hk = &hs[k * m..(k + 1) * m];
-                if hk.iter().all(|v| *v == 0.0) {
-                    continue;
-                }
-                for b in 0..m {
+            for (k, hk) in hs.chunks_exact(m).enumerate() {
+                let hpk = &hps[k * m..(k + 1) * m];
+                for (b, &v) in hk.iter().enumerate() {
+                    if v == 0.0 {
+                        continue;
+                    }
                     for a in 0..m {
-                        s[(a, b)] += hp[(a, k)] * hk[b];
+                        s[(a, b)] += hpk[a] * v;
                     }
                 }
             }
@@ -1415,8 +1418,9 @@ impl NavFilter {
         hp.resize(n, 0.0);
         let ps = self.p.as_slice();
         for &(k, hk) in h {
-            for (j, v) in hp.iter_mut().enumerate() {
-                *v += hk * ps[j * n + k];
+            // P[k, :] as the contiguous column k (P is exactly symmetric).
+            for (v, p) in hp.iter_mut().zip(&ps[k * n..(k + 1) * n]) {
+                *v += hk * p;
             }
         }
         let mut hph = 0.0;
@@ -1478,12 +1482,12 @@ impl NavFilter {
             for i in 0..n {
                 self.x[i] += w[i] * z;
             }
+            // Whole columns, contiguous: entries (i, j) and (j, i) are the same product taken
+            // from the same (symmetric) entry, so P stays exactly symmetric.
             let ps = self.p.as_mut_slice();
-            for j in 0..n {
-                for i in 0..=j {
-                    let e = ps[j * n + i] - w[i] * w[j];
-                    ps[j * n + i] = e;
-                    ps[i * n + j] = e;
+            for (col, &wj) in ps.chunks_exact_mut(n).zip(w.iter()) {
+                for (p, wi) in col.iter_mut().zip(w.iter()) {
+                    *p -= wi * wj;
                 }
             }
             self.fold_attitude();
