@@ -546,6 +546,10 @@ fn apply_transition_columns(
 /// Writes `P <- entry(P)` over the column-major `n x n` slice `ps` of a symmetric `P`, each
 /// off-diagonal pair set to the mean of its two updated entries (so `P` stays exactly
 /// symmetric); with `all` false only the rows and columns of `corrected` states.
+///
+/// `mixed(p, c, o)` is the entry of a pair of a corrected state `c` and another `o`: with a
+/// Schmidt gain (`K`'s row `o` zero) both of its entries reduce to the same `p - K_c (H P)_o`
+/// (the other terms are exact zeros), so it is evaluated once and written to both.
 fn update_symmetric(
     ps: &mut [f64],
     n: usize,
@@ -553,6 +557,7 @@ fn update_symmetric(
     corrected: &[bool],
     cs: &mut Vec<usize>,
     entry: impl Fn(f64, usize, usize) -> f64,
+    mixed: impl Fn(f64, usize, usize) -> f64,
 ) {
     let pair = |ps: &mut [f64], i: usize, j: usize| {
         let (ij, ji) = (j * n + i, i * n + j);
@@ -567,18 +572,33 @@ fn update_symmetric(
     if !all {
         cs.extend((0..n).filter(|&i| corrected[i]));
     }
+    let one = |ps: &mut [f64], c: usize, o: usize| {
+        let (co, oc) = (o * n + c, c * n + o);
+        let v = mixed(ps[co], c, o);
+        ps[co] = v;
+        ps[oc] = v;
+    };
     for j in 0..n {
-        if all || corrected[j] {
+        if all {
             for i in 0..j {
                 pair(ps, i, j);
             }
-            let jj = j * n + j;
-            ps[jj] = entry(ps[jj], j, j);
+        } else if corrected[j] {
+            for i in 0..j {
+                if corrected[i] {
+                    pair(ps, i, j);
+                } else {
+                    one(ps, j, i);
+                }
+            }
         } else {
             for &i in cs.iter().take_while(|&&i| i < j) {
-                pair(ps, i, j);
+                one(ps, i, j);
             }
+            continue;
         }
+        let jj = j * n + j;
+        ps[jj] = entry(ps[jj], j, j);
     }
 }
 
@@ -1521,8 +1541,9 @@ impl NavFilter {
         let all = rows.is_none();
         let entry =
             |p: f64, i: usize, j: usize| ((p - k[i] * hp[j]) - k[j] * hp[i]) + (k[i] * s) * k[j];
+        let mixed = |p: f64, c: usize, o: usize| p - k[c] * hp[o];
         let cs = &mut self.scratch.corrected_idx;
-        update_symmetric(ps, n, all, corrected, cs, entry);
+        update_symmetric(ps, n, all, corrected, cs, entry, mixed);
         self.fold_attitude();
         (innov, true)
     }
@@ -1673,8 +1694,9 @@ impl NavFilter {
             }
             v
         };
+        let mixed = |p: f64, c: usize, o: usize| p - khp[o * n + c];
         let cs = &mut self.scratch.corrected_idx;
-        update_symmetric(ps, n, all, &corrected, cs, entry);
+        update_symmetric(ps, n, all, &corrected, cs, entry, mixed);
         self.fold_attitude();
     }
 
