@@ -410,6 +410,9 @@ pub struct NavFilter {
     /// the window's length, s.
     drag_sum_b: Vector3<f64>,
     drag_window_s: f64,
+    /// The attitude (body to NED) of the last prediction, for the drag window that closes
+    /// after it.
+    drag_r_nb: Matrix3<f64>,
     /// Whether the vehicle flies ([`NavFilter::set_airborne`]): on the ground the contact
     /// forces, not the drag, hold it against the wind, and the drag is not fused.
     airborne: bool,
@@ -698,6 +701,7 @@ impl NavFilter {
             los_prob: vec![f64::NAN; n_gbs],
             drag_sum_b: Vector3::zeros(),
             drag_window_s: 0.0,
+            drag_r_nb: Matrix3::identity(),
             airborne: false,
             wind_initialised: false,
             airspeeds: VecDeque::new(),
@@ -1046,25 +1050,13 @@ impl NavFilter {
         if let Some(d) = self.params.drag.filter(|_| self.airborne) {
             self.drag_sum_b += imu.accel_b_m_s2 * dt;
             self.drag_window_s += dt;
-            if self.drag_window_s >= d.interval_s - 1e-9 {
-                let f_mean_b = self.drag_sum_b / self.drag_window_s;
-                let window_s = self.drag_window_s;
-                self.drag_sum_b = Vector3::zeros();
-                self.drag_window_s = 0.0;
-                // Thrust over hover thrust, from the measured specific force along body z.
-                let s = (-(f_mean_b.z - self.accel_bias_m_s2().z) / GRAVITY_M_S2).max(0.0);
-                if let Some(u) = self.invert_drag(&f_mean_b, &r, s) {
-                    // At the window's middle, as the drag is fused.
-                    self.airspeeds.push_back((imu.t_s - 0.5 * window_s, u));
-                    if self.airspeeds.len() > 8 {
-                        self.airspeeds.pop_front();
-                    }
-                }
-                if self.wind_initialised {
-                    self.fuse_drag(&f_mean_b, s, window_s, &r);
-                } else {
-                    self.init_wind(&f_mean_b, &r, s);
-                }
+            self.drag_r_nb = r;
+            // The window closes once the covariance is current: here when it was just
+            // propagated on its interval, else right after the next measurement
+            // ([`NavFilter::fuse_due`]), so that the drag costs no propagation of its own; on
+            // its own after twice the interval.
+            if self.pending.n == 0 || self.drag_window_s >= 2.0 * d.interval_s - 1e-9 {
+                self.close_drag_window();
             }
         }
         if let Some(ins) = ins {
@@ -1072,6 +1064,47 @@ impl NavFilter {
                 self.last_yaw_ref_s = imu.t_s;
                 self.fuse_heading(imu.q_nb.euler_angles().2, ins.yaw_ref_sigma_rad);
             }
+        }
+    }
+
+    /// The drag window ([`DragParams::interval_s`]), once it has lasted the interval: its mean
+    /// specific force is fused as the drag (or initialises the wind) and read as an airspeed
+    /// ([`NavFilter::drag_airspeed_at`]); a new window starts.
+    fn close_drag_window(&mut self) {
+        let Some(d) = self.params.drag.filter(|_| self.airborne) else {
+            return;
+        };
+        if self.drag_window_s < d.interval_s - 1e-9 {
+            return;
+        }
+        let f_mean_b = self.drag_sum_b / self.drag_window_s;
+        let window_s = self.drag_window_s;
+        let r = self.drag_r_nb;
+        self.drag_sum_b = Vector3::zeros();
+        self.drag_window_s = 0.0;
+        // Thrust over hover thrust, from the measured specific force along body z.
+        let s = (-(f_mean_b.z - self.accel_bias_m_s2().z) / GRAVITY_M_S2).max(0.0);
+        if let Some(u) = self.invert_drag(&f_mean_b, &r, s) {
+            // At the window's middle, as the drag is fused.
+            self.airspeeds.push_back((self.t_s - 0.5 * window_s, u));
+            if self.airspeeds.len() > 8 {
+                self.airspeeds.pop_front();
+            }
+        }
+        if self.wind_initialised {
+            self.fuse_drag(&f_mean_b, s, window_s, &r);
+        } else {
+            self.init_wind(&f_mean_b, &r, s);
+        }
+    }
+
+    /// After a measurement's update, while the covariance is current: the baro innovations
+    /// kept ([`NavFilter::fuse_baro_alongside`]) and the drag window when due, so that neither
+    /// costs a covariance propagation of its own.
+    fn fuse_due(&mut self) {
+        self.fuse_baro_alongside();
+        if self.pending.n == 0 {
+            self.close_drag_window();
         }
     }
 
@@ -1591,7 +1624,7 @@ impl NavFilter {
     /// `H P` that keeps `P` positive, so the state must not have moved since).
     pub fn fuse(&mut self, innov: &Innovation) {
         self.fuse_rows(innov, None);
-        self.fuse_baro_alongside();
+        self.fuse_due();
     }
 
     /// [`NavFilter::fuse`], correcting only the states in `rows` when given (a Schmidt, or
@@ -1937,7 +1970,7 @@ impl NavFilter {
                 fused += 1;
             }
         }
-        self.fuse_baro_alongside();
+        self.fuse_due();
         fused
     }
 
@@ -2377,9 +2410,11 @@ mod tests {
         // GPS fixes at 10 Hz and baro at 50 Hz, one propagating its covariance and fusing the
         // baro on every sample, the other propagating every 0.1 s (the default), when compared
         // after each fix, then their position and velocity sigmas agree within 1 % and their
-        // estimates within 0.01 sigma; with the baro averaged over 0.1 s too (the default), the
-        // estimates within 0.25 sigma (the mean of the innovations is a different estimator).
-        for (baro_interval_s, est_bound) in [(0.0, 0.01), (0.1, 0.25)] {
+        // estimates within 0.05 sigma (the decimated filter fuses the drag window right after
+        // the fix, the other right before it: 0.02 measured; 0.01 when both fused it first);
+        // with the baro averaged over 0.1 s too (the default), the estimates within 0.25 sigma
+        // (the mean of the innovations is a different estimator).
+        for (baro_interval_s, est_bound) in [(0.0, 0.05), (0.1, 0.25)] {
             let mut rng = ChaCha8Rng::seed_from_u64(5);
             let every = flown_filter(&mut rng);
             let mut decimated = every.clone();
