@@ -1416,18 +1416,28 @@ impl NavFilter {
             // Only the non-zero entries of `h`: each sum starts at +0 and never holds -0, so
             // an exact zero term left out changes no bit. Row `a` of `H P` gains `h_ak P[k, :]`,
             // read as the contiguous column `k` (`P` is exactly symmetric).
-            let hps = hp.as_mut_slice();
+            // The rows of `H P` are built contiguous (row-major), then stored column-major.
+            let mut rows = std::mem::take(&mut self.scratch.hp);
+            rows.clear();
+            rows.resize(m * n, 0.0);
             for (k, hk) in hs.chunks_exact(m).enumerate() {
                 let pk = &ps[k * n..(k + 1) * n];
-                for (a, &v) in hk.iter().enumerate() {
+                for (row, &v) in rows.chunks_exact_mut(n).zip(hk) {
                     if v == 0.0 {
                         continue;
                     }
-                    for (col, &pkj) in hps.chunks_exact_mut(m).zip(pk) {
-                        col[a] += v * pkj;
+                    for (x, &pkj) in row.iter_mut().zip(pk) {
+                        *x += v * pkj;
                     }
                 }
             }
+            let hps = hp.as_mut_slice();
+            for (a, row) in rows.chunks_exact(n).enumerate() {
+                for (j, &x) in row.iter().enumerate() {
+                    hps[j * m + a] = x;
+                }
+            }
+            self.scratch.hp = rows;
             for (k, hk) in hs.chunks_exact(m).enumerate() {
                 let hpk = &hps[k * m..(k + 1) * m];
                 for (b, &v) in hk.iter().enumerate() {
