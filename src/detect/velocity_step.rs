@@ -304,14 +304,16 @@ impl VelocityStep {
             inv_sd.push(1.0 / s_i.sqrt());
             p_post = p_prior * sv2 / s_i;
         }
-        let whiten = |x: &mut [f64]| {
+        // From `k0` on: before it a column that is zero there whitens to zeros.
+        let whiten_from = |x: &mut [f64], k0: usize| {
             let mut m = 0.0;
-            for i in 0..x.len() {
+            for i in k0..x.len() {
                 let e = x[i] - m;
                 m += gain[i] * e;
                 x[i] = e * inv_sd[i];
             }
         };
+        let whiten = |x: &mut [f64]| whiten_from(x, 0);
         let deg = p.trend_degree.clamp(1, 2);
         let span_s = span.max(1e-6);
         let m_dim = deg + 2;
@@ -355,19 +357,20 @@ impl VelocityStep {
             if k0 < 4 || n - k0 < 2 {
                 continue;
             }
-            for (i, v) in step.iter_mut().enumerate() {
-                *v = f64::from(u8::from(i >= k0));
-            }
-            whiten(&mut step);
+            // The whitened step is zero before k0: its products there (exact zeros) are left
+            // out of the sums, which changes no bit of them.
+            step[k0..].fill(1.0);
+            whiten_from(&mut step, k0);
+            let st = &step[k0..];
             let last_col = m_dim - 1;
             for (i, c) in cols.iter().enumerate() {
-                let v = dot(c, &step);
+                let v = dot(&c[k0..], st);
                 m[(i, last_col)] = v;
                 m[(last_col, i)] = v;
             }
-            m[(last_col, last_col)] = dot(&step, &step);
+            m[(last_col, last_col)] = dot(st, st);
             for axis in 0..2 {
-                xty[axis][last_col] = dot(&step, &d[axis]);
+                xty[axis][last_col] = dot(st, &d[axis][k0..]);
             }
             let Some(m_inv) = m.clone().try_inverse() else {
                 continue;
