@@ -185,7 +185,10 @@ pub struct DragParams {
     /// Noise of the averaged body-x/y specific force, m/s^2: the accelerometer's noise over the
     /// window plus the model's error (gusts, rotor drag). Default 0.05.
     pub accel_sigma_m_s2: f64,
-    /// Averaging window of the specific force, s (one update per window). Default 0.1.
+    /// Averaging window of the specific force, s (one update per window). Default 0.1. A
+    /// window that has lasted this long closes when the covariance is current (propagated on
+    /// its interval, or right after the next GPS fix or RSS epoch), so the drag costs no
+    /// propagation of its own; it closes regardless at twice this.
     pub interval_s: f64,
     /// Time constant of the adaptive drag noise (the innovations' mean square, s); 0: fixed
     /// noise. Default 10.
