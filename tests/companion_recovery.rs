@@ -173,6 +173,18 @@ fn gusts_seen_before_the_fault_become_states_and_calm_air_stays_without() {
     // The spread of what the drag reading gets wrong: the gusts (1 m/s) and, in them, the
     // drag model learnt wrong (measured 7.2 m/s at 250 Hz physics, 1.4 at 500 Hz).
     assert!(gusts[0] >= 0.5, "gusts {gusts:?} m/s, truth 1");
+    // The filter took it capped at 3 m/s, and the event says so.
+    let applied: Vec<f64> = logs
+        .events
+        .iter()
+        .filter(|e| e.event == "gusts")
+        .filter_map(|e| e.detail.get("applied_sigma_m_s").and_then(|v| v.as_f64()))
+        .collect();
+    assert_eq!(applied.len(), 1, "{applied:?}");
+    assert!(
+        applied[0] <= 3.0 && applied[0] <= gusts[0] && applied[0] > 0.0,
+        "applied {applied:?} of {gusts:?}"
+    );
     for t in [55.0, 59.0] {
         let err = (estimate_at(&logs, "roll_rad", t) - estimate_at(&logs, "est_roll_rad", t)).abs();
         assert!(err < 0.02, "roll error {err} rad at {t} s");

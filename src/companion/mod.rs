@@ -1124,7 +1124,15 @@ impl Companion {
                 .filter(|s| self.cfg.learn_gusts_min_m_s.is_some_and(|m| *s >= m));
             if let Some(sigma) = gusts {
                 r.filter.set_gusts(sigma);
-                self.emit("gusts", &[("sigma_m_s", sigma.into())]);
+                // What the air-data test measured, and what the filter took (capped).
+                let applied = r.filter.params().drag.map_or(0.0, |d| d.gust_sigma_m_s);
+                self.emit(
+                    "gusts",
+                    &[
+                        ("sigma_m_s", sigma.into()),
+                        ("applied_sigma_m_s", applied.into()),
+                    ],
+                );
             }
             self.nav = Some(Nav::Filter(Box::new(r.filter)));
         }
