@@ -1785,7 +1785,12 @@ impl NavFilter {
         // for (j, i), so P stays exactly symmetric.
         let mut wt = std::mem::take(&mut self.scratch.k);
         wt.clear();
-        wt.extend((0..m).flat_map(|a| (0..n).map(move |i| ws[i * m + a])));
+        wt.resize(m * n, 0.0);
+        for (i, wi) in ws.chunks_exact(m).enumerate() {
+            for (a, &v) in wi.iter().enumerate() {
+                wt[a * n + i] = v;
+            }
+        }
         let ps = self.p.as_mut_slice();
         for (j, col) in ps.chunks_exact_mut(n).enumerate() {
             for row in wt.chunks_exact(n) {
