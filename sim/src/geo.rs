@@ -60,7 +60,14 @@ impl GeoPoint {
             let sl = lat.sin();
             let n = WGS84_A_M / (1.0 - WGS84_E2 * sl * sl).sqrt();
             alt = r / lat.cos() - n;
-            lat = p.z.atan2(r * (1.0 - WGS84_E2 * n / (n + alt)));
+            let next = p.z.atan2(r * (1.0 - WGS84_E2 * n / (n + alt)));
+            // A fixed point (bit for bit): every further iteration would compute this same
+            // `alt` and `next` from this same `lat`, so stopping here returns the bits the
+            // eight iterations give, in two or three iterations instead of eight.
+            if next.to_bits() == lat.to_bits() {
+                break;
+            }
+            lat = next;
         }
         Self {
             lat_deg: lat.to_degrees(),

@@ -8,7 +8,8 @@
 //! MAV_AUTOPILOT_PX4, PX4 custom modes, the PX4 command, mission and parameter protocols
 //! (`../shared/MAVLINK-VEHICLE.md` lists what pymavlink and MAVSDK need).
 
-use std::collections::{BTreeMap, VecDeque};
+use std::cmp::Reverse;
+use std::collections::{BTreeMap, BinaryHeap, VecDeque};
 
 use mavlink::dialects::common::{self as c, MavMessage as M};
 use nalgebra::{Vector2, Vector3};
@@ -127,16 +128,18 @@ pub struct VehicleEndpoint {
     links: usize,
     seq: u8,
     /// Telemetry streams per (link, message id), sorted by that key: SET_MESSAGE_INTERVAL
-    /// sets the rate on the link it came from, as PX4 does per MAVLink instance. A flat sorted
-    /// table rather than a map: `poll_streams` walks all of them (a few dozen) at every due
-    /// time, the IMU rate once a companion asks for HIGHRES_IMU, and the tree walk was most of
-    /// the endpoint's own cost.
+    /// sets the rate on the link it came from, as PX4 does per MAVLink instance.
     streams: Vec<((usize, u32), Stream)>,
-    /// The earliest `next_us` of an enabled stream: `poll` looks at the streams only from
-    /// then on (it runs every physics step; most steps have nothing due).
-    streams_due_us: u64,
+    /// (`next_us`, index in `streams`) of every enabled stream, earliest first: `poll` looks
+    /// at the streams only when the earliest is due (it runs every physics step; most steps
+    /// have nothing due) and then takes out just the due ones, instead of walking the whole
+    /// table (a few dozen streams) twice at every due time, the IMU rate once a companion asks
+    /// for HIGHRES_IMU. Rebuilt whenever the table changes ([`Self::rebuild_due`]).
+    due_heap: BinaryHeap<Reverse<(u64, usize)>>,
     /// Scratch list of the streams due in one `poll` (kept to reuse its allocation).
     due: Vec<usize>,
+    /// Scratch list of the messages of one stream (kept to reuse its allocation).
+    msgs: Vec<AnyMessage>,
     /// The stream frames sent in one `poll`, by message id, for the links that want the same
     /// message in the same poll (kept to reuse its allocation).
     sent_streams: Vec<(u32, Vec<u8>)>,
@@ -206,12 +209,13 @@ impl VehicleEndpoint {
             }
         }
         streams.sort_by_key(|(k, _)| *k);
-        Self {
+        let mut ep = Self {
             links: links.max(1),
             seq: 0,
             streams,
-            streams_due_us: 0,
+            due_heap: BinaryHeap::new(),
             due: Vec::new(),
+            msgs: Vec::new(),
             sent_streams: Vec::new(),
             sent_len: 0,
             spare: Vec::new(),
@@ -229,7 +233,20 @@ impl VehicleEndpoint {
             statustext_id: 0,
             frames: Vec::new(),
             errors: Vec::new(),
-        }
+        };
+        ep.rebuild_due();
+        ep
+    }
+
+    /// Refills [`Self::due_heap`] from the stream table (after a change to the table).
+    fn rebuild_due(&mut self) {
+        self.due_heap = self
+            .streams
+            .iter()
+            .enumerate()
+            .filter(|(_, (_, s))| s.interval_us.is_some())
+            .map(|(i, (_, s))| Reverse((s.next_us, i)))
+            .collect();
     }
 
     pub fn links(&self) -> usize {
@@ -764,7 +781,7 @@ impl VehicleEndpoint {
                     Ok(i) => self.streams[i].1 = stream,
                     Err(i) => self.streams.insert(i, ((link, id), stream)),
                 }
-                self.streams_due_us = self.streams_due_us.min(now.0);
+                self.rebuild_due();
                 ACCEPTED
             }
             420 => {
@@ -958,7 +975,11 @@ impl VehicleEndpoint {
                 }
             }
         }
-        if now.0 >= self.streams_due_us {
+        if self
+            .due_heap
+            .peek()
+            .is_some_and(|Reverse((t_us, _))| *t_us <= now.0)
+        {
             self.poll_streams(sim, now);
         }
         if self.rss_enabled {
@@ -985,15 +1006,18 @@ impl VehicleEndpoint {
     fn poll_streams(&mut self, sim: &Simulation, now: SimTime) {
         let mut due = std::mem::take(&mut self.due);
         let mut sent = std::mem::take(&mut self.sent_streams);
+        let mut msgs = std::mem::take(&mut self.msgs);
         self.sent_len = 0;
         due.clear();
-        due.extend(
-            self.streams
-                .iter()
-                .enumerate()
-                .filter(|(_, (_, s))| s.interval_us.is_some() && s.next_us <= now.0)
-                .map(|(i, _)| i),
-        );
+        while let Some(&Reverse((t_us, i))) = self.due_heap.peek() {
+            if t_us > now.0 {
+                break;
+            }
+            self.due_heap.pop();
+            due.push(i);
+        }
+        // In table order, (link, id), as a walk of the table finds them.
+        due.sort_unstable();
         // `make_message` and `queue` leave the table as it is: the indices stay valid.
         for &i in &due {
             let ((link, id), s) = &mut self.streams[i];
@@ -1029,10 +1053,11 @@ impl VehicleEndpoint {
                 }
                 continue;
             }
-            if let Some(ms) = self.make_message(sim, id) {
-                for m in ms {
+            msgs.clear();
+            if self.make_message_into(sim, id, &mut msgs) {
+                for m in &msgs {
                     let mut bytes = self.buffer();
-                    codec::encode_v2_into(&m, SYSTEM_ID, COMPONENT_ID, self.seq, &mut bytes);
+                    codec::encode_v2_into(m, SYSTEM_ID, COMPONENT_ID, self.seq, &mut bytes);
                     self.seq = self.seq.wrapping_add(1);
                     if id != 105 {
                         // Kept in this poll's list, reusing the buffer an earlier poll left.
@@ -1049,16 +1074,12 @@ impl VehicleEndpoint {
                 }
             }
         }
+        for &i in &due {
+            self.due_heap.push(Reverse((self.streams[i].1.next_us, i)));
+        }
         self.due = due;
         self.sent_streams = sent;
-        self.streams_due_us = self
-            .streams
-            .iter()
-            .map(|(_, s)| s)
-            .filter(|s| s.interval_us.is_some())
-            .map(|s| s.next_us)
-            .min()
-            .unwrap_or(u64::MAX);
+        self.msgs = msgs;
     }
 
     fn update_battery(&mut self, sim: &Simulation, dt: f64) {
@@ -1140,56 +1161,75 @@ impl VehicleEndpoint {
 
     /// The message(s) with this id, built from the current state (None: not produced).
     pub(crate) fn make_message(&self, sim: &Simulation, id: u32) -> Option<Vec<AnyMessage>> {
+        let mut out = Vec::new();
+        self.make_message_into(sim, id, &mut out).then_some(out)
+    }
+
+    /// [`Self::make_message`] appending to `out` (false: not produced): the streams reuse
+    /// one list instead of allocating one per message.
+    fn make_message_into(&self, sim: &Simulation, id: u32, out: &mut Vec<AnyMessage>) -> bool {
         let ap = sim.autopilot();
         let now = sim.time();
         let frame = ap.frame();
         let home = frame.home();
         let est = ap.estimate();
         let boot_ms = now.as_millis_u32();
-        let one = |m: M| Some(vec![AnyMessage::Common(m)]);
+        fn one(out: &mut Vec<AnyMessage>, m: M) -> bool {
+            out.push(AnyMessage::Common(m));
+            true
+        }
         match id {
             0 => {
                 let armed = ap.armed();
-                one(M::HEARTBEAT(c::HEARTBEAT_DATA {
-                    custom_mode: ap.mode().px4_custom_mode(),
-                    mavtype: c::MavType::MAV_TYPE_QUADROTOR,
-                    autopilot: c::MavAutopilot::MAV_AUTOPILOT_PX4,
-                    base_mode: c::MavModeFlag::from_bits_truncate(flight_mode_base(
-                        ap.mode(),
-                        armed,
-                    )),
-                    system_status: if armed {
-                        c::MavState::MAV_STATE_ACTIVE
-                    } else {
-                        c::MavState::MAV_STATE_STANDBY
-                    },
-                    mavlink_version: 3,
-                }))
+                one(
+                    out,
+                    M::HEARTBEAT(c::HEARTBEAT_DATA {
+                        custom_mode: ap.mode().px4_custom_mode(),
+                        mavtype: c::MavType::MAV_TYPE_QUADROTOR,
+                        autopilot: c::MavAutopilot::MAV_AUTOPILOT_PX4,
+                        base_mode: c::MavModeFlag::from_bits_truncate(flight_mode_base(
+                            ap.mode(),
+                            armed,
+                        )),
+                        system_status: if armed {
+                            c::MavState::MAV_STATE_ACTIVE
+                        } else {
+                            c::MavState::MAV_STATE_STANDBY
+                        },
+                        mavlink_version: 3,
+                    }),
+                )
             }
             1 => {
                 let (present, health) = Self::sys_status_bits(sim);
                 let voltage = self.battery_voltage_v();
-                one(M::SYS_STATUS(c::SYS_STATUS_DATA {
-                    onboard_control_sensors_present: c::MavSysStatusSensor::from_bits_truncate(
-                        present,
-                    ),
-                    onboard_control_sensors_enabled: c::MavSysStatusSensor::from_bits_truncate(
-                        present,
-                    ),
-                    onboard_control_sensors_health: c::MavSysStatusSensor::from_bits_truncate(
-                        health,
-                    ),
-                    load: 200,
-                    voltage_battery: (voltage * 1000.0) as u16,
-                    current_battery: (self.battery_current_a(sim) * 100.0) as i16,
-                    battery_remaining: self.battery_remaining_pct(),
-                    ..Default::default()
-                }))
+                one(
+                    out,
+                    M::SYS_STATUS(c::SYS_STATUS_DATA {
+                        onboard_control_sensors_present: c::MavSysStatusSensor::from_bits_truncate(
+                            present,
+                        ),
+                        onboard_control_sensors_enabled: c::MavSysStatusSensor::from_bits_truncate(
+                            present,
+                        ),
+                        onboard_control_sensors_health: c::MavSysStatusSensor::from_bits_truncate(
+                            health,
+                        ),
+                        load: 200,
+                        voltage_battery: (voltage * 1000.0) as u16,
+                        current_battery: (self.battery_current_a(sim) * 100.0) as i16,
+                        battery_remaining: self.battery_remaining_pct(),
+                        ..Default::default()
+                    }),
+                )
             }
-            2 => one(M::SYSTEM_TIME(c::SYSTEM_TIME_DATA {
-                time_unix_usec: SIM_EPOCH_UNIX_US + now.0,
-                time_boot_ms: boot_ms,
-            })),
+            2 => one(
+                out,
+                M::SYSTEM_TIME(c::SYSTEM_TIME_DATA {
+                    time_unix_usec: SIM_EPOCH_UNIX_US + now.0,
+                    time_boot_ms: boot_ms,
+                }),
+            ),
             24 => {
                 let gps = sim.last_gps();
                 let fresh = sim.gps_valid();
@@ -1218,85 +1258,100 @@ impl VehicleEndpoint {
                     }
                     _ => (0, 0, 0, 0, 0, u16::MAX, u16::MAX, 0, 1, 0, 0, 0),
                 };
-                one(M::GPS_RAW_INT(c::GPS_RAW_INT_DATA {
-                    time_usec: gps.map(|g| g.time.0).unwrap_or(now.0),
-                    lat,
-                    lon,
-                    alt,
-                    eph,
-                    epv,
-                    vel,
-                    cog,
-                    fix_type: e(fix),
-                    satellites_visible: sats,
-                    alt_ellipsoid: alt,
-                    h_acc: hacc,
-                    v_acc: vacc,
-                    vel_acc: velacc,
-                    hdg_acc: 0,
-                    yaw: 0,
-                }))
+                one(
+                    out,
+                    M::GPS_RAW_INT(c::GPS_RAW_INT_DATA {
+                        time_usec: gps.map(|g| g.time.0).unwrap_or(now.0),
+                        lat,
+                        lon,
+                        alt,
+                        eph,
+                        epv,
+                        vel,
+                        cog,
+                        fix_type: e(fix),
+                        satellites_visible: sats,
+                        alt_ellipsoid: alt,
+                        h_acc: hacc,
+                        v_acc: vacc,
+                        vel_acc: velacc,
+                        hdg_acc: 0,
+                        yaw: 0,
+                    }),
+                )
             }
             30 => {
                 let (r, p, y) = est.q_nb.euler_angles();
                 let w = est.omega_b_rad_s;
-                one(M::ATTITUDE(c::ATTITUDE_DATA {
-                    time_boot_ms: boot_ms,
-                    roll: r as f32,
-                    pitch: p as f32,
-                    yaw: y as f32,
-                    rollspeed: w.x as f32,
-                    pitchspeed: w.y as f32,
-                    yawspeed: w.z as f32,
-                }))
+                one(
+                    out,
+                    M::ATTITUDE(c::ATTITUDE_DATA {
+                        time_boot_ms: boot_ms,
+                        roll: r as f32,
+                        pitch: p as f32,
+                        yaw: y as f32,
+                        rollspeed: w.x as f32,
+                        pitchspeed: w.y as f32,
+                        yawspeed: w.z as f32,
+                    }),
+                )
             }
             31 => {
                 let q = est.q_nb.quaternion();
                 let w = est.omega_b_rad_s;
-                one(M::ATTITUDE_QUATERNION(c::ATTITUDE_QUATERNION_DATA {
-                    time_boot_ms: boot_ms,
-                    q1: q.w as f32,
-                    q2: q.i as f32,
-                    q3: q.j as f32,
-                    q4: q.k as f32,
-                    rollspeed: w.x as f32,
-                    pitchspeed: w.y as f32,
-                    yawspeed: w.z as f32,
-                    repr_offset_q: [0.0; 4],
-                }))
+                one(
+                    out,
+                    M::ATTITUDE_QUATERNION(c::ATTITUDE_QUATERNION_DATA {
+                        time_boot_ms: boot_ms,
+                        q1: q.w as f32,
+                        q2: q.i as f32,
+                        q3: q.j as f32,
+                        q4: q.k as f32,
+                        rollspeed: w.x as f32,
+                        pitchspeed: w.y as f32,
+                        yawspeed: w.z as f32,
+                        repr_offset_q: [0.0; 4],
+                    }),
+                )
             }
             32 => {
                 if !est.hpos_valid {
-                    return Some(vec![]);
+                    return true;
                 }
                 let (p, v) = (est.pos_ned_m, est.vel_ned_m_s);
-                one(M::LOCAL_POSITION_NED(c::LOCAL_POSITION_NED_DATA {
-                    time_boot_ms: boot_ms,
-                    x: p.x as f32,
-                    y: p.y as f32,
-                    z: p.z as f32,
-                    vx: v.x as f32,
-                    vy: v.y as f32,
-                    vz: v.z as f32,
-                }))
+                one(
+                    out,
+                    M::LOCAL_POSITION_NED(c::LOCAL_POSITION_NED_DATA {
+                        time_boot_ms: boot_ms,
+                        x: p.x as f32,
+                        y: p.y as f32,
+                        z: p.z as f32,
+                        vx: v.x as f32,
+                        vy: v.y as f32,
+                        vz: v.z as f32,
+                    }),
+                )
             }
             33 => {
                 if !est.hpos_valid {
-                    return Some(vec![]);
+                    return true;
                 }
                 let geo = frame.to_geo(est.pos_ned_m);
                 let v = est.vel_ned_m_s;
-                one(M::GLOBAL_POSITION_INT(c::GLOBAL_POSITION_INT_DATA {
-                    time_boot_ms: boot_ms,
-                    lat: units::deg_to_e7(geo.lat_deg),
-                    lon: units::deg_to_e7(geo.lon_deg),
-                    alt: units::m_to_mm(home.alt_m - est.pos_ned_m.z),
-                    relative_alt: units::m_to_mm(-est.pos_ned_m.z),
-                    vx: units::m_s_to_cm_s(v.x),
-                    vy: units::m_s_to_cm_s(v.y),
-                    vz: units::m_s_to_cm_s(v.z),
-                    hdg: units::rad_to_cdeg_heading(est.q_nb.euler_angles().2),
-                }))
+                one(
+                    out,
+                    M::GLOBAL_POSITION_INT(c::GLOBAL_POSITION_INT_DATA {
+                        time_boot_ms: boot_ms,
+                        lat: units::deg_to_e7(geo.lat_deg),
+                        lon: units::deg_to_e7(geo.lon_deg),
+                        alt: units::m_to_mm(home.alt_m - est.pos_ned_m.z),
+                        relative_alt: units::m_to_mm(-est.pos_ned_m.z),
+                        vx: units::m_s_to_cm_s(v.x),
+                        vy: units::m_s_to_cm_s(v.y),
+                        vz: units::m_s_to_cm_s(v.z),
+                        hdg: units::rad_to_cdeg_heading(est.q_nb.euler_angles().2),
+                    }),
+                )
             }
             42 => {
                 let total = ap.mission().len() as u16;
@@ -1311,18 +1366,23 @@ impl VehicleEndpoint {
                 } else {
                     2
                 };
-                one(M::MISSION_CURRENT(c::MISSION_CURRENT_DATA {
-                    seq: ap.mission_seq(),
-                    total,
-                    mission_state: e(state),
-                    mission_mode: (ap.mode() == FlightMode::Mission) as u8,
-                    mission_id: self.stores.opaque_id(0),
-                    fence_id: self.stores.opaque_id(1),
-                    rally_points_id: self.stores.opaque_id(2),
-                }))
+                one(
+                    out,
+                    M::MISSION_CURRENT(c::MISSION_CURRENT_DATA {
+                        seq: ap.mission_seq(),
+                        total,
+                        mission_state: e(state),
+                        mission_mode: (ap.mode() == FlightMode::Mission) as u8,
+                        mission_id: self.stores.opaque_id(0),
+                        fence_id: self.stores.opaque_id(1),
+                        rally_points_id: self.stores.opaque_id(2),
+                    }),
+                )
             }
             105 => {
-                let imu = sim.last_imu()?;
+                let Some(imu) = sim.last_imu() else {
+                    return false;
+                };
                 let baro = sim.last_baro();
                 let yaw = est.q_nb.euler_angles().2;
                 let (a, g) = self
@@ -1333,24 +1393,27 @@ impl VehicleEndpoint {
                 let alt = baro.map(|b| b.alt_m).unwrap_or(0.0);
                 let pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * (home.alt_m + alt)).powf(5.25588);
                 let _ = yaw;
-                one(M::HIGHRES_IMU(c::HIGHRES_IMU_DATA {
-                    time_usec: imu.time.0,
-                    xacc: a.x as f32,
-                    yacc: a.y as f32,
-                    zacc: a.z as f32,
-                    xgyro: g.x as f32,
-                    ygyro: g.y as f32,
-                    zgyro: g.z as f32,
-                    xmag: m_b.x as f32,
-                    ymag: m_b.y as f32,
-                    zmag: m_b.z as f32,
-                    abs_pressure: pressure_hpa as f32,
-                    diff_pressure: 0.0,
-                    pressure_alt: (home.alt_m + alt) as f32,
-                    temperature: 25.0,
-                    fields_updated: c::HighresImuUpdatedFlags::from_bits_truncate(0x1FFF),
-                    id: 0,
-                }))
+                one(
+                    out,
+                    M::HIGHRES_IMU(c::HIGHRES_IMU_DATA {
+                        time_usec: imu.time.0,
+                        xacc: a.x as f32,
+                        yacc: a.y as f32,
+                        zacc: a.z as f32,
+                        xgyro: g.x as f32,
+                        ygyro: g.y as f32,
+                        zgyro: g.z as f32,
+                        xmag: m_b.x as f32,
+                        ymag: m_b.y as f32,
+                        zmag: m_b.z as f32,
+                        abs_pressure: pressure_hpa as f32,
+                        diff_pressure: 0.0,
+                        pressure_alt: (home.alt_m + alt) as f32,
+                        temperature: 25.0,
+                        fields_updated: c::HighresImuUpdatedFlags::from_bits_truncate(0x1FFF),
+                        id: 0,
+                    }),
+                )
             }
             108 => {
                 let t = sim.truth();
@@ -1359,45 +1422,51 @@ impl VehicleEndpoint {
                 let geo = frame.to_geo(t.pos_ned_m);
                 let a_b = t.q_nb.inverse() * t.acc_ned_m_s2;
                 let w = t.omega_b_rad_s;
-                one(M::SIM_STATE(c::SIM_STATE_DATA {
-                    q1: q.w as f32,
-                    q2: q.i as f32,
-                    q3: q.j as f32,
-                    q4: q.k as f32,
-                    roll: r as f32,
-                    pitch: p as f32,
-                    yaw: y as f32,
-                    xacc: a_b.x as f32,
-                    yacc: a_b.y as f32,
-                    zacc: a_b.z as f32,
-                    xgyro: w.x as f32,
-                    ygyro: w.y as f32,
-                    zgyro: w.z as f32,
-                    lat: geo.lat_deg as f32,
-                    lon: geo.lon_deg as f32,
-                    alt: (home.alt_m - t.pos_ned_m.z) as f32,
-                    std_dev_horz: 0.0,
-                    std_dev_vert: 0.0,
-                    vn: t.vel_ned_m_s.x as f32,
-                    ve: t.vel_ned_m_s.y as f32,
-                    vd: t.vel_ned_m_s.z as f32,
-                    lat_int: units::deg_to_e7(geo.lat_deg),
-                    lon_int: units::deg_to_e7(geo.lon_deg),
-                }))
+                one(
+                    out,
+                    M::SIM_STATE(c::SIM_STATE_DATA {
+                        q1: q.w as f32,
+                        q2: q.i as f32,
+                        q3: q.j as f32,
+                        q4: q.k as f32,
+                        roll: r as f32,
+                        pitch: p as f32,
+                        yaw: y as f32,
+                        xacc: a_b.x as f32,
+                        yacc: a_b.y as f32,
+                        zacc: a_b.z as f32,
+                        xgyro: w.x as f32,
+                        ygyro: w.y as f32,
+                        zgyro: w.z as f32,
+                        lat: geo.lat_deg as f32,
+                        lon: geo.lon_deg as f32,
+                        alt: (home.alt_m - t.pos_ned_m.z) as f32,
+                        std_dev_horz: 0.0,
+                        std_dev_vert: 0.0,
+                        vn: t.vel_ned_m_s.x as f32,
+                        ve: t.vel_ned_m_s.y as f32,
+                        vd: t.vel_ned_m_s.z as f32,
+                        lat_int: units::deg_to_e7(geo.lat_deg),
+                        lon_int: units::deg_to_e7(geo.lon_deg),
+                    }),
+                )
             }
             141 => {
                 let alt_local = -est.pos_ned_m.z;
-                one(M::ALTITUDE(c::ALTITUDE_DATA {
-                    time_usec: now.0,
-                    altitude_monotonic: (home.alt_m
-                        + sim.last_baro().map(|b| b.alt_m).unwrap_or(alt_local))
-                        as f32,
-                    altitude_amsl: (home.alt_m + alt_local) as f32,
-                    altitude_local: alt_local as f32,
-                    altitude_relative: alt_local as f32,
-                    altitude_terrain: f32::NAN,
-                    bottom_clearance: f32::NAN,
-                }))
+                one(
+                    out,
+                    M::ALTITUDE(c::ALTITUDE_DATA {
+                        time_usec: now.0,
+                        altitude_monotonic: (home.alt_m
+                            + sim.last_baro().map(|b| b.alt_m).unwrap_or(alt_local))
+                            as f32,
+                        altitude_amsl: (home.alt_m + alt_local) as f32,
+                        altitude_local: alt_local as f32,
+                        altitude_relative: alt_local as f32,
+                        altitude_terrain: f32::NAN,
+                        bottom_clearance: f32::NAN,
+                    }),
+                )
             }
             147 => {
                 let v = self.battery_voltage_v();
@@ -1405,37 +1474,46 @@ impl VehicleEndpoint {
                 for c in cells.iter_mut().take(4) {
                     *c = (v / 4.0 * 1000.0) as u16;
                 }
-                one(M::BATTERY_STATUS(c::BATTERY_STATUS_DATA {
-                    current_consumed: self.battery_used_mah as i32,
-                    energy_consumed: -1,
-                    temperature: i16::MAX,
-                    voltages: cells,
-                    current_battery: (self.battery_current_a(sim) * 100.0) as i16,
-                    id: 0,
-                    battery_function: c::MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
-                    mavtype: c::MavBatteryType::MAV_BATTERY_TYPE_LIPO,
-                    battery_remaining: self.battery_remaining_pct(),
-                    time_remaining: 0,
-                    charge_state: c::MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_OK,
-                    voltages_ext: [0; 4],
-                    mode: c::MavBatteryMode::MAV_BATTERY_MODE_UNKNOWN,
-                    fault_bitmask: c::MavBatteryFault::empty(),
-                }))
+                one(
+                    out,
+                    M::BATTERY_STATUS(c::BATTERY_STATUS_DATA {
+                        current_consumed: self.battery_used_mah as i32,
+                        energy_consumed: -1,
+                        temperature: i16::MAX,
+                        voltages: cells,
+                        current_battery: (self.battery_current_a(sim) * 100.0) as i16,
+                        id: 0,
+                        battery_function: c::MavBatteryFunction::MAV_BATTERY_FUNCTION_ALL,
+                        mavtype: c::MavBatteryType::MAV_BATTERY_TYPE_LIPO,
+                        battery_remaining: self.battery_remaining_pct(),
+                        time_remaining: 0,
+                        charge_state: c::MavBatteryChargeState::MAV_BATTERY_CHARGE_STATE_OK,
+                        voltages_ext: [0; 4],
+                        mode: c::MavBatteryMode::MAV_BATTERY_MODE_UNKNOWN,
+                        fault_bitmask: c::MavBatteryFault::empty(),
+                    }),
+                )
             }
-            148 => Some(vec![self.autopilot_version()]),
-            242 => one(M::HOME_POSITION(c::HOME_POSITION_DATA {
-                latitude: units::deg_to_e7(home.lat_deg),
-                longitude: units::deg_to_e7(home.lon_deg),
-                altitude: units::m_to_mm(home.alt_m),
-                x: 0.0,
-                y: 0.0,
-                z: 0.0,
-                q: [1.0, 0.0, 0.0, 0.0],
-                approach_x: 0.0,
-                approach_y: 0.0,
-                approach_z: 0.0,
-                time_usec: now.0,
-            })),
+            148 => {
+                out.push(self.autopilot_version());
+                true
+            }
+            242 => one(
+                out,
+                M::HOME_POSITION(c::HOME_POSITION_DATA {
+                    latitude: units::deg_to_e7(home.lat_deg),
+                    longitude: units::deg_to_e7(home.lon_deg),
+                    altitude: units::m_to_mm(home.alt_m),
+                    x: 0.0,
+                    y: 0.0,
+                    z: 0.0,
+                    q: [1.0, 0.0, 0.0, 0.0],
+                    approach_x: 0.0,
+                    approach_y: 0.0,
+                    approach_z: 0.0,
+                    time_usec: now.0,
+                }),
+            ),
             245 => {
                 let landed = match ap.landed_state() {
                     LandedState::OnGround => 1,
@@ -1443,34 +1521,34 @@ impl VehicleEndpoint {
                     LandedState::Takeoff => 3,
                     LandedState::Landing => 4,
                 };
-                one(M::EXTENDED_SYS_STATE(c::EXTENDED_SYS_STATE_DATA {
-                    vtol_state: c::MavVtolState::MAV_VTOL_STATE_UNDEFINED,
-                    landed_state: e(landed),
-                }))
+                one(
+                    out,
+                    M::EXTENDED_SYS_STATE(c::EXTENDED_SYS_STATE_DATA {
+                        vtol_state: c::MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+                        landed_state: e(landed),
+                    }),
+                )
             }
             52601 => {
                 let gbs = &sim.config.world.gbs;
-                Some(
-                    gbs.iter()
-                        .map(|g| {
-                            let geo = frame.to_geo(Vector3::new(g.pos_ned_m.x, g.pos_ned_m.y, 0.0));
-                            dialect::MavMessage::RCAAPF_GBS(dialect::RCAAPF_GBS_DATA {
-                                lat: units::deg_to_e7(geo.lat_deg),
-                                lon: units::deg_to_e7(geo.lon_deg),
-                                north_m: g.pos_ned_m.x as f32,
-                                east_m: g.pos_ned_m.y as f32,
-                                up_m: -g.pos_ned_m.z as f32,
-                                p0_dbm: g.p0_dbm as f32,
-                                alpha: g.alpha as f32,
-                                gbs_id: g.id,
-                                count: gbs.len() as u8,
-                            })
-                            .into()
-                        })
-                        .collect(),
-                )
+                out.extend(gbs.iter().map(|g| {
+                    let geo = frame.to_geo(Vector3::new(g.pos_ned_m.x, g.pos_ned_m.y, 0.0));
+                    dialect::MavMessage::RCAAPF_GBS(dialect::RCAAPF_GBS_DATA {
+                        lat: units::deg_to_e7(geo.lat_deg),
+                        lon: units::deg_to_e7(geo.lon_deg),
+                        north_m: g.pos_ned_m.x as f32,
+                        east_m: g.pos_ned_m.y as f32,
+                        up_m: -g.pos_ned_m.z as f32,
+                        p0_dbm: g.p0_dbm as f32,
+                        alpha: g.alpha as f32,
+                        gbs_id: g.id,
+                        count: gbs.len() as u8,
+                    })
+                    .into()
+                }));
+                true
             }
-            _ => None,
+            _ => false,
         }
     }
 
