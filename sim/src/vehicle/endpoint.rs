@@ -163,10 +163,34 @@ pub struct VehicleEndpoint {
     battery_used_mah: f64,
     /// (bits of x, x^1.5) of the last battery current computed ([`Self::thrust_pow_1_5`]).
     thrust_pow: std::cell::Cell<(u64, f64)>,
+    /// HIGHRES_IMU's pressure power law, for the last barometer altitude (the stream runs
+    /// faster than the barometer).
+    pressure_pow: LastPow,
+    /// GPS_RAW_INT's position, for the last GPS fix converted (the two links' streams often
+    /// report the same fix).
+    gps_geo: std::cell::Cell<Option<([u64; 3], GeoPoint)>>,
     last_poll: Option<SimTime>,
     statustext_id: u16,
     frames: Vec<Frame>,
     errors: Vec<DecodeError>,
+}
+
+/// `x.powf(e)` remembered for the last (`x`, `e`): the same bits, computed once per input.
+#[derive(Debug, Default)]
+struct LastPow(std::cell::Cell<Option<(u64, u64, f64)>>);
+
+impl LastPow {
+    fn pow(&self, x: f64, e: f64) -> f64 {
+        let key = (x.to_bits(), e.to_bits());
+        if let Some((kx, ke, y)) = self.0.get() {
+            if (kx, ke) == key {
+                return y;
+            }
+        }
+        let y = x.powf(e);
+        self.0.set(Some((key.0, key.1, y)));
+        y
+    }
 }
 
 fn flight_mode_base(mode: FlightMode, armed: bool) -> u8 {
@@ -229,6 +253,8 @@ impl VehicleEndpoint {
             imu_mean: None,
             battery_used_mah: 0.0,
             thrust_pow: std::cell::Cell::new((f64::NAN.to_bits(), f64::NAN)),
+            pressure_pow: LastPow::default(),
+            gps_geo: std::cell::Cell::new(None),
             last_poll: None,
             statustext_id: 0,
             frames: Vec::new(),
@@ -350,24 +376,27 @@ impl VehicleEndpoint {
             self.stats.frames_in += 1;
             // MAVLink routing as PX4 does with forwarding on: frames from other components
             // (a companion, a second GCS) go out on the other links too.
-            if (f.header.system_id, f.header.component_id) != (SYSTEM_ID, COMPONENT_ID)
+            let forward = (f.header.system_id, f.header.component_id) != (SYSTEM_ID, COMPONENT_ID)
                 && self.links > 1
-                && f.message.is_ok()
-            {
-                let bytes = reframe(f);
-                if self.outbox.len() >= OUTBOX_MAX {
-                    self.outbox.pop_front();
-                    self.stats.dropped_out += 1;
+                && f.message.is_ok();
+            if forward || self.tlog.is_some() {
+                // One re-serialisation, into a recycled buffer, for the tlog and the forward.
+                let mut bytes = self.buffer();
+                reframe_into(f, &mut bytes);
+                self.log(now, &bytes);
+                if forward {
+                    if self.outbox.len() >= OUTBOX_MAX {
+                        self.outbox.pop_front();
+                        self.stats.dropped_out += 1;
+                    }
+                    self.outbox.push_back(Outgoing {
+                        link: None,
+                        skip: Some(link),
+                        bytes,
+                    });
+                } else {
+                    self.recycle(bytes);
                 }
-                self.outbox.push_back(Outgoing {
-                    link: None,
-                    skip: Some(link),
-                    bytes,
-                });
-            }
-            if self.tlog.is_some() {
-                let raw = reframe(f);
-                self.log(now, &raw);
             }
             match &f.message {
                 Ok(AnyMessage::Common(m)) => self.handle_message(sim, link, f, m),
@@ -1235,7 +1264,15 @@ impl VehicleEndpoint {
                 let fresh = sim.gps_valid();
                 let (lat, lon, alt, vel, cog, eph, epv, sats, fix, hacc, vacc, velacc) = match gps {
                     Some(g) if fresh => {
-                        let geo = frame.to_geo(g.pos_ned_m);
+                        let key = g.pos_ned_m.map(f64::to_bits).into();
+                        let geo = match self.gps_geo.get() {
+                            Some((k, geo)) if k == key => geo,
+                            _ => {
+                                let geo = frame.to_geo(g.pos_ned_m);
+                                self.gps_geo.set(Some((key, geo)));
+                                geo
+                            }
+                        };
                         let v = g.vel_ned_m_s;
                         let gs = v.xy().norm();
                         (
@@ -1384,15 +1421,16 @@ impl VehicleEndpoint {
                     return false;
                 };
                 let baro = sim.last_baro();
-                let yaw = est.q_nb.euler_angles().2;
                 let (a, g) = self
                     .imu_mean
                     .unwrap_or((imu.accel_b_m_s2, imu.gyro_b_rad_s));
                 // A 0.5 gauss field pointing north, dip ignored, in the body frame.
                 let m_b = est.q_nb.inverse() * Vector3::new(0.5, 0.0, 0.0);
                 let alt = baro.map(|b| b.alt_m).unwrap_or(0.0);
-                let pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * (home.alt_m + alt)).powf(5.25588);
-                let _ = yaw;
+                let pressure_hpa = 1013.25
+                    * self
+                        .pressure_pow
+                        .pow(1.0 - 2.25577e-5 * (home.alt_m + alt), 5.25588);
                 one(
                     out,
                     M::HIGHRES_IMU(c::HIGHRES_IMU_DATA {
@@ -1580,25 +1618,27 @@ impl VehicleEndpoint {
     }
 }
 
-/// A received frame re-serialised for the tlog (the bytes as they came, minus any signature).
-fn reframe(f: &Frame) -> Vec<u8> {
+/// A received frame re-serialised into `out` (cleared first) for the tlog and forwarding (the
+/// bytes as they came, minus any signature).
+fn reframe_into(f: &Frame, out: &mut Vec<u8>) {
     let id = f.header.message_id;
     let extra = codec_extra(id);
+    out.clear();
+    out.reserve(10 + f.payload.len() + 2);
     if f.header.version == 1 {
-        let mut out = vec![
+        out.extend_from_slice(&[
             0xFE,
             f.payload.len() as u8,
             f.header.sequence,
             f.header.system_id,
             f.header.component_id,
             id as u8,
-        ];
+        ]);
         out.extend_from_slice(&f.payload);
         let crc = codec::calculate_crc(&out[1..], extra);
         out.extend_from_slice(&crc.to_le_bytes());
-        out
     } else {
-        let mut out = vec![
+        out.extend_from_slice(&[
             0xFD,
             f.payload.len() as u8,
             0,
@@ -1609,11 +1649,10 @@ fn reframe(f: &Frame) -> Vec<u8> {
             (id & 0xFF) as u8,
             ((id >> 8) & 0xFF) as u8,
             ((id >> 16) & 0xFF) as u8,
-        ];
+        ]);
         out.extend_from_slice(&f.payload);
         let crc = codec::calculate_crc(&out[1..], extra);
         out.extend_from_slice(&crc.to_le_bytes());
-        out
     }
 }
 
