@@ -65,48 +65,55 @@ impl ScriptedGcs {
         self.done
     }
     pub fn handle_datagram(&mut self, bytes: &[u8]) {
-        let (mut frames, mut errors) = (Vec::new(), Vec::new());
-        // It reads only what it acts on (the telemetry streams are dropped unread).
-        codec::decode_datagram_where(bytes, Self::reads, &mut frames, &mut errors);
-        for f in frames {
-            let Ok(AnyMessage::Common(m)) = f.message else {
-                continue;
-            };
-            if let M::STATUSTEXT(s) = &m {
-                let text = String::from_utf8_lossy(s.text.as_ref())
-                    .trim_end_matches('\0')
-                    .to_string();
-                self.statustexts.push((self.now_us as f64 * 1e-6, text));
-            }
-            if f.header.component_id != 1 {
-                continue;
-            }
-            match &m {
-                M::SYSTEM_TIME(t) => self.now_us = self.now_us.max(t.time_boot_ms as u64 * 1000),
-                M::HEARTBEAT(h) => {
-                    self.armed = h.base_mode.bits() & 128 != 0;
-                    if self.armed {
-                        self.flew = true;
-                    }
+        // It reads only what it acts on (the telemetry streams are dropped unread), each frame
+        // as it is decoded (no list of frames, no payload copies); malformed frames are dropped.
+        codec::visit_datagram_where(
+            bytes,
+            Self::reads,
+            |header, _, message| {
+                if let Ok(AnyMessage::Common(m)) = &message {
+                    self.on_message(header.component_id, m);
                 }
-                _ => {}
-            }
-            let now = self.now_us;
-            if let Some(u) = self.upload.as_mut() {
-                match u.on_message(&mut self.out, now, &m) {
-                    Progress::Done(()) => {
-                        self.upload = None;
-                        self.step += 1;
-                    }
-                    Progress::Failed(_) => self.upload = None, // retried by poll
-                    Progress::Pending => {}
+            },
+            |_| {},
+        );
+    }
+    /// One message it reads, from component `component_id` of the vehicle.
+    fn on_message(&mut self, component_id: u8, m: &M) {
+        if let M::STATUSTEXT(s) = m {
+            let text = String::from_utf8_lossy(s.text.as_ref())
+                .trim_end_matches('\0')
+                .to_string();
+            self.statustexts.push((self.now_us as f64 * 1e-6, text));
+        }
+        if component_id != 1 {
+            return;
+        }
+        match m {
+            M::SYSTEM_TIME(t) => self.now_us = self.now_us.max(t.time_boot_ms as u64 * 1000),
+            M::HEARTBEAT(h) => {
+                self.armed = h.base_mode.bits() & 128 != 0;
+                if self.armed {
+                    self.flew = true;
                 }
             }
-            if let Some(c) = self.command.as_mut() {
-                if !matches!(c.on_message(&m), Progress::Pending) {
-                    self.command = None;
+            _ => {}
+        }
+        let now = self.now_us;
+        if let Some(u) = self.upload.as_mut() {
+            match u.on_message(&mut self.out, now, m) {
+                Progress::Done(()) => {
+                    self.upload = None;
                     self.step += 1;
                 }
+                Progress::Failed(_) => self.upload = None, // retried by poll
+                Progress::Pending => {}
+            }
+        }
+        if let Some(c) = self.command.as_mut() {
+            if !matches!(c.on_message(m), Progress::Pending) {
+                self.command = None;
+                self.step += 1;
             }
         }
     }

@@ -519,9 +519,9 @@ impl Companion {
                 if (header.system_id, header.component_id) != (1, 1) {
                     return;
                 }
-                match message {
-                    Ok(AnyMessage::Common(m)) => self.on_message(&m),
-                    Ok(AnyMessage::Rcaapf(m)) => self.on_project_message(&m),
+                match &message {
+                    Ok(AnyMessage::Common(m)) => self.on_message(m),
+                    Ok(AnyMessage::Rcaapf(m)) => self.on_project_message(m),
                     Err(_) => {}
                 }
             },

@@ -66,15 +66,33 @@ pub enum DecodeError {
     InvalidFields(u32),
 }
 
-fn extra_crc(id: u32) -> Option<u8> {
-    if dialect::MavMessage::default_message_from_id(id).is_some() {
-        return Some(dialect::MavMessage::extra_crc(id));
-    }
-    common::MavMessage::default_message_from_id(id).map(|_| common::MavMessage::extra_crc(id))
+/// Which dialect knows message `id`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Known {
+    Common,
+    Project,
 }
 
-fn parse(version: MavlinkVersion, id: u32, payload: &[u8]) -> Result<AnyMessage, DecodeError> {
+/// The dialect that knows `id` and the message's CRC_EXTRA (None: unknown id).
+fn lookup(id: u32) -> Option<(Known, u8)> {
     if dialect::MavMessage::default_message_from_id(id).is_some() {
+        return Some((Known::Project, dialect::MavMessage::extra_crc(id)));
+    }
+    // `extra_crc` is 0 for an unknown id (and for a known message or two): only then does the
+    // id need the dialect's table to tell.
+    let extra = common::MavMessage::extra_crc(id);
+    (extra != 0 || common::MavMessage::default_message_from_id(id).is_some())
+        .then_some((Known::Common, extra))
+}
+
+/// Parses the payload of a message of a known id (`known` from [`lookup`]).
+fn parse(
+    known: Known,
+    version: MavlinkVersion,
+    id: u32,
+    payload: &[u8],
+) -> Result<AnyMessage, DecodeError> {
+    if known == Known::Project {
         return dialect::MavMessage::parse(version, id, payload)
             .map(AnyMessage::Rcaapf)
             .map_err(|_| DecodeError::InvalidFields(id));
@@ -88,7 +106,8 @@ fn parse(version: MavlinkVersion, id: u32, payload: &[u8]) -> Result<AnyMessage,
 /// 0xFFFF, no final XOR; `crc_accumulate` of the MAVLink C library) over `data` and then the
 /// message's `extra_crc` byte. Same value as `mavlink_core::calculate_crc` (tested), computed
 /// eight bytes at a time with sliced tables ("slicing-by-8", Kounavis and Berry, Intel 2005):
-/// the byte-wise table walk was 8 % of a full in-process mission.
+/// the byte-wise table walk was 8 % of a full in-process mission. The last 0..7 bytes go four
+/// at a time, then one at a time.
 pub fn calculate_crc(data: &[u8], extra_crc: u8) -> u16 {
     let mut crc: u16 = 0xFFFF;
     let mut chunks = data.chunks_exact(8);
@@ -103,10 +122,25 @@ pub fn calculate_crc(data: &[u8], extra_crc: u8) -> u16 {
             ^ CRC_TABLES[1][c[6] as usize]
             ^ CRC_TABLES[0][c[7] as usize];
     }
-    for &b in chunks.remainder().iter().chain(std::iter::once(&extra_crc)) {
-        crc = (crc >> 8) ^ CRC_TABLES[0][((crc ^ u16::from(b)) & 0xFF) as usize];
+    let mut rest = chunks.remainder();
+    if let [b0, b1, b2, b3, tail @ ..] = rest {
+        // Four bytes at once with the same tables ("slicing-by-4").
+        let lo = crc ^ u16::from_le_bytes([*b0, *b1]);
+        crc = CRC_TABLES[3][(lo & 0xFF) as usize]
+            ^ CRC_TABLES[2][(lo >> 8) as usize]
+            ^ CRC_TABLES[1][*b2 as usize]
+            ^ CRC_TABLES[0][*b3 as usize];
+        rest = tail;
     }
-    crc
+    for &b in rest {
+        crc = crc_byte(crc, b);
+    }
+    crc_byte(crc, extra_crc)
+}
+
+/// One byte through the CRC register (`crc_accumulate`).
+fn crc_byte(crc: u16, b: u8) -> u16 {
+    (crc >> 8) ^ CRC_TABLES[0][((crc ^ u16::from(b)) & 0xFF) as usize]
 }
 
 /// `CRC_TABLES[0][b]`: the CRC register after shifting byte `b` through it from zero;
@@ -226,7 +260,7 @@ pub fn visit_datagram_where(
             i += total;
             continue;
         }
-        let Some(extra) = extra_crc(msgid) else {
+        let Some((known, extra)) = lookup(msgid) else {
             // Unknown message: its CRC cannot be checked; skip the frame as framed.
             on_error(DecodeError::UnknownMessage(msgid));
             i += total;
@@ -250,7 +284,7 @@ pub fn visit_datagram_where(
         } else {
             MavlinkVersion::V1
         };
-        let message = parse(mv, msgid, payload);
+        let message = parse(known, mv, msgid, payload);
         on_frame(
             FrameHeader {
                 version,
@@ -282,29 +316,74 @@ pub fn encode_v2_into(
     sequence: u8,
     out: &mut Vec<u8>,
 ) {
-    let mut payload = [0u8; 255];
+    // The frame is built in place: `ser` writes the payload right after the header.
+    let mut frame = [0u8; V2_HEADER_LEN + 255 + 2];
+    let payload = &mut frame[V2_HEADER_LEN..V2_HEADER_LEN + 255];
     let (len, id, extra) = match msg {
         AnyMessage::Common(m) => (
-            m.ser(MavlinkVersion::V2, &mut payload),
+            m.ser(MavlinkVersion::V2, payload),
             m.message_id(),
             common::MavMessage::extra_crc(m.message_id()),
         ),
         AnyMessage::Rcaapf(m) => (
-            m.ser(MavlinkVersion::V2, &mut payload),
+            m.ser(MavlinkVersion::V2, payload),
             m.message_id(),
             dialect::MavMessage::extra_crc(m.message_id()),
         ),
     };
-    // `ser` has already trimmed the trailing zeros (MAVLink 2 payload truncation).
-    encode_v2_raw_into(
+    // `ser` has already trimmed the trailing zeros (MAVLink 2 payload truncation);
+    // `finish_v2` trims as `encode_v2_raw_into` does, which changes nothing then.
+    finish_v2(
+        &mut frame,
+        len,
         id,
-        &payload[..len],
         extra,
         system_id,
         component_id,
         sequence,
         out,
     );
+}
+
+/// Length of a MAVLink 2 header (magic to message id).
+const V2_HEADER_LEN: usize = 10;
+
+/// Completes a MAVLink 2 frame whose payload (`len` bytes) is in `frame` after the header:
+/// trims the payload's trailing zeros (keeping one byte), writes the header and the CRC, and
+/// copies the frame to `out` (cleared first).
+#[allow(clippy::too_many_arguments)]
+fn finish_v2(
+    frame: &mut [u8; V2_HEADER_LEN + 255 + 2],
+    len: usize,
+    message_id: u32,
+    extra_crc: u8,
+    system_id: u8,
+    component_id: u8,
+    sequence: u8,
+    out: &mut Vec<u8>,
+) {
+    let mut len = len.min(255);
+    while len > 1 && frame[V2_HEADER_LEN + len - 1] == 0 {
+        len -= 1;
+    }
+    let id = message_id;
+    frame[..V2_HEADER_LEN].copy_from_slice(&[
+        0xFD,
+        len as u8,
+        0,
+        0,
+        sequence,
+        system_id,
+        component_id,
+        (id & 0xFF) as u8,
+        ((id >> 8) & 0xFF) as u8,
+        ((id >> 16) & 0xFF) as u8,
+    ]);
+    let end = V2_HEADER_LEN + len;
+    let crc = calculate_crc(&frame[1..end], extra_crc);
+    frame[end..end + 2].copy_from_slice(&crc.to_le_bytes());
+    out.clear();
+    out.extend_from_slice(&frame[..end + 2]);
 }
 
 /// A MAVLink 2 frame around a raw payload (for fields the dialect's enums cannot hold, such
@@ -340,28 +419,19 @@ pub fn encode_v2_raw_into(
     sequence: u8,
     out: &mut Vec<u8>,
 ) {
-    let mut len = payload.len().min(255);
-    while len > 1 && payload[len - 1] == 0 {
-        len -= 1;
-    }
-    let id = message_id;
-    out.clear();
-    out.reserve(12 + len);
-    out.extend_from_slice(&[
-        0xFD,
-        len as u8,
-        0,
-        0,
-        sequence,
+    let len = payload.len().min(255);
+    let mut frame = [0u8; V2_HEADER_LEN + 255 + 2];
+    frame[V2_HEADER_LEN..V2_HEADER_LEN + len].copy_from_slice(&payload[..len]);
+    finish_v2(
+        &mut frame,
+        len,
+        message_id,
+        extra_crc,
         system_id,
         component_id,
-        (id & 0xFF) as u8,
-        ((id >> 8) & 0xFF) as u8,
-        ((id >> 16) & 0xFF) as u8,
-    ]);
-    out.extend_from_slice(&payload[..len]);
-    let crc = calculate_crc(&out[1..], extra_crc);
-    out.extend_from_slice(&crc.to_le_bytes());
+        sequence,
+        out,
+    );
 }
 
 /// Gives an unsigned MAVLink 2 frame of [`encode_v2`] another sequence number and the CRC

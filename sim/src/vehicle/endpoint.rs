@@ -1048,7 +1048,7 @@ impl VehicleEndpoint {
         // In table order, (link, id), as a walk of the table finds them.
         due.sort_unstable();
         // `make_message` and `queue` leave the table as it is: the indices stay valid.
-        for &i in &due {
+        for (k, &i) in due.iter().enumerate() {
             let ((link, id), s) = &mut self.streams[i];
             let (link, id) = (*link, *id);
             let iv = s.interval_us.unwrap_or(u64::MAX);
@@ -1088,8 +1088,9 @@ impl VehicleEndpoint {
                     let mut bytes = self.buffer();
                     codec::encode_v2_into(m, SYSTEM_ID, COMPONENT_ID, self.seq, &mut bytes);
                     self.seq = self.seq.wrapping_add(1);
-                    if id != 105 {
-                        // Kept in this poll's list, reusing the buffer an earlier poll left.
+                    if id != 105 && due[k + 1..].iter().any(|&j| self.streams[j].0 .1 == id) {
+                        // A later link of this poll wants it too: kept in this poll's list,
+                        // reusing the buffer an earlier poll left.
                         if let Some((i, b)) = sent.get_mut(self.sent_len) {
                             *i = id;
                             b.clear();
