@@ -8,8 +8,7 @@
 //! MAV_AUTOPILOT_PX4, PX4 custom modes, the PX4 command, mission and parameter protocols
 //! (`../shared/MAVLINK-VEHICLE.md` lists what pymavlink and MAVSDK need).
 
-use std::cmp::Reverse;
-use std::collections::{BTreeMap, BinaryHeap, VecDeque};
+use std::collections::{BTreeMap, VecDeque};
 
 use mavlink::dialects::common::{self as c, MavMessage as M};
 use nalgebra::{Vector2, Vector3};
@@ -130,12 +129,14 @@ pub struct VehicleEndpoint {
     /// Telemetry streams per (link, message id), sorted by that key: SET_MESSAGE_INTERVAL
     /// sets the rate on the link it came from, as PX4 does per MAVLink instance.
     streams: Vec<((usize, u32), Stream)>,
-    /// (`next_us`, index in `streams`) of every enabled stream, earliest first: `poll` looks
-    /// at the streams only when the earliest is due (it runs every physics step; most steps
-    /// have nothing due) and then takes out just the due ones, instead of walking the whole
-    /// table (a few dozen streams) twice at every due time, the IMU rate once a companion asks
-    /// for HIGHRES_IMU. Rebuilt whenever the table changes ([`Self::rebuild_due`]).
-    due_heap: BinaryHeap<Reverse<(u64, usize)>>,
+    /// `next_us` of each stream of `streams` (same index), `u64::MAX` when it is disabled:
+    /// what `poll_streams` scans, a flat array of times rather than the table's (key,
+    /// `Option` interval, time) rows. Refilled whenever the table changes
+    /// ([`Self::sync_due`]).
+    streams_next_us: Vec<u64>,
+    /// The earliest of `streams_next_us`: `poll` looks at the streams only from then on (it
+    /// runs every physics step; most steps have nothing due).
+    streams_due_us: u64,
     /// Scratch list of the streams due in one `poll` (kept to reuse its allocation).
     due: Vec<usize>,
     /// Scratch list of the messages of one stream (kept to reuse its allocation).
@@ -237,7 +238,8 @@ impl VehicleEndpoint {
             links: links.max(1),
             seq: 0,
             streams,
-            due_heap: BinaryHeap::new(),
+            streams_next_us: Vec::new(),
+            streams_due_us: 0,
             due: Vec::new(),
             msgs: Vec::new(),
             sent_streams: Vec::new(),
@@ -260,19 +262,24 @@ impl VehicleEndpoint {
             frames: Vec::new(),
             errors: Vec::new(),
         };
-        ep.rebuild_due();
+        ep.sync_due();
         ep
     }
 
-    /// Refills [`Self::due_heap`] from the stream table (after a change to the table).
-    fn rebuild_due(&mut self) {
-        self.due_heap = self
+    /// Refills [`Self::streams_next_us`] and [`Self::streams_due_us`] from the stream table
+    /// (after a change to the table).
+    fn sync_due(&mut self) {
+        self.streams_next_us = self
             .streams
             .iter()
-            .enumerate()
-            .filter(|(_, (_, s))| s.interval_us.is_some())
-            .map(|(i, (_, s))| Reverse((s.next_us, i)))
+            .map(|(_, s)| s.interval_us.map_or(u64::MAX, |_| s.next_us))
             .collect();
+        self.streams_due_us = self
+            .streams_next_us
+            .iter()
+            .copied()
+            .min()
+            .unwrap_or(u64::MAX);
     }
 
     pub fn links(&self) -> usize {
@@ -810,7 +817,7 @@ impl VehicleEndpoint {
                     Ok(i) => self.streams[i].1 = stream,
                     Err(i) => self.streams.insert(i, ((link, id), stream)),
                 }
-                self.rebuild_due();
+                self.sync_due();
                 ACCEPTED
             }
             420 => {
@@ -1004,11 +1011,7 @@ impl VehicleEndpoint {
                 }
             }
         }
-        if self
-            .due_heap
-            .peek()
-            .is_some_and(|Reverse((t_us, _))| *t_us <= now.0)
-        {
+        if now.0 >= self.streams_due_us {
             self.poll_streams(sim, now);
         }
         if self.rss_enabled {
@@ -1038,15 +1041,15 @@ impl VehicleEndpoint {
         let mut msgs = std::mem::take(&mut self.msgs);
         self.sent_len = 0;
         due.clear();
-        while let Some(&Reverse((t_us, i))) = self.due_heap.peek() {
-            if t_us > now.0 {
-                break;
+        // The due streams in table order, (link, id), and the earliest time of the others.
+        let mut next_due_us = u64::MAX;
+        for (i, &t_us) in self.streams_next_us.iter().enumerate() {
+            if t_us <= now.0 {
+                due.push(i);
+            } else {
+                next_due_us = next_due_us.min(t_us);
             }
-            self.due_heap.pop();
-            due.push(i);
         }
-        // In table order, (link, id), as a walk of the table finds them.
-        due.sort_unstable();
         // `make_message` and `queue` leave the table as it is: the indices stay valid.
         for (k, &i) in due.iter().enumerate() {
             let ((link, id), s) = &mut self.streams[i];
@@ -1057,6 +1060,8 @@ impl VehicleEndpoint {
             } else {
                 s.next_us + iv
             };
+            self.streams_next_us[i] = s.next_us;
+            next_due_us = next_due_us.min(s.next_us);
             if id == 105 {
                 // The mean since this link's previous HIGHRES_IMU.
                 let (a, g, n) = sim.imu_sums();
@@ -1104,9 +1109,7 @@ impl VehicleEndpoint {
                 }
             }
         }
-        for &i in &due {
-            self.due_heap.push(Reverse((self.streams[i].1.next_us, i)));
-        }
+        self.streams_due_us = next_due_us;
         self.due = due;
         self.sent_streams = sent;
         self.msgs = msgs;
