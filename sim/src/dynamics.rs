@@ -20,6 +20,31 @@ pub const GRAVITY_M_S2: f64 = 9.80665;
 /// ISA sea-level air density, kg/m^3 (relates `drag_coeff` to PX4's ballistic coefficient).
 pub const AIR_DENSITY_KG_M3: f64 = 1.225;
 
+/// The yaw (rad) of `q.euler_angles()` (ZYX), the same bits, without the roll's `atan2`: the
+/// compass model and the estimator's heading correction need only the yaw, 50 times a second.
+///
+/// nalgebra forms the rotation matrix R(q) and, away from gimbal lock (|R_20| < 1), takes
+/// pitch = -asin(R_20) and yaw = atan2(R_10 / cos(pitch), R_00 / cos(pitch)) (Slabaugh); at
+/// gimbal lock the yaw is 0. The matrix entries are written exactly as nalgebra's
+/// `to_rotation_matrix` writes them.
+pub fn euler_yaw_rad(q: &UnitQuaternion<f64>) -> f64 {
+    let (i, j, k, w) = (q.i, q.j, q.k, q.w);
+    let (ww, ii, jj, kk) = (w * w, i * i, j * j, k * k);
+    let ij = i * j * 2.0;
+    let wk = w * k * 2.0;
+    let wj = w * j * 2.0;
+    let ik = i * k * 2.0;
+    let r20 = ik - wj;
+    if r20.abs() < 1.0 {
+        let theta_cos = (-r20.asin()).cos();
+        let r10 = wk + ij;
+        let r00 = ww + ii - jj - kk;
+        (r10 / theta_cos).atan2(r00 / theta_cos)
+    } else {
+        0.0
+    }
+}
+
 /// Airframe and motor parameters. Defaults: the F450-class frame of bobzwik/Quadcopter_SimCon.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -205,6 +230,45 @@ struct Deriv {
     dn: Vector4<f64>,
 }
 
+/// `R(q) v` for `v = [0, 0, z]`: nalgebra's `v + w t + u x t`, `t = 2 u x v` (`u` the vector
+/// part, `w` the scalar part of `q`), with the products by `v`'s zeros left out. Adding or
+/// subtracting an exact zero leaves a value unchanged, so this is the same rotation, bit for
+/// bit (the sign of a zero result aside). Like nalgebra's, it does not assume |q| = 1 beyond
+/// the formula: the RK4 stages rotate by their unnormalised quaternions.
+#[inline]
+fn rotate_z(q: &Quaternion<f64>, z: f64) -> Vector3<f64> {
+    let (ux, uy, uz, w) = (q.i, q.j, q.k, q.w);
+    let tx = (uy * z) * 2.0;
+    let ty = -(ux * z) * 2.0;
+    Vector3::new(tx * w - uz * ty, ty * w + uz * tx, (ux * ty - uy * tx) + z)
+}
+
+/// `R(q) v` for `v = [x, y, 0]`, as [`rotate_z`] (nalgebra's formula without `v`'s zero).
+#[inline]
+fn rotate_xy(q: &Quaternion<f64>, x: f64, y: f64) -> Vector3<f64> {
+    let (ux, uy, uz, w) = (q.i, q.j, q.k, q.w);
+    let t = Vector3::new(-(uz * y), uz * x, ux * y - uy * x) * 2.0;
+    let c = Vector3::new(
+        uy * t.z - uz * t.y,
+        uz * t.x - ux * t.z,
+        ux * t.y - uy * t.x,
+    );
+    Vector3::new(t.x * w + c.x + x, t.y * w + c.y + y, t.z * w + c.z)
+}
+
+/// `q (x) [0, w]`: nalgebra's Hamilton product with the scalar part of the right factor zero,
+/// its products left out (same bits, as in [`rotate_z`]).
+#[inline]
+fn mul_pure(q: &Quaternion<f64>, w: &Vector3<f64>) -> Quaternion<f64> {
+    let (qi, qj, qk, qw) = (q.i, q.j, q.k, q.w);
+    Quaternion::new(
+        -(qi * w.x) - qj * w.y - qk * w.z,
+        qw * w.x + qj * w.z - qk * w.y,
+        qw * w.y - qi * w.z + qk * w.x,
+        qw * w.z + qi * w.y - qj * w.x,
+    )
+}
+
 /// Precomputed quantities for the integrator.
 #[derive(Debug, Clone)]
 pub struct Dynamics {
@@ -233,6 +297,9 @@ impl Dynamics {
         }
     }
 
+    /// Inlined into [`Dynamics::step`]: its four calls per step were 12 % of the step's
+    /// instructions in the call and the returned struct alone.
+    #[inline(always)]
     fn deriv(
         &self,
         v: &Vector3<f64>,
@@ -247,13 +314,12 @@ impl Dynamics {
         let uq = UnitQuaternion::new_unchecked(*q);
         let v_rel = v - wind_ned_m_s;
         let drag = -af.drag_coeff * v_rel.norm() * v_rel;
-        let f_thrust = uq * Vector3::new(0.0, 0.0, -thrust);
+        let f_thrust = rotate_z(q, -thrust);
         let u_b = uq.inverse() * v_rel;
-        let rotor = uq
-            * Vector3::new(u_b.x, u_b.y, 0.0)
+        let rotor = rotate_xy(q, u_b.x, u_b.y)
             * (-af.rotor_drag_per_s * thrust / (af.mass_kg * GRAVITY_M_S2));
         let dv = Vector3::new(0.0, 0.0, GRAVITY_M_S2) + (f_thrust + drag) / af.mass_kg + rotor;
-        let dq = q * Quaternion::new(0.0, w.x, w.y, w.z) * 0.5;
+        let dq = mul_pure(q, w) * 0.5;
         let dw = self.inertia_inv_diag.component_mul(
             &(tau - w.cross(&self.inertia_diag.component_mul(w)) - af.rot_damping * w),
         );
@@ -319,7 +385,7 @@ impl Dynamics {
         s.motor_rad_s = n0 + (k1.dn + k2.dn * 2.0 + k3.dn * 2.0 + k4.dn) * c;
         s.acc_ned_m_s2 = (s.vel_ned_m_s - v0) / dt_s;
         s.gyro_rate_b_rad_s = s.omega_b_rad_s;
-        self.ground_contact(s, &v0, &UnitQuaternion::new_normalize(q0), dt_s)
+        self.ground_contact(s, &v0, &q0, dt_s)
     }
 
     /// The ground is the plane down = 0 (flat terrain at home altitude). It pushes back but
@@ -328,20 +394,23 @@ impl Dynamics {
     /// What the ground does within the step shows in the step's acceleration (the IMU's
     /// truth): a touchdown's velocity change is a deceleration an inertial navigator must feel,
     /// or it keeps flying at the touchdown velocity.
+    ///
+    /// `q0` is the attitude at the start of the step (normalised here, only when it is used:
+    /// in the air, the common case, this is one comparison).
     fn ground_contact(
         &self,
         s: &mut RigidBodyState,
         v0: &Vector3<f64>,
-        q0: &UnitQuaternion<f64>,
+        q0: &Quaternion<f64>,
         dt_s: f64,
     ) -> Option<Touchdown> {
-        let af = &self.airframe;
-        let (thrust, _) = s.motor_wrench(af);
-        let lifting = thrust * (s.q_nb * Vector3::z()).z.abs() > af.mass_kg * GRAVITY_M_S2;
         if s.pos_ned_m.z < 0.0 {
             s.on_ground = false;
             return None;
         }
+        let af = &self.airframe;
+        let (thrust, _) = s.motor_wrench(af);
+        let lifting = thrust * (s.q_nb * Vector3::z()).z.abs() > af.mass_kg * GRAVITY_M_S2;
         let impact = (!s.on_ground).then(|| Touchdown {
             vertical_speed_m_s: s.vel_ned_m_s.z.max(0.0),
             tilt_rad: s.tilt_rad(),
@@ -359,7 +428,8 @@ impl Dynamics {
             s.on_ground = true;
             s.vel_ned_m_s = Vector3::zeros();
             s.omega_b_rad_s = Vector3::zeros();
-            let (_, _, yaw) = q0.euler_angles();
+            let q0 = UnitQuaternion::new_normalize(*q0);
+            let yaw = euler_yaw_rad(&q0);
             let to_level =
                 (q0.inverse() * UnitQuaternion::from_euler_angles(0.0, 0.0, yaw)).scaled_axis();
             let max_step = 20f64.to_radians() * dt_s;
@@ -382,6 +452,70 @@ mod tests {
 
     fn hover_speed(af: &Airframe) -> f64 {
         (af.mass_kg * GRAVITY_M_S2 / (4.0 * af.thrust_coeff)).sqrt()
+    }
+
+    #[test]
+    fn sparse_rotations_are_the_bits_of_nalgebras() {
+        // The integrator's shortcuts for vectors and quaternions with zeros must match the
+        // general products bit for bit, for unnormalised quaternions too (RK4 stages).
+        for k in 0..3000 {
+            let f = k as f64;
+            let q = Quaternion::new(
+                (f * 0.37).sin(),
+                (f * 0.11).cos() * 0.7,
+                (f * 0.53).sin() * 1.3,
+                (f * 0.07).cos() - 0.2,
+            );
+            let uq = UnitQuaternion::new_unchecked(q);
+            let (x, y, z) = (
+                (f * 0.3).sin() * 7.0,
+                (f * 0.9).cos() * 3.0,
+                -(f * 0.01) - 1.0,
+            );
+            let w = Vector3::new((f * 0.2).cos(), (f * 0.4).sin() * 2.0, (f * 0.05).sin());
+            let bits = |v: Vector3<f64>| v.map(|c| (c + 0.0).to_bits());
+            assert_eq!(bits(rotate_z(&q, z)), bits(uq * Vector3::new(0.0, 0.0, z)));
+            assert_eq!(
+                bits(rotate_xy(&q, x, y)),
+                bits(uq * Vector3::new(x, y, 0.0))
+            );
+            let (a, b) = (mul_pure(&q, &w), q * Quaternion::new(0.0, w.x, w.y, w.z));
+            assert_eq!(
+                a.coords.map(|c| (c + 0.0).to_bits()),
+                b.coords.map(|c| (c + 0.0).to_bits())
+            );
+        }
+    }
+
+    #[test]
+    fn euler_yaw_is_the_bits_of_nalgebras_euler_angles() {
+        // Sweep attitudes, with the gimbal-lock edges, for the compass's yaw-only shortcut.
+        let mut qs = vec![
+            UnitQuaternion::identity(),
+            UnitQuaternion::from_euler_angles(0.0, std::f64::consts::FRAC_PI_2, 0.3),
+            UnitQuaternion::from_euler_angles(0.2, -std::f64::consts::FRAC_PI_2, -1.0),
+        ];
+        for k in 0..2000 {
+            let f = k as f64;
+            let (r, p, y) = (
+                (f * 0.37).sin() * 3.1,
+                (f * 0.11).cos() * 1.6,
+                f * 0.731 - 700.0,
+            );
+            let q = UnitQuaternion::from_euler_angles(r, p, y);
+            qs.push(q);
+            // Slightly non-unit, as an integrated attitude is between normalisations.
+            qs.push(UnitQuaternion::new_unchecked(
+                q.into_inner() * (1.0 + 1e-12 * f),
+            ));
+        }
+        for q in qs {
+            assert_eq!(
+                euler_yaw_rad(&q).to_bits(),
+                q.euler_angles().2.to_bits(),
+                "{q:?}"
+            );
+        }
     }
 
     #[test]

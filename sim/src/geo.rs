@@ -52,6 +52,10 @@ impl GeoPoint {
 
     fn from_ecef(p: Vector3<f64>) -> Self {
         // Iterative solution; converges to < 1e-12 rad in a handful of iterations at UAV heights.
+        // An iteration is a pure function of `lat`: once it returns `lat` unchanged, every
+        // later one returns the same `lat` and `alt`, so stopping there gives the bits of all
+        // eight (at UAV heights the fixed point is reached in two or three; the trig was ~2 %
+        // of a campaign's instructions, through the MAVLink position messages).
         let lon = p.y.atan2(p.x);
         let r = (p.x * p.x + p.y * p.y).sqrt();
         let mut lat = p.z.atan2(r * (1.0 - WGS84_E2));
@@ -60,7 +64,12 @@ impl GeoPoint {
             let sl = lat.sin();
             let n = WGS84_A_M / (1.0 - WGS84_E2 * sl * sl).sqrt();
             alt = r / lat.cos() - n;
-            lat = p.z.atan2(r * (1.0 - WGS84_E2 * n / (n + alt)));
+            let next = p.z.atan2(r * (1.0 - WGS84_E2 * n / (n + alt)));
+            let converged = next.to_bits() == lat.to_bits();
+            lat = next;
+            if converged {
+                break;
+            }
         }
         Self {
             lat_deg: lat.to_degrees(),
@@ -165,6 +174,49 @@ mod tests {
             let p = Vector3::new(n, e, d);
             let back = frame.to_ned(frame.to_geo(p));
             assert!((back - p).norm() < 1e-3, "{p:?} -> {back:?}");
+        }
+    }
+
+    #[test]
+    fn from_ecef_stops_at_the_fixed_point_with_the_bits_of_eight_iterations() {
+        // The early exit must not change a bit: compare with the fixed eight iterations.
+        fn eight(p: Vector3<f64>) -> GeoPoint {
+            let lon = p.y.atan2(p.x);
+            let r = (p.x * p.x + p.y * p.y).sqrt();
+            let mut lat = p.z.atan2(r * (1.0 - WGS84_E2));
+            let mut alt = 0.0;
+            for _ in 0..8 {
+                let sl = lat.sin();
+                let n = WGS84_A_M / (1.0 - WGS84_E2 * sl * sl).sqrt();
+                alt = r / lat.cos() - n;
+                lat = p.z.atan2(r * (1.0 - WGS84_E2 * n / (n + alt)));
+            }
+            GeoPoint {
+                lat_deg: lat.to_degrees(),
+                lon_deg: lon.to_degrees(),
+                alt_m: alt,
+            }
+        }
+        for home in [
+            GeoPoint::new(47.397742, 8.545594, 488.0),
+            GeoPoint::new(-33.9, 151.2, 20.0),
+            GeoPoint::new(0.1, -0.1, 0.0),
+            GeoPoint::new(78.2, 15.6, 1500.0),
+        ] {
+            let frame = LocalFrame::new(home);
+            for k in 0..400 {
+                let f = k as f64;
+                let ned = Vector3::new(
+                    (f * 37.1) % 3000.0 - 1500.0,
+                    (f * 53.7) % 3000.0 - 1500.0,
+                    -(f * 1.9) % 400.0,
+                );
+                let ecef = frame.home_ecef + frame.r_ned_ecef.transpose() * ned;
+                let (a, b) = (GeoPoint::from_ecef(ecef), eight(ecef));
+                assert_eq!(a.lat_deg.to_bits(), b.lat_deg.to_bits(), "{ned:?}");
+                assert_eq!(a.lon_deg.to_bits(), b.lon_deg.to_bits(), "{ned:?}");
+                assert_eq!(a.alt_m.to_bits(), b.alt_m.to_bits(), "{ned:?}");
+            }
         }
     }
 

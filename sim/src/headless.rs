@@ -105,6 +105,8 @@ pub struct Judge {
     landed_t: Option<f64>,
     max_track: f64,
     max_tilt: f64,
+    /// `max_tilt.cos()`, kept with it: the tilt check runs on every physics tick.
+    max_tilt_cos: f64,
     min_clear: f64,
     max_est_err: f64,
 }
@@ -141,6 +143,7 @@ impl Judge {
             landed_t: None,
             max_track: 0.0,
             max_tilt: 0.0,
+            max_tilt_cos: 1.0,
             min_clear: f64::INFINITY,
             max_est_err: 0.0,
         }
@@ -160,8 +163,9 @@ impl Judge {
         if airborne {
             // cos(tilt) is the NED z of the body z axis; acos only when it is a new maximum.
             let cos_tilt = (truth.q_nb * Vector3::z()).z;
-            if cos_tilt < self.max_tilt.cos() {
+            if cos_tilt < self.max_tilt_cos {
                 self.max_tilt = truth.tilt_rad();
+                self.max_tilt_cos = self.max_tilt.cos();
             }
         }
         if sim.in_mission() && ap.armed() && self.path_ne.len() > 1 {
@@ -174,10 +178,13 @@ impl Judge {
             self.max_track = self.max_track.max(d);
         }
         self.min_clear = self.min_clear.min(sim.clearance_m());
-        if ap.estimate().hpos_valid && ap.armed() {
-            self.max_est_err = self
-                .max_est_err
-                .max((ap.estimate().pos_ned_m - truth.pos_ned_m).xy().norm());
+        if ap.armed() {
+            let est = ap.estimate();
+            if est.hpos_valid {
+                self.max_est_err = self
+                    .max_est_err
+                    .max((est.pos_ned_m - truth.pos_ned_m).xy().norm());
+            }
         }
     }
 

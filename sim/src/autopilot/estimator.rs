@@ -230,10 +230,25 @@ impl Estimator {
         self.initialised_att && self.initialised_pos
     }
 
+    /// The velocity of [`Estimator::estimate`], without the rest of it (twice per IMU sample).
+    fn vel_ned_m_s(&self) -> Vector3<f64> {
+        Vector3::new(self.kf[0].x.y, self.kf[1].x.y, self.kf[2].x.y)
+    }
+
+    /// The attitude of [`Estimator::estimate`] (for the attitude loop, on every IMU sample).
+    pub fn q_nb(&self) -> UnitQuaternion<f64> {
+        self.q
+    }
+
+    /// The bias-corrected body rate of [`Estimator::estimate`] (for the rate loop).
+    pub fn omega_b_rad_s(&self) -> Vector3<f64> {
+        self.omega
+    }
+
     pub fn estimate(&self) -> Estimate {
         Estimate {
             pos_ned_m: Vector3::new(self.kf[0].x.x, self.kf[1].x.x, self.kf[2].x.x),
-            vel_ned_m_s: Vector3::new(self.kf[0].x.y, self.kf[1].x.y, self.kf[2].x.y),
+            vel_ned_m_s: self.vel_ned_m_s(),
             acc_ned_m_s2: self.acc_lp,
             q_nb: self.q,
             omega_b_rad_s: self.omega,
@@ -280,7 +295,7 @@ impl Estimator {
         // Velocity change since the end of the last prediction: the aiding corrections alone.
         // Low-passed, they are the error of the IMU-derived acceleration, i.e. what a tilt
         // error causes.
-        let vel = self.estimate().vel_ned_m_s;
+        let vel = self.vel_ned_m_s();
         let corr_rate = (vel - self.prev_vel) / dt;
         let beta = dt / (dt + 0.5);
         self.acc_ref += (corr_rate - self.acc_ref) * beta;
@@ -329,7 +344,7 @@ impl Estimator {
         let a = acc_ned - bias;
         let alpha = dt / (dt + 0.02);
         self.acc_lp += (a - self.acc_lp) * alpha;
-        self.prev_vel = self.estimate().vel_ned_m_s;
+        self.prev_vel = self.vel_ned_m_s();
 
         self.history
             .push_back((s.time, [self.kf[0].x, self.kf[1].x, self.kf[2].x]));
@@ -370,12 +385,12 @@ impl Estimator {
     }
 
     pub fn on_mag(&mut self, s: &MagSample) {
-        let (roll, pitch, yaw) = self.q.euler_angles();
         if !self.initialised_att || !self.initialised_pos {
+            let (roll, pitch, _) = self.q.euler_angles();
             self.q = UnitQuaternion::from_euler_angles(roll, pitch, s.heading_rad);
             return;
         }
-        let e = wrap_pi(s.heading_rad - yaw);
+        let e = wrap_pi(s.heading_rad - crate::dynamics::euler_yaw_rad(&self.q));
         // Small rotation about NED z, applied on the left (world frame): gain 0.05 per sample.
         self.q = UnitQuaternion::from_euler_angles(0.0, 0.0, 0.05 * e) * self.q;
     }

@@ -229,7 +229,7 @@ impl Autopilot {
     }
 
     fn yaw(&self) -> f64 {
-        self.estimate().q_nb.euler_angles().2
+        crate::dynamics::euler_yaw_rad(&self.estimator.q_nb())
     }
 
     // ----- commands --------------------------------------------------------------------
@@ -675,7 +675,7 @@ impl Autopilot {
         if self.att_loop.due(s.time) {
             self.rate_sp =
                 self.att_ctl
-                    .update(&self.params.att, &self.estimate().q_nb, &self.att_sp.q_sp);
+                    .update(&self.params.att, &self.estimator.q_nb(), &self.att_sp.q_sp);
         }
         if !self.armed {
             return;
@@ -690,7 +690,7 @@ impl Autopilot {
         let torque = self.rate_ctl.update(
             &self.params.att,
             &self.rate_sp,
-            &self.estimate().omega_b_rad_s,
+            &self.estimator.omega_b_rad_s(),
             s.dt_s,
             self.mix_saturated,
             on_ground,

@@ -82,6 +82,7 @@ pub struct Imu {
     rng: ChaCha8Rng,
 }
 
+#[inline]
 fn gvec(rng: &mut ChaCha8Rng, sigma: f64) -> Vector3<f64> {
     Vector3::new(gauss(rng), gauss(rng), gauss(rng)) * sigma
 }

@@ -41,7 +41,7 @@ impl Mag {
         Self { params, rng }
     }
     pub fn measure(&mut self, time: SimTime, truth: &RigidBodyState) -> MagSample {
-        let (_, _, yaw) = truth.q_nb.euler_angles();
+        let yaw = crate::dynamics::euler_yaw_rad(&truth.q_nb);
         MagSample {
             time,
             heading_rad: yaw + self.params.heading_noise_rad * gauss(&mut self.rng),

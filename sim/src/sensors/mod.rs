@@ -36,7 +36,9 @@ pub fn stream_rng(seed: u64, stream: u64) -> ChaCha8Rng {
     rng
 }
 
-/// A standard normal draw.
+/// A standard normal draw (rand_distr's ziggurat). Inlined: the IMU alone draws twelve per
+/// sample, and the call was a sixth of the draw's cost.
+#[inline]
 pub fn gauss(rng: &mut ChaCha8Rng) -> f64 {
     StandardNormal.sample(rng)
 }
