@@ -195,7 +195,7 @@ impl RigidBodyState {
 
     /// Angle between body -z and world up (rad).
     pub fn tilt_rad(&self) -> f64 {
-        let z_b = self.q_nb * Vector3::z();
+        let z_b = rotate_z(self.q_nb.quaternion(), 1.0);
         z_b.z.clamp(-1.0, 1.0).acos()
     }
 
@@ -236,7 +236,7 @@ struct Deriv {
 /// bit (the sign of a zero result aside). Like nalgebra's, it does not assume |q| = 1 beyond
 /// the formula: the RK4 stages rotate by their unnormalised quaternions.
 #[inline]
-fn rotate_z(q: &Quaternion<f64>, z: f64) -> Vector3<f64> {
+pub(crate) fn rotate_z(q: &Quaternion<f64>, z: f64) -> Vector3<f64> {
     let (ux, uy, uz, w) = (q.i, q.j, q.k, q.w);
     let tx = (uy * z) * 2.0;
     let ty = -(ux * z) * 2.0;
@@ -245,7 +245,7 @@ fn rotate_z(q: &Quaternion<f64>, z: f64) -> Vector3<f64> {
 
 /// `R(q) v` for `v = [x, y, 0]`, as [`rotate_z`] (nalgebra's formula without `v`'s zero).
 #[inline]
-fn rotate_xy(q: &Quaternion<f64>, x: f64, y: f64) -> Vector3<f64> {
+pub(crate) fn rotate_xy(q: &Quaternion<f64>, x: f64, y: f64) -> Vector3<f64> {
     let (ux, uy, uz, w) = (q.i, q.j, q.k, q.w);
     let t = Vector3::new(-(uz * y), uz * x, ux * y - uy * x) * 2.0;
     let c = Vector3::new(
@@ -259,13 +259,26 @@ fn rotate_xy(q: &Quaternion<f64>, x: f64, y: f64) -> Vector3<f64> {
 /// `q (x) [0, w]`: nalgebra's Hamilton product with the scalar part of the right factor zero,
 /// its products left out (same bits, as in [`rotate_z`]).
 #[inline]
-fn mul_pure(q: &Quaternion<f64>, w: &Vector3<f64>) -> Quaternion<f64> {
+pub(crate) fn mul_pure(q: &Quaternion<f64>, w: &Vector3<f64>) -> Quaternion<f64> {
     let (qi, qj, qk, qw) = (q.i, q.j, q.k, q.w);
     Quaternion::new(
         -(qi * w.x) - qj * w.y - qk * w.z,
         qw * w.x + qj * w.z - qk * w.y,
         qw * w.y - qi * w.z + qk * w.x,
         qw * w.z + qi * w.y - qj * w.x,
+    )
+}
+
+/// `q (x) [w, 0, 0, z]` (a rotation about z on the right): nalgebra's Hamilton product with
+/// the products by the right factor's zeros left out (same bits, as in [`rotate_z`]).
+#[inline]
+pub(crate) fn mul_yaw(q: &Quaternion<f64>, w: f64, z: f64) -> Quaternion<f64> {
+    let (qi, qj, qk, qw) = (q.i, q.j, q.k, q.w);
+    Quaternion::new(
+        qw * w - qk * z,
+        qi * w + qj * z,
+        qj * w - qi * z,
+        qw * z + qk * w,
     )
 }
 
@@ -410,7 +423,8 @@ impl Dynamics {
         }
         let af = &self.airframe;
         let (thrust, _) = s.motor_wrench(af);
-        let lifting = thrust * (s.q_nb * Vector3::z()).z.abs() > af.mass_kg * GRAVITY_M_S2;
+        let lifting =
+            thrust * rotate_z(s.q_nb.quaternion(), 1.0).z.abs() > af.mass_kg * GRAVITY_M_S2;
         let impact = (!s.on_ground).then(|| Touchdown {
             vertical_speed_m_s: s.vel_ned_m_s.z.max(0.0),
             tilt_rad: s.tilt_rad(),
@@ -480,6 +494,11 @@ mod tests {
                 bits(uq * Vector3::new(x, y, 0.0))
             );
             let (a, b) = (mul_pure(&q, &w), q * Quaternion::new(0.0, w.x, w.y, w.z));
+            assert_eq!(
+                a.coords.map(|c| (c + 0.0).to_bits()),
+                b.coords.map(|c| (c + 0.0).to_bits())
+            );
+            let (a, b) = (mul_yaw(&q, x, y), q * Quaternion::new(x, 0.0, 0.0, y));
             assert_eq!(
                 a.coords.map(|c| (c + 0.0).to_bits()),
                 b.coords.map(|c| (c + 0.0).to_bits())

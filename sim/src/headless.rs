@@ -7,7 +7,7 @@ use std::fmt::Write as _;
 use nalgebra::{Vector2, Vector3};
 
 use crate::autopilot::{FlightMode, LandedState};
-use crate::runner::{Outcome, Simulation};
+use crate::runner::{Outcome, Simulation, CLEARANCE_BOUND_MARGIN_M};
 
 /// The scripted ground station of a headless run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -104,6 +104,12 @@ pub struct Judge {
     takeoff_t: Option<f64>,
     landed_t: Option<f64>,
     max_track: f64,
+    /// The last exact distance to the path and where it was taken: the distance to a set is
+    /// 1-Lipschitz, so it is at most `d + |p - p_ref|` anywhere, and the segments are measured
+    /// again only when that bound reaches the maximum so far (same maximum, bit for bit).
+    track_ref: Option<(Vector2<f64>, f64)>,
+    /// The same for the obstacle clearance and its minimum.
+    clear_ref: Option<(Vector2<f64>, f64)>,
     max_tilt: f64,
     /// `max_tilt.cos()`, kept with it: the tilt check runs on every physics tick.
     max_tilt_cos: f64,
@@ -142,6 +148,8 @@ impl Judge {
             takeoff_t: None,
             landed_t: None,
             max_track: 0.0,
+            track_ref: None,
+            clear_ref: None,
             max_tilt: 0.0,
             max_tilt_cos: 1.0,
             min_clear: f64::INFINITY,
@@ -162,7 +170,7 @@ impl Judge {
         }
         if airborne {
             // cos(tilt) is the NED z of the body z axis; acos only when it is a new maximum.
-            let cos_tilt = (truth.q_nb * Vector3::z()).z;
+            let cos_tilt = crate::dynamics::rotate_z(truth.q_nb.quaternion(), 1.0).z;
             if cos_tilt < self.max_tilt_cos {
                 self.max_tilt = truth.tilt_rad();
                 self.max_tilt_cos = self.max_tilt.cos();
@@ -170,20 +178,36 @@ impl Judge {
         }
         if sim.in_mission() && ap.armed() && self.path_ne.len() > 1 {
             let p = truth.pos_ned_m.xy();
-            let d = self
-                .path_ne
-                .windows(2)
-                .map(|w| crate::world::segment_distance(&p, &w[0], &w[1]))
-                .fold(f64::INFINITY, f64::min);
-            self.max_track = self.max_track.max(d);
+            let may_exceed = self.track_ref.is_none_or(|(p0, d0)| {
+                d0 + (p - p0).norm() + CLEARANCE_BOUND_MARGIN_M >= self.max_track
+            });
+            if may_exceed {
+                let d = self
+                    .path_ne
+                    .windows(2)
+                    .map(|w| crate::world::segment_distance(&p, &w[0], &w[1]))
+                    .fold(f64::INFINITY, f64::min);
+                self.track_ref = Some((p, d));
+                self.max_track = self.max_track.max(d);
+            }
         }
-        self.min_clear = self.min_clear.min(sim.clearance_m());
+        // Likewise the clearance is at least `c - |p - p_ref|`: a new minimum is possible only
+        // where that bound reaches the minimum so far.
+        let p = truth.pos_ned_m.xy();
+        let may_undercut = self.clear_ref.is_none_or(|(p0, c0)| {
+            c0 - (p - p0).norm() - CLEARANCE_BOUND_MARGIN_M <= self.min_clear
+        });
+        if may_undercut {
+            let c = sim.clearance_m();
+            self.clear_ref = Some((p, c));
+            self.min_clear = self.min_clear.min(c);
+        }
         if ap.armed() {
-            let est = ap.estimate();
-            if est.hpos_valid {
+            let (pos_ned_m, hpos_valid) = ap.estimator().pos_ned_m();
+            if hpos_valid {
                 self.max_est_err = self
                     .max_est_err
-                    .max((est.pos_ned_m - truth.pos_ned_m).xy().norm());
+                    .max((pos_ned_m - truth.pos_ned_m).xy().norm());
             }
         }
     }

@@ -149,6 +149,11 @@ impl Outcome {
     }
 }
 
+/// Slack (m) of a Lipschitz bound on a distance (the runner's clearance, the judge's
+/// clearance and tracking error) before it is trusted to exclude a collision or a new extreme: far above the rounding of the distances it compares (1e-12 m
+/// at a kilometre), far below anything physical.
+pub const CLEARANCE_BOUND_MARGIN_M: f64 = 1e-6;
+
 /// Touchdowns faster than this (m/s) or more tilted than this (rad) are crashes.
 pub const CRASH_SPEED_M_S: f64 = 3.0;
 pub const CRASH_TILT_RAD: f64 = 0.6;
@@ -184,7 +189,11 @@ pub struct Simulation {
     rss_latest: Vec<Option<RssReading>>,
     rss_new: Vec<RssReading>,
     gps_new: Option<GpsSolution>,
-    clearance_m: f64,
+    /// The last exact clearance (m) and the horizontal position it was taken at (None before
+    /// the first step). The clearance is 1-Lipschitz in the position (each obstacle's signed
+    /// distance is), so it is at least `c - |p - p_ref|` anywhere: the step takes it again only
+    /// when that bound comes within [`CLEARANCE_BOUND_MARGIN_M`] of a collision.
+    clearance_ref: Option<(nalgebra::Vector2<f64>, f64)>,
     /// [`crate::world::Obstacle::bounding_circle`] of each of `config.world`'s obstacles, taken
     /// at [`Simulation::new`] (the world is fixed for a run): the per-step clearance skips the
     /// obstacles that cannot be the nearest, with the same result.
@@ -286,7 +295,7 @@ impl Simulation {
             last_gps: None,
             rss_new: Vec::new(),
             gps_new: None,
-            clearance_m: f64::INFINITY,
+            clearance_ref: None,
             obstacle_bounds: config
                 .world
                 .obstacles
@@ -381,9 +390,30 @@ impl Simulation {
         &self.rss_new
     }
     /// Clearance between the vehicle's edge and the nearest obstacle after the last step (m;
-    /// negative: a collision).
+    /// negative: a collision; infinite before the first step). Taken on demand (the step
+    /// itself only needs to know that it is positive, see `clearance_ref`).
     pub fn clearance_m(&self) -> f64 {
-        self.clearance_m
+        if self.clearance_ref.is_none() {
+            return f64::INFINITY;
+        }
+        self.config
+            .world
+            .nearest_obstacle_bounded(
+                &self.truth.pos_ned_m,
+                self.config.airframe.radius_m,
+                &self.obstacle_bounds,
+            )
+            .0
+    }
+
+    /// A lower bound of [`Simulation::clearance_m`] that costs no obstacle distance: the last
+    /// exact clearance less the horizontal distance moved since (1-Lipschitz). `-inf` before
+    /// the first step.
+    fn clearance_lower_bound_m(&self) -> f64 {
+        match self.clearance_ref {
+            Some((p0, c0)) => c0 - (self.truth.pos_ned_m.xy() - p0).norm(),
+            None => f64::NEG_INFINITY,
+        }
     }
     /// Whether a GPS fix reached the autopilot within the last 0.5 s.
     pub fn gps_valid(&self) -> bool {
@@ -484,13 +514,22 @@ impl Simulation {
                 });
             }
         }
-        let (clearance, nearest) = self.config.world.nearest_obstacle_bounded(
-            &self.truth.pos_ned_m,
-            self.config.airframe.radius_m,
-            &self.obstacle_bounds,
-        );
-        self.clearance_m = clearance;
-        if let (true, Some(i)) = (clearance < 0.0, nearest) {
+        // The obstacle distances only when the clearance bound comes near zero (exact: a
+        // collision is clearance < 0, and the bound is below the clearance by the margin that
+        // covers its rounding).
+        let mut collision = None;
+        if self.clearance_lower_bound_m() <= CLEARANCE_BOUND_MARGIN_M {
+            let (clearance, nearest) = self.config.world.nearest_obstacle_bounded(
+                &self.truth.pos_ned_m,
+                self.config.airframe.radius_m,
+                &self.obstacle_bounds,
+            );
+            self.clearance_ref = Some((self.truth.pos_ned_m.xy(), clearance));
+            if clearance < 0.0 {
+                collision = nearest;
+            }
+        }
+        if let Some(i) = collision {
             self.outcome = Some(Outcome::Collision { obstacle: i });
         } else if !self.config.world.area.contains(&self.truth.pos_ned_m) {
             self.outcome = Some(Outcome::OutOfBounds);

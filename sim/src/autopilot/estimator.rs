@@ -235,6 +235,15 @@ impl Estimator {
         Vector3::new(self.kf[0].x.y, self.kf[1].x.y, self.kf[2].x.y)
     }
 
+    /// The position and horizontal validity of [`Estimator::estimate`] (for the judge, on
+    /// every physics step).
+    pub fn pos_ned_m(&self) -> (Vector3<f64>, bool) {
+        (
+            Vector3::new(self.kf[0].x.x, self.kf[1].x.x, self.kf[2].x.x),
+            self.hpos_valid,
+        )
+    }
+
     /// The attitude of [`Estimator::estimate`] (for the attitude loop, on every IMU sample).
     pub fn q_nb(&self) -> UnitQuaternion<f64> {
         self.q
@@ -247,7 +256,7 @@ impl Estimator {
 
     pub fn estimate(&self) -> Estimate {
         Estimate {
-            pos_ned_m: Vector3::new(self.kf[0].x.x, self.kf[1].x.x, self.kf[2].x.x),
+            pos_ned_m: self.pos_ned_m().0,
             vel_ned_m_s: self.vel_ned_m_s(),
             acc_ned_m_s2: self.acc_lp,
             q_nb: self.q,

@@ -183,6 +183,10 @@ impl Autopilot {
     pub fn estimate(&self) -> Estimate {
         self.estimator.estimate()
     }
+    /// The estimator, for the cheap parts of [`Autopilot::estimate`].
+    pub fn estimator(&self) -> &Estimator {
+        &self.estimator
+    }
     pub fn gps_status(&self) -> GpsStatus {
         self.estimator.gps_status()
     }

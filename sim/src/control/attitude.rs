@@ -5,6 +5,7 @@
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 
+use crate::dynamics::{mul_yaw, rotate_z};
 use crate::params::AttitudeControlParams;
 
 /// Stateless: `update` is `&self`.
@@ -19,8 +20,8 @@ impl AttitudeControl {
         q: &UnitQuaternion<f64>,
         q_sp: &UnitQuaternion<f64>,
     ) -> Vector3<f64> {
-        let e_z = q * Vector3::z();
-        let e_z_d = q_sp * Vector3::z();
+        let e_z = rotate_z(q.quaternion(), 1.0);
+        let e_z_d = rotate_z(q_sp.quaternion(), 1.0);
         // Shortest rotation taking the current thrust axis onto the desired one.
         let q_red = rotation_between_half_way(&e_z, &e_z_d);
         let qd_red = q_red * q;
@@ -38,7 +39,8 @@ impl AttitudeControl {
             0.0,
             (yw * z.asin()).sin(),
         ));
-        let qd = qd_red * q_mix_w;
+        // q_mix_w = [w, 0, 0, z]: the product without its zeros (same bits).
+        let qd = UnitQuaternion::new_unchecked(mul_yaw(qd_red.quaternion(), q_mix_w.w, q_mix_w.k));
         let mut qe = (q.inverse() * qd).into_inner();
         if qe.w < 0.0 {
             qe = -qe;

@@ -10,6 +10,10 @@ use crate::params::AttitudeControlParams;
 #[derive(Debug, Clone)]
 pub struct RateControl {
     inertia: Matrix3<f64>,
+    /// The inertia's diagonal when it is diagonal (principal axes, as every airframe here):
+    /// `J v` is then `j.component_mul(v)`, the same bits as the dense product (whose terms
+    /// by the zeros add exact zeros) at a third of its cost.
+    inertia_diag: Option<Vector3<f64>>,
     integral: Vector3<f64>,
     prev_rate: Option<Vector3<f64>>,
     rate_dot_filt: Vector3<f64>,
@@ -17,8 +21,10 @@ pub struct RateControl {
 
 impl RateControl {
     pub fn new(inertia: Matrix3<f64>) -> Self {
+        let off_diagonal_zero = (0..3).all(|i| (0..3).all(|j| i == j || inertia[(i, j)] == 0.0));
         Self {
             inertia,
+            inertia_diag: off_diagonal_zero.then(|| inertia.diagonal()),
             integral: Vector3::zeros(),
             prev_rate: None,
             rate_dot_filt: Vector3::zeros(),
@@ -66,6 +72,9 @@ impl RateControl {
         }
         let acc = kp.component_mul(&err) + ki.component_mul(&self.integral)
             - kd.component_mul(&self.rate_dot_filt);
-        self.inertia * acc + rate.cross(&(self.inertia * rate))
+        match self.inertia_diag {
+            Some(j) => j.component_mul(&acc) + rate.cross(&j.component_mul(rate)),
+            None => self.inertia * acc + rate.cross(&(self.inertia * rate)),
+        }
     }
 }
