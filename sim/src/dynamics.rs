@@ -282,6 +282,21 @@ pub(crate) fn mul_yaw(q: &Quaternion<f64>, w: f64, z: f64) -> Quaternion<f64> {
     )
 }
 
+/// `from_euler_angles(0, 0, yaw) * q` (a rotation about NED z on the left): nalgebra's
+/// quaternion [cos(yaw/2), 0, 0, sin(yaw/2)] (its roll and pitch terms are sin 0 = 0 and
+/// cos 0 = 1) and the product, without the zero terms or the two sin_cos of zero (same bits).
+#[inline]
+pub(crate) fn yaw_mul(yaw_rad: f64, q: &UnitQuaternion<f64>) -> UnitQuaternion<f64> {
+    let (sy, cy) = (yaw_rad * 0.5).sin_cos();
+    let (qi, qj, qk, qw) = (q.i, q.j, q.k, q.w);
+    UnitQuaternion::new_unchecked(Quaternion::new(
+        cy * qw - sy * qk,
+        cy * qi - sy * qj,
+        cy * qj + sy * qi,
+        cy * qk + sy * qw,
+    ))
+}
+
 /// Precomputed quantities for the integrator.
 #[derive(Debug, Clone)]
 pub struct Dynamics {
@@ -494,6 +509,14 @@ mod tests {
                 bits(uq * Vector3::new(x, y, 0.0))
             );
             let (a, b) = (mul_pure(&q, &w), q * Quaternion::new(0.0, w.x, w.y, w.z));
+            assert_eq!(
+                a.coords.map(|c| (c + 0.0).to_bits()),
+                b.coords.map(|c| (c + 0.0).to_bits())
+            );
+            let (a, b) = (
+                yaw_mul(z, &uq).into_inner(),
+                (UnitQuaternion::from_euler_angles(0.0, 0.0, z) * uq).into_inner(),
+            );
             assert_eq!(
                 a.coords.map(|c| (c + 0.0).to_bits()),
                 b.coords.map(|c| (c + 0.0).to_bits())

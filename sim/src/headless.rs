@@ -178,8 +178,9 @@ impl Judge {
         }
         if sim.in_mission() && ap.armed() && self.path_ne.len() > 1 {
             let p = truth.pos_ned_m.xy();
+            // (Unmoved, the distance is the anchor's: a function of the position alone.)
             let may_exceed = self.track_ref.is_none_or(|(p0, d0)| {
-                d0 + (p - p0).norm() + CLEARANCE_BOUND_MARGIN_M >= self.max_track
+                p != p0 && d0 + (p - p0).norm() + CLEARANCE_BOUND_MARGIN_M >= self.max_track
             });
             if may_exceed {
                 let d = self
@@ -195,7 +196,7 @@ impl Judge {
         // where that bound reaches the minimum so far.
         let p = truth.pos_ned_m.xy();
         let may_undercut = self.clear_ref.is_none_or(|(p0, c0)| {
-            c0 - (p - p0).norm() - CLEARANCE_BOUND_MARGIN_M <= self.min_clear
+            p != p0 && c0 - (p - p0).norm() - CLEARANCE_BOUND_MARGIN_M <= self.min_clear
         });
         if may_undercut {
             let c = sim.clearance_m();

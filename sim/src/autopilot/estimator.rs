@@ -401,7 +401,7 @@ impl Estimator {
         }
         let e = wrap_pi(s.heading_rad - crate::dynamics::euler_yaw_rad(&self.q));
         // Small rotation about NED z, applied on the left (world frame): gain 0.05 per sample.
-        self.q = UnitQuaternion::from_euler_angles(0.0, 0.0, 0.05 * e) * self.q;
+        self.q = crate::dynamics::yaw_mul(0.05 * e, &self.q);
     }
 
     pub fn on_baro(&mut self, p: &EstimatorParams, s: &BaroSample) {

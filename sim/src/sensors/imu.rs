@@ -103,12 +103,20 @@ impl Imu {
     pub fn measure(&mut self, time: SimTime, truth: &RigidBodyState, dt_s: f64) -> ImuSample {
         let p = &self.params;
         let sq = dt_s.max(0.0).sqrt();
-        self.accel_bias += gvec(&mut self.rng, p.accel_bias_rw_m_s2_sqrt_s * sq);
-        self.gyro_bias += gvec(&mut self.rng, p.gyro_bias_rw_rad_s_sqrt_s * sq);
+        // The twelve draws of a sample in one loop (one inlined ziggurat, in the order of the
+        // four `gvec` calls it replaces: accelerometer walk, gyro walk, accelerometer noise,
+        // gyro noise).
+        let mut n = [0.0; 12];
+        for v in &mut n {
+            *v = gauss(&mut self.rng);
+        }
+        let g3 = |k: usize, sigma: f64| Vector3::new(n[k], n[k + 1], n[k + 2]) * sigma;
+        self.accel_bias += g3(0, p.accel_bias_rw_m_s2_sqrt_s * sq);
+        self.gyro_bias += g3(3, p.gyro_bias_rw_rad_s_sqrt_s * sq);
         let f_ned = truth.acc_ned_m_s2 - Vector3::new(0.0, 0.0, GRAVITY_M_S2);
         let f_b = truth.q_nb.inverse() * f_ned;
-        let an = gvec(&mut self.rng, p.accel_noise_m_s2);
-        let gn = gvec(&mut self.rng, p.gyro_noise_rad_s);
+        let an = g3(6, p.accel_noise_m_s2);
+        let gn = g3(9, p.gyro_noise_rad_s);
         ImuSample {
             time,
             accel_b_m_s2: f_b + self.accel_bias + an,
