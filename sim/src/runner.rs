@@ -436,14 +436,11 @@ impl Simulation {
         if self.gps_t.due(now) {
             self.gps.sample(now, &self.truth, self.gps_t.period_s());
         }
+        // The faults act on delivered solutions only (without one there is nothing to apply
+        // them to, whatever is active).
         let nominal = self.gps.poll(now);
-        if nominal.is_some() || self.faults.active_at(now).next().is_some() {
-            let out = if nominal.is_some() {
-                self.faults.apply(nominal, now, &self.truth.pos_ned_m)
-            } else {
-                None
-            };
-            if let Some(s) = out {
+        if nominal.is_some() {
+            if let Some(s) = self.faults.apply(nominal, now, &self.truth.pos_ned_m) {
                 self.last_gps = Some(s);
                 self.gps_new = Some(s);
                 self.autopilot.on_gps(&s);
