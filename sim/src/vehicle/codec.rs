@@ -52,6 +52,9 @@ pub struct Frame {
     pub header: FrameHeader,
     pub payload: Vec<u8>,
     pub message: Result<AnyMessage, DecodeError>,
+    /// Where the whole frame (magic byte to CRC, and the signature if any) sat in the
+    /// datagram it was decoded from: a router forwards those bytes as they came.
+    pub raw: std::ops::Range<usize>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -194,14 +197,15 @@ pub fn decode_datagram_where(
     frames: &mut Vec<Frame>,
     errors: &mut Vec<DecodeError>,
 ) {
-    visit_datagram_where(
+    visit_frames_where(
         bytes,
         wanted,
-        |header, payload, message| {
+        |header, raw, payload, message| {
             frames.push(Frame {
                 header,
                 payload: payload.to_vec(),
                 message,
+                raw,
             })
         },
         |e| errors.push(e),
@@ -213,11 +217,33 @@ pub fn decode_datagram_where(
 /// error to `on_error`, in the order of the datagram, as they are found. For a client that
 /// acts on the messages and keeps no frame: no payload copy, no list to grow per datagram
 /// (the companion's reading of the vehicle's streams). Same checks, same parse, same order as
-/// [`decode_datagram_where`], which is built on it.
+/// [`decode_datagram_where`] (both are built on one walk of the datagram).
 pub fn visit_datagram_where(
     bytes: &[u8],
     wanted: impl Fn(u32) -> bool,
     mut on_frame: impl FnMut(FrameHeader, &[u8], Result<AnyMessage, DecodeError>),
+    on_error: impl FnMut(DecodeError),
+) {
+    visit_frames_where(
+        bytes,
+        wanted,
+        |header, _, payload, message| on_frame(header, payload, message),
+        on_error,
+    );
+}
+
+/// [`visit_datagram_where`] that also gives `on_frame` where the whole frame sat in `bytes`
+/// (magic byte to CRC, and the signature if any).
+#[inline]
+fn visit_frames_where(
+    bytes: &[u8],
+    wanted: impl Fn(u32) -> bool,
+    mut on_frame: impl FnMut(
+        FrameHeader,
+        std::ops::Range<usize>,
+        &[u8],
+        Result<AnyMessage, DecodeError>,
+    ),
     mut on_error: impl FnMut(DecodeError),
 ) {
     let mut i = 0;
@@ -293,6 +319,7 @@ pub fn visit_datagram_where(
                 component_id: comp,
                 message_id: msgid,
             },
+            i..i + total,
             payload,
             message,
         );

@@ -170,6 +170,9 @@ pub struct VehicleEndpoint {
     /// GPS_RAW_INT's position, for the last GPS fix converted (the two links' streams often
     /// report the same fix).
     gps_geo: std::cell::Cell<Option<([u64; 3], GeoPoint)>>,
+    /// RCAAPF_GBS's station positions, per station of the world (its north and east bits and
+    /// the position converted): the stations do not move, the conversion runs once each.
+    gbs_geo: std::cell::RefCell<Vec<([u64; 2], GeoPoint)>>,
     last_poll: Option<SimTime>,
     statustext_id: u16,
     frames: Vec<Frame>,
@@ -257,6 +260,7 @@ impl VehicleEndpoint {
             thrust_pow: std::cell::Cell::new((f64::NAN.to_bits(), f64::NAN)),
             pressure_pow: LastPow::default(),
             gps_geo: std::cell::Cell::new(None),
+            gbs_geo: std::cell::RefCell::new(Vec::new()),
             last_poll: None,
             statustext_id: 0,
             frames: Vec::new(),
@@ -387,9 +391,10 @@ impl VehicleEndpoint {
                 && self.links > 1
                 && f.message.is_ok();
             if forward || self.tlog.is_some() {
-                // One re-serialisation, into a recycled buffer, for the tlog and the forward.
-                let mut bytes = self.buffer();
-                reframe_into(f, &mut bytes);
+                // One copy, into a recycled buffer, for the tlog and the forward.
+                let mut out = self.buffer();
+                forward_into(f, bytes, &mut out);
+                let bytes = out;
                 self.log(now, &bytes);
                 if forward {
                     if self.outbox.len() >= OUTBOX_MAX {
@@ -1390,7 +1395,7 @@ impl VehicleEndpoint {
                         vx: units::m_s_to_cm_s(v.x),
                         vy: units::m_s_to_cm_s(v.y),
                         vz: units::m_s_to_cm_s(v.z),
-                        hdg: units::rad_to_cdeg_heading(est.q_nb.euler_angles().2),
+                        hdg: units::rad_to_cdeg_heading(crate::dynamics::euler_yaw_rad(&est.q_nb)),
                     }),
                 )
             }
@@ -1573,8 +1578,22 @@ impl VehicleEndpoint {
             }
             52601 => {
                 let gbs = &sim.config.world.gbs;
-                out.extend(gbs.iter().map(|g| {
-                    let geo = frame.to_geo(Vector3::new(g.pos_ned_m.x, g.pos_ned_m.y, 0.0));
+                let mut cache = self.gbs_geo.borrow_mut();
+                cache.truncate(gbs.len());
+                out.extend(gbs.iter().enumerate().map(|(i, g)| {
+                    let key = [g.pos_ned_m.x.to_bits(), g.pos_ned_m.y.to_bits()];
+                    let geo = match cache.get(i) {
+                        Some(&(k, geo)) if k == key => geo,
+                        _ => {
+                            let geo = frame.to_geo(Vector3::new(g.pos_ned_m.x, g.pos_ned_m.y, 0.0));
+                            if i < cache.len() {
+                                cache[i] = (key, geo);
+                            } else {
+                                cache.push((key, geo));
+                            }
+                            geo
+                        }
+                    };
                     dialect::MavMessage::RCAAPF_GBS(dialect::RCAAPF_GBS_DATA {
                         lat: units::deg_to_e7(geo.lat_deg),
                         lon: units::deg_to_e7(geo.lon_deg),
@@ -1619,6 +1638,21 @@ impl VehicleEndpoint {
 
     pub(crate) fn status(&mut self, now: SimTime, text: &str) {
         self.statustext(now, c::MavSeverity::MAV_SEVERITY_WARNING, text);
+    }
+}
+
+/// The bytes [`reframe_into`] gives for `f` (decoded from `datagram`) into `out` (cleared
+/// first): the frame as it came
+/// when they are the same (MAVLink 1, or MAVLink 2 with no incompatibility or compatibility
+/// flag, hence no signature: the header fields, the payload and, checked on decode with the
+/// same CRC_EXTRA, the CRC are what `reframe_into` writes), without computing the CRC again.
+fn forward_into(f: &Frame, datagram: &[u8], out: &mut Vec<u8>) {
+    match datagram.get(f.raw.clone()) {
+        Some(raw) if f.header.version == 1 || raw.get(2..4) == Some(&[0, 0]) => {
+            out.clear();
+            out.extend_from_slice(raw);
+        }
+        _ => reframe_into(f, out),
     }
 }
 
@@ -1706,4 +1740,57 @@ fn geo_from_int(sim: &Simulation, x: i32, y: i32, z: f32, frame: u8) -> Option<G
         units::e7_to_deg(y)
     };
     Some(GeoPoint::new(lat, lon, alt))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn forwarded_frames_are_the_bytes_of_the_reframing() {
+        // Given datagrams of MAVLink 1 and 2 frames (one with a signature, one with a
+        // compatibility flag, an ODOMETRY as the companion sends it) behind some garbage,
+        // When each decoded frame is forwarded, Then its bytes are the re-serialisation's.
+        let odo = M::ODOMETRY(c::ODOMETRY_DATA {
+            time_usec: 123_456_789,
+            x: 1.5,
+            y: -2.25,
+            z: -10.0,
+            q: [1.0, 0.0, 0.0, 0.0],
+            vx: 0.5,
+            pose_covariance: [0.1; 21],
+            velocity_covariance: [0.2; 21],
+            ..Default::default()
+        });
+        let hb = M::HEARTBEAT(c::HEARTBEAT_DATA::default());
+        let v2 = codec::encode_v2(&odo.clone().into(), 1, 197, 42);
+        let mut signed = codec::encode_v2(&hb.clone().into(), 255, 190, 7);
+        signed[2] = 0x01;
+        let crc = codec::calculate_crc(&signed[1..signed.len() - 2], codec_extra(0));
+        let n = signed.len();
+        signed[n - 2..].copy_from_slice(&crc.to_le_bytes());
+        signed.extend_from_slice(&[0xAB; 13]);
+        let mut compat = codec::encode_v2(&hb.clone().into(), 255, 190, 8);
+        compat[3] = 0x04;
+        let crc = codec::calculate_crc(&compat[1..compat.len() - 2], codec_extra(0));
+        let n = compat.len();
+        compat[n - 2..].copy_from_slice(&crc.to_le_bytes());
+        let v1 = codec::encode_v1(&hb, 255, 190, 9);
+        let mut datagram = vec![0x00, 0x11];
+        for f in [&v2, &signed, &compat, &v1, &v2] {
+            datagram.extend_from_slice(f);
+        }
+        let (mut frames, mut errors) = (Vec::new(), Vec::new());
+        codec::decode_datagram(&datagram, &mut frames, &mut errors);
+        assert_eq!(frames.len(), 5, "{errors:?}");
+        for f in &frames {
+            let (mut a, mut b) = (Vec::new(), Vec::new());
+            forward_into(f, &datagram, &mut a);
+            reframe_into(f, &mut b);
+            assert_eq!(a, b, "{:?}", f.header);
+        }
+        // The unflagged frames are forwarded as they came.
+        assert_eq!(&datagram[frames[0].raw.clone()], &v2[..]);
+        assert_eq!(&datagram[frames[3].raw.clone()], &v1[..]);
+    }
 }
