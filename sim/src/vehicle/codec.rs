@@ -343,8 +343,26 @@ pub fn encode_v2_into(
     sequence: u8,
     out: &mut Vec<u8>,
 ) {
+    let mut frame = [0u8; V2_FRAME_MAX];
+    encode_v2_with(msg, system_id, component_id, sequence, &mut frame, out);
+}
+
+/// Longest MAVLink 2 frame without a signature (header, 255-byte payload, CRC).
+pub const V2_FRAME_MAX: usize = V2_HEADER_LEN + 255 + 2;
+
+/// [`encode_v2_into`] building the frame in `frame`, a scratch buffer kept by the caller
+/// (the same bytes whatever it holds: `ser` writes every payload byte up to the length it
+/// returns, and only those, the header and the CRC are read), so that a sender of many
+/// frames does not zero a new one for each.
+pub fn encode_v2_with(
+    msg: &AnyMessage,
+    system_id: u8,
+    component_id: u8,
+    sequence: u8,
+    frame: &mut [u8; V2_FRAME_MAX],
+    out: &mut Vec<u8>,
+) {
     // The frame is built in place: `ser` writes the payload right after the header.
-    let mut frame = [0u8; V2_HEADER_LEN + 255 + 2];
     let payload = &mut frame[V2_HEADER_LEN..V2_HEADER_LEN + 255];
     let (len, id, extra) = match msg {
         AnyMessage::Common(m) => (
@@ -361,7 +379,7 @@ pub fn encode_v2_into(
     // `ser` has already trimmed the trailing zeros (MAVLink 2 payload truncation);
     // `finish_v2` trims as `encode_v2_raw_into` does, which changes nothing then.
     finish_v2(
-        &mut frame,
+        frame,
         len,
         id,
         extra,
@@ -380,7 +398,7 @@ const V2_HEADER_LEN: usize = 10;
 /// copies the frame to `out` (cleared first).
 #[allow(clippy::too_many_arguments)]
 fn finish_v2(
-    frame: &mut [u8; V2_HEADER_LEN + 255 + 2],
+    frame: &mut [u8; V2_FRAME_MAX],
     len: usize,
     message_id: u32,
     extra_crc: u8,
@@ -447,7 +465,7 @@ pub fn encode_v2_raw_into(
     out: &mut Vec<u8>,
 ) {
     let len = payload.len().min(255);
-    let mut frame = [0u8; V2_HEADER_LEN + 255 + 2];
+    let mut frame = [0u8; V2_FRAME_MAX];
     frame[V2_HEADER_LEN..V2_HEADER_LEN + len].copy_from_slice(&payload[..len]);
     finish_v2(
         &mut frame,
@@ -537,6 +555,41 @@ pub fn payload_u8(p: &[u8], offset: usize) -> u8 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_dirty_scratch_frame_gives_the_bytes_of_a_zeroed_one() {
+        // encode_v2_with must not read what an earlier, longer frame left in its scratch.
+        let msgs: Vec<AnyMessage> = vec![
+            common::MavMessage::ODOMETRY(common::ODOMETRY_DATA {
+                time_usec: 42,
+                x: 3.0,
+                pose_covariance: [0.5; 21],
+                velocity_covariance: [0.25; 21],
+                ..Default::default()
+            })
+            .into(),
+            heartbeat().into(),
+            common::MavMessage::ATTITUDE(common::ATTITUDE_DATA {
+                time_boot_ms: 7,
+                roll: 0.125,
+                ..Default::default()
+            })
+            .into(),
+            common::MavMessage::ATTITUDE(common::ATTITUDE_DATA::default()).into(),
+            dialect::MavMessage::RCAAPF_RSS(dialect::RCAAPF_RSS_DATA {
+                time_usec: 9,
+                rss_dbm: -70.5,
+                gbs_id: 2,
+            })
+            .into(),
+        ];
+        let mut scratch = [0xAAu8; V2_FRAME_MAX];
+        let mut out = Vec::new();
+        for (k, m) in msgs.iter().enumerate() {
+            encode_v2_with(m, 1, 1, k as u8, &mut scratch, &mut out);
+            assert_eq!(out, encode_v2(m, 1, 1, k as u8), "{m:?}");
+        }
+    }
 
     fn heartbeat() -> common::MavMessage {
         common::MavMessage::HEARTBEAT(common::HEARTBEAT_DATA {

@@ -177,6 +177,8 @@ pub struct VehicleEndpoint {
     statustext_id: u16,
     frames: Vec<Frame>,
     errors: Vec<DecodeError>,
+    /// Scratch frame of [`codec::encode_v2_with`] (not zeroed again for each frame sent).
+    frame_scratch: Box<[u8; codec::V2_FRAME_MAX]>,
 }
 
 /// `x.powf(e)` remembered for the last (`x`, `e`): the same bits, computed once per input.
@@ -265,6 +267,7 @@ impl VehicleEndpoint {
             statustext_id: 0,
             frames: Vec::new(),
             errors: Vec::new(),
+            frame_scratch: Box::new([0; codec::V2_FRAME_MAX]),
         };
         ep.sync_due();
         ep
@@ -334,7 +337,14 @@ impl VehicleEndpoint {
     /// Queues a message.
     pub(crate) fn send(&mut self, now: SimTime, link: Option<usize>, msg: AnyMessage) {
         let mut bytes = self.buffer();
-        codec::encode_v2_into(&msg, SYSTEM_ID, COMPONENT_ID, self.seq, &mut bytes);
+        codec::encode_v2_with(
+            &msg,
+            SYSTEM_ID,
+            COMPONENT_ID,
+            self.seq,
+            &mut self.frame_scratch,
+            &mut bytes,
+        );
         self.seq = self.seq.wrapping_add(1);
         self.queue(now, link, bytes);
     }
@@ -1096,7 +1106,14 @@ impl VehicleEndpoint {
             if self.make_message_into(sim, id, &mut msgs) {
                 for m in &msgs {
                     let mut bytes = self.buffer();
-                    codec::encode_v2_into(m, SYSTEM_ID, COMPONENT_ID, self.seq, &mut bytes);
+                    codec::encode_v2_with(
+                        m,
+                        SYSTEM_ID,
+                        COMPONENT_ID,
+                        self.seq,
+                        &mut self.frame_scratch,
+                        &mut bytes,
+                    );
                     self.seq = self.seq.wrapping_add(1);
                     if id != 105 && due[k + 1..].iter().any(|&j| self.streams[j].0 .1 == id) {
                         // A later link of this poll wants it too: kept in this poll's list,
