@@ -52,6 +52,9 @@ pub struct Frame {
     pub header: FrameHeader,
     pub payload: Vec<u8>,
     pub message: Result<AnyMessage, DecodeError>,
+    /// Where the whole frame (magic byte to CRC, and the signature if any) sat in the
+    /// datagram it was decoded from: a router forwards those bytes as they came.
+    pub raw: std::ops::Range<usize>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -194,14 +197,15 @@ pub fn decode_datagram_where(
     frames: &mut Vec<Frame>,
     errors: &mut Vec<DecodeError>,
 ) {
-    visit_datagram_where(
+    visit_frames_where(
         bytes,
         wanted,
-        |header, payload, message| {
+        |header, raw, payload, message| {
             frames.push(Frame {
                 header,
                 payload: payload.to_vec(),
                 message,
+                raw,
             })
         },
         |e| errors.push(e),
@@ -213,11 +217,33 @@ pub fn decode_datagram_where(
 /// error to `on_error`, in the order of the datagram, as they are found. For a client that
 /// acts on the messages and keeps no frame: no payload copy, no list to grow per datagram
 /// (the companion's reading of the vehicle's streams). Same checks, same parse, same order as
-/// [`decode_datagram_where`], which is built on it.
+/// [`decode_datagram_where`] (both are built on one walk of the datagram).
 pub fn visit_datagram_where(
     bytes: &[u8],
     wanted: impl Fn(u32) -> bool,
     mut on_frame: impl FnMut(FrameHeader, &[u8], Result<AnyMessage, DecodeError>),
+    on_error: impl FnMut(DecodeError),
+) {
+    visit_frames_where(
+        bytes,
+        wanted,
+        |header, _, payload, message| on_frame(header, payload, message),
+        on_error,
+    );
+}
+
+/// [`visit_datagram_where`] that also gives `on_frame` where the whole frame sat in `bytes`
+/// (magic byte to CRC, and the signature if any).
+#[inline]
+fn visit_frames_where(
+    bytes: &[u8],
+    wanted: impl Fn(u32) -> bool,
+    mut on_frame: impl FnMut(
+        FrameHeader,
+        std::ops::Range<usize>,
+        &[u8],
+        Result<AnyMessage, DecodeError>,
+    ),
     mut on_error: impl FnMut(DecodeError),
 ) {
     let mut i = 0;
@@ -293,6 +319,7 @@ pub fn visit_datagram_where(
                 component_id: comp,
                 message_id: msgid,
             },
+            i..i + total,
             payload,
             message,
         );
@@ -316,8 +343,26 @@ pub fn encode_v2_into(
     sequence: u8,
     out: &mut Vec<u8>,
 ) {
+    let mut frame = [0u8; V2_FRAME_MAX];
+    encode_v2_with(msg, system_id, component_id, sequence, &mut frame, out);
+}
+
+/// Longest MAVLink 2 frame without a signature (header, 255-byte payload, CRC).
+pub const V2_FRAME_MAX: usize = V2_HEADER_LEN + 255 + 2;
+
+/// [`encode_v2_into`] building the frame in `frame`, a scratch buffer kept by the caller
+/// (the same bytes whatever it holds: `ser` writes every payload byte up to the length it
+/// returns, and only those, the header and the CRC are read), so that a sender of many
+/// frames does not zero a new one for each.
+pub fn encode_v2_with(
+    msg: &AnyMessage,
+    system_id: u8,
+    component_id: u8,
+    sequence: u8,
+    frame: &mut [u8; V2_FRAME_MAX],
+    out: &mut Vec<u8>,
+) {
     // The frame is built in place: `ser` writes the payload right after the header.
-    let mut frame = [0u8; V2_HEADER_LEN + 255 + 2];
     let payload = &mut frame[V2_HEADER_LEN..V2_HEADER_LEN + 255];
     let (len, id, extra) = match msg {
         AnyMessage::Common(m) => (
@@ -334,7 +379,7 @@ pub fn encode_v2_into(
     // `ser` has already trimmed the trailing zeros (MAVLink 2 payload truncation);
     // `finish_v2` trims as `encode_v2_raw_into` does, which changes nothing then.
     finish_v2(
-        &mut frame,
+        frame,
         len,
         id,
         extra,
@@ -353,7 +398,7 @@ const V2_HEADER_LEN: usize = 10;
 /// copies the frame to `out` (cleared first).
 #[allow(clippy::too_many_arguments)]
 fn finish_v2(
-    frame: &mut [u8; V2_HEADER_LEN + 255 + 2],
+    frame: &mut [u8; V2_FRAME_MAX],
     len: usize,
     message_id: u32,
     extra_crc: u8,
@@ -420,7 +465,7 @@ pub fn encode_v2_raw_into(
     out: &mut Vec<u8>,
 ) {
     let len = payload.len().min(255);
-    let mut frame = [0u8; V2_HEADER_LEN + 255 + 2];
+    let mut frame = [0u8; V2_FRAME_MAX];
     frame[V2_HEADER_LEN..V2_HEADER_LEN + len].copy_from_slice(&payload[..len]);
     finish_v2(
         &mut frame,
@@ -510,6 +555,41 @@ pub fn payload_u8(p: &[u8], offset: usize) -> u8 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_dirty_scratch_frame_gives_the_bytes_of_a_zeroed_one() {
+        // encode_v2_with must not read what an earlier, longer frame left in its scratch.
+        let msgs: Vec<AnyMessage> = vec![
+            common::MavMessage::ODOMETRY(common::ODOMETRY_DATA {
+                time_usec: 42,
+                x: 3.0,
+                pose_covariance: [0.5; 21],
+                velocity_covariance: [0.25; 21],
+                ..Default::default()
+            })
+            .into(),
+            heartbeat().into(),
+            common::MavMessage::ATTITUDE(common::ATTITUDE_DATA {
+                time_boot_ms: 7,
+                roll: 0.125,
+                ..Default::default()
+            })
+            .into(),
+            common::MavMessage::ATTITUDE(common::ATTITUDE_DATA::default()).into(),
+            dialect::MavMessage::RCAAPF_RSS(dialect::RCAAPF_RSS_DATA {
+                time_usec: 9,
+                rss_dbm: -70.5,
+                gbs_id: 2,
+            })
+            .into(),
+        ];
+        let mut scratch = [0xAAu8; V2_FRAME_MAX];
+        let mut out = Vec::new();
+        for (k, m) in msgs.iter().enumerate() {
+            encode_v2_with(m, 1, 1, k as u8, &mut scratch, &mut out);
+            assert_eq!(out, encode_v2(m, 1, 1, k as u8), "{m:?}");
+        }
+    }
 
     fn heartbeat() -> common::MavMessage {
         common::MavMessage::HEARTBEAT(common::HEARTBEAT_DATA {
