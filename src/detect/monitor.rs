@@ -74,22 +74,33 @@ pub const NAV_MAX_STEP_S: f64 = 0.1;
 /// (`n` rounded up further if float rounding leaves `dt / n` a few ulps above the limit, as for
 /// the 0.1 s + 2e-15 intervals of a 10 Hz log); `imu` itself otherwise.
 pub fn imu_substeps(imu: &ImuInput, max_gap_s: f64) -> Vec<ImuInput> {
+    substeps(imu, max_gap_s).collect()
+}
+
+/// [`imu_substeps`] without the allocation, for [`GpsMonitor::on_imu`].
+fn substeps(imu: &ImuInput, max_gap_s: f64) -> impl Iterator<Item = ImuInput> {
+    let imu = *imu;
     let dt = imu.dt_s;
-    if !(dt > NAV_MAX_STEP_S && dt <= max_gap_s) {
-        return vec![*imu];
-    }
-    let mut n = (dt / NAV_MAX_STEP_S).ceil().max(1.0) as usize;
-    while dt / n as f64 > NAV_MAX_STEP_S {
-        n += 1;
+    let split = dt > NAV_MAX_STEP_S && dt <= max_gap_s;
+    let mut n = 1;
+    if split {
+        n = (dt / NAV_MAX_STEP_S).ceil().max(1.0) as usize;
+        while dt / n as f64 > NAV_MAX_STEP_S {
+            n += 1;
+        }
     }
     let h = dt / n as f64;
-    (0..n)
-        .map(|i| ImuInput {
-            t_s: imu.t_s - dt + h * (i + 1) as f64,
-            dt_s: h,
-            ..*imu
-        })
-        .collect()
+    (0..n).map(move |i| {
+        if split {
+            ImuInput {
+                t_s: imu.t_s - dt + h * (i + 1) as f64,
+                dt_s: h,
+                ..imu
+            }
+        } else {
+            imu
+        }
+    })
 }
 
 /// Switches for the individual tests.
@@ -259,7 +270,7 @@ impl GpsMonitor {
     /// equal sub-steps holding the same specific force and attitude (zero-order hold), up to
     /// [`MonitorParams::imu_max_gap_s`]; longer gaps only move the filter's clock.
     pub fn on_imu(&mut self, imu: ImuInput) -> Vec<Alarm> {
-        for step in imu_substeps(&imu, self.params.imu_max_gap_s) {
+        for step in substeps(&imu, self.params.imu_max_gap_s) {
             self.nav.push(NavInput::Imu(step));
         }
         if self.params.enabled.velocity_step {

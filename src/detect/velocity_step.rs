@@ -35,7 +35,7 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::{DMatrix, DVector, Vector2, Vector3};
+use nalgebra::{DMatrix, Vector2, Vector3};
 
 use super::stats::chi2_threshold;
 use super::{Alarm, AlarmKind};
@@ -136,6 +136,35 @@ pub struct VelocityStep {
     reference: VecDeque<RefPoint>,
     window: VecDeque<Sample>,
     last_statistic: f64,
+    work: Work,
+}
+
+/// Work buffers of [`VelocityStep::best_step`], so that a fix does not allocate: not part of
+/// the test's state. A clone starts empty and any two compare equal.
+#[derive(Debug, Default)]
+struct Work {
+    /// Per fix: the whitening's Kalman gain and `1 / sqrt(S_i)`.
+    gain: Vec<f64>,
+    inv_sd: Vec<f64>,
+    /// The whitened trend columns, residual axes and candidate step.
+    cols: Vec<Vec<f64>>,
+    d: [Vec<f64>; 2],
+    step: Vec<f64>,
+    /// `X^T Sigma^-1 X` and its inverse.
+    m: DMatrix<f64>,
+    m_inv: DMatrix<f64>,
+}
+
+impl Clone for Work {
+    fn clone(&self) -> Self {
+        Self::default()
+    }
+}
+
+impl PartialEq for Work {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
 }
 
 impl VelocityStep {
@@ -147,6 +176,7 @@ impl VelocityStep {
             reference: VecDeque::new(),
             window: VecDeque::new(),
             last_statistic: 0.0,
+            work: Work::default(),
         }
     }
 
@@ -275,7 +305,7 @@ impl VelocityStep {
     /// m_i)`, `m_1 = 0`. The gains do not depend on the column: computed once per fix. The dense
     /// Cholesky this replaces (n ~ 80: an n x n factorisation per fix) is kept in the tests as
     /// the reference (`whitening_matches_the_dense_cholesky`).
-    fn best_step(&self) -> Option<(f64, f64)> {
+    fn best_step(&mut self) -> Option<(f64, f64)> {
         let p = self.params;
         let n = self.window.len();
         let first = self.window.front()?;
@@ -287,9 +317,11 @@ impl VelocityStep {
         }
         let w0 = first.var_m2_s2;
         let sv2 = p.vel_sigma_m_s.powi(2).max(1e-12);
+        let work = &mut self.work;
         // Per fix: the Kalman gain and 1 / sqrt(S_i).
-        let mut gain = Vec::with_capacity(n);
-        let mut inv_sd = Vec::with_capacity(n);
+        let (gain, inv_sd) = (&mut work.gain, &mut work.inv_sd);
+        gain.clear();
+        inv_sd.clear();
         let (mut w_prev, mut p_post) = (0.0, 0.0);
         for s in &self.window {
             // W(t_i): reference variance since the window start.
@@ -319,25 +351,35 @@ impl VelocityStep {
         let m_dim = deg + 2;
         // Whitened columns: the trend (tau scaled to the window for conditioning), the two
         // residual axes, and the step of the candidate (last).
-        let mut cols: Vec<Vec<f64>> = Vec::with_capacity(m_dim);
-        for k in 0..=deg {
-            let mut c: Vec<f64> = self
-                .window
-                .iter()
-                .map(|s| ((s.t_s - first.t_s) / span_s).powi(k as i32))
-                .collect();
-            whiten(&mut c);
-            cols.push(c);
+        let cols = &mut work.cols;
+        cols.resize_with(deg + 1, Vec::new);
+        for (k, c) in cols.iter_mut().enumerate() {
+            c.clear();
+            c.extend(
+                self.window
+                    .iter()
+                    .map(|s| ((s.t_s - first.t_s) / span_s).powi(k as i32)),
+            );
+            whiten(c);
         }
-        let d: [Vec<f64>; 2] = [0, 1].map(|axis| {
-            let mut c: Vec<f64> = self.window.iter().map(|s| s.d_ne_m_s[axis]).collect();
-            whiten(&mut c);
-            c
-        });
+        let cols = &*cols;
+        for (axis, c) in work.d.iter_mut().enumerate() {
+            c.clear();
+            c.extend(self.window.iter().map(|s| s.d_ne_m_s[axis]));
+            whiten(c);
+        }
+        let d = &work.d;
         let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
         // The trend's block of X^T Sigma^-1 X and X^T Sigma^-1 d, the same for every candidate.
-        let mut m = DMatrix::zeros(m_dim, m_dim);
-        let mut xty = [DVector::zeros(m_dim), DVector::zeros(m_dim)];
+        let m = &mut work.m;
+        if m.shape() != (m_dim, m_dim) {
+            *m = DMatrix::zeros(m_dim, m_dim);
+        }
+        let m_inv = &mut work.m_inv;
+        if m_inv.shape() != (m_dim, m_dim) {
+            *m_inv = DMatrix::zeros(m_dim, m_dim);
+        }
+        let mut xty = [[0.0; 4]; 2];
         for i in 0..=deg {
             for j in 0..=i {
                 let v = dot(&cols[i], &cols[j]);
@@ -348,7 +390,9 @@ impl VelocityStep {
                 xty[axis][i] = dot(&cols[i], &d[axis]);
             }
         }
-        let mut step = vec![0.0; n];
+        let step = &mut work.step;
+        step.clear();
+        step.resize(n, 0.0);
         let mut best: Option<(f64, f64)> = None;
         for after in p.candidates_after_s() {
             let t_split = last.t_s - after;
@@ -360,7 +404,7 @@ impl VelocityStep {
             // The whitened step is zero before k0: its products there (exact zeros) are left
             // out of the sums, which changes no bit of them.
             step[k0..].fill(1.0);
-            whiten_from(&mut step, k0);
+            whiten_from(step, k0);
             let st = &step[k0..];
             let last_col = m_dim - 1;
             for (i, c) in cols.iter().enumerate() {
@@ -372,16 +416,22 @@ impl VelocityStep {
             for axis in 0..2 {
                 xty[axis][last_col] = dot(st, &d[axis][k0..]);
             }
-            let Some(m_inv) = m.clone().try_inverse() else {
+            m_inv.copy_from(m);
+            if !m_inv.try_inverse_mut() {
                 continue;
-            };
+            }
             let var_c = m_inv[(last_col, last_col)];
             if var_c.is_nan() || var_c <= 0.0 {
                 continue;
             }
             let mut stat = 0.0;
             for y in &xty {
-                let c = (&m_inv * y)[last_col];
+                // The last row of `M^-1 y`, summed as nalgebra's gemv: the first term, then
+                // the others in order.
+                let mut c = m_inv[(last_col, 0)] * y[0];
+                for (j, yj) in y.iter().enumerate().take(m_dim).skip(1) {
+                    c += m_inv[(last_col, j)] * yj;
+                }
                 stat += c * c / var_c;
             }
             if best.is_none_or(|b| stat > b.0) {
@@ -395,6 +445,7 @@ impl VelocityStep {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::DVector;
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 

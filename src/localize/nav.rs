@@ -354,12 +354,17 @@ pub struct GpsFix {
 pub struct Innovation {
     /// `z - h(x)`.
     pub nu: DVector<f64>,
-    /// `H P H^T + R`.
+    /// `H P H^T + R`. The fusion and [`Innovation::whitened`] use its Cholesky factor as it
+    /// was computed with the innovation, not this field.
     pub s: DMatrix<f64>,
     /// Normalised innovation squared `nu^T S^-1 nu` (chi-square with `nu.len()` dof under H0).
     pub nis: f64,
     h: DMatrix<f64>,
     r: DMatrix<f64>,
+    /// The Cholesky factor of `s` in its lower triangle (the strict upper one is garbage), or
+    /// `None` when `s` is not positive definite: factored once, for the NIS, the fusion and
+    /// the whitening.
+    l: Option<DMatrix<f64>>,
     /// `H P` at the state it was computed from (`m x n`): the transpose of the `P H^T` the gain
     /// needs, to the bit, since `P` is kept exactly symmetric (see [`NavFilter::symmetrise`]).
     hp: DMatrix<f64>,
@@ -381,8 +386,8 @@ impl Innovation {
     /// The innovation whitened by the Cholesky factor of `S` (standard normal under H0), or `None`
     /// when `S` is not positive definite.
     pub fn whitened(&self) -> Option<DVector<f64>> {
-        let l = self.s.clone().cholesky()?;
-        l.l().solve_lower_triangular(&self.nu)
+        // Only the lower triangle is read (as of the zeroed factor `Cholesky::l` it replaces).
+        self.l.as_ref()?.solve_lower_triangular(&self.nu)
     }
 }
 
@@ -470,6 +475,8 @@ struct Scratch {
     corrected: Vec<bool>,
     /// The corrected states' indices, of [`update_symmetric`].
     corrected_idx: Vec<usize>,
+    /// A drag row's non-zero entries (state, value), of [`NavFilter::fuse_drag`].
+    drag_nz: Vec<(usize, f64)>,
 }
 
 impl Clone for Scratch {
@@ -606,6 +613,26 @@ fn update_symmetric(
         let jj = j * n + j;
         ps[jj] = entry(ps[jj], j, j);
     }
+}
+
+/// `v[i..i + 3]`, copied entry by entry (nalgebra's `into_owned` of a view goes through its
+/// iterator allocator, which is not always inlined: ~170 instructions a call).
+#[inline]
+fn vec3_at(v: &DVector<f64>, i: usize) -> Vector3<f64> {
+    let v = &v.as_slice()[i..i + 3];
+    Vector3::new(v[0], v[1], v[2])
+}
+
+/// The 3 x 3 diagonal block of `p` from `(i, i)`, copied entry by entry (see [`vec3_at`]).
+#[inline]
+fn mat3_at(p: &DMatrix<f64>, i: usize) -> Matrix3<f64> {
+    let (n, ps) = (p.nrows(), p.as_slice());
+    let col = |c: usize| &ps[(i + c) * n + i..(i + c) * n + i + 3];
+    let (c0, c1, c2) = (col(0), col(1), col(2));
+    // Matrix3::new takes the entries row by row.
+    Matrix3::new(
+        c0[0], c1[0], c2[0], c0[1], c1[1], c2[1], c0[2], c1[2], c2[2],
+    )
 }
 
 /// `[v]x`, the cross-product matrix.
@@ -918,20 +945,17 @@ impl NavFilter {
 
     /// Gyro bias estimate, body rad/s, in the strapdown mode.
     pub fn gyro_bias_rad_s(&self) -> Option<Vector3<f64>> {
-        self.ia()
-            .map(|ia| self.x.fixed_rows::<3>(ia + 3).into_owned())
+        self.ia().map(|ia| vec3_at(&self.x, ia + 3))
     }
 
     /// Gyro bias covariance (body, (rad/s)^2), in the strapdown mode.
     pub fn gyro_bias_cov(&self) -> Option<Matrix3<f64>> {
-        self.ia()
-            .map(|ia| self.p.fixed_view::<3, 3>(ia + 3, ia + 3).into_owned())
+        self.ia().map(|ia| mat3_at(&self.p, ia + 3))
     }
 
     /// Attitude error covariance (NED, rad^2), in the strapdown mode.
     pub fn attitude_cov_rad2(&self) -> Option<Matrix3<f64>> {
-        self.ia()
-            .map(|ia| self.p.fixed_view::<3, 3>(ia, ia).into_owned())
+        self.ia().map(|ia| mat3_at(&self.p, ia))
     }
 
     /// Time of the state, s.
@@ -940,23 +964,23 @@ impl NavFilter {
     }
     /// Position estimate, NED m.
     pub fn pos_ned_m(&self) -> Vector3<f64> {
-        self.x.fixed_rows::<3>(IP).into_owned()
+        vec3_at(&self.x, IP)
     }
     /// Velocity estimate, NED m/s.
     pub fn vel_ned_m_s(&self) -> Vector3<f64> {
-        self.x.fixed_rows::<3>(IV).into_owned()
+        vec3_at(&self.x, IV)
     }
     /// Accelerometer bias estimate, body m/s^2.
     pub fn accel_bias_m_s2(&self) -> Vector3<f64> {
-        self.x.fixed_rows::<3>(IB).into_owned()
+        vec3_at(&self.x, IB)
     }
     /// Position covariance, m^2.
     pub fn pos_cov_m2(&self) -> Matrix3<f64> {
-        self.p.fixed_view::<3, 3>(IP, IP).into_owned()
+        mat3_at(&self.p, IP)
     }
     /// Velocity covariance, (m/s)^2.
     pub fn vel_cov_m2_s2(&self) -> Matrix3<f64> {
-        self.p.fixed_view::<3, 3>(IV, IV).into_owned()
+        mat3_at(&self.p, IV)
     }
     /// The parameters.
     pub fn params(&self) -> &NavParams {
@@ -990,7 +1014,7 @@ impl NavFilter {
         let ia = self.ia();
         let q_used = match (ia, self.q_nb) {
             (Some(ia), Some(q)) => {
-                let w = imu.gyro_b_rad_s - self.x.fixed_rows::<3>(ia + 3).into_owned();
+                let w = imu.gyro_b_rad_s - vec3_at(&self.x, ia + 3);
                 let q = q * UnitQuaternion::from_scaled_axis(w * dt);
                 self.q_nb = Some(q);
                 q
@@ -1318,12 +1342,16 @@ impl NavFilter {
         let (mut gust_var_m2_s2, mut gust_rows) = (0.0, 0.0);
         if d.adaptive_tau_s > 0.0 {
             let a = (d.interval_s / d.adaptive_tau_s).min(1.0);
+            let mut nz = std::mem::take(&mut self.scratch.drag_nz);
             for row in 0..2 {
-                // (H P H^T)_rr over the row's non-zero entries (a dozen of the n).
-                let nz: Vec<(usize, f64)> = (0..n)
-                    .map(|k| (k, h[(row, k)]))
-                    .filter(|e| e.1 != 0.0)
-                    .collect();
+                // (H P H^T)_rr over the row's non-zero entries (a dozen of the n), from the
+                // columns of the column-major 2 x n `h`.
+                nz.clear();
+                for (k, column) in h.as_slice().chunks_exact(2).enumerate() {
+                    if column[row] != 0.0 {
+                        nz.push((k, column[row]));
+                    }
+                }
                 let hph: f64 = nz
                     .iter()
                     .map(|&(k, hk)| hk * nz.iter().map(|&(l, hl)| self.p[(k, l)] * hl).sum::<f64>())
@@ -1339,6 +1367,7 @@ impl NavFilter {
                     gust_rows += 1.0;
                 }
             }
+            self.scratch.drag_nz = nz;
         }
         let innov = self.innovation(h, nu, r);
         if innov.nis > d.gate_sd.powi(2) * 2.0 {
@@ -1459,9 +1488,9 @@ impl NavFilter {
             let s = &hp * h.transpose() + &r;
             (hp, s)
         };
-        let nis = s
-            .clone()
-            .cholesky()
+        let chol = s.clone().cholesky();
+        let nis = chol
+            .as_ref()
             .map(|c| nu.dot(&c.solve(&nu)))
             .unwrap_or(f64::INFINITY);
         Innovation {
@@ -1471,6 +1500,7 @@ impl NavFilter {
             h,
             r,
             hp,
+            l: chol.map(|c| c.unpack_dirty()),
         }
     }
 
@@ -1608,8 +1638,7 @@ impl NavFilter {
         let mut nu = DVector::zeros(rows);
         let mut r = DMatrix::zeros(rows, rows);
         let lat = self.params.gps_latency_s;
-        let pred =
-            self.pos_ned_m() - self.vel_ned_m_s() * lat + self.x.fixed_rows::<3>(IG).into_owned();
+        let pred = self.pos_ned_m() - self.vel_ned_m_s() * lat + vec3_at(&self.x, IG);
         for k in 0..3 {
             h[(k, IP + k)] = 1.0;
             h[(k, IV + k)] = -lat;
@@ -1675,17 +1704,19 @@ impl NavFilter {
             self.fuse_rows_dense(innov, rows);
             return;
         }
-        let Some(chol) = innov.s.clone().cholesky() else {
+        let Some(l) = innov.l.as_ref() else {
             return;
         };
         if rows.is_none() {
-            self.fuse_rows_optimal(innov, chol.l_dirty());
+            self.fuse_rows_optimal(innov, l);
             return;
         }
         let n = self.x.len();
-        // K^T = S^-1 (H P), i.e. K = P H^T S^-1.
+        // K^T = S^-1 (H P), i.e. K = P H^T S^-1 (the two triangular solves of
+        // `Cholesky::solve_mut`).
         let mut kt = innov.hp.clone();
-        chol.solve_mut(&mut kt);
+        l.solve_lower_triangular_unchecked_mut(&mut kt);
+        l.ad_solve_lower_triangular_unchecked_mut(&mut kt);
         let mut corrected = vec![true; n];
         if let Some(rows) = rows {
             for (i, c) in corrected.iter_mut().enumerate() {
@@ -1806,7 +1837,7 @@ impl NavFilter {
 
     /// [`NavFilter::fuse_rows`] with nalgebra's dense products (more than [`SMALL_ROWS`] rows).
     fn fuse_rows_dense(&mut self, innov: &Innovation, rows: Option<&[usize]>) {
-        let Some(chol) = innov.s.clone().cholesky() else {
+        let Some(chol) = innov.l.clone().map(nalgebra::Cholesky::pack_dirty) else {
             return;
         };
         // K = P H^T S^-1.
@@ -1833,7 +1864,7 @@ impl NavFilter {
     /// Strapdown: moves the attitude error into the attitude (R <- Exp(dtheta) R).
     fn fold_attitude(&mut self) {
         if let (Some(ia), Some(q)) = (self.ia(), self.q_nb) {
-            let d = self.x.fixed_rows::<3>(ia).into_owned();
+            let d = vec3_at(&self.x, ia);
             self.q_nb = Some(UnitQuaternion::from_scaled_axis(d) * q);
             self.x.fixed_rows_mut::<3>(ia).fill(0.0);
         }
@@ -2068,21 +2099,30 @@ pub struct Rewindable {
     inputs: VecDeque<(f64, NavInput)>,
     history_s: f64,
     checkpoint_interval_s: f64,
+    /// Whether `inputs` has been given the room its history needs, at the input rate of the
+    /// first second ([`Rewindable::push`]): grown by doubling, a deque of thousands of inputs
+    /// is copied a dozen times.
+    inputs_reserved: bool,
 }
 
 impl Rewindable {
     /// Wraps a filter. `history_s` (default use 30 s, above the paper's 10.45-16.32 s detection
     /// delay) bounds how far back [`Rewindable::rewind_without_gps`] can go.
     pub fn new(filter: NavFilter, history_s: f64, checkpoint_interval_s: f64) -> Self {
-        let mut checkpoints = VecDeque::new();
+        let history_s = history_s.max(0.0);
+        let checkpoint_interval_s = checkpoint_interval_s.max(1e-3);
+        // The checkpoints a full history holds (plus the one before it and the newest).
+        let kept = (history_s / checkpoint_interval_s).ceil().min(4096.0) as usize + 3;
+        let mut checkpoints = VecDeque::with_capacity(kept);
         checkpoints.push_back(filter.clone());
         Self {
             filter,
             gps_trusted: true,
             checkpoints,
             inputs: VecDeque::new(),
-            history_s: history_s.max(0.0),
-            checkpoint_interval_s: checkpoint_interval_s.max(1e-3),
+            history_s,
+            checkpoint_interval_s,
+            inputs_reserved: false,
         }
     }
 
@@ -2122,6 +2162,18 @@ impl Rewindable {
         let oldest = self.checkpoints.front().map(|c| c.t_s()).unwrap_or(t);
         while self.inputs.front().is_some_and(|(t_i, _)| *t_i <= oldest) {
             self.inputs.pop_front();
+        }
+        // After the first second: room for the whole history at that second's input rate
+        // (with a quarter spare), so that the deque is not copied at each doubling.
+        let elapsed_s = t - oldest;
+        if !self.inputs_reserved && elapsed_s >= 1.0 {
+            self.inputs_reserved = true;
+            let span_s = self.history_s + 2.0 * self.checkpoint_interval_s;
+            let want = 1.25 * self.inputs.len() as f64 * span_s / elapsed_s;
+            if want.is_finite() {
+                let want = (want as usize).min(1 << 20);
+                self.inputs.reserve(want.saturating_sub(self.inputs.len()));
+            }
         }
     }
 
@@ -2198,9 +2250,9 @@ mod tests {
         r: DMatrix<f64>,
     ) -> Innovation {
         let s = &h * &f.p * h.transpose() + &r;
-        let nis = s
-            .clone()
-            .cholesky()
+        let chol = s.clone().cholesky();
+        let nis = chol
+            .as_ref()
             .map(|c| nu.dot(&c.solve(&nu)))
             .unwrap_or(f64::INFINITY);
         Innovation {
@@ -2210,6 +2262,7 @@ mod tests {
             h,
             r,
             hp: DMatrix::zeros(0, 0),
+            l: chol.map(|c| c.unpack_dirty()),
         }
     }
 
