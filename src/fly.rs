@@ -377,15 +377,20 @@ pub fn fly(
         while let Some(b) = gcs.poll_transmit() {
             ep.handle_datagram(&mut sim, GCS_LINK, &b);
         }
-        for ev in comp.drain_events() {
-            if ev.event == "replan" {
-                logs.plans.push(comp.plan().to_vec());
+        let events = comp.drain_events();
+        // Most steps have none: no iterator to build and drop.
+        if !events.is_empty() {
+            for ev in events {
+                if ev.event == "replan" {
+                    logs.plans.push(comp.plan().to_vec());
+                }
+                logs.events.push(ev);
             }
-            logs.events.push(ev);
         }
         let truth = sim.truth().pos_ned_m;
         if comp.alarm().is_some() && sim.autopilot().armed() {
-            if let Some((p, _)) = comp.estimate() {
+            // The estimate's position (Companion::estimate without its sigma).
+            if let Some(p) = comp.nav_filter().map(|f| f.pos_ned_m()) {
                 let d = (p - truth).xy().norm();
                 sq_err += d * d;
                 n_err += 1;

@@ -477,6 +477,11 @@ struct Scratch {
     corrected_idx: Vec<usize>,
     /// A drag row's non-zero entries (state, value), of [`NavFilter::fuse_drag`].
     drag_nz: Vec<(usize, f64)>,
+    /// `K^T` (m x n, column-major), `K S` (n x m, row-major) and `K (H P)` (n x n) of a
+    /// Schmidt update with several rows ([`NavFilter::fuse_rows`]).
+    kt: Vec<f64>,
+    ks: Vec<f64>,
+    khp: Vec<f64>,
 }
 
 impl Clone for Scratch {
@@ -1629,10 +1634,15 @@ impl NavFilter {
     /// (GPS_RAW_INT carries ground speed and course, no vertical speed) and gets no row.
     pub fn gps_innovation(&mut self, fix: &GpsFix) -> Innovation {
         let n = self.x.len();
-        let vel_rows: Vec<usize> = fix
-            .vel_ned_m_s
-            .map(|v| (0..3).filter(|k| v[*k].is_finite()).collect())
-            .unwrap_or_default();
+        // The measured velocity axes, in order, in a fixed array.
+        let (mut vel_axes, mut n_vel) = ([0usize; 3], 0);
+        if let Some(v) = fix.vel_ned_m_s {
+            for k in (0..3).filter(|&k| v[k].is_finite()) {
+                vel_axes[n_vel] = k;
+                n_vel += 1;
+            }
+        }
+        let vel_rows = &vel_axes[..n_vel];
         let rows = 3 + vel_rows.len();
         let mut h = DMatrix::zeros(rows, n);
         let mut nu = DVector::zeros(rows);
@@ -1714,26 +1724,36 @@ impl NavFilter {
         let n = self.x.len();
         // K^T = S^-1 (H P), i.e. K = P H^T S^-1 (the two triangular solves of
         // `Cholesky::solve_mut`).
-        let mut kt = innov.hp.clone();
-        l.solve_lower_triangular_unchecked_mut(&mut kt);
-        l.ad_solve_lower_triangular_unchecked_mut(&mut kt);
-        let mut corrected = vec![true; n];
+        // In the scratch's buffers (a Schmidt update per drag window and RSS epoch).
+        let mut kt = std::mem::take(&mut self.scratch.kt);
+        let mut corrected = std::mem::take(&mut self.scratch.corrected);
+        let mut ks = std::mem::take(&mut self.scratch.ks);
+        let mut khp = std::mem::take(&mut self.scratch.khp);
+        kt.clear();
+        kt.extend_from_slice(innov.hp.as_slice());
+        {
+            let mut kt = nalgebra::DMatrixViewMut::from_slice(&mut kt, m, n);
+            l.solve_lower_triangular_unchecked_mut(&mut kt);
+            l.ad_solve_lower_triangular_unchecked_mut(&mut kt);
+        }
+        corrected.clear();
+        corrected.resize(n, true);
         if let Some(rows) = rows {
             for (i, c) in corrected.iter_mut().enumerate() {
                 if !rows.contains(&i) {
                     *c = false;
-                    kt.column_mut(i).fill(0.0);
+                    kt[i * m..(i + 1) * m].fill(0.0);
                 }
             }
         }
-        let kt = kt.as_slice();
+        let kts = kt.as_slice();
         let hp = innov.hp.as_slice();
         let s = &innov.s;
         let nu = &innov.nu;
         // Row i of K times the column j of an m-row matrix `v` (column-major), summed as
         // nalgebra's gemv: the first term, then the others in order.
         let dot = |i: usize, v: &[f64], j: usize| {
-            let (ki, vj) = (&kt[i * m..(i + 1) * m], &v[j * m..(j + 1) * m]);
+            let (ki, vj) = (&kts[i * m..(i + 1) * m], &v[j * m..(j + 1) * m]);
             let mut acc = ki[0] * vj[0];
             for a in 1..m {
                 acc += ki[a] * vj[a];
@@ -1748,13 +1768,15 @@ impl NavFilter {
         // = P - K (H P) - (H P)^T K^T + K S K^T, valid for any gain (the Schmidt one too), in
         // O(n^2 m) for m rows instead of O(n^3); then symmetrised, both triangles in one pass.
         // K S (n x m, row-major), K (H P) (n x n, column-major).
-        let mut ks = vec![0.0; n * m];
+        ks.clear();
+        ks.resize(n * m, 0.0);
         for i in 0..n {
             for b in 0..m {
                 ks[i * m + b] = dot(i, s.as_slice(), b);
             }
         }
-        let mut khp = vec![0.0; n * n];
+        khp.clear();
+        khp.resize(n * n, 0.0);
         for j in 0..n {
             for i in 0..n {
                 if corrected[i] {
@@ -1767,13 +1789,17 @@ impl NavFilter {
         let entry = |p: f64, i: usize, j: usize| {
             let mut v = (p - khp[j * n + i]) - khp[i * n + j];
             for a in 0..m {
-                v += ks[i * m + a] * kt[j * m + a];
+                v += ks[i * m + a] * kts[j * m + a];
             }
             v
         };
         let mixed = |p: f64, c: usize, o: usize| p - khp[o * n + c];
         let cs = &mut self.scratch.corrected_idx;
         update_symmetric(ps, n, all, &corrected, cs, entry, mixed);
+        self.scratch.kt = kt;
+        self.scratch.corrected = corrected;
+        self.scratch.ks = ks;
+        self.scratch.khp = khp;
         self.fold_attitude();
     }
 
