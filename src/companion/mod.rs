@@ -547,8 +547,11 @@ impl Companion {
                     }
                     _ => {
                         self.flush_rss();
-                        self.rss_batch =
-                            Some((r.time_usec, vec![(r.gbs_id as u32, r.rss_dbm as f64)]));
+                        // Room for one reading per GBS (the batch is an epoch's readings).
+                        let mut readings =
+                            Vec::with_capacity(self.gbs_count.map_or(1, usize::from).max(1));
+                        readings.push((r.gbs_id as u32, r.rss_dbm as f64));
+                        self.rss_batch = Some((r.time_usec, readings));
                     }
                 }
             }

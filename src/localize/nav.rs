@@ -482,6 +482,10 @@ struct Scratch {
     kt: Vec<f64>,
     ks: Vec<f64>,
     khp: Vec<f64>,
+    /// `W = L^-1 (H P)` (m x n, column-major) and `L^-1 nu` of an optimal update with several
+    /// rows ([`NavFilter::fuse_rows_optimal`]).
+    w: Vec<f64>,
+    z: Vec<f64>,
 }
 
 impl Clone for Scratch {
@@ -1822,12 +1826,17 @@ impl NavFilter {
                 v[a] = acc / l[(a, a)];
             }
         };
-        let mut w = innov.hp.clone();
-        for col in w.as_mut_slice().chunks_exact_mut(m) {
+        // W and L^-1 nu in the scratch's buffers.
+        let mut w = std::mem::take(&mut self.scratch.w);
+        w.clear();
+        w.extend_from_slice(innov.hp.as_slice());
+        for col in w.chunks_exact_mut(m) {
             forward(col);
         }
-        let mut z = innov.nu.clone();
-        forward(z.as_mut_slice());
+        let mut z = std::mem::take(&mut self.scratch.z);
+        z.clear();
+        z.extend_from_slice(innov.nu.as_slice());
+        forward(&mut z);
         let ws = w.as_slice();
         for i in 0..n {
             let wi = &ws[i * m..(i + 1) * m];
@@ -1858,6 +1867,8 @@ impl NavFilter {
             }
         }
         self.scratch.k = wt;
+        self.scratch.w = w;
+        self.scratch.z = z;
         self.fold_attitude();
     }
 
