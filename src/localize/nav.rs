@@ -186,9 +186,11 @@ pub struct DragParams {
     /// window plus the model's error (gusts, rotor drag). Default 0.05.
     pub accel_sigma_m_s2: f64,
     /// Averaging window of the specific force, s (one update per window). Default 0.1. A
-    /// window that has lasted this long closes when the covariance is current (propagated on
-    /// its interval, or right after the next GPS fix or RSS epoch), so the drag costs no
-    /// propagation of its own; it closes regardless at twice this.
+    /// window that has lasted this long closes when the covariance is current, so the drag
+    /// costs no propagation of its own: on the covariance's interval propagation, just before
+    /// a GPS fix's or an RSS epoch's update (so a fix is checked against an air-data reading
+    /// it has not corrected), or right after any other update (heading reference, velocity,
+    /// position); regardless at twice this.
     pub interval_s: f64,
     /// Time constant of the adaptive drag noise (the innovations' mean square, s); 0: fixed
     /// noise. Default 10.
@@ -428,7 +430,7 @@ pub struct NavFilter {
     wind_initialised: bool,
     /// Mean square of the drag innovations per row, m^2/s^4 ([`DragParams::adaptive_tau_s`]).
     drag_nu2: [f64; 2],
-    /// The air velocity each recent drag window read on its own (window end time, NED m/s).
+    /// The air velocity each recent drag window read on its own (window middle time, NED m/s).
     airspeeds: VecDeque<(f64, Vector3<f64>)>,
     /// The covariance propagation owed ([`NavParams::cov_interval_s`]).
     pending: PendingCov,
@@ -824,8 +826,8 @@ impl NavFilter {
         u.iter().all(|c| c.is_finite()).then_some(u)
     }
 
-    /// The air velocity (NED, m/s) the drag read on its own in the window ending nearest
-    /// `t_s` (within 0.15 s; the last eight windows are kept), for an air-data check of GPS
+    /// The air velocity (NED, m/s) the drag read on its own in the window whose middle is
+    /// nearest `t_s` (within 0.15 s; the last eight windows are kept), for an air-data check of GPS
     /// ([`crate::detect::air_data`]). `None` without drag fusion, on the ground, or when no
     /// window is that close.
     pub fn drag_airspeed_at(&self, t_s: f64) -> Option<Vector3<f64>> {
@@ -1088,9 +1090,9 @@ impl NavFilter {
             self.drag_window_s += dt;
             self.drag_r_nb = r;
             // The window closes once the covariance is current: here when it was just
-            // propagated on its interval, else right after the next measurement
-            // ([`NavFilter::fuse_due`]), so that the drag costs no propagation of its own; on
-            // its own after twice the interval.
+            // propagated on its interval, else just before the next GPS fix or RSS epoch, or
+            // right after another update ([`NavFilter::fuse_due`]), so that the drag costs no
+            // propagation of its own; on its own after twice the interval.
             if self.pending.n == 0 || self.drag_window_s >= 2.0 * d.interval_s - 1e-9 {
                 self.close_drag_window();
             }
@@ -1115,7 +1117,12 @@ impl NavFilter {
         }
         let f_mean_b = self.drag_sum_b / self.drag_window_s;
         let window_s = self.drag_window_s;
-        let r = self.drag_r_nb;
+        // The attitude as of now: an update since the last prediction may have moved the
+        // strapdown attitude (its error state is then zero about the new one).
+        let r = match (self.ia(), self.q_nb) {
+            (Some(_), Some(q)) => q.to_rotation_matrix().into_inner(),
+            _ => self.drag_r_nb,
+        };
         self.drag_sum_b = Vector3::zeros();
         self.drag_window_s = 0.0;
         // Thrust over hover thrust, from the measured specific force along body z.
@@ -1350,7 +1357,8 @@ impl NavFilter {
         // |dh/du_xy|^2.
         let (mut gust_var_m2_s2, mut gust_rows) = (0.0, 0.0);
         if d.adaptive_tau_s > 0.0 {
-            let a = (d.interval_s / d.adaptive_tau_s).min(1.0);
+            // Per window: they last one to two intervals (DragParams::interval_s).
+            let a = (window_s / d.adaptive_tau_s).min(1.0);
             let mut nz = std::mem::take(&mut self.scratch.drag_nz);
             for row in 0..2 {
                 // (H P H^T)_rr over the row's non-zero entries (a dozen of the n), from the
@@ -1637,6 +1645,9 @@ impl NavFilter {
     /// `z_p - (p - latency v + e_gps)`, `z_v - v`. A NaN velocity component is not measured
     /// (GPS_RAW_INT carries ground speed and course, no vertical speed) and gets no row.
     pub fn gps_innovation(&mut self, fix: &GpsFix) -> Innovation {
+        // A due drag window first, with the covariance current (DragParams::interval_s).
+        self.propagate_cov();
+        self.close_drag_window();
         let n = self.x.len();
         // The measured velocity axes, in order, in a fixed array.
         let (mut vel_axes, mut n_vel) = ([0usize; 3], 0);
@@ -1677,7 +1688,8 @@ impl NavFilter {
 
     /// Fuses an innovation computed from this state, with the optimal gain (`P - W^T W`, the
     /// Joseph form's algebra for that gain: exactly symmetric, but it is the innovation's
-    /// `H P` that keeps `P` positive, so the state must not have moved since).
+    /// `H P` that keeps `P` positive, so the state must not have moved since). It uses the
+    /// Cholesky factor of `S` taken with the innovation: an `innov.s` edited since is not read.
     pub fn fuse(&mut self, innov: &Innovation) {
         self.fuse_rows(innov, None);
         self.fuse_due();
@@ -1977,8 +1989,10 @@ impl NavFilter {
     /// GBSs or non-finite values are skipped.
     pub fn fuse_rss(&mut self, readings: &[(u32, f64)]) -> usize {
         // Before the mixture's variance of a link changes: the pending samples' shadowing `Q`
-        // is the variance in force while they were integrated.
+        // is the variance in force while they were integrated. Then a due drag window
+        // (DragParams::interval_s).
         self.propagate_cov();
+        self.close_drag_window();
         let mut fused = 0;
         for &(id, rss_dbm) in readings {
             let Some(k) = self.gbs.iter().position(|g| g.id == id) else {
@@ -2208,7 +2222,7 @@ impl Rewindable {
             let span_s = self.history_s + 2.0 * self.checkpoint_interval_s;
             let want = 1.25 * self.inputs.len() as f64 * span_s / elapsed_s;
             if want.is_finite() {
-                let want = (want as usize).min(1 << 20);
+                let want = (want as usize).min(1 << 16);
                 self.inputs.reserve(want.saturating_sub(self.inputs.len()));
             }
         }
@@ -2518,11 +2532,10 @@ mod tests {
         // GPS fixes at 10 Hz and baro at 50 Hz, one propagating its covariance and fusing the
         // baro on every sample, the other propagating every 0.1 s (the default), when compared
         // after each fix, then their position and velocity sigmas agree within 1 % and their
-        // estimates within 0.05 sigma (the decimated filter fuses the drag window right after
-        // the fix, the other right before it: 0.02 measured; 0.01 when both fused it first);
-        // with the baro averaged over 0.1 s too (the default), the estimates within 0.25 sigma
-        // (the mean of the innovations is a different estimator).
-        for (baro_interval_s, est_bound) in [(0.0, 0.05), (0.1, 0.25)] {
+        // estimates within 0.01 sigma (both fuse each drag window just before the fix: 0.003
+        // measured); with the baro averaged over 0.1 s too (the default), the estimates within
+        // 0.25 sigma (the mean of the innovations is a different estimator: 0.086 measured).
+        for (baro_interval_s, est_bound) in [(0.0, 0.01), (0.1, 0.25)] {
             let mut rng = ChaCha8Rng::seed_from_u64(5);
             let every = flown_filter(&mut rng);
             let mut decimated = every.clone();
