@@ -7,7 +7,7 @@ use std::fmt::Write as _;
 use nalgebra::{Vector2, Vector3};
 
 use crate::autopilot::{FlightMode, LandedState};
-use crate::runner::{Outcome, Simulation, CLEARANCE_BOUND_MARGIN_M};
+use crate::runner::{DistanceAnchor, Outcome, Simulation, CLEARANCE_BOUND_MARGIN_M};
 
 /// The scripted ground station of a headless run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -104,12 +104,11 @@ pub struct Judge {
     takeoff_t: Option<f64>,
     landed_t: Option<f64>,
     max_track: f64,
-    /// The last exact distance to the path and where it was taken: the distance to a set is
-    /// 1-Lipschitz, so it is at most `d + |p - p_ref|` anywhere, and the segments are measured
-    /// again only when that bound reaches the maximum so far (same maximum, bit for bit).
-    track_ref: Option<(Vector2<f64>, f64)>,
-    /// The same for the obstacle clearance and its minimum.
-    clear_ref: Option<(Vector2<f64>, f64)>,
+    /// The last exact distance to the path: the segments are measured again only when its
+    /// upper bound reaches the maximum so far (same maximum, bit for bit).
+    track_ref: Option<DistanceAnchor>,
+    /// The same for the obstacle clearance, its lower bound and minimum.
+    clear_ref: Option<DistanceAnchor>,
     max_tilt: f64,
     /// `max_tilt.cos()`, kept with it: the tilt check runs on every physics tick.
     max_tilt_cos: f64,
@@ -179,8 +178,8 @@ impl Judge {
         if sim.in_mission() && ap.armed() && self.path_ne.len() > 1 {
             let p = truth.pos_ned_m.xy();
             // (Unmoved, the distance is the anchor's: a function of the position alone.)
-            let may_exceed = self.track_ref.is_none_or(|(p0, d0)| {
-                p != p0 && d0 + (p - p0).norm() + CLEARANCE_BOUND_MARGIN_M >= self.max_track
+            let may_exceed = self.track_ref.is_none_or(|a| {
+                p != a.pos_ne_m && a.upper_bound_m(&p) + CLEARANCE_BOUND_MARGIN_M >= self.max_track
             });
             if may_exceed {
                 let d = self
@@ -188,19 +187,25 @@ impl Judge {
                     .windows(2)
                     .map(|w| crate::world::segment_distance(&p, &w[0], &w[1]))
                     .fold(f64::INFINITY, f64::min);
-                self.track_ref = Some((p, d));
+                self.track_ref = Some(DistanceAnchor {
+                    pos_ne_m: p,
+                    d_m: d,
+                });
                 self.max_track = self.max_track.max(d);
             }
         }
-        // Likewise the clearance is at least `c - |p - p_ref|`: a new minimum is possible only
-        // where that bound reaches the minimum so far.
+        // Likewise a new minimum clearance is possible only where its lower bound reaches the
+        // minimum so far.
         let p = truth.pos_ned_m.xy();
-        let may_undercut = self.clear_ref.is_none_or(|(p0, c0)| {
-            p != p0 && c0 - (p - p0).norm() - CLEARANCE_BOUND_MARGIN_M <= self.min_clear
+        let may_undercut = self.clear_ref.is_none_or(|a| {
+            p != a.pos_ne_m && a.lower_bound_m(&p) - CLEARANCE_BOUND_MARGIN_M <= self.min_clear
         });
         if may_undercut {
             let c = sim.clearance_m();
-            self.clear_ref = Some((p, c));
+            self.clear_ref = Some(DistanceAnchor {
+                pos_ne_m: p,
+                d_m: c,
+            });
             self.min_clear = self.min_clear.min(c);
         }
         if ap.armed() {

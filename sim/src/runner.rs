@@ -154,6 +154,31 @@ impl Outcome {
 /// at a kilometre), far below anything physical.
 pub const CLEARANCE_BOUND_MARGIN_M: f64 = 1e-6;
 
+/// The last exact value of a 1-Lipschitz distance of the horizontal position (the clearance to
+/// the obstacles, whose signed distances each are; the distance to the planned path) and where
+/// it was taken: anywhere else the distance lies within `d -+ |p - p_ref|`, so it need be taken
+/// again only when that bound reaches what it is compared with (within
+/// [`CLEARANCE_BOUND_MARGIN_M`]). The runner's collision check and the judge's extremes use it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DistanceAnchor {
+    /// Where the distance was taken, NE m.
+    pub pos_ne_m: nalgebra::Vector2<f64>,
+    /// The distance there, m.
+    pub d_m: f64,
+}
+
+impl DistanceAnchor {
+    /// The least the distance can be at `p_ne_m`.
+    pub fn lower_bound_m(&self, p_ne_m: &nalgebra::Vector2<f64>) -> f64 {
+        self.d_m - (p_ne_m - self.pos_ne_m).norm()
+    }
+
+    /// The most the distance can be at `p_ne_m`.
+    pub fn upper_bound_m(&self, p_ne_m: &nalgebra::Vector2<f64>) -> f64 {
+        self.d_m + (p_ne_m - self.pos_ne_m).norm()
+    }
+}
+
 /// Touchdowns faster than this (m/s) or more tilted than this (rad) are crashes.
 pub const CRASH_SPEED_M_S: f64 = 3.0;
 pub const CRASH_TILT_RAD: f64 = 0.6;
@@ -189,11 +214,9 @@ pub struct Simulation {
     rss_latest: Vec<Option<RssReading>>,
     rss_new: Vec<RssReading>,
     gps_new: Option<GpsSolution>,
-    /// The last exact clearance (m) and the horizontal position it was taken at (None before
-    /// the first step). The clearance is 1-Lipschitz in the position (each obstacle's signed
-    /// distance is), so it is at least `c - |p - p_ref|` anywhere: the step takes it again only
-    /// when that bound comes within [`CLEARANCE_BOUND_MARGIN_M`] of a collision.
-    clearance_ref: Option<(nalgebra::Vector2<f64>, f64)>,
+    /// The last exact clearance (None before the first step): the step takes it again only
+    /// when its lower bound comes within [`CLEARANCE_BOUND_MARGIN_M`] of a collision.
+    clearance_ref: Option<DistanceAnchor>,
     /// [`crate::world::Obstacle::bounding_circle`] of each of `config.world`'s obstacles, taken
     /// at [`Simulation::new`] (the world is fixed for a run): the per-step clearance skips the
     /// obstacles that cannot be the nearest, with the same result.
@@ -393,8 +416,12 @@ impl Simulation {
     /// negative: a collision; infinite before the first step). Taken on demand (the step
     /// itself only needs to know that it is positive, see `clearance_ref`).
     pub fn clearance_m(&self) -> f64 {
-        if self.clearance_ref.is_none() {
+        let Some(a) = self.clearance_ref else {
             return f64::INFINITY;
+        };
+        // Taken by the step at this very position: the same function of it.
+        if a.pos_ne_m == self.truth.pos_ned_m.xy() {
+            return a.d_m;
         }
         self.config
             .world
@@ -410,10 +437,9 @@ impl Simulation {
     /// exact clearance less the horizontal distance moved since (1-Lipschitz). `-inf` before
     /// the first step.
     fn clearance_lower_bound_m(&self) -> f64 {
-        match self.clearance_ref {
-            Some((p0, c0)) => c0 - (self.truth.pos_ned_m.xy() - p0).norm(),
-            None => f64::NEG_INFINITY,
-        }
+        self.clearance_ref.map_or(f64::NEG_INFINITY, |a| {
+            a.lower_bound_m(&self.truth.pos_ned_m.xy())
+        })
     }
     /// Whether a GPS fix reached the autopilot within the last 0.5 s.
     pub fn gps_valid(&self) -> bool {
@@ -521,7 +547,10 @@ impl Simulation {
                 self.config.airframe.radius_m,
                 &self.obstacle_bounds,
             );
-            self.clearance_ref = Some((self.truth.pos_ned_m.xy(), clearance));
+            self.clearance_ref = Some(DistanceAnchor {
+                pos_ne_m: self.truth.pos_ned_m.xy(),
+                d_m: clearance,
+            });
             if clearance < 0.0 {
                 collision = nearest;
             }
