@@ -162,17 +162,17 @@ pub struct VehicleEndpoint {
     imu_prev_sums: BTreeMap<usize, (Vector3<f64>, Vector3<f64>, u64)>,
     imu_mean: Option<(Vector3<f64>, Vector3<f64>)>,
     battery_used_mah: f64,
-    /// (bits of x, x^1.5) of the last battery current computed ([`Self::thrust_pow_1_5`]).
-    thrust_pow: std::cell::Cell<(u64, f64)>,
+    /// The battery current's `x^1.5` for the last thrust ratio (bits of x; [`Self::thrust_pow_1_5`]).
+    thrust_pow: Last<u64, f64>,
     /// HIGHRES_IMU's pressure power law, for the last barometer altitude (the stream runs
-    /// faster than the barometer).
-    pressure_pow: LastPow,
+    /// faster than the barometer): bits of the base and exponent.
+    pressure_pow: Last<(u64, u64), f64>,
     /// GPS_RAW_INT's position, for the last GPS fix converted (the two links' streams often
-    /// report the same fix).
-    gps_geo: std::cell::Cell<Option<([u64; 3], GeoPoint)>>,
-    /// RCAAPF_GBS's station positions, per station of the world (its north and east bits and
-    /// the position converted): the stations do not move, the conversion runs once each.
-    gbs_geo: std::cell::RefCell<Vec<([u64; 2], GeoPoint)>>,
+    /// report the same fix): bits of the NED position.
+    gps_geo: Last<[u64; 3], GeoPoint>,
+    /// RCAAPF_GBS's station positions, per station of the world (bits of its north and east):
+    /// the stations do not move, the conversion runs once each.
+    gbs_geo: std::cell::RefCell<Vec<Last<[u64; 2], GeoPoint>>>,
     last_poll: Option<SimTime>,
     statustext_id: u16,
     frames: Vec<Frame>,
@@ -181,21 +181,28 @@ pub struct VehicleEndpoint {
     frame_scratch: Box<[u8; codec::V2_FRAME_MAX]>,
 }
 
-/// `x.powf(e)` remembered for the last (`x`, `e`): the same bits, computed once per input.
-#[derive(Debug, Default)]
-struct LastPow(std::cell::Cell<Option<(u64, u64, f64)>>);
+/// A pure function's value remembered for its last input (`K`, the input's bits): the same
+/// value, computed once per input.
+#[derive(Debug)]
+struct Last<K: Copy, V: Copy>(std::cell::Cell<Option<(K, V)>>);
 
-impl LastPow {
-    fn pow(&self, x: f64, e: f64) -> f64 {
-        let key = (x.to_bits(), e.to_bits());
-        if let Some((kx, ke, y)) = self.0.get() {
-            if (kx, ke) == key {
-                return y;
+impl<K: Copy, V: Copy> Default for Last<K, V> {
+    fn default() -> Self {
+        Self(std::cell::Cell::new(None))
+    }
+}
+
+impl<K: Copy + PartialEq, V: Copy> Last<K, V> {
+    /// The value for `key`: the remembered one when `key` is the last, else `f()` (remembered).
+    fn get_or(&self, key: K, f: impl FnOnce() -> V) -> V {
+        match self.0.get() {
+            Some((k, v)) if k == key => v,
+            _ => {
+                let v = f();
+                self.0.set(Some((key, v)));
+                v
             }
         }
-        let y = x.powf(e);
-        self.0.set(Some((key.0, key.1, y)));
-        y
     }
 }
 
@@ -259,9 +266,9 @@ impl VehicleEndpoint {
             imu_prev_sums: BTreeMap::new(),
             imu_mean: None,
             battery_used_mah: 0.0,
-            thrust_pow: std::cell::Cell::new((f64::NAN.to_bits(), f64::NAN)),
-            pressure_pow: LastPow::default(),
-            gps_geo: std::cell::Cell::new(None),
+            thrust_pow: Last::default(),
+            pressure_pow: Last::default(),
+            gps_geo: Last::default(),
             gbs_geo: std::cell::RefCell::new(Vec::new()),
             last_poll: None,
             statustext_id: 0,
@@ -1156,13 +1163,7 @@ impl VehicleEndpoint {
     /// `x.powf(1.5)`, remembered for the last `x`: it runs every physics step, and the thrust
     /// setpoint changes only when the controller runs.
     fn thrust_pow_1_5(&self, x: f64) -> f64 {
-        let (bits, y) = self.thrust_pow.get();
-        if bits == x.to_bits() {
-            return y;
-        }
-        let y = x.powf(1.5);
-        self.thrust_pow.set((x.to_bits(), y));
-        y
+        self.thrust_pow.get_or(x.to_bits(), || x.powf(1.5))
     }
 
     fn autopilot_version(&self) -> AnyMessage {
@@ -1291,14 +1292,7 @@ impl VehicleEndpoint {
                 let (lat, lon, alt, vel, cog, eph, epv, sats, fix, hacc, vacc, velacc) = match gps {
                     Some(g) if fresh => {
                         let key = g.pos_ned_m.map(f64::to_bits).into();
-                        let geo = match self.gps_geo.get() {
-                            Some((k, geo)) if k == key => geo,
-                            _ => {
-                                let geo = frame.to_geo(g.pos_ned_m);
-                                self.gps_geo.set(Some((key, geo)));
-                                geo
-                            }
-                        };
+                        let geo = self.gps_geo.get_or(key, || frame.to_geo(g.pos_ned_m));
                         let v = g.vel_ned_m_s;
                         let gs = v.xy().norm();
                         (
@@ -1453,10 +1447,11 @@ impl VehicleEndpoint {
                 // A 0.5 gauss field pointing north, dip ignored, in the body frame.
                 let m_b = est.q_nb.inverse() * Vector3::new(0.5, 0.0, 0.0);
                 let alt = baro.map(|b| b.alt_m).unwrap_or(0.0);
+                let (base, exponent) = (1.0 - 2.25577e-5 * (home.alt_m + alt), 5.25588f64);
                 let pressure_hpa = 1013.25
                     * self
                         .pressure_pow
-                        .pow(1.0 - 2.25577e-5 * (home.alt_m + alt), 5.25588);
+                        .get_or((base.to_bits(), exponent.to_bits()), || base.powf(exponent));
                 one(
                     out,
                     M::HIGHRES_IMU(c::HIGHRES_IMU_DATA {
@@ -1597,20 +1592,12 @@ impl VehicleEndpoint {
                 let gbs = &sim.config.world.gbs;
                 let mut cache = self.gbs_geo.borrow_mut();
                 cache.truncate(gbs.len());
-                out.extend(gbs.iter().enumerate().map(|(i, g)| {
+                cache.resize_with(gbs.len(), Last::default);
+                out.extend(gbs.iter().zip(cache.iter()).map(|(g, last)| {
                     let key = [g.pos_ned_m.x.to_bits(), g.pos_ned_m.y.to_bits()];
-                    let geo = match cache.get(i) {
-                        Some(&(k, geo)) if k == key => geo,
-                        _ => {
-                            let geo = frame.to_geo(Vector3::new(g.pos_ned_m.x, g.pos_ned_m.y, 0.0));
-                            if i < cache.len() {
-                                cache[i] = (key, geo);
-                            } else {
-                                cache.push((key, geo));
-                            }
-                            geo
-                        }
-                    };
+                    let geo = last.get_or(key, || {
+                        frame.to_geo(Vector3::new(g.pos_ned_m.x, g.pos_ned_m.y, 0.0))
+                    });
                     dialect::MavMessage::RCAAPF_GBS(dialect::RCAAPF_GBS_DATA {
                         lat: units::deg_to_e7(geo.lat_deg),
                         lon: units::deg_to_e7(geo.lon_deg),
