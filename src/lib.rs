@@ -10,3 +10,4 @@ pub mod detect;
 pub mod fly;
 pub mod localize;
 pub mod plan;
+pub mod work;

@@ -39,6 +39,7 @@ use nalgebra::{DMatrix, Vector2, Vector3};
 
 use super::stats::chi2_threshold;
 use super::{Alarm, AlarmKind};
+use crate::work::Work;
 
 /// Settings of [`VelocityStep`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -136,13 +137,13 @@ pub struct VelocityStep {
     reference: VecDeque<RefPoint>,
     window: VecDeque<Sample>,
     last_statistic: f64,
-    work: Work,
+    work: Work<Buffers>,
 }
 
-/// Work buffers of [`VelocityStep::best_step`], so that a fix does not allocate: not part of
-/// the test's state. A clone starts empty and any two compare equal.
+/// Work buffers of [`VelocityStep::best_step`], so that a fix does not allocate (in a
+/// [`Work`]: not part of the test's state).
 #[derive(Debug, Default)]
-struct Work {
+struct Buffers {
     /// Per fix: the whitening's Kalman gain and `1 / sqrt(S_i)`.
     gain: Vec<f64>,
     inv_sd: Vec<f64>,
@@ -153,18 +154,6 @@ struct Work {
     /// `X^T Sigma^-1 X` and its inverse.
     m: DMatrix<f64>,
     m_inv: DMatrix<f64>,
-}
-
-impl Clone for Work {
-    fn clone(&self) -> Self {
-        Self::default()
-    }
-}
-
-impl PartialEq for Work {
-    fn eq(&self, _: &Self) -> bool {
-        true
-    }
 }
 
 impl VelocityStep {
@@ -317,7 +306,7 @@ impl VelocityStep {
         }
         let w0 = first.var_m2_s2;
         let sv2 = p.vel_sigma_m_s.powi(2).max(1e-12);
-        let work = &mut self.work;
+        let work = &mut *self.work;
         // Per fix: the Kalman gain and 1 / sqrt(S_i).
         let (gain, inv_sd) = (&mut work.gain, &mut work.inv_sd);
         gain.clear();

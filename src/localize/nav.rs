@@ -51,6 +51,7 @@ use std::collections::VecDeque;
 use nalgebra::{DMatrix, DVector, Matrix3, UnitQuaternion, Vector3};
 
 use super::rss::{Gbs, LN_10, MIN_DISTANCE_M};
+use crate::work::Work;
 
 /// Standard gravity, m/s^2 (NED, down positive).
 pub const GRAVITY_M_S2: f64 = 9.80665;
@@ -440,7 +441,7 @@ pub struct NavFilter {
     baro_n: u32,
     last_baro_fuse_s: f64,
     /// Work buffers, so that the 100 Hz prediction and the scalar updates do not allocate.
-    scratch: Scratch,
+    scratch: Work<Scratch>,
 }
 
 /// The IMU samples integrated into the state since the covariance's last propagation
@@ -458,8 +459,8 @@ struct PendingCov {
     last_f_ned_m_s2: Vector3<f64>,
 }
 
-/// Work buffers of [`NavFilter`]: not part of its state. A clone starts empty (a checkpoint of
-/// [`Rewindable`] carries no buffers) and any two compare equal.
+/// Work buffers of [`NavFilter`] (in a [`Work`]: not part of its state; a checkpoint of
+/// [`Rewindable`] carries none).
 #[derive(Debug, Default)]
 struct Scratch {
     /// The transition's diagonal, off-diagonal entries (row, column, value) and the entries of
@@ -488,18 +489,6 @@ struct Scratch {
     /// rows ([`NavFilter::fuse_rows_optimal`]).
     w: Vec<f64>,
     z: Vec<f64>,
-}
-
-impl Clone for Scratch {
-    fn clone(&self) -> Self {
-        Self::default()
-    }
-}
-
-impl PartialEq for Scratch {
-    fn eq(&self, _: &Self) -> bool {
-        true
-    }
 }
 
 /// Variance of the eq. (1) LOS/NLOS mixture about its mean, dB^2:
@@ -751,7 +740,7 @@ impl NavFilter {
             baro_nu_sum_m: 0.0,
             baro_n: 0,
             last_baro_fuse_s: f64::NEG_INFINITY,
-            scratch: Scratch::default(),
+            scratch: Work::default(),
         }
     }
 
@@ -1268,13 +1257,8 @@ impl NavFilter {
         }
         // Zero entries (the diagonal of [f]x, ...) add exact zeros: dropped.
         fo.retain(|e| e.2 != 0.0);
-        propagate(
-            &mut self.p,
-            &mut self.scratch.fp,
-            &mut self.scratch.fa,
-            &fd,
-            &fo,
-        );
+        let sc = &mut *self.scratch;
+        propagate(&mut self.p, &mut sc.fp, &mut sc.fa, &fd, &fo);
         for &(i, j, v) in &qv {
             self.p[(i, j)] += v;
         }
@@ -1588,9 +1572,10 @@ impl NavFilter {
         let n = self.x.len();
         if rows.is_none() {
             // The optimal gain: P - (H P)^T (H P) / s, as [`NavFilter::fuse_rows_optimal`].
-            let w = &mut self.scratch.k;
+            let sc = &mut *self.scratch;
+            let w = &mut sc.k;
             w.clear();
-            w.extend(self.scratch.hp.iter().map(|v| v / l));
+            w.extend(sc.hp.iter().map(|v| v / l));
             let z = nu / l;
             for i in 0..n {
                 self.x[i] += w[i] * z;
@@ -1606,7 +1591,8 @@ impl NavFilter {
             self.fold_attitude();
             return (innov, true);
         }
-        let corrected = &mut self.scratch.corrected;
+        let sc = &mut *self.scratch;
+        let corrected = &mut sc.corrected;
         corrected.clear();
         match rows {
             Some(rows) => {
@@ -1619,8 +1605,8 @@ impl NavFilter {
             }
             None => corrected.resize(n, true),
         }
-        let hp = &self.scratch.hp;
-        let k = &mut self.scratch.k;
+        let hp = &sc.hp;
+        let k = &mut sc.k;
         k.clear();
         k.extend((0..n).map(|i| if corrected[i] { (hp[i] / l) / l } else { 0.0 }));
         for i in 0..n {
@@ -1635,7 +1621,7 @@ impl NavFilter {
         let entry =
             |p: f64, i: usize, j: usize| ((p - k[i] * hp[j]) - k[j] * hp[i]) + (k[i] * s) * k[j];
         let mixed = |p: f64, c: usize, o: usize| p - k[c] * hp[o];
-        let cs = &mut self.scratch.corrected_idx;
+        let cs = &mut sc.corrected_idx;
         update_symmetric(ps, n, all, corrected, cs, entry, mixed);
         self.fold_attitude();
         (innov, true)
