@@ -4,7 +4,7 @@
 //! latency), so a seed reproduces a run bit for bit.
 
 use mavlink::dialects::common::MavMessage as M;
-use nalgebra::{Vector2, Vector3};
+use nalgebra::Vector2;
 use rcaapf_sim::headless::{Judge, Summary, TruthLog};
 use rcaapf_sim::mission::MissionItem;
 use rcaapf_sim::runner::{Outcome, SimConfig, Simulation};
@@ -430,7 +430,6 @@ pub fn fly(
         .unwrap_or(f64::NAN);
     let alarm = comp.alarm().cloned();
     let reached_goal = summary.outcome == "landed" && final_d <= goal_radius_m;
-    let _ = Vector3::<f64>::zeros();
     let report = FlyReport {
         reached_goal,
         goal_radius_m,

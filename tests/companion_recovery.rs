@@ -112,6 +112,8 @@ fn a_steady_wind_is_learnt_before_the_fault_and_flown_through() {
 #[test]
 fn a_slow_drag_is_caught_by_the_air_data_test_and_flown_home() {
     // The campaign draw that no detector caught before the air-data test: a 0.37 m/s drag.
+    // Since session 6 the velocity-step test (at 1e-7 per fix) catches it first; with that
+    // test off, the air-data test must still catch it on its own.
     let mut cfg = scenario("no_fault");
     cfg.seed = 8194935392876938222;
     cfg.faults.push(GpsFault::Drift {
@@ -120,7 +122,22 @@ fn a_slow_drag_is_caught_by_the_air_data_test_and_flown_home() {
         east_m_s: -0.28,
         down_m_s: 0.0,
     });
-    let (report, _) = run(cfg, CompanionConfig::default());
+    let (report, _) = run(cfg.clone(), CompanionConfig::default());
+    assert_eq!(
+        report.detected_kind.as_deref(),
+        Some("velocity_step"),
+        "{report:?}"
+    );
+    let delay = report.detection_delay_s.expect("delay");
+    assert!(
+        delay < 5.0,
+        "caught {delay} s after the onset (measured 2.5 s)"
+    );
+    assert!(report.reached_goal, "{report:?}");
+
+    let mut companion = CompanionConfig::default();
+    companion.monitor.enabled.velocity_step = false;
+    let (report, _) = run(cfg, companion);
     assert_eq!(
         report.detected_kind.as_deref(),
         Some("air_data"),
@@ -130,6 +147,28 @@ fn a_slow_drag_is_caught_by_the_air_data_test_and_flown_home() {
     assert!(
         delay < 10.0,
         "caught {delay} s after the onset (measured 4.9 s)"
+    );
+    assert!(report.reached_goal, "{report:?}");
+}
+
+#[test]
+fn a_0_34_m_s_drag_during_the_climb_is_caught_by_the_velocity_step_test() {
+    // The campaign draw (seed 1, drift run 21) that no test caught at 1e-9: the drag starts
+    // during the climb, before the air-data test has seen any steady cruise, and lands 54 m
+    // off the goal undetected. At 1e-7 the velocity-step test catches it.
+    let mut cfg = scenario("no_fault");
+    cfg.seed = 4262196231942151068;
+    cfg.faults.push(GpsFault::Drift {
+        onset_s: 37.83,
+        north_m_s: -0.31,
+        east_m_s: 0.14,
+        down_m_s: 0.0,
+    });
+    let (report, _) = run(cfg, CompanionConfig::default());
+    assert_eq!(
+        report.detected_kind.as_deref(),
+        Some("velocity_step"),
+        "{report:?}"
     );
     assert!(report.reached_goal, "{report:?}");
 }

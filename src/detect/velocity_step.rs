@@ -61,7 +61,13 @@ pub struct VelocityStepParams {
     /// Error of one held point sample of the specific force, m/s^2 (vibration and manoeuvre
     /// content between samples). Default 0.3.
     pub accel_sample_sigma_m_s2: f64,
-    /// False-alarm probability per fix, split over the candidates. Default 1e-9.
+    /// False-alarm probability per fix, split over the candidates. Default 1e-7 (threshold
+    /// 36.1, 6.0 sigma for seven candidates; one false alarm per ~280 h of flight at 10 Hz if
+    /// the model held exactly; none in 570 fault-free flights of the four shipped calm and
+    /// gusty scenarios, ~22 h, even at 1e-6). At 1e-9 (45.3, 6.7 sigma) drags of 0.2-0.4 m/s
+    /// were missed about half the time: 18 of the 32 failures in 2800 campaign draws, against 11
+    /// of 25 at 1e-7 (10 of 24 at 1e-6, which false-alarmed once in the 2 h synthetic run of
+    /// `tests/detect_velocity_step.rs` under its own model).
     pub p_false_alarm: f64,
     /// Degree of the polynomial trend removed with the step: 1 (constant acceleration error
     /// over the window) or 2 (one that also changes linearly). Default 2: the tilt error of the
@@ -85,7 +91,7 @@ impl Default for VelocityStepParams {
             latency_s: 0.1,
             accel_noise_m_s2_sqrt_hz: 0.02,
             accel_sample_sigma_m_s2: 0.3,
-            p_false_alarm: 1e-9,
+            p_false_alarm: 1e-7,
             trend_degree: 2,
             min_height_m: 5.0,
         }
