@@ -1,7 +1,7 @@
 //! The detectors one by one, on synthetic signals: each fires on its fault, with a delay near its
 //! statistical limit and a sensible onset estimate, and stays silent on fault-free input.
 
-use nalgebra::{Matrix2, Vector2};
+use nalgebra::{Matrix2, Vector2, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -151,6 +151,94 @@ fn freeze_fires_within_a_few_fixes_while_moving_and_never_when_the_fix_lives() {
                 "false alarm at {t} s, {speed} m/s"
             );
         }
+    }
+}
+
+/// A climb at `climb_m_s` (NED down negative) with no horizontal motion: fixes at 10 Hz with
+/// the receiver's 0.3 m white noise on each axis over a 1.5 m / 2.5 m slow error (held, the
+/// window is 1 s), the IMU displacement known to 2 cm. `fix_at(t, live)` gives the reported fix.
+fn climb(
+    seconds: f64,
+    seed: u64,
+    climb_m_s: f64,
+    vertical: bool,
+    fix_at: impl Fn(f64, Vector3<f64>, &[(f64, Vector3<f64>)]) -> Vector3<f64>,
+) -> Option<rcaapf::detect::Alarm> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut test = FreezeTest::new(FreezeParams::default());
+    let slow = Vector3::new(1.2, -0.8, 2.0);
+    let mut live_log: Vec<(f64, Vector3<f64>)> = Vec::new();
+    for k in 0..(seconds * 10.0) as usize {
+        let t = k as f64 * 0.1;
+        let truth = Vector3::new(0.0, 0.0, -climb_m_s * t);
+        let noise = Vector3::new(n01(&mut rng), n01(&mut rng), n01(&mut rng)) * 0.3;
+        let live = truth + slow + noise;
+        live_log.push((t, live));
+        let fix = fix_at(t, live, &live_log);
+        let imu = Vector3::new(0.0, 0.0, -climb_m_s * 0.1)
+            + Vector3::new(n01(&mut rng), n01(&mut rng), n01(&mut rng)) * 0.02;
+        let a = if vertical {
+            test.update_ned(t, fix, imu, 0.02 * 0.02, 0.02 * 0.02)
+        } else {
+            test.update(t, fix.xy(), imu.xy(), 0.02 * 0.02)
+        };
+        if a.is_some() {
+            return a;
+        }
+    }
+    None
+}
+
+#[test]
+fn freeze_and_delay_during_a_climb_are_caught_in_altitude_and_a_live_climb_is_silent() {
+    // Frozen at 30 s while climbing at 1.5 m/s straight up: the horizontal criteria cannot see
+    // it (nothing moves there), the vertical ones do within a few fixes.
+    let frozen = |t: f64, live: Vector3<f64>, log: &[(f64, Vector3<f64>)]| {
+        if t < 30.0 {
+            live
+        } else {
+            log.iter()
+                .rev()
+                .find(|(s, _)| *s < 30.0 - 1e-9)
+                .map_or(live, |(_, p)| *p)
+        }
+    };
+    let a = climb(60.0, 3, 1.5, true, frozen).expect("vertical freeze caught");
+    assert_eq!(a.kind, AlarmKind::Freeze);
+    assert!(
+        a.t_detect_s > 29.95 && a.t_detect_s <= 30.35,
+        "detected at {}",
+        a.t_detect_s
+    );
+    assert!(
+        climb(60.0, 3, 1.5, false, frozen).is_none(),
+        "horizontal only: blind"
+    );
+    // Delayed by 3.7 s from 30 s on (the paper's delay attack): the altitude steps back 5.5 m.
+    let delayed = |t: f64, live: Vector3<f64>, log: &[(f64, Vector3<f64>)]| {
+        if t < 30.0 {
+            live
+        } else {
+            log.iter()
+                .rev()
+                .find(|(s, _)| *s <= t - 3.7 + 1e-9)
+                .map_or(live, |(_, p)| *p)
+        }
+    };
+    let a = climb(60.0, 4, 1.5, true, delayed).expect("vertical delay caught");
+    assert!(
+        a.t_detect_s > 29.95 && a.t_detect_s <= 30.35,
+        "detected at {}",
+        a.t_detect_s
+    );
+    assert!(
+        climb(60.0, 4, 1.5, false, delayed).is_none(),
+        "horizontal only: blind"
+    );
+    // A live fix climbing, descending or hovering: silent for an hour each.
+    for (seed, rate) in [(5, 1.5), (6, -1.0), (7, 0.0)] {
+        let a = climb(3600.0, seed, rate, true, |_, live, _| live);
+        assert!(a.is_none(), "false alarm at {rate} m/s: {a:?}");
     }
 }
 

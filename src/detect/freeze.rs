@@ -2,19 +2,26 @@
 //! propagation predicts. Catches a frozen fix (PX4's `stuck` failure, the paper's delay attack
 //! r(t) = r~(t0)) while the vehicle moves.
 //!
-//! Two criteria, both on the horizontal displacement between fixes:
+//! Two criteria, on the displacement between fixes, horizontal and (with
+//! [`FreezeTest::update_ned`]) vertical:
 //! - *stuck*: the fix repeats (to `repeat_tol_m`) for `min_repeats` consecutive fixes while the
 //!   IMU-propagated displacement over those intervals exceeds `min_motion_sigma` standard
 //!   deviations and `min_motion_m`. A live receiver with 0.3 m of white noise never repeats to the
 //!   millimetre; a moving vehicle never stands still to it either.
 //! - *window*: over the last `window_s`, `r = dp_gps - dp_imu` against its covariance
 //!   (receiver white noise at both ends, the receiver's slow error over the window, the
-//!   propagation's own spread), tested as chi-square with 2 dof at `p_false_alarm`. This one also
-//!   catches a freeze disguised by added noise.
+//!   propagation's own spread), tested as chi-square with 2 dof (3 with the vertical) at
+//!   `p_false_alarm`. This one also catches a freeze disguised by added noise.
+//!
+//! The vertical matters while climbing or descending with little horizontal motion: a fix
+//! frozen or delayed during the climb to the mission altitude repeats or lags only in altitude
+//! (a 3.7 s delay at 1.5 m/s of climb steps it back by 5.5 m), which the horizontal criteria
+//! cannot see; the campaigns caught such draws 4-6 s late, by the velocity-step test once the
+//! vehicle set off.
 
 use std::collections::VecDeque;
 
-use nalgebra::Vector2;
+use nalgebra::{Vector2, Vector3};
 
 use super::stats::chi2_threshold;
 use super::{Alarm, AlarmKind};
@@ -34,8 +41,10 @@ pub struct FreezeParams {
     pub window_s: f64,
     /// Receiver white noise per axis, m. Default 0.3.
     pub gps_white_m: f64,
-    /// Receiver slow error: sigma (m) and correlation time (s). Defaults 1.5, 30.
+    /// Receiver slow error: sigma (m) horizontal per axis and vertical, and correlation time
+    /// (s). Defaults 1.5, 2.5, 30.
     pub gps_gm_sigma_m: f64,
+    pub gps_gm_sigma_v_m: f64,
     pub gps_gm_tau_s: f64,
     /// Per-test false-alarm probability of the window test. Default 1e-9.
     pub p_false_alarm: f64,
@@ -51,6 +60,7 @@ impl Default for FreezeParams {
             window_s: 1.0,
             gps_white_m: 0.3,
             gps_gm_sigma_m: 1.5,
+            gps_gm_sigma_v_m: 2.5,
             gps_gm_tau_s: 30.0,
             p_false_alarm: 1e-9,
         }
@@ -62,15 +72,29 @@ impl Default for FreezeParams {
 pub struct FreezeTest {
     /// Settings.
     pub params: FreezeParams,
-    /// (t, GPS horizontal position, IMU displacement since the previous fix, its variance per axis).
-    history: VecDeque<(f64, Vector2<f64>, Vector2<f64>, f64)>,
+    history: VecDeque<Sample>,
     repeats: usize,
     repeat_start_s: f64,
-    repeat_disp: Vector2<f64>,
+    repeat_disp: Vector3<f64>,
     repeat_var: f64,
-    /// The chi-square threshold and the false-alarm probability it is for (a root search,
-    /// done again only when `params.p_false_alarm` changes).
-    threshold: Option<(f64, f64)>,
+    /// The chi-square thresholds (2 and 3 dof) and the false-alarm probability they are for (a
+    /// root search, done again only when `params.p_false_alarm` changes).
+    threshold: Option<(f64, [f64; 2])>,
+}
+
+/// One fix of [`FreezeTest`]'s window.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Sample {
+    t_s: f64,
+    /// GPS position (NED m; down 0 without the vertical).
+    gps_ned_m: Vector3<f64>,
+    /// IMU-propagated displacement since the previous fix (NED m) and its variances, per
+    /// horizontal axis and vertical (m^2).
+    imu_disp_ned_m: Vector3<f64>,
+    var_h_m2: f64,
+    var_v_m2: f64,
+    /// Whether the vertical is tested.
+    vertical: bool,
 }
 
 impl FreezeTest {
@@ -81,14 +105,15 @@ impl FreezeTest {
             history: VecDeque::new(),
             repeats: 0,
             repeat_start_s: 0.0,
-            repeat_disp: Vector2::zeros(),
+            repeat_disp: Vector3::zeros(),
             repeat_var: 0.0,
             threshold: None,
         }
     }
 
-    /// One fix: its time and horizontal position, the IMU-propagated horizontal displacement since
-    /// the previous fix (m), and that displacement's variance per axis (m^2).
+    /// [`FreezeTest::update_ned`] without the vertical: one fix's horizontal position, the
+    /// IMU-propagated horizontal displacement since the previous fix (m) and its variance per
+    /// axis (m^2).
     pub fn update(
         &mut self,
         t_s: f64,
@@ -96,31 +121,62 @@ impl FreezeTest {
         imu_disp_ne_m: Vector2<f64>,
         imu_disp_var_m2: f64,
     ) -> Option<Alarm> {
+        self.push(Sample {
+            t_s,
+            gps_ned_m: Vector3::new(gps_ne_m.x, gps_ne_m.y, 0.0),
+            imu_disp_ned_m: Vector3::new(imu_disp_ne_m.x, imu_disp_ne_m.y, 0.0),
+            var_h_m2: imu_disp_var_m2.max(0.0),
+            var_v_m2: 0.0,
+            vertical: false,
+        })
+    }
+
+    /// One fix: its time and NED position, the IMU-propagated NED displacement since the
+    /// previous fix (m), and that displacement's variance per horizontal axis and vertical
+    /// (m^2). The window test then has 3 dof while every fix in it has the vertical.
+    pub fn update_ned(
+        &mut self,
+        t_s: f64,
+        gps_ned_m: Vector3<f64>,
+        imu_disp_ned_m: Vector3<f64>,
+        var_h_m2: f64,
+        var_v_m2: f64,
+    ) -> Option<Alarm> {
+        self.push(Sample {
+            t_s,
+            gps_ned_m,
+            imu_disp_ned_m,
+            var_h_m2: var_h_m2.max(0.0),
+            var_v_m2: var_v_m2.max(0.0),
+            vertical: true,
+        })
+    }
+
+    fn push(&mut self, sample: Sample) -> Option<Alarm> {
         let p = self.params;
+        let t_s = sample.t_s;
         let prev = self.history.back().copied();
-        self.history
-            .push_back((t_s, gps_ne_m, imu_disp_ne_m, imu_disp_var_m2.max(0.0)));
+        self.history.push_back(sample);
         while self
             .history
             .front()
-            .is_some_and(|h| t_s - h.0 > p.window_s + 1e-9)
+            .is_some_and(|h| t_s - h.t_s > p.window_s + 1e-9)
         {
             self.history.pop_front();
         }
-        let (t_prev, pos_prev) = match prev {
-            Some((t, pos, _, _)) => (t, pos),
-            None => return None,
-        };
+        let prev = prev?;
         // Stuck criterion.
-        if (gps_ne_m - pos_prev).norm() <= p.repeat_tol_m {
+        if (sample.gps_ned_m - prev.gps_ned_m).norm() <= p.repeat_tol_m {
             if self.repeats == 0 {
-                self.repeat_start_s = t_prev;
-                self.repeat_disp = Vector2::zeros();
+                self.repeat_start_s = prev.t_s;
+                self.repeat_disp = Vector3::zeros();
                 self.repeat_var = 0.0;
             }
             self.repeats += 1;
-            self.repeat_disp += imu_disp_ne_m;
-            self.repeat_var += imu_disp_var_m2.max(0.0);
+            self.repeat_disp += sample.imu_disp_ned_m;
+            // The larger of the per-axis variances: the 3-D norm is then no likelier to pass
+            // the bound than the horizontal one was.
+            self.repeat_var += sample.var_h_m2.max(sample.var_v_m2);
             let moved = self.repeat_disp.norm();
             let sigma = self.repeat_var.sqrt();
             let need = p.min_motion_m.max(p.min_motion_sigma * sigma);
@@ -138,33 +194,44 @@ impl FreezeTest {
         }
         // Window criterion.
         let first = self.history.front().copied()?;
-        let span = t_s - first.0;
+        let span = t_s - first.t_s;
         if span < 0.5 * p.window_s {
             return None;
         }
-        let dp_gps = gps_ne_m - first.1;
-        let (dp_imu, var_imu) = self
+        let dp_gps = sample.gps_ned_m - first.gps_ned_m;
+        let (dp_imu, var_h, var_v) = self
             .history
             .iter()
             .skip(1)
-            .fold((Vector2::zeros(), 0.0), |(d, v), h| (d + h.2, v + h.3));
+            .fold((Vector3::zeros(), 0.0, 0.0), |(d, vh, vv), h| {
+                (d + h.imu_disp_ned_m, vh + h.var_h_m2, vv + h.var_v_m2)
+            });
+        let vertical = self.history.iter().all(|h| h.vertical);
         let rho = (-span / p.gps_gm_tau_s.max(1e-6)).exp();
-        let var =
-            2.0 * p.gps_white_m.powi(2) + 2.0 * p.gps_gm_sigma_m.powi(2) * (1.0 - rho) + var_imu;
+        let white = 2.0 * p.gps_white_m.powi(2);
+        let var_h = white + 2.0 * p.gps_gm_sigma_m.powi(2) * (1.0 - rho) + var_h;
         let r = dp_gps - dp_imu;
-        let nis = r.norm_squared() / var.max(1e-12);
-        let threshold = match self.threshold {
+        let mut nis = (r.x * r.x + r.y * r.y) / var_h.max(1e-12);
+        if vertical {
+            let var_v = white + 2.0 * p.gps_gm_sigma_v_m.powi(2) * (1.0 - rho) + var_v;
+            nis += r.z * r.z / var_v.max(1e-12);
+        }
+        let thresholds = match self.threshold {
             Some((p_fa, t)) if p_fa == p.p_false_alarm => t,
             _ => {
-                let t = chi2_threshold(p.p_false_alarm, 2);
+                let t = [
+                    chi2_threshold(p.p_false_alarm, 2),
+                    chi2_threshold(p.p_false_alarm, 3),
+                ];
                 self.threshold = Some((p.p_false_alarm, t));
                 t
             }
         };
+        let threshold = thresholds[usize::from(vertical)];
         (nis > threshold).then_some(Alarm {
             kind: AlarmKind::Freeze,
             t_detect_s: t_s,
-            t_onset_est_s: first.0,
+            t_onset_est_s: first.t_s,
             statistic: nis,
             threshold,
         })

@@ -176,7 +176,7 @@ pub struct GpsMonitor {
     fired: Vec<AlarmKind>,
     t_first_fix_s: Option<f64>,
     last_fix: Option<GpsFix>,
-    post_fix_pos: Option<(Vector3<f64>, f64)>,
+    post_fix_pos: Option<(Vector3<f64>, f64, f64)>,
     gps_cov_ne_m2: Matrix2<f64>,
     /// The gate's threshold per number of rows ([`GpsMonitor::gate_threshold`]).
     gate_thresholds: Vec<(usize, f64)>,
@@ -334,11 +334,15 @@ impl GpsMonitor {
         self.t_first_fix_s.get_or_insert(t);
         let innov = self.nav.filter.gps_innovation(&fix);
         let prior_pos = self.nav.filter.pos_ned_m();
-        let prior_var =
-            0.5 * (self.nav.filter.pos_cov_m2()[(0, 0)] + self.nav.filter.pos_cov_m2()[(1, 1)]);
-        let (disp, disp_var) = match self.post_fix_pos {
-            Some((p, v)) => (prior_pos - p, (prior_var - v).max(0.0)),
-            None => (Vector3::zeros(), 0.0),
+        let prior_cov = self.nav.filter.pos_cov_m2();
+        let prior_var = 0.5 * (prior_cov[(0, 0)] + prior_cov[(1, 1)]);
+        let (disp, disp_var, disp_var_v) = match self.post_fix_pos {
+            Some((p, v, vv)) => (
+                prior_pos - p,
+                (prior_var - v).max(0.0),
+                (prior_cov[(2, 2)] - vv).max(0.0),
+            ),
+            None => (Vector3::zeros(), 0.0, 0.0),
         };
         let mut candidates = Vec::new();
         // The velocity-step test fills its window from the first fix; it raises once armed.
@@ -372,10 +376,9 @@ impl GpsMonitor {
                     });
                 }
             }
-            let g = Vector2::new(fix.pos_ned_m.x, fix.pos_ned_m.y);
             if let Some(a) = self
                 .freeze
-                .update(t, g, Vector2::new(disp.x, disp.y), disp_var)
+                .update_ned(t, fix.pos_ned_m, disp, disp_var, disp_var_v)
             {
                 candidates.push(a);
             }
@@ -390,7 +393,7 @@ impl GpsMonitor {
         self.last_fix = Some(fix);
         let f = &self.nav.filter;
         let c = f.pos_cov_m2();
-        self.post_fix_pos = Some((f.pos_ned_m(), 0.5 * (c[(0, 0)] + c[(1, 1)])));
+        self.post_fix_pos = Some((f.pos_ned_m(), 0.5 * (c[(0, 0)] + c[(1, 1)]), c[(2, 2)]));
         alarms
     }
 }
