@@ -154,66 +154,84 @@ fn freeze_fires_within_a_few_fixes_while_moving_and_never_when_the_fix_lives() {
     }
 }
 
-/// A climb at `climb_m_s` (NED down negative) with no horizontal motion: fixes at 10 Hz with
-/// the receiver's 0.3 m white noise on each axis over a 1.5 m / 2.5 m slow error (held, the
-/// window is 1 s), the IMU displacement known to 2 cm. `fix_at(t, live)` gives the reported fix.
-fn climb(
+/// Flying at `vel_ned_m_s` (a climb is NED down negative): fixes at 10 Hz with the receiver's
+/// model (0.3 m white noise per axis over a first-order Gauss-Markov slow error of 1.5 m
+/// horizontal, 2.5 m vertical, 30 s), the IMU displacement known to 2 cm. `fix_at(t, live,
+/// log)` gives the reported fix. Returns the first alarm and how many fixes raised one.
+fn fly_fixes(
     seconds: f64,
     seed: u64,
-    climb_m_s: f64,
+    vel_ned_m_s: Vector3<f64>,
     vertical: bool,
+    params: FreezeParams,
     fix_at: impl Fn(f64, Vector3<f64>, &[(f64, Vector3<f64>)]) -> Vector3<f64>,
-) -> Option<rcaapf::detect::Alarm> {
+) -> (Option<rcaapf::detect::Alarm>, usize) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut test = FreezeTest::new(FreezeParams::default());
-    let slow = Vector3::new(1.2, -0.8, 2.0);
+    let mut test = FreezeTest::new(params);
+    let sigma = Vector3::new(1.5, 1.5, 2.5);
+    let rho: f64 = (-0.1f64 / 30.0).exp();
+    let mut slow = Vector3::new(n01(&mut rng), n01(&mut rng), n01(&mut rng)).component_mul(&sigma);
     let mut live_log: Vec<(f64, Vector3<f64>)> = Vec::new();
+    let (mut first, mut count) = (None, 0);
     for k in 0..(seconds * 10.0) as usize {
         let t = k as f64 * 0.1;
-        let truth = Vector3::new(0.0, 0.0, -climb_m_s * t);
+        let kick = Vector3::new(n01(&mut rng), n01(&mut rng), n01(&mut rng));
+        slow = slow * rho + kick.component_mul(&sigma) * (1.0 - rho * rho).sqrt();
         let noise = Vector3::new(n01(&mut rng), n01(&mut rng), n01(&mut rng)) * 0.3;
-        let live = truth + slow + noise;
+        let live = vel_ned_m_s * t + slow + noise;
         live_log.push((t, live));
         let fix = fix_at(t, live, &live_log);
-        let imu = Vector3::new(0.0, 0.0, -climb_m_s * 0.1)
-            + Vector3::new(n01(&mut rng), n01(&mut rng), n01(&mut rng)) * 0.02;
+        let imu =
+            vel_ned_m_s * 0.1 + Vector3::new(n01(&mut rng), n01(&mut rng), n01(&mut rng)) * 0.02;
         let a = if vertical {
             test.update_ned(t, fix, imu, 0.02 * 0.02, 0.02 * 0.02)
         } else {
             test.update(t, fix.xy(), imu.xy(), 0.02 * 0.02)
         };
-        if a.is_some() {
-            return a;
+        if let Some(a) = a {
+            first.get_or_insert(a);
+            count += 1;
         }
     }
-    None
+    (first, count)
 }
 
-#[test]
-fn freeze_and_delay_during_a_climb_are_caught_in_altitude_and_a_live_climb_is_silent() {
-    // Frozen at 30 s while climbing at 1.5 m/s straight up: the horizontal criteria cannot see
-    // it (nothing moves there), the vertical ones do within a few fixes.
-    let frozen = |t: f64, live: Vector3<f64>, log: &[(f64, Vector3<f64>)]| {
-        if t < 30.0 {
+/// The last live fix before `t0` from `t0` on.
+fn frozen_from(t0: f64) -> impl Fn(f64, Vector3<f64>, &[(f64, Vector3<f64>)]) -> Vector3<f64> {
+    move |t, live, log| {
+        if t < t0 {
             live
         } else {
             log.iter()
                 .rev()
-                .find(|(s, _)| *s < 30.0 - 1e-9)
+                .find(|(s, _)| *s < t0 - 1e-9)
                 .map_or(live, |(_, p)| *p)
         }
+    }
+}
+
+#[test]
+fn freeze_and_delay_during_a_climb_are_caught_in_altitude_and_a_live_climb_is_silent() {
+    let p = FreezeParams::default();
+    let up = Vector3::new(0.0, 0.0, -1.5);
+    let caught_at_30 = |a: Option<rcaapf::detect::Alarm>, what: &str| {
+        let a = a.unwrap_or_else(|| panic!("{what}: not caught"));
+        assert_eq!(a.kind, AlarmKind::Freeze);
+        assert!(
+            a.t_detect_s > 29.95 && a.t_detect_s <= 30.35,
+            "{what}: detected at {}",
+            a.t_detect_s
+        );
     };
-    let a = climb(60.0, 3, 1.5, true, frozen).expect("vertical freeze caught");
-    assert_eq!(a.kind, AlarmKind::Freeze);
-    assert!(
-        a.t_detect_s > 29.95 && a.t_detect_s <= 30.35,
-        "detected at {}",
-        a.t_detect_s
+    // Frozen at 30 s while climbing at 1.5 m/s straight up: nothing moves horizontally, so the
+    // horizontal criteria cannot see it; the vertical ones do within a few fixes.
+    caught_at_30(
+        fly_fixes(60.0, 3, up, true, p, frozen_from(30.0)).0,
+        "climb, frozen",
     );
-    assert!(
-        climb(60.0, 3, 1.5, false, frozen).is_none(),
-        "horizontal only: blind"
-    );
+    assert!(fly_fixes(60.0, 3, up, false, p, frozen_from(30.0))
+        .0
+        .is_none());
     // Delayed by 3.7 s from 30 s on (the paper's delay attack): the altitude steps back 5.5 m.
     let delayed = |t: f64, live: Vector3<f64>, log: &[(f64, Vector3<f64>)]| {
         if t < 30.0 {
@@ -225,20 +243,36 @@ fn freeze_and_delay_during_a_climb_are_caught_in_altitude_and_a_live_climb_is_si
                 .map_or(live, |(_, p)| *p)
         }
     };
-    let a = climb(60.0, 4, 1.5, true, delayed).expect("vertical delay caught");
-    assert!(
-        a.t_detect_s > 29.95 && a.t_detect_s <= 30.35,
-        "detected at {}",
-        a.t_detect_s
+    caught_at_30(fly_fixes(60.0, 4, up, true, p, delayed).0, "climb, delayed");
+    assert!(fly_fixes(60.0, 4, up, false, p, delayed).0.is_none());
+    // Cruising at 2 m/s with only the horizontal fix frozen (the altitude live): the horizontal
+    // stuck criterion still catches it at once.
+    let horizontal_only = |t: f64, live: Vector3<f64>, log: &[(f64, Vector3<f64>)]| {
+        let f = frozen_from(30.0)(t, live, log);
+        Vector3::new(f.x, f.y, live.z)
+    };
+    let cruise = Vector3::new(2.0, 0.0, 0.0);
+    caught_at_30(
+        fly_fixes(60.0, 8, cruise, true, p, horizontal_only).0,
+        "cruise, frozen horizontally",
     );
-    assert!(
-        climb(60.0, 4, 1.5, false, delayed).is_none(),
-        "horizontal only: blind"
-    );
-    // A live fix climbing, descending or hovering: silent for an hour each.
+    // A live fix climbing, descending or hovering: silent for an hour each; and the window test
+    // calibrated under the receiver's model: at 1e-2 per fix, about 1 % of the fixes over the
+    // 3-dof threshold (measured 0.92 % climbing).
     for (seed, rate) in [(5, 1.5), (6, -1.0), (7, 0.0)] {
-        let a = climb(3600.0, seed, rate, true, |_, live, _| live);
+        let v = Vector3::new(0.0, 0.0, -rate);
+        let (a, _) = fly_fixes(3600.0, seed, v, true, p, |_, live, _| live);
         assert!(a.is_none(), "false alarm at {rate} m/s: {a:?}");
+        let loose = FreezeParams {
+            p_false_alarm: 1e-2,
+            ..p
+        };
+        let (_, n) = fly_fixes(3600.0, seed, v, true, loose, |_, live, _| live);
+        let frac = n as f64 / 36_000.0;
+        assert!(
+            (0.006..=0.015).contains(&frac),
+            "{frac} of the fixes at {rate} m/s"
+        );
     }
 }
 

@@ -44,6 +44,7 @@ pub struct FreezeParams {
     /// Receiver slow error: sigma (m) horizontal per axis and vertical, and correlation time
     /// (s). Defaults 1.5, 2.5, 30.
     pub gps_gm_sigma_m: f64,
+    /// Receiver slow error, vertical, m (1 sigma, stationary). Default 2.5.
     pub gps_gm_sigma_v_m: f64,
     pub gps_gm_tau_s: f64,
     /// Per-test false-alarm probability of the window test. Default 1e-9.
@@ -76,7 +77,14 @@ pub struct FreezeTest {
     repeats: usize,
     repeat_start_s: f64,
     repeat_disp: Vector3<f64>,
+    /// The repeat run's displacement variance per horizontal axis and vertical, and whether
+    /// every sample of it repeated in altitude too.
     repeat_var: f64,
+    repeat_var_v: f64,
+    repeat_vertical: bool,
+    /// The 3-D stuck criterion's bound (see [`FreezeTest::stuck_3d`]) and the `min_motion_sigma`
+    /// it is for.
+    stuck_3d_sigma: Option<(f64, f64)>,
     /// The chi-square thresholds (2 and 3 dof) and the false-alarm probability they are for (a
     /// root search, done again only when `params.p_false_alarm` changes).
     threshold: Option<(f64, [f64; 2])>,
@@ -107,6 +115,9 @@ impl FreezeTest {
             repeat_start_s: 0.0,
             repeat_disp: Vector3::zeros(),
             repeat_var: 0.0,
+            repeat_var_v: 0.0,
+            repeat_vertical: false,
+            stuck_3d_sigma: None,
             threshold: None,
         }
     }
@@ -152,6 +163,28 @@ impl FreezeTest {
         })
     }
 
+    /// The stuck criterion in 3-D: the run's displacement whitened per axis, `|d_h|^2 / var_h +
+    /// d_v^2 / var_v`, against the chi-square (3 dof) quantile of the same tail as
+    /// `min_motion_sigma` has in 2 dof (`exp(-k^2 / 2)`: 5 sigma in 2 dof is 5.29 in 3), and the
+    /// 3-D distance against `min_motion_m`. Returns (statistic, bound) in sigmas when it fires.
+    fn stuck_3d(&mut self) -> Option<(f64, f64)> {
+        let p = self.params;
+        let k = match self.stuck_3d_sigma {
+            Some((k2, k3)) if k2 == p.min_motion_sigma => k3,
+            _ => {
+                let tail = (-0.5 * p.min_motion_sigma * p.min_motion_sigma).exp();
+                let k3 = chi2_threshold(tail, 3).sqrt();
+                self.stuck_3d_sigma = Some((p.min_motion_sigma, k3));
+                k3
+            }
+        };
+        let d = self.repeat_disp;
+        let z2 = (d.x * d.x + d.y * d.y) / self.repeat_var.max(1e-18)
+            + d.z * d.z / self.repeat_var_v.max(1e-18);
+        let z = z2.sqrt();
+        (d.norm() > p.min_motion_m && z > k).then_some((z, k))
+    }
+
     fn push(&mut self, sample: Sample) -> Option<Alarm> {
         let p = self.params;
         let t_s = sample.t_s;
@@ -165,28 +198,40 @@ impl FreezeTest {
             self.history.pop_front();
         }
         let prev = prev?;
-        // Stuck criterion.
-        if (sample.gps_ned_m - prev.gps_ned_m).norm() <= p.repeat_tol_m {
+        // Stuck criterion: the horizontal fix repeats; while the altitude repeats too (every
+        // sample of the run with the vertical), the displacement it is held against is 3-D.
+        let step = sample.gps_ned_m - prev.gps_ned_m;
+        if step.xy().norm() <= p.repeat_tol_m {
             if self.repeats == 0 {
                 self.repeat_start_s = prev.t_s;
                 self.repeat_disp = Vector3::zeros();
                 self.repeat_var = 0.0;
+                self.repeat_var_v = 0.0;
+                self.repeat_vertical = true;
             }
             self.repeats += 1;
             self.repeat_disp += sample.imu_disp_ned_m;
-            // The larger of the per-axis variances: the 3-D norm is then no likelier to pass
-            // the bound than the horizontal one was.
-            self.repeat_var += sample.var_h_m2.max(sample.var_v_m2);
-            let moved = self.repeat_disp.norm();
-            let sigma = self.repeat_var.sqrt();
-            let need = p.min_motion_m.max(p.min_motion_sigma * sigma);
-            if self.repeats >= p.min_repeats && moved > need {
+            self.repeat_var += sample.var_h_m2;
+            self.repeat_var_v += sample.var_v_m2;
+            self.repeat_vertical &= sample.vertical && step.z.abs() <= p.repeat_tol_m;
+            let alarm = if self.repeat_vertical {
+                self.stuck_3d()
+            } else {
+                // The horizontal displacement against its own bound (the first version's
+                // arithmetic, term for term).
+                let d = self.repeat_disp;
+                let moved = Vector2::new(d.x, d.y).norm();
+                let sigma = self.repeat_var.sqrt();
+                let need = p.min_motion_m.max(p.min_motion_sigma * sigma);
+                (moved > need).then_some((moved / sigma.max(1e-9), need / sigma.max(1e-9)))
+            };
+            if let Some((statistic, threshold)) = alarm.filter(|_| self.repeats >= p.min_repeats) {
                 return Some(Alarm {
                     kind: AlarmKind::Freeze,
                     t_detect_s: t_s,
                     t_onset_est_s: self.repeat_start_s,
-                    statistic: moved / sigma.max(1e-9),
-                    threshold: need / sigma.max(1e-9),
+                    statistic,
+                    threshold,
                 });
             }
         } else {

@@ -376,12 +376,17 @@ impl GpsMonitor {
                     });
                 }
             }
-            if let Some(a) = self
-                .freeze
-                .update_ned(t, fix.pos_ned_m, disp, disp_var, disp_var_v)
-            {
-                candidates.push(a);
-            }
+            // The vertical only clear of the ground (the velocity-step test's height): contact
+            // stops the vertical motion, which the fault-free flights barely sampled.
+            let freeze = if low {
+                let g = Vector2::new(fix.pos_ned_m.x, fix.pos_ned_m.y);
+                self.freeze
+                    .update(t, g, Vector2::new(disp.x, disp.y), disp_var)
+            } else {
+                self.freeze
+                    .update_ned(t, fix.pos_ned_m, disp, disp_var, disp_var_v)
+            };
+            candidates.extend(freeze.filter(|_| on.freeze));
         }
         let hold = self.cusum.statistic() > self.params.hold_fraction * self.cusum_h;
         let mut alarms = Vec::new();
