@@ -196,8 +196,11 @@ fn fly_fixes(
     (first, count)
 }
 
+/// The fixes logged so far: (time, live fix).
+type FixLog = [(f64, Vector3<f64>)];
+
 /// The last live fix before `t0` from `t0` on.
-fn frozen_from(t0: f64) -> impl Fn(f64, Vector3<f64>, &[(f64, Vector3<f64>)]) -> Vector3<f64> {
+fn frozen_from(t0: f64) -> impl Fn(f64, Vector3<f64>, &FixLog) -> Vector3<f64> {
     move |t, live, log| {
         if t < t0 {
             live

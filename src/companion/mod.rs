@@ -21,6 +21,7 @@
 //!    uploaded (the old one stays if that fails).
 //! 5. Resumed: MISSION_START; replans when the uncertainty grows or the vehicle drifts from
 //!    the plan.
+//!
 //! Every transition goes out as STATUSTEXT with the prefix [`STATUS_PREFIX`] and into the
 //! event log ([`Companion::drain_events`]).
 
