@@ -375,6 +375,22 @@ pub struct Row {
     pub runs_per_s_per_core: f64,
 }
 
+/// Wilson score interval (Wilson 1927) of a proportion `k / n` at `z` standard deviations
+/// (1.96: 95 %), as (low, high) fractions; `None` for `n = 0`. Unlike `p +- z sqrt(p (1 - p) /
+/// n)` it stays inside [0, 1] and is not empty at `k = n`, which is where a success rate near
+/// 99 % over a few hundred missions sits.
+pub fn wilson_interval(k: usize, n: usize, z: f64) -> Option<(f64, f64)> {
+    if n == 0 {
+        return None;
+    }
+    let (k, n) = (k as f64, n as f64);
+    let p = k / n;
+    let z2 = z * z;
+    let centre = (p + z2 / (2.0 * n)) / (1.0 + z2 / n);
+    let half = z * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt() / (1.0 + z2 / n);
+    Some(((centre - half).max(0.0), (centre + half).min(1.0)))
+}
+
 /// Nearest-rank percentile `p` (0..1) of `v`; `None` when empty.
 pub fn percentile(v: &[f64], p: f64) -> Option<f64> {
     if v.is_empty() {
@@ -531,6 +547,24 @@ pub fn csv_row(r: &RunResult, scenario_name: &str) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn wilson_interval_matches_the_closed_form_and_stays_in_range() {
+        // 2782 of 2800 (the README's 2800-draw figure): 98.99-99.59 %.
+        let (lo, hi) = wilson_interval(2782, 2800, 1.96).unwrap();
+        assert!(
+            (lo - 0.98986).abs() < 1e-5 && (hi - 0.99593).abs() < 1e-5,
+            "{lo} {hi}"
+        );
+        // All successes: the upper end is 1, the lower end below it (the Wald interval would
+        // collapse to a point).
+        let (lo, hi) = wilson_interval(280, 280, 1.96).unwrap();
+        assert_eq!(hi, 1.0);
+        assert!((lo - 0.98647).abs() < 1e-5, "{lo}");
+        let (lo, hi) = wilson_interval(0, 10, 1.96).unwrap();
+        assert!(lo == 0.0 && (hi - 0.27754).abs() < 1e-5, "{hi}");
+        assert!(wilson_interval(0, 0, 1.96).is_none());
+    }
 
     #[test]
     fn draws_are_deterministic_in_range_and_reparse_exactly() {

@@ -360,6 +360,24 @@ fn faults_cmd(args: FaultsArgs) -> anyhow::Result<ExitCode> {
         results.len() as f64 / wall_s.max(1e-9)
     );
     print!("{}", fc::markdown(&rows));
+    for recovery in [true, false] {
+        let runs: Vec<_> = results
+            .iter()
+            .filter(|x| x.spec.recovery == recovery)
+            .collect();
+        let home = runs.iter().filter(|x| x.report.reached_goal).count();
+        let hits = runs.iter().filter(|x| x.collision()).count();
+        if let Some((lo, hi)) = fc::wilson_interval(home, runs.len(), 1.96) {
+            println!(
+                "\nAll kinds, recovery {}: {home}/{} home ({:.2} %, 95 % Wilson interval {:.2}-{:.2} %), {hits} collisions",
+                if recovery { "on" } else { "off" },
+                runs.len(),
+                100.0 * home as f64 / runs.len() as f64,
+                100.0 * lo,
+                100.0 * hi
+            );
+        }
+    }
     // One count per draw: the run without recovery saw the same fault up to the alarm.
     let big: Vec<f64> = results
         .iter()
