@@ -109,46 +109,47 @@ fn a_steady_wind_is_learnt_before_the_fault_and_flown_through() {
     }
 }
 
+/// The default scenario without its fault, on `seed`, with a consistent drag of
+/// (north, east) m/s from `onset_s`: a campaign draw (`rcaapf fly --seed SEED --fault drift:..`).
+fn drift_draw(seed: u64, onset_s: f64, north_m_s: f64, east_m_s: f64) -> SimConfig {
+    let mut cfg = scenario("no_fault");
+    cfg.seed = seed;
+    cfg.faults.push(GpsFault::Drift {
+        onset_s,
+        north_m_s,
+        east_m_s,
+        down_m_s: 0.0,
+    });
+    cfg
+}
+
+/// The fault was first caught by `kind` (within `max_delay_s` of its onset, when given) and the
+/// vehicle reached the goal.
+fn assert_caught_and_home(report: &FlyReport, kind: &str, max_delay_s: Option<(f64, f64)>) {
+    assert_eq!(report.detected_kind.as_deref(), Some(kind), "{report:?}");
+    if let Some((max_s, measured_s)) = max_delay_s {
+        let delay = report.detection_delay_s.expect("delay");
+        assert!(
+            delay < max_s,
+            "caught {delay} s after the onset (measured {measured_s} s)"
+        );
+    }
+    assert!(report.reached_goal, "{report:?}");
+}
+
 #[test]
 fn a_slow_drag_is_caught_by_the_air_data_test_and_flown_home() {
     // The campaign draw that no detector caught before the air-data test: a 0.37 m/s drag.
     // Since session 6 the velocity-step test (at 1e-7 per fix) catches it first; with that
     // test off, the air-data test must still catch it on its own.
-    let mut cfg = scenario("no_fault");
-    cfg.seed = 8194935392876938222;
-    cfg.faults.push(GpsFault::Drift {
-        onset_s: 98.53,
-        north_m_s: -0.25,
-        east_m_s: -0.28,
-        down_m_s: 0.0,
-    });
+    let cfg = drift_draw(8194935392876938222, 98.53, -0.25, -0.28);
     let (report, _) = run(cfg.clone(), CompanionConfig::default());
-    assert_eq!(
-        report.detected_kind.as_deref(),
-        Some("velocity_step"),
-        "{report:?}"
-    );
-    let delay = report.detection_delay_s.expect("delay");
-    assert!(
-        delay < 5.0,
-        "caught {delay} s after the onset (measured 2.5 s)"
-    );
-    assert!(report.reached_goal, "{report:?}");
+    assert_caught_and_home(&report, "velocity_step", Some((5.0, 2.5)));
 
     let mut companion = CompanionConfig::default();
     companion.monitor.enabled.velocity_step = false;
     let (report, _) = run(cfg, companion);
-    assert_eq!(
-        report.detected_kind.as_deref(),
-        Some("air_data"),
-        "{report:?}"
-    );
-    let delay = report.detection_delay_s.expect("delay");
-    assert!(
-        delay < 10.0,
-        "caught {delay} s after the onset (measured 4.9 s)"
-    );
-    assert!(report.reached_goal, "{report:?}");
+    assert_caught_and_home(&report, "air_data", Some((10.0, 4.9)));
 }
 
 #[test]
@@ -156,21 +157,9 @@ fn a_0_34_m_s_drag_during_the_climb_is_caught_by_the_velocity_step_test() {
     // The campaign draw (seed 1, drift run 21) that no test caught at 1e-9: the drag starts
     // during the climb, before the air-data test has seen any steady cruise, and lands 54 m
     // off the goal undetected. At 1e-7 the velocity-step test catches it.
-    let mut cfg = scenario("no_fault");
-    cfg.seed = 4262196231942151068;
-    cfg.faults.push(GpsFault::Drift {
-        onset_s: 37.83,
-        north_m_s: -0.31,
-        east_m_s: 0.14,
-        down_m_s: 0.0,
-    });
+    let cfg = drift_draw(4262196231942151068, 37.83, -0.31, 0.14);
     let (report, _) = run(cfg, CompanionConfig::default());
-    assert_eq!(
-        report.detected_kind.as_deref(),
-        Some("velocity_step"),
-        "{report:?}"
-    );
-    assert!(report.reached_goal, "{report:?}");
+    assert_caught_and_home(&report, "velocity_step", None);
 }
 
 #[test]

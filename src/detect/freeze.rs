@@ -41,11 +41,11 @@ pub struct FreezeParams {
     pub window_s: f64,
     /// Receiver white noise per axis, m. Default 0.3.
     pub gps_white_m: f64,
-    /// Receiver slow error: sigma (m) horizontal per axis and vertical, and correlation time
-    /// (s). Defaults 1.5, 2.5, 30.
+    /// Receiver slow error, horizontal per axis, m (1 sigma, stationary). Default 1.5.
     pub gps_gm_sigma_m: f64,
     /// Receiver slow error, vertical, m (1 sigma, stationary). Default 2.5.
     pub gps_gm_sigma_v_m: f64,
+    /// Correlation time of the receiver's slow error, s. Default 30.
     pub gps_gm_tau_s: f64,
     /// Per-test false-alarm probability of the window test. Default 1e-9.
     pub p_false_alarm: f64,

@@ -65,9 +65,9 @@ pub struct VelocityStepParams {
     /// 36.1, 6.0 sigma for seven candidates; one false alarm per ~280 h of flight at 10 Hz if
     /// the model held exactly; none in 570 fault-free flights of the four shipped calm and
     /// gusty scenarios, ~22 h, even at 1e-6). At 1e-9 (45.3, 6.7 sigma) drags of 0.2-0.4 m/s
-    /// were missed about half the time: 18 of the 32 failures in 2800 campaign draws, against 11
-    /// of 25 at 1e-7 (11 of 18 with the freeze test's vertical too; 10 of 24 at 1e-6, which false-alarmed once in the 2 h synthetic run of
-    /// `tests/detect_velocity_step.rs` under its own model).
+    /// were missed about half the time: 18 of the 32 failures in 2800 campaign draws, against
+    /// 11 of 25 at 1e-7 (11 of 18 with the freeze test's vertical too). 1e-6 false-alarmed
+    /// once in the 2 h synthetic run of `tests/detect_velocity_step.rs` under its own model.
     pub p_false_alarm: f64,
     /// Degree of the polynomial trend removed with the step: 1 (constant acceleration error
     /// over the window) or 2 (one that also changes linearly). Default 2: the tilt error of the
