@@ -20,6 +20,7 @@ pub const ONBOARD_LINK: usize = 1;
 
 /// The ground station of `rcaapf fly`: uploads the scenario's mission and fence, starts the
 /// mission (which arms), and waits for the vehicle to land and disarm.
+#[derive(Clone)]
 pub struct ScriptedGcs {
     out: Outbox,
     now_us: u64,
@@ -174,7 +175,7 @@ pub struct FlyReport {
 }
 
 /// What the run leaves behind for files and plots.
-#[derive(Default)]
+#[derive(Default, Clone)]
 pub struct FlyLogs {
     pub truth_csv: Option<String>,
     /// The companion's estimate beside the truth, at the truth log's rate (see
@@ -327,39 +328,166 @@ pub fn fly(
     log_hz: f64,
     tlog: bool,
 ) -> Result<(FlyReport, FlyLogs), String> {
-    let onset = config.faults.iter().map(|f| f.onset_s()).reduce(f64::min);
-    let recovery = companion.recovery;
-    let mut sim = Simulation::new(config).map_err(|e| e.to_string())?;
-    let mut ep = VehicleEndpoint::new(2, &sim);
-    if tlog {
-        ep.enable_tlog();
+    let mut flight = Flight::new(config, companion, goal_radius_m, log_hz, tlog)?;
+    while !flight.step() {}
+    Ok(flight.finish())
+}
+
+/// Flies `config` (whose own faults, if any, act in every flight) once per fault of `faults`,
+/// each flight with that one fault added: the flights share their fault-free beginning. It is
+/// flown once, to the first onset, copied there (every component of the lockstep loop is plain
+/// data), the copy flown on with its fault to the end, the original on to the next onset, and
+/// so on. Before its onset a fault acts on nothing (the injector passes every fix through and
+/// draws no random number), so each flight is, bit for bit, [`fly`] with that fault in
+/// `config.faults` (`forked_flights_are_the_flights_flown_from_the_start` checks every kind).
+/// The reports come back in the order of `faults`.
+///
+/// # Errors
+/// A configuration the simulator refuses, or a fault it refuses (named).
+pub fn fly_forked(
+    config: SimConfig,
+    companion: CompanionConfig,
+    goal_radius_m: f64,
+    faults: &[rcaapf_sim::faults::GpsFault],
+) -> Result<Vec<FlyReport>, String> {
+    for f in faults {
+        f.validate()
+            .map_err(|e| format!("invalid configuration: fault {}: {e}", f.kind_name()))?;
     }
-    let mut comp = Companion::new(companion);
-    let mut gcs = ScriptedGcs::new(&sim);
-    let mut judge = Judge::new(&sim);
-    let goal = mission_goal(&sim);
-    let mut logs = FlyLogs::default();
-    let mut truth_log = (log_hz > 0.0).then(|| TruthLog::new(log_hz, &sim));
-    let mut csv = truth_log.as_ref().map(|l| format!("{}\n", l.header()));
-    let (mut sq_err, mut n_err, mut max_err) = (0.0, 0usize, 0.0f64);
-    let mut next_track_us = 0u64;
-    let mut est_csv = (log_hz > 0.0).then(|| format!("{ESTIMATE_CSV_HEADER}\n"));
-    let est_period_us = if log_hz > 0.0 {
-        (1e6 / log_hz) as u64
-    } else {
-        u64::MAX
-    };
-    let mut next_est_us = 0u64;
-    loop {
+    let mut order: Vec<usize> = (0..faults.len()).collect();
+    order.sort_by(|&a, &b| faults[a].onset_s().total_cmp(&faults[b].onset_s()));
+    let mut trunk = Flight::new(config, companion, goal_radius_m, 0.0, false)?;
+    let mut trunk_done = false;
+    let mut reports: Vec<Option<FlyReport>> = vec![None; faults.len()];
+    for i in order {
+        let fault = &faults[i];
+        // The trunk stops short of the first step at or after the onset (the step the fault
+        // could first act in); a trunk that has ended carries its ending to every fork.
+        while !trunk_done && trunk.next_step_time_s() < fault.onset_s() {
+            trunk_done = trunk.step();
+        }
+        let mut fork = trunk.clone();
+        fork.add_fault(fault.clone());
+        let mut done = trunk_done;
+        while !done {
+            done = fork.step();
+        }
+        reports[i] = Some(fork.finish().0);
+    }
+    Ok(reports.into_iter().flatten().collect())
+}
+
+/// One flight of [`fly`] in progress: the lockstep loop's components and its running records.
+/// `Clone`: a copy flies on independently of the original ([`fly_forked`]).
+#[derive(Clone)]
+pub struct Flight {
+    sim: Simulation,
+    ep: VehicleEndpoint,
+    comp: Companion,
+    gcs: ScriptedGcs,
+    judge: Judge,
+    goal: Option<Vector2<f64>>,
+    goal_radius_m: f64,
+    onset: Option<f64>,
+    recovery: bool,
+    logs: FlyLogs,
+    truth_log: Option<TruthLog>,
+    csv: Option<String>,
+    est_csv: Option<String>,
+    est_period_us: u64,
+    next_est_us: u64,
+    next_track_us: u64,
+    /// Horizontal estimate error after the alarm: sum of squares, count, maximum.
+    sq_err: f64,
+    n_err: usize,
+    max_err: f64,
+}
+
+impl Flight {
+    /// # Errors
+    /// A configuration the simulator refuses.
+    pub fn new(
+        config: SimConfig,
+        companion: CompanionConfig,
+        goal_radius_m: f64,
+        log_hz: f64,
+        tlog: bool,
+    ) -> Result<Self, String> {
+        let onset = config.faults.iter().map(|f| f.onset_s()).reduce(f64::min);
+        let recovery = companion.recovery;
+        let sim = Simulation::new(config).map_err(|e| e.to_string())?;
+        let mut ep = VehicleEndpoint::new(2, &sim);
+        if tlog {
+            ep.enable_tlog();
+        }
+        let comp = Companion::new(companion);
+        let gcs = ScriptedGcs::new(&sim);
+        let judge = Judge::new(&sim);
+        let goal = mission_goal(&sim);
+        let truth_log = (log_hz > 0.0).then(|| TruthLog::new(log_hz, &sim));
+        let csv = truth_log.as_ref().map(|l| format!("{}\n", l.header()));
+        let est_csv = (log_hz > 0.0).then(|| format!("{ESTIMATE_CSV_HEADER}\n"));
+        let est_period_us = if log_hz > 0.0 {
+            (1e6 / log_hz) as u64
+        } else {
+            u64::MAX
+        };
+        Ok(Self {
+            sim,
+            ep,
+            comp,
+            gcs,
+            judge,
+            goal,
+            goal_radius_m,
+            onset,
+            recovery,
+            logs: FlyLogs::default(),
+            truth_log,
+            csv,
+            est_csv,
+            est_period_us,
+            next_est_us: 0,
+            next_track_us: 0,
+            sq_err: 0.0,
+            n_err: 0,
+            max_err: 0.0,
+        })
+    }
+
+    /// The simulated time the next [`Flight::step`] will take the simulation to (s).
+    pub fn next_step_time_s(&self) -> f64 {
+        self.sim.next_step_time().as_secs_f64()
+    }
+
+    /// Schedules a GPS fault (as the scenario's faults are): from its onset on it acts.
+    pub fn add_fault(&mut self, fault: rcaapf_sim::faults::GpsFault) {
+        let t0 = fault.onset_s();
+        self.onset = Some(self.onset.map_or(t0, |o| o.min(t0)));
+        self.sim.config.faults.push(fault.clone());
+        self.sim.inject_fault(fault);
+    }
+
+    /// One tick of the lockstep loop; `true` once the flight has ended.
+    pub fn step(&mut self) -> bool {
+        let Self {
+            sim,
+            ep,
+            comp,
+            gcs,
+            judge,
+            logs,
+            ..
+        } = self;
         let done = sim.step().is_some();
-        judge.observe(&sim);
-        if let (Some(l), Some(s)) = (truth_log.as_mut(), csv.as_mut()) {
-            l.maybe_row(&sim, s);
+        judge.observe(sim);
+        if let (Some(l), Some(s)) = (self.truth_log.as_mut(), self.csv.as_mut()) {
+            l.maybe_row(sim, s);
         }
         for r in sim.new_rss() {
             logs.rss.push((r.time.as_secs_f64(), r.gbs_id, r.rss_dbm));
         }
-        ep.poll(&mut sim);
+        ep.poll(sim);
         while let Some(o) = ep.poll_transmit() {
             if o.goes_to(GCS_LINK) {
                 gcs.handle_datagram(&o.bytes);
@@ -372,10 +500,10 @@ pub fn fly(
         comp.poll();
         gcs.poll();
         while let Some(b) = comp.poll_transmit() {
-            ep.handle_datagram(&mut sim, ONBOARD_LINK, &b);
+            ep.handle_datagram(sim, ONBOARD_LINK, &b);
         }
         while let Some(b) = gcs.poll_transmit() {
-            ep.handle_datagram(&mut sim, GCS_LINK, &b);
+            ep.handle_datagram(sim, GCS_LINK, &b);
         }
         let events = comp.drain_events();
         // Most steps have none: no iterator to build and drop.
@@ -392,18 +520,18 @@ pub fn fly(
             // The estimate's position (Companion::estimate without its sigma).
             if let Some(p) = comp.nav_filter().map(|f| f.pos_ned_m()) {
                 let d = (p - truth).xy().norm();
-                sq_err += d * d;
-                n_err += 1;
-                max_err = max_err.max(d);
+                self.sq_err += d * d;
+                self.n_err += 1;
+                self.max_err = self.max_err.max(d);
             }
         }
         let now_us = sim.time().0;
-        if let Some(s) = est_csv.as_mut().filter(|_| now_us >= next_est_us) {
-            next_est_us = now_us + est_period_us;
-            estimate_row(s, &sim, &comp);
+        if let Some(s) = self.est_csv.as_mut().filter(|_| now_us >= self.next_est_us) {
+            self.next_est_us = now_us + self.est_period_us;
+            estimate_row(s, sim, comp);
         }
-        if now_us >= next_track_us {
-            next_track_us = now_us + 500_000;
+        if now_us >= self.next_track_us {
+            self.next_track_us = now_us + 500_000;
             logs.track.push((
                 sim.time().as_secs_f64(),
                 truth.xy(),
@@ -414,39 +542,54 @@ pub fn fly(
             ));
         }
         if done {
-            break;
+            return true;
         }
         if gcs.finished() {
             sim.finish(Outcome::Landed);
-            break;
+            return true;
         }
+        false
     }
-    logs.tlog = ep.take_tlog();
-    logs.truth_csv = csv;
-    logs.estimate_csv = est_csv;
-    let summary = judge.summary(&sim);
-    let final_d = goal
-        .map(|g| (sim.truth().pos_ned_m.xy() - g).norm())
-        .unwrap_or(f64::NAN);
-    let alarm = comp.alarm().cloned();
-    let reached_goal = summary.outcome == "landed" && final_d <= goal_radius_m;
-    let report = FlyReport {
-        reached_goal,
-        goal_radius_m,
-        final_distance_to_goal_m: final_d,
-        fault_onset_s: onset,
-        detection_time_s: alarm.as_ref().map(|a| a.t_detect_s),
-        detection_delay_s: match (&alarm, onset) {
-            (Some(a), Some(t0)) => Some(a.t_detect_s - t0),
-            _ => None,
-        },
-        detected_kind: alarm.as_ref().map(|a| a.kind.name().to_string()),
-        nav_rmse_m: (n_err > 0).then(|| (sq_err / n_err as f64).sqrt()),
-        nav_max_m: (n_err > 0).then_some(max_err),
-        replans: logs.plans.len(),
-        companion_phase: format!("{:?}", comp.phase()).to_lowercase(),
-        recovery,
-        summary,
-    };
-    Ok((report, logs))
+
+    /// The report and the records of an ended flight.
+    pub fn finish(self) -> (FlyReport, FlyLogs) {
+        let Self {
+            sim,
+            mut ep,
+            comp,
+            judge,
+            mut logs,
+            ..
+        } = self;
+        logs.tlog = ep.take_tlog();
+        logs.truth_csv = self.csv;
+        logs.estimate_csv = self.est_csv;
+        let summary = judge.summary(&sim);
+        let final_d = self
+            .goal
+            .map(|g| (sim.truth().pos_ned_m.xy() - g).norm())
+            .unwrap_or(f64::NAN);
+        let alarm = comp.alarm().cloned();
+        let reached_goal = summary.outcome == "landed" && final_d <= self.goal_radius_m;
+        let (n_err, onset) = (self.n_err, self.onset);
+        let report = FlyReport {
+            reached_goal,
+            goal_radius_m: self.goal_radius_m,
+            final_distance_to_goal_m: final_d,
+            fault_onset_s: onset,
+            detection_time_s: alarm.as_ref().map(|a| a.t_detect_s),
+            detection_delay_s: match (&alarm, onset) {
+                (Some(a), Some(t0)) => Some(a.t_detect_s - t0),
+                _ => None,
+            },
+            detected_kind: alarm.as_ref().map(|a| a.kind.name().to_string()),
+            nav_rmse_m: (n_err > 0).then(|| (self.sq_err / n_err as f64).sqrt()),
+            nav_max_m: (n_err > 0).then_some(self.max_err),
+            replans: logs.plans.len(),
+            companion_phase: format!("{:?}", comp.phase()).to_lowercase(),
+            recovery: self.recovery,
+            summary,
+        };
+        (report, logs)
+    }
 }

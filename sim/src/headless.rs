@@ -269,6 +269,7 @@ pub fn run_headless(sim: &mut Simulation, mut on_step: impl FnMut(&Simulation)) 
 }
 
 /// The truth log: one row per log period. Columns are fixed for a given GBS list.
+#[derive(Clone)]
 pub struct TruthLog {
     period_us: u64,
     next_us: u64,

@@ -183,6 +183,7 @@ impl DistanceAnchor {
 pub const CRASH_SPEED_M_S: f64 = 3.0;
 pub const CRASH_TILT_RAD: f64 = 0.6;
 
+#[derive(Clone)]
 pub struct Simulation {
     pub config: SimConfig,
     dynamics: Dynamics,
@@ -445,6 +446,11 @@ impl Simulation {
     pub fn gps_valid(&self) -> bool {
         self.last_gps
             .is_some_and(|g| self.time.0.saturating_sub(g.time.0) <= 500_000)
+    }
+
+    /// The time the next [`Simulation::step`] advances the clock to.
+    pub fn next_step_time(&self) -> SimTime {
+        self.time.plus_micros(self.tick_us)
     }
 
     /// Advances one physics tick. Returns the outcome once the run has ended (and keeps

@@ -2,11 +2,19 @@
 //! scenarios, each run a full in-process mission ([`crate::fly::fly`]: SITL + MAVLink vehicle +
 //! companion + scripted ground station, lockstep), with and without recovery.
 //!
-//! Determinism: run `run` of kind `k` draws its fault and its simulation seed from ChaCha8
-//! seeded with the campaign seed on stream `k << 32 | run` (`k` is the kind's fixed index in
-//! [`KINDS`], so choosing fewer kinds does not change the others' draws). The runs with and
-//! without recovery of one draw fly the same fault on the same seed. Results come back in job
-//! order whatever the thread that ran them; only the wall times vary.
+//! Determinism: run `run` of kind `k` draws its fault from ChaCha8 seeded with the campaign
+//! seed on stream `k << 32 | run` (`k` is the kind's fixed index in [`KINDS`], so choosing
+//! fewer kinds does not change the others' draws); its simulation seed (the sensor noise, the
+//! gusts) comes from stream `1 << 63 | run`, shared by the kinds' draws of that run (common
+//! random numbers: the kinds are compared on the same noise; within a kind the draws are
+//! independent). The runs with and without recovery of one draw fly the same fault on the same
+//! seed. Results come back in job order whatever the thread that ran them; only the wall times
+//! vary.
+//!
+//! Run `run`'s missions (one per kind, with recovery, and again without) share their
+//! fault-free beginning: [`crate::fly::fly_forked`] flies it once and copies the whole
+//! in-process loop at each onset; every mission is still, bit for bit, the one
+//! `rcaapf fly --seed SIM_SEED --fault SPEC` flies from the start.
 
 use std::time::Instant;
 
@@ -17,7 +25,7 @@ use rcaapf_sim::faults::GpsFault;
 use rcaapf_sim::runner::SimConfig;
 
 use crate::companion::CompanionConfig;
-use crate::fly::{fly, FlyReport};
+use crate::fly::{fly_forked, FlyReport};
 
 /// The fault kinds of the campaign.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize)]
@@ -195,11 +203,21 @@ fn uniform(rng: &mut ChaCha8Rng, (lo, hi): (f64, f64)) -> f64 {
     round2(lo + (hi - lo) * rng.random::<f64>())
 }
 
+/// The simulation seed of run `run`, shared by its draws of every kind.
+pub fn sim_seed(seed: u64, run: usize) -> u64 {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(1 << 63 | run as u64);
+    rng.random::<u64>() >> 1 // positive as an i64 too, for CSV readers
+}
+
 /// The fault, its magnitude and the simulation seed of draw `run` of `kind`.
 pub fn draw(ranges: &FaultRanges, seed: u64, kind: FaultKind, run: usize) -> (GpsFault, f64, u64) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(kind.index() << 32 | run as u64);
-    let sim_seed = rng.random::<u64>() >> 1; // positive as an i64 too, for CSV readers
+    // The stream's first number was the draw's own simulation seed before the draws of a run
+    // shared one: skipped, so the faults are the ones drawn then.
+    let _ = rng.random::<u64>();
+    let sim_seed = sim_seed(seed, run);
     let onset_s = uniform(&mut rng, ranges.onset_s);
     let dir = rng.random::<f64>() * std::f64::consts::TAU;
     let (c, s) = (dir.cos(), dir.sin());
@@ -315,7 +333,9 @@ impl RunResult {
     }
 }
 
-/// Flies the campaign on rayon's pool; `progress` is called after each run.
+/// Flies the campaign on rayon's pool; `progress` is called after each run. The runs of one
+/// draw index and recovery setting (one per kind, same scenario and seed) fly as one
+/// [`fly_forked`] group; each run's wall time is its group's over the group's size.
 ///
 /// # Errors
 /// A scenario the simulator refuses (the message names it).
@@ -326,29 +346,53 @@ pub fn run(
     if cfg.scenarios.is_empty() {
         return Err("no scenario".into());
     }
-    jobs(cfg)
+    let specs = jobs(cfg);
+    // Groups of job indices: same run, same recovery (so same scenario and seed).
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    let mut key_of: std::collections::BTreeMap<(usize, bool), usize> = Default::default();
+    for (i, s) in specs.iter().enumerate() {
+        let g = *key_of.entry((s.run, s.recovery)).or_insert_with(|| {
+            groups.push(Vec::new());
+            groups.len() - 1
+        });
+        groups[g].push(i);
+    }
+    let flown: Vec<Vec<(usize, FlyReport, f64)>> = groups
         .into_par_iter()
-        .map(|spec| {
-            let (name, base) = &cfg.scenarios[spec.scenario];
+        .map(|members| {
+            let first = &specs[members[0]];
+            let (name, base) = &cfg.scenarios[first.scenario];
             let mut sim = base.clone();
-            sim.seed = spec.sim_seed;
-            sim.faults = vec![spec.fault.clone()];
+            sim.seed = first.sim_seed;
+            sim.faults = Vec::new();
             let companion = CompanionConfig {
-                recovery: spec.recovery,
+                recovery: first.recovery,
                 ..cfg.companion.clone()
             };
+            let faults: Vec<GpsFault> = members.iter().map(|&i| specs[i].fault.clone()).collect();
             let t0 = Instant::now();
-            let (report, _) = fly(sim, companion, cfg.goal_radius_m, 0.0, false)
+            let reports = fly_forked(sim, companion, cfg.goal_radius_m, &faults)
                 .map_err(|e| format!("{name}: {e}"))?;
-            let wall_s = t0.elapsed().as_secs_f64();
-            progress();
-            Ok(RunResult {
-                spec,
-                report,
-                wall_s,
-            })
+            let wall_s = t0.elapsed().as_secs_f64() / members.len() as f64;
+            for _ in &members {
+                progress();
+            }
+            Ok(members
+                .into_iter()
+                .zip(reports)
+                .map(|(i, r)| (i, r, wall_s))
+                .collect())
         })
-        .collect()
+        .collect::<Result<_, String>>()?;
+    let mut out: Vec<Option<RunResult>> = vec![None; specs.len()];
+    for (i, report, wall_s) in flown.into_iter().flatten() {
+        out[i] = Some(RunResult {
+            spec: specs[i].clone(),
+            report,
+            wall_s,
+        });
+    }
+    Ok(out.into_iter().flatten().collect())
 }
 
 /// One row of the table: one fault kind, with or without recovery.

@@ -242,6 +242,7 @@ enum Step {
     Flying,
 }
 
+#[derive(Clone)]
 enum Nav {
     Monitor(Box<GpsMonitor>),
     /// After a restart mid-recovery: a GPS-free filter started from the autopilot's estimate.
@@ -266,6 +267,7 @@ struct Goal {
     land: bool,
 }
 
+#[derive(Clone)]
 pub struct Companion {
     pub cfg: CompanionConfig,
     out: Outbox,

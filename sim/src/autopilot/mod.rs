@@ -97,6 +97,7 @@ struct Offboard {
     sp: PositionSetpoint,
 }
 
+#[derive(Clone)]
 pub struct Autopilot {
     pub params: AutopilotParams,
     frame: LocalFrame,

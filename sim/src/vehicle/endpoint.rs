@@ -123,6 +123,7 @@ const SPARE_MAX: usize = 256;
 /// disables them with SET_MESSAGE_INTERVAL(52600, -1).
 const RSS_ID: u32 = 52600;
 
+#[derive(Clone)]
 pub struct VehicleEndpoint {
     links: usize,
     seq: u8,
@@ -183,7 +184,7 @@ pub struct VehicleEndpoint {
 
 /// A pure function's value remembered for its last input (`K`, the input's bits): the same
 /// value, computed once per input.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 struct Last<K: Copy, V: Copy>(std::cell::Cell<Option<(K, V)>>);
 
 impl<K: Copy, V: Copy> Default for Last<K, V> {
