@@ -53,6 +53,15 @@ fn same_seed_same_campaign_on_1_and_2_threads() {
         assert!(pair[0].spec.recovery && !pair[1].spec.recovery);
         assert_eq!(pair[0].report.recovery, pair[0].spec.recovery);
     }
+    // The kinds' draws of one run share their seed (and so their fault-free beginning, flown
+    // once); the runs differ.
+    let jobs = faults::jobs(&cfg);
+    for j in &jobs {
+        let same_run = jobs.iter().filter(|k| k.run == j.run);
+        assert!(same_run.clone().all(|k| k.sim_seed == j.sim_seed));
+        assert!(same_run.clone().any(|k| k.kind != j.kind));
+    }
+    assert_ne!(jobs[0].sim_seed, jobs.iter().find(|k| k.run == 1).expect("run 1").sim_seed);
     // A different campaign seed draws different faults.
     let mut other = cfg.clone();
     other.seed = 12;
