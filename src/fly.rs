@@ -340,7 +340,9 @@ pub fn fly(
 /// so on. Before its onset a fault acts on nothing (the injector passes every fix through and
 /// draws no random number), so each flight is, bit for bit, [`fly`] with that fault in
 /// `config.faults` (`forked_flights_are_the_flights_flown_from_the_start` checks every kind).
-/// The reports come back in the order of `faults`.
+/// The copies fly on rayon's pool while the original goes on (so one group keeps every core
+/// busy too). The reports come back in the order of `faults`, each with the compute time
+/// spent on it (s): its own flight after the copy, plus an even share of the beginning.
 ///
 /// # Errors
 /// A configuration the simulator refuses, or a fault it refuses (named).
@@ -349,7 +351,7 @@ pub fn fly_forked(
     companion: CompanionConfig,
     goal_radius_m: f64,
     faults: &[rcaapf_sim::faults::GpsFault],
-) -> Result<Vec<FlyReport>, String> {
+) -> Result<Vec<(FlyReport, f64)>, String> {
     for f in faults {
         f.validate()
             .map_err(|e| format!("invalid configuration: fault {}: {e}", f.kind_name()))?;
@@ -358,23 +360,47 @@ pub fn fly_forked(
     order.sort_by(|&a, &b| faults[a].onset_s().total_cmp(&faults[b].onset_s()));
     let mut trunk = Flight::new(config, companion, goal_radius_m, 0.0, false)?;
     let mut trunk_done = false;
-    let mut reports: Vec<Option<FlyReport>> = vec![None; faults.len()];
-    for i in order {
-        let fault = &faults[i];
-        // The trunk stops short of the first step at or after the onset (the step the fault
-        // could first act in); a trunk that has ended carries its ending to every fork.
-        while !trunk_done && trunk.next_step_time_s() < fault.onset_s() {
-            trunk_done = trunk.step();
+    let mut trunk_s = 0.0;
+    let slots: Vec<std::sync::Mutex<Option<(FlyReport, f64)>>> =
+        faults.iter().map(|_| Default::default()).collect();
+    rayon::scope(|scope| {
+        for i in order {
+            let fault = &faults[i];
+            // The trunk stops short of the first step at or after the onset (the step the
+            // fault could first act in); a trunk that has ended carries its ending to every
+            // fork.
+            let t0 = std::time::Instant::now();
+            while !trunk_done && trunk.next_step_time_s() < fault.onset_s() {
+                trunk_done = trunk.step();
+            }
+            let mut fork = trunk.clone();
+            trunk_s += t0.elapsed().as_secs_f64();
+            fork.add_fault(fault.clone());
+            let (slot, ended) = (&slots[i], trunk_done);
+            scope.spawn(move |_| {
+                let t0 = std::time::Instant::now();
+                let mut done = ended;
+                while !done {
+                    done = fork.step();
+                }
+                let report = fork.finish().0;
+                let own_s = t0.elapsed().as_secs_f64();
+                if let Ok(mut s) = slot.lock() {
+                    *s = Some((report, own_s));
+                }
+            });
         }
-        let mut fork = trunk.clone();
-        fork.add_fault(fault.clone());
-        let mut done = trunk_done;
-        while !done {
-            done = fork.step();
-        }
-        reports[i] = Some(fork.finish().0);
+    });
+    let share_s = trunk_s / faults.len().max(1) as f64;
+    let reports: Vec<(FlyReport, f64)> = slots
+        .into_iter()
+        .filter_map(|s| s.into_inner().ok().flatten())
+        .map(|(r, own_s)| (r, own_s + share_s))
+        .collect();
+    if reports.len() != faults.len() {
+        return Err("a forked flight did not finish".into());
     }
-    Ok(reports.into_iter().flatten().collect())
+    Ok(reports)
 }
 
 /// One flight of [`fly`] in progress: the lockstep loop's components and its running records.

@@ -61,7 +61,10 @@ fn same_seed_same_campaign_on_1_and_2_threads() {
         assert!(same_run.clone().all(|k| k.sim_seed == j.sim_seed));
         assert!(same_run.clone().any(|k| k.kind != j.kind));
     }
-    assert_ne!(jobs[0].sim_seed, jobs.iter().find(|k| k.run == 1).expect("run 1").sim_seed);
+    assert_ne!(
+        jobs[0].sim_seed,
+        jobs.iter().find(|k| k.run == 1).expect("run 1").sim_seed
+    );
     // A different campaign seed draws different faults.
     let mut other = cfg.clone();
     other.seed = 12;

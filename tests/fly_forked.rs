@@ -82,7 +82,7 @@ fn forked_flights_are_the_flights_flown_from_the_start() {
     let forked = fly_forked(base.clone(), companion.clone(), 10.0, &faults).expect("flies");
     assert_eq!(forked.len(), faults.len());
     let mut outcomes = std::collections::BTreeSet::new();
-    for (f, r) in faults.iter().zip(&forked) {
+    for (f, (r, _)) in faults.iter().zip(&forked) {
         let alone = from_the_start(&base, &companion, f);
         assert_eq!(bits(r), bits(&alone), "{f}");
         assert_eq!(r.fault_onset_s, Some(f.onset_s()));
@@ -91,8 +91,8 @@ fn forked_flights_are_the_flights_flown_from_the_start() {
     // The flights differ (the copies are not one flight reported nine times): several
     // detectors fired, and the fault after the landing was never seen.
     assert!(outcomes.len() >= 4, "{outcomes:?}");
-    assert_eq!(forked[8].detection_time_s, None);
-    assert!(forked[8].reached_goal);
+    assert_eq!(forked[8].0.detection_time_s, None);
+    assert!(forked[8].0.reached_goal);
 }
 
 #[test]
@@ -118,12 +118,12 @@ fn forks_keep_the_configuration_s_own_faults_and_the_companion_s_settings() {
         GpsFault::Freeze { onset_s: 50.0 },
     ];
     let forked = fly_forked(base.clone(), companion.clone(), 10.0, &faults).expect("flies");
-    for (f, r) in faults.iter().zip(&forked) {
+    for (f, (r, _)) in faults.iter().zip(&forked) {
         assert_eq!(bits(r), bits(&from_the_start(&base, &companion, f)), "{f}");
         assert!(!r.recovery);
         assert_eq!(r.summary.gps_faults.len(), 2);
     }
-    assert_eq!(forked[0].fault_onset_s, Some(80.0));
+    assert_eq!(forked[0].0.fault_onset_s, Some(80.0));
 }
 
 #[test]

@@ -16,8 +16,6 @@
 //! in-process loop at each onset; every mission is still, bit for bit, the one
 //! `rcaapf fly --seed SIM_SEED --fault SPEC` flies from the start.
 
-use std::time::Instant;
-
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -335,7 +333,7 @@ impl RunResult {
 
 /// Flies the campaign on rayon's pool; `progress` is called after each run. The runs of one
 /// draw index and recovery setting (one per kind, same scenario and seed) fly as one
-/// [`fly_forked`] group; each run's wall time is its group's over the group's size.
+/// [`fly_forked`] group; each run's wall time is the compute time `fly_forked` gives it.
 ///
 /// # Errors
 /// A scenario the simulator refuses (the message names it).
@@ -370,17 +368,15 @@ pub fn run(
                 ..cfg.companion.clone()
             };
             let faults: Vec<GpsFault> = members.iter().map(|&i| specs[i].fault.clone()).collect();
-            let t0 = Instant::now();
             let reports = fly_forked(sim, companion, cfg.goal_radius_m, &faults)
                 .map_err(|e| format!("{name}: {e}"))?;
-            let wall_s = t0.elapsed().as_secs_f64() / members.len() as f64;
             for _ in &members {
                 progress();
             }
             Ok(members
                 .into_iter()
                 .zip(reports)
-                .map(|(i, r)| (i, r, wall_s))
+                .map(|(i, (r, wall_s))| (i, r, wall_s))
                 .collect())
         })
         .collect::<Result<_, String>>()?;
