@@ -233,3 +233,36 @@ fn each_fault_kind_produces_exactly_its_signal_in_flight() {
     assert_eq!(dp.gps.range(t0_us..).count(), 0);
     assert!(dp.gps.range(..t0_us).count() > 500);
 }
+
+/// The time the truth first leaves the ground, flown headless.
+fn liftoff_s(cfg: SimConfig) -> Option<f64> {
+    let mut sim = Simulation::new(cfg).unwrap();
+    let mut pilot = rcaapf_sim::headless::HeadlessPilot::new();
+    while sim.time().as_secs_f64() < 40.0 && sim.step().is_none() {
+        if sim.truth().pos_ned_m.z < -0.5 {
+            return Some(sim.time().as_secs_f64());
+        }
+        pilot.update(&mut sim);
+    }
+    None
+}
+
+#[test]
+fn an_estimate_metres_under_the_ground_still_takes_off() {
+    // Given a GPS whose altitude reads 15 m under the truth from the start (the estimate sits
+    // 3.5 m under the ground before take-off, and stayed on the ground until 99 s before the
+    // fix; the receiver's own slow error put it 2.4 m under on seed 4956192401303279148, where
+    // the vehicle waited on the ground for 56 s)
+    let mut cfg = load("no_fault.toml");
+    let nominal = liftoff_s(cfg.clone()).expect("takes off");
+    cfg.faults = vec![GpsFault::Offset {
+        onset_s: 0.0,
+        north_m: 0.0,
+        east_m: 0.0,
+        down_m: 15.0,
+    }];
+    // When the mission starts, then it leaves the ground about when it does without the error
+    // (the climb's setpoint is taken above the estimate, not above the origin)
+    let low = liftoff_s(cfg).expect("takes off within 40 s");
+    assert!(low < nominal + 3.0, "{low} s against {nominal} s");
+}
