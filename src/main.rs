@@ -62,6 +62,9 @@ enum BenchCommand {
     Plan(rcaapf::cli::plan::BenchPlanArgs),
     /// Real-time factor while serving MAVLink unpaced; 100-item mission upload time.
     Mavlink(rcaapf::cli::bench_mavlink::BenchMavlinkArgs),
+    /// The fault campaign's forked groups against the same missions flown from the start
+    /// (one core each way), and that both give the same reports.
+    Campaign(rcaapf::cli::bench_campaign::BenchCampaignArgs),
 }
 
 fn main() -> ExitCode {
@@ -83,6 +86,7 @@ fn main() -> ExitCode {
             BenchCommand::Detect(args) => rcaapf::cli::detect::bench(args),
             BenchCommand::Plan(args) => rcaapf::cli::plan::bench(args),
             BenchCommand::Mavlink(args) => rcaapf::cli::bench_mavlink::run(args),
+            BenchCommand::Campaign(args) => rcaapf::cli::bench_campaign::run(args),
         },
     };
     match result {

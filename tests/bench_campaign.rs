@@ -1,0 +1,43 @@
+//! `rcaapf bench campaign`: the forked groups and the missions flown from the start give the
+//! same reports, and the groups fly fewer simulated seconds (deterministic; the times it prints
+//! are not asserted).
+
+use std::process::Command;
+
+#[test]
+fn bench_campaign_agrees_with_the_baseline_and_flies_less() {
+    let out = Command::new(env!("CARGO_BIN_EXE_rcaapf"))
+        .args(["bench", "campaign", "--runs", "1", "--seed", "5"])
+        .output()
+        .expect("runs");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{text}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("same reports bit for bit: true"), "{text}");
+    for label in [
+        "from the start (baseline)",
+        "forked groups",
+        "forked / baseline",
+    ] {
+        assert!(text.contains(label), "missing {label:?} in:\n{text}");
+    }
+    // Seven missions share one beginning: the groups fly well under what seven flights do.
+    let ratio: f64 = text
+        .lines()
+        .find_map(|l| l.split("simulated seconds ").nth(1)?.trim().parse().ok())
+        .expect("simulated seconds ratio");
+    assert!(ratio > 0.2 && ratio < 0.9, "{ratio} in:\n{text}");
+}
+
+#[test]
+fn bench_campaign_refuses_zero_runs() {
+    let out = Command::new(env!("CARGO_BIN_EXE_rcaapf"))
+        .args(["bench", "campaign", "--runs", "0"])
+        .output()
+        .expect("runs");
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--runs"));
+}
