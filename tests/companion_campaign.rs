@@ -117,7 +117,8 @@ fn rcaapf(args: &[&str]) -> (i32, String, String) {
 
 #[test]
 fn cli_table_csv_and_errors() {
-    let dir = std::env::temp_dir().join(format!("rcaapf-campaign-faults-{}", std::process::id()));
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("rcaapf-campaign-faults-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let csv = dir.join("runs.csv");
     let (code, out, err) = rcaapf(&[

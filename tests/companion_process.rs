@@ -125,7 +125,8 @@ const SYNC_EVENTS: [&str; 4] = [
 #[test]
 fn companion_process_syncs_with_the_sim_process() {
     let port = free_port();
-    let dir = std::env::temp_dir().join(format!("rcaapf-companion-proc-{}", std::process::id()));
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("rcaapf-companion-proc-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let events_file = dir.join("events.jsonl");
     let _ = std::fs::remove_file(&events_file);

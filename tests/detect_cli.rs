@@ -46,7 +46,8 @@ fn log(gps_off_s: f64) -> String {
 }
 
 fn run(text: &str, name: &str) -> std::process::Output {
-    let dir = std::env::temp_dir().join(format!("rcaapf-detect-cli-{}", std::process::id()));
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("rcaapf-detect-cli-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let path = dir.join(name);
     std::fs::write(&path, text).expect("write");
@@ -124,7 +125,8 @@ fn malformed_logs_exit_2_naming_file_line_and_column() {
 
 /// `rcaapf sim --headless` of a shipped scenario, its truth CSV logged at `log_hz`.
 fn sim_log(scenario: &str, log_hz: u32) -> std::path::PathBuf {
-    let dir = std::env::temp_dir().join(format!("rcaapf-detect-cli-{}", std::process::id()));
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("rcaapf-detect-cli-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let path = dir.join(format!("{scenario}-{log_hz}hz.csv"));
     let scen = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -39,7 +39,8 @@ fn detect(tlog: &Path) -> (i32, String, String) {
 
 #[test]
 fn an_offset_in_a_recorded_flight_is_found_and_a_clean_flight_stays_silent() {
-    let dir = std::env::temp_dir().join(format!("rcaapf-detect-tlog-{}", std::process::id()));
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("rcaapf-detect-tlog-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     // The default scenario: a 25 m offset at 60 s.
     let (code, out, err) = detect(&tlog_of("default", &dir));

@@ -82,7 +82,8 @@ fn an_unsolvable_epoch_carries_an_error_and_the_rest_still_solve() {
 #[test]
 fn every_estimator_name_is_accepted() {
     let text = std::fs::read_to_string(example("four_gbs_noise_free.json")).expect("example");
-    let dir = std::env::temp_dir().join(format!("rcaapf-localize-cli-{}", std::process::id()));
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("rcaapf-localize-cli-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     for est in ["trilateration", "nls", "wnls", "ml", "grid"] {
         let path = dir.join(format!("{est}.json"));
@@ -100,7 +101,8 @@ fn every_estimator_name_is_accepted() {
 #[test]
 fn malformed_inputs_exit_2_naming_file_and_field() {
     let good = std::fs::read_to_string(example("four_gbs_ml.json")).expect("example");
-    let dir = std::env::temp_dir().join(format!("rcaapf-localize-bad-{}", std::process::id()));
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("rcaapf-localize-bad-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     let cases: Vec<(&str, String, &str)> = vec![
         (

@@ -13,7 +13,8 @@ fn worlds_dir() -> PathBuf {
 }
 
 fn tmp(name: &str, text: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("rcaapf_plan_cli_{}", std::process::id()));
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("rcaapf_plan_cli-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let p = dir.join(name);
     std::fs::write(&p, text).unwrap();
@@ -150,7 +151,8 @@ fn malformed_worlds_exit_2_naming_file_field_and_reason() {
 
 #[test]
 fn campaign_writes_worlds_that_plan_reads() {
-    let dir = std::env::temp_dir().join(format!("rcaapf_campaign_cli_{}", std::process::id()));
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("rcaapf_campaign_cli-{}", std::process::id()));
     let csv = dir.join("t1.csv");
     let out = bin()
         .args([
