@@ -342,7 +342,8 @@ pub fn fly(
 /// `config.faults` (`forked_flights_are_the_flights_flown_from_the_start` checks every kind).
 /// The copies fly on rayon's pool while the original goes on (so one group keeps every core
 /// busy too). The reports come back in the order of `faults`, each with the compute time
-/// spent on it (s): its own flight after the copy, plus an even share of the beginning.
+/// spent on it (s): its own flight after the copy, plus an even share of the beginning (the
+/// set-up of the loop, `Flight::new`, not counted).
 ///
 /// # Errors
 /// A configuration the simulator refuses, or a fault it refuses (named).
@@ -352,6 +353,7 @@ pub fn fly_forked(
     goal_radius_m: f64,
     faults: &[rcaapf_sim::faults::GpsFault],
 ) -> Result<Vec<(FlyReport, f64)>, String> {
+    // Refused before anything flies (each copy validates its fault again).
     for f in faults {
         f.validate()
             .map_err(|e| format!("invalid configuration: fault {}: {e}", f.kind_name()))?;
@@ -375,7 +377,9 @@ pub fn fly_forked(
             }
             let mut fork = trunk.clone();
             trunk_s += t0.elapsed().as_secs_f64();
-            fork.add_fault(fault.clone());
+            if fork.add_fault(fault.clone()).is_err() {
+                continue; // validated above: not reached
+            }
             let (slot, ended) = (&slots[i], trunk_done);
             scope.spawn(move |_| {
                 let t0 = std::time::Instant::now();
@@ -486,12 +490,21 @@ impl Flight {
         self.sim.next_step_time().as_secs_f64()
     }
 
-    /// Schedules a GPS fault (as the scenario's faults are): from its onset on it acts.
-    pub fn add_fault(&mut self, fault: rcaapf_sim::faults::GpsFault) {
+    /// Schedules a GPS fault (as the scenario's faults are): from its onset on it acts. The
+    /// flight is then [`fly`]'s with the fault in `config.faults` from the start only while the
+    /// onset is still ahead (`next_step_time_s() <= onset`, as [`fly_forked`] copies it).
+    ///
+    /// # Errors
+    /// A fault the simulator refuses (named, as `Simulation::new` names it).
+    pub fn add_fault(&mut self, fault: rcaapf_sim::faults::GpsFault) -> Result<(), String> {
+        fault
+            .validate()
+            .map_err(|e| format!("invalid configuration: fault {}: {e}", fault.kind_name()))?;
         let t0 = fault.onset_s();
         self.onset = Some(self.onset.map_or(t0, |o| o.min(t0)));
         self.sim.config.faults.push(fault.clone());
         self.sim.inject_fault(fault);
+        Ok(())
     }
 
     /// One tick of the lockstep loop; `true` once the flight has ended.

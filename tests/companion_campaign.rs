@@ -72,6 +72,39 @@ fn same_seed_same_campaign_on_1_and_2_threads() {
 }
 
 #[test]
+fn each_result_is_its_own_draw_flown_from_the_start() {
+    // The groups' reports are scattered back into job order: every result must carry its own
+    // fault and, for a sample, be the flight `fly` flies from the start on its seed.
+    let cfg = config(true);
+    let results = on_threads(2, &cfg);
+    assert_eq!(results.len(), faults::jobs(&cfg).len());
+    for (r, spec) in results.iter().zip(faults::jobs(&cfg)) {
+        assert_eq!(r.spec, spec);
+        assert_eq!(r.report.summary.gps_faults, vec![spec.fault.to_string()]);
+        assert_eq!(r.report.fault_onset_s, Some(spec.fault.onset_s()));
+        assert_eq!(r.report.recovery, spec.recovery);
+        assert_eq!(r.report.summary.seed, spec.sim_seed);
+    }
+    for r in [&results[0], &results[3], &results[6]] {
+        let (_, mut sim) = cfg.scenarios[r.spec.scenario].clone();
+        sim.seed = r.spec.sim_seed;
+        sim.faults = vec![r.spec.fault.clone()];
+        let companion = rcaapf::companion::CompanionConfig {
+            recovery: r.spec.recovery,
+            ..cfg.companion.clone()
+        };
+        let (alone, _) =
+            rcaapf::fly::fly(sim, companion, cfg.goal_radius_m, 0.0, false).expect("flies");
+        assert_eq!(
+            serde_json::to_string(&alone).expect("json"),
+            serde_json::to_string(&r.report).expect("json"),
+            "{:?}",
+            r.spec
+        );
+    }
+}
+
+#[test]
 fn rows_agree_with_the_runs() {
     let results = on_threads(2, &config(true));
     let rows = faults::rows(&results);

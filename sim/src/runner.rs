@@ -448,7 +448,8 @@ impl Simulation {
             .is_some_and(|g| self.time.0.saturating_sub(g.time.0) <= 500_000)
     }
 
-    /// The time the next [`Simulation::step`] advances the clock to.
+    /// The time the next [`Simulation::step`] advances the clock to, while the run goes on
+    /// (once it has ended, `step` no longer advances it).
     pub fn next_step_time(&self) -> SimTime {
         self.time.plus_micros(self.tick_us)
     }

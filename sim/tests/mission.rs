@@ -266,3 +266,40 @@ fn an_estimate_metres_under_the_ground_still_takes_off() {
     let low = liftoff_s(cfg).expect("takes off within 40 s");
     assert!(low < nominal + 3.0, "{low} s against {nominal} s");
 }
+
+#[test]
+fn armed_in_loiter_on_the_ground_it_stays_there_as_the_estimate_sinks() {
+    // Given a vehicle armed in LOITER on the ground, whose GPS then reads 3 m lower (the
+    // estimate sinks under the held altitude, so the hold point is "above" it)
+    let mut cfg = load("no_fault.toml");
+    cfg.faults = vec![GpsFault::Offset {
+        onset_s: 8.0,
+        north_m: 0.0,
+        east_m: 0.0,
+        down_m: 3.0,
+    }];
+    let mut sim = Simulation::new(cfg).unwrap();
+    let mut armed = false;
+    let mut highest_m: f64 = 0.0;
+    while sim.time().as_secs_f64() < 40.0 && sim.step().is_none() {
+        if !armed && sim.time().as_secs_f64() >= 3.0 {
+            sim.autopilot_mut().arm(false).expect("arms");
+            sim.autopilot_mut()
+                .set_mode(rcaapf_sim::autopilot::FlightMode::Loiter)
+                .expect("loiter");
+            armed = true;
+        }
+        highest_m = highest_m.max(-sim.truth().pos_ned_m.z);
+    }
+    // Then it never leaves the ground (a hold asks for no take-off; before, it rose 0.84 m)
+    assert!(armed && sim.autopilot().armed());
+    assert!(highest_m < 0.05, "rose {highest_m} m");
+    // And a take-off command from there still climbs
+    sim.autopilot_mut().takeoff(Some(10.0)).expect("takes off");
+    while sim.time().as_secs_f64() < 55.0 && sim.step().is_none() {}
+    assert!(
+        -sim.truth().pos_ned_m.z > 5.0,
+        "{:?}",
+        sim.truth().pos_ned_m
+    );
+}

@@ -313,7 +313,8 @@ pub fn jobs(cfg: &FaultCampaignConfig) -> Vec<RunSpec> {
 pub struct RunResult {
     pub spec: RunSpec,
     pub report: FlyReport,
-    /// Wall time of this run on its thread (s).
+    /// Compute time attributed to this run by [`fly_forked`] (s): its own flight after the
+    /// copy plus an even share of its group's beginning (the CSV's `wall_ms`).
     pub wall_s: f64,
 }
 
@@ -331,7 +332,8 @@ impl RunResult {
     }
 }
 
-/// Flies the campaign on rayon's pool; `progress` is called after each run. The runs of one
+/// Flies the campaign on rayon's pool; `progress` is called once per run, when its group ends
+/// (so in bursts of a group's size). The runs of one
 /// draw index and recovery setting (one per kind, same scenario and seed) fly as one
 /// [`fly_forked`] group; each run's wall time is the compute time `fly_forked` gives it.
 ///
@@ -411,7 +413,8 @@ pub struct Row {
     pub nav_rmse_median_m: Option<f64>,
     /// Runs per outcome of the judge (landed, collision, timeout, ...), most frequent first.
     pub outcomes: Vec<(String, usize)>,
-    /// Runs per second of one core (runs over the sum of their wall times).
+    /// Runs per second of one core (runs over the sum of their attributed compute times,
+    /// [`RunResult::wall_s`]).
     pub runs_per_s_per_core: f64,
 }
 
@@ -423,12 +426,49 @@ pub fn wilson_interval(k: usize, n: usize, z: f64) -> Option<(f64, f64)> {
     if n == 0 {
         return None;
     }
-    let (k, n) = (k as f64, n as f64);
-    let p = k / n;
+    wilson_interval_p(k as f64 / n as f64, n as f64, z)
+}
+
+/// [`wilson_interval`] of a proportion `p` over an effective sample size `n` (not necessarily
+/// whole, see [`clustered_wilson_interval`]).
+pub fn wilson_interval_p(p: f64, n: f64, z: f64) -> Option<(f64, f64)> {
+    if n.is_nan() || n <= 0.0 || !(0.0..=1.0).contains(&p) {
+        return None;
+    }
     let z2 = z * z;
     let centre = (p + z2 / (2.0 * n)) / (1.0 + z2 / n);
     let half = z * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt() / (1.0 + z2 / n);
     Some(((centre - half).max(0.0), (centre + half).min(1.0)))
+}
+
+/// The Wilson interval of a proportion pooled over clusters of correlated trials, `(successes,
+/// trials)` per cluster: the campaign's kinds of one run share their seed and their fault-free
+/// beginning, so a seed-specific failure can hit several of them at once. The pooled
+/// proportion's variance is the ratio estimator's, `C / (C - 1) sum_c (k_c - p n_c)^2 / N^2` over
+/// `C` clusters; its ratio to the binomial `p (1 - p) / N` is the design effect `d`, and the
+/// interval is Wilson's at the effective size `N / max(d, 1)` (Korn and Graubard 1998). With
+/// fewer than two clusters, or `p` at 0 or 1 (no spread to measure), `d` is taken as 1.
+/// Returns (low, high, design effect).
+pub fn clustered_wilson_interval(clusters: &[(usize, usize)], z: f64) -> Option<(f64, f64, f64)> {
+    let n: usize = clusters.iter().map(|c| c.1).sum();
+    let k: usize = clusters.iter().map(|c| c.0).sum();
+    if n == 0 {
+        return None;
+    }
+    let (nf, p) = (n as f64, k as f64 / n as f64);
+    let c = clusters.len() as f64;
+    let binomial = p * (1.0 - p) / nf;
+    let deff = if clusters.len() >= 2 && binomial > 0.0 {
+        let ss: f64 = clusters
+            .iter()
+            .map(|&(kc, nc)| (kc as f64 - p * nc as f64).powi(2))
+            .sum();
+        c / (c - 1.0) * ss / (nf * nf) / binomial
+    } else {
+        1.0
+    };
+    let (lo, hi) = wilson_interval_p(p, nf / deff.max(1.0), z)?;
+    Some((lo, hi, deff))
 }
 
 /// Nearest-rank percentile `p` (0..1) of `v`; `None` when empty.
@@ -604,6 +644,34 @@ mod tests {
         let (lo, hi) = wilson_interval(0, 10, 1.96).unwrap();
         assert!(lo == 0.0 && (hi - 0.27754).abs() < 1e-5, "{hi}");
         assert!(wilson_interval(0, 0, 1.96).is_none());
+    }
+
+    #[test]
+    fn clustered_interval_widens_with_clustered_failures_only() {
+        // Independent-looking failures (one each in 30 of 800 clusters of 7): the design
+        // effect is about 1 and the interval is the plain one.
+        let mut spread = vec![(7, 7); 770];
+        spread.extend(vec![(6, 7); 30]);
+        let (lo, hi, d) = clustered_wilson_interval(&spread, 1.96).unwrap();
+        let (plo, phi) = wilson_interval(5570, 5600, 1.96).unwrap();
+        assert!(d < 1.0 && (lo - plo).abs() < 1e-12 && (hi - phi).abs() < 1e-12);
+        // The same 30 failures in 5 clusters of 6 (one seed-specific problem each): the design
+        // effect is about 6 and the interval is as wide as ~930 independent trials give.
+        let mut lumped = vec![(7, 7); 795];
+        lumped.extend(vec![(1, 7); 5]);
+        let (lo2, hi2, d2) = clustered_wilson_interval(&lumped, 1.96).unwrap();
+        assert!(d2 > 5.0 && d2 < 7.0, "{d2}");
+        let (elo, ehi) = wilson_interval_p(5570.0 / 5600.0, 5600.0 / d2, 1.96).unwrap();
+        assert!((lo2 - elo).abs() < 1e-12 && (hi2 - ehi).abs() < 1e-12);
+        assert!(
+            lo2 < lo - 0.002 && hi2 > hi,
+            "{lo2}-{hi2} against {lo}-{hi}"
+        );
+        // All home: no spread to measure, the plain interval.
+        let (lo3, hi3, d3) = clustered_wilson_interval(&[(7, 7); 40], 1.96).unwrap();
+        assert_eq!((lo3, hi3), wilson_interval(280, 280, 1.96).unwrap());
+        assert_eq!(d3, 1.0);
+        assert!(clustered_wilson_interval(&[], 1.96).is_none());
     }
 
     #[test]

@@ -367,14 +367,23 @@ fn faults_cmd(args: FaultsArgs) -> anyhow::Result<ExitCode> {
             .collect();
         let home = runs.iter().filter(|x| x.report.reached_goal).count();
         let hits = runs.iter().filter(|x| x.collision()).count();
-        if let Some((lo, hi)) = fc::wilson_interval(home, runs.len(), 1.96) {
+        // Clustered by run: a run's kinds share their seed and their beginning.
+        let mut by_run: std::collections::BTreeMap<usize, (usize, usize)> = Default::default();
+        for x in &runs {
+            let c = by_run.entry(x.spec.run).or_default();
+            c.0 += usize::from(x.report.reached_goal);
+            c.1 += 1;
+        }
+        let clusters: Vec<(usize, usize)> = by_run.into_values().collect();
+        if let Some((lo, hi, deff)) = fc::clustered_wilson_interval(&clusters, 1.96) {
             println!(
-                "\nAll kinds, recovery {}: {home}/{} home ({:.2} %, 95 % Wilson interval {:.2}-{:.2} %), {hits} collisions",
+                "\nAll kinds, recovery {}: {home}/{} home ({:.2} %, 95 % Wilson interval {:.2}-{:.2} %; runs as clusters, design effect {:.2}), {hits} collisions",
                 if recovery { "on" } else { "off" },
                 runs.len(),
                 100.0 * home as f64 / runs.len() as f64,
                 100.0 * lo,
-                100.0 * hi
+                100.0 * hi,
+                deff
             );
         }
     }

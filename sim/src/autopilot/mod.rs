@@ -752,13 +752,20 @@ impl Autopilot {
         match sp {
             Some(sp) => {
                 if self.landed == LandedState::OnGround {
-                    // Spool up from the ground: only leave it when the setpoint asks to climb,
-                    // above where the estimate has the vehicle (not above the origin: with
-                    // the estimate 2 m or more under the ground, the climb's carrot, which
-                    // leads the vehicle by at most 2 m, stayed at 0 m and the vehicle on the
-                    // ground, 56 s on seed 4956192401303279148 of mission_plans/no_fault.toml).
-                    if sp.pos_d_m.is_some_and(|d| d < est.pos_ned_m.z - 0.3)
-                        || sp.vel_ned_m_s.z < -0.1
+                    // Spool up from the ground: only a leg (a take-off's climb, a mission's
+                    // first leg) or an offboard setpoint leaves it, never a hold (armed in
+                    // LOITER or ALTCTL on the ground it stays there, whatever the estimate's
+                    // vertical drift does to the held altitude), and only when the setpoint
+                    // asks to climb above where the estimate has the vehicle (not above the
+                    // origin: with the estimate 2 m or more under the ground, the climb's
+                    // carrot, which leads the vehicle by at most 2 m, stayed at 0 m and the
+                    // vehicle on the ground, 56 s on seed 4956192401303279148 of
+                    // mission_plans/no_fault.toml).
+                    let may_leave = self.mode == FlightMode::Offboard
+                        || matches!(self.plan.front(), Some(Maneuver::Fly { .. }));
+                    if may_leave
+                        && (sp.pos_d_m.is_some_and(|d| d < est.pos_ned_m.z - 0.3)
+                            || sp.vel_ned_m_s.z < -0.1)
                     {
                         self.landed = LandedState::Takeoff;
                     } else {
