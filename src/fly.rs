@@ -174,6 +174,14 @@ pub struct FlyReport {
     pub recovery: bool,
 }
 
+/// One sample of the track: (t_s, truth NE, GPS NE as reported, companion estimate NE).
+pub type TrackPoint = (
+    f64,
+    Vector2<f64>,
+    Option<Vector2<f64>>,
+    Option<Vector2<f64>>,
+);
+
 /// What the run leaves behind for files and plots.
 #[derive(Default, Clone)]
 pub struct FlyLogs {
@@ -183,13 +191,8 @@ pub struct FlyLogs {
     pub estimate_csv: Option<String>,
     pub events: Vec<Event>,
     pub tlog: Vec<u8>,
-    /// Sampled at 2 Hz: (t_s, truth NE, GPS NE as reported, companion estimate NE).
-    pub track: Vec<(
-        f64,
-        Vector2<f64>,
-        Option<Vector2<f64>>,
-        Option<Vector2<f64>>,
-    )>,
+    /// Sampled at 2 Hz.
+    pub track: Vec<TrackPoint>,
     /// (t_s, gbs id, rss dBm), every reading.
     pub rss: Vec<(f64, u8, f64)>,
     pub plans: Vec<Vec<Vector2<f64>>>,

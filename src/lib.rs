@@ -3,6 +3,10 @@
 //! The simulator lives in the `rcaapf-sim` crate (`sim/`); this crate holds the companion's
 //! sans-IO cores and the CLI glue around them.
 
+// Index loops mirror the equations' indices (several arrays at once, rows and columns of a
+// covariance); `!(x > y)` comparisons are meant: a NaN fails them.
+#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod campaign;
 pub mod cli;
 pub mod companion;

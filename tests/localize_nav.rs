@@ -2,6 +2,8 @@
 //! GPS-denied flight on IMU + baro + RSS in dB, and rewinding to the fault onset undoes a faulty
 //! GPS it had fused.
 
+#![allow(clippy::needless_range_loop)] // per-axis index loops, as in the filter
+
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;

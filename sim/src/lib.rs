@@ -6,6 +6,10 @@
 //! controller wiring), [`runner`] (deterministic lockstep). Files are parsed from strings
 //! ([`plan`], [`scenario`]); the binary reads them.
 
+// Index loops mirror the equations' indices (several arrays at once, rows and columns of a
+// covariance); `!(x > y)` comparisons are meant: a NaN fails them.
+#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod autopilot;
 pub mod control;
 pub mod dynamics;

@@ -1007,7 +1007,8 @@ impl NavFilter {
         let finite = imu.accel_b_m_s2.iter().all(|v| v.is_finite())
             && (ins.is_none() || imu.gyro_b_rad_s.iter().all(|v| v.is_finite()));
         // 0.1 s plus float jitter (log rows 0.1 s apart come out 0.1 + 2e-14).
-        if !(dt > 0.0 && dt <= 0.1 + 1e-9) || !finite {
+        let usable = dt > 0.0 && dt <= 0.1 + 1e-9 && finite;
+        if !usable {
             self.t_s = imu.t_s;
             return;
         }

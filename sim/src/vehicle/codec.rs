@@ -7,8 +7,10 @@ use mavlink_core::{MavlinkVersion, Message};
 
 use super::dialect;
 
-/// A message of either dialect.
+/// A message of either dialect. Not boxed: a decoded message lives on the stack of the visitor
+/// that reads it, and a box would be an allocation per frame on the hot path.
 #[derive(Debug, Clone, PartialEq)]
+#[allow(clippy::large_enum_variant)]
 pub enum AnyMessage {
     Common(common::MavMessage),
     Rcaapf(dialect::MavMessage),
