@@ -356,21 +356,42 @@ pub fn fly_forked(
     goal_radius_m: f64,
     faults: &[rcaapf_sim::faults::GpsFault],
 ) -> Result<Vec<(FlyReport, f64)>, String> {
+    let recovery = companion.recovery;
+    let variants: Vec<_> = faults.iter().map(|f| (f.clone(), recovery)).collect();
+    fly_forked_variants(config, companion, goal_radius_m, &variants)
+}
+
+/// [`fly_forked`] with each flight's own recovery setting: `(fault, recovery)`. The companion's
+/// `recovery` matters only from its first alarm on, so a copy taken before any alarm is set to
+/// the variant's; one taken after an alarm (a false alarm of the beginning, or a fault of
+/// `config`'s own) flies from the start instead. Either way each report is [`fly`]'s with that
+/// fault and `recovery` (`forks_with_and_without_recovery_share_the_beginning` checks both).
+///
+/// # Errors
+/// A configuration the simulator refuses, or a fault it refuses (named).
+pub fn fly_forked_variants(
+    config: SimConfig,
+    companion: CompanionConfig,
+    goal_radius_m: f64,
+    variants: &[(rcaapf_sim::faults::GpsFault, bool)],
+) -> Result<Vec<(FlyReport, f64)>, String> {
     // Refused before anything flies (each copy validates its fault again).
-    for f in faults {
+    for (f, _) in variants {
         f.validate()
             .map_err(|e| format!("invalid configuration: fault {}: {e}", f.kind_name()))?;
     }
-    let mut order: Vec<usize> = (0..faults.len()).collect();
-    order.sort_by(|&a, &b| faults[a].onset_s().total_cmp(&faults[b].onset_s()));
+    let mut order: Vec<usize> = (0..variants.len()).collect();
+    order.sort_by(|&a, &b| variants[a].0.onset_s().total_cmp(&variants[b].0.onset_s()));
+    let (base_config, base_companion) = (config.clone(), companion.clone());
     let mut trunk = Flight::new(config, companion, goal_radius_m, 0.0, false)?;
     let mut trunk_done = false;
     let mut trunk_s = 0.0;
-    let slots: Vec<std::sync::Mutex<Option<(FlyReport, f64)>>> =
-        faults.iter().map(|_| Default::default()).collect();
+    let slots: Vec<std::sync::Mutex<Option<Result<(FlyReport, f64), String>>>> =
+        variants.iter().map(|_| Default::default()).collect();
     rayon::scope(|scope| {
         for i in order {
-            let fault = &faults[i];
+            let (fault, recovery) = (&variants[i].0, variants[i].1);
+            let slot = &slots[i];
             // The trunk stops short of the first step at or after the onset (the step the
             // fault could first act in); a trunk that has ended carries its ending to every
             // fork.
@@ -380,10 +401,26 @@ pub fn fly_forked(
             }
             let mut fork = trunk.clone();
             trunk_s += t0.elapsed().as_secs_f64();
-            if fork.add_fault(fault.clone()).is_err() {
-                continue; // validated above: not reached
+            let forked = fork.add_fault(fault.clone()).is_ok() && fork.set_recovery(recovery);
+            if !forked {
+                // After an alarm: this one flies from the start.
+                let mut cfg = base_config.clone();
+                cfg.faults.push(fault.clone());
+                let comp = CompanionConfig {
+                    recovery,
+                    ..base_companion.clone()
+                };
+                scope.spawn(move |_| {
+                    let t0 = std::time::Instant::now();
+                    let r = fly(cfg, comp, goal_radius_m, 0.0, false)
+                        .map(|(r, _)| (r, t0.elapsed().as_secs_f64()));
+                    if let Ok(mut s) = slot.lock() {
+                        *s = Some(r);
+                    }
+                });
+                continue;
             }
-            let (slot, ended) = (&slots[i], trunk_done);
+            let ended = trunk_done;
             scope.spawn(move |_| {
                 let t0 = std::time::Instant::now();
                 let mut done = ended;
@@ -393,19 +430,19 @@ pub fn fly_forked(
                 let report = fork.finish().0;
                 let own_s = t0.elapsed().as_secs_f64();
                 if let Ok(mut s) = slot.lock() {
-                    *s = Some((report, own_s));
+                    *s = Some(Ok((report, own_s)));
                 }
             });
         }
     });
-    let share_s = trunk_s / faults.len().max(1) as f64;
-    let reports: Vec<(FlyReport, f64)> = slots
-        .into_iter()
-        .filter_map(|s| s.into_inner().ok().flatten())
-        .map(|(r, own_s)| (r, own_s + share_s))
-        .collect();
-    if reports.len() != faults.len() {
-        return Err("a forked flight did not finish".into());
+    let share_s = trunk_s / variants.len().max(1) as f64;
+    let mut reports = Vec::with_capacity(variants.len());
+    for s in slots {
+        match s.into_inner().ok().flatten() {
+            Some(Ok((r, own_s))) => reports.push((r, own_s + share_s)),
+            Some(Err(e)) => return Err(e),
+            None => return Err("a forked flight did not finish".into()),
+        }
     }
     Ok(reports)
 }
@@ -508,6 +545,19 @@ impl Flight {
         self.sim.config.faults.push(fault.clone());
         self.sim.inject_fault(fault);
         Ok(())
+    }
+
+    /// Sets the companion's `recovery` (and the report's) while no alarm has reached it yet;
+    /// `false`, and nothing changed, after one (see [`fly_forked_variants`]).
+    pub fn set_recovery(&mut self, on: bool) -> bool {
+        if on == self.recovery {
+            return true;
+        }
+        if !self.comp.set_recovery_before_alarm(on) {
+            return false;
+        }
+        self.recovery = on;
+        true
     }
 
     /// One tick of the lockstep loop; `true` once the flight has ended.

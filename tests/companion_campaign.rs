@@ -85,7 +85,7 @@ fn each_result_is_its_own_draw_flown_from_the_start() {
         assert_eq!(r.report.recovery, spec.recovery);
         assert_eq!(r.report.summary.seed, spec.sim_seed);
     }
-    for r in [&results[0], &results[3], &results[6]] {
+    for r in &results {
         let (_, mut sim) = cfg.scenarios[r.spec.scenario].clone();
         sim.seed = r.spec.sim_seed;
         sim.faults = vec![r.spec.fault.clone()];

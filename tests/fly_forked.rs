@@ -3,7 +3,7 @@
 //! the start with the same fault. The fault campaign counts its missions on this.
 
 use rcaapf::companion::CompanionConfig;
-use rcaapf::fly::{fly, fly_forked, FlyReport};
+use rcaapf::fly::{fly, fly_forked, fly_forked_variants, FlyReport};
 use rcaapf_sim::faults::GpsFault;
 use rcaapf_sim::runner::SimConfig;
 
@@ -124,6 +124,51 @@ fn forks_keep_the_configuration_s_own_faults_and_the_companion_s_settings() {
         assert_eq!(r.summary.gps_faults.len(), 2);
     }
     assert_eq!(forked[0].0.fault_onset_s, Some(80.0));
+}
+
+#[test]
+fn forks_with_and_without_recovery_share_the_beginning() {
+    // The companion's `recovery` matters only from its first alarm on: copies taken before any
+    // alarm are set to their own; the reports are fly's with that setting.
+    let mut base = default_config();
+    base.faults.clear();
+    base.seed = 11;
+    let companion = CompanionConfig::default();
+    let offset = GpsFault::Offset {
+        onset_s: 58.0,
+        north_m: 0.0,
+        east_m: 30.0,
+        down_m: 0.0,
+    };
+    let freeze = GpsFault::Freeze { onset_s: 47.5 };
+    let variants = vec![
+        (offset.clone(), true),
+        (offset.clone(), false),
+        (freeze.clone(), false),
+        (freeze.clone(), true),
+    ];
+    let check = |base: &SimConfig, variants: &[(GpsFault, bool)]| {
+        let forked =
+            fly_forked_variants(base.clone(), companion.clone(), 10.0, variants).expect("flies");
+        for ((f, rec), (r, _)) in variants.iter().zip(&forked) {
+            let comp = CompanionConfig {
+                recovery: *rec,
+                ..companion.clone()
+            };
+            assert_eq!(bits(r), bits(&from_the_start(base, &comp, f)), "{f} {rec}");
+            assert_eq!(r.recovery, *rec);
+        }
+        forked
+    };
+    let forked = check(&base, &variants);
+    // Recovery decides the outcome here: the same offset is flown home with it, not without.
+    assert!(forked[0].0.reached_goal && !forked[1].0.reached_goal);
+    // A beginning with an alarm (the scenario's own dropout at 20 s, taken over): the copies
+    // whose setting differs from the beginning's fly from the start, with the same result.
+    let mut alarmed = base.clone();
+    alarmed.faults = vec![GpsFault::Dropout { onset_s: 20.0 }];
+    let forked = check(&alarmed, &variants);
+    assert!(forked.iter().all(|(r, _)| r.detection_time_s.is_some()));
 }
 
 #[test]

@@ -12,7 +12,7 @@
 //! vary.
 //!
 //! Run `run`'s missions (one per kind, with recovery, and again without) share their
-//! fault-free beginning: [`crate::fly::fly_forked`] flies it once and copies the whole
+//! fault-free beginning: [`crate::fly::fly_forked_variants`] flies it once and copies the whole
 //! in-process loop at each onset; every mission is still, bit for bit, the one
 //! `rcaapf fly --seed SIM_SEED --fault SPEC` flies from the start.
 
@@ -23,7 +23,7 @@ use rcaapf_sim::faults::GpsFault;
 use rcaapf_sim::runner::SimConfig;
 
 use crate::companion::CompanionConfig;
-use crate::fly::{fly_forked, FlyReport};
+use crate::fly::{fly_forked_variants, FlyReport};
 
 /// The fault kinds of the campaign.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize)]
@@ -313,7 +313,7 @@ pub fn jobs(cfg: &FaultCampaignConfig) -> Vec<RunSpec> {
 pub struct RunResult {
     pub spec: RunSpec,
     pub report: FlyReport,
-    /// Compute time attributed to this run by [`fly_forked`] (s): its own flight after the
+    /// Compute time attributed to this run by [`fly_forked_variants`] (s): its own flight after the
     /// copy plus an even share of its group's beginning (the CSV's `wall_ms`).
     pub wall_s: f64,
 }
@@ -334,8 +334,8 @@ impl RunResult {
 
 /// Flies the campaign on rayon's pool; `progress` is called once per run, when its group ends
 /// (so in bursts of a group's size). The runs of one
-/// draw index and recovery setting (one per kind, same scenario and seed) fly as one
-/// [`fly_forked`] group; each run's wall time is the compute time `fly_forked` gives it.
+/// draw index (one per kind, with recovery and without, same scenario and seed) fly as one
+/// [`fly_forked_variants`] group; each run's wall time is the compute time it gives it.
 ///
 /// # Errors
 /// A scenario the simulator refuses (the message names it).
@@ -347,11 +347,11 @@ pub fn run(
         return Err("no scenario".into());
     }
     let specs = jobs(cfg);
-    // Groups of job indices: same run, same recovery (so same scenario and seed).
+    // Groups of job indices: same run (so same scenario and seed).
     let mut groups: Vec<Vec<usize>> = Vec::new();
-    let mut key_of: std::collections::BTreeMap<(usize, bool), usize> = Default::default();
+    let mut key_of: std::collections::BTreeMap<usize, usize> = Default::default();
     for (i, s) in specs.iter().enumerate() {
-        let g = *key_of.entry((s.run, s.recovery)).or_insert_with(|| {
+        let g = *key_of.entry(s.run).or_insert_with(|| {
             groups.push(Vec::new());
             groups.len() - 1
         });
@@ -369,8 +369,11 @@ pub fn run(
                 recovery: first.recovery,
                 ..cfg.companion.clone()
             };
-            let faults: Vec<GpsFault> = members.iter().map(|&i| specs[i].fault.clone()).collect();
-            let reports = fly_forked(sim, companion, cfg.goal_radius_m, &faults)
+            let variants: Vec<(GpsFault, bool)> = members
+                .iter()
+                .map(|&i| (specs[i].fault.clone(), specs[i].recovery))
+                .collect();
+            let reports = fly_forked_variants(sim, companion, cfg.goal_radius_m, &variants)
                 .map_err(|e| format!("{name}: {e}"))?;
             for _ in &members {
                 progress();

@@ -414,6 +414,16 @@ impl Companion {
     pub fn alarm(&self) -> Option<&Alarm> {
         self.alarm.as_ref()
     }
+    /// Switches the recovery on or off, as `CompanionConfig::recovery` does, while no alarm has
+    /// reached the companion yet (the setting matters only from the first alarm on: the
+    /// dropout grace, the take-over); `false`, and nothing changed, after one.
+    pub fn set_recovery_before_alarm(&mut self, on: bool) -> bool {
+        if self.alarm.is_some() || self.gps_gap.is_some() || self.last_gap_end_s.is_some() {
+            return false;
+        }
+        self.cfg.recovery = on;
+        true
+    }
     /// The companion's position estimate (NED, m) and its horizontal sigma (m).
     pub fn estimate(&self) -> Option<(Vector3<f64>, f64)> {
         let f = self.nav.as_ref()?.filter();
