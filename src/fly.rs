@@ -386,8 +386,9 @@ pub fn fly_forked_variants(
     let mut trunk = Flight::new(config, companion, goal_radius_m, 0.0, false)?;
     let mut trunk_done = false;
     let mut trunk_s = 0.0;
-    let slots: Vec<std::sync::Mutex<Option<Result<(FlyReport, f64), String>>>> =
-        variants.iter().map(|_| Default::default()).collect();
+    // One slot per flight: its report and compute time, or why it could not fly.
+    type Slot = std::sync::Mutex<Option<Result<(FlyReport, f64), String>>>;
+    let slots: Vec<Slot> = variants.iter().map(|_| Default::default()).collect();
     rayon::scope(|scope| {
         for i in order {
             let (fault, recovery) = (&variants[i].0, variants[i].1);
