@@ -225,11 +225,12 @@ fn table1_cmd(args: Table1Args) -> anyhow::Result<ExitCode> {
 #[derive(clap::Args, Debug)]
 pub struct FaultsArgs {
     /// Draws per fault kind (each a full mission; doubled by --no-recovery-too). The default
-    /// takes about half a minute in release on 2 cores.
+    /// takes about 5 s in release on 2 cores (9 s with --no-recovery-too).
     #[arg(long, default_value_t = 40)]
     pub runs: usize,
-    /// Campaign seed: draw `run` of kind `k` uses ChaCha8 seeded with it on stream
-    /// `k << 32 | run` (fault, onset, magnitude and the simulation's seed).
+    /// Campaign seed: draw `run` of kind `k` takes its fault (onset, magnitude) from ChaCha8
+    /// seeded with it on stream `k << 32 | run`, and its simulation's seed from stream
+    /// `1 << 63 | run`, shared by the kinds of that run (their missions share a beginning).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Write one CSV row per run to this file.
