@@ -364,7 +364,8 @@ pub fn fly_forked(
 /// [`fly_forked`] with each flight's own recovery setting: `(fault, recovery)`. The companion's
 /// `recovery` matters only from its first alarm on, so a copy taken before any alarm is set to
 /// the variant's; one taken after an alarm (a false alarm of the beginning, or a fault of
-/// `config`'s own) flies from the start instead. Either way each report is [`fly`]'s with that
+/// `config`'s own), during a dropout's grace or after a gap has ended, flies from the start
+/// instead. Either way each report is [`fly`]'s with that
 /// fault and `recovery` (`forks_with_and_without_recovery_share_the_beginning` checks both).
 ///
 /// # Errors
@@ -386,8 +387,10 @@ pub fn fly_forked_variants(
     let mut trunk = Flight::new(config, companion, goal_radius_m, 0.0, false)?;
     let mut trunk_done = false;
     let mut trunk_s = 0.0;
+    let mut n_forked = 0usize;
     // One slot per flight: its report and compute time, or why it could not fly.
-    type Slot = std::sync::Mutex<Option<Result<(FlyReport, f64), String>>>;
+    // (report, compute s, whether it was a copy of the beginning)
+    type Slot = std::sync::Mutex<Option<Result<(FlyReport, f64, bool), String>>>;
     let slots: Vec<Slot> = variants.iter().map(|_| Default::default()).collect();
     rayon::scope(|scope| {
         for i in order {
@@ -403,7 +406,9 @@ pub fn fly_forked_variants(
             let mut fork = trunk.clone();
             trunk_s += t0.elapsed().as_secs_f64();
             let forked = fork.add_fault(fault.clone()).is_ok() && fork.set_recovery(recovery);
-            if !forked {
+            if forked {
+                n_forked += 1;
+            } else {
                 // After an alarm: this one flies from the start.
                 let mut cfg = base_config.clone();
                 cfg.faults.push(fault.clone());
@@ -414,7 +419,7 @@ pub fn fly_forked_variants(
                 scope.spawn(move |_| {
                     let t0 = std::time::Instant::now();
                     let r = fly(cfg, comp, goal_radius_m, 0.0, false)
-                        .map(|(r, _)| (r, t0.elapsed().as_secs_f64()));
+                        .map(|(r, _)| (r, t0.elapsed().as_secs_f64(), false));
                     if let Ok(mut s) = slot.lock() {
                         *s = Some(r);
                     }
@@ -431,16 +436,19 @@ pub fn fly_forked_variants(
                 let report = fork.finish().0;
                 let own_s = t0.elapsed().as_secs_f64();
                 if let Ok(mut s) = slot.lock() {
-                    *s = Some(Ok((report, own_s)));
+                    *s = Some(Ok((report, own_s, true)));
                 }
             });
         }
     });
-    let share_s = trunk_s / variants.len().max(1) as f64;
+    // The beginning is shared by the copies; a flight from the start paid for its own.
+    let share_s = trunk_s / n_forked.max(1) as f64;
     let mut reports = Vec::with_capacity(variants.len());
     for s in slots {
         match s.into_inner().ok().flatten() {
-            Some(Ok((r, own_s))) => reports.push((r, own_s + share_s)),
+            Some(Ok((r, own_s, copy))) => {
+                reports.push((r, own_s + if copy { share_s } else { 0.0 }))
+            }
             Some(Err(e)) => return Err(e),
             None => return Err("a forked flight did not finish".into()),
         }

@@ -169,6 +169,34 @@ fn forks_with_and_without_recovery_share_the_beginning() {
     alarmed.faults = vec![GpsFault::Dropout { onset_s: 20.0 }];
     let forked = check(&alarmed, &variants);
     assert!(forked.iter().all(|(r, _)| r.detection_time_s.is_some()));
+    // Copies taken inside a dropout's grace (the scenario's dropout at 40 s, the grace 4 s)
+    // and after an intermittent receiver's first gap has ended (2 s off from 40 s, 4 s on):
+    // the companion has seen an alarm it has not acted on, and with recovery off it would
+    // have acted on it at once.
+    let offset_at = |onset_s: f64| GpsFault::Offset {
+        onset_s,
+        north_m: 0.0,
+        east_m: 30.0,
+        down_m: 0.0,
+    };
+    let in_grace: Vec<_> = [41.0, 42.0, 43.0]
+        .iter()
+        .flat_map(|&t| [(offset_at(t), true), (offset_at(t), false)])
+        .collect();
+    let mut dropout = base.clone();
+    dropout.faults = vec![GpsFault::Dropout { onset_s: 40.0 }];
+    check(&dropout, &in_grace);
+    let after_gap: Vec<_> = [42.6, 43.5, 45.0]
+        .iter()
+        .flat_map(|&t| [(offset_at(t), true), (offset_at(t), false)])
+        .collect();
+    let mut intermittent = base.clone();
+    intermittent.faults = vec![GpsFault::Intermittent {
+        onset_s: 40.0,
+        off_s: 2.0,
+        on_s: 4.0,
+    }];
+    check(&intermittent, &after_gap);
 }
 
 #[test]
