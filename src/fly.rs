@@ -365,8 +365,8 @@ pub fn fly_forked(
 /// `recovery` matters only from its first alarm on, so a copy taken before any alarm is set to
 /// the variant's; one taken after an alarm (a false alarm of the beginning, or a fault of
 /// `config`'s own), during a dropout's grace or after a gap has ended, flies from the start
-/// instead. Either way each report is [`fly`]'s with that
-/// fault and `recovery` (`forks_with_and_without_recovery_share_the_beginning` checks both).
+/// instead. Either way each report is [`fly`]'s with that fault and `recovery`
+/// (`forks_with_and_without_recovery_share_the_beginning` checks both).
 ///
 /// # Errors
 /// A configuration the simulator refuses, or a fault it refuses (named).
@@ -388,8 +388,8 @@ pub fn fly_forked_variants(
     let mut trunk_done = false;
     let mut trunk_s = 0.0;
     let mut n_forked = 0usize;
-    // One slot per flight: its report and compute time, or why it could not fly.
-    // (report, compute s, whether it was a copy of the beginning)
+    // One slot per flight: (report, compute s, whether it was a copy of the beginning), or why
+    // it could not fly.
     type Slot = std::sync::Mutex<Option<Result<(FlyReport, f64, bool), String>>>;
     let slots: Vec<Slot> = variants.iter().map(|_| Default::default()).collect();
     rayon::scope(|scope| {

@@ -313,8 +313,8 @@ pub fn jobs(cfg: &FaultCampaignConfig) -> Vec<RunSpec> {
 pub struct RunResult {
     pub spec: RunSpec,
     pub report: FlyReport,
-    /// Compute time attributed to this run by [`fly_forked_variants`] (s): its own flight after the
-    /// copy plus an even share of its group's beginning (the CSV's `wall_ms`).
+    /// Compute time attributed to this run by [`fly_forked_variants`] (s): its own flight after
+    /// the copy plus an even share of its group's beginning (the CSV's `wall_ms`).
     pub wall_s: f64,
 }
 
@@ -333,9 +333,9 @@ impl RunResult {
 }
 
 /// Flies the campaign on rayon's pool; `progress` is called once per run, when its group ends
-/// (so in bursts of a group's size). The runs of one
-/// draw index (one per kind, with recovery and without, same scenario and seed) fly as one
-/// [`fly_forked_variants`] group; each run's wall time is the compute time it gives it.
+/// (so in bursts of a group's size). The runs of one draw index (one per kind, with recovery
+/// and without, same scenario and seed) fly as one [`fly_forked_variants`] group; each run's
+/// wall time is the compute time it gives it.
 ///
 /// # Errors
 /// A scenario the simulator refuses (the message names it).
