@@ -663,3 +663,63 @@ fn message_intervals_are_per_link_and_highres_imu_is_the_interval_mean() {
     // One sample: 0.003 rad/s; the mean of 5: 0.0013.
     assert!(sd < 0.002 && sd > 0.0008, "HIGHRES_IMU gyro scatter {sd}");
 }
+
+#[test]
+fn rss_readings_turned_off_on_one_link_keep_coming_on_the_other() {
+    // SET_MESSAGE_INTERVAL(RCAAPF_RSS, -1) from link 0 stops the readings there only (streams
+    // are per link, as PX4's are); link 1 keeps them all.
+    let mut cfg = common::config(vec![]);
+    for (id, n, e) in [(1u8, 100.0, 0.0), (2, 0.0, 120.0)] {
+        cfg.world.gbs.push(rcaapf_sim::world::Gbs {
+            id,
+            pos_ned_m: nalgebra::Vector3::new(n, e, -10.0),
+            p0_dbm: -30.0,
+            alpha: 2.5,
+        });
+    }
+    let mut sim = Simulation::new(cfg).unwrap();
+    let mut ep = VehicleEndpoint::new(2, &sim);
+    let cmd = M::COMMAND_LONG(c::COMMAND_LONG_DATA {
+        param1: 52600.0,
+        param2: -1.0,
+        target_system: 1,
+        target_component: 1,
+        command: c::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        ..Default::default()
+    });
+    let mut counts = [0usize; 2];
+    let mut readings = 0usize;
+    while sim.time().as_secs_f64() < 4.0 {
+        if (sim.time().as_secs_f64() - 1.0).abs() < 1e-9 {
+            ep.handle_datagram(
+                &mut sim,
+                0,
+                &codec::encode_v2(&cmd.clone().into(), 245, 190, 0),
+            );
+        }
+        assert!(sim.step().is_none());
+        let after = sim.time().as_secs_f64() > 1.0;
+        if after {
+            readings += sim.new_rss().len();
+        }
+        ep.poll(&mut sim);
+        while let Some(out) = ep.poll_transmit() {
+            let (mut frames, mut errors) = (Vec::new(), Vec::new());
+            codec::decode_datagram(&out.bytes, &mut frames, &mut errors);
+            for f in frames {
+                if after
+                    && matches!(f.message, Ok(AnyMessage::Rcaapf(_)))
+                    && f.header.message_id == 52600
+                {
+                    for (l, n) in counts.iter_mut().enumerate() {
+                        if out.goes_to(l) {
+                            *n += 1;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    assert!(readings > 50, "{readings} readings in 3 s");
+    assert_eq!(counts, [0, readings], "link 0 off, link 1 every reading");
+}

@@ -151,7 +151,9 @@ pub struct VehicleEndpoint {
     /// Frame buffers handed back by the transport ([`VehicleEndpoint::recycle`]), reused for
     /// the next frames: no allocation per frame once the loop runs.
     spare: Vec<Vec<u8>>,
-    rss_enabled: bool,
+    /// Per link: whether the RSS readings go out on it (SET_MESSAGE_INTERVAL(52600, -1) turns
+    /// them off for the link that asks, as PX4's streams are per link).
+    rss_enabled: Vec<bool>,
     outbox: VecDeque<Outgoing>,
     pub stats: LinkStats,
     pub failure: FailureParams,
@@ -258,7 +260,7 @@ impl VehicleEndpoint {
             sent_streams: Vec::new(),
             sent_len: 0,
             spare: Vec::new(),
-            rss_enabled: true,
+            rss_enabled: vec![true; links.max(1)],
             outbox: VecDeque::new(),
             stats: LinkStats::default(),
             failure: FailureParams::default(),
@@ -815,7 +817,9 @@ impl VehicleEndpoint {
                 let id = p[0] as u32;
                 let interval = p[1];
                 if id == RSS_ID {
-                    self.rss_enabled = interval >= 0.0;
+                    if let Some(e) = self.rss_enabled.get_mut(link) {
+                        *e = interval >= 0.0;
+                    }
                     return ACCEPTED;
                 }
                 if self.make_message(sim, id).is_none() {
@@ -1037,15 +1041,25 @@ impl VehicleEndpoint {
         if now.0 >= self.streams_due_us {
             self.poll_streams(sim, now);
         }
-        if self.rss_enabled {
+        let all = self.rss_enabled.iter().all(|e| *e);
+        if all || self.rss_enabled.iter().any(|e| *e) {
             for i in 0..sim.new_rss().len() {
                 let r = sim.new_rss()[i];
-                let msg = dialect::MavMessage::RCAAPF_RSS(dialect::RCAAPF_RSS_DATA {
+                let msg: AnyMessage = dialect::MavMessage::RCAAPF_RSS(dialect::RCAAPF_RSS_DATA {
                     time_usec: r.time.0,
                     rss_dbm: r.rss_dbm as f32,
                     gbs_id: r.gbs_id,
-                });
-                self.send(now, None, msg.into());
+                })
+                .into();
+                if all {
+                    self.send(now, None, msg);
+                } else {
+                    for link in 0..self.rss_enabled.len() {
+                        if self.rss_enabled[link] {
+                            self.send(now, Some(link), msg.clone());
+                        }
+                    }
+                }
             }
         }
         transfer::poll(self, sim);
