@@ -201,7 +201,7 @@ pub struct DragParams {
     pub gate_sd: f64,
     /// Whether the drag update always corrects the attitude, the gyro bias and the
     /// accelerometer bias; false (default): only in calm air, and in gusty air (the adaptive
-    /// noise above [`GUST_NOISE_RATIO`] times the model's) a Schmidt update that leaves them to
+    /// noise above `GUST_NOISE_RATIO` times the model's) a Schmidt update that leaves them to
     /// the INS and its aiding (the drag then corrects velocity, wind and the coefficients). A
     /// gust the model lacks shows up in the drag, and through the correlations the full update
     /// read it as a tilt: 0.07-0.11 rad of roll error under GPS in `windy_no_fault` before the
@@ -900,7 +900,7 @@ impl NavFilter {
     }
 
     /// Raises the gust states' standard deviation per axis to `sigma_m_s` (at most
-    /// [`MAX_AUTO_GUST_M_S`]): their Gauss-Markov process from here on, and their variance
+    /// `MAX_AUTO_GUST_M_S`): their Gauss-Markov process from here on, and their variance
     /// inflated by the difference (the estimates and their correlations kept). With drag
     /// fusion and a finite sigma above the current one, else a no-op.
     pub fn set_gusts(&mut self, sigma_m_s: f64) {

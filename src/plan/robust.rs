@@ -8,7 +8,7 @@
 //! inflation `R` (vehicle radius + margin) plus a buffer `b`, like the repulsive field's
 //! influence distance `p0` keeping the vehicle off their surface. Following the navigation
 //! function's steepest descent from the start is the shortest path in that grown space, which
-//! [`tangent`](super::tangent) computes exactly (A* over tangent segments and arcs).
+//! `plan::tangent` computes exactly (A* over tangent segments and arcs).
 //!
 //! 1. Buffers `b = preferred, preferred / ratio, ...` down to `min_buffer_m` are tried, largest
 //!    first, each capped at half the start's and the goal's clearance (so both stay outside the
