@@ -378,8 +378,7 @@ pub fn fly_forked_variants(
 ) -> Result<Vec<(FlyReport, f64)>, String> {
     // Refused before anything flies (each copy validates its fault again).
     for (f, _) in variants {
-        f.validate()
-            .map_err(|e| format!("invalid configuration: fault {}: {e}", f.kind_name()))?;
+        rcaapf_sim::runner::validate_fault(f).map_err(|e| e.to_string())?;
     }
     let mut order: Vec<usize> = (0..variants.len()).collect();
     order.sort_by(|&a, &b| variants[a].0.onset_s().total_cmp(&variants[b].0.onset_s()));
@@ -405,38 +404,30 @@ pub fn fly_forked_variants(
             }
             let mut fork = trunk.clone();
             trunk_s += t0.elapsed().as_secs_f64();
-            let forked = fork.add_fault(fault.clone()).is_ok() && fork.set_recovery(recovery);
-            if forked {
+            let copy = fork.add_fault(fault.clone()).is_ok() && fork.set_recovery(recovery);
+            // After an alarm: this one flies from the start instead.
+            let flight = if copy {
                 n_forked += 1;
+                Ok((fork, trunk_done))
             } else {
-                // After an alarm: this one flies from the start.
                 let mut cfg = base_config.clone();
                 cfg.faults.push(fault.clone());
                 let comp = CompanionConfig {
                     recovery,
                     ..base_companion.clone()
                 };
-                scope.spawn(move |_| {
-                    let t0 = std::time::Instant::now();
-                    let r = fly(cfg, comp, goal_radius_m, 0.0, false)
-                        .map(|(r, _)| (r, t0.elapsed().as_secs_f64(), false));
-                    if let Ok(mut s) = slot.lock() {
-                        *s = Some(r);
-                    }
-                });
-                continue;
-            }
-            let ended = trunk_done;
+                Flight::new(cfg, comp, goal_radius_m, 0.0, false).map(|f| (f, false))
+            };
             scope.spawn(move |_| {
                 let t0 = std::time::Instant::now();
-                let mut done = ended;
-                while !done {
-                    done = fork.step();
-                }
-                let report = fork.finish().0;
-                let own_s = t0.elapsed().as_secs_f64();
+                let r = flight.map(|(mut f, mut done)| {
+                    while !done {
+                        done = f.step();
+                    }
+                    (f.finish().0, t0.elapsed().as_secs_f64(), copy)
+                });
                 if let Ok(mut s) = slot.lock() {
-                    *s = Some(Ok((report, own_s, true)));
+                    *s = Some(r);
                 }
             });
         }
@@ -546,12 +537,10 @@ impl Flight {
     /// # Errors
     /// A fault the simulator refuses (named, as `Simulation::new` names it).
     pub fn add_fault(&mut self, fault: rcaapf_sim::faults::GpsFault) -> Result<(), String> {
-        fault
-            .validate()
-            .map_err(|e| format!("invalid configuration: fault {}: {e}", fault.kind_name()))?;
+        rcaapf_sim::runner::validate_fault(&fault).map_err(|e| e.to_string())?;
         let t0 = fault.onset_s();
         self.onset = Some(self.onset.map_or(t0, |o| o.min(t0)));
-        self.sim.config.faults.push(fault.clone());
+        // (Into the injector only: `config.faults` is read once, by `Simulation::new`.)
         self.sim.inject_fault(fault);
         Ok(())
     }

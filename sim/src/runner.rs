@@ -233,6 +233,16 @@ pub struct Simulation {
 #[error("invalid configuration: {0}")]
 pub struct ConfigError(pub String);
 
+/// Checks one GPS fault as [`Simulation::new`] checks the configuration's (for faults added
+/// later, e.g. to a copied run).
+///
+/// # Errors
+/// [`ConfigError`] naming the fault's kind and its invalid value.
+pub fn validate_fault(f: &GpsFault) -> Result<(), ConfigError> {
+    f.validate()
+        .map_err(|e| ConfigError(format!("fault {}: {e}", f.kind_name())))
+}
+
 impl Simulation {
     /// # Errors
     /// [`ConfigError`] naming the first invalid value.
@@ -253,8 +263,7 @@ impl Simulation {
             ));
         }
         for f in &config.faults {
-            f.validate()
-                .map_err(|e| ConfigError(format!("fault {}: {e}", f.kind_name())))?;
+            validate_fault(f)?;
         }
         let rates = [
             ("imu.rate_hz", config.imu.rate_hz),

@@ -1042,7 +1042,7 @@ impl VehicleEndpoint {
             self.poll_streams(sim, now);
         }
         let all = self.rss_enabled.iter().all(|e| *e);
-        if all || self.rss_enabled.iter().any(|e| *e) {
+        if self.rss_enabled.iter().any(|e| *e) {
             for i in 0..sim.new_rss().len() {
                 let r = sim.new_rss()[i];
                 let msg: AnyMessage = dialect::MavMessage::RCAAPF_RSS(dialect::RCAAPF_RSS_DATA {
