@@ -332,6 +332,24 @@ impl RunResult {
     }
 }
 
+/// What `spec` flies on: its scenario's name and configuration on its seed, without the
+/// scenario's own faults (the drawn one is added to it), and the companion with its recovery
+/// setting. `rcaapf fly --seed SIM_SEED --fault SPEC` flies the same.
+pub fn run_settings<'a>(
+    cfg: &'a FaultCampaignConfig,
+    spec: &RunSpec,
+) -> (&'a str, SimConfig, CompanionConfig) {
+    let (name, base) = &cfg.scenarios[spec.scenario];
+    let mut sim = base.clone();
+    sim.seed = spec.sim_seed;
+    sim.faults = Vec::new();
+    let companion = CompanionConfig {
+        recovery: spec.recovery,
+        ..cfg.companion.clone()
+    };
+    (name, sim, companion)
+}
+
 /// Flies the campaign on rayon's pool; `progress` is called once per run, when its group ends
 /// (so in bursts of a group's size). The runs of one draw index (one per kind, with recovery
 /// and without, same scenario and seed) fly as one [`fly_forked_variants`] group; each run's
@@ -348,27 +366,14 @@ pub fn run(
     }
     let specs = jobs(cfg);
     // Groups of job indices: same run (so same scenario and seed).
-    let mut groups: Vec<Vec<usize>> = Vec::new();
-    let mut key_of: std::collections::BTreeMap<usize, usize> = Default::default();
+    let mut groups: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
     for (i, s) in specs.iter().enumerate() {
-        let g = *key_of.entry(s.run).or_insert_with(|| {
-            groups.push(Vec::new());
-            groups.len() - 1
-        });
-        groups[g].push(i);
+        groups.entry(s.run).or_default().push(i);
     }
     let flown: Vec<Vec<(usize, FlyReport, f64)>> = groups
         .into_par_iter()
-        .map(|members| {
-            let first = &specs[members[0]];
-            let (name, base) = &cfg.scenarios[first.scenario];
-            let mut sim = base.clone();
-            sim.seed = first.sim_seed;
-            sim.faults = Vec::new();
-            let companion = CompanionConfig {
-                recovery: first.recovery,
-                ..cfg.companion.clone()
-            };
+        .map(|(_, members)| {
+            let (name, sim, companion) = run_settings(cfg, &specs[members[0]]);
             let variants: Vec<(GpsFault, bool)> = members
                 .iter()
                 .map(|&i| (specs[i].fault.clone(), specs[i].recovery))

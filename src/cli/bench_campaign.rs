@@ -1,5 +1,5 @@
 //! `rcaapf bench campaign`: what flying a run's draws as one forked group
-//! ([`crate::fly::fly_forked`], what `rcaapf campaign faults` does) saves against flying every
+//! ([`crate::campaign::faults::run`], `rcaapf campaign faults`) saves against flying every
 //! mission from the start ([`crate::fly::fly`], the baseline), on the same draws in the same
 //! run, on one core (a one-thread pool for both). It also checks that both give the same
 //! reports, bit for bit.
@@ -9,7 +9,7 @@ use std::time::Instant;
 
 use crate::campaign::faults::{self, FaultCampaignConfig, FaultRanges, KINDS};
 use crate::companion::CompanionConfig;
-use crate::fly::{fly, fly_forked};
+use crate::fly::fly;
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct BenchCampaignArgs {
@@ -44,56 +44,44 @@ pub fn run(args: BenchCampaignArgs) -> anyhow::Result<ExitCode> {
         companion: CompanionConfig::default(),
     };
     let specs = faults::jobs(&cfg);
-    let base = &cfg.scenarios[0].1;
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
     let (alone, alone_s, sim_alone_s) = pool.install(|| -> anyhow::Result<_> {
         let t0 = Instant::now();
         let mut reports = Vec::new();
         let mut sim_s = 0.0;
         for s in &specs {
-            let mut sim = base.clone();
-            sim.seed = s.sim_seed;
+            let (_, mut sim, companion) = faults::run_settings(&cfg, s);
             sim.faults = vec![s.fault.clone()];
-            let (r, _) = fly(sim, cfg.companion.clone(), cfg.goal_radius_m, 0.0, false)
-                .map_err(anyhow::Error::msg)?;
+            let (r, _) =
+                fly(sim, companion, cfg.goal_radius_m, 0.0, false).map_err(anyhow::Error::msg)?;
             sim_s += r.summary.sim_time_s;
             reports.push(r);
         }
         Ok((reports, t0.elapsed().as_secs_f64(), sim_s))
     })?;
-    let (forked, forked_s, sim_forked_s) = pool.install(|| -> anyhow::Result<_> {
+    // The campaign itself, its groups flown one after the other on the one thread.
+    let (results, forked_s) = pool.install(|| -> anyhow::Result<_> {
         let t0 = Instant::now();
-        let mut reports = vec![None; specs.len()];
-        let mut sim_s = 0.0;
-        for run in 0..cfg.runs {
-            let members: Vec<usize> = (0..specs.len()).filter(|&i| specs[i].run == run).collect();
-            let mut sim = base.clone();
-            sim.seed = specs[members[0]].sim_seed;
-            sim.faults = Vec::new();
-            let fs: Vec<_> = members.iter().map(|&i| specs[i].fault.clone()).collect();
-            let out = fly_forked(sim, cfg.companion.clone(), cfg.goal_radius_m, &fs)
-                .map_err(anyhow::Error::msg)?;
-            // Simulated seconds flown: the shared beginning to the last fork once, then each
-            // copy from its fork (its onset, or the end of a flight that ended before it).
-            let mut last_fork_s: f64 = 0.0;
-            for (&i, (r, _)) in members.iter().zip(&out) {
-                let fork_s = specs[i].fault.onset_s().min(r.summary.sim_time_s);
-                last_fork_s = last_fork_s.max(fork_s);
-                sim_s += r.summary.sim_time_s - fork_s;
-            }
-            sim_s += last_fork_s;
-            for (i, (r, _)) in members.into_iter().zip(out) {
-                reports[i] = Some(r);
-            }
-        }
-        Ok((reports, t0.elapsed().as_secs_f64(), sim_s))
+        let results = faults::run(&cfg, &|| {}).map_err(anyhow::Error::msg)?;
+        Ok((results, t0.elapsed().as_secs_f64()))
     })?;
+    // Simulated seconds flown per run: the shared beginning to the last fork once, then each
+    // copy from its fork (its onset, or the end of a flight that ended before it).
+    let mut last_fork_s = vec![0.0f64; cfg.runs];
+    let mut sim_forked_s = 0.0;
+    for r in &results {
+        let end_s = r.report.summary.sim_time_s;
+        let fork_s = r.spec.fault.onset_s().min(end_s);
+        last_fork_s[r.spec.run] = last_fork_s[r.spec.run].max(fork_s);
+        sim_forked_s += end_s - fork_s;
+    }
+    sim_forked_s += last_fork_s.iter().sum::<f64>();
     let bits = |r: &crate::fly::FlyReport| serde_json::to_string(r).unwrap_or_default();
-    let same = alone.len() == forked.len()
+    let same = alone.len() == results.len()
         && alone
             .iter()
-            .zip(&forked)
-            .all(|(a, f)| f.as_ref().is_some_and(|f| bits(a) == bits(f)));
+            .zip(&results)
+            .all(|(a, f)| bits(a) == bits(&f.report));
     let n = specs.len() as f64;
     println!(
         "{} missions ({} runs x {} kinds, seed {}), one core each way:",
