@@ -234,37 +234,51 @@ fn each_fault_kind_produces_exactly_its_signal_in_flight() {
     assert!(dp.gps.range(..t0_us).count() > 500);
 }
 
-/// The time the truth first leaves the ground, flown headless.
-fn liftoff_s(cfg: SimConfig) -> Option<f64> {
+/// The time the truth first leaves the ground, flown headless, and the estimate's height
+/// error (m, down) when the mission starts.
+fn liftoff_s(cfg: SimConfig) -> (Option<f64>, f64) {
     let mut sim = Simulation::new(cfg).unwrap();
     let mut pilot = rcaapf_sim::headless::HeadlessPilot::new();
+    let mut err_at_start_m = f64::NAN;
     while sim.time().as_secs_f64() < 40.0 && sim.step().is_none() {
         if sim.truth().pos_ned_m.z < -0.5 {
-            return Some(sim.time().as_secs_f64());
+            return (Some(sim.time().as_secs_f64()), err_at_start_m);
         }
+        let was_armed = sim.autopilot().armed();
         pilot.update(&mut sim);
+        if !was_armed && sim.autopilot().armed() {
+            err_at_start_m = sim.autopilot().estimate().pos_ned_m.z - sim.truth().pos_ned_m.z;
+        }
     }
-    None
+    (None, err_at_start_m)
 }
 
 #[test]
 fn an_estimate_metres_under_the_ground_still_takes_off() {
-    // Given a GPS whose altitude reads 15 m under the truth from the start (the estimate sits
-    // 3.5 m under the ground before take-off, and stayed on the ground until 99 s before the
-    // fix; the receiver's own slow error put it 2.4 m under on seed 4956192401303279148, where
-    // the vehicle waited on the ground for 56 s)
-    let mut cfg = load("no_fault.toml");
-    let nominal = liftoff_s(cfg.clone()).expect("takes off");
-    cfg.faults = vec![GpsFault::Offset {
-        onset_s: 0.0,
-        north_m: 0.0,
-        east_m: 0.0,
-        down_m: 15.0,
-    }];
+    // Given a height estimate that sits metres under the ground at the start of the mission:
+    // a baro drifted low (5 m stationary sigma, near constant: the first of seeds 1.. whose
+    // estimate is 2.5 m under or more). Before session 7 the vehicle stayed on the ground
+    // (56 s on seed 4956192401303279148 of no_fault.toml, the GPS's slow error then 2.4 m
+    // under, when the height still followed GPS).
+    let base = load("no_fault.toml");
+    let nominal = liftoff_s(base.clone()).0.expect("takes off");
+    let (low, err_m) = (1..200u64)
+        .find_map(|seed| {
+            let mut cfg = base.clone();
+            cfg.seed = seed;
+            cfg.baro.drift_m = 5.0;
+            cfg.baro.drift_tau_s = 1e5;
+            let (t, err_m) = liftoff_s(cfg);
+            (err_m > 2.5).then_some((t, err_m))
+        })
+        .expect("a seed whose estimate starts 2.5 m under the ground");
     // When the mission starts, then it leaves the ground about when it does without the error
     // (the climb's setpoint is taken above the estimate, not above the origin)
-    let low = liftoff_s(cfg).expect("takes off within 40 s");
-    assert!(low < nominal + 3.0, "{low} s against {nominal} s");
+    let low = low.expect("takes off within 40 s");
+    assert!(
+        low < nominal + 3.0,
+        "{low} s against {nominal} s ({err_m} m under)"
+    );
 }
 
 #[test]
@@ -302,4 +316,52 @@ fn armed_in_loiter_on_the_ground_it_stays_there_as_the_estimate_sinks() {
         "{:?}",
         sim.truth().pos_ned_m
     );
+}
+
+/// Arms at 3 s, takes off to `alt_m` at 4 s and flies to 25 s: the truth's highest and final
+/// altitude (m) and the estimate's height error on the ground just before arming (m).
+fn takeoff_to(cfg: SimConfig, alt_m: f64) -> (f64, f64, f64) {
+    let mut sim = Simulation::new(cfg).unwrap();
+    let (mut armed, mut commanded) = (false, false);
+    let mut ground_err_m = f64::NAN;
+    let mut highest_m: f64 = 0.0;
+    while sim.time().as_secs_f64() < 25.0 && sim.step().is_none() {
+        let t = sim.time().as_secs_f64();
+        if !armed && t >= 3.0 {
+            ground_err_m = sim.autopilot().estimate().pos_ned_m.z - sim.truth().pos_ned_m.z;
+            sim.autopilot_mut().arm(false).expect("arms");
+            armed = true;
+        }
+        if !commanded && t >= 4.0 {
+            sim.autopilot_mut().takeoff(Some(alt_m)).expect("takes off");
+            commanded = true;
+        }
+        highest_m = highest_m.max(-sim.truth().pos_ned_m.z);
+    }
+    (highest_m, -sim.truth().pos_ned_m.z, ground_err_m)
+}
+
+#[test]
+fn a_gps_altitude_wrong_from_the_first_fix_does_not_move_the_height() {
+    // Given a GPS that reads 10 m too high from the start (a fault injected before take-off,
+    // or the receiver's slow error at its worst)
+    let mut cfg = load("no_fault.toml");
+    cfg.faults = vec![GpsFault::Offset {
+        onset_s: 0.0,
+        north_m: 0.0,
+        east_m: 0.0,
+        down_m: -10.0,
+    }];
+    // When the vehicle arms on the ground and takes off to 2.5 m
+    let (highest_m, final_m, ground_err_m) = takeoff_to(cfg, 2.5);
+    // Then the height starts from the baro and the GPS's offset goes into its bias (EKF2's
+    // baro height reference): the estimate is on the ground at arming (it sat 4 m up, above
+    // the take-off altitude, and the vehicle stayed on the ground for 120 s of a mission),
+    // and the vehicle climbs to the take-off altitude, not 10 m past it
+    assert!(
+        ground_err_m.abs() < 1.0,
+        "estimate {ground_err_m} m off on the ground"
+    );
+    assert!(highest_m < 4.0, "climbed to {highest_m} m");
+    assert!((final_m - 2.5).abs() < 1.0, "holds at {final_m} m");
 }

@@ -145,6 +145,52 @@ pub struct GpsStatus {
     pub resets: u32,
 }
 
+/// Process noise of the GPS height bias, m/s/sqrt(Hz): PX4 EKF2's `gps_hgt_bias_nsd` default.
+const GPS_HGT_BIAS_NSD: f64 = 0.13;
+/// Innovation gate of the GPS height bias, SD (PX4's bias estimators' default).
+const GPS_HGT_BIAS_GATE_SD: f64 = 3.0;
+
+/// The offset of GPS height from the height reference (the baro, PX4's default
+/// `EKF2_HGT_REF`), as PX4 EKF2's `HeightBiasEstimator` keeps it for a height source that is
+/// not the reference: a random walk, observed by each fix's height minus the estimate's
+/// (delayed) height. GPS height is fused with it subtracted, so a GPS altitude error that
+/// is there from the first fix (the receiver's slow error, a fault injected before take-off)
+/// does not lift the height estimate off the ground, and one that comes later is absorbed at
+/// the bias's own slow rate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct HeightBias {
+    /// GPS down minus the estimate's down, m.
+    bias_m: f64,
+    var_m2: f64,
+    last: SimTime,
+}
+
+impl HeightBias {
+    /// Starts at the offset `z_m` (GPS down minus the estimate's) with the fix's variance.
+    fn new(z_m: f64, var_m2: f64, time: SimTime) -> Self {
+        Self {
+            bias_m: z_m,
+            var_m2,
+            last: time,
+        }
+    }
+
+    /// One fix: `z_m` = GPS down minus the estimate's, `obs_var_m2` its variance (the fix's
+    /// plus the estimate's), `meas_var_m2` the fix's alone (the bias's variance is capped at it).
+    fn fuse(&mut self, z_m: f64, obs_var_m2: f64, meas_var_m2: f64, time: SimTime) {
+        let dt_s = time.as_secs_f64() - self.last.as_secs_f64();
+        self.last = time;
+        self.var_m2 = (self.var_m2 + GPS_HGT_BIAS_NSD.powi(2) * dt_s.max(0.0)).min(meas_var_m2);
+        let nu = z_m - self.bias_m;
+        let s = self.var_m2 + obs_var_m2;
+        if nu * nu <= GPS_HGT_BIAS_GATE_SD.powi(2) * s {
+            let k = self.var_m2 / s;
+            self.bias_m += k * nu;
+            self.var_m2 *= 1.0 - k;
+        }
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct Estimator {
     kf: [AxisKf; 3],
@@ -172,6 +218,10 @@ pub struct Estimator {
     ev_vel_rejected_since: [Option<SimTime>; 3],
     hpos_valid: bool,
     events: VecDeque<EstimatorEvent>,
+    /// The last baro altitude (m, up): the height reference, which the height starts from.
+    last_baro_alt_m: Option<f64>,
+    /// GPS height's offset from the reference, from the first fix fused for height.
+    gps_hgt_bias: Option<HeightBias>,
 }
 
 const HISTORY_S: f64 = 0.5;
@@ -214,6 +264,8 @@ impl Estimator {
             gyro_cal: Some((Vector3::zeros(), 0, 0.0)),
             hpos_valid: false,
             events: VecDeque::new(),
+            last_baro_alt_m: None,
+            gps_hgt_bias: None,
         }
     }
 
@@ -405,6 +457,7 @@ impl Estimator {
     }
 
     pub fn on_baro(&mut self, p: &EstimatorParams, s: &BaroSample) {
+        self.last_baro_alt_m = Some(s.alt_m);
         if !self.initialised_pos {
             return;
         }
@@ -427,6 +480,12 @@ impl Estimator {
                         s.eph_m.max(p.gps_p_noise).powi(2),
                         0.25,
                     );
+                }
+                // The height starts from the reference, the baro (EKF2 likewise), when it
+                // has been read.
+                if let Some(alt_m) = self.last_baro_alt_m {
+                    self.kf[2].x.x = -alt_m;
+                    self.kf[2].p[(0, 0)] = p.baro_noise.powi(2);
                 }
                 self.prev_vel = s.vel_ned_m_s;
                 self.initialised_pos = true;
@@ -514,8 +573,15 @@ impl Estimator {
             }
         }
         if p.gps_ctrl & 2 != 0 {
+            // Height: the fix less its bias against the baro reference; the bias is updated
+            // after the innovation is formed and before the filter is (EKF2's order).
             let r = s.epv_m.max(p.gps_p_noise).powi(2);
-            let nu = s.pos_ned_m.z - x_del[2].x;
+            let z_m = s.pos_ned_m.z - x_del[2].x;
+            let bias = self
+                .gps_hgt_bias
+                .get_or_insert_with(|| HeightBias::new(z_m, r, s.time));
+            let nu = z_m - bias.bias_m;
+            bias.fuse(z_m, r + self.kf[2].p[(0, 0)], r, s.time);
             if nu * nu <= p.gps_p_gate.powi(2) * self.kf[2].s(0, r) {
                 self.kf[2].update(0, nu, r);
             }
