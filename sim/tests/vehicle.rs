@@ -723,3 +723,66 @@ fn rss_readings_turned_off_on_one_link_keep_coming_on_the_other() {
     assert!(readings > 50, "{readings} readings in 3 s");
     assert_eq!(counts, [0, readings], "link 0 off, link 1 every reading");
 }
+
+#[test]
+fn ftp_requests_are_answered_at_once_by_a_server_with_no_files() {
+    // Given the vehicle (no file system; MAVProxy asks for `@PARAM/param.pck` over MAVLink FTP
+    // first and waited for its timeout before falling back to PARAM_REQUEST_LIST)
+    let mut g = Gcs::new(vec![]);
+    let caps = {
+        g.send(M::COMMAND_LONG(c::COMMAND_LONG_DATA {
+            command: c::MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            param1: 148.0,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        }));
+        g.take(|m| match m {
+            M::AUTOPILOT_VERSION(v) => Some(v.capabilities.bits()),
+            _ => None,
+        })
+    };
+    assert_eq!(caps.len(), 1);
+    assert_eq!(caps[0] & 32, 0, "no MAV_PROTOCOL_CAPABILITY_FTP advertised");
+    let ftp = |g: &mut Gcs, seq: u16, session: u8, opcode: u8, path: &str| {
+        let mut payload = [0u8; 251];
+        payload[0..2].copy_from_slice(&seq.to_le_bytes());
+        payload[2] = session;
+        payload[3] = opcode;
+        payload[4] = path.len() as u8;
+        payload[12..12 + path.len()].copy_from_slice(path.as_bytes());
+        g.inbox.clear();
+        g.send(M::FILE_TRANSFER_PROTOCOL(c::FILE_TRANSFER_PROTOCOL_DATA {
+            target_network: 0,
+            target_system: 1,
+            target_component: 1,
+            payload,
+        }));
+        g.take(|m| match m {
+            M::FILE_TRANSFER_PROTOCOL(r) => Some((
+                (r.target_system, r.target_component),
+                u16::from_le_bytes([r.payload[0], r.payload[1]]),
+                r.payload[2],
+                r.payload[3],
+                r.payload[5],
+                r.payload[4],
+                r.payload[12],
+            )),
+            _ => None,
+        })
+    };
+    // When a client opens a file, lists a directory, reads, resets, sends an unknown opcode
+    // Then each gets one reply, at once: (target, seq + 1, session, ACK 128 / NAK 129,
+    // req_opcode, size, error: FileNotFound 10, InvalidSession 4, UnknownCommand 7)
+    let to = (245, 190);
+    assert_eq!(
+        ftp(&mut g, 7, 0, 4, "@PARAM/param.pck"),
+        vec![(to, 8, 0, 129, 4, 1, 10)]
+    );
+    assert_eq!(ftp(&mut g, 9, 0, 3, "/"), vec![(to, 10, 0, 129, 3, 1, 10)]);
+    assert_eq!(ftp(&mut g, 11, 3, 5, ""), vec![(to, 12, 3, 129, 5, 1, 4)]);
+    assert_eq!(ftp(&mut g, 65535, 0, 2, ""), vec![(to, 0, 0, 128, 2, 0, 0)]);
+    assert_eq!(ftp(&mut g, 20, 0, 99, ""), vec![(to, 21, 0, 129, 99, 1, 7)]);
+    // And a reply sent to the vehicle (an ACK) is not answered
+    assert_eq!(ftp(&mut g, 30, 0, 128, ""), vec![]);
+}

@@ -138,9 +138,12 @@ def test_mavproxy_console_flies_a_mission(sim, tmp_path):
 
         mp.expect("Detected vehicle 1:1", 30, judge)
         mp.expect("online system 1", 10, judge)
-        # Its parameter download (after a MAVFTP attempt the vehicle does not answer) has to
-        # finish before `param set` knows the name.
+        # Its parameter download has to finish before `param set` knows the name. It asks
+        # MAVFTP for `@PARAM/param.pck` first: the vehicle's NAK (no such file) sends it to
+        # PARAM_REQUEST_LIST at once (unanswered, it waited for its FTP timeout first).
         mp.expect("Received 71 parameters", 60, judge)
+        assert not any("FTP: request timed out" in l for l in mp.lines), \
+            "MAVProxy's FTP request was left to time out"
         mp.send(f"param set MPC_XY_CRUISE {CRUISE}")
         deadline, got = time.monotonic() + 10, None
         while got != pytest.approx(CRUISE) and time.monotonic() < deadline:

@@ -542,10 +542,58 @@ impl VehicleEndpoint {
         self.send(now, Some(link), msg.into());
     }
 
+    /// MAVLink FTP (FILE_TRANSFER_PROTOCOL) as a server with no files: this vehicle serves no
+    /// file system (and advertises no MAV_PROTOCOL_CAPABILITY_FTP), but a client that tries
+    /// anyway (MAVProxy fetches its parameters over FTP first, then falls back to
+    /// PARAM_REQUEST_LIST) hears so at once instead of timing out. Session resets and ends are
+    /// ACKed; a path to list, open, remove, rename, truncate or checksum is not found; creating
+    /// or writing fails; a read or write names no open session; other opcodes are unknown.
+    /// Each reply has the request's sequence number + 1, its session and its opcode as
+    /// `req_opcode`, with the error code in the first data byte (MAVLink FTP's NAK).
+    fn ftp_reply(&mut self, now: SimTime, link: usize, f: &Frame, req: &[u8; 251]) {
+        const ACK: u8 = 128;
+        const NAK: u8 = 129;
+        const FAIL: u8 = 1;
+        const INVALID_SESSION: u8 = 4;
+        const UNKNOWN_COMMAND: u8 = 7;
+        const FILE_NOT_FOUND: u8 = 10;
+        let opcode = req[3];
+        if opcode == ACK || opcode == NAK {
+            return; // a client's reply: nothing a server answers
+        }
+        let error = match opcode {
+            1 | 2 => None, // TerminateSession, ResetSessions
+            3 | 4 | 8 | 10 | 12 | 13 | 14 => Some(FILE_NOT_FOUND), // list, open RO, remove..
+            6 | 9 | 11 => Some(FAIL), // CreateFile, CreateDirectory, OpenFileWO
+            5 | 7 | 15 => Some(INVALID_SESSION), // ReadFile, WriteFile, BurstReadFile
+            _ => Some(UNKNOWN_COMMAND),
+        };
+        let mut p = [0u8; 251];
+        let seq = u16::from_le_bytes([req[0], req[1]]).wrapping_add(1);
+        p[0..2].copy_from_slice(&seq.to_le_bytes());
+        p[2] = req[2];
+        p[3] = if error.is_some() { NAK } else { ACK };
+        p[5] = opcode;
+        if let Some(code) = error {
+            p[4] = 1;
+            p[12] = code;
+        }
+        let msg = M::FILE_TRANSFER_PROTOCOL(c::FILE_TRANSFER_PROTOCOL_DATA {
+            target_network: 0,
+            target_system: f.header.system_id,
+            target_component: f.header.component_id,
+            payload: p,
+        });
+        self.send(now, Some(link), msg.into());
+    }
+
     fn handle_message(&mut self, sim: &mut Simulation, link: usize, f: &Frame, m: &M) {
         let now = sim.time();
         match m {
             M::HEARTBEAT(_) | M::PING(_) | M::SYSTEM_TIME(_) => {}
+            M::FILE_TRANSFER_PROTOCOL(d) if self.for_us(d.target_system, d.target_component) => {
+                self.ftp_reply(now, link, f, &d.payload);
+            }
             M::COMMAND_LONG(d) if self.for_us(d.target_system, d.target_component) => {
                 let cmd = d.command as u32 as u16;
                 let params = [
