@@ -344,8 +344,9 @@ fn takeoff_to(cfg: SimConfig, alt_m: f64) -> (f64, f64, f64) {
 #[test]
 fn a_gps_altitude_wrong_from_the_first_fix_does_not_move_the_height() {
     // Given a GPS that reads 10 m too high from the start (a fault injected before take-off,
-    // or the receiver's slow error at its worst)
-    let mut cfg = load("no_fault.toml");
+    // or the receiver's slow error at its worst), against the same flight without it
+    let free = load("no_fault.toml");
+    let mut cfg = free.clone();
     cfg.faults = vec![GpsFault::Offset {
         onset_s: 0.0,
         north_m: 0.0,
@@ -354,14 +355,88 @@ fn a_gps_altitude_wrong_from_the_first_fix_does_not_move_the_height() {
     }];
     // When the vehicle arms on the ground and takes off to 2.5 m
     let (highest_m, final_m, ground_err_m) = takeoff_to(cfg, 2.5);
+    let (free_highest_m, free_final_m, free_ground_err_m) = takeoff_to(free, 2.5);
     // Then the height starts from the baro and the GPS's offset goes into its bias (EKF2's
-    // baro height reference): the estimate is on the ground at arming (it sat 4 m up, above
-    // the take-off altitude, and the vehicle stayed on the ground for 120 s of a mission),
-    // and the vehicle climbs to the take-off altitude, not 10 m past it
+    // baro height reference): the estimate on the ground and the flight are those without
+    // the fault (before, the estimate sat 3.9 m up, above the take-off altitude, and the
+    // vehicle stayed on the ground for 120 s of a mission)
     assert!(
-        ground_err_m.abs() < 1.0,
-        "estimate {ground_err_m} m off on the ground"
+        (ground_err_m - free_ground_err_m).abs() < 0.3,
+        "estimate {ground_err_m} m off on the ground, {free_ground_err_m} m without the fault"
     );
-    assert!(highest_m < 4.0, "climbed to {highest_m} m");
-    assert!((final_m - 2.5).abs() < 1.0, "holds at {final_m} m");
+    assert!(
+        (highest_m - free_highest_m).abs() < 0.5 && (final_m - free_final_m).abs() < 0.5,
+        "climbed to {highest_m} m, holds at {final_m} m; without the fault {free_highest_m} \
+         and {free_final_m} m"
+    );
+}
+
+/// Takes off to 20 m (armed at 3 s, take-off at 4 s) and hovers to `until_s`, calling `act`
+/// after each step: the estimate's height error (m, down) at the end.
+fn hover_height_err_m(cfg: SimConfig, until_s: f64, mut act: impl FnMut(&mut Simulation)) -> f64 {
+    let mut sim = Simulation::new(cfg).unwrap();
+    let (mut armed, mut commanded) = (false, false);
+    while sim.time().as_secs_f64() < until_s && sim.step().is_none() {
+        let t = sim.time().as_secs_f64();
+        if !armed && t >= 3.0 {
+            sim.autopilot_mut().arm(false).expect("arms");
+            armed = true;
+        }
+        if !commanded && t >= 4.0 {
+            sim.autopilot_mut().takeoff(Some(20.0)).expect("takes off");
+            commanded = true;
+        }
+        act(&mut sim);
+    }
+    assert!(
+        -sim.truth().pos_ned_m.z > 15.0,
+        "{:?}",
+        sim.truth().pos_ned_m
+    );
+    sim.autopilot().estimate().pos_ned_m.z - sim.truth().pos_ned_m.z
+}
+
+fn with_height_offset(down_m: f64, onset_s: f64) -> SimConfig {
+    let mut cfg = load("no_fault.toml");
+    cfg.faults = vec![GpsFault::Offset {
+        onset_s,
+        north_m: 0.0,
+        east_m: 0.0,
+        down_m,
+    }];
+    cfg
+}
+
+#[test]
+fn a_gps_altitude_step_in_flight_goes_into_the_bias_not_the_height() {
+    // Given a hover at 20 m whose GPS altitude steps 13 m up at 20 s (inside the height
+    // filter's 5 SD gate, outside the bias's 3 SD one)
+    let free = hover_height_err_m(load("no_fault.toml"), 50.0, |_| {});
+    let step = hover_height_err_m(with_height_offset(-13.0, 20.0), 50.0, |_| {});
+    // When 30 s have passed, then the height is that of the flight without the step: the
+    // bias's process noise is boosted once its innovations show an offset (PX4's offset
+    // detection); without it the estimate stayed 3.6 m up for minutes
+    assert!(
+        (step - free).abs() < 0.5,
+        "height error {step} m, {free} m without the step"
+    );
+}
+
+#[test]
+fn gps_height_fusion_restarts_with_a_new_bias() {
+    // Given a hover whose GPS height fusion is turned off (EKF2_GPS_CTRL 7 -> 5) from 30 to
+    // 60 s, while the GPS altitude steps 12 m up at 40 s
+    let toggle = |sim: &mut Simulation| {
+        let t = sim.time().as_secs_f64();
+        sim.autopilot_mut().params.ekf.gps_ctrl = if (30.0..60.0).contains(&t) { 5 } else { 7 };
+    };
+    let free = hover_height_err_m(load("no_fault.toml"), 61.0, toggle);
+    let step = hover_height_err_m(with_height_offset(-12.0, 40.0), 61.0, toggle);
+    // When it is turned back on, then it starts from a new bias, as EKF2's restart does: a
+    // second later the height is that of the flight without the step (0.000 m apart; with
+    // the old bias kept, 0.37 m apart and back within 0.1 m only after 10 s)
+    assert!(
+        (step - free).abs() < 0.15,
+        "height error {step} m, {free} m without the step"
+    );
 }

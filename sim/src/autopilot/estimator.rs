@@ -149,20 +149,40 @@ pub struct GpsStatus {
 const GPS_HGT_BIAS_NSD: f64 = 0.13;
 /// Innovation gate of the GPS height bias, SD (PX4's bias estimators' default).
 const GPS_HGT_BIAS_GATE_SD: f64 = 3.0;
+/// Offset detection (PX4's `BiasEstimator`): the bias's process noise is boosted this much
+/// while the low-passed signed test ratio exceeds `GPS_HGT_OFFSET_RATIO` or the innovation
+/// has kept one sign for `GPS_HGT_SIGN_S`; the low-pass time constant is `GPS_HGT_LPF_S`.
+const GPS_HGT_BOOST: f64 = 1000.0;
+const GPS_HGT_OFFSET_RATIO: f64 = 0.2;
+const GPS_HGT_SIGN_S: f64 = 10.0;
+const GPS_HGT_LPF_S: f64 = 10.0;
+/// GPS height fusion stops after this long without a fix (a dropout, `EKF2_GPS_CTRL` bit 1
+/// off) or with every fix rejected (EKF2's `hgt_fusion_timeout_max`, 5 s); its restart
+/// starts the bias afresh from the fix, as EKF2's does.
+const GPS_HGT_GAP_S: f64 = 1.0;
+const GPS_HGT_REJECT_S: f64 = 5.0;
 
 /// The offset of GPS height from the height reference (the baro, PX4's default
-/// `EKF2_HGT_REF`), as PX4 EKF2's `HeightBiasEstimator` keeps it for a height source that is
-/// not the reference: a random walk, observed by each fix's height minus the estimate's
-/// (delayed) height. GPS height is fused with it subtracted, so a GPS altitude error that
-/// is there from the first fix (the receiver's slow error, a fault injected before take-off)
-/// does not lift the height estimate off the ground, and one that comes later is absorbed at
-/// the bias's own slow rate.
+/// `EKF2_HGT_REF`), kept as PX4 EKF2's `HeightBiasEstimator` keeps it for a height source that
+/// is not the reference: a random walk observed by each fix's height minus the estimate's
+/// (delayed) height, gated, its variance capped at the fix's, its process noise boosted while
+/// the innovations say the bias has moved. GPS height is fused with it subtracted and its
+/// variance added, so a GPS altitude error that is there from the first fix (the receiver's
+/// slow error, a fault injected before take-off) does not lift the height estimate off the
+/// ground, and a step in flight goes into the bias within seconds instead of the height.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct HeightBias {
     /// GPS down minus the estimate's down, m.
     bias_m: f64,
     var_m2: f64,
+    /// The last fix seen, and the last one the height filter fused.
     last: SimTime,
+    last_fused: SimTime,
+    /// Low-passed signed test ratio, and how long the innovation has not been positive /
+    /// not been negative (s).
+    ratio_lp: f64,
+    since_positive_s: f64,
+    since_negative_s: f64,
 }
 
 impl HeightBias {
@@ -172,22 +192,58 @@ impl HeightBias {
             bias_m: z_m,
             var_m2,
             last: time,
+            last_fused: time,
+            ratio_lp: 0.0,
+            since_positive_s: 0.0,
+            since_negative_s: 0.0,
         }
+    }
+
+    /// Whether GPS height fusion has stopped by `time` (no fix for a while, or every fix
+    /// rejected): the next fix restarts it with a new bias.
+    fn stopped(&self, time: SimTime) -> bool {
+        let t = time.as_secs_f64();
+        t - self.last.as_secs_f64() > GPS_HGT_GAP_S
+            || t - self.last_fused.as_secs_f64() > GPS_HGT_REJECT_S
+    }
+
+    fn offset_detected(&self) -> bool {
+        self.ratio_lp.abs() > GPS_HGT_OFFSET_RATIO
+            || self.since_positive_s > GPS_HGT_SIGN_S
+            || self.since_negative_s > GPS_HGT_SIGN_S
     }
 
     /// One fix: `z_m` = GPS down minus the estimate's, `obs_var_m2` its variance (the fix's
     /// plus the estimate's), `meas_var_m2` the fix's alone (the bias's variance is capped at it).
     fn fuse(&mut self, z_m: f64, obs_var_m2: f64, meas_var_m2: f64, time: SimTime) {
-        let dt_s = time.as_secs_f64() - self.last.as_secs_f64();
+        let dt_s = (time.as_secs_f64() - self.last.as_secs_f64()).max(0.0);
         self.last = time;
-        self.var_m2 = (self.var_m2 + GPS_HGT_BIAS_NSD.powi(2) * dt_s.max(0.0)).min(meas_var_m2);
+        let boost = if self.offset_detected() {
+            GPS_HGT_BOOST
+        } else {
+            1.0
+        };
+        self.var_m2 = (self.var_m2 + GPS_HGT_BIAS_NSD.powi(2) * dt_s * boost).min(meas_var_m2);
         let nu = z_m - self.bias_m;
         let s = self.var_m2 + obs_var_m2;
-        if nu * nu <= GPS_HGT_BIAS_GATE_SD.powi(2) * s {
+        let ratio = nu * nu / (GPS_HGT_BIAS_GATE_SD.powi(2) * s);
+        if ratio <= 1.0 {
             let k = self.var_m2 / s;
             self.bias_m += k * nu;
             self.var_m2 *= 1.0 - k;
         }
+        let alpha = dt_s / (dt_s + GPS_HGT_LPF_S);
+        self.ratio_lp += (nu.signum() * ratio.min(1.0) - self.ratio_lp) * alpha;
+        self.since_positive_s = if nu > 0.0 {
+            0.0
+        } else {
+            self.since_positive_s + dt_s
+        };
+        self.since_negative_s = if nu < 0.0 {
+            0.0
+        } else {
+            self.since_negative_s + dt_s
+        };
     }
 }
 
@@ -487,6 +543,10 @@ impl Estimator {
                     self.kf[2].x.x = -alt_m;
                     self.kf[2].p[(0, 0)] = p.baro_noise.powi(2);
                 }
+                // The states before this one are not positions: the delayed fusion of the
+                // next fixes must not measure against them (the GPS height bias started from
+                // the uninitialised height's zero).
+                self.history.clear();
                 self.prev_vel = s.vel_ned_m_s;
                 self.initialised_pos = true;
                 self.last_h_aiding = Some(s.time);
@@ -577,13 +637,18 @@ impl Estimator {
             // after the innovation is formed and before the filter is (EKF2's order).
             let r = s.epv_m.max(p.gps_p_noise).powi(2);
             let z_m = s.pos_ned_m.z - x_del[2].x;
-            let bias = self
-                .gps_hgt_bias
-                .get_or_insert_with(|| HeightBias::new(z_m, r, s.time));
-            let nu = z_m - bias.bias_m;
-            bias.fuse(z_m, r + self.kf[2].p[(0, 0)], r, s.time);
-            if nu * nu <= p.gps_p_gate.powi(2) * self.kf[2].s(0, r) {
-                self.kf[2].update(0, nu, r);
+            let restart = self.gps_hgt_bias.is_none_or(|b| b.stopped(s.time));
+            if restart {
+                self.gps_hgt_bias = Some(HeightBias::new(z_m, r, s.time));
+            }
+            if let Some(bias) = self.gps_hgt_bias.as_mut() {
+                let nu = z_m - bias.bias_m;
+                let r_h = r + bias.var_m2;
+                bias.fuse(z_m, r + self.kf[2].p[(0, 0)], r, s.time);
+                if nu * nu <= p.gps_p_gate.powi(2) * self.kf[2].s(0, r_h) {
+                    self.kf[2].update(0, nu, r_h);
+                    bias.last_fused = s.time;
+                }
             }
         }
         self.update_validity(p);
