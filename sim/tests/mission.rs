@@ -372,8 +372,9 @@ fn a_gps_altitude_wrong_from_the_first_fix_does_not_move_the_height() {
 }
 
 /// Takes off to 20 m (armed at 3 s, take-off at 4 s) and hovers to `until_s`, calling `act`
-/// after each step: the estimate's height error (m, down) at the end.
-fn hover_height_err_m(cfg: SimConfig, until_s: f64, mut act: impl FnMut(&mut Simulation)) -> f64 {
+/// after each step: the estimate's height error (m, down) at the end, and when GPS height
+/// was last fused (s).
+fn hover_height(cfg: SimConfig, until_s: f64, mut act: impl FnMut(&mut Simulation)) -> (f64, f64) {
     let mut sim = Simulation::new(cfg).unwrap();
     let (mut armed, mut commanded) = (false, false);
     while sim.time().as_secs_f64() < until_s && sim.step().is_none() {
@@ -393,7 +394,19 @@ fn hover_height_err_m(cfg: SimConfig, until_s: f64, mut act: impl FnMut(&mut Sim
         "{:?}",
         sim.truth().pos_ned_m
     );
-    sim.autopilot().estimate().pos_ned_m.z - sim.truth().pos_ned_m.z
+    let last_hgt_s = sim
+        .autopilot()
+        .gps_status()
+        .last_hgt_fused
+        .map_or(f64::NAN, |t| t.as_secs_f64());
+    (
+        sim.autopilot().estimate().pos_ned_m.z - sim.truth().pos_ned_m.z,
+        last_hgt_s,
+    )
+}
+
+fn hover_height_err_m(cfg: SimConfig, until_s: f64, act: impl FnMut(&mut Simulation)) -> f64 {
+    hover_height(cfg, until_s, act).0
 }
 
 fn with_height_offset(down_m: f64, onset_s: f64) -> SimConfig {
@@ -409,16 +422,32 @@ fn with_height_offset(down_m: f64, onset_s: f64) -> SimConfig {
 
 #[test]
 fn a_gps_altitude_step_in_flight_goes_into_the_bias_not_the_height() {
-    // Given a hover at 20 m whose GPS altitude steps 13 m up at 20 s (inside the height
-    // filter's 5 SD gate, outside the bias's 3 SD one)
-    let free = hover_height_err_m(load("no_fault.toml"), 50.0, |_| {});
-    let step = hover_height_err_m(with_height_offset(-13.0, 20.0), 50.0, |_| {});
-    // When 30 s have passed, then the height is that of the flight without the step: the
-    // bias's process noise is boosted once its innovations show an offset (PX4's offset
-    // detection); without it the estimate stayed 3.6 m up for minutes
+    // Given a hover at 20 m whose GPS altitude steps 13 or 17 m up at 20 s (inside the height
+    // filter's 5 SD gate, outside the bias's 3 SD one), on seeds 1-20
+    let mut worst: (f64, u64, f64) = (0.0, 0, 0.0);
+    for seed in 1..=20u64 {
+        let mut base = load("no_fault.toml");
+        base.seed = seed;
+        let free = hover_height_err_m(base.clone(), 50.0, |_| {});
+        for down_m in [-13.0, -17.0] {
+            let mut cfg = with_height_offset(down_m, 20.0);
+            cfg.seed = seed;
+            let step = hover_height_err_m(cfg, 50.0, |_| {});
+            if (step - free).abs() > worst.0 {
+                worst = ((step - free).abs(), seed, down_m);
+            }
+        }
+    }
+    // When 30 s have passed, then the height is that of the flight without the step: a bias
+    // refusing every fix for 5 s restarts from the fix (before, the height filter's wider
+    // gate kept taking the fixes, the restart never came, and the height stayed 2.3-3.6 m off
+    // for minutes: 3.05 m on seed 3 with the 17 m step)
     assert!(
-        (step - free).abs() < 0.5,
-        "height error {step} m, {free} m without the step"
+        worst.0 < 0.5,
+        "{:.2} m from the step-free flight (seed {}, step {} m)",
+        worst.0,
+        worst.1,
+        worst.2
     );
 }
 
@@ -431,12 +460,40 @@ fn gps_height_fusion_restarts_with_a_new_bias() {
         sim.autopilot_mut().params.ekf.gps_ctrl = if (30.0..60.0).contains(&t) { 5 } else { 7 };
     };
     let free = hover_height_err_m(load("no_fault.toml"), 61.0, toggle);
-    let step = hover_height_err_m(with_height_offset(-12.0, 40.0), 61.0, toggle);
+    let (step, last_hgt_s) = hover_height(with_height_offset(-12.0, 40.0), 61.0, toggle);
+    assert!(last_hgt_s > 60.5, "GPS height last fused at {last_hgt_s} s");
     // When it is turned back on, then it starts from a new bias, as EKF2's restart does: a
     // second later the height is that of the flight without the step (0.000 m apart; with
     // the old bias kept, 0.37 m apart and back within 0.1 m only after 10 s)
     assert!(
         (step - free).abs() < 0.15,
         "height error {step} m, {free} m without the step"
+    );
+}
+
+#[test]
+fn a_gps_altitude_step_the_bias_takes_is_absorbed_in_seconds() {
+    // Given a hover at 20 m whose GPS altitude steps 10 m up at 20 s (inside the bias's gate:
+    // it takes the fixes, at first with the small variance it had settled to), on seeds 1-20
+    let mut worst: (f64, u64) = (0.0, 0);
+    for seed in 1..=20u64 {
+        let mut base = load("no_fault.toml");
+        base.seed = seed;
+        let free = hover_height_err_m(base.clone(), 28.0, |_| {});
+        let mut cfg = with_height_offset(-10.0, 20.0);
+        cfg.seed = seed;
+        let step = hover_height_err_m(cfg, 28.0, |_| {});
+        if (step - free).abs() > worst.0 {
+            worst = ((step - free).abs(), seed);
+        }
+    }
+    // When 8 s have passed, then the height is within 1.3 m of the step-free flight's: the
+    // bias's process noise is boosted while its innovations show the offset (PX4's offset
+    // detection; measured 0.80 m at worst, 2.08 m without the boost)
+    assert!(
+        worst.0 < 1.3,
+        "{:.2} m from the step-free flight (seed {})",
+        worst.0,
+        worst.1
     );
 }

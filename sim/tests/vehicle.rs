@@ -744,12 +744,13 @@ fn ftp_requests_are_answered_at_once_by_a_server_with_no_files() {
     };
     assert_eq!(caps.len(), 1);
     assert_eq!(caps[0] & 32, 0, "no MAV_PROTOCOL_CAPABILITY_FTP advertised");
-    let ftp = |g: &mut Gcs, seq: u16, session: u8, opcode: u8, path: &str| {
+    let ftp = |g: &mut Gcs, seq: u16, session: u8, opcode: u8, offset: u32, path: &str| {
         let mut payload = [0u8; 251];
         payload[0..2].copy_from_slice(&seq.to_le_bytes());
         payload[2] = session;
         payload[3] = opcode;
         payload[4] = path.len() as u8;
+        payload[8..12].copy_from_slice(&offset.to_le_bytes());
         payload[12..12 + path.len()].copy_from_slice(path.as_bytes());
         g.inbox.clear();
         g.send(M::FILE_TRANSFER_PROTOCOL(c::FILE_TRANSFER_PROTOCOL_DATA {
@@ -765,24 +766,51 @@ fn ftp_requests_are_answered_at_once_by_a_server_with_no_files() {
                 r.payload[2],
                 r.payload[3],
                 r.payload[5],
+                u32::from_le_bytes([r.payload[8], r.payload[9], r.payload[10], r.payload[11]]),
                 r.payload[4],
                 r.payload[12],
             )),
             _ => None,
         })
     };
-    // When a client opens a file, lists a directory, reads, resets, sends an unknown opcode
+    // When a client opens a file, lists the root and a directory, reads, creates, resets and
+    // terminates sessions, sends an unknown opcode
     // Then each gets one reply, at once: (target, seq + 1, session, ACK 128 / NAK 129,
-    // req_opcode, size, error: FileNotFound 10, InvalidSession 4, UnknownCommand 7)
+    // req_opcode, offset echoed, size, error: FileNotFound 10, EOF 6, InvalidSession 4,
+    // FileProtected 9, UnknownCommand 7)
     let to = (245, 190);
     assert_eq!(
-        ftp(&mut g, 7, 0, 4, "@PARAM/param.pck"),
-        vec![(to, 8, 0, 129, 4, 1, 10)]
+        ftp(&mut g, 7, 0, 4, 0, "@PARAM/param.pck"),
+        vec![(to, 8, 0, 129, 4, 0, 1, 10)]
     );
-    assert_eq!(ftp(&mut g, 9, 0, 3, "/"), vec![(to, 10, 0, 129, 3, 1, 10)]);
-    assert_eq!(ftp(&mut g, 11, 3, 5, ""), vec![(to, 12, 3, 129, 5, 1, 4)]);
-    assert_eq!(ftp(&mut g, 65535, 0, 2, ""), vec![(to, 0, 0, 128, 2, 0, 0)]);
-    assert_eq!(ftp(&mut g, 20, 0, 99, ""), vec![(to, 21, 0, 129, 99, 1, 7)]);
+    assert_eq!(
+        ftp(&mut g, 9, 0, 3, 0, "/"),
+        vec![(to, 10, 0, 129, 3, 0, 1, 6)]
+    );
+    assert_eq!(
+        ftp(&mut g, 9, 0, 3, 0, "/fs/microsd"),
+        vec![(to, 10, 0, 129, 3, 0, 1, 10)]
+    );
+    assert_eq!(
+        ftp(&mut g, 11, 3, 5, 4096, ""),
+        vec![(to, 12, 3, 129, 5, 4096, 1, 4)]
+    );
+    assert_eq!(
+        ftp(&mut g, 13, 0, 6, 0, "/x"),
+        vec![(to, 14, 0, 129, 6, 0, 1, 9)]
+    );
+    assert_eq!(
+        ftp(&mut g, 65535, 0, 2, 0, ""),
+        vec![(to, 0, 0, 128, 2, 0, 0, 0)]
+    );
+    assert_eq!(
+        ftp(&mut g, 15, 2, 1, 0, ""),
+        vec![(to, 16, 2, 129, 1, 0, 1, 4)]
+    );
+    assert_eq!(
+        ftp(&mut g, 20, 0, 99, 0, ""),
+        vec![(to, 21, 0, 129, 99, 0, 1, 7)]
+    );
     // And a reply sent to the vehicle (an ACK) is not answered
-    assert_eq!(ftp(&mut g, 30, 0, 128, ""), vec![]);
+    assert_eq!(ftp(&mut g, 30, 0, 128, 0, ""), vec![]);
 }

@@ -13,6 +13,7 @@ SITL), so the mission is started as PX4 users of MAVProxy do, with MAV_CMD_MISSI
 """
 
 import math
+import re
 import subprocess
 import sys
 import threading
@@ -27,7 +28,7 @@ from mavhelpers import (M, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, GPS_MARGIN_H_M, It
 
 MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
 TAKEOFF_ALT = 15.0
-CRUISE = 6.0  # MPC_XY_CRUISE set through MAVProxy (default 5)
+CRUISE = 7.0  # MPC_XY_CRUISE set through MAVProxy (default 5)
 # (north, east, alt above home, acceptance radius) south of home, clear of the obstacles.
 WAYPOINTS = [(-50.0, 0.0, 20.0, 3.0), (-50.0, -60.0, 20.0, 3.0)]
 LAND_NE = (0.0, -60.0)
@@ -59,16 +60,20 @@ class MavProxy:
         self.proc.stdin.write((command + "\n").encode())
         self.proc.stdin.flush()
 
-    def expect(self, text, timeout, link=None, since=None):
-        """Waits for an output line containing `text`, after the last one expected (or from
-        line `since`); keeps `link` (if any) receiving meanwhile."""
+    def expect(self, pattern, timeout, link=None, since=None):
+        """Waits for an output line matching the regular expression `pattern` (re.search),
+        after the last one expected (or from line `since`); keeps `link` (if any) receiving
+        meanwhile. Returns the match."""
+        text = pattern
+        rx = re.compile(pattern)
         deadline = time.monotonic() + timeout
         i = self.cursor if since is None else since
         while True:
             while i < len(self.lines):
-                if text in self.lines[i]:
+                m = rx.search(self.lines[i])
+                if m:
                     self.cursor = i + 1
-                    return self.lines[i]
+                    return m
                 i += 1
             left = deadline - time.monotonic()
             if left <= 0:
@@ -141,7 +146,7 @@ def test_mavproxy_console_flies_a_mission(sim, tmp_path):
         # Its parameter download has to finish before `param set` knows the name. It asks
         # MAVFTP for `@PARAM/param.pck` first: the vehicle's NAK (no such file) sends it to
         # PARAM_REQUEST_LIST at once (unanswered, it waited for its FTP timeout first).
-        mp.expect("Received 71 parameters", 60, judge)
+        received = int(mp.expect(r"Received (\d+) parameters", 60, judge).group(1))
         assert not any("FTP: request timed out" in l for l in mp.lines), \
             "MAVProxy's FTP request was left to time out"
         mp.send(f"param set MPC_XY_CRUISE {CRUISE}")
@@ -150,13 +155,15 @@ def test_mavproxy_console_flies_a_mission(sim, tmp_path):
             judge.pump(0.2)
             got, _ = judge.param_get("MPC_XY_CRUISE")
         assert got == pytest.approx(CRUISE), f"MPC_XY_CRUISE on the vehicle: {got}"
+        count = judge.last["PARAM_VALUE"].param_count
+        assert received == count, f"MAVProxy received {received} parameters of {count}"
         # MAVProxy's own copy follows the vehicle's PARAM_VALUE echo.
         mp.send("param show MPC_XY_CRUISE")
-        line = mp.expect("MPC_XY_CRUISE", 10, judge)
+        line = mp.expect(r"MPC_XY_CRUISE\s+\S+$", 10, judge).group(0)
         assert line.split()[-1] == f"{CRUISE:.1f}", line
 
         mp.send("wp load mission.txt")
-        mp.expect(f"Sent all {len(items)} waypoints", 20, judge)
+        mp.expect(rf"Sent all {len(items)} waypoints", 20, judge)
         mp.expect("MISSION_ACK: TYPE_MISSION: ACCEPTED", 10, judge)
         mp.send("wp list")
         mp.expect("Saved waypoints to", 20, judge)
@@ -168,14 +175,14 @@ def test_mavproxy_console_flies_a_mission(sim, tmp_path):
                 f"item {k}: listed {g}, sent {s}"
 
         mp.send("arm throttle")
-        mp.expect("ARMED", 10, judge)
+        mp.expect(r"(^|> )ARMED$", 10, judge)
         before = len(mp.lines)
         mp.send("long MISSION_START 0 0")
         mp.expect("COMMAND_ACK: MISSION_START: ACCEPTED", 10, judge)
         # MAVProxy names the mode from the HEARTBEAT's PX4 custom mode (AUTO.MISSION).
         mp.expect("Mode MISSION", 10, judge, since=before)
         t_start = len(judge.truth)
-        mp.expect("DISARMED", 200.0 / vehicle.speed + 30, judge)
+        mp.expect(r"(^|> )DISARMED$", 200.0 / vehicle.speed + 30, judge)
         judge.pump(0.5)
     finally:
         mp.close()

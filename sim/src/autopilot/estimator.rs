@@ -143,6 +143,8 @@ pub struct GpsStatus {
     /// Largest horizontal-position test ratio of the last fix (innovation^2 / (gate^2 S)).
     pub hpos_test_ratio: f64,
     pub resets: u32,
+    /// Last GPS height fused.
+    pub last_hgt_fused: Option<SimTime>,
 }
 
 /// Process noise of the GPS height bias, m/s/sqrt(Hz): PX4 EKF2's `gps_hgt_bias_nsd` default.
@@ -175,7 +177,7 @@ struct HeightBias {
     /// GPS down minus the estimate's down, m.
     bias_m: f64,
     var_m2: f64,
-    /// The last fix seen, and the last one the height filter fused.
+    /// The last fix seen, and the last one both the bias and the height filter took.
     last: SimTime,
     last_fused: SimTime,
     /// Low-passed signed test ratio, and how long the innovation has not been positive /
@@ -215,7 +217,8 @@ impl HeightBias {
 
     /// One fix: `z_m` = GPS down minus the estimate's, `obs_var_m2` its variance (the fix's
     /// plus the estimate's), `meas_var_m2` the fix's alone (the bias's variance is capped at it).
-    fn fuse(&mut self, z_m: f64, obs_var_m2: f64, meas_var_m2: f64, time: SimTime) {
+    /// Returns whether the bias's gate took it.
+    fn fuse(&mut self, z_m: f64, obs_var_m2: f64, meas_var_m2: f64, time: SimTime) -> bool {
         let dt_s = (time.as_secs_f64() - self.last.as_secs_f64()).max(0.0);
         self.last = time;
         let boost = if self.offset_detected() {
@@ -227,7 +230,8 @@ impl HeightBias {
         let nu = z_m - self.bias_m;
         let s = self.var_m2 + obs_var_m2;
         let ratio = nu * nu / (GPS_HGT_BIAS_GATE_SD.powi(2) * s);
-        if ratio <= 1.0 {
+        let taken = ratio <= 1.0;
+        if taken {
             let k = self.var_m2 / s;
             self.bias_m += k * nu;
             self.var_m2 *= 1.0 - k;
@@ -244,6 +248,7 @@ impl HeightBias {
         } else {
             self.since_negative_s + dt_s
         };
+        taken
     }
 }
 
@@ -632,9 +637,12 @@ impl Estimator {
                 }
             }
         }
-        if p.gps_ctrl & 2 != 0 {
+        if p.gps_ctrl & 2 != 0 && s.pos_ned_m.z.is_finite() {
             // Height: the fix less its bias against the baro reference; the bias is updated
-            // after the innovation is formed and before the filter is (EKF2's order).
+            // after the innovation is formed and before the filter is (EKF2's order). A fix
+            // the bias refuses counts as failing even when the height filter's wider gate
+            // takes it: between the two gates (3 and 5 SD) a step would otherwise pull the
+            // height for minutes with the bias frozen and the restart never due.
             let r = s.epv_m.max(p.gps_p_noise).powi(2);
             let z_m = s.pos_ned_m.z - x_del[2].x;
             let restart = self.gps_hgt_bias.is_none_or(|b| b.stopped(s.time));
@@ -644,10 +652,13 @@ impl Estimator {
             if let Some(bias) = self.gps_hgt_bias.as_mut() {
                 let nu = z_m - bias.bias_m;
                 let r_h = r + bias.var_m2;
-                bias.fuse(z_m, r + self.kf[2].p[(0, 0)], r, s.time);
+                let bias_took = bias.fuse(z_m, r + self.kf[2].p[(0, 0)], r, s.time);
                 if nu * nu <= p.gps_p_gate.powi(2) * self.kf[2].s(0, r_h) {
                     self.kf[2].update(0, nu, r_h);
-                    bias.last_fused = s.time;
+                    self.gps.last_hgt_fused = Some(s.time);
+                    if bias_took {
+                        bias.last_fused = s.time;
+                    }
                 }
             }
         }
@@ -677,6 +688,12 @@ impl Estimator {
                         1.0,
                     );
                 }
+                // As from a first GPS fix: the height from the baro reference, no history.
+                if let Some(alt_m) = self.last_baro_alt_m {
+                    self.kf[2].x.x = -alt_m;
+                    self.kf[2].p[(0, 0)] = p.baro_noise.powi(2);
+                }
+                self.history.clear();
                 self.initialised_pos = true;
                 self.last_h_aiding = Some(time);
                 return true;
