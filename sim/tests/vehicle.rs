@@ -779,38 +779,35 @@ fn ftp_requests_are_answered_at_once_by_a_server_with_no_files() {
     // req_opcode, offset echoed, size, error: FileNotFound 10, EOF 6, InvalidSession 4,
     // FileProtected 9, UnknownCommand 7)
     let to = (245, 190);
-    assert_eq!(
-        ftp(&mut g, 7, 0, 4, 0, "@PARAM/param.pck"),
-        vec![(to, 8, 0, 129, 4, 0, 1, 10)]
-    );
-    assert_eq!(
-        ftp(&mut g, 9, 0, 3, 0, "/"),
-        vec![(to, 10, 0, 129, 3, 0, 1, 6)]
-    );
-    assert_eq!(
-        ftp(&mut g, 9, 0, 3, 0, "/fs/microsd"),
-        vec![(to, 10, 0, 129, 3, 0, 1, 10)]
-    );
-    assert_eq!(
-        ftp(&mut g, 11, 3, 5, 4096, ""),
-        vec![(to, 12, 3, 129, 5, 4096, 1, 4)]
-    );
-    assert_eq!(
-        ftp(&mut g, 13, 0, 6, 0, "/x"),
-        vec![(to, 14, 0, 129, 6, 0, 1, 9)]
-    );
-    assert_eq!(
-        ftp(&mut g, 65535, 0, 2, 0, ""),
-        vec![(to, 0, 0, 128, 2, 0, 0, 0)]
-    );
-    assert_eq!(
-        ftp(&mut g, 15, 2, 1, 0, ""),
-        vec![(to, 16, 2, 129, 1, 0, 1, 4)]
-    );
-    assert_eq!(
-        ftp(&mut g, 20, 0, 99, 0, ""),
-        vec![(to, 21, 0, 129, 99, 0, 1, 7)]
-    );
+    // (seq, session, opcode, offset, path) -> (ACK/NAK, size, error)
+    type Request<'a> = (u16, u8, u8, u32, &'a str);
+    let cases: [(Request, (u8, u8, u8)); 8] = [
+        ((7, 0, 4, 0, "@PARAM/param.pck"), (129, 1, 10)),
+        ((9, 0, 3, 0, "/"), (129, 1, 6)),
+        ((9, 0, 3, 0, "/fs/microsd"), (129, 1, 10)),
+        ((11, 3, 5, 4096, ""), (129, 1, 4)),
+        ((13, 0, 6, 0, "/x"), (129, 1, 9)),
+        ((65535, 0, 2, 0, ""), (128, 0, 0)),
+        ((15, 2, 1, 0, ""), (129, 1, 4)),
+        ((20, 0, 99, 0, ""), (129, 1, 7)),
+    ];
+    for ((seq, session, opcode, offset, path), (code, size, error)) in cases {
+        let want = (
+            to,
+            seq.wrapping_add(1),
+            session,
+            code,
+            opcode,
+            offset,
+            size,
+            error,
+        );
+        assert_eq!(
+            ftp(&mut g, seq, session, opcode, offset, path),
+            vec![want],
+            "opcode {opcode} {path:?}"
+        );
+    }
     // And a reply sent to the vehicle (an ACK) is not answered
     assert_eq!(ftp(&mut g, 30, 0, 128, 0, ""), vec![]);
 }
