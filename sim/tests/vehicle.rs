@@ -811,3 +811,46 @@ fn ftp_requests_are_answered_at_once_by_a_server_with_no_files() {
     // And a reply sent to the vehicle (an ACK) is not answered
     assert_eq!(ftp(&mut g, 30, 0, 128, 0, ""), vec![]);
 }
+
+#[test]
+fn frames_addressed_to_the_autopilot_are_not_forwarded_to_the_other_links() {
+    // Given a companion (1, 191) on link 1 and a ground station on link 0
+    let mut sim = Simulation::new(common::config(vec![])).unwrap();
+    let mut ep = VehicleEndpoint::new(2, &sim);
+    let from_companion = |m: M, seq: u8| codec::encode_v2(&m.into(), 1, 191, seq);
+    let ack_to_autopilot = M::MISSION_ACK(c::MISSION_ACK_DATA {
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    });
+    let ack_to_gcs = M::MISSION_ACK(c::MISSION_ACK_DATA {
+        target_system: 245,
+        target_component: 190,
+        ..Default::default()
+    });
+    let text = M::STATUSTEXT(c::STATUSTEXT_DATA {
+        severity: c::MavSeverity::MAV_SEVERITY_INFO,
+        text: "RCAAPF: hello".into(),
+        ..Default::default()
+    });
+    // When it sends a MISSION_ACK to the autopilot (closing its mission download), one to
+    // the ground station, and a STATUSTEXT (no target)
+    let mut forwarded = Vec::new();
+    for (seq, m) in [ack_to_autopilot, ack_to_gcs, text].into_iter().enumerate() {
+        ep.handle_datagram(&mut sim, 1, &from_companion(m, seq as u8));
+        while let Some(out) = ep.poll_transmit() {
+            let (mut frames, mut errors) = (Vec::new(), Vec::new());
+            codec::decode_datagram(&out.bytes, &mut frames, &mut errors);
+            for f in frames.iter().filter(|f| f.header.component_id == 191) {
+                assert!(!out.goes_to(1), "a frame forwarded back to its own link");
+                if out.goes_to(0) {
+                    forwarded.push((f.header.message_id, f.header.sequence));
+                }
+            }
+        }
+    }
+    // Then the ground station's link carries the last two, not the first (PX4's
+    // forward_message keeps what is addressed to the autopilot itself; the GCS took the
+    // companion's ACK for the answer to its own upload)
+    assert_eq!(forwarded, vec![(47, 1), (253, 2)]);
+}

@@ -23,6 +23,16 @@ impl AnyMessage {
             AnyMessage::Rcaapf(m) => m.message_id(),
         }
     }
+
+    /// The (system, component) the message is addressed to, 0 where it has no such field
+    /// (PX4's `forward_message` reads them the same way).
+    pub fn target(&self) -> (u8, u8) {
+        let (s, c) = match self {
+            AnyMessage::Common(m) => (m.target_system_id(), m.target_component_id()),
+            AnyMessage::Rcaapf(m) => (m.target_system_id(), m.target_component_id()),
+        };
+        (s.unwrap_or(0), c.unwrap_or(0))
+    }
 }
 
 impl From<common::MavMessage> for AnyMessage {

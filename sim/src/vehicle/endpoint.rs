@@ -406,10 +406,15 @@ impl VehicleEndpoint {
         for f in &frames {
             self.stats.frames_in += 1;
             // MAVLink routing as PX4 does with forwarding on: frames from other components
-            // (a companion, a second GCS) go out on the other links too.
+            // (a companion, a second GCS) go out on the other links too, except those
+            // addressed to this autopilot itself (PX4's `forward_message` keeps them: a
+            // companion's MISSION_ACK closing its mission download, forwarded to the GCS
+            // link, was taken there for the answer to the GCS's own upload).
             let forward = (f.header.system_id, f.header.component_id) != (SYSTEM_ID, COMPONENT_ID)
                 && self.links > 1
-                && f.message.is_ok();
+                && f.message
+                    .as_ref()
+                    .is_ok_and(|m| m.target() != (SYSTEM_ID, COMPONENT_ID));
             if forward || self.tlog.is_some() {
                 // One copy, into a recycled buffer, for the tlog and the forward.
                 let mut out = self.buffer();
