@@ -428,9 +428,14 @@ class Link:
         tries = 0
         while True:
             try:
+                # Only the vehicle's answers to us, as a ground station takes them: another
+                # component's mission traffic (a companion's download) is not ours.
                 msg = self.recv({"MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"},
-                                lambda r: r.mission_type == mission_type, step_timeout,
-                                "MISSION_REQUEST(_INT)/MISSION_ACK during upload")
+                                lambda r: r.mission_type == mission_type
+                                and r.get_srcSystem() == VEHICLE_SYSID
+                                and r.get_srcComponent() == VEHICLE_COMPID
+                                and r.target_system in (0, self.m.source_system),
+                                step_timeout, "MISSION_REQUEST(_INT)/MISSION_ACK during upload")
             except LinkTimeout:
                 tries += 1
                 if tries > retries:
