@@ -318,17 +318,20 @@ fn armed_in_loiter_on_the_ground_it_stays_there_as_the_estimate_sinks() {
     );
 }
 
-/// Arms at 3 s, takes off to `alt_m` at 4 s and flies to 25 s: the truth's highest and final
-/// altitude (m) and the estimate's height error on the ground just before arming (m).
-fn takeoff_to(cfg: SimConfig, alt_m: f64) -> (f64, f64, f64) {
+/// Arms at 3 s, takes off to `alt_m` at 4 s and flies to `until_s`, calling `each` after
+/// every step (before that step's arming or take-off command): the simulation at the end.
+fn fly_takeoff(
+    cfg: SimConfig,
+    alt_m: f64,
+    until_s: f64,
+    mut each: impl FnMut(&mut Simulation),
+) -> Simulation {
     let mut sim = Simulation::new(cfg).unwrap();
     let (mut armed, mut commanded) = (false, false);
-    let mut ground_err_m = f64::NAN;
-    let mut highest_m: f64 = 0.0;
-    while sim.time().as_secs_f64() < 25.0 && sim.step().is_none() {
+    while sim.time().as_secs_f64() < until_s && sim.step().is_none() {
+        each(&mut sim);
         let t = sim.time().as_secs_f64();
         if !armed && t >= 3.0 {
-            ground_err_m = sim.autopilot().estimate().pos_ned_m.z - sim.truth().pos_ned_m.z;
             sim.autopilot_mut().arm(false).expect("arms");
             armed = true;
         }
@@ -336,8 +339,21 @@ fn takeoff_to(cfg: SimConfig, alt_m: f64) -> (f64, f64, f64) {
             sim.autopilot_mut().takeoff(Some(alt_m)).expect("takes off");
             commanded = true;
         }
-        highest_m = highest_m.max(-sim.truth().pos_ned_m.z);
     }
+    sim
+}
+
+/// [`fly_takeoff`] to 25 s: the truth's highest and final altitude (m) and the estimate's
+/// height error on the ground just before arming (m).
+fn takeoff_to(cfg: SimConfig, alt_m: f64) -> (f64, f64, f64) {
+    let mut ground_err_m = f64::NAN;
+    let mut highest_m: f64 = 0.0;
+    let sim = fly_takeoff(cfg, alt_m, 25.0, |sim| {
+        if !sim.autopilot().armed() {
+            ground_err_m = sim.autopilot().estimate().pos_ned_m.z - sim.truth().pos_ned_m.z;
+        }
+        highest_m = highest_m.max(-sim.truth().pos_ned_m.z);
+    });
     (highest_m, -sim.truth().pos_ned_m.z, ground_err_m)
 }
 
@@ -345,17 +361,9 @@ fn takeoff_to(cfg: SimConfig, alt_m: f64) -> (f64, f64, f64) {
 fn a_gps_altitude_wrong_from_the_first_fix_does_not_move_the_height() {
     // Given a GPS that reads 10 m too high from the start (a fault injected before take-off,
     // or the receiver's slow error at its worst), against the same flight without it
-    let free = load("no_fault.toml");
-    let mut cfg = free.clone();
-    cfg.faults = vec![GpsFault::Offset {
-        onset_s: 0.0,
-        north_m: 0.0,
-        east_m: 0.0,
-        down_m: -10.0,
-    }];
     // When the vehicle arms on the ground and takes off to 2.5 m
-    let (highest_m, final_m, ground_err_m) = takeoff_to(cfg, 2.5);
-    let (free_highest_m, free_final_m, free_ground_err_m) = takeoff_to(free, 2.5);
+    let (highest_m, final_m, ground_err_m) = takeoff_to(with_height_offset(-10.0, 0.0), 2.5);
+    let (free_highest_m, free_final_m, free_ground_err_m) = takeoff_to(load("no_fault.toml"), 2.5);
     // Then the height starts from the baro and the GPS's offset goes into its bias (EKF2's
     // baro height reference): the estimate on the ground and the flight are those without
     // the fault (before, the estimate sat 3.9 m up, above the take-off altitude, and the
@@ -374,21 +382,8 @@ fn a_gps_altitude_wrong_from_the_first_fix_does_not_move_the_height() {
 /// Takes off to 20 m (armed at 3 s, take-off at 4 s) and hovers to `until_s`, calling `act`
 /// after each step: the estimate's height error (m, down) at the end, and when GPS height
 /// was last fused (s).
-fn hover_height(cfg: SimConfig, until_s: f64, mut act: impl FnMut(&mut Simulation)) -> (f64, f64) {
-    let mut sim = Simulation::new(cfg).unwrap();
-    let (mut armed, mut commanded) = (false, false);
-    while sim.time().as_secs_f64() < until_s && sim.step().is_none() {
-        let t = sim.time().as_secs_f64();
-        if !armed && t >= 3.0 {
-            sim.autopilot_mut().arm(false).expect("arms");
-            armed = true;
-        }
-        if !commanded && t >= 4.0 {
-            sim.autopilot_mut().takeoff(Some(20.0)).expect("takes off");
-            commanded = true;
-        }
-        act(&mut sim);
-    }
+fn hover_height(cfg: SimConfig, until_s: f64, act: impl FnMut(&mut Simulation)) -> (f64, f64) {
+    let sim = fly_takeoff(cfg, 20.0, until_s, act);
     assert!(
         -sim.truth().pos_ned_m.z > 15.0,
         "{:?}",

@@ -480,6 +480,18 @@ impl Estimator {
         self.update_validity(p);
     }
 
+    /// At position initialisation (a first GPS fix or external position): the height from
+    /// the reference, the baro (EKF2 likewise), when it has been read; and no history, as the
+    /// states before this one are not positions (the delayed fusion of the next fixes measured
+    /// against them, and the GPS height bias started from the uninitialised height's zero).
+    fn start_height_and_history(&mut self, p: &EstimatorParams) {
+        if let Some(alt_m) = self.last_baro_alt_m {
+            self.kf[2].x.x = -alt_m;
+            self.kf[2].p[(0, 0)] = p.baro_noise.powi(2);
+        }
+        self.history.clear();
+    }
+
     fn update_validity(&mut self, p: &EstimatorParams) {
         let valid = self
             .last_h_aiding
@@ -542,16 +554,7 @@ impl Estimator {
                         0.25,
                     );
                 }
-                // The height starts from the reference, the baro (EKF2 likewise), when it
-                // has been read.
-                if let Some(alt_m) = self.last_baro_alt_m {
-                    self.kf[2].x.x = -alt_m;
-                    self.kf[2].p[(0, 0)] = p.baro_noise.powi(2);
-                }
-                // The states before this one are not positions: the delayed fusion of the
-                // next fixes must not measure against them (the GPS height bias started from
-                // the uninitialised height's zero).
-                self.history.clear();
+                self.start_height_and_history(p);
                 self.prev_vel = s.vel_ned_m_s;
                 self.initialised_pos = true;
                 self.last_h_aiding = Some(s.time);
@@ -645,20 +648,19 @@ impl Estimator {
             // height for minutes with the bias frozen and the restart never due.
             let r = s.epv_m.max(p.gps_p_noise).powi(2);
             let z_m = s.pos_ned_m.z - x_del[2].x;
-            let restart = self.gps_hgt_bias.is_none_or(|b| b.stopped(s.time));
-            if restart {
-                self.gps_hgt_bias = Some(HeightBias::new(z_m, r, s.time));
+            let fresh = HeightBias::new(z_m, r, s.time);
+            let bias = self.gps_hgt_bias.get_or_insert(fresh);
+            if bias.stopped(s.time) {
+                *bias = fresh;
             }
-            if let Some(bias) = self.gps_hgt_bias.as_mut() {
-                let nu = z_m - bias.bias_m;
-                let r_h = r + bias.var_m2;
-                let bias_took = bias.fuse(z_m, r + self.kf[2].p[(0, 0)], r, s.time);
-                if nu * nu <= p.gps_p_gate.powi(2) * self.kf[2].s(0, r_h) {
-                    self.kf[2].update(0, nu, r_h);
-                    self.gps.last_hgt_fused = Some(s.time);
-                    if bias_took {
-                        bias.last_fused = s.time;
-                    }
+            let nu = z_m - bias.bias_m;
+            let r_h = r + bias.var_m2;
+            let bias_took = bias.fuse(z_m, r + self.kf[2].p[(0, 0)], r, s.time);
+            if nu * nu <= p.gps_p_gate.powi(2) * self.kf[2].s(0, r_h) {
+                self.kf[2].update(0, nu, r_h);
+                self.gps.last_hgt_fused = Some(s.time);
+                if bias_took {
+                    bias.last_fused = s.time;
                 }
             }
         }
@@ -688,12 +690,7 @@ impl Estimator {
                         1.0,
                     );
                 }
-                // As from a first GPS fix: the height from the baro reference, no history.
-                if let Some(alt_m) = self.last_baro_alt_m {
-                    self.kf[2].x.x = -alt_m;
-                    self.kf[2].p[(0, 0)] = p.baro_noise.powi(2);
-                }
-                self.history.clear();
+                self.start_height_and_history(p);
                 self.initialised_pos = true;
                 self.last_h_aiding = Some(time);
                 return true;
