@@ -5,10 +5,10 @@
 
 use mavlink::dialects::common::MavMessage as M;
 use nalgebra::Vector2;
+use rcaapf_mav::codec::{self, AnyMessage};
 use rcaapf_sim::headless::{Judge, Summary, TruthLog};
 use rcaapf_sim::mission::MissionItem;
 use rcaapf_sim::runner::{Outcome, SimConfig, Simulation};
-use rcaapf_sim::vehicle::codec::{self, AnyMessage};
 use rcaapf_sim::vehicle::endpoint::VehicleEndpoint;
 
 use crate::companion::link::{Outbox, PendingCommand, Progress, Upload};
@@ -312,7 +312,7 @@ pub fn mission_goal(sim: &Simulation) -> Option<Vector2<f64>> {
         {
             goal = Some(
                 frame
-                    .to_ned(rcaapf_sim::geo::GeoPoint::new(*lat, *lon, home.alt_m))
+                    .to_ned(rcaapf_mav::geo::GeoPoint::new(*lat, *lon, home.alt_m))
                     .xy(),
             );
         }

@@ -9,7 +9,7 @@
 use mavlink::dialects::common::MavMessage as M;
 use rcaapf::companion::{CompanionConfig, Event};
 use rcaapf::fly::{fly, FlyLogs, FlyReport};
-use rcaapf_sim::vehicle::codec::{self, AnyMessage, Frame};
+use rcaapf_mav::codec::{self, AnyMessage, Frame};
 
 fn default_config() -> rcaapf_sim::runner::SimConfig {
     rcaapf::cli::sim::load_config(None)

@@ -117,7 +117,7 @@ impl World {
         }
     }
 
-    fn rss(&mut self, t: f64, ds: f64) -> Vec<(u32, f64)> {
+    fn rss(&mut self, t: f64, ds: f64) -> Vec<(u8, f64)> {
         let rho = (-ds / 20.0f64).exp();
         let k = (1.0 - rho * rho).sqrt();
         let p = Truth::pos(t);

@@ -5,6 +5,8 @@
 # nothing else.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# The onboard companion alone (no simulator linked; tests/companion_standalone.rs checks the graph).
+cargo build --release --locked --no-default-features
 cargo test --release --workspace --locked
 
 # Ground-station tests, in a venv (.venv, gitignored) made with the machine's python3 and the

@@ -132,7 +132,7 @@ impl Judge {
             {
                 path_ne.push(
                     frame
-                        .to_ned(crate::geo::GeoPoint::new(*lat, *lon, home.alt_m))
+                        .to_ned(rcaapf_mav::geo::GeoPoint::new(*lat, *lon, home.alt_m))
                         .xy(),
                 );
             }
@@ -185,7 +185,7 @@ impl Judge {
                 let d = self
                     .path_ne
                     .windows(2)
-                    .map(|w| crate::world::segment_distance(&p, &w[0], &w[1]))
+                    .map(|w| rcaapf_mav::world::segment_distance(&p, &w[0], &w[1]))
                     .fold(f64::INFINITY, f64::min);
                 self.track_ref = Some(DistanceAnchor {
                     pos_ne_m: p,

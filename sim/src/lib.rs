@@ -1,8 +1,10 @@
-//! rcaapf-sim: the quadcopter SITL core.
+//! rcaapf-sim: the quadcopter SITL core. The map it flies in (obstacles, GBS sites, area), the
+//! MAVLink dialect and codec and the WGS84/NED conversions come from `rcaapf-mav`, which the
+//! companion shares.
 //!
 //! Layers, each without I/O: [`dynamics`] (rigid body + motors, RK4), [`control`] (PX4-style
 //! cascade), [`sensors`] (IMU, baro, magnetometer, GPS, radio RSS), [`faults`] (GPS permanent
-//! faults), [`world`] (obstacles, GBS sites, area), [`autopilot`] (estimator, navigator,
+//! faults), [`autopilot`] (estimator, navigator,
 //! controller wiring), [`runner`] (deterministic lockstep). Files are parsed from strings
 //! ([`plan`], [`scenario`]); the binary reads them.
 
@@ -14,7 +16,6 @@ pub mod autopilot;
 pub mod control;
 pub mod dynamics;
 pub mod faults;
-pub mod geo;
 pub mod headless;
 pub mod mission;
 pub mod params;
@@ -24,4 +25,3 @@ pub mod scenario;
 pub mod sensors;
 pub mod time;
 pub mod vehicle;
-pub mod world;

@@ -3,7 +3,7 @@
 //! Positions are WGS84 with altitude relative to home (MAV_FRAME_GLOBAL_RELATIVE_ALT), the
 //! frame QGroundControl plans in; `None` lat/lon means "where the vehicle is" (MAVLink NaN).
 
-use crate::geo::GeoPoint;
+use rcaapf_mav::geo::GeoPoint;
 
 /// MAVLink command ids of the supported items.
 pub mod cmd {

@@ -4,9 +4,9 @@
 
 use serde_json::Value;
 
-use crate::geo::{GeoPoint, LocalFrame};
 use crate::mission::{frame, MissionItem, RawItem};
-use crate::world::Obstacle;
+use rcaapf_mav::geo::{GeoPoint, LocalFrame};
+use rcaapf_mav::world::Obstacle;
 
 /// A geofence zone in WGS84.
 #[derive(Debug, Clone, PartialEq)]

@@ -8,7 +8,6 @@ use rand_chacha::ChaCha8Rng;
 use crate::autopilot::{Autopilot, FlightMode};
 use crate::dynamics::{Airframe, Dynamics, RigidBodyState};
 use crate::faults::{GpsFault, GpsFaultInjector};
-use crate::geo::GeoPoint;
 use crate::mission::MissionItem;
 use crate::params::AutopilotParams;
 use crate::sensors::{
@@ -16,7 +15,8 @@ use crate::sensors::{
     ImuSample, Mag, MagParams, Radio, RadioParams, RssReading,
 };
 use crate::time::{Periodic, SimTime};
-use crate::world::World;
+use rcaapf_mav::geo::GeoPoint;
+use rcaapf_mav::world::World;
 
 /// Wind: a constant part plus Gauss-Markov gusts per axis.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -218,7 +218,7 @@ pub struct Simulation {
     /// The last exact clearance (None before the first step): the step takes it again only
     /// when its lower bound comes within [`CLEARANCE_BOUND_MARGIN_M`] of a collision.
     clearance_ref: Option<DistanceAnchor>,
-    /// [`crate::world::Obstacle::bounding_circle`] of each of `config.world`'s obstacles, taken
+    /// [`rcaapf_mav::world::Obstacle::bounding_circle`] of each of `config.world`'s obstacles, taken
     /// at [`Simulation::new`] (the world is fixed for a run): the per-step clearance skips the
     /// obstacles that cannot be the nearest, with the same result.
     obstacle_bounds: Vec<Option<(nalgebra::Vector2<f64>, f64)>>,

@@ -9,11 +9,11 @@ use nalgebra::{Vector2, Vector3};
 
 use crate::dynamics::{Airframe, AIR_DENSITY_KG_M3};
 use crate::faults::GpsFault;
-use crate::geo::{GeoPoint, LocalFrame};
 use crate::plan::{Plan, PlanError};
 use crate::runner::{SimConfig, WindParams};
 use crate::sensors::{BaroParams, GpsParams, ImuParams, MagParams, RadioParams};
-use crate::world::{Area, Gbs, World};
+use rcaapf_mav::geo::{GeoPoint, LocalFrame};
+use rcaapf_mav::world::{Area, Gbs, PathLoss, World};
 
 /// A ground base station as written in a scenario: local (north/east) or WGS84 (lat/lon).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -319,8 +319,10 @@ impl Scenario {
                 Gbs {
                     id: g.id,
                     pos_ned_m: Vector3::new(ne.x, ne.y, -g.up_m),
-                    p0_dbm: g.p0_dbm,
-                    alpha: g.alpha,
+                    path_loss: PathLoss {
+                        p0_dbm: g.p0_dbm,
+                        alpha: g.alpha,
+                    },
                 }
             })
             .collect();
@@ -358,15 +360,15 @@ impl Scenario {
                 }
                 for o in &obstacles {
                     match o {
-                        crate::world::Obstacle::Circle { center_ne_m, .. } => {
+                        rcaapf_mav::world::Obstacle::Circle { center_ne_m, .. } => {
                             pts.push(*center_ne_m)
                         }
-                        crate::world::Obstacle::Polygon { vertices_ne_m } => {
+                        rcaapf_mav::world::Obstacle::Polygon { vertices_ne_m } => {
                             pts.extend(vertices_ne_m.iter().copied())
                         }
                     }
                 }
-                let (lo, hi) = crate::world::padded_bounds(&pts, 100.0)
+                let (lo, hi) = rcaapf_mav::world::padded_bounds(&pts, 100.0)
                     .unwrap_or((Vector2::zeros(), Vector2::zeros()));
                 Area {
                     north_min_m: lo.x,

@@ -5,10 +5,10 @@
 mod common;
 
 use nalgebra::Vector2;
+use rcaapf_mav::world::{segment_distance, Obstacle};
 use rcaapf_sim::headless::run_headless;
 use rcaapf_sim::mission::MissionItem;
 use rcaapf_sim::runner::{Outcome, Simulation};
-use rcaapf_sim::world::{segment_distance, Obstacle};
 
 use common::{config, wp};
 

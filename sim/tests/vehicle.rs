@@ -5,8 +5,8 @@ mod common;
 
 use mavlink::dialects::common::{self as c, MavMessage as M};
 use num_traits::FromPrimitive;
+use rcaapf_mav::codec::{self, AnyMessage};
 use rcaapf_sim::runner::Simulation;
-use rcaapf_sim::vehicle::codec::{self, AnyMessage};
 use rcaapf_sim::vehicle::endpoint::VehicleEndpoint;
 
 /// A scripted ground station on link 0.
@@ -167,7 +167,7 @@ impl Gcs {
 }
 
 fn wp_item(seq: u16, north: f64, east: f64, alt: f32) -> c::MISSION_ITEM_INT_DATA {
-    let g = rcaapf_sim::geo::LocalFrame::new(common::home())
+    let g = rcaapf_mav::geo::LocalFrame::new(common::home())
         .to_geo(nalgebra::Vector3::new(north, east, 0.0));
     c::MISSION_ITEM_INT_DATA {
         param1: 0.0,
@@ -670,11 +670,13 @@ fn rss_readings_turned_off_on_one_link_keep_coming_on_the_other() {
     // are per link, as PX4's are); link 1 keeps them all.
     let mut cfg = common::config(vec![]);
     for (id, n, e) in [(1u8, 100.0, 0.0), (2, 0.0, 120.0)] {
-        cfg.world.gbs.push(rcaapf_sim::world::Gbs {
+        cfg.world.gbs.push(rcaapf_mav::world::Gbs {
             id,
             pos_ned_m: nalgebra::Vector3::new(n, e, -10.0),
-            p0_dbm: -30.0,
-            alpha: 2.5,
+            path_loss: rcaapf_mav::world::PathLoss {
+                p0_dbm: -30.0,
+                alpha: 2.5,
+            },
         });
     }
     let mut sim = Simulation::new(cfg).unwrap();

@@ -5,5 +5,6 @@
 //! campaign seed and the world's identity (not from a shared stream), so the thread that happens
 //! to run it does not matter. Only the compute times vary from run to run.
 
+#[cfg(feature = "sim")]
 pub mod faults;
 pub mod table1;

@@ -18,9 +18,9 @@ use std::time::Instant;
 
 use mavlink::dialects::common::{self as c, MavMessage as M};
 use num_traits::FromPrimitive;
+use rcaapf_mav::codec;
 use rcaapf_sim::headless::run_headless;
 use rcaapf_sim::runner::{Outcome, SimConfig, Simulation};
-use rcaapf_sim::vehicle::codec;
 use rcaapf_sim::vehicle::endpoint::VehicleEndpoint;
 
 use crate::companion::link::Outbox;

@@ -9,9 +9,9 @@ use std::time::{Duration, Instant};
 use anyhow::Context as _;
 use mavlink::dialects::common::{self as c, MavMessage as M};
 use num_traits::FromPrimitive;
+use rcaapf_mav::codec::{self, AnyMessage};
 use rcaapf_sim::headless::run_headless;
 use rcaapf_sim::runner::Simulation;
-use rcaapf_sim::vehicle::codec::{self, AnyMessage};
 
 use super::serve::{self, LinkSpec};
 
@@ -84,8 +84,8 @@ impl Client {
         None
     }
 
-    fn upload(&mut self, home: rcaapf_sim::geo::GeoPoint, n: u16) -> anyhow::Result<f64> {
-        let frame = rcaapf_sim::geo::LocalFrame::new(home);
+    fn upload(&mut self, home: rcaapf_mav::geo::GeoPoint, n: u16) -> anyhow::Result<f64> {
+        let frame = rcaapf_mav::geo::LocalFrame::new(home);
         let t0 = Instant::now();
         self.send(M::MISSION_COUNT(c::MISSION_COUNT_DATA {
             count: n,
@@ -109,8 +109,8 @@ impl Client {
                     ));
                     self.send(M::MISSION_ITEM_INT(c::MISSION_ITEM_INT_DATA {
                         param4: f32::NAN,
-                        x: rcaapf_sim::geo::units::deg_to_e7(g.lat_deg),
-                        y: rcaapf_sim::geo::units::deg_to_e7(g.lon_deg),
+                        x: rcaapf_mav::geo::units::deg_to_e7(g.lat_deg),
+                        y: rcaapf_mav::geo::units::deg_to_e7(g.lon_deg),
                         z: 20.0,
                         seq,
                         command: e(16),

@@ -20,6 +20,7 @@ pub enum CampaignCommand {
     /// Full missions under drawn GPS faults (offset, drift, freeze, delay, dropout, noise,
     /// intermittent) with the companion, per kind: success, collision, detection, delay,
     /// navigation error, runs per second.
+    #[cfg(feature = "sim")]
     Faults(FaultsArgs),
 }
 
@@ -72,6 +73,7 @@ pub struct Table1Args {
 pub fn run(cmd: CampaignCommand) -> anyhow::Result<ExitCode> {
     match cmd {
         CampaignCommand::Table1(args) => table1_cmd(args),
+        #[cfg(feature = "sim")]
         CampaignCommand::Faults(args) => faults_cmd(args),
     }
 }
@@ -222,6 +224,7 @@ fn table1_cmd(args: Table1Args) -> anyhow::Result<ExitCode> {
 }
 
 /// Arguments of `rcaapf campaign faults`.
+#[cfg(feature = "sim")]
 #[derive(clap::Args, Debug)]
 pub struct FaultsArgs {
     /// Draws per fault kind (each a full mission; doubled by --no-recovery-too). The default
@@ -257,6 +260,7 @@ pub struct FaultsArgs {
     pub companion_config: Option<PathBuf>,
 }
 
+#[cfg(feature = "sim")]
 fn faults_cmd(args: FaultsArgs) -> anyhow::Result<ExitCode> {
     use crate::campaign::faults::{self as fc, FaultCampaignConfig, FaultKind, FaultRanges};
     anyhow::ensure!(args.runs > 0, "--runs must be at least 1");

@@ -21,7 +21,7 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
-use rcaapf_sim::vehicle::codec;
+use rcaapf_mav::codec;
 use tokio::net::UdpSocket;
 
 use crate::companion::{Companion, CompanionConfig};

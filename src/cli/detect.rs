@@ -23,19 +23,7 @@ use crate::detect::monitor::{GpsMonitor, MonitorParams};
 use crate::detect::stats::cusum_delay_limit_samples;
 use crate::detect::Alarm;
 use crate::localize::nav::{GpsFix, ImuInput, NavInit, NavParams};
-use crate::localize::{solve, Estimator, Gbs, PathLoss, RssEpoch, RssReading, SolveParams};
-
-/// The localize crate's GBS from the simulator's.
-pub fn gbs_from_sim(g: &rcaapf_sim::world::Gbs) -> Gbs {
-    Gbs {
-        id: g.id as u32,
-        pos_ned_m: g.pos_ned_m,
-        path_loss: PathLoss {
-            p0_dbm: g.p0_dbm,
-            alpha: g.alpha,
-        },
-    }
-}
+use crate::localize::{solve, Estimator, Gbs, RssEpoch, RssReading, SolveParams};
 
 /// Navigation-filter parameters matched to a simulator configuration's sensor models (what a
 /// user would copy from the receiver's and the radio's data sheets).
@@ -103,7 +91,7 @@ pub fn monitor_flight(
     max_s: f64,
 ) -> anyhow::Result<FlightReport> {
     let nav_params = nav_params_for(&config);
-    let gbs: Vec<Gbs> = config.world.gbs.iter().map(gbs_from_sim).collect();
+    let gbs: Vec<Gbs> = config.world.gbs.clone();
     let radio = config.radio.clone();
     let mut sim =
         Simulation::new(config).map_err(|e| anyhow::anyhow!("simulator configuration: {}", e.0))?;
@@ -113,7 +101,7 @@ pub fn monitor_flight(
     let mut last_imu_t = None;
     let mut last_baro_t = None;
     let mut last_fix_s = -1e9;
-    let mut latest_rss: HashMap<u32, f64> = HashMap::new();
+    let mut latest_rss: HashMap<u8, f64> = HashMap::new();
     let mut first_monitored = None;
     let solve_params = SolveParams::default();
     loop {
@@ -167,10 +155,10 @@ pub fn monitor_flight(
             }
         }
         if !sim.new_rss().is_empty() {
-            let readings: Vec<(u32, f64)> = sim
+            let readings: Vec<(u8, f64)> = sim
                 .new_rss()
                 .iter()
-                .map(|r| (r.gbs_id as u32, r.rss_dbm))
+                .map(|r| (r.gbs_id, r.rss_dbm))
                 .collect();
             for (id, v) in &readings {
                 latest_rss.insert(*id, *v);
@@ -612,7 +600,7 @@ pub fn run(args: DetectArgs) -> anyhow::Result<ExitCode> {
     let (config, gbs) = match &args.scenario {
         Some(p) => {
             let c = load_scenario(p)?;
-            let g: Vec<Gbs> = c.world.gbs.iter().map(gbs_from_sim).collect();
+            let g: Vec<Gbs> = c.world.gbs.clone();
             (Some(c), g)
         }
         None => (None, Vec::new()),
@@ -630,7 +618,7 @@ pub fn run(args: DetectArgs) -> anyhow::Result<ExitCode> {
         };
         idx.insert(name, i);
     }
-    let rss_cols: Vec<(u32, usize)> = gbs
+    let rss_cols: Vec<(u8, usize)> = gbs
         .iter()
         .filter_map(|g| {
             cols.iter()
@@ -763,7 +751,7 @@ pub fn run(args: DetectArgs) -> anyhow::Result<ExitCode> {
                 m.on_baro(t, b);
             }
         }
-        let readings: Vec<(u32, f64)> = rss_cols
+        let readings: Vec<(u8, f64)> = rss_cols
             .iter()
             .filter_map(|(id, i)| {
                 fields

@@ -10,8 +10,8 @@ use crate::companion::CompanionConfig;
 use crate::fly::{fly, FlyLogs, FlyReport};
 use anyhow::Context as _;
 use nalgebra::Vector2;
+use rcaapf_mav::world::{Obstacle, World};
 use rcaapf_sim::faults::GpsFault;
-use rcaapf_sim::world::{Obstacle, World};
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct FlyArgs {

@@ -32,7 +32,8 @@ pub struct LocalizeArgs {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct GbsIn {
-    id: u32,
+    /// 0-255, as the RCAAPF_RSS and RCAAPF_GBS messages carry it.
+    id: u8,
     north_m: f64,
     east_m: f64,
     up_m: f64,
@@ -46,7 +47,7 @@ struct GbsIn {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RssIn {
-    gbs: u32,
+    gbs: u8,
     rss_dbm: f64,
 }
 
@@ -135,7 +136,7 @@ fn parse_input(file: &Path, text: &str) -> anyhow::Result<Problem> {
         .map_err(|e: String| anyhow::anyhow!("{}: field `estimator`: {e}", file.display()))?;
     let sigma_db = positive(file, "sigma_db", input.sigma_db)?;
     let uav_up_m = finite(file, "uav_up_m", input.uav_up_m)?;
-    let mut sites: HashMap<u32, (Gbs, f64)> = HashMap::new();
+    let mut sites: HashMap<u8, (Gbs, f64)> = HashMap::new();
     for (i, g) in input.gbs.iter().enumerate() {
         let f = |name: &str| format!("gbs[{i}].{name}");
         let gbs = Gbs {
@@ -285,7 +286,7 @@ fn field(n: usize) -> Vec<Gbs> {
         .take(n)
         .enumerate()
         .map(|(k, &(nn, e, d, p0, a))| Gbs {
-            id: k as u32 + 1,
+            id: k as u8 + 1,
             pos_ned_m: Vector3::new(nn, e, d),
             path_loss: PathLoss {
                 p0_dbm: p0,

@@ -1,14 +1,21 @@
 //! Command-line front ends: each subcommand reads its files here, at the edge, and hands plain
 //! values to the math crates.
 
+#[cfg(feature = "sim")]
 pub mod bench_campaign;
+#[cfg(feature = "sim")]
 pub mod bench_fly;
+#[cfg(feature = "sim")]
 pub mod bench_mavlink;
 pub mod campaign;
 pub mod companion;
+#[cfg(feature = "sim")]
 pub mod detect;
+#[cfg(feature = "sim")]
 pub mod fly;
 pub mod localize;
 pub mod plan;
+#[cfg(feature = "sim")]
 pub mod serve;
+#[cfg(feature = "sim")]
 pub mod sim;

@@ -4,7 +4,7 @@
 
 use mavlink::dialects::common::{self as c, MavMessage as M};
 use num_traits::FromPrimitive;
-use rcaapf_sim::vehicle::codec::{self, AnyMessage};
+use rcaapf_mav::codec::{self, AnyMessage};
 
 pub(crate) fn e<T: FromPrimitive + Default>(v: u32) -> T {
     T::from_u32(v).unwrap_or_default()
@@ -381,8 +381,8 @@ pub fn waypoint_item(
         param2: params[1],
         param3: params[2],
         param4: params[3],
-        x: rcaapf_sim::geo::units::deg_to_e7(lat_deg),
-        y: rcaapf_sim::geo::units::deg_to_e7(lon_deg),
+        x: rcaapf_mav::geo::units::deg_to_e7(lat_deg),
+        y: rcaapf_mav::geo::units::deg_to_e7(lon_deg),
         z: alt_rel_m,
         seq: 0,
         command: e(command as u32),

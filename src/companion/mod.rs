@@ -33,10 +33,10 @@ use std::collections::{BTreeMap, VecDeque};
 use mavlink::dialects::common::{self as c, MavMessage as M};
 use mavlink::MessageData;
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
-use rcaapf_sim::geo::{units, GeoPoint, LocalFrame};
-use rcaapf_sim::vehicle::codec::{self, AnyMessage};
-use rcaapf_sim::vehicle::dialect;
-use rcaapf_sim::world::Obstacle;
+use rcaapf_mav::codec::{self, AnyMessage};
+use rcaapf_mav::dialect;
+use rcaapf_mav::geo::{units, GeoPoint, LocalFrame};
+use rcaapf_mav::world::Obstacle;
 
 use crate::detect::air_data::{WindStep, WindStepParams};
 use crate::detect::monitor::{GpsMonitor, MonitorParams};
@@ -299,7 +299,7 @@ pub struct Companion {
     last_imu_us: Option<u64>,
     last_baro_alt: Option<f64>,
     last_gps_us: Option<u64>,
-    rss_batch: Option<(u64, Vec<(u32, f64)>)>,
+    rss_batch: Option<(u64, Vec<(u8, f64)>)>,
     vehicle_seen: bool,
     armed: bool,
     landed_state: u8,
@@ -555,15 +555,13 @@ impl Companion {
             dialect::MavMessage::RCAAPF_RSS(r) => {
                 self.advance_time(r.time_usec);
                 match self.rss_batch.as_mut() {
-                    Some((t, v)) if *t == r.time_usec => {
-                        v.push((r.gbs_id as u32, r.rss_dbm as f64))
-                    }
+                    Some((t, v)) if *t == r.time_usec => v.push((r.gbs_id, r.rss_dbm as f64)),
                     _ => {
                         self.flush_rss();
                         // Room for one reading per GBS (the batch is an epoch's readings).
                         let mut readings =
                             Vec::with_capacity(self.gbs_count.map_or(1, usize::from).max(1));
-                        readings.push((r.gbs_id as u32, r.rss_dbm as f64));
+                        readings.push((r.gbs_id, r.rss_dbm as f64));
                         self.rss_batch = Some((r.time_usec, readings));
                     }
                 }
@@ -859,7 +857,7 @@ impl Companion {
         self.gbs
             .values()
             .map(|g| Gbs {
-                id: g.gbs_id as u32,
+                id: g.gbs_id,
                 pos_ned_m: Vector3::new(g.north_m as f64, g.east_m as f64, -(g.up_m as f64)),
                 path_loss: PathLoss {
                     p0_dbm: g.p0_dbm as f64,
@@ -1323,7 +1321,7 @@ impl Companion {
                 Obstacle::Polygon { vertices_ne_m } => pts.extend(vertices_ne_m.iter().copied()),
             }
         }
-        let (lo, hi) = rcaapf_sim::world::padded_bounds(&pts, 100.0)
+        let (lo, hi) = rcaapf_mav::world::padded_bounds(&pts, 100.0)
             .unwrap_or((Vector2::zeros(), Vector2::zeros()));
         Area {
             north_min_m: lo.x,
@@ -1484,7 +1482,7 @@ impl Companion {
         let nearest = self
             .plan_ne
             .windows(2)
-            .map(|w| rcaapf_sim::world::segment_distance(&p, &w[0], &w[1]))
+            .map(|w| rcaapf_mav::world::segment_distance(&p, &w[0], &w[1]))
             .enumerate()
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(i, _)| i);
@@ -1561,7 +1559,7 @@ impl Companion {
         let d = self
             .plan_ne
             .windows(2)
-            .map(|w| rcaapf_sim::world::segment_distance(&p, &w[0], &w[1]))
+            .map(|w| rcaapf_mav::world::segment_distance(&p, &w[0], &w[1]))
             .fold(f64::INFINITY, f64::min);
         d > 3.0 * sigma + 10.0
     }

@@ -286,7 +286,7 @@ impl GpsMonitor {
     }
 
     /// RSS readings `(gbs id, dBm)`, fused into the filter in dB.
-    pub fn on_rss(&mut self, t_s: f64, readings: Vec<(u32, f64)>) {
+    pub fn on_rss(&mut self, t_s: f64, readings: Vec<(u8, f64)>) {
         self.nav.push(NavInput::Rss { t_s, readings });
     }
 

@@ -38,18 +38,18 @@ pub enum LocalizeError {
     #[error("non-finite {what}{}", gbs_suffix(*.gbs_id))]
     NonFinite {
         what: &'static str,
-        gbs_id: Option<u32>,
+        gbs_id: Option<u8>,
     },
     /// A model parameter out of its range.
     #[error("invalid {what} = {value}{} (must be finite and > 0)", gbs_suffix(*.gbs_id))]
     InvalidParameter {
         what: &'static str,
-        gbs_id: Option<u32>,
+        gbs_id: Option<u8>,
         value: f64,
     },
     /// Two readings from the same GBS in one epoch.
     #[error("two readings from gbs {gbs_id} in one epoch")]
-    DuplicateGbs { gbs_id: u32 },
+    DuplicateGbs { gbs_id: u8 },
     /// All GBSs on one line: two mirror solutions, the position is ambiguous.
     #[error("GBSs are collinear: the position is ambiguous (two mirror solutions)")]
     CollinearGbs,
@@ -61,7 +61,7 @@ pub enum LocalizeError {
     NoConvergence { iterations: usize, at: Vector2<f64> },
 }
 
-fn gbs_suffix(id: Option<u32>) -> String {
+fn gbs_suffix(id: Option<u8>) -> String {
     id.map(|i| format!(" (gbs {i})")).unwrap_or_default()
 }
 

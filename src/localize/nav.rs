@@ -1974,7 +1974,7 @@ impl NavFilter {
     /// s_k + w_k` (eq. (4), `d_k` the 3-D distance of eq. (2)), one scalar update per reading,
     /// each gated at [`NavParams::rss_gate_sd`]. Returns how many were fused; readings of unknown
     /// GBSs or non-finite values are skipped.
-    pub fn fuse_rss(&mut self, readings: &[(u32, f64)]) -> usize {
+    pub fn fuse_rss(&mut self, readings: &[(u8, f64)]) -> usize {
         // Before the mixture's variance of a link changes: the pending samples' shadowing `Q`
         // is the variance in force while they were integrated. Then a due drag window
         // (DragParams::interval_s).
@@ -2106,7 +2106,7 @@ pub enum NavInput {
     /// A baro altitude, m up.
     Baro { t_s: f64, alt_m: f64 },
     /// RSS readings `(gbs id, dBm)`.
-    Rss { t_s: f64, readings: Vec<(u32, f64)> },
+    Rss { t_s: f64, readings: Vec<(u8, f64)> },
 }
 
 impl NavInput {

@@ -14,7 +14,7 @@ pub fn ring(n: usize, radius_m: f64, centre_ne_m: Vector2<f64>, path_loss: PathL
         .map(|k| {
             let a = std::f64::consts::TAU * k as f64 / n as f64;
             Gbs {
-                id: k as u32 + 1,
+                id: k as u8 + 1,
                 pos_ned_m: Vector3::new(
                     centre_ne_m.x + radius_m * a.cos(),
                     centre_ne_m.y + radius_m * a.sin(),

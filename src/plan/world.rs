@@ -9,7 +9,7 @@
 
 use std::fmt;
 
-pub use rcaapf_sim::world::Obstacle;
+pub use rcaapf_mav::world::Obstacle;
 
 use super::geometry::{
     dist_point_polygon, dist_point_segment, dist_segment_polygon, polygon_is_simple, signed_area2,
@@ -45,8 +45,8 @@ impl Area {
     }
 }
 
-impl From<&rcaapf_sim::world::Area> for Area {
-    fn from(a: &rcaapf_sim::world::Area) -> Self {
+impl From<&rcaapf_mav::world::Area> for Area {
+    fn from(a: &rcaapf_mav::world::Area) -> Self {
         Area {
             north_min_m: a.north_min_m,
             north_max_m: a.north_max_m,
@@ -287,7 +287,7 @@ impl World {
     /// # Errors
     /// As [`World::new`].
     pub fn from_sim(
-        world: &rcaapf_sim::world::World,
+        world: &rcaapf_mav::world::World,
         inflation: Inflation,
     ) -> Result<World, WorldError> {
         World::new(Area::from(&world.area), world.obstacles.clone(), inflation)

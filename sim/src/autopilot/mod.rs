@@ -18,11 +18,11 @@ use crate::control::{
     VehicleKinematics,
 };
 use crate::dynamics::{Airframe, GRAVITY_M_S2};
-use crate::geo::{GeoPoint, LocalFrame};
 use crate::mission::MissionItem;
 use crate::params::AutopilotParams;
 use crate::sensors::{BaroSample, GpsSolution, ImuSample, MagSample};
 use crate::time::{Periodic, SimTime};
+use rcaapf_mav::geo::{GeoPoint, LocalFrame};
 
 /// MAVLink MAV_LANDED_STATE.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

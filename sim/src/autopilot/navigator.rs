@@ -119,7 +119,7 @@ pub enum LocalItem {
 /// Resolves typed items into NED with the home frame; altitudes are relative to home.
 pub fn localize_mission(
     items: &[MissionItem],
-    frame: &crate::geo::LocalFrame,
+    frame: &rcaapf_mav::geo::LocalFrame,
     p: &AutopilotParams,
 ) -> Vec<LocalItem> {
     let home = frame.home();
@@ -153,7 +153,7 @@ pub fn localize_mission(
             MissionItem::Land { lat_lon_deg } => LocalItem::Land {
                 ne_m: lat_lon_deg.map(|(lat, lon)| {
                     frame
-                        .to_ned(crate::geo::GeoPoint::new(lat, lon, home.alt_m))
+                        .to_ned(rcaapf_mav::geo::GeoPoint::new(lat, lon, home.alt_m))
                         .xy()
                 }),
             },

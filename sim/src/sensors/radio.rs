@@ -15,7 +15,7 @@ use rand_chacha::ChaCha8Rng;
 use super::gauss;
 use crate::dynamics::RigidBodyState;
 use crate::time::SimTime;
-use crate::world::Gbs;
+use rcaapf_mav::world::Gbs;
 
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -71,7 +71,7 @@ pub fn los_probability(a: f64, b: f64, height_m: f64, horiz_m: f64) -> f64 {
 /// Mean RSS of eq. (4) without shadowing (dBm).
 pub fn mean_rss_dbm(gbs: &Gbs, pos_ned_m: &Vector3<f64>) -> f64 {
     let d = (pos_ned_m - gbs.pos_ned_m).norm().max(1.0);
-    gbs.p0_dbm - 10.0 * gbs.alpha * d.log10()
+    gbs.path_loss.p0_dbm - 10.0 * gbs.path_loss.alpha * d.log10()
 }
 
 /// Standard normal CDF (Abramowitz & Stegun 7.1.26, |error| < 1.5e-7).
@@ -184,8 +184,10 @@ mod tests {
         let gbs = Gbs {
             id: 1,
             pos_ned_m: Vector3::new(0.0, 0.0, 0.0),
-            p0_dbm: -30.0,
-            alpha: 2.0,
+            path_loss: rcaapf_mav::world::PathLoss {
+                p0_dbm: -30.0,
+                alpha: 2.0,
+            },
         };
         let params = RadioParams {
             los_model: false,
@@ -230,8 +232,10 @@ mod tests {
         let gbs = Gbs {
             id: 1,
             pos_ned_m: Vector3::zeros(),
-            p0_dbm: -30.0,
-            alpha: 2.0,
+            path_loss: rcaapf_mav::world::PathLoss {
+                p0_dbm: -30.0,
+                alpha: 2.0,
+            },
         };
         let params = RadioParams {
             corr_dist_m: 1.0,

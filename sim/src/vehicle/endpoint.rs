@@ -14,16 +14,16 @@ use mavlink::dialects::common::{self as c, MavMessage as M};
 use nalgebra::{Vector2, Vector3};
 use num_traits::FromPrimitive;
 
-use super::codec::{self, AnyMessage, DecodeError, Frame};
-use super::dialect;
 use super::transfer::{self, MissionStores};
 use crate::autopilot::{AutopilotEvent, CommandError, FlightMode, LandedState, Severity};
 use crate::control::PositionSetpoint;
 use crate::faults::GpsFault;
-use crate::geo::{units, GeoPoint};
 use crate::params::{ParamInfo, ParamTable, ParamType, ParamValue};
 use crate::runner::Simulation;
 use crate::time::SimTime;
+use rcaapf_mav::codec::{self, AnyMessage, DecodeError, Frame};
+use rcaapf_mav::dialect;
+use rcaapf_mav::geo::{units, GeoPoint};
 
 /// `command` returns this when it has sent the ACK itself (before a reply message).
 const ALREADY_ACKED: u32 = u32::MAX;
@@ -1681,8 +1681,8 @@ impl VehicleEndpoint {
                         north_m: g.pos_ned_m.x as f32,
                         east_m: g.pos_ned_m.y as f32,
                         up_m: -g.pos_ned_m.z as f32,
-                        p0_dbm: g.p0_dbm as f32,
-                        alpha: g.alpha as f32,
+                        p0_dbm: g.path_loss.p0_dbm as f32,
+                        alpha: g.path_loss.alpha as f32,
                         gbs_id: g.id,
                         count: gbs.len() as u8,
                     })

@@ -1,5 +1,3 @@
 //! The vehicle's MAVLink endpoint, sans-IO: datagrams in, frames out, on the simulation clock.
-pub mod codec;
-pub mod dialect;
 pub mod endpoint;
 pub mod transfer;

@@ -12,13 +12,13 @@
 use mavlink::dialects::common::{self as c, MavMessage as M};
 use num_traits::FromPrimitive;
 
-use super::codec::Frame;
 use super::endpoint::VehicleEndpoint;
-use crate::geo::units;
 use crate::mission::{cmd, MissionItem, RawItem};
 use crate::runner::Simulation;
 use crate::time::SimTime;
-use crate::world::Obstacle;
+use rcaapf_mav::codec::Frame;
+use rcaapf_mav::geo::units;
+use rcaapf_mav::world::Obstacle;
 
 pub const MISSION_ACCEPTED: u32 = 0;
 pub const MISSION_ERROR: u32 = 1;

@@ -2,10 +2,10 @@
 #![allow(dead_code)]
 
 use nalgebra::Vector3;
-use rcaapf_sim::geo::{GeoPoint, LocalFrame};
+use rcaapf_mav::geo::{GeoPoint, LocalFrame};
+use rcaapf_mav::world::{Area, World};
 use rcaapf_sim::mission::{MissionItem, RelPoint};
 use rcaapf_sim::runner::{SimConfig, Simulation};
-use rcaapf_sim::world::{Area, World};
 
 pub fn home() -> GeoPoint {
     GeoPoint::new(47.397742, 8.545594, 488.0)

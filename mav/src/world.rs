@@ -1,5 +1,6 @@
-//! The world: obstacles (vertical prisms of unlimited height, as geofence exclusions are),
-//! ground base stations and the area the flight must stay in. All in local NED metres.
+//! The world both sides know: obstacles (vertical prisms of unlimited height, as geofence
+//! exclusions are), ground base stations with their path-loss model (the paper's eqs. (2) and
+//! (4)), and the area the flight must stay in. All in local NED metres.
 
 use nalgebra::{Vector2, Vector3};
 
@@ -93,16 +94,99 @@ impl Obstacle {
     }
 }
 
-/// A ground base station: antenna position and its path-loss model (eq. (4)).
-#[derive(Debug, Clone, PartialEq)]
-pub struct Gbs {
-    pub id: u8,
-    /// Antenna position (NED, m; down negative above ground).
-    pub pos_ned_m: Vector3<f64>,
-    /// Received power at 1 m (dBm).
+/// `ln(10)`, which turns the dB slope `10 alpha log10(d)` into a natural-log one.
+pub const LN_10: f64 = std::f64::consts::LN_10;
+
+/// Smallest 3-D distance the model is evaluated at, metres. Eq. (4) is only meaningful beyond the
+/// 1 m reference distance; this floor just keeps `log10(d)` finite when the UAV sits on a GBS.
+pub const MIN_DISTANCE_M: f64 = 1e-3;
+
+/// The log-distance path-loss model of one GBS, eq. (4): `P = P0 - 10 alpha log10(d) + e`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathLoss {
+    /// Reference received power at `d0 = 1 m`, dBm (the paper's `P0`). Typical -30..-50 dBm.
     pub p0_dbm: f64,
-    /// Path-loss exponent.
+    /// Path-loss exponent (the paper's `alpha_k`), > 0. Measured air-to-ground: 1.5-4.1, mostly 2-2.5.
     pub alpha: f64,
+}
+
+impl Default for PathLoss {
+    fn default() -> Self {
+        Self {
+            p0_dbm: -30.0,
+            alpha: 2.0,
+        }
+    }
+}
+
+impl PathLoss {
+    /// Mean received power at 3-D distance `d_m`, eq. (4) without its error term, dBm.
+    pub fn mean_rss_dbm(&self, d_m: f64) -> f64 {
+        self.p0_dbm - 10.0 * self.alpha * d_m.max(MIN_DISTANCE_M).log10()
+    }
+
+    /// The paper's measurement function `q_RSS = -10 alpha log10(d)`, eq. (6), dB relative to `P0`.
+    pub fn q_db(&self, d_m: f64) -> f64 {
+        -10.0 * self.alpha * d_m.max(MIN_DISTANCE_M).log10()
+    }
+
+    /// Range inversion of eq. (4): `d = 10^((P0 - P) / (10 alpha))`, metres.
+    ///
+    /// Under log-normal shadowing this is a biased estimate of `d` (its median is `d`, its mean is
+    /// `d exp(1 / (2 b^2))`), with relative spread `ln(10) sigma_dB / (10 alpha) = 1 / b`.
+    pub fn range_m(&self, rss_dbm: f64) -> f64 {
+        10f64.powf((self.p0_dbm - rss_dbm) / (10.0 * self.alpha))
+    }
+
+    /// Patwari's `b = 10 alpha / (sigma_dB ln 10)` (Patwari et al., IEEE TSP 2003): the RSS
+    /// information per unit of log-range. A single range then has standard deviation `~ d / b`.
+    pub fn patwari_b(&self, sigma_db: f64) -> f64 {
+        10.0 * self.alpha / (sigma_db * LN_10)
+    }
+}
+
+/// One ground base station: identifier, position and path-loss model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Gbs {
+    /// Identifier, as carried in the input files and in the RCAAPF_RSS/RCAAPF_GBS messages.
+    pub id: u8,
+    /// Antenna position, NED metres (down = -height above the local origin).
+    pub pos_ned_m: Vector3<f64>,
+    /// Path-loss model of this GBS, eq. (4).
+    pub path_loss: PathLoss,
+}
+
+impl Gbs {
+    /// Horizontal (north, east) position, metres.
+    pub fn pos_ne_m(&self) -> Vector2<f64> {
+        Vector2::new(self.pos_ned_m.x, self.pos_ned_m.y)
+    }
+
+    /// 3-D distance to a UAV at horizontal position `pos_ne_m` and depth `uav_down_m`, eq. (2).
+    pub fn distance_m(&self, pos_ne_m: &Vector2<f64>, uav_down_m: f64) -> f64 {
+        let dn = pos_ne_m.x - self.pos_ned_m.x;
+        let de = pos_ne_m.y - self.pos_ned_m.y;
+        let dd = uav_down_m - self.pos_ned_m.z;
+        (dn * dn + de * de + dd * dd).sqrt()
+    }
+
+    /// 3-D distance to a UAV at `pos_ned_m`, eq. (2).
+    pub fn distance_ned_m(&self, pos_ned_m: &Vector3<f64>) -> f64 {
+        (pos_ned_m - self.pos_ned_m).norm()
+    }
+
+    /// Noise-free RSS at a UAV at `pos_ned_m`, eq. (4), dBm.
+    pub fn mean_rss_dbm(&self, pos_ned_m: &Vector3<f64>) -> f64 {
+        self.path_loss.mean_rss_dbm(self.distance_ned_m(pos_ned_m))
+    }
+
+    /// Gradient of the mean RSS (dBm) with respect to the UAV's 3-D position, dB/m:
+    /// `d q / d p = -10 alpha / ln(10) * (p - p_k) / d_k^2`.
+    pub fn rss_gradient_ned(&self, pos_ned_m: &Vector3<f64>) -> Vector3<f64> {
+        let delta = pos_ned_m - self.pos_ned_m;
+        let d2 = delta.norm_squared().max(MIN_DISTANCE_M * MIN_DISTANCE_M);
+        delta * (-10.0 * self.path_loss.alpha / (LN_10 * d2))
+    }
 }
 
 /// The flight area in local NED (m).

@@ -1,4 +1,4 @@
-//! The project dialect (`sim/mavlink/rcaapf.xml`), generated at build time by mavlink-bindgen:
+//! The project dialect (`mav/mavlink/rcaapf.xml`), generated at build time by mavlink-bindgen:
 //! `RCAAPF_RSS` (52600, one GBS reading) and `RCAAPF_GBS` (52601, a GBS's site and model).
 #![allow(
     clippy::all,

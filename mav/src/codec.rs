@@ -5,7 +5,7 @@
 use mavlink::dialects::common;
 use mavlink_core::{MavlinkVersion, Message};
 
-use super::dialect;
+use crate::dialect;
 
 /// A message of either dialect. Not boxed: a decoded message lives on the stack of the visitor
 /// that reads it, and a box would be an allocation per frame on the hot path.
