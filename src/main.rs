@@ -75,7 +75,22 @@ enum BenchCommand {
     Campaign(rcaapf::cli::bench_campaign::BenchCampaignArgs),
 }
 
+/// Diagnostics go to stderr through `tracing`, filtered by `RUST_LOG` (default `info`; e.g.
+/// `RUST_LOG=warn` silences the progress lines, `RUST_LOG=rcaapf=debug` shows more). Results
+/// and events stay on stdout.
+fn init_diagnostics() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .without_time()
+        .init();
+}
+
 fn main() -> ExitCode {
+    init_diagnostics();
     let cli = Cli::parse();
     let result = match cli.command {
         // With no subcommand: `rcaapf fly` on the built-in default scenario.

@@ -120,13 +120,17 @@ impl Airframe {
     /// Checks that every value is physically meaningful.
     ///
     /// # Errors
-    /// A message naming the first field that is not.
-    pub fn validate(&self) -> Result<(), String> {
+    /// [`AirframeError`] naming the first field that is not.
+    pub fn validate(&self) -> Result<(), AirframeError> {
         let pos = |v: f64, n: &str| {
             if v.is_finite() && v > 0.0 {
                 Ok(())
             } else {
-                Err(format!("{n} must be a positive number, got {v}"))
+                Err(AirframeError::OutOfRange {
+                    field: n.to_string(),
+                    allowed: "a positive number",
+                    value: v,
+                })
             }
         };
         pos(self.mass_kg, "mass_kg")?;
@@ -142,16 +146,44 @@ impl Airframe {
         if !(self.motor_speed_min_rad_s >= 0.0
             && self.motor_speed_min_rad_s < self.motor_speed_max_rad_s)
         {
-            return Err("motor_speed_min_rad_s must be in [0, motor_speed_max_rad_s)".into());
+            return Err(AirframeError::OutOfRange {
+                field: "motor_speed_min_rad_s".into(),
+                allowed: "in [0, motor_speed_max_rad_s)",
+                value: self.motor_speed_min_rad_s,
+            });
         }
-        if !(self.drag_coeff >= 0.0 && self.rot_damping >= 0.0 && self.rotor_drag_per_s >= 0.0) {
-            return Err("drag_coeff, rotor_drag_per_s and rot_damping must be >= 0".into());
+        for (field, value) in [
+            ("drag_coeff", self.drag_coeff),
+            ("rotor_drag_per_s", self.rotor_drag_per_s),
+            ("rot_damping", self.rot_damping),
+        ] {
+            if !(value >= 0.0) {
+                return Err(AirframeError::OutOfRange {
+                    field: field.into(),
+                    allowed: ">= 0",
+                    value,
+                });
+            }
         }
+        let thrust_to_weight = 4.0 * self.motor_thrust_max_n() / (self.mass_kg * GRAVITY_M_S2);
         if 4.0 * self.motor_thrust_max_n() < 1.2 * self.mass_kg * GRAVITY_M_S2 {
-            return Err("the motors cannot lift the vehicle (thrust/weight < 1.2)".into());
+            return Err(AirframeError::CannotLift { thrust_to_weight });
         }
         Ok(())
     }
+}
+
+/// Why an [`Airframe`] is not physically meaningful.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum AirframeError {
+    #[error("{field} must be {allowed}, got {value}")]
+    OutOfRange {
+        field: String,
+        allowed: &'static str,
+        value: f64,
+    },
+    #[error("the motors cannot lift the vehicle (thrust/weight {thrust_to_weight:.2} < 1.2)")]
+    CannotLift { thrust_to_weight: f64 },
 }
 
 /// The full simulated state (ground truth).

@@ -55,6 +55,25 @@ pub enum GpsFault {
     Intermittent { onset_s: f64, off_s: f64, on_s: f64 },
 }
 
+/// A fault parameter outside its allowed range.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{param} must be {allowed}, got {value}")]
+pub struct FaultParamError {
+    pub param: &'static str,
+    pub allowed: &'static str,
+    pub value: f64,
+}
+
+impl FaultParamError {
+    fn new(param: &'static str, allowed: &'static str, value: f64) -> Self {
+        Self {
+            param,
+            allowed,
+            value,
+        }
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum FaultParseError {
     #[error("fault {0:?}: expected KIND[:P1,P2,...]@ONSET_S, e.g. offset:20,0@60")]
@@ -69,7 +88,10 @@ pub enum FaultParseError {
         got: usize,
     },
     #[error("fault {spec:?}: {reason}")]
-    Invalid { spec: String, reason: String },
+    Invalid {
+        spec: String,
+        reason: FaultParamError,
+    },
 }
 
 impl GpsFault {
@@ -103,8 +125,8 @@ impl GpsFault {
     /// Checks the parameters.
     ///
     /// # Errors
-    /// A reason naming the offending parameter.
-    pub fn validate(&self) -> Result<(), String> {
+    /// [`FaultParamError`] naming the offending parameter, its value and the allowed range.
+    pub fn validate(&self) -> Result<(), FaultParamError> {
         let nums: Vec<(&str, f64)> = match *self {
             GpsFault::Offset {
                 onset_s,
@@ -135,7 +157,7 @@ impl GpsFault {
                 speed_m_s,
             } => {
                 if speed_m_s <= 0.0 {
-                    return Err(format!("speed_m_s must be > 0, got {speed_m_s}"));
+                    return Err(FaultParamError::new("speed_m_s", "> 0", speed_m_s));
                 }
                 vec![
                     ("onset_s", onset_s),
@@ -148,13 +170,13 @@ impl GpsFault {
             }
             GpsFault::Delay { onset_s, delay_s } => {
                 if !(delay_s > 0.0 && delay_s.is_finite()) {
-                    return Err(format!("delay_s must be > 0, got {delay_s}"));
+                    return Err(FaultParamError::new("delay_s", "finite and > 0", delay_s));
                 }
                 vec![("onset_s", onset_s)]
             }
             GpsFault::Noise { onset_s, sigma_m } => {
                 if !(sigma_m >= 0.0 && sigma_m.is_finite()) {
-                    return Err(format!("sigma_m must be >= 0, got {sigma_m}"));
+                    return Err(FaultParamError::new("sigma_m", "finite and >= 0", sigma_m));
                 }
                 vec![("onset_s", onset_s)]
             }
@@ -163,19 +185,21 @@ impl GpsFault {
                 off_s,
                 on_s,
             } => {
-                if !(off_s > 0.0 && on_s > 0.0 && off_s.is_finite() && on_s.is_finite()) {
-                    return Err("off_s and on_s must be > 0".into());
+                for (param, v) in [("off_s", off_s), ("on_s", on_s)] {
+                    if !(v > 0.0 && v.is_finite()) {
+                        return Err(FaultParamError::new(param, "finite and > 0", v));
+                    }
                 }
                 vec![("onset_s", onset_s)]
             }
         };
         for (name, v) in nums {
             if !v.is_finite() {
-                return Err(format!("{name} must be a finite number, got {v}"));
+                return Err(FaultParamError::new(name, "a finite number", v));
             }
         }
         if self.onset_s() < 0.0 {
-            return Err(format!("onset_s must be >= 0, got {}", self.onset_s()));
+            return Err(FaultParamError::new("onset_s", ">= 0", self.onset_s()));
         }
         Ok(())
     }

@@ -148,7 +148,9 @@ impl Scenario {
     fn validate(&self) -> Result<(), ScenarioError> {
         check_positive("physics_hz", self.physics_hz)?;
         check_positive("max_duration_s", self.max_duration_s)?;
-        self.airframe.validate().map_err(|e| field("airframe", e))?;
+        self.airframe
+            .validate()
+            .map_err(|e| field("airframe", e.to_string()))?;
         check_positive("imu.rate_hz", self.imu.rate_hz)?;
         for (n, v) in [
             ("imu.accel_noise_m_s2", self.imu.accel_noise_m_s2),
@@ -262,7 +264,7 @@ impl Scenario {
         }
         for (i, flt) in self.faults.iter().enumerate() {
             flt.validate()
-                .map_err(|r| field(format!("faults[{i}]"), r))?;
+                .map_err(|r| field(format!("faults[{i}]"), r.to_string()))?;
         }
         if let Some(a) = &self.area {
             if !(a.north_min_m < a.north_max_m && a.east_min_m < a.east_max_m && a.alt_max_m > 0.0)
@@ -282,14 +284,14 @@ impl Scenario {
     /// # Errors
     /// Any invalid field, an unreadable or malformed plan, an unknown or out-of-range
     /// parameter, or a plan with no mission items.
-    pub fn to_config(
+    pub fn to_config<E: std::fmt::Display>(
         &self,
-        resolve_plan: impl Fn(&str) -> Result<String, String>,
+        resolve_plan: impl Fn(&str) -> Result<String, E>,
     ) -> Result<SimConfig, ScenarioError> {
         self.validate()?;
-        let text = resolve_plan(&self.plan).map_err(|reason| ScenarioError::PlanUnreadable {
+        let text = resolve_plan(&self.plan).map_err(|e| ScenarioError::PlanUnreadable {
             path: self.plan.clone(),
-            reason,
+            reason: e.to_string(),
         })?;
         let plan = Plan::parse(&text).map_err(|source| ScenarioError::Plan {
             path: self.plan.clone(),
@@ -413,11 +415,14 @@ mod tests {
         {"type":"SimpleItem","command":16,"frame":3,"params":[0,0,0,null,47.0005,8.0,20]}]},
         "geoFence":{"circles":[{"circle":{"center":[47.0002,8.0003],"radius":5},"inclusion":false}],"polygons":[]}}"#;
 
-    fn resolve(name: &str) -> Result<String, String> {
+    fn resolve(name: &str) -> Result<String, std::io::Error> {
         if name == "p.plan" {
             Ok(PLAN.to_string())
         } else {
-            Err("no such file".into())
+            Err(std::io::Error::new(
+                std::io::ErrorKind::NotFound,
+                "no such file",
+            ))
         }
     }
 

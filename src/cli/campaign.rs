@@ -83,7 +83,7 @@ fn table1_cmd(args: Table1Args) -> anyhow::Result<ExitCode> {
         anyhow::bail!("--runs must be at least 1");
     }
     if cfg!(debug_assertions) {
-        eprintln!("warning: debug build; compute times are only meaningful with --release");
+        tracing::warn!("debug build; compute times are only meaningful with --release");
     }
     let cfg = Table1Config {
         runs: args.runs,
@@ -270,7 +270,7 @@ fn faults_cmd(args: FaultsArgs) -> anyhow::Result<ExitCode> {
         args.goal_radius
     );
     if cfg!(debug_assertions) {
-        eprintln!("warning: debug build; runs per second are only meaningful with --release");
+        tracing::warn!("debug build; runs per second are only meaningful with --release");
     }
     let kinds = if args.kinds.is_empty() {
         fc::KINDS.to_vec()

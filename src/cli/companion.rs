@@ -161,7 +161,7 @@ async fn drive(
         .await
         .with_context(|| format!("--connect {url}: cannot bind {}", connect.bind_addr()))?;
     let local = socket.local_addr().context("local address")?;
-    eprintln!(
+    tracing::info!(
         "rcaapf companion: {} on {local}{}, recovery {}",
         match connect {
             Connect::In(_) => "listening",
@@ -247,7 +247,7 @@ async fn drive(
                 .with_context(|| format!("--events {}: write failed", p.display()))?;
         }
         if events.iter().any(|e| e.event == "connected") {
-            eprintln!(
+            tracing::info!(
                 "rcaapf companion: vehicle at {}",
                 peer.map(|p| p.to_string()).unwrap_or_default()
             );

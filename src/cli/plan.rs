@@ -559,7 +559,7 @@ pub fn bench(args: BenchPlanArgs) -> anyhow::Result<ExitCode> {
         bail!("--worlds must be at least 1");
     }
     if cfg!(debug_assertions) {
-        eprintln!("warning: debug build; time a release build (cargo run --release -- bench plan)");
+        tracing::warn!("debug build; time a release build (cargo run --release -- bench plan)");
     }
     if let Some(file) = &args.world {
         let w = load_world(file)?;

@@ -113,7 +113,7 @@ pub fn serve(
             }
             None => None,
         };
-        eprintln!(
+        tracing::info!(
             "rcaapf sim: serving MAVLink at {speed}x real time on {}",
             open.iter().map(|l| format!("{} {}{}", l.spec.name, l.spec.bind, l.spec.remote.map(|r| format!(" -> {r}")).unwrap_or_default())).collect::<Vec<_>>().join(", ")
         );
@@ -154,7 +154,7 @@ pub fn serve(
                     }
                     // A crash is a result, not the end of the vehicle: it lies there, disarmed,
                     // and keeps talking.
-                    eprintln!("rcaapf sim: run ended at {:.1} s: {}; still serving", sim.time().as_secs_f64(), o.name());
+                    tracing::info!("rcaapf sim: run ended at {:.1} s: {}; still serving", sim.time().as_secs_f64(), o.name());
                     ep.status_text(sim.time(), &format!("SIM: run ended: {}", o.name()));
                     sim.continue_after_end();
                 }
@@ -201,7 +201,7 @@ pub fn serve(
             }
         }
         let s = ep.stats;
-        eprintln!(
+        tracing::info!(
             "rcaapf sim: run ended ({}); frames in {}, out {}, dropped: garbage {}, bad crc {}, truncated {}, unknown {}, invalid {}, outbox overflow {}",
             outcome.map(|o| o.name()).unwrap_or("?"),
             s.frames_in,
