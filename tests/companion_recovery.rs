@@ -139,9 +139,8 @@ fn assert_caught_and_home(report: &FlyReport, kind: &str, max_delay_s: Option<(f
 
 #[test]
 fn a_slow_drag_is_caught_by_the_air_data_test_and_flown_home() {
-    // The campaign draw that no detector caught before the air-data test: a 0.37 m/s drag.
-    // Since session 6 the velocity-step test (at 1e-7 per fix) catches it first; with that
-    // test off, the air-data test must still catch it on its own.
+    // A 0.37 m/s drag from the fault campaign. The velocity-step test (at 1e-7 per fix)
+    // catches it first; with that test off, the air-data test must still catch it on its own.
     let cfg = drift_draw(8194935392876938222, 98.53, -0.25, -0.28);
     let (report, _) = run(cfg.clone(), CompanionConfig::default());
     assert_caught_and_home(&report, "velocity_step", Some((5.0, 2.5)));

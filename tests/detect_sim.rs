@@ -1,6 +1,6 @@
 //! The GPS monitor on the SITL's sensor streams (IMU, baro, GPS, RSS, and the autopilot's attitude
 //! estimate): silent on fault-free flights of every shipped scenario, and firing on the shipped
-//! fault scenarios within the targets.
+//! fault scenarios within their detection-delay targets.
 
 use std::path::PathBuf;
 

@@ -54,8 +54,7 @@ impl GeoPoint {
         // Iterative solution; converges to < 1e-12 rad in a handful of iterations at UAV heights.
         // An iteration is a pure function of `lat`: once it returns `lat` unchanged, every
         // later one returns the same `lat` and `alt`, so stopping there gives the bits of all
-        // eight (at UAV heights the fixed point is reached in two or three; the trig was ~2 %
-        // of a campaign's instructions, through the MAVLink position messages).
+        // eight (at UAV heights the fixed point is reached in two or three).
         let lon = p.y.atan2(p.x);
         let r = (p.x * p.x + p.y * p.y).sqrt();
         let mut lat = p.z.atan2(r * (1.0 - WGS84_E2));

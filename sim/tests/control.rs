@@ -88,7 +88,7 @@ fn ten_metre_step_settles_without_more_than_10_percent_overshoot() {
 
 #[test]
 fn land_after_gps_loss_descends_level_and_disarms() {
-    // Regression: a LAND commanded after GPS loss held a dead-reckoned position and flew off.
+    // A LAND commanded after GPS loss must not hold a dead-reckoned position and fly off.
     let mut sim = rcaapf_sim::runner::Simulation::new(config(vec![])).unwrap();
     takeoff(&mut sim, 20.0, 3.0);
     let t = sim.time().as_secs_f64();

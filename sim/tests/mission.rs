@@ -257,9 +257,8 @@ fn liftoff_s(cfg: SimConfig) -> (Option<f64>, f64) {
 fn an_estimate_metres_under_the_ground_still_takes_off() {
     // Given a height estimate that sits metres under the ground at the start of the mission:
     // a baro drifted low (5 m stationary sigma, near constant: the first of seeds 1.. whose
-    // estimate is 2.5 m under or more). Before session 7 the vehicle stayed on the ground
-    // (56 s on seed 4956192401303279148 of no_fault.toml, the GPS's slow error then 2.4 m
-    // under, when the height still followed GPS).
+    // estimate is 2.5 m under or more). A take-off that waited for the height estimate to
+    // clear the ground would never leave it.
     let base = load("no_fault.toml");
     let nominal = liftoff_s(base.clone()).0.expect("takes off");
     let (low, err_m) = (1..200u64)

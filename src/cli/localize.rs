@@ -23,7 +23,7 @@ use crate::localize::{solve, synth, Estimator, Gbs, PathLoss, RssEpoch, RssReadi
 #[derive(clap::Args, Debug)]
 pub struct LocalizeArgs {
     /// Input JSON: GBS sites and path-loss models, UAV altitude, shadowing sigma, estimator, and
-    /// the RSS epochs (see README.md, "Estimation (issue 4)").
+    /// the RSS epochs (see docs/formats.md).
     #[arg(long)]
     pub input: PathBuf,
 }

@@ -33,7 +33,7 @@ pub enum PlannerArg {
 #[derive(clap::Args, Debug)]
 pub struct PlanArgs {
     /// World JSON: area, start, goal, obstacles (circles), optional polygons, vehicle radius,
-    /// optional margin and planner parameters (see README.md, "Planning (issue 5)").
+    /// optional margin and planner parameters (see docs/formats.md).
     #[arg(long)]
     pub world: PathBuf,
     /// Planner to run.

@@ -138,7 +138,7 @@ pub fn cusum_threshold(k: f64, arl0: f64) -> f64 {
     hi
 }
 
-/// The CUSUM detection-delay limit of the issue (Lorden 1971): `ln(ARL) / KL` samples with
+/// The CUSUM detection-delay bound (Lorden 1971): `ln(ARL) / KL` samples with
 /// `KL = e^2 / (2 sigma^2)` for a mean shift `e` in noise `sigma`.
 pub fn cusum_delay_limit_samples(shift: f64, sigma: f64, arl0: f64) -> f64 {
     let kl = shift * shift / (2.0 * sigma * sigma);

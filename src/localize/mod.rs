@@ -76,7 +76,7 @@ pub struct Fix {
     pub iterations: usize,
 }
 
-/// The five estimators of the issue.
+/// The five RSS localization estimators.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Estimator {
     /// Closed-form trilateration, eqs. (13)-(20).
