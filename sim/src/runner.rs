@@ -52,7 +52,7 @@ pub struct SimConfig {
     pub seed: u64,
     /// Physics (RK4) rate (Hz). Default 250: PX4's Gazebo-classic SITL steps its world at 250 Hz
     /// (`max_step_size` 0.004) with the IMU at the same rate; 500 Hz cost 1.6x the SITL time
-    /// for the same campaign results (README "Throughput").
+    /// for the same campaign results.
     pub physics_hz: f64,
     pub home: GeoPoint,
     pub initial_yaw_rad: f64,

@@ -42,7 +42,7 @@ pub struct CompanionArgs {
     /// Also append the events (JSON lines) to this file.
     #[arg(long)]
     pub events: Option<PathBuf>,
-    /// Settings (TOML, every key optional; see `src/companion/config.rs` and the README).
+    /// Settings (TOML, every key optional; see docs/companion.md).
     #[arg(long)]
     pub config: Option<PathBuf>,
 }
