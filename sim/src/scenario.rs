@@ -1,4 +1,4 @@
-//! Scenario files (TOML; documented in `mission_plans/README.md`): which `.plan` to fly, the
+//! Scenario files (TOML; documented in `docs/formats.md`): which `.plan` to fly, the
 //! ground base stations, sensor/radio/wind models, GPS faults, parameter overrides and the
 //! seed. Parsed from strings: the caller supplies the file text and a resolver for the plan
 //! it names, so the binary can serve files from disk or from the embedded defaults.

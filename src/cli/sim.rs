@@ -20,7 +20,7 @@ pub const DEFAULT_PLAN: &str = include_str!("../../mission_plans/default.plan");
 
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct SimArgs {
-    /// Scenario file (TOML, see mission_plans/README.md). Default: the built-in scenario.
+    /// Scenario file (TOML, see docs/formats.md). Default: the built-in scenario.
     #[arg(long)]
     pub scenario: Option<PathBuf>,
     /// Fly the scenario's mission without MAVLink and print a summary.
