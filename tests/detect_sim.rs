@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use rcaapf::cli::detect::{load_scenario, monitor_flight};
+use rcaapf::detect::flight::{load_scenario, monitor_flight};
 use rcaapf::detect::monitor::MonitorParams;
 use rcaapf::detect::AlarmKind;
 

@@ -15,13 +15,20 @@
 //! All are sans-IO structs: `update(...)` takes plain values and returns an [`Alarm`] when one
 //! fires. [`monitor::GpsMonitor`] wires them to the filter, stops fusing GPS on the first alarm and
 //! rewinds the filter to the last trusted state before the estimated onset.
+//!
+//! Around the monitor: [`log`] reads flight logs (a truth CSV, a MAVLink .tlog), [`replay`] runs
+//! the monitor over a truth CSV row by row, and `flight` (feature `sim`) over a simulated flight.
 
 pub mod air_data;
 pub mod cusum;
 pub mod dropout;
+#[cfg(feature = "sim")]
+pub mod flight;
 pub mod freeze;
 pub mod gate;
+pub mod log;
 pub mod monitor;
+pub mod replay;
 pub mod rss_consistency;
 pub mod stats;
 pub mod velocity_step;

@@ -1,0 +1,177 @@
+//! The GPS monitor replayed over a truth CSV ([`super::log::TruthCsv`]), row by row: the
+//! monitor ([`GpsMonitor`]) sees plain values, the autopilot's attitude from the log or, without
+//! it, the gyro's own.
+
+use nalgebra::{UnitQuaternion, Vector3};
+
+use super::log::{LogError, TruthCsv, TruthRow};
+use super::monitor::{GpsMonitor, MonitorParams};
+use super::Alarm;
+use crate::localize::nav::{GpsFix, ImuInput, NavInit, NavParams, GRAVITY_M_S2};
+use crate::localize::Gbs;
+
+/// Attitude from the gyro, levelled by the accelerometer at start and corrected by a Mahony term
+/// against the GPS-derived acceleration while GPS is trusted, used when the log carries no
+/// `est_roll_rad,est_pitch_rad,est_yaw_rad` columns. Heading starts at zero: the
+/// `initial_yaw_rad` of the default scenarios. On a 10 Hz log (one IMU sample per row) this is
+/// too coarse: the IMU-based tests then false-alarm during take-off (see README).
+struct GyroAttitude {
+    q: UnitQuaternion<f64>,
+    init: bool,
+}
+
+impl GyroAttitude {
+    fn update(
+        &mut self,
+        accel_b: &Vector3<f64>,
+        gyro_b: &Vector3<f64>,
+        acc_ref_ned: &Vector3<f64>,
+        dt: f64,
+    ) {
+        if !self.init {
+            let f = accel_b;
+            let roll = (-f.y).atan2(-f.z);
+            let pitch = f.x.atan2((f.y * f.y + f.z * f.z).sqrt());
+            self.q = UnitQuaternion::from_euler_angles(roll, pitch, 0.0);
+            self.init = true;
+            return;
+        }
+        let f_exp = self.q.inverse() * (acc_ref_ned - Vector3::new(0.0, 0.0, GRAVITY_M_S2));
+        let corr = if accel_b.norm() > 1.0 {
+            accel_b.normalize().cross(&f_exp.normalize()) * 0.5
+        } else {
+            Vector3::zeros()
+        };
+        self.q *= UnitQuaternion::from_scaled_axis((gyro_b + corr) * dt);
+    }
+}
+
+/// The monitor over the rows of one truth CSV: started on the first new fix after the first
+/// row, then fed each row's IMU sample, baro, RSS readings and new fix.
+pub struct CsvReplay {
+    params: MonitorParams,
+    nav_params: NavParams,
+    gbs: Vec<Gbs>,
+    monitor: Option<GpsMonitor>,
+    att: GyroAttitude,
+    prev_t: Option<f64>,
+    prev_gps: Option<Vector3<f64>>,
+    prev_gps_vel: Option<(f64, Vector3<f64>)>,
+    acc_ref: Vector3<f64>,
+    last_baro: f64,
+}
+
+impl CsvReplay {
+    /// A replay of `csv` with the filter's `nav_params` and the GBSs of its RSS columns.
+    pub fn new(csv: &TruthCsv<'_>, nav_params: NavParams, gbs: Vec<Gbs>) -> Self {
+        // Without the autopilot's attitude the tilt error of our own gyro integration reaches
+        // degrees, far beyond the velocity-step test's model (g times it is the reference error
+        // it allows for): that test is off then.
+        let mut params = MonitorParams::default();
+        params.enabled.velocity_step = csv.has_attitude();
+        Self {
+            params,
+            nav_params,
+            gbs,
+            monitor: None,
+            att: GyroAttitude {
+                q: UnitQuaternion::identity(),
+                init: false,
+            },
+            prev_t: None,
+            prev_gps: None,
+            prev_gps_vel: None,
+            acc_ref: Vector3::zeros(),
+            last_baro: f64::NAN,
+        }
+    }
+
+    /// Feeds one row and returns the alarms it raised.
+    ///
+    /// # Errors
+    /// A field of the row that is missing or not a number, or time going backwards.
+    pub fn row(&mut self, row: &TruthRow<'_>) -> Result<Vec<Alarm>, LogError> {
+        let t = row.t_s()?;
+        let dt = self.prev_t.map(|p| t - p).unwrap_or(0.0);
+        if dt < 0.0 {
+            return Err(row.time_backwards(t, dt));
+        }
+        self.prev_t = Some(t);
+        let accel = row.vec3("imu_ax_m_s2", "imu_ay_m_s2", "imu_az_m_s2")?;
+        let gyro = row.vec3("imu_p_rad_s", "imu_q_rad_s", "imu_r_rad_s")?;
+        let gps = row.vec3("gps_north_m", "gps_east_m", "gps_down_m")?;
+        let gps_valid = row.num("gps_valid")?.unwrap_or(0.0) > 0.5;
+        let (Some(accel), Some(gyro)) = (accel, gyro) else {
+            return Ok(Vec::new());
+        };
+        // The autopilot's attitude estimate when the log has it (MAVLink ATTITUDE), else our own.
+        match row.attitude() {
+            Some(q) => self.att.q = q,
+            None => self.att.update(&accel, &gyro, &self.acc_ref, dt),
+        }
+        // A new fix is a row whose GPS values differ from the previous row's (the log repeats the
+        // last fix between fixes); a frozen fix therefore shows as "no new fix" and is caught by
+        // the dropout timeout, or by the freeze test when the log rate equals the fix rate.
+        let new_fix = match (gps, gps_valid) {
+            (Some(p), true) => self.prev_gps != Some(p),
+            _ => false,
+        };
+        let Some(m) = self.monitor.as_mut() else {
+            if let (true, Some(p)) = (new_fix && dt > 0.0, gps) {
+                let init = NavInit {
+                    t_s: t,
+                    pos_ned_m: p,
+                    pos_sigma_m: 3.0,
+                    vel_ned_m_s: Vector3::zeros(),
+                    vel_sigma_m_s: 1.0,
+                };
+                self.monitor = Some(GpsMonitor::new(
+                    self.params,
+                    self.nav_params.clone(),
+                    self.gbs.clone(),
+                    init,
+                ));
+                self.prev_gps = Some(p);
+            }
+            return Ok(Vec::new());
+        };
+        let mut alarms = m.on_imu(ImuInput {
+            t_s: t,
+            dt_s: dt,
+            accel_b_m_s2: accel,
+            gyro_b_rad_s: gyro,
+            q_nb: self.att.q,
+        });
+        if let Some(b) = row.num("baro_alt_m")? {
+            if b != self.last_baro {
+                self.last_baro = b;
+                m.on_baro(t, b);
+            }
+        }
+        let readings = row.rss();
+        if !readings.is_empty() {
+            m.on_rss(t, readings);
+        }
+        if new_fix {
+            if let Some(p) = gps {
+                let vel = row.gps_vel_ned_m_s();
+                if let (Some(v), Some((tp, vp))) = (vel, self.prev_gps_vel) {
+                    if t - tp > 1e-3 && m.gps_trusted() {
+                        let a = (v - vp) / (t - tp);
+                        self.acc_ref += (a - self.acc_ref) * 0.3;
+                    }
+                }
+                if let Some(v) = vel {
+                    self.prev_gps_vel = Some((t, v));
+                }
+                alarms.extend(m.on_gps(GpsFix {
+                    t_s: t,
+                    pos_ned_m: p,
+                    vel_ned_m_s: vel,
+                }));
+                self.prev_gps = Some(p);
+            }
+        }
+        Ok(alarms)
+    }
+}
