@@ -14,7 +14,7 @@ use crate::localize::Gbs;
 /// against the GPS-derived acceleration while GPS is trusted, used when the log carries no
 /// `est_roll_rad,est_pitch_rad,est_yaw_rad` columns. Heading starts at zero: the
 /// `initial_yaw_rad` of the default scenarios. On a 10 Hz log (one IMU sample per row) this is
-/// too coarse: the IMU-based tests then false-alarm during take-off (log at 50 Hz or more; docs/formats.md).
+/// too coarse: the IMU-based tests then false-alarm during take-off; log at 50 Hz or more.
 struct GyroAttitude {
     q: UnitQuaternion<f64>,
     init: bool,
