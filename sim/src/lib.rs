@@ -6,7 +6,7 @@
 //! cascade), [`sensors`] (IMU, baro, magnetometer, GPS, radio RSS), [`faults`] (GPS permanent
 //! faults), [`autopilot`] (estimator, navigator,
 //! controller wiring), [`runner`] (deterministic lockstep). Files are parsed from strings
-//! ([`plan`], [`scenario`]); the binary reads them.
+//! ([`qgc_plan`], [`scenario`]); the binary reads them.
 
 // Index loops mirror the equations' indices (several arrays at once, rows and columns of a
 // covariance); `!(x > y)` comparisons are meant: a NaN fails them.
@@ -19,7 +19,7 @@ pub mod faults;
 pub mod headless;
 pub mod mission;
 pub mod params;
-pub mod plan;
+pub mod qgc_plan;
 pub mod runner;
 pub mod scenario;
 pub mod sensors;

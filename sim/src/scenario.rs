@@ -9,7 +9,7 @@ use nalgebra::{Vector2, Vector3};
 
 use crate::dynamics::{Airframe, AIR_DENSITY_KG_M3};
 use crate::faults::GpsFault;
-use crate::plan::{Plan, PlanError};
+use crate::qgc_plan::{Plan, PlanError};
 use crate::runner::{SimConfig, WindParams};
 use crate::sensors::{BaroParams, GpsParams, ImuParams, MagParams, RadioParams};
 use rcaapf_mav::geo::{GeoPoint, LocalFrame};
