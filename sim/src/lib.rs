@@ -3,7 +3,7 @@
 //! companion shares.
 //!
 //! Layers, each without I/O: [`dynamics`] (rigid body + motors, RK4), [`control`] (PX4-style
-//! cascade), [`sensors`] (IMU, baro, magnetometer, GPS, radio RSS), [`faults`] (GPS permanent
+//! cascade), [`sensors`] (IMU, baro, magnetometer, GPS, radio RSS, battery), [`faults`] (GPS permanent
 //! faults), [`autopilot`] (estimator, navigator,
 //! controller wiring), [`runner`] (deterministic lockstep). Files are parsed from strings
 //! ([`qgc_plan`], [`scenario`]); the binary reads them.
@@ -17,6 +17,7 @@ pub mod control;
 pub mod dynamics;
 pub mod faults;
 pub mod headless;
+mod memo;
 pub mod mission;
 pub mod params;
 pub mod qgc_plan;

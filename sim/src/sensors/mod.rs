@@ -3,6 +3,7 @@
 //! stream id, so adding a sensor never changes the others' noise.
 
 pub mod baro;
+pub mod battery;
 pub mod gps;
 pub mod imu;
 pub mod mag;
@@ -13,6 +14,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 pub use baro::{Baro, BaroParams, BaroSample};
+pub use battery::Battery;
 pub use gps::{FixType, Gps, GpsParams, GpsSolution};
 pub use imu::{Imu, ImuParams, ImuSample};
 pub use mag::{Mag, MagParams, MagSample};

@@ -8,11 +8,13 @@
 //!
 //! The geofence held here is the vehicle's map (what a companion downloads and plans around);
 //! the simulator's physical obstacles stay those of the scenario.
+//!
+//! [`MissionStores`] owns the lists and the uploads; what it has to send it returns as
+//! [`TransferAction`]s, in order, for the endpoint to carry out.
 
 use mavlink::dialects::common::{self as c, MavMessage as M};
 use num_traits::FromPrimitive;
 
-use super::endpoint::VehicleEndpoint;
 use crate::mission::{cmd, MissionItem, RawItem};
 use crate::runner::Simulation;
 use crate::time::SimTime;
@@ -49,6 +51,17 @@ struct Upload {
     last_tx: SimTime,
     last_rx: SimTime,
     legacy: bool,
+}
+
+/// What the mission protocol has the endpoint do, in this order.
+#[derive(Debug, Clone, PartialEq)]
+pub enum TransferAction {
+    /// Send `msg` on `link`.
+    Send { link: usize, msg: M },
+    /// A STATUSTEXT warning on every link.
+    Status(String),
+    /// Send MISSION_CURRENT, as it stands, on `link`.
+    MissionCurrent { link: usize },
 }
 
 /// The three lists and any upload in progress.
@@ -220,6 +233,17 @@ impl MissionStores {
             .get(mission_type as usize)
             .is_some_and(Option::is_some)
     }
+
+    /// The MISSION_ACK answering `f` for a list of `mission_type`.
+    pub fn ack(&self, f: &Frame, mission_type: u8, result: u32) -> M {
+        M::MISSION_ACK(c::MISSION_ACK_DATA {
+            target_system: f.header.system_id,
+            target_component: f.header.component_id,
+            mavtype: e(result),
+            mission_type: e(mission_type as u32),
+            opaque_id: self.opaque_id(mission_type),
+        })
+    }
 }
 
 /// Validates a complete list of `mission_type`; on success the typed mission (type 0).
@@ -320,273 +344,296 @@ fn validate(
     }
 }
 
-fn send_request(ep: &mut VehicleEndpoint, now: SimTime, mission_type: u8) {
-    let Some(up) = ep.stores().upload[mission_type as usize].as_mut() else {
-        return;
-    };
-    up.last_tx = now;
-    let (seq, (sys, comp), link, legacy) = (up.next, up.peer, up.link, up.legacy);
-    let msg = if legacy {
-        M::MISSION_REQUEST(c::MISSION_REQUEST_DATA {
-            seq,
-            target_system: sys,
-            target_component: comp,
-            mission_type: e(mission_type as u32),
-        })
-    } else {
-        M::MISSION_REQUEST_INT(c::MISSION_REQUEST_INT_DATA {
-            seq,
-            target_system: sys,
-            target_component: comp,
-            mission_type: e(mission_type as u32),
-        })
-    };
-    ep.send(now, Some(link), msg.into());
-}
-
-fn send_item(
-    ep: &mut VehicleEndpoint,
-    now: SimTime,
-    link: usize,
-    f: &Frame,
-    mission_type: u8,
-    seq: u16,
-    legacy: bool,
-) {
-    let Some(mut it) = ep.stores().items(mission_type).get(seq as usize).cloned() else {
-        ep.mission_ack(now, link, f, mission_type, MISSION_INVALID_SEQUENCE);
-        return;
-    };
-    it.target_system = f.header.system_id;
-    it.target_component = f.header.component_id;
-    it.seq = seq;
-    let msg = if legacy {
-        let raw = raw_of(&it);
-        M::MISSION_ITEM(c::MISSION_ITEM_DATA {
-            param1: it.param1,
-            param2: it.param2,
-            param3: it.param3,
-            param4: it.param4,
-            x: raw.lat_deg as f32,
-            y: raw.lon_deg as f32,
-            z: it.z,
-            seq,
-            command: it.command,
-            target_system: it.target_system,
-            target_component: it.target_component,
-            frame: it.frame,
-            current: it.current,
-            autocontinue: it.autocontinue,
-            mission_type: it.mission_type,
-        })
-    } else {
-        M::MISSION_ITEM_INT(it)
-    };
-    ep.send(now, Some(link), msg.into());
-}
-
-fn commit(
-    ep: &mut VehicleEndpoint,
-    sim: &mut Simulation,
-    mission_type: u8,
-    items: Vec<c::MISSION_ITEM_INT_DATA>,
-) -> Result<(), (u32, u16)> {
-    let home_alt = sim.autopilot().frame().home().alt_m;
-    let typed = validate(mission_type, &items, home_alt)?;
-    if let Some(mission) = typed {
-        sim.autopilot_mut().set_mission(mission);
-    }
-    ep.stores().items[mission_type as usize] = items;
-    Ok(())
-}
-
 fn mission_type_of(t: c::MavMissionType) -> u8 {
     t as u32 as u8
 }
 
-/// Handles a mission-protocol message.
-pub fn handle(ep: &mut VehicleEndpoint, sim: &mut Simulation, link: usize, f: &Frame, m: &M) {
-    let now = sim.time();
-    let (sys, comp) = (f.header.system_id, f.header.component_id);
-    let ours = |ts: u8, tc: u8| (ts == 0 || ts == 1) && (tc == 0 || tc == 1);
-    match m {
-        M::MISSION_COUNT(d) if ours(d.target_system, d.target_component) => {
-            let t = mission_type_of(d.mission_type);
-            if t > 2 {
-                ep.mission_ack(now, link, f, t, MISSION_UNSUPPORTED);
-                return;
-            }
-            if d.count == 0 {
-                ep.stores().upload[t as usize] = None;
-                match commit(ep, sim, t, Vec::new()) {
-                    Ok(()) => ep.mission_ack(now, link, f, t, MISSION_ACCEPTED),
-                    Err((code, _)) => ep.mission_ack(now, link, f, t, code),
-                }
-                return;
-            }
-            if d.count > MAX_ITEMS {
-                ep.mission_ack(now, link, f, t, MISSION_NO_SPACE);
-                return;
-            }
-            ep.stores().upload[t as usize] = Some(Upload {
-                count: d.count,
-                next: 0,
-                items: Vec::with_capacity(d.count as usize),
-                peer: (sys, comp),
-                link,
-                last_tx: now,
-                last_rx: now,
-                legacy: false,
-            });
-            send_request(ep, now, t);
-        }
-        M::MISSION_ITEM_INT(d) if ours(d.target_system, d.target_component) => {
-            item_received(ep, sim, link, f, d.clone(), false)
-        }
-        M::MISSION_ITEM(d) if ours(d.target_system, d.target_component) => {
-            let global = matches!(d.frame as u32, 0 | 3 | 5 | 6);
-            let conv = |v: f32| {
-                if global {
-                    units::deg_to_e7(v as f64)
-                } else {
-                    v as i32
-                }
-            };
-            let it = c::MISSION_ITEM_INT_DATA {
-                param1: d.param1,
-                param2: d.param2,
-                param3: d.param3,
-                param4: d.param4,
-                x: conv(d.x),
-                y: conv(d.y),
-                z: d.z,
-                seq: d.seq,
-                command: d.command,
-                target_system: d.target_system,
-                target_component: d.target_component,
-                frame: d.frame,
-                current: d.current,
-                autocontinue: d.autocontinue,
-                mission_type: d.mission_type,
-            };
-            item_received(ep, sim, link, f, it, true);
-        }
-        M::MISSION_REQUEST_LIST(d) if ours(d.target_system, d.target_component) => {
-            let t = mission_type_of(d.mission_type);
-            let count = ep.stores().items(t).len() as u16;
-            let opaque_id = ep.stores().opaque_id(t);
-            let msg = M::MISSION_COUNT(c::MISSION_COUNT_DATA {
-                count,
+impl MissionStores {
+    fn send_request(&mut self, now: SimTime, mission_type: u8, out: &mut Vec<TransferAction>) {
+        let Some(up) = self.upload[mission_type as usize].as_mut() else {
+            return;
+        };
+        up.last_tx = now;
+        let (seq, (sys, comp), link, legacy) = (up.next, up.peer, up.link, up.legacy);
+        let msg = if legacy {
+            M::MISSION_REQUEST(c::MISSION_REQUEST_DATA {
+                seq,
                 target_system: sys,
                 target_component: comp,
-                mission_type: d.mission_type,
-                opaque_id,
-            });
-            ep.send(now, Some(link), msg.into());
-        }
-        M::MISSION_REQUEST_INT(d) if ours(d.target_system, d.target_component) => {
-            let t = mission_type_of(d.mission_type);
-            send_item(ep, now, link, f, t, d.seq, false);
-        }
-        M::MISSION_REQUEST(d) if ours(d.target_system, d.target_component) => {
-            let t = mission_type_of(d.mission_type);
-            send_item(ep, now, link, f, t, d.seq, true);
-        }
-        M::MISSION_ACK(_) => {} // end of a download; nothing to do
-        M::MISSION_CLEAR_ALL(d) if ours(d.target_system, d.target_component) => {
-            let t = mission_type_of(d.mission_type);
-            let types: Vec<u8> = if t == 255 {
-                vec![0, 1, 2]
-            } else if t <= 2 {
-                vec![t]
-            } else {
-                vec![]
-            };
-            if types.is_empty() {
-                ep.mission_ack(now, link, f, t, MISSION_UNSUPPORTED);
-                return;
-            }
-            for ty in types {
-                ep.stores().upload[ty as usize] = None;
-                let _ = commit(ep, sim, ty, Vec::new());
-            }
-            ep.mission_ack(now, link, f, t, MISSION_ACCEPTED);
-        }
-        M::MISSION_SET_CURRENT(d) if ours(d.target_system, d.target_component) => {
-            if sim.autopilot_mut().set_current(d.seq).is_err() {
-                ep.status(now, "MISSION_SET_CURRENT: no such item");
-            }
-            if let Some(ms) = ep.make_message(sim, 42) {
-                for m in ms {
-                    ep.send(now, Some(link), m);
-                }
-            }
-        }
-        _ => {}
-    }
-}
-
-fn item_received(
-    ep: &mut VehicleEndpoint,
-    sim: &mut Simulation,
-    link: usize,
-    f: &Frame,
-    mut it: c::MISSION_ITEM_INT_DATA,
-    legacy: bool,
-) {
-    let now = sim.time();
-    let t = mission_type_of(it.mission_type);
-    if t > 2 {
-        return;
-    }
-    let Some(up) = ep.stores().upload[t as usize].as_mut() else {
-        // No upload in progress (a late duplicate after completion): nothing to do.
-        return;
-    };
-    if (f.header.system_id, f.header.component_id) != up.peer {
-        return;
-    }
-    up.last_rx = now;
-    up.legacy |= legacy;
-    if it.seq != up.next {
-        // Duplicate or out of order: ask again for the one we need.
-        send_request(ep, now, t);
-        return;
-    }
-    it.target_system = 0;
-    it.target_component = 0;
-    up.items.push(it);
-    up.next += 1;
-    if up.next < up.count {
-        send_request(ep, now, t);
-        return;
-    }
-    let Some(done) = ep.stores().upload[t as usize].take() else {
-        return;
-    };
-    match commit(ep, sim, t, done.items) {
-        Ok(()) => ep.mission_ack(now, link, f, t, MISSION_ACCEPTED),
-        Err((code, seq)) => {
-            ep.mission_ack(now, link, f, t, code);
-            ep.status(now, &format!("Mission upload rejected at item {seq} (MAV_MISSION_RESULT {code}); previous kept"));
-        }
-    }
-}
-
-/// Retries and timeouts of uploads in progress.
-pub fn poll(ep: &mut VehicleEndpoint, sim: &mut Simulation) {
-    let now = sim.time();
-    for t in 0..3u8 {
-        let Some(up) = ep.stores().upload[t as usize].as_ref() else {
-            continue;
+                mission_type: e(mission_type as u32),
+            })
+        } else {
+            M::MISSION_REQUEST_INT(c::MISSION_REQUEST_INT_DATA {
+                seq,
+                target_system: sys,
+                target_component: comp,
+                mission_type: e(mission_type as u32),
+            })
         };
-        if now.0.saturating_sub(up.last_rx.0) > ABORT_US {
-            ep.stores().upload[t as usize] = None;
-            ep.status(now, "Mission upload timed out; previous mission kept");
-            let _ = MISSION_OPERATION_CANCELLED;
-            let _ = MISSION_ERROR;
-        } else if now.0.saturating_sub(up.last_tx.0) > RETRY_US {
-            send_request(ep, now, t);
+        out.push(TransferAction::Send { link, msg });
+    }
+
+    fn send_item(
+        &self,
+        link: usize,
+        f: &Frame,
+        mission_type: u8,
+        seq: u16,
+        legacy: bool,
+        out: &mut Vec<TransferAction>,
+    ) {
+        let Some(mut it) = self.items(mission_type).get(seq as usize).cloned() else {
+            let msg = self.ack(f, mission_type, MISSION_INVALID_SEQUENCE);
+            out.push(TransferAction::Send { link, msg });
+            return;
+        };
+        it.target_system = f.header.system_id;
+        it.target_component = f.header.component_id;
+        it.seq = seq;
+        let msg = if legacy {
+            let raw = raw_of(&it);
+            M::MISSION_ITEM(c::MISSION_ITEM_DATA {
+                param1: it.param1,
+                param2: it.param2,
+                param3: it.param3,
+                param4: it.param4,
+                x: raw.lat_deg as f32,
+                y: raw.lon_deg as f32,
+                z: it.z,
+                seq,
+                command: it.command,
+                target_system: it.target_system,
+                target_component: it.target_component,
+                frame: it.frame,
+                current: it.current,
+                autocontinue: it.autocontinue,
+                mission_type: it.mission_type,
+            })
+        } else {
+            M::MISSION_ITEM_INT(it)
+        };
+        out.push(TransferAction::Send { link, msg });
+    }
+
+    fn commit(
+        &mut self,
+        sim: &mut Simulation,
+        mission_type: u8,
+        items: Vec<c::MISSION_ITEM_INT_DATA>,
+    ) -> Result<(), (u32, u16)> {
+        let home_alt = sim.autopilot().frame().home().alt_m;
+        let typed = validate(mission_type, &items, home_alt)?;
+        if let Some(mission) = typed {
+            sim.autopilot_mut().set_mission(mission);
+        }
+        self.items[mission_type as usize] = items;
+        Ok(())
+    }
+
+    /// Queues the MISSION_ACK answering `f` on `link`.
+    fn send_ack(
+        &self,
+        link: usize,
+        f: &Frame,
+        mission_type: u8,
+        result: u32,
+        out: &mut Vec<TransferAction>,
+    ) {
+        let msg = self.ack(f, mission_type, result);
+        out.push(TransferAction::Send { link, msg });
+    }
+
+    /// Handles a mission-protocol message that arrived on `link`.
+    pub fn handle(
+        &mut self,
+        sim: &mut Simulation,
+        link: usize,
+        f: &Frame,
+        m: &M,
+        out: &mut Vec<TransferAction>,
+    ) {
+        let now = sim.time();
+        let (sys, comp) = (f.header.system_id, f.header.component_id);
+        let ours = |ts: u8, tc: u8| (ts == 0 || ts == 1) && (tc == 0 || tc == 1);
+        match m {
+            M::MISSION_COUNT(d) if ours(d.target_system, d.target_component) => {
+                let t = mission_type_of(d.mission_type);
+                if t > 2 {
+                    self.send_ack(link, f, t, MISSION_UNSUPPORTED, out);
+                    return;
+                }
+                if d.count == 0 {
+                    self.upload[t as usize] = None;
+                    match self.commit(sim, t, Vec::new()) {
+                        Ok(()) => self.send_ack(link, f, t, MISSION_ACCEPTED, out),
+                        Err((code, _)) => self.send_ack(link, f, t, code, out),
+                    }
+                    return;
+                }
+                if d.count > MAX_ITEMS {
+                    self.send_ack(link, f, t, MISSION_NO_SPACE, out);
+                    return;
+                }
+                self.upload[t as usize] = Some(Upload {
+                    count: d.count,
+                    next: 0,
+                    items: Vec::with_capacity(d.count as usize),
+                    peer: (sys, comp),
+                    link,
+                    last_tx: now,
+                    last_rx: now,
+                    legacy: false,
+                });
+                self.send_request(now, t, out);
+            }
+            M::MISSION_ITEM_INT(d) if ours(d.target_system, d.target_component) => {
+                self.item_received(sim, link, f, d.clone(), false, out)
+            }
+            M::MISSION_ITEM(d) if ours(d.target_system, d.target_component) => {
+                let global = matches!(d.frame as u32, 0 | 3 | 5 | 6);
+                let conv = |v: f32| {
+                    if global {
+                        units::deg_to_e7(v as f64)
+                    } else {
+                        v as i32
+                    }
+                };
+                let it = c::MISSION_ITEM_INT_DATA {
+                    param1: d.param1,
+                    param2: d.param2,
+                    param3: d.param3,
+                    param4: d.param4,
+                    x: conv(d.x),
+                    y: conv(d.y),
+                    z: d.z,
+                    seq: d.seq,
+                    command: d.command,
+                    target_system: d.target_system,
+                    target_component: d.target_component,
+                    frame: d.frame,
+                    current: d.current,
+                    autocontinue: d.autocontinue,
+                    mission_type: d.mission_type,
+                };
+                self.item_received(sim, link, f, it, true, out);
+            }
+            M::MISSION_REQUEST_LIST(d) if ours(d.target_system, d.target_component) => {
+                let t = mission_type_of(d.mission_type);
+                let count = self.items(t).len() as u16;
+                let opaque_id = self.opaque_id(t);
+                let msg = M::MISSION_COUNT(c::MISSION_COUNT_DATA {
+                    count,
+                    target_system: sys,
+                    target_component: comp,
+                    mission_type: d.mission_type,
+                    opaque_id,
+                });
+                out.push(TransferAction::Send { link, msg });
+            }
+            M::MISSION_REQUEST_INT(d) if ours(d.target_system, d.target_component) => {
+                let t = mission_type_of(d.mission_type);
+                self.send_item(link, f, t, d.seq, false, out);
+            }
+            M::MISSION_REQUEST(d) if ours(d.target_system, d.target_component) => {
+                let t = mission_type_of(d.mission_type);
+                self.send_item(link, f, t, d.seq, true, out);
+            }
+            M::MISSION_ACK(_) => {} // end of a download; nothing to do
+            M::MISSION_CLEAR_ALL(d) if ours(d.target_system, d.target_component) => {
+                let t = mission_type_of(d.mission_type);
+                let types: Vec<u8> = if t == 255 {
+                    vec![0, 1, 2]
+                } else if t <= 2 {
+                    vec![t]
+                } else {
+                    vec![]
+                };
+                if types.is_empty() {
+                    self.send_ack(link, f, t, MISSION_UNSUPPORTED, out);
+                    return;
+                }
+                for ty in types {
+                    self.upload[ty as usize] = None;
+                    let _ = self.commit(sim, ty, Vec::new());
+                }
+                self.send_ack(link, f, t, MISSION_ACCEPTED, out);
+            }
+            M::MISSION_SET_CURRENT(d) if ours(d.target_system, d.target_component) => {
+                if sim.autopilot_mut().set_current(d.seq).is_err() {
+                    out.push(TransferAction::Status(
+                        "MISSION_SET_CURRENT: no such item".to_string(),
+                    ));
+                }
+                out.push(TransferAction::MissionCurrent { link });
+            }
+            _ => {}
+        }
+    }
+
+    fn item_received(
+        &mut self,
+        sim: &mut Simulation,
+        link: usize,
+        f: &Frame,
+        mut it: c::MISSION_ITEM_INT_DATA,
+        legacy: bool,
+        out: &mut Vec<TransferAction>,
+    ) {
+        let now = sim.time();
+        let t = mission_type_of(it.mission_type);
+        if t > 2 {
+            return;
+        }
+        let Some(up) = self.upload[t as usize].as_mut() else {
+            // No upload in progress (a late duplicate after completion): nothing to do.
+            return;
+        };
+        if (f.header.system_id, f.header.component_id) != up.peer {
+            return;
+        }
+        up.last_rx = now;
+        up.legacy |= legacy;
+        if it.seq != up.next {
+            // Duplicate or out of order: ask again for the one we need.
+            self.send_request(now, t, out);
+            return;
+        }
+        it.target_system = 0;
+        it.target_component = 0;
+        up.items.push(it);
+        up.next += 1;
+        if up.next < up.count {
+            self.send_request(now, t, out);
+            return;
+        }
+        let Some(done) = self.upload[t as usize].take() else {
+            return;
+        };
+        match self.commit(sim, t, done.items) {
+            Ok(()) => self.send_ack(link, f, t, MISSION_ACCEPTED, out),
+            Err((code, seq)) => {
+                self.send_ack(link, f, t, code, out);
+                out.push(TransferAction::Status(format!("Mission upload rejected at item {seq} (MAV_MISSION_RESULT {code}); previous kept")));
+            }
+        }
+    }
+
+    /// Retries and timeouts of uploads in progress, at `now`.
+    pub fn poll(&mut self, now: SimTime, out: &mut Vec<TransferAction>) {
+        for t in 0..3u8 {
+            let Some(up) = self.upload[t as usize].as_ref() else {
+                continue;
+            };
+            if now.0.saturating_sub(up.last_rx.0) > ABORT_US {
+                self.upload[t as usize] = None;
+                out.push(TransferAction::Status(
+                    "Mission upload timed out; previous mission kept".to_string(),
+                ));
+                let _ = MISSION_OPERATION_CANCELLED;
+                let _ = MISSION_ERROR;
+            } else if now.0.saturating_sub(up.last_tx.0) > RETRY_US {
+                self.send_request(now, t, out);
+            }
         }
     }
 }
