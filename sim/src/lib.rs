@@ -3,10 +3,10 @@
 //! companion shares.
 //!
 //! Layers, each without I/O: [`dynamics`] (rigid body + motors, RK4), [`control`] (PX4-style
-//! cascade), [`sensors`] (IMU, baro, magnetometer, GPS, radio RSS), [`faults`] (GPS permanent
+//! cascade), [`sensors`] (IMU, baro, magnetometer, GPS, radio RSS, battery), [`faults`] (GPS permanent
 //! faults), [`autopilot`] (estimator, navigator,
 //! controller wiring), [`runner`] (deterministic lockstep). Files are parsed from strings
-//! ([`plan`], [`scenario`]); the binary reads them.
+//! ([`qgc_plan`], [`scenario`]); the binary reads them.
 
 // Index loops mirror the equations' indices (several arrays at once, rows and columns of a
 // covariance); `!(x > y)` comparisons are meant: a NaN fails them.
@@ -17,9 +17,10 @@ pub mod control;
 pub mod dynamics;
 pub mod faults;
 pub mod headless;
+mod memo;
 pub mod mission;
 pub mod params;
-pub mod plan;
+pub mod qgc_plan;
 pub mod runner;
 pub mod scenario;
 pub mod sensors;
