@@ -136,7 +136,8 @@ impl VehicleEndpoint {
                 );
                 let frame = d.frame_id as u32;
                 if frame == 1 || frame == 18 || frame == 20 {
-                    // LOCAL_NED, MAV_FRAME_LOCAL_FRD, MAV_FRAME_LOCAL_FLU? only NED-like local frames.
+                    // MAV_FRAME_LOCAL_NED (1), ESTIM_NED (18), LOCAL_FRD (20): the NED-like local
+                    // frames; LOCAL_FLU (21) and the others are not taken.
                     let pos = Vector3::new(d.x as f64, d.y as f64, d.z as f64);
                     let t = stamp(now, d.time_usec);
                     sim.autopilot_mut().on_external_position(t, &pos, &var);
