@@ -18,4 +18,6 @@ pub mod detect;
 pub mod fly;
 pub mod localize;
 pub mod plan;
+#[cfg(feature = "sim")]
+pub mod scenario;
 pub mod work;

@@ -2,20 +2,14 @@
 //! same reports, and the groups fly fewer simulated seconds (deterministic; the times it prints
 //! are not asserted).
 
-use std::process::Command;
+mod common;
+
+use common::rcaapf;
 
 #[test]
 fn bench_campaign_agrees_with_the_baseline_and_flies_less() {
-    let out = Command::new(env!("CARGO_BIN_EXE_rcaapf"))
-        .args(["bench", "campaign", "--runs", "1", "--seed", "5"])
-        .output()
-        .expect("runs");
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{text}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let (code, text, err) = rcaapf(&["bench", "campaign", "--runs", "1", "--seed", "5"]);
+    assert_eq!(code, 0, "{text}\n{err}");
     assert!(text.contains("same reports bit for bit: true"), "{text}");
     for label in [
         "from the start (baseline)",
@@ -34,10 +28,7 @@ fn bench_campaign_agrees_with_the_baseline_and_flies_less() {
 
 #[test]
 fn bench_campaign_refuses_zero_runs() {
-    let out = Command::new(env!("CARGO_BIN_EXE_rcaapf"))
-        .args(["bench", "campaign", "--runs", "0"])
-        .output()
-        .expect("runs");
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--runs"));
+    let (code, _, err) = rcaapf(&["bench", "campaign", "--runs", "0"]);
+    assert_ne!(code, 0);
+    assert!(err.contains("--runs"), "{err}");
 }

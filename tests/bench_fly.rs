@@ -2,21 +2,15 @@
 //! three layers, a split that adds up to the whole, and a CRC that agrees with mavlink_core's
 //! on every frame the vehicle sent.
 
-use std::process::Command;
+mod common;
+
+use common::rcaapf;
 
 #[test]
 fn bench_fly_prints_layers_a_whole_split_and_an_agreeing_crc() {
     // Given the built-in scenario, when one repetition of each layer runs...
-    let out = Command::new(env!("CARGO_BIN_EXE_rcaapf"))
-        .args(["bench", "fly", "--reps", "1"])
-        .output()
-        .expect("runs");
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{text}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    let (code, text, err) = rcaapf(&["bench", "fly", "--reps", "1"]);
+    assert_eq!(code, 0, "{text}\n{err}");
     // ...then it names the three layers and the baseline...
     for label in [
         "1 SITL alone",

@@ -1,37 +1,15 @@
 //! `rcaapf sim` at the edge: exit codes, summaries, and errors that name the file, the field
 //! and the reason.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
 
-fn rcaapf(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_rcaapf"))
-        .args(args)
-        .output()
-        .expect("runs");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
-fn plans() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("mission_plans")
-}
-
-fn tmpdir(name: &str) -> PathBuf {
-    let d = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join(format!("rcaapf-cli-{name}-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+use common::{plans_dir, rcaapf, scratch_dir};
 
 #[test]
 fn headless_json_summary_and_truth_csv() {
-    let dir = tmpdir("ok");
+    let dir = scratch_dir("cli-ok");
     let csv = dir.join("truth.csv");
-    let scenario = plans().join("no_fault.toml");
+    let scenario = plans_dir().join("no_fault.toml");
     let (code, out, err) = rcaapf(&[
         "sim",
         "--headless",
@@ -59,7 +37,7 @@ fn headless_json_summary_and_truth_csv() {
 
 #[test]
 fn a_fault_from_the_command_line_changes_the_flight_and_a_collision_still_exits_0() {
-    let scenario = plans().join("no_fault.toml");
+    let scenario = plans_dir().join("no_fault.toml");
     let (code, out, err) = rcaapf(&[
         "sim",
         "--headless",
@@ -80,8 +58,8 @@ fn a_fault_from_the_command_line_changes_the_flight_and_a_collision_still_exits_
 
 #[test]
 fn bad_inputs_exit_2_naming_file_field_and_reason() {
-    let dir = tmpdir("bad");
-    let good_plan = std::fs::read_to_string(plans().join("default.plan")).unwrap();
+    let dir = scratch_dir("cli-bad");
+    let good_plan = std::fs::read_to_string(plans_dir().join("default.plan")).unwrap();
     std::fs::write(dir.join("ok.plan"), &good_plan).unwrap();
     std::fs::write(
         dir.join("bad.plan"),

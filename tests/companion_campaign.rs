@@ -1,8 +1,9 @@
 //! `rcaapf campaign faults`: deterministic per seed whatever the thread count, rows consistent
 //! with the runs, and the command line's exit codes.
 
-use std::process::Command;
+mod common;
 
+use common::{rcaapf, scratch_dir};
 use rcaapf::campaign::faults::{self, FaultCampaignConfig, FaultKind, FaultRanges, RunResult};
 
 fn config(no_recovery_too: bool) -> FaultCampaignConfig {
@@ -11,7 +12,7 @@ fn config(no_recovery_too: bool) -> FaultCampaignConfig {
         seed: 11,
         kinds: vec![FaultKind::Offset, FaultKind::Freeze],
         no_recovery_too,
-        scenarios: vec![rcaapf::cli::sim::load_config(None).expect("built-in scenario")],
+        scenarios: vec![rcaapf::scenario::load(None).expect("built-in scenario")],
         ranges: FaultRanges::default(),
         goal_radius_m: 10.0,
         companion: rcaapf::companion::CompanionConfig::default(),
@@ -136,23 +137,9 @@ fn rows_agree_with_the_runs() {
     assert_eq!(md.lines().count(), 2 + rows.len());
 }
 
-fn rcaapf(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_rcaapf"))
-        .args(args)
-        .output()
-        .expect("runs");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into_owned(),
-        String::from_utf8_lossy(&out.stderr).into_owned(),
-    )
-}
-
 #[test]
 fn cli_table_csv_and_errors() {
-    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join(format!("rcaapf-campaign-faults-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
+    let dir = scratch_dir("campaign-faults");
     let csv = dir.join("runs.csv");
     let (code, out, err) = rcaapf(&[
         "campaign",

@@ -6,23 +6,20 @@
 //! These tests assert what the companion does and says, not that the vehicle reaches the goal
 //! after the fault (the recovery's navigation is still being improved).
 
+mod common;
+
+use common::{default_scenario, scenario};
 use mavlink::dialects::common::MavMessage as M;
 use rcaapf::companion::{CompanionConfig, Event};
 use rcaapf::fly::{fly, FlyLogs, FlyReport};
 use rcaapf_mav::codec::{self, AnyMessage, Frame};
-
-fn default_config() -> rcaapf_sim::runner::SimConfig {
-    rcaapf::cli::sim::load_config(None)
-        .expect("built-in scenario")
-        .1
-}
 
 fn run(recovery: bool, tlog: bool) -> (FlyReport, FlyLogs) {
     let companion = CompanionConfig {
         recovery,
         ..CompanionConfig::default()
     };
-    fly(default_config(), companion, 10.0, 0.0, tlog).expect("flies")
+    fly(default_scenario(), companion, 10.0, 0.0, tlog).expect("flies")
 }
 
 /// Frames of a .tlog (8-byte big-endian µs timestamp, then one MAVLink frame), with their time.
@@ -99,7 +96,7 @@ fn same_seed_same_report_and_events() {
     assert_eq!(ja, jb, "same seed, different reports");
     assert_eq!(events_json(&la.events), events_json(&lb.events));
     // And the seed matters.
-    let mut cfg = default_config();
+    let mut cfg = default_scenario();
     cfg.seed = 2;
     let (c, _) = fly(cfg, CompanionConfig::default(), 10.0, 0.0, false).expect("flies");
     assert_ne!(serde_json::to_string(&c).expect("serialises"), ja);
@@ -195,15 +192,6 @@ fn without_recovery_it_detects_but_does_not_act() {
     assert!(!frames
         .iter()
         .any(|(_, f)| matches!(f.message, Ok(AnyMessage::Common(M::ODOMETRY(_))))));
-}
-
-fn scenario(name: &str) -> rcaapf_sim::runner::SimConfig {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("mission_plans")
-        .join(format!("{name}.toml"));
-    rcaapf::cli::sim::load_config(Some(&path))
-        .expect("scenario")
-        .1
 }
 
 /// A shipped scenario flown in-process with `companion` (no truth log, no tlog).

@@ -3,88 +3,16 @@
 //! defaults, so these tests do not collide with each other or with a running SITL. Every wait
 //! is bounded; both processes are killed when a test ends, whether it passes or not.
 
-use std::io::{BufRead, BufReader, Read};
+mod common;
+
 use std::net::{SocketAddr, UdpSocket};
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc::{self, Receiver};
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+
+use common::process::{free_udp_port, Proc};
+use common::scratch_dir;
 
 use rcaapf::fly::ScriptedGcs;
 use rcaapf_sim::runner::Simulation;
-
-/// A child process killed (and reaped) on drop, with its stdout lines on a channel and its
-/// stderr collected for failure messages.
-struct Proc {
-    name: &'static str,
-    child: Child,
-    lines: Receiver<String>,
-    stderr: Arc<Mutex<String>>,
-}
-
-impl Proc {
-    fn spawn(name: &'static str, args: &[&str]) -> Proc {
-        let mut child = Command::new(env!("CARGO_BIN_EXE_rcaapf"))
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("spawns rcaapf");
-        let (tx, lines) = mpsc::channel();
-        let out = child.stdout.take().expect("stdout");
-        std::thread::spawn(move || {
-            for line in BufReader::new(out).lines() {
-                let Ok(line) = line else { break };
-                if tx.send(line).is_err() {
-                    break;
-                }
-            }
-        });
-        let stderr = Arc::new(Mutex::new(String::new()));
-        let (mut err, sink) = (child.stderr.take().expect("stderr"), stderr.clone());
-        std::thread::spawn(move || {
-            let mut buf = [0u8; 4096];
-            while let Ok(n) = err.read(&mut buf) {
-                if n == 0 {
-                    break;
-                }
-                if let Ok(mut s) = sink.lock() {
-                    s.push_str(&String::from_utf8_lossy(&buf[..n]));
-                }
-            }
-        });
-        Proc {
-            name,
-            child,
-            lines,
-            stderr,
-        }
-    }
-
-    fn running(&mut self) -> bool {
-        matches!(self.child.try_wait(), Ok(None))
-    }
-
-    fn stderr(&self) -> String {
-        self.stderr.lock().map(|s| s.clone()).unwrap_or_default()
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
-
-/// A UDP port free right now on 127.0.0.1.
-fn free_port() -> u16 {
-    UdpSocket::bind("127.0.0.1:0")
-        .and_then(|s| s.local_addr())
-        .expect("an ephemeral port")
-        .port()
-}
 
 /// The companion's events seen so far, parsed.
 #[derive(Default)]
@@ -124,10 +52,8 @@ const SYNC_EVENTS: [&str; 4] = [
 
 #[test]
 fn companion_process_syncs_with_the_sim_process() {
-    let port = free_port();
-    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join(format!("rcaapf-companion-proc-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
+    let port = free_udp_port();
+    let dir = scratch_dir("companion-proc");
     let events_file = dir.join("events.jsonl");
     let _ = std::fs::remove_file(&events_file);
     let vehicle = format!("127.0.0.1:{port}");
@@ -204,7 +130,7 @@ fn companion_process_syncs_with_the_sim_process() {
 /// relay (the source of the vehicle's frames), not to the garbage sender, and keep going.
 #[test]
 fn companion_udpin_replies_to_the_vehicle_and_survives_garbage() {
-    let (v_port, c_port) = (free_port(), free_port());
+    let (v_port, c_port) = (free_udp_port(), free_udp_port());
     let vehicle: SocketAddr = format!("127.0.0.1:{v_port}").parse().expect("addr");
     let companion: SocketAddr = format!("127.0.0.1:{c_port}").parse().expect("addr");
     let mut comp = Proc::spawn(
@@ -311,10 +237,11 @@ fn companion_udpin_replies_to_the_vehicle_and_survives_garbage() {
 /// runs the recovery protocol. (Whether the vehicle then reaches the goal is not asserted.)
 #[test]
 fn companion_process_recovers_from_an_offset_over_udp() {
-    let (v_port, g_port) = (free_port(), free_port());
+    let (v_port, g_port) = (free_udp_port(), free_udp_port());
     let vehicle: SocketAddr = format!("127.0.0.1:{v_port}").parse().expect("addr");
     let gcs_link: SocketAddr = format!("127.0.0.1:{g_port}").parse().expect("addr");
-    let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/mission_plans/no_fault.toml");
+    let scenario_path = common::scenario_path("no_fault");
+    let scenario = scenario_path.to_str().expect("UTF-8 path");
     let mut comp = Proc::spawn(
         "companion",
         &["companion", "--connect", &format!("udpout:{vehicle}")],
@@ -340,8 +267,7 @@ fn companion_process_recovers_from_an_offset_over_udp() {
         ],
     );
     // The ground station uploads the scenario's own lists, read from the same file.
-    let (_, cfg) =
-        rcaapf::cli::sim::load_config(Some(std::path::Path::new(scenario))).expect("scenario");
+    let cfg = common::scenario("no_fault");
     let mut gcs = ScriptedGcs::new(&Simulation::new(cfg).expect("config"));
     let sock = UdpSocket::bind("127.0.0.1:0").expect("gcs socket");
     sock.set_read_timeout(Some(Duration::from_millis(5)))

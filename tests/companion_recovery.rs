@@ -4,19 +4,13 @@
 //! 20 % off, and in a steady wind; without drag fusion the same flight is lost. Outcomes are
 //! judged from the simulation's truth (`FlyReport`).
 
+mod common;
+
+use common::scenario;
 use rcaapf::companion::{drag_k_per_m, CompanionConfig};
 use rcaapf::fly::{fly, FlyLogs, FlyReport};
 use rcaapf_sim::faults::GpsFault;
 use rcaapf_sim::runner::SimConfig;
-
-fn scenario(name: &str) -> SimConfig {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("mission_plans")
-        .join(format!("{name}.toml"));
-    rcaapf::cli::sim::load_config(Some(&path))
-        .expect("scenario")
-        .1
-}
 
 /// The default scenario's fault: a 25 m offset east at 60 s.
 fn offset_at_60() -> GpsFault {

@@ -2,18 +2,16 @@
 //! noise and on correlated gusts for an hour, a small step caught in seconds in calm air with its
 //! onset put before the truth, and the same step left alone in gusty air.
 
+mod common;
+
+use common::n01;
 use nalgebra::Vector2;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 use rcaapf::detect::air_data::{WindStep, WindStepParams};
 use rcaapf::detect::AlarmKind;
 
 const DT_S: f64 = 0.1;
-
-fn n01(rng: &mut ChaCha8Rng) -> f64 {
-    StandardNormal.sample(rng)
-}
 
 /// Feeds `seconds` of apparent wind: a mean (2, -1) m/s, first-order Gauss-Markov gusts of
 /// `gust_sigma` (time constant 4 s), white noise of `white_sigma`, and a step `step` from

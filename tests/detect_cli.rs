@@ -1,12 +1,13 @@
 //! `rcaapf detect --truth-csv FILE`: alarms as JSON lines, and clear errors (exit 2, naming the
 //! file, the line and the column) for malformed logs.
 
-use std::fmt::Write as _;
-use std::process::Command;
+mod common;
 
+use std::fmt::Write as _;
+
+use common::{bin, n01, scenario_path, scratch_dir};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 
 const HEADER: &str = "t_s,north_m,east_m,down_m,vn_m_s,ve_m_s,vd_m_s,roll_rad,pitch_rad,yaw_rad,gps_north_m,gps_east_m,gps_down_m,gps_vn_m_s,gps_ve_m_s,gps_vd_m_s,gps_valid,gps_fault,est_north_m,est_east_m,est_down_m,est_vn_m_s,est_ve_m_s,est_vd_m_s,mode,imu_ax_m_s2,imu_ay_m_s2,imu_az_m_s2,imu_p_rad_s,imu_q_rad_s,imu_r_rad_s,baro_alt_m";
 
@@ -14,7 +15,7 @@ const HEADER: &str = "t_s,north_m,east_m,down_m,vn_m_s,ve_m_s,vd_m_s,roll_rad,pi
 /// that goes silent at `gps_off_s`. The truth columns hold garbage: the detector must not read them.
 fn log(gps_off_s: f64) -> String {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let mut n = || -> f64 { StandardNormal.sample(&mut rng) };
+    let mut n = || n01(&mut rng);
     let mut s = String::from(HEADER);
     s.push('\n');
     let mut gps = (0.0, 0.0, 0.0);
@@ -46,12 +47,10 @@ fn log(gps_off_s: f64) -> String {
 }
 
 fn run(text: &str, name: &str) -> std::process::Output {
-    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join(format!("rcaapf-detect-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
+    let dir = scratch_dir("detect-cli");
     let path = dir.join(name);
     std::fs::write(&path, text).expect("write");
-    Command::new(env!("CARGO_BIN_EXE_rcaapf"))
+    bin()
         .args(["detect", "--truth-csv"])
         .arg(&path)
         .output()
@@ -125,14 +124,10 @@ fn malformed_logs_exit_2_naming_file_line_and_column() {
 
 /// `rcaapf sim --headless` of a shipped scenario, its truth CSV logged at `log_hz`.
 fn sim_log(scenario: &str, log_hz: u32) -> std::path::PathBuf {
-    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join(format!("rcaapf-detect-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
+    let dir = scratch_dir("detect-cli");
     let path = dir.join(format!("{scenario}-{log_hz}hz.csv"));
-    let scen = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("mission_plans")
-        .join(format!("{scenario}.toml"));
-    let out = Command::new(env!("CARGO_BIN_EXE_rcaapf"))
+    let scen = scenario_path(scenario);
+    let out = bin()
         .args(["sim", "--headless", "--scenario"])
         .arg(&scen)
         .arg("--truth-csv")
@@ -149,7 +144,7 @@ fn sim_log(scenario: &str, log_hz: u32) -> std::path::PathBuf {
 }
 
 fn detect_alarms(path: &std::path::Path) -> Vec<serde_json::Value> {
-    let out = Command::new(env!("CARGO_BIN_EXE_rcaapf"))
+    let out = bin()
         .args(["detect", "--truth-csv"])
         .arg(path)
         .output()

@@ -1,10 +1,12 @@
 //! The detectors one by one, on synthetic signals: each fires on its fault, with a delay near its
 //! statistical limit and a sensible onset estimate, and stays silent on fault-free input.
 
+mod common;
+
+use common::n01;
 use nalgebra::{Matrix2, Vector2, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 use rcaapf::detect::cusum::Cusum;
 use rcaapf::detect::dropout::DropoutTimeout;
 use rcaapf::detect::freeze::{FreezeParams, FreezeTest};
@@ -14,10 +16,6 @@ use rcaapf::detect::stats::{
     chi2_sf, chi2_threshold, cusum_arl0, cusum_delay_limit_samples, cusum_threshold,
 };
 use rcaapf::detect::AlarmKind;
-
-fn n01(rng: &mut ChaCha8Rng) -> f64 {
-    StandardNormal.sample(rng)
-}
 
 #[test]
 fn chi_square_quantiles_match_tables() {

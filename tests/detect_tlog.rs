@@ -1,47 +1,31 @@
 //! `rcaapf detect --tlog`: a recorded MAVLink flight replayed through the companion's monitor.
 
+mod common;
+
 use std::path::Path;
-use std::process::Command;
+
+use common::{bin, output, scenario_path, scratch_dir};
 
 fn tlog_of(scenario: &str, dir: &Path) -> std::path::PathBuf {
     let out = dir.join(scenario);
-    let scen = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("mission_plans")
-        .join(format!("{scenario}.toml"));
-    let st = Command::new(env!("CARGO_BIN_EXE_rcaapf"))
-        .args(["fly", "--no-recovery", "--log-hz", "0", "--scenario"])
-        .arg(&scen)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .expect("runs");
-    assert!(
-        st.status.success(),
-        "{}",
-        String::from_utf8_lossy(&st.stderr)
+    let (code, _, err) = output(
+        bin()
+            .args(["fly", "--no-recovery", "--log-hz", "0", "--scenario"])
+            .arg(scenario_path(scenario))
+            .arg("--out")
+            .arg(&out),
     );
+    assert_eq!(code, 0, "{err}");
     out.join("flight.tlog")
 }
 
 fn detect(tlog: &Path) -> (i32, String, String) {
-    let o = Command::new(env!("CARGO_BIN_EXE_rcaapf"))
-        .arg("detect")
-        .arg("--tlog")
-        .arg(tlog)
-        .output()
-        .expect("runs");
-    (
-        o.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&o.stdout).into_owned(),
-        String::from_utf8_lossy(&o.stderr).into_owned(),
-    )
+    output(bin().args(["detect", "--tlog"]).arg(tlog))
 }
 
 #[test]
 fn an_offset_in_a_recorded_flight_is_found_and_a_clean_flight_stays_silent() {
-    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join(format!("rcaapf-detect-tlog-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch_dir("detect-tlog");
     // The default scenario: a 25 m offset at 60 s.
     let (code, out, err) = detect(&tlog_of("default", &dir));
     assert_eq!(code, 0, "{err}");

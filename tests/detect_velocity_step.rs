@@ -2,19 +2,17 @@
 //! constant and a linearly changing acceleration error, firing on a 0.5 m/s drag within ~1 s;
 //! and the monitor's IMU sub-stepping for sparse logs.
 
+mod common;
+
+use common::n01;
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 use rcaapf::detect::monitor::{imu_substeps, NAV_MAX_STEP_S};
 use rcaapf::detect::stats::chi2_threshold;
 use rcaapf::detect::velocity_step::{VelocityStep, VelocityStepParams};
 use rcaapf::detect::AlarmKind;
 use rcaapf::localize::nav::ImuInput;
-
-fn n01(rng: &mut ChaCha8Rng) -> f64 {
-    StandardNormal.sample(rng)
-}
 
 /// A vehicle weaving at up to ~1.6 m/s^2, 100 Hz IMU, 10 Hz GPS velocity (0.1 m/s white noise,
 /// 0.1 s latency). `accel_err(t)` is added to what the IMU reports; the GPS velocity steps by

@@ -2,16 +2,13 @@
 //! whole in-process loop copied at each onset) are, bit for bit, the flights `fly` flies from
 //! the start with the same fault. The fault campaign counts its missions on this.
 
+mod common;
+
+use common::default_scenario;
 use rcaapf::companion::CompanionConfig;
 use rcaapf::fly::{fly, fly_forked, fly_forked_variants, FlyReport};
 use rcaapf_sim::faults::GpsFault;
 use rcaapf_sim::runner::SimConfig;
-
-fn default_config() -> SimConfig {
-    rcaapf::cli::sim::load_config(None)
-        .expect("built-in scenario")
-        .1
-}
 
 /// Everything the report says, to the last bit of every float.
 fn bits(r: &FlyReport) -> String {
@@ -74,7 +71,7 @@ fn faults() -> Vec<GpsFault> {
 
 #[test]
 fn forked_flights_are_the_flights_flown_from_the_start() {
-    let mut base = default_config();
+    let mut base = default_scenario();
     base.faults.clear();
     base.seed = 7;
     let companion = CompanionConfig::default();
@@ -98,7 +95,7 @@ fn forked_flights_are_the_flights_flown_from_the_start() {
 #[test]
 fn forks_keep_the_configuration_s_own_faults_and_the_companion_s_settings() {
     // A fault of the scenario acts in every flight, before and after the forks' onsets.
-    let mut base = default_config();
+    let mut base = default_scenario();
     base.faults = vec![GpsFault::Noise {
         onset_s: 80.0,
         sigma_m: 2.0,
@@ -130,7 +127,7 @@ fn forks_keep_the_configuration_s_own_faults_and_the_companion_s_settings() {
 fn forks_with_and_without_recovery_share_the_beginning() {
     // The companion's `recovery` matters only from its first alarm on: copies taken before any
     // alarm are set to their own; the reports are fly's with that setting.
-    let mut base = default_config();
+    let mut base = default_scenario();
     base.faults.clear();
     base.seed = 11;
     let companion = CompanionConfig::default();
@@ -202,7 +199,7 @@ fn forks_with_and_without_recovery_share_the_beginning() {
 #[test]
 fn an_invalid_fault_is_refused_by_name_before_anything_flies() {
     let e = fly_forked(
-        default_config(),
+        default_scenario(),
         CompanionConfig::default(),
         10.0,
         &[GpsFault::Delay {

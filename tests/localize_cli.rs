@@ -1,17 +1,14 @@
 //! `rcaapf localize --input FILE.json`: output format, per-epoch errors, and clear errors (exit
 //! code 2, naming the file and the field) for malformed input.
 
-use std::path::PathBuf;
-use std::process::Command;
+mod common;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_rcaapf"))
-}
+use std::path::PathBuf;
+
+use common::{bin, plans_dir, scratch_dir};
 
 fn example(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("mission_plans/localize")
-        .join(name)
+    plans_dir().join("localize").join(name)
 }
 
 fn run_json(path: &std::path::Path) -> serde_json::Value {
@@ -82,9 +79,7 @@ fn an_unsolvable_epoch_carries_an_error_and_the_rest_still_solve() {
 #[test]
 fn every_estimator_name_is_accepted() {
     let text = std::fs::read_to_string(example("four_gbs_noise_free.json")).expect("example");
-    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join(format!("rcaapf-localize-cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
+    let dir = scratch_dir("localize-cli");
     for est in ["trilateration", "nls", "wnls", "ml", "grid"] {
         let path = dir.join(format!("{est}.json"));
         std::fs::write(
@@ -101,9 +96,7 @@ fn every_estimator_name_is_accepted() {
 #[test]
 fn malformed_inputs_exit_2_naming_file_and_field() {
     let good = std::fs::read_to_string(example("four_gbs_ml.json")).expect("example");
-    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join(format!("rcaapf-localize-bad-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
+    let dir = scratch_dir("localize-bad");
     let cases: Vec<(&str, String, &str)> = vec![
         (
             "estimator",

@@ -3,17 +3,15 @@
 //! not inherit the error of an autopilot attitude that degrades once GPS is gone (which the
 //! mode that rotates by the given attitude does).
 
+mod common;
+
+use common::n01;
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 use rcaapf::localize::nav::{
     GpsFix, ImuInput, InsParams, NavFilter, NavInit, NavInput, NavParams, Rewindable, GRAVITY_M_S2,
 };
-
-fn n01(rng: &mut ChaCha8Rng) -> f64 {
-    StandardNormal.sample(rng)
-}
 
 /// Truth: hover for 40 s, then a straight leg north-east at 4 m/s (accelerating over 4 s), level,
 /// nose at 30 deg, 60 m up.

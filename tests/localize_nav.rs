@@ -4,18 +4,16 @@
 
 #![allow(clippy::needless_range_loop)] // per-axis index loops, as in the filter
 
+mod common;
+
+use common::n01;
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 use rcaapf::localize::nav::{
     GpsFix, ImuInput, NavFilter, NavInit, NavInput, NavParams, Rewindable, GRAVITY_M_S2,
 };
 use rcaapf::localize::{synth, PathLoss};
-
-fn n01(rng: &mut ChaCha8Rng) -> f64 {
-    StandardNormal.sample(rng)
-}
 
 /// Truth: a circle of 80 m radius at 60 m altitude flown at 5 m/s, level, nose along the track.
 struct Truth;

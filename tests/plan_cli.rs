@@ -1,22 +1,18 @@
 //! `rcaapf plan` and `rcaapf campaign table1` end to end: JSON out, exit codes, and errors that
 //! name the file, the field and the reason.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_rcaapf"))
-}
+use std::path::{Path, PathBuf};
+
+use common::{bin, plans_dir, scratch_dir};
 
 fn worlds_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("mission_plans/worlds")
+    plans_dir().join("worlds")
 }
 
 fn tmp(name: &str, text: &str) -> PathBuf {
-    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join(format!("rcaapf_plan_cli-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let p = dir.join(name);
+    let p = scratch_dir("plan-cli").join(name);
     std::fs::write(&p, text).unwrap();
     p
 }
@@ -151,8 +147,7 @@ fn malformed_worlds_exit_2_naming_file_field_and_reason() {
 
 #[test]
 fn campaign_writes_worlds_that_plan_reads() {
-    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR"))
-        .join(format!("rcaapf_campaign_cli-{}", std::process::id()));
+    let dir = scratch_dir("campaign-cli");
     let csv = dir.join("t1.csv");
     let out = bin()
         .args([

@@ -12,11 +12,6 @@ use anyhow::Context as _;
 use rcaapf_sim::faults::GpsFault;
 use rcaapf_sim::headless::{run_headless, Summary, TruthLog};
 use rcaapf_sim::runner::{SimConfig, Simulation};
-use rcaapf_sim::scenario::Scenario;
-
-/// The built-in default scenario and its plan, embedded in the binary.
-pub const DEFAULT_SCENARIO: &str = include_str!("../../mission_plans/default.toml");
-pub const DEFAULT_PLAN: &str = include_str!("../../mission_plans/default.plan");
 
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct SimArgs {
@@ -96,47 +91,13 @@ fn parse_speed(s: &str) -> Result<f64, String> {
     }
 }
 
-/// Reads a scenario file (or the embedded default) into a run configuration.
+/// Reads a scenario file (or the embedded default) into a run configuration
+/// ([`crate::scenario::load`]).
 ///
 /// # Errors
 /// A message naming the file, the field and the reason.
 pub fn load_config(path: Option<&Path>) -> anyhow::Result<(String, SimConfig)> {
-    match path {
-        None => {
-            let s = Scenario::parse(DEFAULT_SCENARIO).context("built-in scenario")?;
-            let cfg = s
-                .to_config(|name| {
-                    if name == "default.plan" {
-                        Ok(DEFAULT_PLAN.to_string())
-                    } else {
-                        Err(format!("{name} is not embedded"))
-                    }
-                })
-                .context("built-in scenario")?;
-            Ok((s.name, cfg))
-        }
-        Some(p) => {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("{}: cannot read", p.display()))?;
-            let s = Scenario::parse(&text).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
-            let dir = p.parent().map(Path::to_path_buf).unwrap_or_default();
-            let cfg = s
-                .to_config(|name| {
-                    let plan_path = dir.join(name);
-                    std::fs::read_to_string(&plan_path)
-                        .map_err(|e| format!("cannot read {}: {e}", plan_path.display()))
-                })
-                .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
-            let name = if s.name.is_empty() {
-                p.file_stem()
-                    .map(|s| s.to_string_lossy().into_owned())
-                    .unwrap_or_default()
-            } else {
-                s.name
-            };
-            Ok((name, cfg))
-        }
-    }
+    Ok(crate::scenario::load(path)?)
 }
 
 /// `rcaapf sim`.
