@@ -12,7 +12,8 @@ use rcaapf_sim::runner::{Outcome, SimConfig, Simulation};
 use rcaapf_sim::vehicle::endpoint::VehicleEndpoint;
 
 use crate::companion::link::{Outbox, PendingCommand, Progress, Upload};
-use crate::companion::{Companion, CompanionConfig, Event};
+use crate::companion::{Companion, CompanionConfig, Event, Phase};
+use crate::detect::AlarmKind;
 
 /// Link numbers of the in-process vehicle.
 pub const GCS_LINK: usize = 0;
@@ -165,13 +166,39 @@ pub struct FlyReport {
     pub fault_onset_s: Option<f64>,
     pub detection_time_s: Option<f64>,
     pub detection_delay_s: Option<f64>,
-    pub detected_kind: Option<String>,
+    /// The test that raised the companion's alarm, by [`AlarmKind::name`] in JSON.
+    #[serde(serialize_with = "serialize_alarm_kind")]
+    pub detected_kind: Option<AlarmKind>,
     /// Horizontal error of the companion's estimate against the truth from detection on (m).
     pub nav_rmse_m: Option<f64>,
     pub nav_max_m: Option<f64>,
     pub replans: usize,
-    pub companion_phase: String,
+    /// The companion's phase at the end; in JSON by [`phase_name`].
+    #[serde(serialize_with = "serialize_phase")]
+    pub companion_phase: Phase,
     pub recovery: bool,
+}
+
+/// [`FlyReport::detected_kind`] in JSON: the kind's [`AlarmKind::name`], or `null`.
+fn serialize_alarm_kind<S: serde::Serializer>(
+    kind: &Option<AlarmKind>,
+    s: S,
+) -> Result<S::Ok, S::Error> {
+    match kind {
+        Some(k) => s.serialize_some(k.name()),
+        None => s.serialize_none(),
+    }
+}
+
+/// [`FlyReport::companion_phase`] in the report's JSON and the fault campaign's CSV: the
+/// variant's name in lower case without separators (`faultconfirmed`, where the event log's
+/// `Phase` serialization writes `fault_confirmed`).
+pub fn phase_name(phase: Phase) -> String {
+    format!("{phase:?}").to_lowercase()
+}
+
+fn serialize_phase<S: serde::Serializer>(phase: &Phase, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(&phase_name(*phase))
 }
 
 /// One sample of the track: (t_s, truth NE, GPS NE as reported, companion estimate NE).
@@ -672,11 +699,11 @@ impl Flight {
                 (Some(a), Some(t0)) => Some(a.t_detect_s - t0),
                 _ => None,
             },
-            detected_kind: alarm.as_ref().map(|a| a.kind.name().to_string()),
+            detected_kind: alarm.as_ref().map(|a| a.kind),
             nav_rmse_m: (n_err > 0).then(|| (self.sq_err / n_err as f64).sqrt()),
             nav_max_m: (n_err > 0).then_some(self.max_err),
             replans: logs.plans.len(),
-            companion_phase: format!("{:?}", comp.phase()).to_lowercase(),
+            companion_phase: comp.phase(),
             recovery: self.recovery,
             summary,
         };

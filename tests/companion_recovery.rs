@@ -8,6 +8,7 @@ mod common;
 
 use common::scenario;
 use rcaapf::companion::{drag_k_per_m, CompanionConfig};
+use rcaapf::detect::AlarmKind;
 use rcaapf::fly::{fly, FlyLogs, FlyReport};
 use rcaapf_sim::faults::GpsFault;
 use rcaapf_sim::runner::SimConfig;
@@ -119,8 +120,8 @@ fn drift_draw(seed: u64, onset_s: f64, north_m_s: f64, east_m_s: f64) -> SimConf
 
 /// The fault was first caught by `kind` (within `max_delay_s` of its onset, when given) and the
 /// vehicle reached the goal.
-fn assert_caught_and_home(report: &FlyReport, kind: &str, max_delay_s: Option<(f64, f64)>) {
-    assert_eq!(report.detected_kind.as_deref(), Some(kind), "{report:?}");
+fn assert_caught_and_home(report: &FlyReport, kind: AlarmKind, max_delay_s: Option<(f64, f64)>) {
+    assert_eq!(report.detected_kind, Some(kind), "{report:?}");
     if let Some((max_s, measured_s)) = max_delay_s {
         let delay = report.detection_delay_s.expect("delay");
         assert!(
@@ -138,12 +139,12 @@ fn a_slow_drag_is_caught_by_the_air_data_test_and_flown_home() {
     // test off, the air-data test must still catch it on its own.
     let cfg = drift_draw(8194935392876938222, 98.53, -0.25, -0.28);
     let (report, _) = run(cfg.clone(), CompanionConfig::default());
-    assert_caught_and_home(&report, "velocity_step", Some((5.0, 2.5)));
+    assert_caught_and_home(&report, AlarmKind::VelocityStep, Some((5.0, 2.5)));
 
     let mut companion = CompanionConfig::default();
     companion.monitor.enabled.velocity_step = false;
     let (report, _) = run(cfg, companion);
-    assert_caught_and_home(&report, "air_data", Some((10.0, 4.9)));
+    assert_caught_and_home(&report, AlarmKind::WindStep, Some((10.0, 4.9)));
 }
 
 #[test]
@@ -153,7 +154,7 @@ fn a_0_34_m_s_drag_during_the_climb_is_caught_by_the_velocity_step_test() {
     // off the goal undetected. At 1e-7 the velocity-step test catches it.
     let cfg = drift_draw(4262196231942151068, 37.83, -0.31, 0.14);
     let (report, _) = run(cfg, CompanionConfig::default());
-    assert_caught_and_home(&report, "velocity_step", None);
+    assert_caught_and_home(&report, AlarmKind::VelocityStep, None);
 }
 
 #[test]

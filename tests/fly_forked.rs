@@ -83,7 +83,7 @@ fn forked_flights_are_the_flights_flown_from_the_start() {
         let alone = from_the_start(&base, &companion, f);
         assert_eq!(bits(r), bits(&alone), "{f}");
         assert_eq!(r.fault_onset_s, Some(f.onset_s()));
-        outcomes.insert((r.reached_goal, r.detected_kind.clone()));
+        outcomes.insert((r.reached_goal, r.detected_kind));
     }
     // The flights differ (the copies are not one flight reported nine times): several
     // detectors fired, and the fault after the landing was never seen.

@@ -23,7 +23,8 @@ use rcaapf_sim::faults::GpsFault;
 use rcaapf_sim::runner::SimConfig;
 
 use crate::companion::CompanionConfig;
-use crate::fly::{fly_forked_variants, FlyReport};
+use crate::detect::AlarmKind;
+use crate::fly::{fly_forked_variants, phase_name, FlyReport};
 
 /// The fault kinds of the campaign.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize)]
@@ -620,11 +621,11 @@ pub fn csv_row(r: &RunResult, scenario_name: &str) -> String {
         r.collision(),
         r.detected(),
         o(rep.detection_delay_s),
-        rep.detected_kind.clone().unwrap_or_default(),
+        rep.detected_kind.map(AlarmKind::name).unwrap_or_default(),
         o(rep.nav_rmse_m),
         o(rep.nav_max_m),
         rep.replans,
-        rep.companion_phase,
+        phase_name(rep.companion_phase),
         rep.summary.flight_time_s,
         rep.final_distance_to_goal_m,
         rep.summary.min_obstacle_clearance_m,

@@ -141,7 +141,7 @@ fn print_summary(name: &str, r: &FlyReport, wall_s: f64, args: &FlyArgs) {
     );
     println!(
         "detected                  {} at {} (delay {})",
-        r.detected_kind.as_deref().unwrap_or("nothing"),
+        r.detected_kind.map_or("nothing", |k| k.name()),
         opt(r.detection_time_s, "s"),
         opt(r.detection_delay_s, "s")
     );
