@@ -8,7 +8,7 @@ use nalgebra::Vector2;
 use rcaapf_mav::codec::{self, AnyMessage};
 use rcaapf_sim::headless::{Judge, Summary, TruthLog};
 use rcaapf_sim::mission::MissionItem;
-use rcaapf_sim::runner::{Outcome, SimConfig, Simulation};
+use rcaapf_sim::runner::{ConfigError, Outcome, SimConfig, Simulation};
 use rcaapf_sim::vehicle::endpoint::VehicleEndpoint;
 
 use crate::companion::link::{Outbox, PendingCommand, Progress, Upload};
@@ -177,6 +177,21 @@ pub struct FlyReport {
     #[serde(serialize_with = "serialize_phase")]
     pub companion_phase: Phase,
     pub recovery: bool,
+}
+
+/// Why a flight could not fly.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FlyError {
+    /// The simulator refuses the configuration or a fault added to it (its message names the
+    /// field, the allowed range and the value).
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The simulator refuses the fault of `variants[index]` (named as for `Config`).
+    #[error("variants[{index}]: {error}")]
+    Variant { index: usize, error: ConfigError },
+    /// The flight of `variants[index]` ended without a report (its task panicked).
+    #[error("variants[{index}]: the forked flight did not finish")]
+    Unfinished { index: usize },
 }
 
 /// [`FlyReport::detected_kind`] in JSON: the kind's [`AlarmKind::name`], or `null`.
@@ -350,14 +365,14 @@ pub fn mission_goal(sim: &Simulation) -> Option<Vector2<f64>> {
 /// Flies `config` with the companion; `log_hz` > 0 records the truth CSV.
 ///
 /// # Errors
-/// A configuration the simulator refuses.
+/// [`FlyError::Config`]: a configuration the simulator refuses.
 pub fn fly(
     config: SimConfig,
     companion: CompanionConfig,
     goal_radius_m: f64,
     log_hz: f64,
     tlog: bool,
-) -> Result<(FlyReport, FlyLogs), String> {
+) -> Result<(FlyReport, FlyLogs), FlyError> {
     let mut flight = Flight::new(config, companion, goal_radius_m, log_hz, tlog)?;
     while !flight.step() {}
     Ok(flight.finish())
@@ -376,13 +391,14 @@ pub fn fly(
 /// set-up of the loop, `Flight::new`, not counted).
 ///
 /// # Errors
-/// A configuration the simulator refuses, or a fault it refuses (named).
+/// [`FlyError::Config`]: a configuration the simulator refuses; [`FlyError::Variant`]: a
+/// fault it refuses, by its index; [`FlyError::Unfinished`]: a flight that did not end.
 pub fn fly_forked(
     config: SimConfig,
     companion: CompanionConfig,
     goal_radius_m: f64,
     faults: &[rcaapf_sim::faults::GpsFault],
-) -> Result<Vec<(FlyReport, f64)>, String> {
+) -> Result<Vec<(FlyReport, f64)>, FlyError> {
     let recovery = companion.recovery;
     let variants: Vec<_> = faults.iter().map(|f| (f.clone(), recovery)).collect();
     fly_forked_variants(config, companion, goal_radius_m, &variants)
@@ -396,16 +412,18 @@ pub fn fly_forked(
 /// (`forks_with_and_without_recovery_share_the_beginning` checks both).
 ///
 /// # Errors
-/// A configuration the simulator refuses, or a fault it refuses (named).
+/// [`FlyError::Config`]: a configuration the simulator refuses; [`FlyError::Variant`]: a
+/// fault it refuses, by its index; [`FlyError::Unfinished`]: a flight that did not end.
 pub fn fly_forked_variants(
     config: SimConfig,
     companion: CompanionConfig,
     goal_radius_m: f64,
     variants: &[(rcaapf_sim::faults::GpsFault, bool)],
-) -> Result<Vec<(FlyReport, f64)>, String> {
+) -> Result<Vec<(FlyReport, f64)>, FlyError> {
     // Refused before anything flies (each copy validates its fault again).
-    for (f, _) in variants {
-        rcaapf_sim::runner::validate_fault(f).map_err(|e| e.to_string())?;
+    for (index, (f, _)) in variants.iter().enumerate() {
+        rcaapf_sim::runner::validate_fault(f)
+            .map_err(|error| FlyError::Variant { index, error })?;
     }
     let mut order: Vec<usize> = (0..variants.len()).collect();
     order.sort_by(|&a, &b| variants[a].0.onset_s().total_cmp(&variants[b].0.onset_s()));
@@ -416,7 +434,7 @@ pub fn fly_forked_variants(
     let mut n_forked = 0usize;
     // One slot per flight: (report, compute s, whether it was a copy of the beginning), or why
     // it could not fly.
-    type Slot = std::sync::Mutex<Option<Result<(FlyReport, f64, bool), String>>>;
+    type Slot = std::sync::Mutex<Option<Result<(FlyReport, f64, bool), FlyError>>>;
     let slots: Vec<Slot> = variants.iter().map(|_| Default::default()).collect();
     rayon::scope(|scope| {
         for i in order {
@@ -462,13 +480,13 @@ pub fn fly_forked_variants(
     // The beginning is shared by the copies; a flight from the start paid for its own.
     let share_s = trunk_s / n_forked.max(1) as f64;
     let mut reports = Vec::with_capacity(variants.len());
-    for s in slots {
+    for (index, s) in slots.into_iter().enumerate() {
         match s.into_inner().ok().flatten() {
             Some(Ok((r, own_s, copy))) => {
                 reports.push((r, own_s + if copy { share_s } else { 0.0 }))
             }
             Some(Err(e)) => return Err(e),
-            None => return Err("a forked flight did not finish".into()),
+            None => return Err(FlyError::Unfinished { index }),
         }
     }
     Ok(reports)
@@ -502,17 +520,17 @@ pub struct Flight {
 
 impl Flight {
     /// # Errors
-    /// A configuration the simulator refuses.
+    /// [`FlyError::Config`]: a configuration the simulator refuses.
     pub fn new(
         config: SimConfig,
         companion: CompanionConfig,
         goal_radius_m: f64,
         log_hz: f64,
         tlog: bool,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, FlyError> {
         let onset = config.faults.iter().map(|f| f.onset_s()).reduce(f64::min);
         let recovery = companion.recovery;
-        let sim = Simulation::new(config).map_err(|e| e.to_string())?;
+        let sim = Simulation::new(config)?;
         let mut ep = VehicleEndpoint::new(2, &sim);
         if tlog {
             ep.enable_tlog();
@@ -562,9 +580,10 @@ impl Flight {
     /// onset is still ahead (`next_step_time_s() <= onset`, as [`fly_forked`] copies it).
     ///
     /// # Errors
-    /// A fault the simulator refuses (named, as `Simulation::new` names it).
-    pub fn add_fault(&mut self, fault: rcaapf_sim::faults::GpsFault) -> Result<(), String> {
-        rcaapf_sim::runner::validate_fault(&fault).map_err(|e| e.to_string())?;
+    /// [`FlyError::Config`]: a fault the simulator refuses (named, as `Simulation::new`
+    /// names it).
+    pub fn add_fault(&mut self, fault: rcaapf_sim::faults::GpsFault) -> Result<(), FlyError> {
+        rcaapf_sim::runner::validate_fault(&fault)?;
         let t0 = fault.onset_s();
         self.onset = Some(self.onset.map_or(t0, |o| o.min(t0)));
         // (Into the injector only: `config.faults` is read once, by `Simulation::new`.)

@@ -6,7 +6,7 @@ mod common;
 
 use common::default_scenario;
 use rcaapf::companion::CompanionConfig;
-use rcaapf::fly::{fly, fly_forked, fly_forked_variants, FlyReport};
+use rcaapf::fly::{fly, fly_forked, fly_forked_variants, FlyError, FlyReport};
 use rcaapf_sim::faults::GpsFault;
 use rcaapf_sim::runner::SimConfig;
 
@@ -208,5 +208,6 @@ fn an_invalid_fault_is_refused_by_name_before_anything_flies() {
         }],
     )
     .expect_err("a negative delay");
-    assert!(e.contains("delay"), "{e}");
+    assert!(matches!(e, FlyError::Variant { index: 0, .. }), "{e:?}");
+    assert!(e.to_string().contains("delay"), "{e}");
 }

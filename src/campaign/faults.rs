@@ -24,7 +24,7 @@ use rcaapf_sim::runner::SimConfig;
 
 use crate::companion::CompanionConfig;
 use crate::detect::AlarmKind;
-use crate::fly::{fly_forked_variants, phase_name, FlyReport};
+use crate::fly::{fly_forked_variants, phase_name, FlyError, FlyReport};
 
 /// The fault kinds of the campaign.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize)]
@@ -351,19 +351,31 @@ pub fn run_settings<'a>(
     (name, sim, companion)
 }
 
+/// Why a fault campaign could not fly.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FaultCampaignError {
+    #[error("scenarios: none given (at least one is needed)")]
+    NoScenario,
+    /// The flights of `scenario` could not fly (the simulator refuses its configuration or a
+    /// drawn fault: the field, the allowed range and the value are named).
+    #[error("{scenario}: {error}")]
+    Fly { scenario: String, error: FlyError },
+}
+
 /// Flies the campaign on rayon's pool; `progress` is called once per run, when its group ends
 /// (so in bursts of a group's size). The runs of one draw index (one per kind, with recovery
 /// and without, same scenario and seed) fly as one [`fly_forked_variants`] group; each run's
 /// wall time is the compute time it gives it.
 ///
 /// # Errors
-/// A scenario the simulator refuses (the message names it).
+/// [`FaultCampaignError::NoScenario`] for an empty `cfg.scenarios`; a scenario (or a drawn
+/// fault) the simulator refuses, named with the scenario.
 pub fn run(
     cfg: &FaultCampaignConfig,
     progress: &(dyn Fn() + Sync),
-) -> Result<Vec<RunResult>, String> {
+) -> Result<Vec<RunResult>, FaultCampaignError> {
     if cfg.scenarios.is_empty() {
-        return Err("no scenario".into());
+        return Err(FaultCampaignError::NoScenario);
     }
     let specs = jobs(cfg);
     // Groups of job indices: same run (so same scenario and seed).
@@ -380,7 +392,10 @@ pub fn run(
                 .map(|&i| (specs[i].fault.clone(), specs[i].recovery))
                 .collect();
             let reports = fly_forked_variants(sim, companion, cfg.goal_radius_m, &variants)
-                .map_err(|e| format!("{name}: {e}"))?;
+                .map_err(|error| FaultCampaignError::Fly {
+                    scenario: name.to_string(),
+                    error,
+                })?;
             for _ in &members {
                 progress();
             }
@@ -390,7 +405,7 @@ pub fn run(
                 .map(|(i, (r, wall_s))| (i, r, wall_s))
                 .collect())
         })
-        .collect::<Result<_, String>>()?;
+        .collect::<Result<_, FaultCampaignError>>()?;
     let mut out: Vec<Option<RunResult>> = vec![None; specs.len()];
     for (i, report, wall_s) in flown.into_iter().flatten() {
         out[i] = Some(RunResult {

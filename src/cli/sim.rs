@@ -8,10 +8,9 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use anyhow::Context as _;
 use rcaapf_sim::faults::GpsFault;
 use rcaapf_sim::headless::{run_headless, Summary, TruthLog};
-use rcaapf_sim::runner::{SimConfig, Simulation};
+use rcaapf_sim::runner::{ConfigError, SimConfig, Simulation};
 
 #[derive(clap::Args, Debug, Clone, Default)]
 pub struct SimArgs {
@@ -80,15 +79,54 @@ pub struct BenchSimArgs {
     pub reps: usize,
 }
 
+/// What `rcaapf sim` refuses or fails at, naming the flag or file, and the allowed range.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// `--speed` is neither a number > 0 nor `max` (clap adds the flag's name).
+    #[error("expected a positive number or `max`, got {value:?}")]
+    Speed { value: String },
+    #[error("--log-hz must be in (0, 1000], got {value}")]
+    LogHz { value: f64 },
+    #[error("every MAVLink link is `none` (--gcs, --api, --onboard: at least one is needed)")]
+    NoLink,
+    /// The simulator refuses the scenario `scenario` with its flags (the field, the allowed
+    /// range and the value are named).
+    #[error("{scenario}: {error}")]
+    Config {
+        scenario: String,
+        error: ConfigError,
+    },
+    #[error("{}: cannot create: {error}", path.display())]
+    Create {
+        path: PathBuf,
+        error: std::io::Error,
+    },
+    #[error("{}: write failed: {error}", path.display())]
+    Write {
+        path: PathBuf,
+        error: std::io::Error,
+    },
+}
+
 /// `--speed`: a positive number or `max` (unpaced).
-fn parse_speed(s: &str) -> Result<f64, String> {
+fn parse_speed(s: &str) -> Result<f64, SimError> {
     if s == "max" {
         return Ok(f64::INFINITY);
     }
     match s.parse::<f64>() {
         Ok(v) if v > 0.0 && !v.is_nan() => Ok(v),
-        _ => Err(format!("expected a positive number or `max`, got {s:?}")),
+        _ => Err(SimError::Speed {
+            value: s.to_string(),
+        }),
     }
+}
+
+/// The simulation of `config`, or [`SimError::Config`] naming scenario `name`.
+fn simulation(name: &str, config: SimConfig) -> Result<Simulation, SimError> {
+    Simulation::new(config).map_err(|error| SimError::Config {
+        scenario: name.to_string(),
+        error,
+    })
 }
 
 /// Reads a scenario file (or the embedded default) into a run configuration
@@ -112,11 +150,9 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
     for f in &args.faults {
         cfg.faults.push(GpsFault::parse_cli(f)?);
     }
-    anyhow::ensure!(
-        args.log_hz.is_finite() && args.log_hz > 0.0 && args.log_hz <= 1000.0,
-        "--log-hz must be in (0, 1000], got {}",
-        args.log_hz
-    );
+    if !(args.log_hz.is_finite() && args.log_hz > 0.0 && args.log_hz <= 1000.0) {
+        return Err(SimError::LogHz { value: args.log_hz }.into());
+    }
     if !args.headless {
         use super::serve;
         let links = [
@@ -130,9 +166,11 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
         .into_iter()
         .flatten()
         .collect::<Vec<_>>();
-        anyhow::ensure!(!links.is_empty(), "every MAVLink link is `none`");
+        if links.is_empty() {
+            return Err(SimError::NoLink.into());
+        }
         cfg.max_duration_s = args.max_duration.unwrap_or(f64::INFINITY);
-        let sim = Simulation::new(cfg).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+        let sim = simulation(&name, cfg)?;
         let report = serve::serve(sim, links, args.speed.unwrap_or(1.0), args.tlog.clone())?;
         println!(
             "{}",
@@ -140,11 +178,13 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
         );
         return Ok(ExitCode::SUCCESS);
     }
-    let mut sim = Simulation::new(cfg).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+    let mut sim = simulation(&name, cfg)?;
     let mut csv = match &args.truth_csv {
         Some(p) => {
-            let f = std::fs::File::create(p)
-                .with_context(|| format!("{}: cannot create", p.display()))?;
+            let f = std::fs::File::create(p).map_err(|error| SimError::Create {
+                path: p.clone(),
+                error,
+            })?;
             Some((
                 std::io::BufWriter::new(f),
                 TruthLog::new(args.log_hz, &sim),
@@ -155,8 +195,10 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
         None => None,
     };
     if let Some((w, log, _, p)) = csv.as_mut() {
-        writeln!(w, "{}", log.header())
-            .with_context(|| format!("{}: write failed", p.display()))?;
+        writeln!(w, "{}", log.header()).map_err(|error| SimError::Write {
+            path: p.clone(),
+            error,
+        })?;
     }
     let start = Instant::now();
     let mut write_err = None;
@@ -181,11 +223,9 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
     });
     let wall_s = start.elapsed().as_secs_f64();
     if let Some((mut w, _, _, p)) = csv {
-        if let Some(e) = write_err {
-            return Err(anyhow::anyhow!("{}: write failed: {e}", p.display()));
+        if let Some(error) = write_err.or_else(|| w.flush().err()) {
+            return Err(SimError::Write { path: p, error }.into());
         }
-        w.flush()
-            .with_context(|| format!("{}: write failed", p.display()))?;
     }
     print_summary(&name, &summary, wall_s, args.json);
     Ok(ExitCode::SUCCESS)
@@ -251,7 +291,7 @@ pub fn bench(args: BenchSimArgs) -> anyhow::Result<ExitCode> {
     let mut full = Vec::new();
     let mut sim_s = 0.0;
     for _ in 0..reps {
-        let mut sim = Simulation::new(cfg.clone()).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+        let mut sim = simulation(&name, cfg.clone())?;
         let t0 = Instant::now();
         let summary = run_headless(&mut sim, |_| {});
         let wall = t0.elapsed().as_secs_f64();
