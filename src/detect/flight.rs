@@ -3,35 +3,17 @@
 //! whose sensor streams the monitor sees (never the truth).
 
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use nalgebra::{UnitQuaternion, Vector3};
 use rcaapf_sim::headless::HeadlessPilot;
 use rcaapf_sim::runner::{ConfigError, SimConfig, Simulation};
-use rcaapf_sim::scenario::{Scenario, ScenarioError};
 
 use super::monitor::{GpsMonitor, MonitorParams};
 use super::Alarm;
+use crate::scenario::ScenarioFileError;
 use crate::localize::nav::{GpsFix, ImuInput, NavInit, NavParams};
 use crate::localize::{solve, Estimator, Gbs, RssEpoch, RssReading, SolveParams};
-
-/// Why a scenario file could not be loaded, naming the file.
-#[derive(Debug, thiserror::Error)]
-pub enum ScenarioLoadError {
-    /// The file could not be read.
-    #[error("{}: cannot read the scenario", .path.display())]
-    Read {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
-    /// The file is not a valid scenario, or its plan is not (the field and its range named).
-    #[error("{}: {reason}", .path.display())]
-    Invalid {
-        path: PathBuf,
-        reason: ScenarioError,
-    },
-}
 
 /// Why a flight could not be monitored.
 #[derive(Debug, thiserror::Error)]
@@ -227,24 +209,11 @@ pub fn monitor_flight(
     })
 }
 
-/// Reads a scenario file (TOML) and its plan, relative to the scenario's folder.
+/// Reads a scenario file (TOML) and its plan, relative to the scenario's folder
+/// ([`crate::scenario::load`]).
 ///
 /// # Errors
 /// An unreadable or invalid file, named.
-pub fn load_scenario(path: &Path) -> Result<SimConfig, ScenarioLoadError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ScenarioLoadError::Read {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    let invalid = |reason| ScenarioLoadError::Invalid {
-        path: path.to_path_buf(),
-        reason,
-    };
-    let scenario = Scenario::parse(&text).map_err(invalid)?;
-    let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
-    scenario
-        .to_config(|plan| {
-            std::fs::read_to_string(dir.join(plan)).map_err(|e| format!("{plan}: {e}"))
-        })
-        .map_err(invalid)
+pub fn load_scenario(path: &Path) -> Result<SimConfig, ScenarioFileError> {
+    crate::scenario::load(Some(path)).map(|(_, cfg)| cfg)
 }
