@@ -12,7 +12,7 @@ use rcaapf_sim::runner::{Outcome, SimConfig, Simulation};
 use rcaapf_sim::vehicle::endpoint::VehicleEndpoint;
 
 use crate::companion::link::{Outbox, PendingCommand, Progress, Upload};
-use crate::companion::{Companion, CompanionConfig, Event};
+use crate::companion::{Companion, CompanionConfig, Event, TimedEvent};
 
 /// Link numbers of the in-process vehicle.
 pub const GCS_LINK: usize = 0;
@@ -189,7 +189,7 @@ pub struct FlyLogs {
     /// The companion's estimate beside the truth, at the truth log's rate (see
     /// [`ESTIMATE_CSV_HEADER`]).
     pub estimate_csv: Option<String>,
-    pub events: Vec<Event>,
+    pub events: Vec<TimedEvent>,
     pub tlog: Vec<u8>,
     /// Sampled at 2 Hz.
     pub track: Vec<TrackPoint>,
@@ -599,7 +599,7 @@ impl Flight {
         // Most steps have none: no iterator to build and drop.
         if !events.is_empty() {
             for ev in events {
-                if ev.event == "replan" {
+                if matches!(ev.event, Event::Replan { .. }) {
                     logs.plans.push(comp.plan().to_vec());
                 }
                 logs.events.push(ev);

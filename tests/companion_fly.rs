@@ -7,7 +7,7 @@
 //! after the fault (the recovery's navigation is still being improved).
 
 use mavlink::dialects::common::MavMessage as M;
-use rcaapf::companion::{CompanionConfig, Event};
+use rcaapf::companion::{CompanionConfig, Event, TimedEvent};
 use rcaapf::fly::{fly, FlyLogs, FlyReport};
 use rcaapf_mav::codec::{self, AnyMessage, Frame};
 
@@ -66,16 +66,16 @@ fn gps_ctrl_values(frames: &[(u64, Frame)]) -> Vec<(u64, i32)> {
         .collect()
 }
 
-fn position(events: &[Event], name: &str) -> Option<usize> {
-    events.iter().position(|e| e.event == name)
+fn position(events: &[TimedEvent], name: &str) -> Option<usize> {
+    events.iter().position(|e| e.event.name() == name)
 }
 
-fn names(events: &[Event]) -> Vec<&str> {
-    events.iter().map(|e| e.event).collect()
+fn names(events: &[TimedEvent]) -> Vec<&str> {
+    events.iter().map(|e| e.event.name()).collect()
 }
 
 /// Events without the wall-clock field (the planner's compute time).
-fn events_json(events: &[Event]) -> Vec<serde_json::Value> {
+fn events_json(events: &[TimedEvent]) -> Vec<serde_json::Value> {
     events
         .iter()
         .map(|e| {
@@ -132,7 +132,7 @@ fn offset_25_m_is_detected_and_the_companion_takes_over() {
     ] {
         let k = ev[last..]
             .iter()
-            .position(|e| e.event == name)
+            .position(|e| e.event.name() == name)
             .map(|k| k + last)
             .unwrap_or_else(|| panic!("no {name} after index {last}: {:?}", names(ev)));
         last = k;
@@ -140,9 +140,9 @@ fn offset_25_m_is_detected_and_the_companion_takes_over() {
     assert!(r.replans >= 1);
     // The replan carries its waypoints.
     let i_replan = position(ev, "replan").expect("replan");
-    let wps = ev[i_replan].detail["waypoints"]
-        .as_array()
-        .expect("waypoints array");
+    let Event::Replan { waypoints: wps, .. } = &ev[i_replan].event else {
+        panic!("not a replan: {:?}", ev[i_replan]);
+    };
     assert!(wps.len() >= 2, "{wps:?}");
     // The vehicle's side: EKF2_GPS_CTRL answered 0 after the onset and stayed 0 to the end.
     // (tlog timestamps are wall-style µs since the epoch: sim time is relative to the first.)
@@ -213,7 +213,10 @@ fn fly_scenario(name: &str, companion: CompanionConfig) -> (FlyReport, FlyLogs) 
 
 /// The time of the first event `name`, s.
 fn first_event_s(logs: &FlyLogs, name: &str) -> Option<f64> {
-    logs.events.iter().find(|e| e.event == name).map(|e| e.t_s)
+    logs.events
+        .iter()
+        .find(|e| e.event.name() == name)
+        .map(|e| e.t_s)
 }
 
 #[test]
@@ -239,7 +242,7 @@ fn a_lost_fix_gets_its_grace_and_a_returning_one_restarts_the_monitor() {
         ..CompanionConfig::default()
     };
     let (_, logs) = fly_scenario("fault_intermittent", patient);
-    let names: Vec<&str> = logs.events.iter().map(|e| e.event).collect();
+    let names: Vec<&str> = logs.events.iter().map(|e| e.event.name()).collect();
     assert!(
         names.contains(&"gps_gap") && names.contains(&"gps_back"),
         "{names:?}"

@@ -4,7 +4,7 @@
 //! 20 % off, and in a steady wind; without drag fusion the same flight is lost. Outcomes are
 //! judged from the simulation's truth (`FlyReport`).
 
-use rcaapf::companion::{drag_k_per_m, CompanionConfig};
+use rcaapf::companion::{drag_k_per_m, CompanionConfig, Event};
 use rcaapf::fly::{fly, FlyLogs, FlyReport};
 use rcaapf_sim::faults::GpsFault;
 use rcaapf_sim::runner::SimConfig;
@@ -191,23 +191,23 @@ fn gusts_seen_before_the_fault_become_states_and_calm_air_stays_without() {
     // corrects the attitude in gusts read them as 0.07-0.11 rad of roll; measured 0.007 now);
     // given calm air with a steady wind, no gusts.
     let (_, logs) = run(scenario("windy_no_fault"), CompanionConfig::default());
-    let gusts: Vec<f64> = logs
+    let (gusts, applied): (Vec<f64>, Vec<f64>) = logs
         .events
         .iter()
-        .filter(|e| e.event == "gusts")
-        .filter_map(|e| e.detail.get("sigma_m_s").and_then(|v| v.as_f64()))
-        .collect();
+        .filter_map(|e| match e.event {
+            Event::Gusts {
+                sigma_m_s,
+                applied_sigma_m_s,
+                ..
+            } => Some((sigma_m_s, applied_sigma_m_s)),
+            _ => None,
+        })
+        .unzip();
     assert_eq!(gusts.len(), 1, "{gusts:?}");
     // The spread of what the drag reading gets wrong: the gusts (1 m/s) and, in them, the
     // drag model learnt wrong (measured 7.2 m/s at 250 Hz physics, 1.4 at 500 Hz).
     assert!(gusts[0] >= 0.5, "gusts {gusts:?} m/s, truth 1");
     // The filter took it capped at 3 m/s, and the event says so.
-    let applied: Vec<f64> = logs
-        .events
-        .iter()
-        .filter(|e| e.event == "gusts")
-        .filter_map(|e| e.detail.get("applied_sigma_m_s").and_then(|v| v.as_f64()))
-        .collect();
     assert_eq!(applied.len(), 1, "{applied:?}");
     assert!(
         applied[0] <= 3.0 && applied[0] <= gusts[0] && applied[0] > 0.0,
@@ -228,6 +228,9 @@ fn gusts_seen_before_the_fault_become_states_and_calm_air_stays_without() {
     calm.wind.east_m_s = -2.0;
     let (report, logs) = run(calm, CompanionConfig::default());
     assert!(report.reached_goal, "{report:?}");
-    assert!(logs.events.iter().all(|e| e.event != "gusts"));
+    assert!(logs
+        .events
+        .iter()
+        .all(|e| !matches!(e.event, Event::Gusts { .. })));
     assert_eq!(estimate_at(&logs, "est_gust_sigma_m_s", 100.0), 0.0);
 }

@@ -24,7 +24,7 @@ use anyhow::Context as _;
 use rcaapf_mav::codec;
 use tokio::net::UdpSocket;
 
-use crate::companion::{Companion, CompanionConfig};
+use crate::companion::{Companion, CompanionConfig, Event};
 
 /// The default link: PX4's onboard pair, companion side.
 pub const DEFAULT_CONNECT: &str = "udpin:0.0.0.0:14030";
@@ -246,7 +246,10 @@ async fn drive(
                 .and_then(|()| f.flush())
                 .with_context(|| format!("--events {}: write failed", p.display()))?;
         }
-        if events.iter().any(|e| e.event == "connected") {
+        if events
+            .iter()
+            .any(|e| matches!(e.event, Event::Connected { .. }))
+        {
             tracing::info!(
                 "rcaapf companion: vehicle at {}",
                 peer.map(|p| p.to_string()).unwrap_or_default()

@@ -493,7 +493,7 @@ pub fn tlog_frames(bytes: &[u8]) -> Result<Vec<&[u8]>, String> {
 /// `rcaapf detect --tlog`: alarms of the companion's GPS monitor over a recorded flight, as
 /// JSON lines, one per alarm (the monitor latches one per kind; it rewinds on the first).
 fn run_tlog(path: &Path) -> anyhow::Result<ExitCode> {
-    use crate::companion::{Companion, CompanionConfig};
+    use crate::companion::{Companion, CompanionConfig, Event};
     let bytes = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
     let frames = tlog_frames(&bytes).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
     let mut comp = Companion::new(CompanionConfig {
@@ -506,24 +506,12 @@ fn run_tlog(path: &Path) -> anyhow::Result<ExitCode> {
         comp.poll();
         while comp.poll_transmit().is_some() {}
         for ev in comp.drain_events() {
-            if ev.event == "fault_detected" || ev.event == "alarm" {
+            if let Event::FaultDetected { alarm, .. } | Event::Alarm { alarm, .. } = ev.event {
                 let mut o = serde_json::Map::new();
-                o.insert(
-                    "kind".into(),
-                    ev.detail.get("kind").cloned().unwrap_or_default(),
-                );
-                o.insert(
-                    "t_detect_s".into(),
-                    ev.detail.get("detect_s").cloned().unwrap_or_default(),
-                );
-                o.insert(
-                    "t_onset_est_s".into(),
-                    ev.detail.get("onset_s").cloned().unwrap_or_default(),
-                );
-                o.insert(
-                    "statistic".into(),
-                    ev.detail.get("statistic").cloned().unwrap_or_default(),
-                );
+                o.insert("kind".into(), alarm.kind.into());
+                o.insert("t_detect_s".into(), alarm.detect_s.into());
+                o.insert("t_onset_est_s".into(), alarm.onset_s.into());
+                o.insert("statistic".into(), alarm.statistic.into());
                 println!("{}", serde_json::Value::Object(o));
             }
         }

@@ -8,6 +8,7 @@ use rcaapf_mav::codec::{self, AnyMessage};
 use rcaapf_mav::dialect;
 use rcaapf_mav::geo::{units, GeoPoint, LocalFrame};
 
+use super::events::Event;
 use super::link::{PendingCommand, Progress};
 use super::phase::{Phase, Step};
 use super::{drag_k_per_m, Companion, Nav, BCOEF_PARAM, MCOEF_PARAM, READMIT_RESET_S, RSS_HOLD_US};
@@ -137,7 +138,10 @@ impl Companion {
                 }
                 Progress::Failed(why) => {
                     self.command = None;
-                    self.emit("command_failed", &[("reason", why.into())]);
+                    self.emit(Event::CommandFailed {
+                        phase: self.phase,
+                        reason: why,
+                    });
                 }
                 Progress::Pending => {}
             }
@@ -152,7 +156,10 @@ impl Companion {
                 }
                 Progress::Failed(why) => {
                     self.download = None;
-                    self.emit("download_failed", &[("reason", why.into())]);
+                    self.emit(Event::DownloadFailed {
+                        phase: self.phase,
+                        reason: why,
+                    });
                 }
                 Progress::Pending => {}
             }
@@ -162,16 +169,19 @@ impl Companion {
             match u.on_message(&mut self.out, now, m) {
                 Progress::Done(()) => {
                     self.upload = None;
-                    self.emit(
-                        "upload_done",
-                        &[("waypoints", (self.plan_ne.len().saturating_sub(1)).into())],
-                    );
+                    self.emit(Event::UploadDone {
+                        phase: self.phase,
+                        waypoints: self.plan_ne.len().saturating_sub(1),
+                    });
                     self.step = Some(Step::Start);
                     self.command = Some(PendingCommand::start(&mut self.out, now, 300, [0.0; 7]));
                 }
                 Progress::Failed(why) => {
                     self.upload = None;
-                    self.emit("upload_failed", &[("reason", why.into())]);
+                    self.emit(Event::UploadFailed {
+                        phase: self.phase,
+                        reason: why,
+                    });
                     self.step = Some(Step::Plan); // try again with a fresh plan
                 }
                 Progress::Pending => {}
@@ -213,10 +223,10 @@ impl Companion {
                 let healthy = s.onboard_control_sensors_health.bits() & 32 != 0;
                 if self.phase == Phase::Nominal && !healthy && self.gps_health {
                     self.set_phase(Phase::Suspect);
-                    self.emit(
-                        "suspect",
-                        &[("reason", "autopilot reports GPS unhealthy".into())],
-                    );
+                    self.emit(Event::Suspect {
+                        phase: self.phase,
+                        reason: "autopilot reports GPS unhealthy".to_string(),
+                    });
                 } else if self.phase == Phase::Suspect && healthy {
                     self.set_phase(Phase::Nominal);
                 }
@@ -262,7 +272,10 @@ impl Companion {
             }
             M::MISSION_ITEM_REACHED(r) => {
                 if matches!(self.phase, Phase::Resumed) {
-                    self.emit("item_reached", &[("seq", r.seq.into())]);
+                    self.emit(Event::ItemReached {
+                        phase: self.phase,
+                        seq: r.seq,
+                    });
                 }
             }
             M::HIGHRES_IMU(i) => self.on_imu(i),
@@ -413,7 +426,10 @@ impl Companion {
                     Box::new(Rewindable::new(f, self.cfg.monitor.history_s, 0.5))
                 });
                 self.set_phase(Phase::Nominal);
-                self.emit("monitoring", &[("gbs", self.gbs.len().into())]);
+                self.emit(Event::Monitoring {
+                    phase: self.phase,
+                    gbs: self.gbs.len(),
+                });
             }
             return;
         }
@@ -435,7 +451,7 @@ impl Companion {
             };
             self.nav = Some(self.new_monitor(init));
             self.last_gap_end_s = Some(t_s);
-            self.emit("gps_back", &[]);
+            self.emit(Event::GpsBack { phase: self.phase });
         }
         if let (Some(Nav::Filter(f)), Some(a), Some(gate)) = (
             self.nav.as_mut(),
@@ -454,7 +470,10 @@ impl Companion {
                     self.readmit_rejected = None;
                     self.gps_readmitted += 1;
                     if self.gps_readmitted == 1 {
-                        self.emit("gps_readmitted", &[("nis", innov.nis.into())]);
+                        self.emit(Event::GpsReadmitted {
+                            phase: self.phase,
+                            nis: innov.nis,
+                        });
                     }
                 } else {
                     // The receiver only lost the sky: if its fixes keep coming and keep
@@ -468,7 +487,10 @@ impl Companion {
                         let jump = (p_now.xy() - f.pos_ned_m().xy()).norm();
                         f.reset_horizontal_position(&p_now.xy(), self.cfg.nav.gps_gm_sigma_h_m);
                         self.readmit_rejected = None;
-                        self.emit("gps_reset", &[("jump_m", jump.into())]);
+                        self.emit(Event::GpsReset {
+                            phase: self.phase,
+                            jump_m: jump,
+                        });
                     }
                 }
             }

@@ -33,7 +33,7 @@ mod phase;
 mod recovery;
 mod settings;
 
-pub use events::Event;
+pub use events::{AlarmFields, Event, NavSource, TimedEvent};
 pub use phase::Phase;
 pub use settings::CompanionConfig;
 
@@ -160,7 +160,7 @@ pub struct Companion {
     last_plan_us: u64,
     /// When the plan's clearance was last checked against the grown sigma (sim µs).
     last_clearance_check_us: u64,
-    events: Vec<Event>,
+    events: Vec<TimedEvent>,
     rejoined: bool,
     /// Heading to keep during the recovery (deg).
     hold_yaw_deg: Option<f64>,
@@ -274,7 +274,7 @@ impl Companion {
     pub fn poll_transmit(&mut self) -> Option<Vec<u8>> {
         self.out.pop()
     }
-    pub fn drain_events(&mut self) -> Vec<Event> {
+    pub fn drain_events(&mut self) -> Vec<TimedEvent> {
         std::mem::take(&mut self.events)
     }
 

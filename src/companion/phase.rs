@@ -6,11 +6,13 @@ use std::collections::VecDeque;
 
 use mavlink::dialects::common::{self as c, MavMessage as M};
 
+use super::events::{Event, NavSource};
 use super::link::{self, Download, PendingCommand, PendingParam, Progress};
 use super::{Companion, BCOEF_PARAM, BCOEF_TRIES, CLEARANCE_CHECK_US, MCOEF_PARAM};
 use crate::detect::Alarm;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+/// The companion's phase (see the module documentation of [`crate::companion`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Phase {
     Connecting,
@@ -95,19 +97,25 @@ impl Companion {
         if !self.cfg.detect_only {
             self.download = Some(Download::start(&mut self.out, now, 0));
         }
-        self.emit("connected", &[]);
+        self.emit(Event::Connected { phase: self.phase });
     }
 
     pub(super) fn on_download(&mut self, mission_type: u8, items: Vec<c::MISSION_ITEM_INT_DATA>) {
         let now = self.now_us;
         match mission_type {
             0 => {
-                self.emit("mission_downloaded", &[("items", items.len().into())]);
+                self.emit(Event::MissionDownloaded {
+                    phase: self.phase,
+                    items: items.len(),
+                });
                 self.mission = Some(items);
                 self.download = Some(Download::start(&mut self.out, now, 1));
             }
             _ => {
-                self.emit("fence_downloaded", &[("items", items.len().into())]);
+                self.emit(Event::FenceDownloaded {
+                    phase: self.phase,
+                    items: items.len(),
+                });
                 self.fence = Some(items);
             }
         }
@@ -132,7 +140,10 @@ impl Companion {
         if self.alarm.is_some() {
             // Later alarms (the monitor latches one per kind) are reported, not acted on.
             for a in alarms {
-                self.emit("alarm", &Self::alarm_fields(&a));
+                self.emit(Event::Alarm {
+                    phase: self.phase,
+                    alarm: (&a).into(),
+                });
             }
             return;
         }
@@ -153,7 +164,10 @@ impl Companion {
                     .is_some_and(|t| self.time_s() - t <= self.cfg.intermittent_window_s);
             if !intermittent {
                 if self.gps_gap.is_none() {
-                    self.emit("gps_gap", &[("detect_s", a.t_detect_s.into())]);
+                    self.emit(Event::GpsGap {
+                        phase: self.phase,
+                        detect_s: a.t_detect_s,
+                    });
                     self.gps_gap = Some((a, self.time_s()));
                 }
                 return;
@@ -166,7 +180,10 @@ impl Companion {
     fn act_on_alarm(&mut self, a: Alarm) {
         self.gps_gap = None;
         self.set_phase(Phase::FaultConfirmed);
-        self.emit("fault_detected", &Self::alarm_fields(&a));
+        self.emit(Event::FaultDetected {
+            phase: self.phase,
+            alarm: (&a).into(),
+        });
         self.hand_over_navigation(&a);
         self.alarm = Some(a);
         self.hold_yaw_deg = self
@@ -209,7 +226,10 @@ impl Companion {
 
     pub(super) fn on_param_confirmed(&mut self, name: &str) {
         if name == "EKF2_GPS_CTRL" && self.step == Some(Step::SwitchSource) {
-            self.emit("source_switched", &[("source", "rss_imu".into())]);
+            self.emit(Event::SourceSwitched {
+                phase: self.phase,
+                source: NavSource::RssImu,
+            });
             self.step = Some(Step::Hold);
             let now = self.now_us;
             self.command = Some(PendingCommand::start(
@@ -224,13 +244,13 @@ impl Companion {
     pub(super) fn on_command_done(&mut self, cmd: u16) {
         match (self.step, cmd) {
             (Some(Step::Hold), 176) => {
-                self.emit("holding", &[]);
+                self.emit(Event::Holding { phase: self.phase });
                 self.step = Some(Step::Plan);
             }
             (Some(Step::Start), 300) => {
                 self.step = Some(Step::Flying);
                 self.set_phase(Phase::Resumed);
-                self.emit("mission_resumed", &[]);
+                self.emit(Event::MissionResumed { phase: self.phase });
             }
             _ => {}
         }
@@ -304,13 +324,19 @@ impl Companion {
         if let Some(cmd) = self.command.as_mut() {
             if let Progress::Failed(why) = cmd.poll(&mut self.out, now) {
                 self.command = None;
-                self.emit("command_failed", &[("reason", why.into())]);
+                self.emit(Event::CommandFailed {
+                    phase: self.phase,
+                    reason: why,
+                });
             }
         }
         if let Some(u) = self.upload.as_mut() {
             if let Progress::Failed(why) = u.poll(&mut self.out, now) {
                 self.upload = None;
-                self.emit("upload_failed", &[("reason", why.into())]);
+                self.emit(Event::UploadFailed {
+                    phase: self.phase,
+                    reason: why,
+                });
                 self.step = Some(Step::Plan);
             }
         }
@@ -341,7 +367,7 @@ impl Companion {
                     self.upload_plan();
                 } else if now.saturating_sub(self.last_plan_us) > 5_000_000 {
                     self.last_plan_us = now;
-                    self.emit("no_path", &[]);
+                    self.emit(Event::NoPath { phase: self.phase });
                 }
             }
             Some(Step::Flying) => {
@@ -371,7 +397,7 @@ impl Companion {
                     && self.phase != Phase::Landed
                 {
                     self.set_phase(Phase::Landed);
-                    self.emit("landed", &[]);
+                    self.emit(Event::Landed { phase: self.phase });
                 }
             }
             _ => {}
@@ -383,13 +409,16 @@ impl Companion {
             && self.landed_state == 1
         {
             self.set_phase(Phase::Landed);
-            self.emit("landed", &[]);
+            self.emit(Event::Landed { phase: self.phase });
         }
     }
 
     fn fail(&mut self, why: &str) {
         self.set_phase(Phase::Failed);
         self.step = None;
-        self.emit("failed", &[("reason", why.to_string().into())]);
+        self.emit(Event::Failed {
+            phase: self.phase,
+            reason: why.to_string(),
+        });
     }
 }

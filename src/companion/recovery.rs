@@ -7,6 +7,7 @@ use nalgebra::{UnitQuaternion, Vector2, Vector3};
 use rcaapf_mav::geo::{units, GeoPoint};
 use rcaapf_mav::world::Obstacle;
 
+use super::events::{Event, NavSource};
 use super::link::{self, e, Upload};
 use super::phase::{Phase, Step};
 use super::{Companion, Nav};
@@ -152,20 +153,13 @@ impl Companion {
         self.plan_ne = plan.waypoints.clone();
         self.plan_sigma_m = sigma;
         self.last_plan_us = self.now_us;
-        let wps: Vec<serde_json::Value> = plan
-            .waypoints
-            .iter()
-            .map(|w| serde_json::json!([w.x, w.y]))
-            .collect();
-        self.emit(
-            "replan",
-            &[
-                ("sigma_m", sigma.into()),
-                ("inflation_m", (margin + self.cfg.vehicle_radius_m).into()),
-                ("waypoints", serde_json::Value::Array(wps)),
-                ("compute_ms", ms.into()),
-            ],
-        );
+        self.emit(Event::Replan {
+            phase: self.phase,
+            compute_ms: ms,
+            inflation_m: margin + self.cfg.vehicle_radius_m,
+            sigma_m: sigma,
+            waypoints: plan.waypoints.iter().map(|w| [w.x, w.y]).collect(),
+        });
         true
     }
 
@@ -348,10 +342,11 @@ impl Companion {
         }
         self.plan_sigma_m = sigma;
         self.last_plan_us = self.now_us;
-        self.emit(
-            "plan_kept",
-            &[("sigma_m", sigma.into()), ("clearance_m", current.into())],
-        );
+        self.emit(Event::PlanKept {
+            phase: self.phase,
+            clearance_m: current,
+            sigma_m: sigma,
+        });
         true
     }
 
@@ -425,13 +420,11 @@ impl Companion {
                 r.filter.set_gusts(sigma);
                 // What the air-data test measured, and what the filter took (capped).
                 let applied = r.filter.params().drag.map_or(0.0, |d| d.gust_sigma_m_s);
-                self.emit(
-                    "gusts",
-                    &[
-                        ("sigma_m_s", sigma.into()),
-                        ("applied_sigma_m_s", applied.into()),
-                    ],
-                );
+                self.emit(Event::Gusts {
+                    phase: self.phase,
+                    applied_sigma_m_s: applied,
+                    sigma_m_s: sigma,
+                });
             }
             self.nav = Some(Nav::Filter(Box::new(r.filter)));
         }
@@ -466,7 +459,10 @@ impl Companion {
             self.set_phase(Phase::Resumed);
             self.step = Some(Step::Flying);
             self.next_odom_us = now;
-            self.emit("rejoined", &[("source", "rss_imu".into())]);
+            self.emit(Event::Rejoined {
+                phase: self.phase,
+                source: NavSource::RssImu,
+            });
         }
     }
 }
