@@ -1,7 +1,8 @@
 //! The companion's configuration file (`rcaapf companion --config FILE`, `rcaapf fly
 //! --companion-config FILE`, `rcaapf campaign faults --companion-config FILE`): TOML, every key
 //! optional, each one overriding [`CompanionConfig::default`]. Unknown keys and bad values are
-//! errors that name the file, the key and the reason.
+//! errors ([`ConfigError`], [`ParseError`]) that name the file, the key, the allowed range and
+//! the value.
 //!
 //! ```toml
 //! recovery = true
@@ -50,7 +51,7 @@
 //! bcoef_rel_sigma = 0.15   # trust in the vehicle's EKF2_BCOEF_X as the drag prior
 //! ```
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
@@ -118,48 +119,133 @@ struct RecoveryNav {
     bcoef_rel_sigma: Option<f64>,
 }
 
+/// Why a configuration file was refused. The message carries the cause (there is no source
+/// chain, so `{:#}` prints it once).
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file cannot be read.
+    #[error("{}: cannot read: {error}", path.display())]
+    Read {
+        path: PathBuf,
+        error: std::io::Error,
+    },
+    /// Its contents are refused.
+    #[error("{}: {error}", path.display())]
+    Invalid { path: PathBuf, error: ParseError },
+}
+
+/// Why a configuration text was refused; every one names its key (`table.key`).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ParseError {
+    /// Bad TOML, an unknown key or a value of the wrong type; `key` is the path of the key where
+    /// the error is (empty at the top level).
+    #[error("{}", keyed(.key, .error.message()))]
+    Toml { key: String, error: toml::de::Error },
+    /// A number outside its allowed range.
+    #[error("{key}: must be {range}, got {value}")]
+    OutOfRange {
+        key: &'static str,
+        range: Range,
+        value: f64,
+    },
+    /// A key of a part that is switched off (`switch = false`).
+    #[error("{key}: needs {switch} = true")]
+    NeedsSwitch {
+        key: &'static str,
+        switch: &'static str,
+    },
+}
+
+fn keyed(key: &str, message: &str) -> String {
+    if key.is_empty() || key == "." {
+        message.to_string()
+    } else {
+        format!("{key}: {message}")
+    }
+}
+
+/// The allowed range of a number.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Range {
+    /// Finite and > 0.
+    Positive,
+    /// Finite and >= 0.
+    NonNegative,
+    /// An angle in (0, 90] degrees.
+    TiltDeg,
+}
+
+impl Range {
+    fn contains(self, v: f64) -> bool {
+        match self {
+            Range::Positive => v.is_finite() && v > 0.0,
+            Range::NonNegative => v.is_finite() && v >= 0.0,
+            Range::TiltDeg => v > 0.0 && v <= 90.0,
+        }
+    }
+}
+
+impl std::fmt::Display for Range {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Range::Positive => "a finite number > 0",
+            Range::NonNegative => "a finite number >= 0",
+            Range::TiltDeg => "in (0, 90]",
+        })
+    }
+}
+
+/// `v` if `range` allows it, else the error naming `key`.
+fn check(key: &'static str, range: Range, v: f64) -> Result<f64, ParseError> {
+    if range.contains(v) {
+        Ok(v)
+    } else {
+        Err(ParseError::OutOfRange {
+            key,
+            range,
+            value: v,
+        })
+    }
+}
+
+fn positive(key: &'static str, v: f64) -> Result<f64, ParseError> {
+    check(key, Range::Positive, v)
+}
+
+fn non_negative(key: &'static str, v: f64) -> Result<f64, ParseError> {
+    check(key, Range::NonNegative, v)
+}
+
 /// Reads a configuration file over the defaults.
 ///
 /// # Errors
-/// Unreadable file, bad TOML, unknown key or out-of-range value; the message names the file and
-/// the key.
-pub fn load(path: &Path) -> anyhow::Result<CompanionConfig> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| anyhow::anyhow!("{}: cannot read: {e}", path.display()))?;
-    parse(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+/// [`ConfigError::Read`] for an unreadable file, [`ConfigError::Invalid`] (with the
+/// [`ParseError`] naming the key) for bad TOML, an unknown key or an out-of-range value.
+pub fn load(path: &Path) -> Result<CompanionConfig, ConfigError> {
+    let text = std::fs::read_to_string(path).map_err(|error| ConfigError::Read {
+        path: path.to_path_buf(),
+        error,
+    })?;
+    parse(&text).map_err(|error| ConfigError::Invalid {
+        path: path.to_path_buf(),
+        error,
+    })
 }
 
 /// Parses a configuration over the defaults (see the module documentation).
 ///
 /// # Errors
-/// Bad TOML, unknown key or out-of-range value, naming the key.
-pub fn parse(text: &str) -> Result<CompanionConfig, String> {
+/// Bad TOML, unknown key or out-of-range value, naming the key ([`ParseError`]).
+pub fn parse(text: &str) -> Result<CompanionConfig, ParseError> {
     let de = toml::Deserializer::new(text);
     let f: File = serde_path_to_error::deserialize(de).map_err(|e| {
-        let path = e.path().to_string();
-        let inner = e.into_inner();
-        let msg = inner.message().to_string();
-        if path.is_empty() || path == "." {
-            msg
-        } else {
-            format!("{path}: {msg}")
+        let key = e.path().to_string();
+        ParseError::Toml {
+            key,
+            error: e.into_inner(),
         }
     })?;
     let mut cfg = CompanionConfig::default();
-    let positive = |key: &str, v: f64| -> Result<f64, String> {
-        if v.is_finite() && v > 0.0 {
-            Ok(v)
-        } else {
-            Err(format!("{key}: must be a finite number > 0, got {v}"))
-        }
-    };
-    let non_negative = |key: &str, v: f64| -> Result<f64, String> {
-        if v.is_finite() && v >= 0.0 {
-            Ok(v)
-        } else {
-            Err(format!("{key}: must be a finite number >= 0, got {v}"))
-        }
-    };
     if let Some(v) = f.recovery {
         cfg.recovery = v;
     }
@@ -218,11 +304,7 @@ pub fn parse(text: &str) -> Result<CompanionConfig, String> {
             let a = g.acc_hor_m_s2.unwrap_or(a);
             positive("gentle_flight.cruise_m_s", c as f64)?;
             positive("gentle_flight.acc_hor_m_s2", a as f64)?;
-            if !(t > 0.0 && t <= 90.0) {
-                return Err(format!(
-                    "gentle_flight.tilt_max_deg: must be in (0, 90], got {t}"
-                ));
-            }
+            check("gentle_flight.tilt_max_deg", Range::TiltDeg, f64::from(t))?;
             cfg.gentle_flight = Some((c, t, a));
         }
     }
@@ -247,23 +329,25 @@ pub fn parse(text: &str) -> Result<CompanionConfig, String> {
                 p.accel_bias_rw_m_s2_sqrt_s =
                     positive("recovery_nav.accel_bias_rw_m_s2_sqrt_s", v)?;
             }
-            let ins_key = |key: &str, p: &NavParams| -> Result<InsParams, String> {
-                p.ins
-                    .ok_or_else(|| format!("recovery_nav.{key}: needs strapdown = true"))
+            let ins_key = |key: &'static str, p: &NavParams| -> Result<InsParams, ParseError> {
+                p.ins.ok_or(ParseError::NeedsSwitch {
+                    key,
+                    switch: "strapdown",
+                })
             };
             if let Some(v) = r.gyro_noise_rad_s_sqrt_hz {
-                let mut i = ins_key("gyro_noise_rad_s_sqrt_hz", &p)?;
+                let mut i = ins_key("recovery_nav.gyro_noise_rad_s_sqrt_hz", &p)?;
                 i.gyro_noise_rad_s_sqrt_hz = positive("recovery_nav.gyro_noise_rad_s_sqrt_hz", v)?;
                 p.ins = Some(i);
             }
             if let Some(v) = r.gyro_bias_rw_rad_s_sqrt_s {
-                let mut i = ins_key("gyro_bias_rw_rad_s_sqrt_s", &p)?;
+                let mut i = ins_key("recovery_nav.gyro_bias_rw_rad_s_sqrt_s", &p)?;
                 i.gyro_bias_rw_rad_s_sqrt_s =
                     positive("recovery_nav.gyro_bias_rw_rad_s_sqrt_s", v)?;
                 p.ins = Some(i);
             }
             if let Some(v) = r.yaw_ref_sigma_deg {
-                let mut i = ins_key("yaw_ref_sigma_deg", &p)?;
+                let mut i = ins_key("recovery_nav.yaw_ref_sigma_deg", &p)?;
                 i.yaw_ref_sigma_rad = positive("recovery_nav.yaw_ref_sigma_deg", v)?.to_radians();
                 p.ins = Some(i);
             }
@@ -279,57 +363,53 @@ pub fn parse(text: &str) -> Result<CompanionConfig, String> {
             if let Some(v) = r.rss_gate_sd {
                 p.rss_gate_sd = positive("recovery_nav.rss_gate_sd", v)?;
             }
-            // (value, key, must be > 0 (else >= 0), field)
+            // (value, key, its range, field)
             type SetDrag = fn(&mut DragParams, f64);
-            let drag_keys: [(Option<f64>, &str, bool, SetDrag); 6] = [
+            let drag_keys: [(Option<f64>, &'static str, Range, SetDrag); 6] = [
                 (
                     r.drag_accel_sigma_m_s2,
-                    "drag_accel_sigma_m_s2",
-                    true,
+                    "recovery_nav.drag_accel_sigma_m_s2",
+                    Range::Positive,
                     |d, v| d.accel_sigma_m_s2 = v,
                 ),
                 (
                     r.drag_wind_sigma_m_s,
-                    "drag_wind_sigma_m_s",
-                    true,
+                    "recovery_nav.drag_wind_sigma_m_s",
+                    Range::Positive,
                     |d, v| d.wind_sigma_m_s = v,
                 ),
                 (
                     r.drag_wind_rw_m_s_sqrt_s,
-                    "drag_wind_rw_m_s_sqrt_s",
-                    false,
+                    "recovery_nav.drag_wind_rw_m_s_sqrt_s",
+                    Range::NonNegative,
                     |d, v| d.wind_rw_m_s_sqrt_s = v,
                 ),
                 (
                     r.drag_k_rw_per_m_sqrt_s,
-                    "drag_k_rw_per_m_sqrt_s",
-                    false,
+                    "recovery_nav.drag_k_rw_per_m_sqrt_s",
+                    Range::NonNegative,
                     |d, v| d.k_rw_per_m_sqrt_s = v,
                 ),
                 (
                     r.drag_gust_sigma_m_s,
-                    "drag_gust_sigma_m_s",
-                    false,
+                    "recovery_nav.drag_gust_sigma_m_s",
+                    Range::NonNegative,
                     |d, v| d.gust_sigma_m_s = v,
                 ),
-                (r.drag_gust_tau_s, "drag_gust_tau_s", true, |d, v| {
-                    d.gust_tau_s = v
-                }),
+                (
+                    r.drag_gust_tau_s,
+                    "recovery_nav.drag_gust_tau_s",
+                    Range::Positive,
+                    |d, v| d.gust_tau_s = v,
+                ),
             ];
-            for (value, key, strictly, set) in drag_keys {
+            for (value, key, range, set) in drag_keys {
                 let Some(v) = value else { continue };
-                let mut d = p
-                    .drag
-                    .ok_or_else(|| format!("recovery_nav.{key}: needs drag = true"))?;
-                let name = format!("recovery_nav.{key}");
-                set(
-                    &mut d,
-                    if strictly {
-                        positive(&name, v)?
-                    } else {
-                        non_negative(&name, v)?
-                    },
-                );
+                let mut d = p.drag.ok_or(ParseError::NeedsSwitch {
+                    key,
+                    switch: "drag",
+                })?;
+                set(&mut d, check(key, range, v)?);
                 p.drag = Some(d);
             }
             if let Some(v) = r.bcoef_rel_sigma {
@@ -370,15 +450,96 @@ mod tests {
     }
 
     #[test]
-    fn errors_name_the_key() {
+    fn errors_name_the_key_the_range_and_the_value() {
         let e = parse("[recovery_nav]\nrss_gate_sd = -1.0\n").expect_err("negative gate");
-        assert!(e.contains("recovery_nav.rss_gate_sd"), "{e}");
+        assert_eq!(
+            e,
+            ParseError::OutOfRange {
+                key: "recovery_nav.rss_gate_sd",
+                range: Range::Positive,
+                value: -1.0
+            }
+        );
+        assert_eq!(
+            e.to_string(),
+            "recovery_nav.rss_gate_sd: must be a finite number > 0, got -1"
+        );
+        let e = parse("dropout_grace_s = -2.5\n").expect_err("negative grace");
+        assert_eq!(
+            e.to_string(),
+            "dropout_grace_s: must be a finite number >= 0, got -2.5"
+        );
+        let e = parse("[gentle_flight]\ntilt_max_deg = 95.0\n").expect_err("tilt");
+        assert_eq!(
+            e.to_string(),
+            "gentle_flight.tilt_max_deg: must be in (0, 90], got 95"
+        );
+        let e = parse("[recovery_nav]\ndrag_gust_tau_s = 0.0\n").expect_err("zero tau");
+        assert!(
+            matches!(
+                e,
+                ParseError::OutOfRange {
+                    key: "recovery_nav.drag_gust_tau_s",
+                    range: Range::Positive,
+                    ..
+                }
+            ),
+            "{e}"
+        );
         let e = parse("odometry_hz = \"fast\"\n").expect_err("string");
-        assert!(e.contains("odometry_hz"), "{e}");
+        assert!(
+            matches!(&e, ParseError::Toml { key, .. } if key == "odometry_hz"),
+            "{e}"
+        );
+        assert!(e.to_string().starts_with("odometry_hz: "), "{e}");
         let e = parse("[recovery_nav]\nspeed = 1\n").expect_err("unknown key");
-        assert!(e.contains("speed"), "{e}");
+        assert!(e.to_string().contains("speed"), "{e}");
         let e = parse("[recovery_nav]\nstrapdown = false\ngyro_noise_rad_s_sqrt_hz = 1e-4\n")
             .expect_err("gyro without strapdown");
-        assert!(e.contains("strapdown"), "{e}");
+        assert_eq!(
+            e,
+            ParseError::NeedsSwitch {
+                key: "recovery_nav.gyro_noise_rad_s_sqrt_hz",
+                switch: "strapdown"
+            }
+        );
+        assert_eq!(
+            e.to_string(),
+            "recovery_nav.gyro_noise_rad_s_sqrt_hz: needs strapdown = true"
+        );
+        let e = parse("[recovery_nav]\ndrag = false\ndrag_wind_sigma_m_s = 2.0\n")
+            .expect_err("wind without drag");
+        assert_eq!(
+            e.to_string(),
+            "recovery_nav.drag_wind_sigma_m_s: needs drag = true"
+        );
+    }
+
+    #[test]
+    fn file_errors_name_the_file() {
+        let dir = std::env::temp_dir().join(format!("rcaapf-config-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let missing = dir.join("missing.toml");
+        let e = load(&missing).expect_err("no file");
+        assert!(
+            matches!(&e, ConfigError::Read { path, .. } if *path == missing),
+            "{e}"
+        );
+        assert!(
+            e.to_string()
+                .starts_with(&format!("{}: cannot read: ", missing.display())),
+            "{e}"
+        );
+        let bad = dir.join("bad.toml");
+        std::fs::write(&bad, "odometry_hz = 0.0\n").expect("write");
+        let e = load(&bad).expect_err("zero rate");
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "{}: odometry_hz: must be a finite number > 0, got 0",
+                bad.display()
+            )
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
