@@ -254,7 +254,7 @@ pub struct DetectArgs {
 /// `rcaapf detect --tlog`: alarms of the companion's GPS monitor over a recorded flight, as
 /// JSON lines, one per alarm (the monitor latches one per kind; it rewinds on the first).
 fn run_tlog(path: &Path) -> anyhow::Result<ExitCode> {
-    use crate::companion::{Companion, CompanionConfig};
+    use crate::companion::{Companion, CompanionConfig, Event};
     let bytes = read_tlog(path)?;
     let frames = tlog_frames(&bytes).map_err(|fault| LogError::Tlog {
         file: path.to_path_buf(),
@@ -270,24 +270,12 @@ fn run_tlog(path: &Path) -> anyhow::Result<ExitCode> {
         comp.poll();
         while comp.poll_transmit().is_some() {}
         for ev in comp.drain_events() {
-            if ev.event == "fault_detected" || ev.event == "alarm" {
+            if let Event::FaultDetected { alarm, .. } | Event::Alarm { alarm, .. } = ev.event {
                 let mut o = serde_json::Map::new();
-                o.insert(
-                    "kind".into(),
-                    ev.detail.get("kind").cloned().unwrap_or_default(),
-                );
-                o.insert(
-                    "t_detect_s".into(),
-                    ev.detail.get("detect_s").cloned().unwrap_or_default(),
-                );
-                o.insert(
-                    "t_onset_est_s".into(),
-                    ev.detail.get("onset_s").cloned().unwrap_or_default(),
-                );
-                o.insert(
-                    "statistic".into(),
-                    ev.detail.get("statistic").cloned().unwrap_or_default(),
-                );
+                o.insert("kind".into(), alarm.kind.into());
+                o.insert("t_detect_s".into(), alarm.detect_s.into());
+                o.insert("t_onset_est_s".into(), alarm.onset_s.into());
+                o.insert("statistic".into(), alarm.statistic.into());
                 println!("{}", serde_json::Value::Object(o));
             }
         }
