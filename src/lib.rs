@@ -18,4 +18,5 @@ pub mod detect;
 pub mod fly;
 pub mod localize;
 pub mod plan;
+pub mod report;
 pub mod work;

@@ -9,8 +9,7 @@ use std::time::Instant;
 use crate::companion::CompanionConfig;
 use crate::fly::{fly, FlyLogs, FlyReport};
 use anyhow::Context as _;
-use nalgebra::Vector2;
-use rcaapf_mav::world::{Obstacle, World};
+use rcaapf_mav::world::World;
 use rcaapf_sim::faults::GpsFault;
 
 #[derive(clap::Args, Debug, Clone)]
@@ -77,6 +76,7 @@ pub fn run(args: FlyArgs) -> anyhow::Result<ExitCode> {
     }
     anyhow::ensure!(args.goal_radius > 0.0, "--goal-radius must be > 0");
     let world = cfg.world.clone();
+    let route = crate::report::flight::config_route_ne_m(&cfg);
     let mut companion = match &args.companion_config {
         Some(p) => crate::companion::config::load(p)?,
         None => CompanionConfig::default(),
@@ -91,7 +91,7 @@ pub fn run(args: FlyArgs) -> anyhow::Result<ExitCode> {
     let (report, logs) = fly(cfg, companion, args.goal_radius, args.log_hz, true)
         .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
     let wall = t0.elapsed().as_secs_f64();
-    write_outputs(&args.out, &report, &logs, &world)
+    write_outputs(&args.out, &report, &logs, &world, &route, &name)
         .with_context(|| format!("{}: cannot write the outputs", args.out.display()))?;
     print_summary(&name, &report, wall, &args);
     Ok(ExitCode::SUCCESS)
@@ -168,7 +168,10 @@ fn write_outputs(
     r: &FlyReport,
     logs: &FlyLogs,
     world: &World,
+    route_ne_m: &[crate::plan::V2],
+    name: &str,
 ) -> anyhow::Result<()> {
+    use crate::report::{flight, plot};
     std::fs::create_dir_all(dir)?;
     if let Some(csv) = &logs.truth_csv {
         std::fs::write(dir.join("truth.csv"), csv)?;
@@ -183,151 +186,9 @@ fn write_outputs(
     std::fs::write(dir.join("events.jsonl"), ev)?;
     std::fs::write(dir.join("flight.tlog"), &logs.tlog)?;
     std::fs::write(dir.join("summary.json"), serde_json::to_string_pretty(r)?)?;
-    std::fs::write(dir.join("map.svg"), map_svg(logs, world))?;
-    std::fs::write(dir.join("rss.svg"), rss_svg(logs))?;
+    let map = flight::flight_map(name, world, route_ne_m, logs, r);
+    std::fs::write(dir.join("map.svg"), plot::map_svg(&map)?)?;
+    let rss = flight::rss_chart(&format!("{name}: RSS of each GBS"), logs, r, 1);
+    std::fs::write(dir.join("rss.svg"), plot::line_chart_svg(&rss)?)?;
     Ok(())
-}
-
-/// Paths (true, GPS-reported, estimated, planned) with obstacles and GBSs: the paper's
-/// Figures 9-12 in one picture. North up, east right.
-fn map_svg(logs: &FlyLogs, world: &World) -> String {
-    let mut pts: Vec<Vector2<f64>> = logs.track.iter().map(|t| t.1).collect();
-    pts.extend(world.gbs.iter().map(|g| g.pos_ned_m.xy()));
-    for o in &world.obstacles {
-        match o {
-            Obstacle::Circle { center_ne_m, .. } => pts.push(*center_ne_m),
-            Obstacle::Polygon { vertices_ne_m } => pts.extend(vertices_ne_m.iter().copied()),
-        }
-    }
-    let (mut lo, mut hi) = (Vector2::repeat(-10.0), Vector2::repeat(10.0));
-    for p in &pts {
-        lo = lo.inf(p);
-        hi = hi.sup(p);
-    }
-    lo -= Vector2::repeat(30.0);
-    hi += Vector2::repeat(30.0);
-    let (w, h) = (800.0, 800.0 * (hi.x - lo.x) / (hi.y - lo.y).max(1.0));
-    let s = 800.0 / (hi.y - lo.y).max(1.0);
-    let xy = |p: &Vector2<f64>| ((p.y - lo.y) * s, (hi.x - p.x) * s);
-    let mut out = format!("<svg xmlns='http://www.w3.org/2000/svg' width='{w:.0}' height='{h:.0}' font-family='sans-serif' font-size='12'><rect width='100%' height='100%' fill='white'/>");
-    for o in &world.obstacles {
-        match o {
-            Obstacle::Circle {
-                center_ne_m,
-                radius_m,
-            } => {
-                let (x, y) = xy(center_ne_m);
-                let _ = write!(
-                    out,
-                    "<circle cx='{x:.1}' cy='{y:.1}' r='{:.1}' fill='#999'/>",
-                    radius_m * s
-                );
-            }
-            Obstacle::Polygon { vertices_ne_m } => {
-                let p: Vec<String> = vertices_ne_m
-                    .iter()
-                    .map(|v| {
-                        let (x, y) = xy(v);
-                        format!("{x:.1},{y:.1}")
-                    })
-                    .collect();
-                let _ = write!(out, "<polygon points='{}' fill='#999'/>", p.join(" "));
-            }
-        }
-    }
-    for g in &world.gbs {
-        let (x, y) = xy(&g.pos_ned_m.xy());
-        let _ = write!(out, "<rect x='{:.1}' y='{:.1}' width='10' height='10' fill='purple'/><text x='{:.1}' y='{:.1}'>GBS {}</text>", x - 5.0, y - 5.0, x + 8.0, y - 8.0, g.id);
-    }
-    let line = |out: &mut String, pts: &[Vector2<f64>], color: &str, dash: &str| {
-        if pts.len() < 2 {
-            return;
-        }
-        let p: Vec<String> = pts
-            .iter()
-            .map(|v| {
-                let (x, y) = xy(v);
-                format!("{x:.1},{y:.1}")
-            })
-            .collect();
-        let _ = write!(out, "<polyline points='{}' fill='none' stroke='{color}' stroke-width='2' stroke-dasharray='{dash}'/>", p.join(" "));
-    };
-    for plan in &logs.plans {
-        line(&mut out, plan, "orange", "6,3");
-    }
-    line(
-        &mut out,
-        &logs.track.iter().filter_map(|t| t.2).collect::<Vec<_>>(),
-        "red",
-        "2,2",
-    );
-    line(
-        &mut out,
-        &logs.track.iter().filter_map(|t| t.3).collect::<Vec<_>>(),
-        "green",
-        "",
-    );
-    line(
-        &mut out,
-        &logs.track.iter().map(|t| t.1).collect::<Vec<_>>(),
-        "blue",
-        "",
-    );
-    let legend = [
-        ("blue", "true path"),
-        ("red", "GPS as reported"),
-        ("green", "companion estimate"),
-        ("orange", "replanned path"),
-        ("#999", "obstacles"),
-        ("purple", "GBS"),
-    ];
-    for (i, (c, t)) in legend.iter().enumerate() {
-        let y = 20.0 + 16.0 * i as f64;
-        let _ = write!(out, "<rect x='10' y='{:.0}' width='12' height='12' fill='{c}'/><text x='28' y='{:.0}'>{t}</text>", y - 10.0, y);
-    }
-    out.push_str("</svg>\n");
-    out
-}
-
-/// RSS of each GBS over time (the paper's Figure 5).
-fn rss_svg(logs: &FlyLogs) -> String {
-    let (w, h) = (800.0, 400.0);
-    let t_max = logs.rss.iter().map(|r| r.0).fold(1.0, f64::max);
-    let (lo, hi) = logs
-        .rss
-        .iter()
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), r| {
-            (a.min(r.2), b.max(r.2))
-        });
-    let (lo, hi) = if lo.is_finite() {
-        (lo - 2.0, hi + 2.0)
-    } else {
-        (-100.0, -40.0)
-    };
-    let mut out = format!("<svg xmlns='http://www.w3.org/2000/svg' width='{w}' height='{h}' font-family='sans-serif' font-size='12'><rect width='100%' height='100%' fill='white'/><text x='10' y='15'>RSS (dBm) of each GBS vs time (s): {lo:.0} .. {hi:.0} dBm, 0 .. {t_max:.0} s</text>");
-    let colors = [
-        "blue", "red", "green", "orange", "purple", "brown", "teal", "black",
-    ];
-    let mut ids: Vec<u8> = logs.rss.iter().map(|r| r.1).collect();
-    ids.sort_unstable();
-    ids.dedup();
-    for (k, id) in ids.iter().enumerate() {
-        let p: Vec<String> = logs
-            .rss
-            .iter()
-            .filter(|r| r.1 == *id)
-            .step_by(5)
-            .map(|r| {
-                format!(
-                    "{:.1},{:.1}",
-                    40.0 + (w - 60.0) * r.0 / t_max,
-                    30.0 + (h - 50.0) * (hi - r.2) / (hi - lo)
-                )
-            })
-            .collect();
-        let c = colors[k % colors.len()];
-        let _ = write!(out, "<polyline points='{}' fill='none' stroke='{c}' stroke-width='1'/><text x='{}' y='30' fill='{c}'>GBS {id}</text>", p.join(" "), 500 + 60 * k);
-    }
-    out.push_str("</svg>\n");
-    out
 }
