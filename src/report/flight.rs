@@ -5,7 +5,7 @@
 
 use rcaapf_sim::mission::MissionItem;
 use rcaapf_sim::runner::{SimConfig, Simulation};
-use rcaapf_sim::world::World as SimWorld;
+use rcaapf_mav::world::World as SimWorld;
 
 use super::plot::{
     colors, LineChart, MapFigure, MapLayer, Marker, MarkerKind, Series, Stroke, VLine,
@@ -29,7 +29,7 @@ pub fn mission_route_ne_m(sim: &Simulation) -> Vec<V2> {
         {
             route.push(
                 frame
-                    .to_ned(rcaapf_sim::geo::GeoPoint::new(*lat, *lon, home.alt_m))
+                    .to_ned(rcaapf_mav::geo::GeoPoint::new(*lat, *lon, home.alt_m))
                     .xy(),
             );
         }

@@ -129,13 +129,17 @@ pub struct LineChart {
     pub y_decimals: usize,
 }
 
-/// A figure that could not be drawn (the backend's message).
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("cannot draw the figure: {0}")]
-pub struct PlotError(pub String);
+/// A figure that could not be drawn.
+#[derive(Debug, thiserror::Error)]
+pub enum PlotError {
+    /// The SVG backend refused an element (it writes into a string, so this is a plotters
+    /// layout or drawing error, not I/O).
+    #[error("cannot draw the figure: {0}")]
+    Backend(#[from] DrawingAreaErrorKind<std::io::Error>),
+}
 
-fn err<E: std::fmt::Display>(e: E) -> PlotError {
-    PlotError(e.to_string())
+fn err(e: DrawingAreaErrorKind<std::io::Error>) -> PlotError {
+    PlotError::Backend(e)
 }
 
 fn rgb(c: Rgb) -> RGBColor {
