@@ -38,6 +38,10 @@ enum Command {
     Detect(rcaapf::cli::detect::DetectArgs),
     /// Plan a path in a world JSON file with the paper's APF or the robust planner (JSON out).
     Plan(rcaapf::cli::plan::PlanArgs),
+    #[cfg(feature = "sim")]
+    /// Re-run the benches and campaigns at a size; write docs/results.md, its SVG figures
+    /// and the README's results block.
+    Report(rcaapf::cli::report::ReportArgs),
     /// Monte Carlo campaigns (`table1`: the paper's Table 1).
     Campaign {
         #[command(subcommand)]
@@ -112,6 +116,8 @@ fn main() -> ExitCode {
         #[cfg(feature = "sim")]
         Some(Command::Detect(args)) => rcaapf::cli::detect::run(args),
         Some(Command::Plan(args)) => rcaapf::cli::plan::run(args),
+        #[cfg(feature = "sim")]
+        Some(Command::Report(args)) => rcaapf::cli::report::run(args),
         Some(Command::Campaign { which }) => rcaapf::cli::campaign::run(which),
         Some(Command::Bench { which }) => match which {
             #[cfg(feature = "sim")]

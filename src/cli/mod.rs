@@ -16,6 +16,8 @@ pub mod fly;
 pub mod localize;
 pub mod plan;
 #[cfg(feature = "sim")]
+pub mod report;
+#[cfg(feature = "sim")]
 pub mod serve;
 #[cfg(feature = "sim")]
 pub mod sim;
