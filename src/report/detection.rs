@@ -64,10 +64,11 @@ pub fn cases() -> Vec<(&'static str, GpsFault)> {
 }
 
 /// The CUSUM delay limit of a step of `shift_m` in GPS noise of `sigma_m` at `rate_hz`, with
-/// one false alarm per hour: `ln(ARL) / KL` samples, at least the one fix after the onset (s).
+/// one false alarm per hour: `ln(ARL) / KL` samples, at least one (the first faulty fix, which
+/// arrives at the onset: a delay of 0 s), so `(max(ln(ARL) / KL, 1) - 1) / rate` (s).
 pub fn cusum_limit_s(shift_m: f64, sigma_m: f64, rate_hz: f64) -> f64 {
     let arl = 3600.0 * rate_hz;
-    cusum_delay_limit_samples(shift_m, sigma_m, arl).max(1.0) / rate_hz
+    (cusum_delay_limit_samples(shift_m, sigma_m, arl).max(1.0) - 1.0) / rate_hz
 }
 
 fn monitor(
@@ -194,7 +195,8 @@ pub fn section(
          on the scenario `{name}` (scripted flight, the companion's GPS monitor on IMU, baro, \
          GPS and RSS), so the delay is the same on any machine. The limit is the CUSUM bound \
          `ln(ARL) / KL` (Lorden 1971) for a step of the offset's size in the receiver's noise \
-         ({sigma_m:.2} m at {} Hz, one false alarm per hour), and never less than one fix.\n\n\
+         ({sigma_m:.2} m at {} Hz, one false alarm per hour) in samples, the first faulty fix \
+         (at the onset, 0 s) counting as the first.\n\n\
          Paper:\n\n",
         gps.rate_hz
     );

@@ -110,9 +110,9 @@ pub fn cruise_down_m(logs: &FlyLogs) -> Option<f64> {
     crate::campaign::faults::median(&downs)
 }
 
-/// The RSS trilateration fix of every epoch with a reading from each GBS: (t_s, fix NE m).
+/// The RSS fix by `estimator` of every epoch with a reading from each GBS: (t_s, fix NE m).
 /// The altitude is known (the paper's `H_u`): the true one of the nearest logged row.
-pub fn trilateration_fixes(cfg: &SimConfig, logs: &FlyLogs) -> Vec<(f64, V2)> {
+pub fn rss_fixes(cfg: &SimConfig, logs: &FlyLogs, estimator: Estimator) -> Vec<(f64, V2)> {
     let downs = truth_down(logs);
     let mut epochs: BTreeMap<i64, Vec<(u8, f64)>> = BTreeMap::new();
     for (t, id, dbm) in &logs.rss {
@@ -144,7 +144,7 @@ pub fn trilateration_fixes(cfg: &SimConfig, logs: &FlyLogs) -> Vec<(f64, V2)> {
             readings: rs,
             uav_down_m: down,
         };
-        if let Ok(fix) = solve(&epoch, Estimator::Trilateration, &params) {
+        if let Ok(fix) = solve(&epoch, estimator, &params) {
             out.push((t, fix.pos_ne_m));
         }
     }
@@ -171,7 +171,7 @@ fn vlines(r: &FlyReport) -> Vec<VLine> {
 }
 
 /// Horizontal errors over time: the GPS as reported, the companion's estimate from the alarm
-/// on, the trilateration fixes, and the per-epoch RSS CRLB along the true path.
+/// on, the ML RSS fixes, and the per-epoch RSS CRLB along the true path.
 fn error_chart(cfg: &SimConfig, f: &Flown, fixes: &[(f64, V2)]) -> LineChart {
     let track = &f.logs.track;
     let t_alarm = f.report.detection_time_s.unwrap_or(f64::INFINITY);
@@ -201,7 +201,7 @@ fn error_chart(cfg: &SimConfig, f: &Flown, fixes: &[(f64, V2)]) -> LineChart {
         y_label: "horizontal position error (m)".into(),
         series: vec![
             Series {
-                label: "RSS trilateration fix".into(),
+                label: "RSS ML fix (one epoch)".into(),
                 color: colors::BROWN,
                 stroke: Stroke::Dots,
                 points: tri,
@@ -345,43 +345,55 @@ pub fn section(
              signal strength of each GBS over the flight with recovery, as the companion \
              received it (log-normal shadowing, LOS/NLOS).*\n\n",
         );
-        let fixes = trilateration_fixes(cfg, &f.logs);
+        let tri = rss_fixes(cfg, &f.logs, Estimator::Trilateration);
+        let ml = rss_fixes(cfg, &f.logs, Estimator::Ml);
         let mut map = flight_map(
-            &format!("Fig. 10: true path and RSS trilateration ({})", f.label),
+            &format!("Fig. 10: true path and RSS fixes ({})", f.label),
             &cfg.world,
             &route,
             &f.logs,
             &f.report,
         );
         map.layers.retain(|l| l.label == "true path" || l.label.starts_with("companion"));
-        map.layers.insert(
-            0,
-            MapLayer {
-                label: "RSS trilateration fix".into(),
-                color: colors::BROWN,
-                stroke: Stroke::Dots,
-                points_ne_m: fixes.iter().map(|p| p.1).collect(),
-            },
-        );
+        for (label, color, fixes) in [
+            ("RSS trilateration fix (eqs. 13-20)", colors::PINK, &tri),
+            ("RSS ML fix (eq. 11)", colors::BROWN, &ml),
+        ] {
+            map.layers.insert(
+                0,
+                MapLayer {
+                    label: label.into(),
+                    color,
+                    stroke: Stroke::Dots,
+                    points_ne_m: fixes.iter().map(|p| p.1).collect(),
+                },
+            );
+        }
         figures.push(Figure {
-            file: "fig10_trilateration.svg".into(),
+            file: "fig10_rss_fixes.svg".into(),
             svg: map_svg(&map)?,
         });
-        let tri_err: Vec<f64> = fixes
-            .iter()
-            .filter_map(|(t, p)| truth_at(&f.logs, *t).map(|q| (p - q).norm()))
-            .collect();
+        let errors = |fixes: &[(f64, V2)]| -> Vec<f64> {
+            fixes
+                .iter()
+                .filter_map(|(t, p)| truth_at(&f.logs, *t).map(|q| (p - q).norm()))
+                .collect()
+        };
+        let median = |v: Vec<f64>| crate::campaign::faults::median(&v);
         let crlb: Vec<f64> = crlb_along(cfg, &f.logs).iter().map(|c| c.1).collect();
         md.push_str(&format!(
-            "![True path and RSS trilateration fixes](figures/fig10_trilateration.svg)\n\n\
-             *Fig. 10: the true path against the closed-form RSS trilateration of each epoch \
-             (eqs. (13)-(20), known altitude) and the companion's estimate (RSS fused with the \
-             IMU) from the alarm on. Trilateration RMSE over the flight: {} m over {} epochs; \
-             the per-epoch CRLB along the path, RMS: {} m.*\n\n",
-            opt(rms(&tri_err), 1),
-            tri_err.len(),
-            opt(rms(&crlb), 1)
+            "![True path and RSS fixes](figures/fig10_rss_fixes.svg)\n\n\
+             *Fig. 10: the true path against the RSS fix of each epoch, by the paper's \
+             closed-form trilateration (eqs. (13)-(20)) and by maximum likelihood (eq. (11)), at \
+             the known altitude, and the companion's estimate (RSS fused with the IMU) from the \
+             alarm on. Median error over {} epochs: trilateration {} m, ML {} m; the per-epoch \
+             CRLB along the path, median: {} m. Fixes outside the map are left out.*\n\n",
+            ml.len(),
+            opt(median(errors(&tri)), 1),
+            opt(median(errors(&ml)), 1),
+            opt(median(crlb.clone()), 1)
         ));
+        let fixes = ml;
         figures.push(Figure {
             file: "position_error.svg".into(),
             svg: line_chart_svg(&error_chart(cfg, f, &fixes))?,
@@ -390,13 +402,16 @@ pub fn section(
             "![Horizontal position error over time](figures/position_error.svg)\n\n*Position \
              error against the truth over the flight with recovery: the GPS as reported (the \
              offset appears at the onset), the companion's estimate from the alarm on, each \
-             trilateration fix, and the per-epoch RSS CRLB.*\n\n",
+             epoch's ML RSS fix, and the per-epoch RSS CRLB.*\n\n",
         );
         headline.push(Headline {
-            quantity: format!("Fig. 12 flight: companion position error after the alarm (RMSE)"),
+            quantity: "Fig. 12 flight: companion position error after the alarm (RMSE)".into(),
             ours: format!("{} m", opt(f.report.nav_rmse_m, 2)),
             paper: "-".into(),
-            limit: format!("{} m (one-epoch RSS CRLB, RMS)", opt(rms(&crlb), 1)),
+            limit: format!(
+                "{} m for one RSS epoch alone (CRLB, RMS); the filter adds the IMU",
+                opt(rms(&crlb), 1)
+            ),
             command: f.command.clone(),
         });
         let outcome = |f: &Flown| {

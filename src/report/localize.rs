@@ -130,8 +130,10 @@ pub fn section(
          `{command}`.\n\n\
          Each cell is the horizontal RMSE in metres and, in parentheses, its ratio to the CRLB \
          `sqrt(trace F^-1)` (Patwari et al. 2003) averaged over the points: 1.00 is an \
-         efficient estimator, and no unbiased estimator can go below it. The paper uses \
-         trilateration and names NLS, WNLS and ML.\n\n",
+         efficient estimator, and no unbiased estimator can go below it. Where the bound is a \
+         large fraction of the ranges to the GBSs, the estimators are biased (drawn towards the \
+         GBSs' area) and can fall below it: the bound is for unbiased estimators. The paper \
+         uses trilateration and names NLS, WNLS and ML.\n\n",
         points.len(),
         points.first().map(|p| -p.z).unwrap_or(0.0),
         cfg.world.gbs.len(),
@@ -178,10 +180,14 @@ pub fn section(
         stroke: Stroke::Dashed,
         points: rows.iter().map(|r| (r.sigma_db, r.crlb_m)).collect(),
     });
+    // Up to three times the largest bound: an estimator far above it leaves the plot at the top
+    // (its numbers are in the table).
+    let crlb_max = rows.iter().map(|r| r.crlb_m).fold(1.0f64, f64::max);
     let y_max = rows
         .iter()
         .flat_map(|r| r.rmse_m.iter().flatten().copied().chain([r.crlb_m]))
-        .fold(1.0f64, f64::max);
+        .fold(1.0f64, f64::max)
+        .min(3.0 * crlb_max);
     let chart = LineChart {
         title: format!("RSS localization on the {} GBSs of {name}", cfg.world.gbs.len()),
         x_label: "shadowing standard deviation (dB)".into(),

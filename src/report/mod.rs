@@ -87,11 +87,11 @@ impl Size {
             },
             Size::Full => SizeParams {
                 table1_runs: 100,
-                fault_runs: 200,
+                fault_runs: 100,
                 detect_flights: 20,
                 detect_hours: 10.0,
-                localize_trials: 2000,
-                localize_points: 12,
+                localize_trials: 1000,
+                localize_points: 10,
             },
         }
     }

@@ -293,6 +293,13 @@ fn draw_legend(
     Ok(())
 }
 
+/// Width of the legend panel: the glyph, then the longest label at about 8.6 px per character
+/// of 15 px text (an estimate: SVG text is measured by the viewer), at least `LEGEND_W`.
+fn legend_width(entries: &[(String, Glyph)]) -> u32 {
+    let chars = entries.iter().map(|e| e.0.chars().count()).max().unwrap_or(0);
+    LEGEND_W.max(42 + 8 + (chars as f64 * 8.6).ceil() as u32 + 16)
+}
+
 fn legend_height(rows: usize) -> u32 {
     (20 + LEGEND_ROW * rows as i32 + 10) as u32
 }
@@ -480,7 +487,7 @@ pub fn map_svg(fig: &MapFigure) -> Result<String, PlotError> {
         push(&m.label, Glyph::Marker(m.kind));
     }
     let body_h = plot_h.max(legend_height(entries.len()));
-    let (w, h) = (plot_w + LEGEND_W, TITLE_H + body_h);
+    let (w, h) = (plot_w + legend_width(&entries), TITLE_H + body_h);
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();
@@ -569,27 +576,36 @@ pub fn map_svg(fig: &MapFigure) -> Result<String, PlotError> {
                 }
             }
         }
-        // GBS squares with their names: to the right of the square, or to its left in the right
-        // fifth of the map.
-        for (name, p) in &fig.gbs {
+        // GBS squares.
+        for (_, p) in &fig.gbs {
             let c = chart.backend_coord(&en(p));
             draw_gbs_square(&root, c)?;
+        }
+        // Markers, the detection under the onset (they often share a place).
+        let mut markers: Vec<&Marker> = fig.markers.iter().collect();
+        markers.sort_by_key(|m| m.kind != MarkerKind::Detection);
+        for m in markers {
+            draw_marker(&root, m.kind, chart.backend_coord(&en(&m.pos_ne_m)))?;
+        }
+        // GBS names last, on a white box so that nothing covers them: beside the square on the
+        // side away from the map's centre (to its left in the right fifth of the map).
+        for (name, p) in &fig.gbs {
+            let c = chart.backend_coord(&en(p));
             let right = p.y > lo.y + 0.8 * dx;
-            let (tx, anchor) = if right {
-                (c.0 - 10, HPos::Right)
-            } else {
-                (c.0 + 10, HPos::Left)
-            };
-            let ty = if p.x > lo.x + 0.9 * dy { c.1 + 14 } else { c.1 - 14 };
-            root.draw(&Text::new(
-                name.clone(),
-                (tx, ty),
-                text_style(16.0, anchor, VPos::Center),
+            let w = (name.chars().count() as f64 * 9.4).ceil() as i32 + 6;
+            let x0 = if right { c.0 - 10 - w } else { c.0 + 10 };
+            let ty = if p.x > lo.x + 0.5 * dy { c.1 - 16 } else { c.1 + 16 };
+            root.draw(&Rectangle::new(
+                [(x0, ty - 11), (x0 + w, ty + 11)],
+                WHITE.mix(0.85).filled(),
             ))
             .map_err(err)?;
-        }
-        for m in &fig.markers {
-            draw_marker(&root, m.kind, chart.backend_coord(&en(&m.pos_ne_m)))?;
+            root.draw(&Text::new(
+                name.clone(),
+                (x0 + 3, ty),
+                text_style(16.0, HPos::Left, VPos::Center),
+            ))
+            .map_err(err)?;
         }
         draw_legend(&legend, &entries)?;
         root.present().map_err(err)?;
@@ -643,7 +659,7 @@ pub fn line_chart_svg(fig: &LineChart) -> Result<String, PlotError> {
     let plot_w = 660 + 2 * MARGIN + Y_LABEL_W;
     let plot_h = 420 + 2 * MARGIN + X_LABEL_H;
     let body_h = plot_h.max(legend_height(entries.len()));
-    let (w, h) = (plot_w + LEGEND_W, TITLE_H + body_h);
+    let (w, h) = (plot_w + legend_width(&entries), TITLE_H + body_h);
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (w, h)).into_drawing_area();
@@ -688,25 +704,35 @@ pub fn line_chart_svg(fig: &LineChart) -> Result<String, PlotError> {
         for s in &fig.series {
             let color = rgb(s.color);
             let style = ShapeStyle::from(&color).stroke_width(2);
-            let pts: Vec<(f64, f64)> = s
+            let finite: Vec<V2> = s
                 .points
                 .iter()
-                .copied()
                 .filter(|p| p.0.is_finite() && p.1.is_finite())
+                .map(|p| V2::new(p.0, p.1))
                 .collect();
-            match s.stroke {
-                Stroke::Solid | Stroke::SolidWithDots => {
-                    chart
-                        .draw_series(LineSeries::new(pts.clone(), style))
-                        .map_err(err)?;
+            // Lines cut at the plot's edges; dots outside it left out.
+            let (blo, bhi) = (V2::new(x0, y0), V2::new(x1, y1));
+            for run in clip_polyline(&finite, blo, bhi) {
+                let run: Vec<(f64, f64)> = run.iter().map(|p| (p.x, p.y)).collect();
+                match s.stroke {
+                    Stroke::Solid | Stroke::SolidWithDots => {
+                        chart
+                            .draw_series(LineSeries::new(run, style))
+                            .map_err(err)?;
+                    }
+                    Stroke::Dashed => {
+                        chart
+                            .draw_series(DashedLineSeries::new(run, 9, 5, style))
+                            .map_err(err)?;
+                    }
+                    Stroke::Dots => {}
                 }
-                Stroke::Dashed => {
-                    chart
-                        .draw_series(DashedLineSeries::new(pts.clone(), 9, 5, style))
-                        .map_err(err)?;
-                }
-                Stroke::Dots => {}
             }
+            let pts: Vec<(f64, f64)> = finite
+                .iter()
+                .filter(|p| p.x >= x0 && p.x <= x1 && p.y >= y0 && p.y <= y1)
+                .map(|p| (p.x, p.y))
+                .collect();
             if matches!(s.stroke, Stroke::Dots | Stroke::SolidWithDots) {
                 let r = if s.stroke == Stroke::Dots { 2 } else { 4 };
                 chart
