@@ -8,6 +8,7 @@ use std::collections::BTreeMap;
 
 use rcaapf_sim::runner::SimConfig;
 
+use crate::cli::detect::mixture_sigma_db;
 use crate::companion::CompanionConfig;
 use crate::fly::{fly, FlyLogs, FlyReport};
 use crate::localize::crlb::crlb_rmse_m;
@@ -111,18 +112,25 @@ pub fn cruise_down_m(logs: &FlyLogs) -> Option<f64> {
 }
 
 /// The RSS fix by `estimator` of every epoch with a reading from each GBS: (t_s, fix NE m).
-/// The altitude is known (the paper's `H_u`): the true one of the nearest logged row.
+/// The altitude is known (the paper's `H_u`): the true one of the nearest logged row. Each
+/// reading's sigma is the LOS/NLOS mixture's at the true position
+/// ([`crate::cli::detect::mixture_sigma_db`], what the companion's monitor uses at its own).
 pub fn rss_fixes(cfg: &SimConfig, logs: &FlyLogs, estimator: Estimator) -> Vec<(f64, V2)> {
     let downs = truth_down(logs);
     let mut epochs: BTreeMap<i64, Vec<(u8, f64)>> = BTreeMap::new();
     for (t, id, dbm) in &logs.rss {
         epochs.entry((t * 1e3).round() as i64).or_default().push((*id, *dbm));
     }
-    let sigma_db = cfg.radio.sigma_los_db.max(0.1);
     let params = SolveParams::default();
     let mut out = Vec::new();
     for (t_ms, readings) in epochs {
         let t = t_ms as f64 / 1e3;
+        let k = downs.partition_point(|d| d.0 < t).min(downs.len().saturating_sub(1));
+        let down = downs.get(k).map(|d| d.1).unwrap_or(-60.0);
+        let Some(truth) = truth_at(logs, t) else {
+            continue;
+        };
+        let pos = nalgebra::Vector3::new(truth.x, truth.y, down);
         let rs: Vec<RssReading> = cfg
             .world
             .gbs
@@ -131,15 +139,13 @@ pub fn rss_fixes(cfg: &SimConfig, logs: &FlyLogs, estimator: Estimator) -> Vec<(
                 readings.iter().find(|r| r.0 == g.id).map(|r| RssReading {
                     gbs: *g,
                     rss_dbm: r.1,
-                    sigma_db,
+                    sigma_db: mixture_sigma_db(&cfg.radio, g, &pos),
                 })
             })
             .collect();
         if rs.len() < cfg.world.gbs.len().max(3) {
             continue;
         }
-        let k = downs.partition_point(|d| d.0 < t).min(downs.len().saturating_sub(1));
-        let down = downs.get(k).map(|d| d.1).unwrap_or(-60.0);
         let epoch = RssEpoch {
             readings: rs,
             uav_down_m: down,
@@ -170,9 +176,31 @@ fn vlines(r: &FlyReport) -> Vec<VLine> {
     v
 }
 
-/// Horizontal errors over time: the GPS as reported, the companion's estimate from the alarm
-/// on, the ML RSS fixes, and the per-epoch RSS CRLB along the true path.
-fn error_chart(cfg: &SimConfig, f: &Flown, fixes: &[(f64, V2)]) -> LineChart {
+/// (t_s, the companion's claimed horizontal 1-sigma, m) of the estimate CSV's rows.
+fn claimed_sigma_m(logs: &FlyLogs) -> Vec<(f64, f64)> {
+    let Some(csv) = &logs.estimate_csv else {
+        return Vec::new();
+    };
+    let col = csv
+        .lines()
+        .next()
+        .and_then(|h| h.split(',').position(|c| c == "sigma_h_m"));
+    let Some(col) = col else {
+        return Vec::new();
+    };
+    csv.lines()
+        .skip(1)
+        .filter_map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            Some((f.first()?.parse().ok()?, f.get(col)?.parse().ok()?))
+        })
+        .collect()
+}
+
+/// Horizontal errors over time: the GPS as reported, and the companion's estimate with the
+/// 1-sigma it claims, from the alarm on (the per-epoch RSS fixes are hundreds of metres off and
+/// have Fig. 10).
+fn error_chart(f: &Flown) -> LineChart {
     let track = &f.logs.track;
     let t_alarm = f.report.detection_time_s.unwrap_or(f64::INFINITY);
     let gps: Vec<(f64, f64)> = track
@@ -184,28 +212,21 @@ fn error_chart(cfg: &SimConfig, f: &Flown, fixes: &[(f64, V2)]) -> LineChart {
         .filter(|p| p.0 >= t_alarm)
         .filter_map(|p| p.3.map(|e| (p.0, (e - p.1).norm())))
         .collect();
-    let tri: Vec<(f64, f64)> = fixes
-        .iter()
-        .filter_map(|(t, p)| truth_at(&f.logs, *t).map(|q| (*t, (p - q).norm())))
+    let sigma: Vec<(f64, f64)> = claimed_sigma_m(&f.logs)
+        .into_iter()
+        .filter(|p| p.0 >= t_alarm)
         .collect();
-    let crlb = crlb_along(cfg, &f.logs);
     let y_max = gps
         .iter()
         .chain(&est)
+        .chain(&sigma)
         .map(|p| p.1)
-        .chain(crlb.iter().map(|p| 3.0 * p.1))
         .fold(5.0f64, f64::max);
     LineChart {
         title: format!("{}: horizontal position error", f.label),
         x_label: "time (s)".into(),
         y_label: "horizontal position error (m)".into(),
         series: vec![
-            Series {
-                label: "RSS ML fix (one epoch)".into(),
-                color: colors::BROWN,
-                stroke: Stroke::Dots,
-                points: tri,
-            },
             Series {
                 label: "GPS as reported".into(),
                 color: colors::RED,
@@ -219,34 +240,35 @@ fn error_chart(cfg: &SimConfig, f: &Flown, fixes: &[(f64, V2)]) -> LineChart {
                 points: est,
             },
             Series {
-                label: "RSS CRLB (one epoch)".into(),
-                color: colors::PURPLE,
+                label: "companion's own 1-sigma".into(),
+                color: colors::GREEN,
                 stroke: Stroke::Dashed,
-                points: crlb,
+                points: sigma,
             },
         ],
         vlines: vlines(&f.report),
         y_range: Some((0.0, y_max * 1.1)),
+        y_decimals: 0,
         ..LineChart::default()
     }
 }
 
-/// The per-epoch RSS CRLB (`sqrt(trace F^-1)`, m) at each point of the true track, with the
-/// scenario's line-of-sight shadowing.
+/// The per-epoch RSS CRLB (`sqrt(trace F^-1)`, m) at each point of the true track, each
+/// GBS's shadowing the LOS/NLOS mixture's there.
 fn crlb_along(cfg: &SimConfig, logs: &FlyLogs) -> Vec<(f64, f64)> {
     let downs = truth_down(logs);
-    let sites: Vec<_> = cfg
-        .world
-        .gbs
-        .iter()
-        .map(|g| (*g, cfg.radio.sigma_los_db.max(0.1)))
-        .collect();
     logs.track
         .iter()
         .filter_map(|p| {
             let k = downs.partition_point(|d| d.0 < p.0).min(downs.len().saturating_sub(1));
             let down = downs.get(k).map(|d| d.1).unwrap_or(-60.0);
             let pos = nalgebra::Vector3::new(p.1.x, p.1.y, down);
+            let sites: Vec<_> = cfg
+                .world
+                .gbs
+                .iter()
+                .map(|g| (*g, mixture_sigma_db(&cfg.radio, g, &pos)))
+                .collect();
             crlb_rmse_m(&sites, &pos).ok().map(|c| (p.0, c))
         })
         .collect()
@@ -393,16 +415,16 @@ pub fn section(
             opt(median(errors(&ml)), 1),
             opt(median(crlb.clone()), 1)
         ));
-        let fixes = ml;
         figures.push(Figure {
             file: "position_error.svg".into(),
-            svg: line_chart_svg(&error_chart(cfg, f, &fixes))?,
+            svg: line_chart_svg(&error_chart(f))?,
         });
         md.push_str(
             "![Horizontal position error over time](figures/position_error.svg)\n\n*Position \
              error against the truth over the flight with recovery: the GPS as reported (the \
-             offset appears at the onset), the companion's estimate from the alarm on, each \
-             epoch's ML RSS fix, and the per-epoch RSS CRLB.*\n\n",
+             offset appears at the onset), and from the alarm on the companion's estimate \
+             (RSS fused with the IMU) with the 1-sigma its filter claims. The RSS fixes of \
+             single epochs are in Fig. 10.*\n\n",
         );
         headline.push(Headline {
             quantity: "Fig. 12 flight: companion position error after the alarm (RMSE)".into(),
