@@ -285,7 +285,7 @@ pub fn faults_section(
             continue;
         }
         d.sort_by(f64::total_cmp);
-        let mut points = vec![(0.0, 0.0)];
+        let mut points = vec![(0.01, 0.0)];
         for (i, v) in d.iter().enumerate() {
             points.push((*v, 100.0 * i as f64 / n as f64));
             points.push((*v, 100.0 * (i + 1) as f64 / n as f64));
@@ -308,12 +308,12 @@ pub fn faults_section(
     }
     let chart = LineChart {
         title: "Fault campaign: detection delay per fault kind".into(),
-        x_label: "detection delay: first alarm minus fault onset (s)".into(),
+        x_label: "detection delay: first alarm minus fault onset (s, log scale; 0 drawn at 0.01)".into(),
         y_label: "draws detected within the delay (%)".into(),
         series,
-        x_range: Some((0.0, x_max * 1.02)),
+        x_range: Some((0.01, x_max * 1.2)),
         y_range: Some((0.0, 105.0)),
-        x_decimals: if x_max < 10.0 { 1 } else { 0 },
+        x_log_floor: Some(0.01),
         ..LineChart::default()
     };
     md.push_str(

@@ -210,9 +210,6 @@ pub fn rss_chart(title: &str, logs: &FlyLogs, report: &FlyReport, every: usize) 
         y_label: "received signal strength (dBm)".into(),
         series,
         vlines,
-        x_range: None,
-        y_range: None,
-        x_decimals: 0,
-        y_decimals: 0,
+        ..LineChart::default()
     }
 }

@@ -152,7 +152,7 @@ pub fn section(
     let chart = LineChart {
         title: "Path length against the shortest path".into(),
         x_label: "obstacles in the 100 m x 100 m area (count)".into(),
-        y_label: "length / shortest length (mean over reached worlds)".into(),
+        y_label: "path length / shortest length (m/m, mean)".into(),
         series,
         x_range: Some((0.0, 110.0)),
         y_range: Some((0.99, y_max + 0.02)),

@@ -127,6 +127,8 @@ pub struct LineChart {
     /// Decimals of the tick labels.
     pub x_decimals: usize,
     pub y_decimals: usize,
+    /// `Some(floor)`: a logarithmic x axis (values below `floor` are drawn at it).
+    pub x_log_floor: Option<f64>,
 }
 
 /// A figure that could not be drawn.
@@ -632,6 +634,40 @@ fn range_of(values: impl Iterator<Item = f64>, pad_frac: f64) -> (f64, f64) {
 /// # Errors
 /// [`PlotError`] when the backend refuses an element.
 pub fn line_chart_svg(fig: &LineChart) -> Result<String, PlotError> {
+    let Some(floor) = fig.x_log_floor else {
+        return draw_line_chart(fig, false);
+    };
+    // Drawn on log10 x, the ticks labelled with the values.
+    let f = |x: f64| x.max(floor).log10();
+    let mut t = fig.clone();
+    t.x_log_floor = None;
+    for s in &mut t.series {
+        for p in &mut s.points {
+            p.0 = f(p.0);
+        }
+    }
+    for v in &mut t.vlines {
+        v.x = f(v.x);
+    }
+    t.x_range = fig.x_range.map(|(a, b)| (f(a), f(b)));
+    draw_line_chart(&t, true)
+}
+
+/// A tick value with two significant digits or fewer.
+fn significant(v: f64) -> String {
+    let d = if v >= 10.0 {
+        0
+    } else if v >= 1.0 {
+        1
+    } else if v >= 0.1 {
+        2
+    } else {
+        3
+    };
+    format!("{v:.d$}")
+}
+
+fn draw_line_chart(fig: &LineChart, x_log: bool) -> Result<String, PlotError> {
     let (x0, x1) = fig.x_range.unwrap_or_else(|| {
         range_of(
             fig.series
@@ -675,7 +711,13 @@ pub fn line_chart_svg(fig: &LineChart) -> Result<String, PlotError> {
             .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(err)?;
         let (xd, yd) = (fig.x_decimals, fig.y_decimals);
-        let xf = |v: &f64| format!("{v:.xd$}");
+        let xf = |v: &f64| {
+            if x_log {
+                significant(10f64.powf(*v))
+            } else {
+                format!("{v:.xd$}")
+            }
+        };
         let yf = |v: &f64| format!("{v:.yd$}");
         chart
             .configure_mesh()
