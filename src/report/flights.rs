@@ -377,6 +377,24 @@ pub fn section(
             &f.report,
         );
         map.layers.retain(|l| l.label == "true path" || l.label.starts_with("companion"));
+        // The view: the GBSs, the true path and the middle 90 % of the ML fixes on each axis.
+        let pct = |v: Vec<f64>, q: f64| crate::campaign::faults::percentile(&v, q);
+        let axis = |k: usize| -> Option<(f64, f64)> {
+            let v: Vec<f64> = ml.iter().map(|p| p.1[k]).collect();
+            let w: Vec<f64> = f
+                .logs
+                .track
+                .iter()
+                .map(|t| t.1[k])
+                .chain(cfg.world.gbs.iter().map(|g| g.pos_ned_m[k]))
+                .collect();
+            let lo = pct(v.clone(), 0.05)?.min(pct(w.clone(), 0.0)?);
+            let hi = pct(v, 0.95)?.max(pct(w, 1.0)?);
+            Some((lo - 30.0, hi + 30.0))
+        };
+        if let (Some(n), Some(e)) = (axis(0), axis(1)) {
+            map.view_ne_m = Some((V2::new(n.0, e.0), V2::new(n.1, e.1)));
+        }
         for (label, color, fixes) in [
             ("RSS trilateration fix (eqs. 13-20)", colors::PINK, &tri),
             ("RSS ML fix (eq. 11)", colors::BROWN, &ml),
@@ -408,8 +426,9 @@ pub fn section(
              *Fig. 10: the true path against the RSS fix of each epoch, by the paper's \
              closed-form trilateration (eqs. (13)-(20)) and by maximum likelihood (eq. (11)), at \
              the known altitude, and the companion's estimate (RSS fused with the IMU) from the \
-             alarm on. Median error over {} epochs: trilateration {} m, ML {} m; the per-epoch \
-             CRLB along the path, median: {} m. Fixes outside the map are left out.*\n\n",
+             alarm on; the map shows the middle 90 % of the ML fixes on each axis. Median error over {} epochs: trilateration {} m, ML {} m; the per-epoch \
+             CRLB along the path, median: {} m. The far GBSs are mostly out of line of sight at this \
+             altitude (extra loss), which biases single-epoch fixes.*\n\n",
             ml.len(),
             opt(median(errors(&tri)), 1),
             opt(median(errors(&ml)), 1),
