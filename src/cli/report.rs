@@ -10,7 +10,7 @@ use crate::report::{generate, ReportConfig, Size};
 #[derive(clap::Args, Debug)]
 pub struct ReportArgs {
     /// How much to run: tiny (seconds, for tests), small (a few minutes), full (the shipped
-    /// page: Table 1 with 100 worlds per count as the paper, 100 fault draws per kind).
+    /// page: Table 1 with 100 worlds per count as the paper, 200 fault draws per kind).
     #[arg(long, value_enum, default_value = "full")]
     pub size: Size,
     /// results.md and figures/ go here.

@@ -32,8 +32,8 @@ pub use generate::{generate, ReportConfig, ReportSummary};
 
 use std::path::PathBuf;
 
-/// How much work the report does: `tiny` for tests (seconds), `small` for a look (a few
-/// minutes), `full` for the shipped page.
+/// How much work the report does: `tiny` for tests (seconds), `small` for a look (under a
+/// minute in release on 2 cores), `full` for the shipped page (a few minutes).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Size {
     Tiny,
@@ -87,11 +87,11 @@ impl Size {
             },
             Size::Full => SizeParams {
                 table1_runs: 100,
-                fault_runs: 100,
+                fault_runs: 200,
                 detect_flights: 20,
                 detect_hours: 10.0,
-                localize_trials: 1000,
-                localize_points: 10,
+                localize_trials: 2000,
+                localize_points: 12,
             },
         }
     }
