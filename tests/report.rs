@@ -59,7 +59,10 @@ fn a_tiny_report_writes_every_section_figure_and_the_readme_block() {
         assert!(page.contains(s), "results.md lacks {s:?}");
     }
     // Each section states its size and its command.
-    assert!(page.matches("Size `tiny`").count() >= SECTIONS.len(), "{page}");
+    assert!(
+        page.matches("Size `tiny`").count() >= SECTIONS.len(),
+        "{page}"
+    );
     for cmd in [
         "rcaapf campaign table1 --runs",
         "rcaapf campaign faults --runs",
@@ -75,13 +78,19 @@ fn a_tiny_report_writes_every_section_figure_and_the_readme_block() {
     }
     for (file, labels) in FIGURES {
         let path = out.join("figures").join(file);
-        let svg = std::fs::read_to_string(&path)
-            .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        assert!(svg.starts_with("<svg") && svg.len() > 1000, "{file} is not an SVG");
+        let svg =
+            std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert!(
+            svg.starts_with("<svg") && svg.len() > 1000,
+            "{file} is not an SVG"
+        );
         for l in labels {
             assert!(svg.contains(l), "{file} lacks the axis label {l:?}");
         }
-        assert!(page.contains(&format!("figures/{file}")), "results.md does not show {file}");
+        assert!(
+            page.contains(&format!("figures/{file}")),
+            "results.md does not show {file}"
+        );
     }
 
     let after = std::fs::read_to_string(&readme).unwrap();
@@ -90,7 +99,12 @@ fn a_tiny_report_writes_every_section_figure_and_the_readme_block() {
     assert_eq!(head, "# Title\n\nText above.\n\n");
     assert_eq!(tail, "\nText below.\n");
     assert!(!block.contains("old generated line"));
-    for p in ["| quantity | ours | paper | physical limit | measured by |", "98 %", "10.45 s", "docs/results.md"] {
+    for p in [
+        "| quantity | ours | paper | physical limit | measured by |",
+        "98 %",
+        "10.45 s",
+        "docs/results.md",
+    ] {
         assert!(block.contains(p), "the README block lacks {p:?}:\n{block}");
     }
     let _ = std::fs::remove_dir_all(&dir);

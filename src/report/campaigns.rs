@@ -35,7 +35,10 @@ pub fn table1_section(
     wall_s: f64,
 ) -> Result<Section, ReportError> {
     let rows = table1::rows(results);
-    let command = format!("rcaapf campaign table1 --runs {} --seed {}", cfg.runs, cfg.seed);
+    let command = format!(
+        "rcaapf campaign table1 --runs {} --seed {}",
+        cfg.runs, cfg.seed
+    );
     let p = &cfg.params;
     let mut md = format!(
         "## Table 1: planner success by obstacle count\n\n\
@@ -176,7 +179,11 @@ fn success(results: &[RunResult], on: bool) -> (usize, usize, Option<(f64, f64, 
         c.1 += 1;
     }
     let clusters: Vec<(usize, usize)> = by_run.into_values().collect();
-    (home, runs.len(), fc::clustered_wilson_interval(&clusters, 1.96))
+    (
+        home,
+        runs.len(),
+        fc::clustered_wilson_interval(&clusters, 1.96),
+    )
 }
 
 /// The fault campaign section: success with its Wilson interval, the per-kind table, and the
@@ -238,7 +245,8 @@ pub fn faults_section(
             n.to_string(),
             format!("{home} ({pct:.1} %)"),
             interval.clone(),
-            ci.map(|c| format!("{:.2}", c.2)).unwrap_or_else(|| "-".into()),
+            ci.map(|c| format!("{:.2}", c.2))
+                .unwrap_or_else(|| "-".into()),
             hits.to_string(),
         ]);
         if on {
@@ -252,7 +260,14 @@ pub fn faults_section(
         }
     }
     md.push_str(&table(
-        &["recovery", "missions", "home", "95 % interval", "design effect", "collisions"],
+        &[
+            "recovery",
+            "missions",
+            "home",
+            "95 % interval",
+            "design effect",
+            "collisions",
+        ],
         "lrrrrr",
         &summary,
     ));
@@ -308,7 +323,8 @@ pub fn faults_section(
     }
     let chart = LineChart {
         title: "Fault campaign: detection delay per fault kind".into(),
-        x_label: "detection delay: first alarm minus fault onset (s, log scale; 0 drawn at 0.01)".into(),
+        x_label: "detection delay: first alarm minus fault onset (s, log scale; 0 drawn at 0.01)"
+            .into(),
         y_label: "draws detected within the delay (%)".into(),
         series,
         x_range: Some((0.01, x_max * 1.2)),

@@ -102,7 +102,9 @@ pub fn section(
     let t0 = std::time::Instant::now();
     let (name, base) = scenario;
     let gps = &base.gps;
-    let sigma_m = (gps.sigma_h_m.powi(2) + gps.white_m.powi(2)).sqrt().max(0.05);
+    let sigma_m = (gps.sigma_h_m.powi(2) + gps.white_m.powi(2))
+        .sqrt()
+        .max(0.05);
     let mut rows = Vec::new();
     let mut paper_attack = None;
     for (k, (label, fault)) in cases().into_iter().enumerate() {
@@ -182,9 +184,7 @@ pub fn section(
         }
     }
     let wall_s = t0.elapsed().as_secs_f64();
-    let command = format!(
-        "rcaapf bench detect --flights {flights} --hours {hours} --seed {seed}"
-    );
+    let command = format!("rcaapf bench detect --flights {flights} --hours {hours} --seed {seed}");
     let mut md = format!(
         "## Table 2: detection delay\n\n\
          Size `{size}`: {flights} flights per fault, fault onset {ONSET_S} s, seeds {seed}.., \

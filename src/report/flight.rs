@@ -3,9 +3,9 @@
 //! began and where it was detected) and the RSS of each GBS over time. `rcaapf fly` writes them
 //! as map.svg and rss.svg; `rcaapf report` draws the paper's Figures 5 and 10-12 with them.
 
+use rcaapf_mav::world::World as SimWorld;
 use rcaapf_sim::mission::MissionItem;
 use rcaapf_sim::runner::{SimConfig, Simulation};
-use rcaapf_mav::world::World as SimWorld;
 
 use super::plot::{
     colors, LineChart, MapFigure, MapLayer, Marker, MarkerKind, Series, Stroke, VLine,
@@ -132,7 +132,10 @@ pub fn flight_map(
     if let Some(p) = report.fault_onset_s.and_then(|t| truth_at(logs, t)) {
         markers.push(Marker {
             kind: MarkerKind::FaultOnset,
-            label: format!("fault begins ({:.1} s)", report.fault_onset_s.unwrap_or(0.0)),
+            label: format!(
+                "fault begins ({:.1} s)",
+                report.fault_onset_s.unwrap_or(0.0)
+            ),
             pos_ne_m: p,
         });
     }

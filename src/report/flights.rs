@@ -119,13 +119,18 @@ pub fn rss_fixes(cfg: &SimConfig, logs: &FlyLogs, estimator: Estimator) -> Vec<(
     let downs = truth_down(logs);
     let mut epochs: BTreeMap<i64, Vec<(u8, f64)>> = BTreeMap::new();
     for (t, id, dbm) in &logs.rss {
-        epochs.entry((t * 1e3).round() as i64).or_default().push((*id, *dbm));
+        epochs
+            .entry((t * 1e3).round() as i64)
+            .or_default()
+            .push((*id, *dbm));
     }
     let params = SolveParams::default();
     let mut out = Vec::new();
     for (t_ms, readings) in epochs {
         let t = t_ms as f64 / 1e3;
-        let k = downs.partition_point(|d| d.0 < t).min(downs.len().saturating_sub(1));
+        let k = downs
+            .partition_point(|d| d.0 < t)
+            .min(downs.len().saturating_sub(1));
         let down = downs.get(k).map(|d| d.1).unwrap_or(-60.0);
         let Some(truth) = truth_at(logs, t) else {
             continue;
@@ -260,7 +265,9 @@ fn crlb_along(cfg: &SimConfig, logs: &FlyLogs) -> Vec<(f64, f64)> {
     logs.track
         .iter()
         .filter_map(|p| {
-            let k = downs.partition_point(|d| d.0 < p.0).min(downs.len().saturating_sub(1));
+            let k = downs
+                .partition_point(|d| d.0 < p.0)
+                .min(downs.len().saturating_sub(1));
             let down = downs.get(k).map(|d| d.1).unwrap_or(-60.0);
             let pos = nalgebra::Vector3::new(p.1.x, p.1.y, down);
             let sites: Vec<_> = cfg
@@ -309,7 +316,10 @@ pub fn section(
                 format!(
                     "{}{}",
                     r.summary.outcome,
-                    r.summary.obstacle.map(|o| format!(" (obstacle {o})")).unwrap_or_default()
+                    r.summary
+                        .obstacle
+                        .map(|o| format!(" (obstacle {o})"))
+                        .unwrap_or_default()
                 ),
                 if r.reached_goal { "yes" } else { "no" }.into(),
                 format!("{:.1}", r.final_distance_to_goal_m),
@@ -342,9 +352,19 @@ pub fn section(
     md.push('\n');
     let mut figures = Vec::new();
     let mut headline = Vec::new();
-    let files = ["fig11_no_fault.svg", "fig12a_no_recovery.svg", "fig12b_recovery.svg"];
+    let files = [
+        "fig11_no_fault.svg",
+        "fig12a_no_recovery.svg",
+        "fig12b_recovery.svg",
+    ];
     for (f, file) in flown.iter().zip(files) {
-        let map = flight_map(&format!("{name}: {}", f.label), &cfg.world, &route, &f.logs, &f.report);
+        let map = flight_map(
+            &format!("{name}: {}", f.label),
+            &cfg.world,
+            &route,
+            &f.logs,
+            &f.report,
+        );
         figures.push(Figure {
             file: file.into(),
             svg: map_svg(&map)?,
@@ -357,7 +377,12 @@ pub fn section(
         ));
     }
     if let Some(f) = flown.last() {
-        let rss = rss_chart(&format!("Fig. 5: RSS of each GBS ({})", f.label), &f.logs, &f.report, 1);
+        let rss = rss_chart(
+            &format!("Fig. 5: RSS of each GBS ({})", f.label),
+            &f.logs,
+            &f.report,
+            1,
+        );
         figures.push(Figure {
             file: "fig5_rss.svg".into(),
             svg: line_chart_svg(&rss)?,
@@ -376,7 +401,8 @@ pub fn section(
             &f.logs,
             &f.report,
         );
-        map.layers.retain(|l| l.label == "true path" || l.label.starts_with("companion"));
+        map.layers
+            .retain(|l| l.label == "true path" || l.label.starts_with("companion"));
         // The view: the GBSs, the true path and the middle 90 % of the ML fixes on each axis.
         let pct = |v: Vec<f64>, q: f64| crate::campaign::faults::percentile(&v, q);
         let axis = |k: usize| -> Option<(f64, f64)> {

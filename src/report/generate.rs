@@ -93,7 +93,8 @@ pub fn generate(cfg: &ReportConfig) -> Result<ReportSummary, ReportError> {
     let p = cfg.size.params();
     let seed = cfg.seed;
     let mut times: Vec<(&'static str, f64)> = Vec::new();
-    let mut timed = |name: &'static str, t0: Instant| times.push((name, t0.elapsed().as_secs_f64()));
+    let mut timed =
+        |name: &'static str, t0: Instant| times.push((name, t0.elapsed().as_secs_f64()));
 
     let flight_path = cfg.plans_dir.join(FLIGHT_SCENARIO);
     let (fname, fcfg) = load_scenario_file(&flight_path)?;
@@ -130,14 +131,8 @@ pub fn generate(cfg: &ReportConfig) -> Result<ReportSummary, ReportError> {
         .collect();
 
     let t0 = Instant::now();
-    let detect_sec = detection::section(
-        &default,
-        p.detect_flights,
-        p.detect_hours,
-        seed,
-        &big,
-        size,
-    )?;
+    let detect_sec =
+        detection::section(&default, p.detect_flights, p.detect_hours, seed, &big, size)?;
     timed("Table 2 (detection)", t0);
 
     let t0 = Instant::now();
@@ -187,7 +182,11 @@ pub fn generate(cfg: &ReportConfig) -> Result<ReportSummary, ReportError> {
          Faults\" (RCA-APF).\n\n\
          | section | time s |\n|---|---:|\n",
         rayon::current_num_threads(),
-        build = if cfg!(debug_assertions) { "debug" } else { "release" },
+        build = if cfg!(debug_assertions) {
+            "debug"
+        } else {
+            "release"
+        },
     );
     for (name, s) in &times {
         md.push_str(&format!("| {name} | {s:.1} |\n"));

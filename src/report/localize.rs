@@ -156,7 +156,11 @@ pub fn section(
                 .filter(|(_, n)| **n > 0)
                 .map(|(e, n)| format!("{} {n}", e.name()))
                 .collect();
-            v.push(if failed.is_empty() { "0".into() } else { failed.join(", ") });
+            v.push(if failed.is_empty() {
+                "0".into()
+            } else {
+                failed.join(", ")
+            });
             v
         })
         .collect();
@@ -189,7 +193,10 @@ pub fn section(
         .fold(1.0f64, f64::max)
         .min(3.0 * crlb_max);
     let chart = LineChart {
-        title: format!("RSS localization on the {} GBSs of {name}", cfg.world.gbs.len()),
+        title: format!(
+            "RSS localization on the {} GBSs of {name}",
+            cfg.world.gbs.len()
+        ),
         x_label: "shadowing standard deviation (dB)".into(),
         y_label: "horizontal RMSE (m)".into(),
         series,

@@ -30,8 +30,6 @@ mod generate;
 #[cfg(feature = "sim")]
 pub use generate::{generate, ReportConfig, ReportSummary};
 
-use std::path::PathBuf;
-
 /// How much work the report does: `tiny` for tests (seconds), `small` for a look (under a
 /// minute in release on 2 cores), `full` for the shipped page (a few minutes).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -103,12 +101,12 @@ impl Size {
 pub enum ReportError {
     #[error("{path}: cannot read the scenario: {source}")]
     ScenarioRead {
-        path: PathBuf,
+        path: std::path::PathBuf,
         source: std::io::Error,
     },
     #[error("{path}: {source}")]
     Scenario {
-        path: PathBuf,
+        path: std::path::PathBuf,
         source: rcaapf_sim::scenario::ScenarioError,
     },
     /// A flight the simulator or the companion refused (its message, naming the scenario).
@@ -120,18 +118,18 @@ pub enum ReportError {
     Plot(#[from] plot::PlotError),
     #[error("{path}: cannot write: {source}")]
     Write {
-        path: PathBuf,
+        path: std::path::PathBuf,
         source: std::io::Error,
     },
     #[error("{path}: cannot read the README: {source}")]
     ReadmeRead {
-        path: PathBuf,
+        path: std::path::PathBuf,
         source: std::io::Error,
     },
     /// The README lacks a marker line of the results block, or has them out of order.
     #[error("{path}: no results block: need the line {begin:?}, then the line {end:?}")]
     ReadmeMarkers {
-        path: PathBuf,
+        path: std::path::PathBuf,
         begin: &'static str,
         end: &'static str,
     },

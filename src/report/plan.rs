@@ -22,8 +22,18 @@ fn fig9_map(cfg: &Table1Config, n: usize) -> Result<(MapFigure, String), ReportE
     let mut layers = Vec::new();
     let mut note = Vec::new();
     for (planner, label, color, dashed) in [
-        (&ApfPlanner::default() as &dyn Planner, "paper's planner (APF)", colors::ORANGE, false),
-        (&RobustPlanner::default() as &dyn Planner, "robust planner", colors::BLUE, true),
+        (
+            &ApfPlanner::default() as &dyn Planner,
+            "paper's planner (APF)",
+            colors::ORANGE,
+            false,
+        ),
+        (
+            &RobustPlanner::default() as &dyn Planner,
+            "robust planner",
+            colors::BLUE,
+            true,
+        ),
     ] {
         if let Ok(plan) = planner.plan(&g.world, s, e) {
             let flown = if planner.name() == "paper" {
@@ -32,11 +42,18 @@ fn fig9_map(cfg: &Table1Config, n: usize) -> Result<(MapFigure, String), ReportE
                 &plan.waypoints
             };
             let len = crate::plan::polyline_length_m(flown);
-            note.push(format!("{label}: {} after {len:.1} m", plan.outcome.as_str()));
+            note.push(format!(
+                "{label}: {} after {len:.1} m",
+                plan.outcome.as_str()
+            ));
             layers.push(MapLayer {
                 label: format!("{label}: {}", plan.outcome.as_str()),
                 color,
-                stroke: if dashed { Stroke::Dashed } else { Stroke::Solid },
+                stroke: if dashed {
+                    Stroke::Dashed
+                } else {
+                    Stroke::Solid
+                },
                 points_ne_m: flown.clone(),
             });
         }
@@ -87,8 +104,14 @@ pub fn section(
     size: &str,
 ) -> Result<Section, ReportError> {
     let rows = table1::rows(results);
-    let command = format!("rcaapf campaign table1 --runs {} --seed {}", cfg.runs, cfg.seed);
-    let bench = format!("rcaapf bench plan --worlds {} --seed {}", cfg.runs, cfg.seed);
+    let command = format!(
+        "rcaapf campaign table1 --runs {} --seed {}",
+        cfg.runs, cfg.seed
+    );
+    let bench = format!(
+        "rcaapf bench plan --worlds {} --seed {}",
+        cfg.runs, cfg.seed
+    );
     let mut md = format!(
         "## Planner against the shortest path\n\n\
          Size `{size}`: the worlds of Table 1 ({} per obstacle count, seed {}). Command: \
@@ -136,8 +159,18 @@ pub fn section(
             .collect(),
     };
     let series = vec![
-        series_of("paper", "paper's planner (APF)", colors::ORANGE, Stroke::SolidWithDots),
-        series_of("robust", "robust planner", colors::BLUE, Stroke::SolidWithDots),
+        series_of(
+            "paper",
+            "paper's planner (APF)",
+            colors::ORANGE,
+            Stroke::SolidWithDots,
+        ),
+        series_of(
+            "robust",
+            "robust planner",
+            colors::BLUE,
+            Stroke::SolidWithDots,
+        ),
         Series {
             label: "limit: shortest path".into(),
             color: colors::BLACK,
@@ -193,7 +226,11 @@ pub fn section(
         figures,
         headline: vec![Headline {
             quantity: "path length / shortest path (robust / paper's planner)".into(),
-            ours: format!("{} / {}", opt(mean_of("robust"), 3), opt(mean_of("paper"), 3)),
+            ours: format!(
+                "{} / {}",
+                opt(mean_of("robust"), 3),
+                opt(mean_of("paper"), 3)
+            ),
             paper: "-".into(),
             limit: "1.000 (exact shortest path)".into(),
             command,

@@ -198,7 +198,10 @@ fn draw_marker(
                 .map(|k| {
                     let r = if k % 2 == 0 { 10.0 } else { 4.2 };
                     let a = std::f64::consts::PI * (k as f64 / 5.0 - 0.5);
-                    (x + (r * a.cos()).round() as i32, y + (r * a.sin()).round() as i32)
+                    (
+                        x + (r * a.cos()).round() as i32,
+                        y + (r * a.sin()).round() as i32,
+                    )
                 })
                 .collect();
             area.draw(&Polygon::new(pts.clone(), RGBColor(240, 190, 0).filled()))
@@ -298,7 +301,11 @@ fn draw_legend(
 /// Width of the legend panel: the glyph, then the longest label at about 8.6 px per character
 /// of 15 px text (an estimate: SVG text is measured by the viewer), at least `LEGEND_W`.
 fn legend_width(entries: &[(String, Glyph)]) -> u32 {
-    let chars = entries.iter().map(|e| e.0.chars().count()).max().unwrap_or(0);
+    let chars = entries
+        .iter()
+        .map(|e| e.0.chars().count())
+        .max()
+        .unwrap_or(0);
     LEGEND_W.max(42 + 8 + (chars as f64 * 8.6).ceil() as u32 + 16)
 }
 
@@ -550,9 +557,10 @@ pub fn map_svg(fig: &MapFigure) -> Result<String, PlotError> {
         for l in order {
             let color = rgb(l.color);
             if l.stroke == Stroke::Dots {
-                let inside = l.points_ne_m.iter().filter(|p| {
-                    p.x >= lo.x && p.x <= hi.x && p.y >= lo.y && p.y <= hi.y
-                });
+                let inside = l
+                    .points_ne_m
+                    .iter()
+                    .filter(|p| p.x >= lo.x && p.x <= hi.x && p.y >= lo.y && p.y <= hi.y);
                 chart
                     .draw_series(inside.map(|p| Circle::new(en(p), 2, color.mix(0.7).filled())))
                     .map_err(err)?;
@@ -596,7 +604,11 @@ pub fn map_svg(fig: &MapFigure) -> Result<String, PlotError> {
             let right = p.y > lo.y + 0.8 * dx;
             let w = (name.chars().count() as f64 * 9.4).ceil() as i32 + 6;
             let x0 = if right { c.0 - 10 - w } else { c.0 + 10 };
-            let ty = if p.x > lo.x + 0.5 * dy { c.1 - 16 } else { c.1 + 16 };
+            let ty = if p.x > lo.x + 0.5 * dy {
+                c.1 - 16
+            } else {
+                c.1 + 16
+            };
             root.draw(&Rectangle::new(
                 [(x0, ty - 11), (x0 + w, ty + 11)],
                 WHITE.mix(0.85).filled(),
@@ -836,7 +848,14 @@ mod tests {
             view_ne_m: None,
         };
         let svg = map_svg(&fig).unwrap();
-        for s in ["east (m)", "north (m)", "GBS 1", "true path", "start", "<svg"] {
+        for s in [
+            "east (m)",
+            "north (m)",
+            "GBS 1",
+            "true path",
+            "start",
+            "<svg",
+        ] {
             assert!(svg.contains(s), "{s}");
         }
     }
