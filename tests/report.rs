@@ -19,7 +19,7 @@ const SECTIONS: [&str; 6] = [
 /// Each figure and the axis labels it must carry.
 const FIGURES: [(&str, [&str; 2]); 12] = [
     ("table1_success.svg", ["(count)", "(%)"]),
-    ("faults_delay.svg", ["(s)", "(%)"]),
+    ("faults_delay.svg", ["fault onset (s", "(%)"]),
     ("fig11_no_fault.svg", ["east (m)", "north (m)"]),
     ("fig12a_no_recovery.svg", ["east (m)", "north (m)"]),
     ("fig12b_recovery.svg", ["east (m)", "north (m)"]),
