@@ -18,6 +18,7 @@ pub mod detect;
 pub mod fly;
 pub mod localize;
 pub mod plan;
+pub mod report;
 #[cfg(feature = "sim")]
 pub mod scenario;
 pub mod work;

@@ -11,9 +11,9 @@ use rcaapf_sim::runner::{ConfigError, SimConfig, Simulation};
 
 use super::monitor::{GpsMonitor, MonitorParams};
 use super::Alarm;
-use crate::scenario::ScenarioFileError;
 use crate::localize::nav::{GpsFix, ImuInput, NavInit, NavParams};
 use crate::localize::{solve, Estimator, Gbs, RssEpoch, RssReading, SolveParams};
+use crate::scenario::ScenarioFileError;
 
 /// Why a flight could not be monitored.
 #[derive(Debug, thiserror::Error)]
