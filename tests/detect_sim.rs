@@ -2,25 +2,22 @@
 //! estimate): silent on fault-free flights of every shipped scenario, and firing on the shipped
 //! fault scenarios within their detection-delay targets.
 
-use std::path::PathBuf;
+mod common;
 
+use common::plans_dir;
 use rcaapf::detect::flight::{load_scenario, monitor_flight};
 use rcaapf::detect::monitor::MonitorParams;
 use rcaapf::detect::AlarmKind;
 
-fn dir() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("mission_plans")
-}
-
 fn scenario(name: &str) -> rcaapf_sim::runner::SimConfig {
-    load_scenario(&dir().join(name)).expect("shipped scenario loads")
+    load_scenario(&plans_dir().join(name)).expect("shipped scenario loads")
 }
 
 #[test]
 fn silent_on_fault_free_flights_of_every_shipped_scenario() {
     // Given each shipped scenario with its faults removed (seed 2, not the scenarios' own),
     // when the monitor runs over the whole flight, then no test fires.
-    let mut names: Vec<String> = std::fs::read_dir(dir())
+    let mut names: Vec<String> = std::fs::read_dir(plans_dir())
         .expect("mission_plans")
         .filter_map(|e| e.ok())
         .map(|e| e.file_name().to_string_lossy().into_owned())

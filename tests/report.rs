@@ -2,8 +2,9 @@
 //! figure is an SVG with its axis labels, and the README's results block is rewritten between
 //! its markers with the rest of the README unchanged.
 
-use std::path::PathBuf;
+mod common;
 
+use common::{plans_dir, scratch_dir};
 use rcaapf::report::markdown::{README_BEGIN, README_END};
 use rcaapf::report::{generate, ReportConfig, Size};
 
@@ -34,10 +35,7 @@ const FIGURES: [(&str, [&str; 2]); 12] = [
 
 #[test]
 fn a_tiny_report_writes_every_section_figure_and_the_readme_block() {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let dir = std::env::temp_dir().join(format!("rcaapf_report_{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = scratch_dir("report");
     let before = format!(
         "# Title\n\nText above.\n\n{README_BEGIN}\nold generated line\n{README_END}\n\nText below.\n"
     );
@@ -49,7 +47,7 @@ fn a_tiny_report_writes_every_section_figure_and_the_readme_block() {
         seed: 1,
         out_dir: out.clone(),
         readme: Some(readme.clone()),
-        plans_dir: root.join("mission_plans"),
+        plans_dir: plans_dir(),
     })
     .expect("the tiny report runs");
     assert!(summary.wall_s > 0.0);
