@@ -73,15 +73,31 @@ pub fn table1_section(
     };
     let (paper, robust) = (by("paper"), by("robust"));
     let mut headline = Vec::new();
-    for (k, n) in table1::DENSITIES.iter().enumerate() {
-        let (Some(a), Some(b)) = (paper.get(k), robust.get(k)) else {
-            continue;
-        };
+    // One row per planner: the success at each obstacle count, slash-separated.
+    let counts: Vec<String> = table1::DENSITIES.iter().map(|n| n.to_string()).collect();
+    let joined = |rs: &[&table1::Row], f: fn(&table1::Row) -> f64| -> String {
+        rs.iter()
+            .map(|r| format!("{:.0}", f(r)))
+            .collect::<Vec<_>>()
+            .join(" / ")
+    };
+    let paper_pct: Vec<String> = table1::PAPER_SUCCESS_PCT
+        .iter()
+        .map(|p| p.to_string())
+        .collect();
+    let paper_pct = format!("{} %", paper_pct.join(" / "));
+    for (name, rs, paper_col) in [
+        ("the paper's planner", &paper, paper_pct),
+        ("the robust planner", &robust, "-".to_string()),
+    ] {
         headline.push(Headline {
-            quantity: format!("Table 1 success, {n} obstacles (paper's planner / robust)"),
-            ours: format!("{:.1} % / {:.1} %", a.success_pct, b.success_pct),
-            paper: format!("{} %", table1::PAPER_SUCCESS_PCT[k]),
-            limit: format!("{:.1} % solvable", b.solvable_pct),
+            quantity: format!(
+                "Table 1 success at {} obstacles, {name}",
+                counts.join(" / ")
+            ),
+            ours: format!("{} %", joined(rs, |r| r.success_pct)),
+            paper: paper_col,
+            limit: format!("{} % solvable", joined(rs, |r| r.solvable_pct)),
             command: command.clone(),
         });
     }
