@@ -137,10 +137,11 @@ impl ScriptedGcs {
         match self.step {
             // Let the estimator converge before arming (as a pilot waits for a fix).
             0 if self.upload.is_none() && now > 3_000_000 => {
-                self.upload = Some(Upload::start(&mut self.out, now, 0, self.mission.clone()))
+                // The scenario's lists fit a MISSION_COUNT (checked when the simulation was made).
+                self.upload = Upload::start(&mut self.out, now, 0, self.mission.clone()).ok()
             }
             1 if self.upload.is_none() => {
-                self.upload = Some(Upload::start(&mut self.out, now, 1, self.fence.clone()))
+                self.upload = Upload::start(&mut self.out, now, 1, self.fence.clone()).ok()
             }
             2 if self.command.is_none() => {
                 self.command = Some(PendingCommand::start(&mut self.out, now, 300, [0.0; 7]))

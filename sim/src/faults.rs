@@ -55,12 +55,36 @@ pub enum GpsFault {
     Intermittent { onset_s: f64, off_s: f64, on_s: f64 },
 }
 
+/// Latest onset accepted (s of simulation time, 11.6 days): later than any flight.
+pub const MAX_ONSET_S: f64 = 1e6;
+
+/// A number as an error shows it: plainly, or in exponent form when very large or small
+/// (`1e300`, not three hundred digits).
+pub(crate) struct Shown(pub f64);
+
+impl Shown {
+    fn of(v: &f64) -> Self {
+        Self(*v)
+    }
+}
+
+impl fmt::Display for Shown {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let a = self.0.abs();
+        if a.is_finite() && a != 0.0 && !(1e-4..1e15).contains(&a) {
+            write!(f, "{:e}", self.0)
+        } else {
+            write!(f, "{}", self.0)
+        }
+    }
+}
+
 /// A fault parameter outside its allowed range.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{param} must be {allowed}, got {value}")]
+#[error("{param} must be {allowed}, got {}", Shown::of(.value))]
 pub struct FaultParamError {
     pub param: &'static str,
-    pub allowed: &'static str,
+    pub allowed: std::borrow::Cow<'static, str>,
     pub value: f64,
 }
 
@@ -68,7 +92,7 @@ impl FaultParamError {
     fn new(param: &'static str, allowed: &'static str, value: f64) -> Self {
         Self {
             param,
-            allowed,
+            allowed: allowed.into(),
             value,
         }
     }
@@ -198,10 +222,54 @@ impl GpsFault {
                 return Err(FaultParamError::new(name, "a finite number", v));
             }
         }
-        if self.onset_s() < 0.0 {
-            return Err(FaultParamError::new("onset_s", ">= 0", self.onset_s()));
+        if !(0.0..=MAX_ONSET_S).contains(&self.onset_s()) {
+            return Err(FaultParamError::new(
+                "onset_s",
+                "in [0, 1e6] s",
+                self.onset_s(),
+            ));
         }
         Ok(())
+    }
+
+    /// [`Self::validate`], and the periods of an intermittent fault at least one physics step
+    /// of a simulation at `physics_hz` (a shorter one could not be simulated).
+    ///
+    /// # Errors
+    /// [`FaultParamError`] naming the offending parameter, its value and the allowed range.
+    pub fn validate_at(&self, physics_hz: f64) -> Result<(), FaultParamError> {
+        self.validate()?;
+        if let GpsFault::Intermittent { off_s, on_s, .. } = *self {
+            let step_s = 1.0 / physics_hz;
+            for (param, value) in [("off_s", off_s), ("on_s", on_s)] {
+                if value < step_s {
+                    return Err(FaultParamError {
+                        param,
+                        allowed: format!(
+                            "at least one physics step ({step_s} s at physics_hz {physics_hz}) and finite"
+                        )
+                        .into(),
+                        value,
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// [`Self::parse_cli`], then [`Self::validate_at`] for a simulation at `physics_hz`.
+    ///
+    /// # Errors
+    /// [`FaultParseError`] naming what is wrong.
+    pub fn parse_cli_at(spec: &str, physics_hz: f64) -> Result<GpsFault, FaultParseError> {
+        let fault = Self::parse_cli(spec)?;
+        fault
+            .validate_at(physics_hz)
+            .map_err(|reason| FaultParseError::Invalid {
+                spec: spec.to_string(),
+                reason,
+            })?;
+        Ok(fault)
     }
 
     /// Parses the command-line form `KIND[:P1,P2,...]@ONSET_S`:

@@ -41,6 +41,28 @@ pub enum PlanError {
     Json(String),
     #[error("field `{field}`: {reason}")]
     Field { field: String, reason: String },
+    /// A list longer than a MAVLink MISSION_COUNT can announce.
+    #[error("field `{field}`: {count} items, more than the {max} a MAVLink MISSION_COUNT can carry")]
+    TooManyItems {
+        field: &'static str,
+        count: usize,
+        max: usize,
+    },
+}
+
+/// Most items of one list (mission, geofence or rally points): MISSION_COUNT's count is a u16.
+pub const MAX_LIST_ITEMS: usize = u16::MAX as usize;
+
+fn check_len(field: &'static str, count: usize) -> Result<(), PlanError> {
+    if count > MAX_LIST_ITEMS {
+        Err(PlanError::TooManyItems {
+            field,
+            count,
+            max: MAX_LIST_ITEMS,
+        })
+    } else {
+        Ok(())
+    }
 }
 
 fn err(field: impl Into<String>, reason: impl Into<String>) -> PlanError {
@@ -126,7 +148,8 @@ impl Plan {
     /// # Errors
     /// [`PlanError::Json`] for malformed JSON (with line and column), [`PlanError::Field`] for
     /// a missing or invalid field, an unsupported item or a fence polygon with fewer than 3
-    /// vertices.
+    /// vertices, [`PlanError::TooManyItems`] for a mission, geofence or rally list of more
+    /// than [`MAX_LIST_ITEMS`] items.
     pub fn parse(text: &str) -> Result<Plan, PlanError> {
         let root: Value = serde_json::from_str(text).map_err(|e| PlanError::Json(e.to_string()))?;
         if !root.is_object() {
@@ -165,6 +188,7 @@ impl Plan {
         };
 
         let items_v = array(get(mission, "items", "mission")?, "mission.items")?;
+        check_len("mission.items", items_v.len())?;
         let mut items = Vec::new();
         let mut raw_items = Vec::new();
         for (i, it) in items_v.iter().enumerate() {
@@ -286,6 +310,15 @@ impl Plan {
                 }
             }
         }
+        // The vehicle's fence list holds a circle as one item and a polygon as one per vertex.
+        let fence_items = fence
+            .iter()
+            .map(|z| match z {
+                FenceZone::Circle { .. } => 1,
+                FenceZone::Polygon { vertices, .. } => vertices.len(),
+            })
+            .sum();
+        check_len("geoFence", fence_items)?;
         let mut rally = Vec::new();
         if let Some(rp) = root.get("rallyPoints").and_then(|r| r.get("points")) {
             for (i, p) in array(rp, "rallyPoints.points")?.iter().enumerate() {
@@ -299,6 +332,7 @@ impl Plan {
                 rally.push(GeoPoint::new(lat, lon, alt));
             }
         }
+        check_len("rallyPoints.points", rally.len())?;
         Ok(Plan {
             home,
             items,

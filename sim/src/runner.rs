@@ -228,6 +228,9 @@ pub struct Simulation {
     frozen: bool,
 }
 
+/// The physics rates a simulation runs at (Hz).
+pub const PHYSICS_HZ_RANGE: std::ops::RangeInclusive<f64> = 100.0..=20_000.0;
+
 /// A configuration that cannot run.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("invalid configuration: {0}")]
@@ -251,7 +254,7 @@ impl Simulation {
             .airframe
             .validate()
             .map_err(|e| ConfigError(format!("airframe: {e}")))?;
-        if !(config.physics_hz >= 100.0 && config.physics_hz <= 20_000.0) {
+        if !PHYSICS_HZ_RANGE.contains(&config.physics_hz) {
             return Err(ConfigError(format!(
                 "physics_hz must be in [100, 20000], got {}",
                 config.physics_hz
@@ -263,7 +266,31 @@ impl Simulation {
             ));
         }
         for f in &config.faults {
-            validate_fault(f)?;
+            f.validate_at(config.physics_hz)
+                .map_err(|e| ConfigError(format!("fault {}: {e}", f.kind_name())))?;
+        }
+        // The vehicle lists the mission and the obstacles (one item per circle, one per polygon
+        // vertex) as MAVLink lists, whose count is a u16.
+        let max = crate::qgc_plan::MAX_LIST_ITEMS;
+        if config.mission.len() > max {
+            return Err(ConfigError(format!(
+                "mission has {} items, at most {max} (a MAVLink MISSION_COUNT)",
+                config.mission.len()
+            )));
+        }
+        let fence_items: usize = config
+            .world
+            .obstacles
+            .iter()
+            .map(|o| match o {
+                rcaapf_mav::world::Obstacle::Circle { .. } => 1,
+                rcaapf_mav::world::Obstacle::Polygon { vertices_ne_m } => vertices_ne_m.len(),
+            })
+            .sum();
+        if fence_items > max {
+            return Err(ConfigError(format!(
+                "the obstacles make {fence_items} fence items, at most {max} (a MAVLink MISSION_COUNT)"
+            )));
         }
         let rates = [
             ("imu.rate_hz", config.imu.rate_hz),

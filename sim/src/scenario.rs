@@ -131,9 +131,25 @@ fn check_nonneg(name: &str, v: f64) -> Result<(), ScenarioError> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
-        Err(field(name, format!("must be >= 0, got {v}")))
+        Err(field(name, format!("must be a finite number >= 0, got {v}")))
     }
 }
+
+/// `v` in `[lo, hi]` (so finite), or an error naming `name` and the range.
+fn check_in(name: &str, v: f64, lo: f64, hi: f64) -> Result<(), ScenarioError> {
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(field(
+            name,
+            format!("must be in [{lo}, {hi}], got {}", crate::faults::Shown(v)),
+        ))
+    }
+}
+
+/// Largest distance from home a scenario's positions may have (m): 1000 km, far beyond any
+/// flight, small enough for the local frame's arithmetic.
+pub const MAX_DISTANCE_M: f64 = 1e6;
 
 impl Scenario {
     /// Parses the TOML text.
@@ -146,12 +162,37 @@ impl Scenario {
     }
 
     fn validate(&self) -> Result<(), ScenarioError> {
-        check_positive("physics_hz", self.physics_hz)?;
+        let physics = crate::runner::PHYSICS_HZ_RANGE;
+        check_in("physics_hz", self.physics_hz, *physics.start(), *physics.end())?;
         check_positive("max_duration_s", self.max_duration_s)?;
+        check_in("initial_yaw_deg", self.initial_yaw_deg, -360.0, 360.0)?;
         self.airframe
             .validate()
             .map_err(|e| field("airframe", e.to_string()))?;
-        check_positive("imu.rate_hz", self.imu.rate_hz)?;
+        for (n, v) in [
+            ("airframe.drag_coeff", self.airframe.drag_coeff),
+            ("airframe.rotor_drag_per_s", self.airframe.rotor_drag_per_s),
+            ("airframe.rot_damping", self.airframe.rot_damping),
+        ] {
+            check_nonneg(n, v)?;
+        }
+        // The sensors sample at most once per physics step.
+        for (n, v) in [
+            ("imu.rate_hz", self.imu.rate_hz),
+            ("gps.rate_hz", self.gps.rate_hz),
+            ("baro.rate_hz", self.baro.rate_hz),
+            ("mag.rate_hz", self.mag.rate_hz),
+        ] {
+            if !(v > 0.0 && v <= self.physics_hz) {
+                return Err(field(
+                    n,
+                    format!(
+                        "must be a positive number up to physics_hz, in (0, {}], got {v}",
+                        self.physics_hz
+                    ),
+                ));
+            }
+        }
         for (n, v) in [
             ("imu.accel_noise_m_s2", self.imu.accel_noise_m_s2),
             ("imu.gyro_noise_rad_s", self.imu.gyro_noise_rad_s),
@@ -168,7 +209,6 @@ impl Scenario {
         ] {
             check_nonneg(n, v)?;
         }
-        check_positive("gps.rate_hz", self.gps.rate_hz)?;
         for (n, v) in [
             ("gps.latency_s", self.gps.latency_s),
             ("gps.sigma_h_m", self.gps.sigma_h_m),
@@ -182,10 +222,9 @@ impl Scenario {
         if self.gps.latency_s > 1.0 {
             return Err(field("gps.latency_s", "must be <= 1 s"));
         }
-        check_positive("baro.rate_hz", self.baro.rate_hz)?;
         check_nonneg("baro.noise_m", self.baro.noise_m)?;
         check_nonneg("baro.drift_m", self.baro.drift_m)?;
-        check_positive("mag.rate_hz", self.mag.rate_hz)?;
+        check_positive("baro.drift_tau_s", self.baro.drift_tau_s)?;
         check_nonneg("mag.heading_noise_rad", self.mag.heading_noise_rad)?;
         check_nonneg("radio.rate_hz", self.radio.rate_hz)?;
         for (n, v) in [
@@ -204,7 +243,7 @@ impl Scenario {
             ("wind.down_m_s", self.wind.down_m_s),
         ] {
             if !v.is_finite() {
-                return Err(field(n, "must be finite"));
+                return Err(field(n, format!("must be a finite number, got {v}")));
             }
         }
         check_nonneg("wind.gust_sigma_m_s", self.wind.gust_sigma_m_s)?;
@@ -246,7 +285,7 @@ impl Scenario {
             ] {
                 if let Some(v) = v {
                     if !v.is_finite() {
-                        return Err(field(f(k), "must be finite"));
+                        return Err(field(f(k), format!("must be a finite number, got {v}")));
                     }
                 }
             }
@@ -256,17 +295,42 @@ impl Scenario {
             if g.lon_deg.is_some_and(|v| v.abs() > 180.0) {
                 return Err(field(f("lon_deg"), "outside [-180, 180]"));
             }
+            for (k, v) in [("north_m", g.north_m), ("east_m", g.east_m)] {
+                if let Some(v) = v {
+                    check_in(&f(k), v, -MAX_DISTANCE_M, MAX_DISTANCE_M)?;
+                }
+            }
             if !g.p0_dbm.is_finite() {
-                return Err(field(f("p0_dbm"), "must be finite"));
+                return Err(field(
+                    f("p0_dbm"),
+                    format!("must be a finite number, got {}", g.p0_dbm),
+                ));
             }
             check_positive(&f("alpha"), g.alpha)?;
-            check_nonneg(&f("up_m"), g.up_m)?;
+            check_in(&f("up_m"), g.up_m, 0.0, MAX_DISTANCE_M)?;
         }
         for (i, flt) in self.faults.iter().enumerate() {
-            flt.validate()
+            flt.validate_at(self.physics_hz)
                 .map_err(|r| field(format!("faults[{i}]"), r.to_string()))?;
         }
+        for (name, v) in &self.params {
+            if !v.is_finite() {
+                return Err(field(
+                    format!("params.{name}"),
+                    format!("must be a finite number, got {v}"),
+                ));
+            }
+        }
         if let Some(a) = &self.area {
+            for (n, v) in [
+                ("area.north_min_m", a.north_min_m),
+                ("area.north_max_m", a.north_max_m),
+                ("area.east_min_m", a.east_min_m),
+                ("area.east_max_m", a.east_max_m),
+                ("area.alt_max_m", a.alt_max_m),
+            ] {
+                check_in(n, v, -MAX_DISTANCE_M, MAX_DISTANCE_M)?;
+            }
             if !(a.north_min_m < a.north_max_m && a.east_min_m < a.east_max_m && a.alt_max_m > 0.0)
             {
                 return Err(field(

@@ -10,7 +10,6 @@ use crate::companion::CompanionConfig;
 use crate::fly::{fly, FlyLogs, FlyReport};
 use anyhow::Context as _;
 use rcaapf_mav::world::World;
-use rcaapf_sim::faults::GpsFault;
 
 #[derive(clap::Args, Debug, Clone)]
 pub struct FlyArgs {
@@ -72,7 +71,7 @@ pub fn run(args: FlyArgs) -> anyhow::Result<ExitCode> {
         cfg.seed = s;
     }
     for f in &args.faults {
-        cfg.faults.push(GpsFault::parse_cli(f)?);
+        cfg.faults.push(super::sim::parse_fault(f, cfg.physics_hz)?);
     }
     anyhow::ensure!(args.goal_radius > 0.0, "--goal-radius must be > 0");
     let world = cfg.world.clone();

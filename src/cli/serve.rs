@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
 use rcaapf_sim::runner::{Outcome, Simulation};
-use rcaapf_sim::vehicle::endpoint::VehicleEndpoint;
+use rcaapf_sim::vehicle::endpoint::{EndpointConfig, VehicleEndpoint};
 use tokio::net::UdpSocket;
 
 /// PX4 SITL's ports: (name, local port, remote port).
@@ -105,7 +105,10 @@ pub fn serve(
             let socket = UdpSocket::bind(spec.bind).await.with_context(|| format!("{} link: cannot bind {}", spec.name, spec.bind))?;
             open.push(Link { spec, socket, peers: Vec::new() });
         }
-        let mut ep = VehicleEndpoint::new(open.len(), &sim);
+        // The mission protocol's timeouts follow the ground station's clock: `speed` times
+        // longer in simulated time; none when unpaced.
+        let paced_speed = if speed >= MAX_SPEED { f64::INFINITY } else { speed };
+        let mut ep = VehicleEndpoint::with_config(EndpointConfig { links: open.len(), speed: paced_speed }, &sim)?;
         let mut tlog_file = match &tlog {
             Some(p) => {
                 ep.enable_tlog();

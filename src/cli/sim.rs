@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use rcaapf_sim::faults::GpsFault;
+use rcaapf_sim::faults::{FaultParseError, GpsFault};
 use rcaapf_sim::headless::{run_headless, Summary, TruthLog};
 use rcaapf_sim::runner::{ConfigError, SimConfig, Simulation};
 
@@ -89,6 +89,8 @@ pub enum SimError {
     LogHz { value: f64 },
     #[error("every MAVLink link is `none` (--gcs, --api, --onboard: at least one is needed)")]
     NoLink,
+    #[error("--fault: {error}")]
+    Fault { error: FaultParseError },
     /// The simulator refuses the scenario `scenario` with its flags (the field, the allowed
     /// range and the value are named).
     #[error("{scenario}: {error}")]
@@ -106,6 +108,14 @@ pub enum SimError {
         path: PathBuf,
         error: std::io::Error,
     },
+}
+
+/// A `--fault` flag for a simulation at `physics_hz` ([`GpsFault::parse_cli_at`]).
+///
+/// # Errors
+/// [`SimError::Fault`] naming the flag, the parameter and its allowed range.
+pub fn parse_fault(spec: &str, physics_hz: f64) -> Result<GpsFault, SimError> {
+    GpsFault::parse_cli_at(spec, physics_hz).map_err(|error| SimError::Fault { error })
 }
 
 /// `--speed`: a positive number or `max` (unpaced).
@@ -148,7 +158,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
         cfg.seed = seed;
     }
     for f in &args.faults {
-        cfg.faults.push(GpsFault::parse_cli(f)?);
+        cfg.faults.push(parse_fault(f, cfg.physics_hz)?);
     }
     if !(args.log_hz.is_finite() && args.log_hz > 0.0 && args.log_hz <= 1000.0) {
         return Err(SimError::LogHz { value: args.log_hz }.into());

@@ -226,7 +226,8 @@ impl Download {
                 mission_type: t,
             })),
             Some(_) => out.send(M::MISSION_REQUEST_INT(c::MISSION_REQUEST_INT_DATA {
-                seq: self.items.len() as u16,
+                // Below the announced count, a u16, while items are asked for.
+                seq: u16::try_from(self.items.len()).unwrap_or(u16::MAX),
                 target_system: 1,
                 target_component: 1,
                 mission_type: t,
@@ -259,7 +260,7 @@ impl Download {
             {
                 self.items.push(it.clone());
                 self.attempts = 0;
-                if Some(self.items.len() as u16) == self.count {
+                if self.count.map(usize::from) == Some(self.items.len()) {
                     out.send(M::MISSION_ACK(c::MISSION_ACK_DATA {
                         target_system: 1,
                         target_component: 1,
@@ -294,34 +295,52 @@ impl Download {
     }
 }
 
+/// Why a list cannot be uploaded.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum UploadError {
+    #[error("a list of {count} items: more than the {max} a MAVLink MISSION_COUNT can carry")]
+    TooManyItems { count: usize, max: usize },
+}
+
 /// Uploads one list; the vehicle keeps its previous list unless this completes.
 #[derive(Debug, Clone)]
 pub struct Upload {
     pub mission_type: u8,
     items: Vec<c::MISSION_ITEM_INT_DATA>,
+    /// `items.len()`, as MISSION_COUNT carries it.
+    count: u16,
     sent_us: u64,
     attempts: u32,
 }
 
 impl Upload {
+    /// Sends MISSION_COUNT for `items` and waits for the vehicle's requests.
+    ///
+    /// # Errors
+    /// [`UploadError::TooManyItems`] (nothing sent) for more than 65,535 items.
     pub fn start(
         out: &mut Outbox,
         now_us: u64,
         mission_type: u8,
         items: Vec<c::MISSION_ITEM_INT_DATA>,
-    ) -> Self {
+    ) -> Result<Self, UploadError> {
+        let count = u16::try_from(items.len()).map_err(|_| UploadError::TooManyItems {
+            count: items.len(),
+            max: u16::MAX as usize,
+        })?;
         let mut u = Self {
             mission_type,
             items,
+            count,
             sent_us: now_us,
             attempts: 0,
         };
         u.count(out, now_us);
-        u
+        Ok(u)
     }
     fn count(&mut self, out: &mut Outbox, now_us: u64) {
         out.send(M::MISSION_COUNT(c::MISSION_COUNT_DATA {
-            count: self.items.len() as u16,
+            count: self.count,
             target_system: 1,
             target_component: 1,
             mission_type: e(self.mission_type as u32),

@@ -413,7 +413,7 @@ impl Companion {
         }
     }
 
-    fn fail(&mut self, why: &str) {
+    pub(super) fn fail(&mut self, why: &str) {
         self.set_phase(Phase::Failed);
         self.step = None;
         self.emit(Event::Failed {

@@ -265,12 +265,25 @@ impl Companion {
                 [0.0, 0.0, 0.0, f32::NAN],
             ));
         }
-        for (i, it) in items.iter_mut().enumerate() {
-            it.seq = i as u16;
+        for (seq, it) in (0..=u16::MAX).zip(items.iter_mut()) {
+            it.seq = seq;
         }
         let now = self.now_us;
-        self.upload = Some(Upload::start(&mut self.out, now, 0, items));
-        self.step = Some(Step::Upload);
+        match Upload::start(&mut self.out, now, 0, items) {
+            Ok(u) => {
+                self.upload = Some(u);
+                self.step = Some(Step::Upload);
+            }
+            Err(error) => {
+                // The planner would give the same plan again: the recovery cannot go on.
+                let reason = format!("recovery plan refused: {error}");
+                self.emit(Event::UploadFailed {
+                    phase: self.phase,
+                    reason: reason.clone(),
+                });
+                self.fail(&reason);
+            }
+        }
     }
 
     /// The rest of the current plan from the estimate on: the estimate, then the waypoints

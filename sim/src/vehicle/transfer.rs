@@ -1,10 +1,15 @@
 #![allow(deprecated)] // The legacy MISSION_ITEM / MISSION_REQUEST / SET_MODE are served on purpose.
 //! The MAVLink mission protocol (mission, geofence and rally types), vehicle side, as PX4
 //! runs it: MISSION_COUNT -> MISSION_REQUEST_INT(seq) -> MISSION_ITEM_INT ... -> MISSION_ACK
-//! after the last item; re-requests after 250 ms, abandons after 5 s without progress; the
+//! after the last item; re-requests after 250 ms, abandons after 5 s without progress (the
+//! ground station's wall-clock time: in simulated time, these times the run's speed); the
 //! previous list stays in force until a complete, valid upload replaces it. Downloads:
 //! MISSION_REQUEST_LIST -> MISSION_COUNT -> MISSION_REQUEST_INT/MISSION_ITEM_INT pairs. The
 //! legacy float MISSION_ITEM / MISSION_REQUEST that older scripts send are accepted too.
+//!
+//! Under loss: a repeat of an upload's last item after it completed (the ground station
+//! did not get the MISSION_ACK) is answered with the same MISSION_ACK again; a repeated
+//! MISSION_COUNT starts the transfer anew and ends with its own MISSION_ACK.
 //!
 //! The geofence held here is the vehicle's map (what a companion downloads and plans around);
 //! the simulator's physical obstacles stay those of the scenario.
@@ -37,9 +42,19 @@ pub const MISSION_OPERATION_CANCELLED: u32 = 15;
 
 /// Longest list accepted per type.
 pub const MAX_ITEMS: u16 = 2000;
-const RETRY_US: u64 = 250_000;
-const ABORT_US: u64 = 5_000_000;
+/// An upload's item is asked for again after this long without it (µs of wall-clock time).
+pub const RETRY_US: u64 = 250_000;
+/// An upload is abandoned after this long without progress (µs of wall-clock time).
+pub const ABORT_US: u64 = 5_000_000;
 const RALLY_POINT: u16 = 5100;
+
+/// The last upload of a type that ran to its end: what its MISSION_ACK said, to whom.
+#[derive(Debug, Clone, Copy)]
+struct Completed {
+    count: u16,
+    peer: (u8, u8),
+    result: u32,
+}
 
 #[derive(Debug, Clone)]
 struct Upload {
@@ -69,6 +84,11 @@ pub enum TransferAction {
 pub struct MissionStores {
     items: [Vec<c::MISSION_ITEM_INT_DATA>; 3],
     upload: [Option<Upload>; 3],
+    /// Per type, the upload that completed last (cleared by a new MISSION_COUNT or a clear).
+    completed: [Option<Completed>; 3],
+    /// [`RETRY_US`] and [`ABORT_US`] in simulated µs ([`Self::scale_timeouts`]).
+    retry_us: u64,
+    abort_us: u64,
 }
 
 fn e<T: FromPrimitive + Default>(v: u32) -> T {
@@ -165,40 +185,33 @@ fn list_id(items: &[c::MISSION_ITEM_INT_DATA]) -> u32 {
 impl MissionStores {
     /// The simulation's mission and the world's obstacles as the initial lists.
     pub fn from_sim(sim: &Simulation) -> Self {
-        let mission: Vec<_> = sim
-            .autopilot()
-            .mission()
-            .iter()
-            .enumerate()
-            .map(|(i, it)| item_int(i as u16, 0, &it.to_raw()))
+        // Sequence numbers are u16: a list ends at 65,535 items ([`Simulation::new`] refuses a
+        // configuration with more, so nothing is left out here).
+        let mission: Vec<_> = (0..=u16::MAX)
+            .zip(sim.autopilot().mission())
+            .map(|(i, it)| item_int(i, 0, &it.to_raw()))
             .collect();
         let frame = sim.autopilot().frame();
         let mut fence = Vec::new();
+        let mut push = |command: u16, p1: f32, ne: &nalgebra::Vector2<f64>| {
+            if let Ok(seq) = u16::try_from(fence.len()) {
+                let g = frame.to_geo(nalgebra::Vector3::new(ne.x, ne.y, 0.0));
+                fence.push(fence_item(seq, command, p1, g.lat_deg, g.lon_deg));
+            }
+        };
         for o in &sim.config.world.obstacles {
             match o {
                 Obstacle::Circle {
                     center_ne_m,
                     radius_m,
-                } => {
-                    let g = frame.to_geo(nalgebra::Vector3::new(center_ne_m.x, center_ne_m.y, 0.0));
-                    fence.push(fence_item(
-                        fence.len() as u16,
-                        cmd::FENCE_CIRCLE_EXCLUSION,
-                        *radius_m as f32,
-                        g.lat_deg,
-                        g.lon_deg,
-                    ));
-                }
+                } => push(cmd::FENCE_CIRCLE_EXCLUSION, *radius_m as f32, center_ne_m),
                 Obstacle::Polygon { vertices_ne_m } => {
                     for v in vertices_ne_m {
-                        let g = frame.to_geo(nalgebra::Vector3::new(v.x, v.y, 0.0));
-                        fence.push(fence_item(
-                            fence.len() as u16,
+                        push(
                             cmd::FENCE_POLYGON_VERTEX_EXCLUSION,
                             vertices_ne_m.len() as f32,
-                            g.lat_deg,
-                            g.lon_deg,
-                        ));
+                            v,
+                        );
                     }
                 }
             }
@@ -206,7 +219,20 @@ impl MissionStores {
         Self {
             items: [mission, fence, Vec::new()],
             upload: [None, None, None],
+            completed: [None, None, None],
+            retry_us: RETRY_US,
+            abort_us: ABORT_US,
         }
+    }
+
+    /// Runs the upload timeouts at `speed` simulated seconds per wall-clock second: a ground
+    /// station on the other end keeps wall-clock time, so [`RETRY_US`] and [`ABORT_US`] last
+    /// `speed` times as long in simulated time. At 1 (the default) they are exactly those; an
+    /// infinite speed (an unpaced run) never re-requests nor abandons.
+    pub fn scale_timeouts(&mut self, speed: f64) {
+        // `as` saturates: infinity gives u64::MAX, never reached.
+        self.retry_us = (RETRY_US as f64 * speed).round() as u64;
+        self.abort_us = (ABORT_US as f64 * speed).round() as u64;
     }
 
     pub fn items(&self, mission_type: u8) -> &[c::MISSION_ITEM_INT_DATA] {
@@ -214,6 +240,12 @@ impl MissionStores {
             .get(mission_type as usize)
             .map(Vec::as_slice)
             .unwrap_or(&[])
+    }
+
+    /// The number of items of a list, as MISSION_COUNT carries it. A list never holds more
+    /// than 65,535 ([`Self::from_sim`] stops there, uploads stop at [`MAX_ITEMS`]).
+    pub fn count(&self, mission_type: u8) -> u16 {
+        u16::try_from(self.items(mission_type).len()).unwrap_or(u16::MAX)
     }
 
     pub fn opaque_id(&self, mission_type: u8) -> u32 {
@@ -462,6 +494,7 @@ impl MissionStores {
                     self.send_ack(link, f, t, MISSION_UNSUPPORTED, out);
                     return;
                 }
+                self.completed[t as usize] = None;
                 if d.count == 0 {
                     self.upload[t as usize] = None;
                     match self.commit(sim, t, Vec::new()) {
@@ -519,7 +552,7 @@ impl MissionStores {
             }
             M::MISSION_REQUEST_LIST(d) if ours(d.target_system, d.target_component) => {
                 let t = mission_type_of(d.mission_type);
-                let count = self.items(t).len() as u16;
+                let count = self.count(t);
                 let opaque_id = self.opaque_id(t);
                 let msg = M::MISSION_COUNT(c::MISSION_COUNT_DATA {
                     count,
@@ -554,6 +587,7 @@ impl MissionStores {
                 }
                 for ty in types {
                     self.upload[ty as usize] = None;
+                    self.completed[ty as usize] = None;
                     let _ = self.commit(sim, ty, Vec::new());
                 }
                 self.send_ack(link, f, t, MISSION_ACCEPTED, out);
@@ -584,11 +618,19 @@ impl MissionStores {
         if t > 2 {
             return;
         }
+        let peer = (f.header.system_id, f.header.component_id);
         let Some(up) = self.upload[t as usize].as_mut() else {
-            // No upload in progress (a late duplicate after completion): nothing to do.
+            // No upload in progress. A repeat of the last item of the upload that completed,
+            // from its peer, means our MISSION_ACK was lost: the same ACK again. Any other
+            // late item: nothing to do.
+            if let Some(done) = self.completed[t as usize] {
+                if done.peer == peer && it.seq.checked_add(1) == Some(done.count) {
+                    self.send_ack(link, f, t, done.result, out);
+                }
+            }
             return;
         };
-        if (f.header.system_id, f.header.component_id) != up.peer {
+        if peer != up.peer {
             return;
         }
         up.last_rx = now;
@@ -609,7 +651,14 @@ impl MissionStores {
         let Some(done) = self.upload[t as usize].take() else {
             return;
         };
-        match self.commit(sim, t, done.items) {
+        let (count, peer) = (done.count, done.peer);
+        let result = self.commit(sim, t, done.items);
+        self.completed[t as usize] = Some(Completed {
+            count,
+            peer,
+            result: result.map_or_else(|(code, _)| code, |()| MISSION_ACCEPTED),
+        });
+        match result {
             Ok(()) => self.send_ack(link, f, t, MISSION_ACCEPTED, out),
             Err((code, seq)) => {
                 self.send_ack(link, f, t, code, out);
@@ -624,14 +673,14 @@ impl MissionStores {
             let Some(up) = self.upload[t as usize].as_ref() else {
                 continue;
             };
-            if now.0.saturating_sub(up.last_rx.0) > ABORT_US {
+            if now.0.saturating_sub(up.last_rx.0) > self.abort_us {
                 self.upload[t as usize] = None;
                 out.push(TransferAction::Status(
                     "Mission upload timed out; previous mission kept".to_string(),
                 ));
                 let _ = MISSION_OPERATION_CANCELLED;
                 let _ = MISSION_ERROR;
-            } else if now.0.saturating_sub(up.last_tx.0) > RETRY_US {
+            } else if now.0.saturating_sub(up.last_tx.0) > self.retry_us {
                 self.send_request(now, t, out);
             }
         }

@@ -78,6 +78,32 @@ impl Outgoing {
     }
 }
 
+/// How an endpoint runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EndpointConfig {
+    /// Links (GCS, API, onboard...), numbered from 0; at least one is made.
+    pub links: usize,
+    /// Simulated seconds per wall-clock second of the run (`rcaapf sim --speed`; infinite
+    /// when unpaced). The mission protocol's timeouts are the ground station's wall-clock
+    /// time: they last `speed` times as long in simulated time
+    /// ([`MissionStores::scale_timeouts`]). 1 for in-process runs.
+    pub speed: f64,
+}
+
+impl EndpointConfig {
+    /// `links` links at speed 1.
+    pub fn new(links: usize) -> Self {
+        Self { links, speed: 1.0 }
+    }
+}
+
+/// A configuration an endpoint cannot run with.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EndpointConfigError {
+    #[error("speed {speed}: must be > 0 (simulated seconds per wall-clock second)")]
+    Speed { speed: f64 },
+}
+
 /// Most recycled frame buffers kept (more than the frames of one poll).
 const SPARE_MAX: usize = 256;
 
@@ -150,9 +176,32 @@ fn e<T: FromPrimitive + Default>(v: u32) -> T {
 }
 
 impl VehicleEndpoint {
-    /// `links` links (GCS, API, onboard...), numbered from 0. The mission stores start with
-    /// the simulation's mission and the world's obstacles as the geofence.
+    /// `links` links (GCS, API, onboard...), numbered from 0, at speed 1
+    /// ([`EndpointConfig::new`]). The mission stores start with the simulation's mission and
+    /// the world's obstacles as the geofence.
     pub fn new(links: usize, sim: &Simulation) -> Self {
+        Self::build(links, sim)
+    }
+
+    /// The endpoint of `config`.
+    ///
+    /// # Errors
+    /// [`EndpointConfigError::Speed`] for a speed that is not a number > 0.
+    pub fn with_config(
+        config: EndpointConfig,
+        sim: &Simulation,
+    ) -> Result<Self, EndpointConfigError> {
+        if !(config.speed > 0.0) {
+            return Err(EndpointConfigError::Speed {
+                speed: config.speed,
+            });
+        }
+        let mut ep = Self::build(config.links, sim);
+        ep.stores.scale_timeouts(config.speed);
+        Ok(ep)
+    }
+
+    fn build(links: usize, sim: &Simulation) -> Self {
         let mut streams = Vec::new();
         for link in 0..links.max(1) {
             for &(id, hz) in DEFAULT_RATES {

@@ -415,7 +415,8 @@ impl VehicleEndpoint {
                 )
             }
             42 => {
-                let total = ap.mission().len() as u16;
+                // At most 65,535 items: the configuration and uploads are checked against it.
+                let total = u16::try_from(ap.mission().len()).unwrap_or(u16::MAX);
                 let state = if total == 0 {
                     1
                 } else if ap.mission_finished() {
