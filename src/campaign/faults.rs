@@ -22,6 +22,8 @@ use rayon::prelude::*;
 use rcaapf_sim::faults::GpsFault;
 use rcaapf_sim::runner::SimConfig;
 
+use crate::campaign::records::FaultOutcome;
+pub use crate::campaign::summary::rows_of;
 use crate::companion::CompanionConfig;
 use crate::detect::AlarmKind;
 use crate::fly::{fly_forked_variants, phase_name, FlyError, FlyReport};
@@ -374,16 +376,40 @@ pub fn run(
     cfg: &FaultCampaignConfig,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<RunResult>, FaultCampaignError> {
+    let specs = jobs(cfg);
+    let all: Vec<usize> = (0..specs.len()).collect();
+    let flown = run_jobs(cfg, &specs, &all, &|done| {
+        for _ in done {
+            progress();
+        }
+    })?;
+    Ok(flown.into_iter().map(|(_, r)| r).collect())
+}
+
+/// What [`run_jobs`] calls with each finished group: (job index, result) per mission.
+pub type OnGroup<'a> = dyn Fn(&[(usize, RunResult)]) + Sync + 'a;
+
+/// Flies the jobs `wanted` (indices into `specs`, the campaign's [`jobs`]) as [`run`] does,
+/// grouped by draw index; `on_group` gets each group's results (job index, result) when the
+/// group ends, from any thread. Returns them in job order.
+///
+/// # Errors
+/// As [`run`].
+pub fn run_jobs(
+    cfg: &FaultCampaignConfig,
+    specs: &[RunSpec],
+    wanted: &[usize],
+    on_group: &OnGroup<'_>,
+) -> Result<Vec<(usize, RunResult)>, FaultCampaignError> {
     if cfg.scenarios.is_empty() {
         return Err(FaultCampaignError::NoScenario);
     }
-    let specs = jobs(cfg);
     // Groups of job indices: same run (so same scenario and seed).
     let mut groups: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
-    for (i, s) in specs.iter().enumerate() {
-        groups.entry(s.run).or_default().push(i);
+    for &i in wanted {
+        groups.entry(specs[i].run).or_default().push(i);
     }
-    let flown: Vec<Vec<(usize, FlyReport, f64)>> = groups
+    let flown: Vec<Vec<(usize, RunResult)>> = groups
         .into_par_iter()
         .map(|(_, members)| {
             let (name, sim, companion) = run_settings(cfg, &specs[members[0]]);
@@ -396,25 +422,28 @@ pub fn run(
                     scenario: name.to_string(),
                     error,
                 })?;
-            for _ in &members {
-                progress();
-            }
-            Ok(members
+            let done: Vec<(usize, RunResult)> = members
                 .into_iter()
                 .zip(reports)
-                .map(|(i, (r, wall_s))| (i, r, wall_s))
-                .collect())
+                .map(|(i, (report, wall_s))| {
+                    let spec = specs[i].clone();
+                    (
+                        i,
+                        RunResult {
+                            spec,
+                            report,
+                            wall_s,
+                        },
+                    )
+                })
+                .collect();
+            on_group(&done);
+            Ok(done)
         })
         .collect::<Result<_, FaultCampaignError>>()?;
-    let mut out: Vec<Option<RunResult>> = vec![None; specs.len()];
-    for (i, report, wall_s) in flown.into_iter().flatten() {
-        out[i] = Some(RunResult {
-            spec: specs[i].clone(),
-            report,
-            wall_s,
-        });
-    }
-    Ok(out.into_iter().flatten().collect())
+    let mut out: Vec<(usize, RunResult)> = flown.into_iter().flatten().collect();
+    out.sort_by_key(|(i, _)| *i);
+    Ok(out)
 }
 
 /// One row of the table: one fault kind, with or without recovery.
@@ -523,55 +552,8 @@ pub fn median(v: &[f64]) -> Option<f64> {
 
 /// Aggregates `results` by kind (in [`KINDS`] order) and recovery (on first).
 pub fn rows(results: &[RunResult]) -> Vec<Row> {
-    let mut out = Vec::new();
-    for kind in KINDS {
-        for recovery in [true, false] {
-            let rs: Vec<&RunResult> = results
-                .iter()
-                .filter(|r| r.spec.kind == kind && r.spec.recovery == recovery)
-                .collect();
-            if rs.is_empty() {
-                continue;
-            }
-            let n = rs.len();
-            let pct = |k: usize| 100.0 * k as f64 / n as f64;
-            let delays: Vec<f64> = rs
-                .iter()
-                .filter(|r| r.detected())
-                .filter_map(|r| r.report.detection_delay_s)
-                .collect();
-            let rmse: Vec<f64> = rs
-                .iter()
-                .filter(|r| r.detected())
-                .filter_map(|r| r.report.nav_rmse_m)
-                .collect();
-            let mut outcomes: Vec<(String, usize)> = Vec::new();
-            for r in &rs {
-                let o = &r.report.summary.outcome;
-                match outcomes.iter_mut().find(|(name, _)| name == o) {
-                    Some((_, c)) => *c += 1,
-                    None => outcomes.push((o.clone(), 1)),
-                }
-            }
-            outcomes.sort_by(|a, b| b.1.cmp(&a.1).then_with(|| a.0.cmp(&b.0)));
-            let wall: f64 = rs.iter().map(|r| r.wall_s).sum();
-            out.push(Row {
-                kind,
-                recovery,
-                runs: n,
-                success_pct: pct(rs.iter().filter(|r| r.report.reached_goal).count()),
-                collision_pct: pct(rs.iter().filter(|r| r.collision()).count()),
-                detected_pct: pct(rs.iter().filter(|r| r.detected()).count()),
-                early_alarms: rs.iter().filter(|r| r.early_alarm()).count(),
-                delay_median_s: median(&delays),
-                delay_p95_s: percentile(&delays, 0.95),
-                nav_rmse_median_m: median(&rmse),
-                outcomes,
-                runs_per_s_per_core: n as f64 / wall.max(1e-9),
-            });
-        }
-    }
-    out
+    let outcomes: Vec<FaultOutcome> = results.iter().map(FaultOutcome::from).collect();
+    rows_of(&outcomes)
 }
 
 /// The table in Markdown.

@@ -1,5 +1,7 @@
 //! Monte Carlo campaigns. [`table1`] reproduces the paper's Table 1 over generated worlds;
 //! [`faults`] flies full missions under drawn GPS faults, with and without recovery.
+//! [`shard`] slices a campaign into shards and keeps its output resumable, [`merge`] joins the
+//! shards again, [`records`] and [`summary`] hold what is kept of each job and what is printed.
 //!
 //! A campaign is deterministic: each world is drawn from its own `ChaCha8Rng`, seeded from the
 //! campaign seed and the world's identity (not from a shared stream), so the thread that happens
@@ -7,4 +9,8 @@
 
 #[cfg(feature = "sim")]
 pub mod faults;
+pub mod merge;
+pub mod records;
+pub mod shard;
+pub mod summary;
 pub mod table1;

@@ -276,16 +276,68 @@ pub fn run(
     cfg: &Table1Config,
     progress: &(dyn Fn() + Sync),
 ) -> Result<Vec<WorldResult>, WorldError> {
-    let jobs: Vec<(usize, usize)> = DENSITIES
+    let all: Vec<usize> = (0..jobs(cfg).len()).collect();
+    let done = run_jobs(cfg, &all, &|_, _| progress())?;
+    Ok(done.into_iter().map(|(_, w)| w).collect())
+}
+
+/// The campaign's worlds in table order: (obstacle count, run), density by density.
+pub fn jobs(cfg: &Table1Config) -> Vec<(usize, usize)> {
+    DENSITIES
         .iter()
         .flat_map(|&n| (0..cfg.runs).map(move |r| (n, r)))
-        .collect();
-    jobs.into_par_iter()
-        .map(|(n, r)| {
+        .collect()
+}
+
+/// Plans on the worlds `wanted` (indices into [`jobs`]) on all cores; `on_done` gets each
+/// (job index, result) as it ends, from any thread. Returns them in job order.
+///
+/// # Errors
+/// [`WorldError`] when the generator's parameters make an invalid world.
+pub fn run_jobs(
+    cfg: &Table1Config,
+    wanted: &[usize],
+    on_done: &(dyn Fn(usize, &WorldResult) + Sync),
+) -> Result<Vec<(usize, WorldResult)>, WorldError> {
+    let all = jobs(cfg);
+    wanted
+        .par_iter()
+        .map(|&i| {
+            let (n, r) = all[i];
             let g = generate(&cfg.params, cfg.seed, n, r)?;
             let res = evaluate(&g, cfg.planners);
-            progress();
-            Ok(res)
+            on_done(i, &res);
+            Ok((i, res))
+        })
+        .collect()
+}
+
+/// The CSV header of [`csv_lines`].
+pub const CSV_HEADER: &str = "n_obstacles,run,solvable,shortest_m,planner,outcome,length_m,length_ratio,compute_ms,min_clearance_m";
+
+/// The CSV lines (no newlines) of one world: one per planner.
+pub fn csv_lines(w: &WorldResult) -> Vec<String> {
+    w.runs
+        .iter()
+        .map(|r| {
+            let shortest = w.shortest_m.map(|s| format!("{s:.4}")).unwrap_or_default();
+            let ratio = match (w.shortest_m, r.outcome) {
+                (Some(s), Outcome::Reached) => format!("{:.5}", r.length_m / s),
+                _ => String::new(),
+            };
+            format!(
+                "{},{},{},{},{},{},{:.4},{},{:.4},{:.4}",
+                w.n_obstacles,
+                w.run,
+                w.solvable,
+                shortest,
+                r.planner,
+                r.outcome.as_str(),
+                r.length_m,
+                ratio,
+                r.compute_ms,
+                r.min_clearance_m
+            )
         })
         .collect()
 }

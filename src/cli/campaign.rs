@@ -1,14 +1,22 @@
 //! `rcaapf campaign table1`: the paper's Table 1 over generated worlds, on all cores, with a
 //! progress bar; Markdown tables on stdout, optional per-world CSV and world files.
 //! `rcaapf campaign faults`: full missions under drawn GPS faults ([`crate::campaign::faults`]).
+//! Both fly whole or as shards, resume their `--csv` output ([`crate::campaign::shard`]);
+//! `rcaapf campaign merge` joins shards ([`crate::campaign::merge`]).
 
-use std::io::Write;
+use std::collections::HashSet;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 
+use crate::campaign::merge;
+#[cfg(feature = "sim")]
+use crate::campaign::records::FaultOutcome;
+use crate::campaign::records::WorldRecord;
+use crate::campaign::shard::{self, Manifest, Outputs, Shard, Store, Stored};
+use crate::campaign::summary;
 use crate::campaign::table1::{self, PlannerChoice, Table1Config, Table1Params};
 use crate::cli::plan::WorldFile;
 
@@ -22,6 +30,31 @@ pub enum CampaignCommand {
     /// navigation error, runs per second.
     #[cfg(feature = "sim")]
     Faults(FaultsArgs),
+    /// Joins the outputs of a campaign's shards (`--shard K/N`) into the whole campaign's CSV
+    /// rows, in order, and prints its summary. Every shard 0..N-1 must be there once, finished,
+    /// of the same campaign, binary version, seed and settings; otherwise nothing is written.
+    Merge(MergeArgs),
+}
+
+/// Shards, and where a shard comes from without `--shard`.
+const SHARD_HELP: &str = "Fly shard K of N (0-based, 0 <= K < N): the draws whose index i has \
+i mod N = K (faults: the run; table1: the world's row in the table, density by density). \
+Needs --csv DIR: the shard writes CAMPAIGN-shard-K-of-N.csv, .manifest.json and .rows.jsonl \
+there; `rcaapf campaign merge DIR` joins them. Without --shard, K is SLURM_ARRAY_TASK_ID (an \
+array --array=0-(N-1)) and N is RCAAPF_SHARD_COUNT if set, else SLURM_ARRAY_TASK_COUNT; else K \
+is JOB_COMPLETION_INDEX (a Kubernetes indexed Job) and N is RCAAPF_SHARD_COUNT. --shard 0/1 \
+flies the whole campaign whatever the environment.";
+
+/// Arguments of `rcaapf campaign merge`.
+#[derive(clap::Args, Debug)]
+pub struct MergeArgs {
+    /// Shard outputs: directories (every *.manifest.json in them), manifests, or CSVs with their
+    /// manifest beside them.
+    #[arg(required = true)]
+    pub inputs: Vec<PathBuf>,
+    /// Write the joined CSV rows to this file.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
 }
 
 /// Which planners the campaign runs.
@@ -45,9 +78,13 @@ pub struct Table1Args {
     /// Planners to run.
     #[arg(long, value_enum, default_value = "both")]
     pub planner: CampaignPlanner,
-    /// Write one CSV row per world and planner to this file.
+    /// Write one CSV row per world and planner to this file (a directory with --shard). Beside
+    /// it go FILE.manifest.json and FILE.rows.jsonl (every finished world, exact); a run that
+    /// finds them, of the same campaign, flies only the worlds missing.
     #[arg(long)]
     pub csv: Option<PathBuf>,
+    #[arg(long, value_name = "K/N", help = SHARD_HELP)]
+    pub shard: Option<String>,
     /// Write every generated world as a `rcaapf plan --world` file into this directory
     /// (`table1_n{obstacles}_r{run}.json`).
     #[arg(long)]
@@ -75,7 +112,51 @@ pub fn run(cmd: CampaignCommand) -> anyhow::Result<ExitCode> {
         CampaignCommand::Table1(args) => table1_cmd(args),
         #[cfg(feature = "sim")]
         CampaignCommand::Faults(args) => faults_cmd(args),
+        CampaignCommand::Merge(args) => merge_cmd(args),
     }
+}
+
+fn merge_cmd(args: MergeArgs) -> anyhow::Result<ExitCode> {
+    let paths = merge::manifests(&args.inputs)?;
+    let first = shard::read_manifest(&paths[0])?;
+    let line = first
+        .settings
+        .get("settings_line")
+        .and_then(|v| v.as_str())
+        .unwrap_or_default()
+        .to_string();
+    let threads = rayon::current_num_threads();
+    let (csv, text) = match first.campaign.as_str() {
+        #[cfg(feature = "sim")]
+        "faults" => {
+            use crate::campaign::faults as fc;
+            let (m, all) = merge::merge::<FaultOutcome>(&paths, fc::CSV_HEADER, &|it| it.data.run)?;
+            let csv = shard::csv_text(fc::CSV_HEADER, &all);
+            let outcomes: Vec<FaultOutcome> = all.into_iter().map(|it| it.data).collect();
+            (
+                csv,
+                summary::faults_text(&line, &outcomes, outcomes.len(), m.wall_s, threads),
+            )
+        }
+        "table1" => {
+            let (m, all) = merge::merge::<WorldRecord>(&paths, table1::CSV_HEADER, &|it| it.job)?;
+            let results = world_results(&all)?;
+            let csv = shard::csv_text(table1::CSV_HEADER, &all);
+            (
+                csv,
+                summary::table1_text(&line, &results, m.wall_s, threads),
+            )
+        }
+        other => anyhow::bail!(
+            "{}: campaign {other:?} cannot be merged by this build",
+            paths[0].display()
+        ),
+    };
+    if let Some(out) = &args.csv {
+        std::fs::write(out, csv).with_context(|| format!("{}: cannot write", out.display()))?;
+    }
+    print!("{text}");
+    Ok(ExitCode::SUCCESS)
 }
 
 fn table1_cmd(args: Table1Args) -> anyhow::Result<ExitCode> {
@@ -124,103 +205,187 @@ fn table1_cmd(args: Table1Args) -> anyhow::Result<ExitCode> {
         );
     }
     let cfg = cfg;
+    let shard = shard_of(args.shard.as_deref(), args.csv.is_some())?;
+    let all_jobs = table1::jobs(&cfg);
+    let owned: Vec<usize> = (0..all_jobs.len())
+        .filter(|&i| shard.is_none_or(|s| s.owns(i)))
+        .collect();
     if let Some(dir) = &args.write_worlds {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("{}: cannot create the directory", dir.display()))?;
-        for n in table1::DENSITIES {
-            for r in 0..args.runs {
-                let g = table1::generate(&cfg.params, cfg.seed, n, r)?;
-                let path = dir.join(format!("table1_n{n}_r{r}.json"));
-                let text = serde_json::to_string_pretty(&WorldFile::from_generated(&g))?;
-                std::fs::write(&path, text + "\n")
-                    .with_context(|| format!("{}: cannot write", path.display()))?;
-            }
+        for &i in &owned {
+            let (n, r) = all_jobs[i];
+            let g = table1::generate(&cfg.params, cfg.seed, n, r)?;
+            let path = dir.join(format!("table1_n{n}_r{r}.json"));
+            let text = serde_json::to_string_pretty(&WorldFile::from_generated(&g))?;
+            std::fs::write(&path, text + "\n")
+                .with_context(|| format!("{}: cannot write", path.display()))?;
         }
     }
-    let total = (args.runs * table1::DENSITIES.len()) as u64;
-    let bar = if args.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(total)
-    };
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} worlds, {elapsed} elapsed, ETA {eta}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    let settings_line = summary::table1_settings_line(&cfg);
+    let settings = serde_json::json!({
+        "runs": cfg.runs,
+        "planners": format!("{:?}", cfg.planners),
+        "params": format!("{:?}", cfg.params),
+        "settings_line": settings_line,
+    });
+    let manifest = new_manifest(
+        "table1",
+        cfg.seed,
+        shard,
+        settings,
+        all_jobs.len(),
+        owned.len(),
+        &args.csv,
     );
+    let (store, mut all) = open_store::<WorldRecord>(
+        &args.csv,
+        "table1",
+        shard,
+        table1::CSV_HEADER,
+        manifest,
+        &owned,
+    )?;
+    let done: HashSet<usize> = all.iter().map(|it| it.job).collect();
+    let wanted: Vec<usize> = owned.into_iter().filter(|i| !done.contains(i)).collect();
+    let bar = progress_bar(
+        args.quiet,
+        wanted.len(),
+        "{bar:40} {pos}/{len} worlds, {elapsed} elapsed, ETA {eta}",
+    );
+    let stored = |i: usize, w: &table1::WorldResult| Stored {
+        job: i,
+        lines: table1::csv_lines(w),
+        data: WorldRecord::from(w),
+    };
     let t0 = std::time::Instant::now();
-    let results = table1::run(&cfg, &|| bar.inc(1))?;
+    let flown = table1::run_jobs(&cfg, &wanted, &|i, w| {
+        bar.inc(1);
+        if let Some(s) = &store {
+            s.append(&stored(i, w));
+        }
+    })?;
     bar.finish_and_clear();
     let wall_s = t0.elapsed().as_secs_f64();
-    let rows = table1::rows(&results);
-    let p = &cfg.params;
-    println!(
-        "Table 1 campaign: seed {}, {} worlds per count, area {}x{} m, obstacle radius {}-{} m, \
-         vehicle radius {} m + margin {} m, start ({}, {}), goal ({}, {}); {} threads, {:.1} s",
-        cfg.seed,
-        cfg.runs,
-        p.area.north_max_m - p.area.north_min_m,
-        p.area.east_max_m - p.area.east_min_m,
-        p.radius_min_m,
-        p.radius_max_m,
-        p.inflation.vehicle_radius_m,
-        p.inflation.margin_m,
-        p.start_ne_m.x,
-        p.start_ne_m.y,
-        p.goal_ne_m.x,
-        p.goal_ne_m.y,
-        rayon::current_num_threads(),
-        wall_s
+    all.extend(flown.iter().map(|(i, w)| stored(*i, w)));
+    all.sort_by_key(|it| it.job);
+    if let Some(s) = store {
+        s.finish(&all, wall_s)?;
+    }
+    let results = world_results(&all)?;
+    print!(
+        "{}",
+        summary::table1_text(
+            &settings_line,
+            &results,
+            wall_s,
+            rayon::current_num_threads()
+        )
     );
-    for (name, title) in [
-        ("paper", "Paper planner (RCA-APF, eqs. (21)-(28))"),
-        ("robust", "Robust planner"),
-    ] {
-        if rows.iter().any(|r| r.planner == name) {
-            println!("\n{title}\n");
-            print!("{}", table1::markdown(&rows, name));
-        }
-    }
-    let worst = rows
-        .iter()
-        .map(|r| r.min_clearance_m)
-        .fold(f64::INFINITY, f64::min);
-    println!("\nSmallest clearance of any returned path, checked segment by segment: {worst:.4} m");
-    if let Some(csv) = &args.csv {
-        let mut f = std::io::BufWriter::new(
-            std::fs::File::create(csv)
-                .with_context(|| format!("{}: cannot create", csv.display()))?,
-        );
-        writeln!(
-            f,
-            "n_obstacles,run,solvable,shortest_m,planner,outcome,length_m,length_ratio,compute_ms,min_clearance_m"
-        )?;
-        for w in &results {
-            for r in &w.runs {
-                let shortest = w.shortest_m.map(|s| format!("{s:.4}")).unwrap_or_default();
-                let ratio = match (w.shortest_m, r.outcome) {
-                    (Some(s), crate::plan::Outcome::Reached) => format!("{:.5}", r.length_m / s),
-                    _ => String::new(),
-                };
-                writeln!(
-                    f,
-                    "{},{},{},{},{},{},{:.4},{},{:.4},{:.4}",
-                    w.n_obstacles,
-                    w.run,
-                    w.solvable,
-                    shortest,
-                    r.planner,
-                    r.outcome.as_str(),
-                    r.length_m,
-                    ratio,
-                    r.compute_ms,
-                    r.min_clearance_m
-                )?;
-            }
-        }
-        f.flush()
-            .with_context(|| format!("{}: cannot write", csv.display()))?;
-    }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The stored worlds as results again.
+fn world_results(all: &[Stored<WorldRecord>]) -> anyhow::Result<Vec<table1::WorldResult>> {
+    all.iter()
+        .map(|it| {
+            it.data.to_result().with_context(|| {
+                format!(
+                    "job {}: a planner or outcome this build does not know",
+                    it.job
+                )
+            })
+        })
+        .collect()
+}
+
+/// The shard of `--shard` or of the environment; with one, `--csv` is needed.
+fn shard_of(flag: Option<&str>, has_csv: bool) -> anyhow::Result<Option<Shard>> {
+    let shard = shard::resolve(flag, &|v| std::env::var(v).ok())?;
+    if let Some(s) = shard {
+        anyhow::ensure!(
+            has_csv,
+            "--shard {s} (or {} / {}): needs --csv DIR, the directory its files go to",
+            shard::SLURM_INDEX,
+            shard::K8S_INDEX
+        );
+    }
+    Ok(shard)
+}
+
+/// The manifest of a run starting now.
+fn new_manifest(
+    campaign: &str,
+    seed: u64,
+    shard: Option<Shard>,
+    settings: serde_json::Value,
+    jobs_total: usize,
+    jobs: usize,
+    csv: &Option<PathBuf>,
+) -> Manifest {
+    let csv_file = csv
+        .as_ref()
+        .map(|p| Outputs::new(p, campaign, shard).csv)
+        .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .unwrap_or_default();
+    Manifest {
+        campaign: campaign.to_string(),
+        version: env!("CARGO_PKG_VERSION").to_string(),
+        seed,
+        shard,
+        settings,
+        jobs_total,
+        jobs,
+        complete: false,
+        wall_s: 0.0,
+        csv_file,
+    }
+}
+
+/// The output store of `--csv`, with the jobs it already holds (none without `--csv`).
+#[allow(clippy::type_complexity)]
+fn open_store<T: serde::Serialize + serde::de::DeserializeOwned>(
+    csv: &Option<PathBuf>,
+    campaign: &str,
+    shard: Option<Shard>,
+    header: &str,
+    manifest: Manifest,
+    owned: &[usize],
+) -> anyhow::Result<(Option<Store>, Vec<Stored<T>>)> {
+    let Some(path) = csv else {
+        return Ok((None, Vec::new()));
+    };
+    let owned: HashSet<usize> = owned.iter().copied().collect();
+    let (store, kept) = Store::open(
+        Outputs::new(path, campaign, shard),
+        header,
+        manifest,
+        &owned,
+    )?;
+    Ok((Some(store), kept))
+}
+
+fn progress_bar(quiet: bool, total: usize, template: &str) -> ProgressBar {
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(total as u64)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(template).unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar
+}
+
+/// A short digest of `v`'s `Debug` form (FNV-1a, 64 bits): settings too long for a manifest.
+#[cfg(feature = "sim")]
+fn digest(v: &dyn std::fmt::Debug) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in format!("{v:?}").bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    format!("{h:016x}")
 }
 
 /// Arguments of `rcaapf campaign faults`.
@@ -236,9 +401,13 @@ pub struct FaultsArgs {
     /// `1 << 63 | run`, shared by the kinds of that run (their missions share a beginning).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Write one CSV row per run to this file.
+    /// Write one CSV row per run to this file (a directory with --shard). Beside it go
+    /// FILE.manifest.json and FILE.rows.jsonl (every finished mission, exact); a run that finds
+    /// them, of the same campaign, flies only the missions missing.
     #[arg(long)]
     pub csv: Option<PathBuf>,
+    #[arg(long, value_name = "K/N", help = SHARD_HELP)]
+    pub shard: Option<String>,
     /// Also fly every draw without recovery (detect and report only).
     #[arg(long)]
     pub no_recovery_too: bool,
@@ -311,127 +480,73 @@ fn faults_cmd(args: FaultsArgs) -> anyhow::Result<ExitCode> {
             None => crate::companion::CompanionConfig::default(),
         },
     };
-    let total = fc::jobs(&cfg).len() as u64;
-    let bar = if args.quiet {
-        ProgressBar::hidden()
-    } else {
-        ProgressBar::new(total)
-    };
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{bar:40} {pos}/{len} missions, {per_sec}, {elapsed} elapsed, ETA {eta}",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    let shard = shard_of(args.shard.as_deref(), args.csv.is_some())?;
+    let specs = fc::jobs(&cfg);
+    let owned: Vec<usize> = (0..specs.len())
+        .filter(|&i| shard.is_none_or(|s| s.owns(specs[i].run)))
+        .collect();
+    let settings_line = summary::faults_settings_line(&cfg);
+    let settings = serde_json::json!({
+        "runs": cfg.runs,
+        "kinds": cfg.kinds.iter().map(|k| k.name()).collect::<Vec<_>>(),
+        "no_recovery_too": cfg.no_recovery_too,
+        "scenarios": cfg.scenarios.iter().map(|(n, c)| format!("{n} {}", digest(c))).collect::<Vec<_>>(),
+        "ranges": format!("{:?}", cfg.ranges),
+        "goal_radius_m": format!("{:?}", cfg.goal_radius_m),
+        "companion": digest(&cfg.companion),
+        "settings_line": settings_line,
+    });
+    let manifest = new_manifest(
+        "faults",
+        cfg.seed,
+        shard,
+        settings,
+        specs.len(),
+        owned.len(),
+        &args.csv,
     );
+    let (store, mut all) =
+        open_store::<FaultOutcome>(&args.csv, "faults", shard, fc::CSV_HEADER, manifest, &owned)?;
+    let done: HashSet<usize> = all.iter().map(|it| it.job).collect();
+    let wanted: Vec<usize> = owned.into_iter().filter(|i| !done.contains(i)).collect();
+    let n_flown = wanted.len();
+    let bar = progress_bar(
+        args.quiet,
+        wanted.len(),
+        "{bar:40} {pos}/{len} missions, {per_sec}, {elapsed} elapsed, ETA {eta}",
+    );
+    let stored = |i: usize, r: &fc::RunResult| Stored {
+        job: i,
+        lines: vec![fc::csv_row(r, &cfg.scenarios[r.spec.scenario].0)],
+        data: FaultOutcome::from(r),
+    };
     let t0 = std::time::Instant::now();
-    let results = fc::run(&cfg, &|| bar.inc(1)).map_err(|e| anyhow::anyhow!(e))?;
+    let flown = fc::run_jobs(&cfg, &specs, &wanted, &|group| {
+        for (i, r) in group {
+            bar.inc(1);
+            if let Some(s) = &store {
+                s.append(&stored(*i, r));
+            }
+        }
+    })
+    .map_err(|e| anyhow::anyhow!(e))?;
     bar.finish_and_clear();
     let wall_s = t0.elapsed().as_secs_f64();
-    let rows = fc::rows(&results);
-    let r = &cfg.ranges;
-    println!(
-        "Fault campaign: seed {}, {} draws per kind, recovery on{}; scenarios {}; onset {}-{} s, \
-         offset {}-{} m, drift {}-{} m/s, delay {}-{} s, noise {}-{} m, intermittent off {}-{} s \
-         on {}-{} s; success = landed within {} m of the goal, no collision",
-        cfg.seed,
-        cfg.runs,
-        if cfg.no_recovery_too { " and off" } else { "" },
-        cfg.scenarios
-            .iter()
-            .map(|(n, _)| n.as_str())
-            .collect::<Vec<_>>()
-            .join(", "),
-        r.onset_s.0,
-        r.onset_s.1,
-        r.offset_m.0,
-        r.offset_m.1,
-        r.drift_m_s.0,
-        r.drift_m_s.1,
-        r.delay_s.0,
-        r.delay_s.1,
-        r.noise_m.0,
-        r.noise_m.1,
-        r.intermittent_off_s.0,
-        r.intermittent_off_s.1,
-        r.intermittent_on_s.0,
-        r.intermittent_on_s.1,
-        cfg.goal_radius_m
-    );
-    println!(
-        "{} missions in {:.1} s on {} threads: {:.1} missions/s\n",
-        results.len(),
-        wall_s,
-        rayon::current_num_threads(),
-        results.len() as f64 / wall_s.max(1e-9)
-    );
-    print!("{}", fc::markdown(&rows));
-    for recovery in [true, false] {
-        let runs: Vec<_> = results
-            .iter()
-            .filter(|x| x.spec.recovery == recovery)
-            .collect();
-        let home = runs.iter().filter(|x| x.report.reached_goal).count();
-        let hits = runs.iter().filter(|x| x.collision()).count();
-        // Clustered by run: a run's kinds share their seed and their beginning.
-        let mut by_run: std::collections::BTreeMap<usize, (usize, usize)> = Default::default();
-        for x in &runs {
-            let c = by_run.entry(x.spec.run).or_default();
-            c.0 += usize::from(x.report.reached_goal);
-            c.1 += 1;
-        }
-        let clusters: Vec<(usize, usize)> = by_run.into_values().collect();
-        if let Some((lo, hi, deff)) = fc::clustered_wilson_interval(&clusters, 1.96) {
-            println!(
-                "\nAll kinds, recovery {}: {home}/{} home ({:.2} %, 95 % Wilson interval {:.2}-{:.2} %; runs as clusters, design effect {:.2}), {hits} collisions",
-                if recovery { "on" } else { "off" },
-                runs.len(),
-                100.0 * home as f64 / runs.len() as f64,
-                100.0 * lo,
-                100.0 * hi,
-                deff
-            );
-        }
+    all.extend(flown.iter().map(|(i, r)| stored(*i, r)));
+    all.sort_by_key(|it| it.job);
+    if let Some(s) = store {
+        s.finish(&all, wall_s)?;
     }
-    // One count per draw: the run without recovery saw the same fault up to the alarm.
-    let big: Vec<f64> = results
-        .iter()
-        .filter(|x| x.spec.recovery)
-        .filter(|x| x.spec.kind == FaultKind::Offset && x.spec.magnitude >= 20.0 && x.detected())
-        .filter_map(|x| x.report.detection_delay_s)
-        .collect();
-    let n_big = results
-        .iter()
-        .filter(|x| x.spec.recovery)
-        .filter(|x| x.spec.kind == FaultKind::Offset && x.spec.magnitude >= 20.0)
-        .count();
-    if n_big > 0 {
-        println!(
-            "\nOffsets of 20 m or more: {}/{} detected, median delay {} s (target <= 0.5 s)",
-            big.len(),
-            n_big,
-            fc::median(&big)
-                .map(|d| format!("{d:.2}"))
-                .unwrap_or_else(|| "-".into())
-        );
-    }
-    println!(
-        "Detection delay: first alarm minus onset, over the runs whose alarm came at or after \
-         the onset; nav RMSE: the companion's horizontal estimate against the truth from \
-         detection on. Fly one run of the built-in scenario again: rcaapf fly --scenario \
-         mission_plans/no_fault.toml --seed SIM_SEED --fault FAULT (CSV columns)."
+    let outcomes: Vec<FaultOutcome> = all.into_iter().map(|it| it.data).collect();
+    print!(
+        "{}",
+        summary::faults_text(
+            &settings_line,
+            &outcomes,
+            n_flown,
+            wall_s,
+            rayon::current_num_threads()
+        )
     );
-    if let Some(csv) = &args.csv {
-        let mut f = std::io::BufWriter::new(
-            std::fs::File::create(csv)
-                .with_context(|| format!("{}: cannot create", csv.display()))?,
-        );
-        writeln!(f, "{}", fc::CSV_HEADER)?;
-        for x in &results {
-            let name = &cfg.scenarios[x.spec.scenario].0;
-            writeln!(f, "{}", fc::csv_row(x, name))?;
-        }
-        f.flush()
-            .with_context(|| format!("{}: cannot write", csv.display()))?;
-    }
     Ok(ExitCode::SUCCESS)
 }
