@@ -71,7 +71,7 @@ fn a_tiny_report_writes_every_section_figure_and_the_readme_block() {
     ] {
         assert!(page.contains(cmd), "results.md lacks {cmd:?}");
     }
-    for p in ["98 %", "74.5 %", "10.45 s", "16.32 s", "CRLB", "Wilson"] {
+    for p in ["98 / 85 / 74.5 / 60 / 50 %", "10.45 s", "16.32 s", "CRLB", "Wilson"] {
         assert!(page.contains(p), "results.md lacks {p:?}");
     }
     for (file, labels) in FIGURES {
