@@ -99,7 +99,7 @@ fn a_tiny_report_writes_every_section_figure_and_the_readme_block() {
     assert!(!block.contains("old generated line"));
     for p in [
         "| quantity | ours | paper | physical limit | measured by |",
-        "98 %",
+        "98 / 85 / 74.5 / 60 / 50 %",
         "10.45 s",
         "docs/results.md",
     ] {
