@@ -1,7 +1,8 @@
 # An rcaapf campaign as a Kubernetes Indexed Job: pod K of N flies shard K of N
 # (rcaapf reads K from JOB_COMPLETION_INDEX, which Kubernetes sets in every pod of an Indexed
-# Job, and N from RCAAPF_SHARD_COUNT) into a shared PersistentVolumeClaim, one directory per
-# campaign. merge-job.yaml joins the shards once this Job is complete.
+# Job, and N from RCAAPF_SHARD_COUNT) into the shared PersistentVolumeClaim of
+# campaign-pvc.yaml, one directory per campaign. merge-job.yaml joins the shards once this Job
+# is complete.
 #
 # Placeholders, to set before `kubectl apply -f`:
 #   image         REGISTRY/rcaapf:TAG, an image holding the rcaapf binary at /usr/local/bin/rcaapf
@@ -10,21 +11,9 @@
 #   parallelism   pods flying at once
 #   command       the campaign (faults or table1), --runs, --seed and any other campaign flags;
 #                 the merge reads them from the shards' manifests. Keep --csv /out/CAMPAIGN/.
-#   storage       the claim's size and storageClassName: ReadWriteMany if the pods may land on
-#                 several nodes (NFS, CephFS, a cloud file store)
+#   CPUs          resources and RAYON_NUM_THREADS (rcaapf's worker threads), the same count
 # A pod stopped part-way (evicted, node lost) is started again with the same index and resumes
 # its shard from the files on the claim: it flies only the jobs they lack.
-apiVersion: v1
-kind: PersistentVolumeClaim
-metadata:
-  name: rcaapf-campaign
-spec:
-  accessModes: ["ReadWriteMany"]
-  # storageClassName: nfs-client
-  resources:
-    requests:
-      storage: 1Gi
----
 apiVersion: batch/v1
 kind: Job
 metadata:

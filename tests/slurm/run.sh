@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Flies a small fault campaign as a 4-task Slurm job array through deploy/slurm/submit.sh on a
 # one-node Slurm brought up on this machine, and checks that the merged CSV (wall-clock columns
-# cut) and summary (wall-clock figures cut) are those of the same campaign flown by one process.
+# cut) and summary (wall-clock figures cut) are those of the same campaign flown by one process;
+# then removes shard 1's last finished mission, submits that task again alone and merges again,
+# and checks that it flies only that mission and that the outputs are still the same.
 #
 #   tests/slurm/run.sh [BINARY]     (default: target/release/rcaapf; run as root)
 #
@@ -84,12 +86,14 @@ munged --force --key-file="$dir/munge/munge.key" --socket="$socket" \
 wait_for 20 test -S "$socket" || fail "munged did not open $socket"
 munge --socket="$socket" -n | unmunge --socket="$socket" > /dev/null || fail "munge round trip"
 
-# Slurm: one node, this machine, 2 CPUs, no cgroups, no accounting.
+# Slurm: one node, this machine, 2 CPUs (or 1 on a 1-CPU machine), no cgroups, no accounting;
+# addressed as 127.0.0.1 so that the host name need not resolve.
 node="$(hostname -s)"
+cpus=$(($(nproc) < 2 ? $(nproc) : 2))
 export SLURM_CONF="$dir/slurm.conf"
 cat > "$SLURM_CONF" <<CONF
 ClusterName=rcaapftest
-SlurmctldHost=$node
+SlurmctldHost=$node(127.0.0.1)
 SlurmUser=root
 SlurmdUser=root
 SlurmctldPort=16817
@@ -113,7 +117,7 @@ MpiDefault=none
 ReturnToService=2
 MinJobAge=600
 SchedulerType=sched/backfill
-NodeName=$node CPUs=2 State=UNKNOWN
+NodeName=$node NodeAddr=127.0.0.1 CPUs=$cpus State=UNKNOWN
 PartitionName=test Nodes=$node Default=YES MaxTime=30 State=UP
 CONF
 slurmctld -f "$SLURM_CONF"
@@ -164,17 +168,41 @@ PY
 # The missions-per-second line and the per-kind table's last column (runs/s/core).
 strip_summary() { sed -E '/ missions in [0-9.]+ s on [0-9]+ threads/d; /^\|/s/\| [^|]* \|$/|/' "$1"; }
 
-status=0
-if diff <(strip_cols "$dir/whole/faults.csv" wall_ms,wall_s,compute_ms) \
-        <(strip_cols "$dir/out/faults.csv" wall_ms,wall_s,compute_ms) > "$dir/csv.diff"; then
-    say "merged CSV = unsharded CSV ($(($(wc -l < "$dir/out/faults.csv") - 1)) rows, wall-clock columns cut)"
-else
-    echo "slurm test: merged CSV differs from the unsharded run:" >&2; head -n 20 "$dir/csv.diff" >&2; status=1
-fi
-if diff <(strip_summary "$dir/whole/faults.txt") <(strip_summary "$dir/out/faults.txt") > "$dir/summary.diff"; then
-    say "merged summary = unsharded summary ($(wc -l < "$dir/out/faults.txt") lines, wall-clock figures cut)"
-else
-    echo "slurm test: merged summary differs from the unsharded run:" >&2; head -n 20 "$dir/summary.diff" >&2; status=1
-fi
-[ $status -eq 0 ] || exit 1
+compare() { # what is compared, for the messages
+    local status=0
+    if diff <(strip_cols "$dir/whole/faults.csv" wall_ms,wall_s,compute_ms) \
+            <(strip_cols "$dir/out/faults.csv" wall_ms,wall_s,compute_ms) > "$dir/csv.diff"; then
+        say "$1: merged CSV = unsharded CSV ($(($(wc -l < "$dir/out/faults.csv") - 1)) rows, wall-clock columns cut)"
+    else
+        echo "slurm test: $1: merged CSV differs from the unsharded run:" >&2; head -n 20 "$dir/csv.diff" >&2; status=1
+    fi
+    if diff <(strip_summary "$dir/whole/faults.txt") <(strip_summary "$dir/out/faults.txt") > "$dir/summary.diff"; then
+        say "$1: merged summary = unsharded summary ($(wc -l < "$dir/out/faults.txt") lines, wall-clock figures cut)"
+    else
+        echo "slurm test: $1: merged summary differs from the unsharded run:" >&2; head -n 20 "$dir/summary.diff" >&2; status=1
+    fi
+    return $status
+}
+compare "array" || exit 1
+
+# A task stopped part-way: shard 1 loses its last finished mission and its merged outputs are
+# removed; it is submitted again alone (its count kept by RCAAPF_SHARD_COUNT), then the merge.
+rows="$dir/out/faults-shard-1-of-$shards.rows.jsonl"
+kept=$(($(wc -l < "$rows") - 1))
+head -n "$kept" "$rows" > "$rows.part" && mv "$rows.part" "$rows"
+rm -f "$dir/out/faults.csv" "$dir/out/faults.txt"
+settings="ALL,RCAAPF_BIN=$bin,RCAAPF_CAMPAIGN=faults,RCAAPF_OUT=$dir/out,RCAAPF_SHARD_COUNT=$shards,RCAAPF_RUNS=$runs,RCAAPF_SEED=$seed"
+task_job="$(sbatch --parsable --array=1 --cpus-per-task=1 --output="$dir/out/logs/resume-%A_%a.out" \
+    --export="$settings" "$repo/deploy/slurm/campaign.sbatch")"
+task_job="${task_job%%;*}"
+merge_job="$(sbatch --parsable --dependency="afterok:$task_job" --output="$dir/out/logs/resume-merge-%j.out" \
+    --export="$settings" "$repo/deploy/slurm/merge.sbatch")"
+merge_job="${merge_job%%;*}"
+wait_for 120 job_done "$merge_job" || fail "merge job $merge_job not done in 120 s: $(job_state "$merge_job")"
+[ "$(job_state "$task_job")" = "COMPLETED " ] || fail "task job $task_job: $(job_state "$task_job")"
+[ "$(job_state "$merge_job")" = "COMPLETED " ] || fail "merge job $merge_job: $(job_state "$merge_job")"
+grep -q "^1 missions in " "$dir/out/logs/resume-${task_job}_1.out" \
+    || fail "shard 1 submitted again did not fly exactly its 1 missing mission: $(grep ' missions in ' "$dir/out/logs/resume-${task_job}_1.out")"
+say "shard 1 submitted again alone (job $task_job) flew its 1 missing mission; merged again (job $merge_job)"
+compare "resumed" || exit 1
 say "PASS"
