@@ -1,6 +1,12 @@
 //! MAVLink framing: datagrams -> frames -> messages of the common dialect or the project
 //! dialect, and messages -> MAVLink 2 frames. Malformed input (garbage, bad CRC, truncated
-//! frames, unknown ids) becomes a counted [`DecodeError`], never a panic.
+//! frames, unknown ids, unknown incompatibility flags) becomes a counted [`DecodeError`],
+//! never a panic.
+//!
+//! Signing is not configured: a MAVLink 2 frame with `MAVLINK_IFLAG_SIGNED` (0x01) is parsed
+//! with its 13-byte signature stepped over unchecked, as an unsigned one. A frame with any
+//! other incompatibility flag set cannot be understood (the specification: drop it) and is
+//! dropped as [`DecodeError::UnknownIncompatFlags`].
 
 use mavlink::dialects::common;
 use mavlink_core::{MavlinkVersion, Message};
@@ -79,7 +85,13 @@ pub enum DecodeError {
     UnknownMessage(u32),
     /// Known id, invalid fields (e.g. an enum value out of range).
     InvalidFields(u32),
+    /// A MAVLink 2 frame with incompatibility flags other than `MAVLINK_IFLAG_SIGNED` (the
+    /// flags byte): skipped as framed.
+    UnknownIncompatFlags(u8),
 }
+
+/// `MAVLINK_IFLAG_SIGNED`: the one incompatibility flag this codec understands.
+pub const IFLAG_SIGNED: u8 = 0x01;
 
 /// Which dialect knows message `id`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -262,19 +274,20 @@ fn visit_frames_where(
     let mut in_garbage = false;
     while i < bytes.len() {
         let b = &bytes[i..];
-        let (version, header_len, len, msgid, sig_len) = match b[0] {
+        let (version, header_len, len, msgid, sig_len, incompat) = match b[0] {
             0xFD if b.len() >= 10 => {
                 let len = b[1] as usize;
-                let sig = if b[2] & 0x01 != 0 { 13 } else { 0 };
+                let sig = if b[2] & IFLAG_SIGNED != 0 { 13 } else { 0 };
                 (
                     2u8,
                     10usize,
                     len,
                     u32::from(b[7]) | (u32::from(b[8]) << 8) | (u32::from(b[9]) << 16),
                     sig,
+                    b[2],
                 )
             }
-            0xFE if b.len() >= 6 => (1u8, 6usize, b[1] as usize, u32::from(b[5]), 0),
+            0xFE if b.len() >= 6 => (1u8, 6usize, b[1] as usize, u32::from(b[5]), 0, 0),
             0xFD | 0xFE => {
                 on_error(DecodeError::Truncated);
                 return;
@@ -293,6 +306,13 @@ fn visit_frames_where(
         if b.len() < total {
             on_error(DecodeError::Truncated);
             return;
+        }
+        if incompat & !IFLAG_SIGNED != 0 {
+            // Unknown incompatibility flag: the frame's meaning is not known; skip it as
+            // framed (its CRC may not even cover the same bytes).
+            on_error(DecodeError::UnknownIncompatFlags(incompat));
+            i += total;
+            continue;
         }
         if !wanted(msgid) {
             i += total;
@@ -689,6 +709,45 @@ mod tests {
             (1, 255)
         );
         assert_eq!(frames[2].message, Ok(rss.into()));
+    }
+
+    /// `frame` with incompatibility flags `flags` and its CRC recomputed (heartbeat's extra).
+    fn with_incompat(frame: &[u8], flags: u8) -> Vec<u8> {
+        let mut f = frame.to_vec();
+        f[2] = flags;
+        let n = f.len();
+        let crc = calculate_crc(&f[1..n - 2], common::MavMessage::extra_crc(0));
+        f[n - 2..].copy_from_slice(&crc.to_le_bytes());
+        f
+    }
+
+    #[test]
+    fn unknown_incompatibility_flags_are_dropped_and_signed_frames_parsed() {
+        // Given a heartbeat whose incompat byte has a bit other than SIGNED (CRC good), when
+        // decoded, then it is dropped with its cause and the next frame still decodes.
+        let good = encode_v2(&heartbeat().into(), 1, 1, 0);
+        for flags in [0x02u8, 0x80, 0x03] {
+            let mut dgram = with_incompat(&good, flags);
+            if flags & IFLAG_SIGNED != 0 {
+                dgram.extend([0u8; 13]);
+            }
+            dgram.extend(&good);
+            let (mut frames, mut errors) = (Vec::new(), Vec::new());
+            decode_datagram(&dgram, &mut frames, &mut errors);
+            assert_eq!(errors, vec![DecodeError::UnknownIncompatFlags(flags)]);
+            assert_eq!(frames.len(), 1, "flags {flags:#x}");
+            assert_eq!(frames[0].raw.start, dgram.len() - good.len());
+        }
+        // A signed frame (signing not configured): parsed, its 13-byte signature stepped over.
+        let mut signed = with_incompat(&good, IFLAG_SIGNED);
+        signed.extend([0u8; 13]);
+        signed.extend(&good);
+        let (mut frames, mut errors) = (Vec::new(), Vec::new());
+        decode_datagram(&signed, &mut frames, &mut errors);
+        assert!(errors.is_empty(), "{errors:?}");
+        assert_eq!(frames.len(), 2);
+        assert_eq!(frames[0].raw, 0..good.len() + 13);
+        assert_eq!(frames[0].message, Ok(heartbeat().into()));
     }
 
     #[test]

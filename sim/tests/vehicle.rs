@@ -560,6 +560,46 @@ fn garbage_and_floods_are_counted_and_the_vehicle_keeps_answering() {
 }
 
 #[test]
+fn a_frame_with_an_unknown_incompatibility_flag_is_dropped_and_counted() {
+    // Given a PARAM_REQUEST_READ whose incompat byte is 0x02 (CRC recomputed, so only the
+    // flag is wrong), when it arrives, then it is counted by cause and not answered; the same
+    // frame flagged SIGNED with a 13-byte (all-zero) signature is answered (signing is not
+    // configured: the signature is stepped over).
+    let mut g = Gcs::new(vec![]);
+    let good = codec::encode_v2(
+        &M::PARAM_REQUEST_READ(c::PARAM_REQUEST_READ_DATA {
+            param_index: -1,
+            target_system: 1,
+            target_component: 1,
+            param_id: "MPC_XY_P".into(),
+        })
+        .into(),
+        255,
+        0,
+        0,
+    );
+    let flagged = |flags: u8| {
+        let mut f = good.clone();
+        f[2] = flags;
+        let n = f.len();
+        let crc = codec::calculate_crc(&f[1..n - 2], <M as mavlink_core::Message>::extra_crc(20));
+        f[n - 2..].copy_from_slice(&crc.to_le_bytes());
+        f
+    };
+    g.inbox.clear();
+    g.send_raw(&flagged(0x02));
+    assert_eq!(g.ep.stats.unknown_incompat_flags, 1, "{:?}", g.ep.stats);
+    assert!(g.take(|m| matches!(m, M::PARAM_VALUE(_)).then_some(())).is_empty());
+    let mut signed = flagged(codec::IFLAG_SIGNED);
+    signed.extend([0u8; 13]);
+    g.send_raw(&signed);
+    assert_eq!(
+        g.take(|m| matches!(m, M::PARAM_VALUE(_)).then_some(())).len(),
+        1
+    );
+}
+
+#[test]
 fn a_mission_flown_over_mavlink_reports_every_item_reached() {
     let mut g = Gcs::new(vec![
         common::wp(25.0, 0.0, 10.0),

@@ -57,6 +57,8 @@ pub struct LinkStats {
     pub truncated: u64,
     pub unknown_messages: u64,
     pub invalid_fields: u64,
+    /// MAVLink 2 frames with an incompatibility flag other than SIGNED (dropped).
+    pub unknown_incompat_flags: u64,
     pub frames_out: u64,
     pub dropped_out: u64,
     pub ignored_other_target: u64,

@@ -29,6 +29,7 @@ impl VehicleEndpoint {
                 DecodeError::BadCrc => self.stats.bad_crc += 1,
                 DecodeError::UnknownMessage(_) => self.stats.unknown_messages += 1,
                 DecodeError::InvalidFields(_) => self.stats.invalid_fields += 1,
+                DecodeError::UnknownIncompatFlags(_) => self.stats.unknown_incompat_flags += 1,
             }
         }
         for f in &frames {
