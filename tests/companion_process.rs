@@ -43,6 +43,22 @@ impl Events {
     }
 }
 
+/// A ground station's HEARTBEAT (system 255, component 190): a valid frame makes its sender
+/// a peer of the vehicle's `udpin` link (garbage does not).
+fn gcs_heartbeat() -> Vec<u8> {
+    use mavlink::dialects::common as c;
+    rcaapf_mav::codec::encode_v2(
+        &c::MavMessage::HEARTBEAT(c::HEARTBEAT_DATA {
+            mavtype: c::MavType::MAV_TYPE_GCS,
+            ..Default::default()
+        })
+        .into(),
+        255,
+        190,
+        0,
+    )
+}
+
 const SYNC_EVENTS: [&str; 4] = [
     "connected",
     "mission_downloaded",
@@ -174,10 +190,10 @@ fn companion_udpin_replies_to_the_vehicle_and_survives_garbage() {
     let deadline = Instant::now() + Duration::from_secs(30);
     let mut ev = Events::default();
     while Instant::now() < deadline {
-        // Until the vehicle talks, poke it: serve learns a peer from any datagram.
+        // Until the vehicle talks, poke it: serve learns a peer from a valid frame.
         if to_companion == 0 && last_poke.elapsed() > Duration::from_millis(200) {
             last_poke = Instant::now();
-            let _ = relay.send_to(b"hello", vehicle);
+            let _ = relay.send_to(&gcs_heartbeat(), vehicle);
         }
         if let Ok((n, from)) = relay.recv_from(&mut buf) {
             if from == vehicle {
@@ -287,7 +303,7 @@ fn companion_process_recovers_from_an_offset_over_udp() {
     while Instant::now() < deadline && !ev.has_all(&wanted) {
         if !heard && last_poke.elapsed() > Duration::from_millis(200) {
             last_poke = Instant::now();
-            let _ = sock.send_to(b"hello", gcs_link);
+            let _ = sock.send_to(&gcs_heartbeat(), gcs_link);
         }
         // A bounded burst per turn, so the deadline is checked even under a steady stream.
         for _ in 0..256 {

@@ -1,11 +1,12 @@
 //! `rcaapf companion`: the tokio + UDP driver around the sans-IO [`Companion`] core, as
 //! `src/cli/serve.rs` is around the vehicle. One socket, one peer (the autopilot).
 //!
-//! - `--connect udpin:HOST:PORT` (default `udpin:0.0.0.0:14030`, the onboard link of
-//!   `rcaapf sim`'s defaults): bind there and reply to the source address of the latest
-//!   datagram that carried a valid frame from the vehicle (system 1, component 1). Garbage
-//!   or other senders never redirect the replies.
-//! - `--connect udpout:HOST:PORT`: bind an ephemeral port and send to HOST:PORT. Until the
+//! - `--connect udpin:HOST:PORT` (default `udpin:127.0.0.1:14030`, the onboard link of
+//!   `rcaapf sim`'s defaults): bind there; the source of the first datagram carrying a valid
+//!   frame from the autopilot (its system and component, 1 and 1 by default) is pinned
+//!   ([`PeerPin`]): frames are taken from it only and replies go to it only.
+//! - `--connect udpout:HOST:PORT`: bind an ephemeral port (on the loopback when HOST is) and
+//!   send to HOST:PORT, taking frames from that address only. Until the
 //!   vehicle answers, the driver repeats the companion's first frame (its heartbeat) every quarter
 //!   of a wall second, so a vehicle started after the companion still learns where it is.
 //!
@@ -27,7 +28,7 @@ use tokio::net::UdpSocket;
 use crate::companion::{Companion, CompanionConfig, Event};
 
 /// The default link: PX4's onboard pair, companion side.
-pub const DEFAULT_CONNECT: &str = "udpin:0.0.0.0:14030";
+pub const DEFAULT_CONNECT: &str = "udpin:127.0.0.1:14030";
 
 /// Arguments of `rcaapf companion`.
 #[derive(clap::Args, Debug, Clone)]
@@ -61,8 +62,7 @@ impl Connect {
     pub fn bind_addr(&self) -> SocketAddr {
         match *self {
             Connect::In(a) => a,
-            Connect::Out(r) if r.is_ipv6() => SocketAddr::from(([0u16; 8], 0)),
-            Connect::Out(_) => SocketAddr::from(([0, 0, 0, 0], 0)),
+            Connect::Out(r) => SocketAddr::new(super::serve::local_for(r.ip()), 0),
         }
     }
 }
@@ -104,13 +104,92 @@ const IDLE_WAIT: Duration = Duration::from_millis(200);
 /// Announcement period in udpout mode until the vehicle answers (wall).
 const ANNOUNCE_EVERY: Duration = Duration::from_millis(250);
 
-/// Whether `bytes` holds at least one valid frame from the vehicle (system 1, component 1).
-fn from_vehicle(bytes: &[u8]) -> bool {
+/// What a datagram holds from the autopilot `(system, component)`: a valid frame of its
+/// (CRC good, fields valid), and among them a HEARTBEAT.
+fn from_autopilot(bytes: &[u8], autopilot: (u8, u8)) -> (bool, bool) {
     let (mut frames, mut errors) = (Vec::new(), Vec::new());
     codec::decode_datagram(bytes, &mut frames, &mut errors);
-    frames
-        .iter()
-        .any(|f| (f.header.system_id, f.header.component_id) == (1, 1) && f.message.is_ok())
+    let ours = |f: &&codec::Frame| {
+        (f.header.system_id, f.header.component_id) == autopilot && f.message.is_ok()
+    };
+    let valid = frames.iter().any(|f| ours(&f));
+    let heartbeat = frames.iter().filter(ours).any(|f| f.header.message_id == 0);
+    (valid, heartbeat)
+}
+
+/// The pinned peer is silent this long (wall) before another address may take its place.
+pub const REPIN_SILENCE: Duration = Duration::from_secs(3);
+
+/// The one address the companion takes frames from and sends to, sans-IO (the wall time is an
+/// argument).
+///
+/// - `udpout`: the vehicle's address given; datagrams from any other address are dropped.
+/// - `udpin`: unpinned until a datagram carries a valid frame from the autopilot's system and
+///   component; its source is then pinned. Datagrams from any other address are dropped,
+///   except that once the pinned address has sent no valid autopilot frame for
+///   [`REPIN_SILENCE`], a datagram carrying a valid autopilot HEARTBEAT pins its source
+///   instead (a vehicle restarted on another port).
+#[derive(Debug, Clone)]
+pub struct PeerPin {
+    peer: Option<SocketAddr>,
+    /// `udpout`: the peer never changes.
+    fixed: bool,
+    autopilot: (u8, u8),
+    last_valid: Option<Instant>,
+    dropped: u64,
+}
+
+impl PeerPin {
+    pub fn new(connect: Connect, autopilot: (u8, u8)) -> Self {
+        let (peer, fixed) = match connect {
+            Connect::Out(r) => (Some(r), true),
+            Connect::In(_) => (None, false),
+        };
+        Self {
+            peer,
+            fixed,
+            autopilot,
+            last_valid: None,
+            dropped: 0,
+        }
+    }
+
+    /// A datagram `bytes` from `from` at wall time `now`: whether it goes to the companion.
+    pub fn admit(&mut self, bytes: &[u8], from: SocketAddr, now: Instant) -> bool {
+        let (valid, heartbeat) = from_autopilot(bytes, self.autopilot);
+        let silent = self
+            .last_valid
+            .is_none_or(|t| now.saturating_duration_since(t) >= REPIN_SILENCE);
+        let admit = match self.peer {
+            Some(p) if p == from => true,
+            None => valid,
+            Some(_) => !self.fixed && heartbeat && silent,
+        };
+        if !admit {
+            self.dropped += 1;
+            return false;
+        }
+        self.peer = Some(from);
+        if valid {
+            self.last_valid = Some(now);
+        }
+        true
+    }
+
+    /// Where replies go (None: nowhere yet).
+    pub fn peer(&self) -> Option<SocketAddr> {
+        self.peer
+    }
+
+    /// Whether the autopilot has been heard at the peer.
+    pub fn heard(&self) -> bool {
+        self.last_valid.is_some()
+    }
+
+    /// Datagrams dropped (from an address other than the peer's).
+    pub fn dropped(&self) -> u64 {
+        self.dropped
+    }
 }
 
 /// `rcaapf companion`: runs until killed.
@@ -173,13 +252,8 @@ async fn drive(
         },
         if cfg.recovery { "on" } else { "off" }
     );
+    let mut pin = PeerPin::new(connect, (cfg.autopilot_system_id, cfg.autopilot_component_id));
     let mut comp = Companion::new(cfg);
-    // The remote for udpout; learnt from the vehicle's frames for udpin.
-    let mut peer: Option<SocketAddr> = match connect {
-        Connect::Out(r) => Some(r),
-        Connect::In(_) => None,
-    };
-    let mut vehicle_heard = false;
     let mut announce: Option<Vec<u8>> = None;
     let mut last_announce: Option<Instant> = None;
     let mut buf = vec![0u8; 65536];
@@ -193,13 +267,17 @@ async fn drive(
         if let Ok(Ok((n, from))) = tokio::time::timeout(IDLE_WAIT, socket.recv_from(&mut buf)).await
         {
             got += 1;
-            on_datagram(&mut comp, &buf[..n], from, &mut peer, &mut vehicle_heard);
+            if pin.admit(&buf[..n], from, Instant::now()) {
+                comp.handle_datagram(&buf[..n]);
+            }
         }
         while got > 0 && got < RECV_BURST {
             match socket.try_recv_from(&mut buf) {
                 Ok((n, from)) => {
                     got += 1;
-                    on_datagram(&mut comp, &buf[..n], from, &mut peer, &mut vehicle_heard);
+                    if pin.admit(&buf[..n], from, Instant::now()) {
+                        comp.handle_datagram(&buf[..n]);
+                    }
                 }
                 Err(_) => break,
             }
@@ -211,12 +289,12 @@ async fn drive(
             if announce.is_none() {
                 announce = Some(bytes.clone());
             }
-            if let Some(p) = peer {
+            if let Some(p) = pin.peer() {
                 let _ = socket.try_send_to(&bytes, p);
             }
         }
-        if !vehicle_heard {
-            if let (Some(p), Some(a)) = (peer, announce.as_ref()) {
+        if !pin.heard() {
+            if let (Some(p), Some(a)) = (pin.peer(), announce.as_ref()) {
                 if last_announce.is_none_or(|t| t.elapsed() >= ANNOUNCE_EVERY) {
                     last_announce = Some(Instant::now());
                     let _ = socket.try_send_to(a, p);
@@ -251,38 +329,24 @@ async fn drive(
             .any(|e| matches!(e.event, Event::Connected { .. }))
         {
             tracing::info!(
-                "rcaapf companion: vehicle at {}",
-                peer.map(|p| p.to_string()).unwrap_or_default()
+                "rcaapf companion: vehicle at {} ({} datagrams from other addresses dropped)",
+                pin.peer().map(|p| p.to_string()).unwrap_or_default(),
+                pin.dropped()
             );
         }
     }
 }
 
-/// One datagram in: learn the peer from valid vehicle frames, hand the bytes to the core (which
-/// skips garbage itself).
-fn on_datagram(
-    comp: &mut Companion,
-    bytes: &[u8],
-    from: SocketAddr,
-    peer: &mut Option<SocketAddr>,
-    vehicle_heard: &mut bool,
-) {
-    if from_vehicle(bytes) {
-        *vehicle_heard = true;
-        *peer = Some(from);
-    }
-    comp.handle_datagram(bytes);
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use mavlink::dialects::common as c;
 
     #[test]
     fn connect_urls() {
         assert_eq!(
             parse_connect(DEFAULT_CONNECT).unwrap(),
-            Connect::In("0.0.0.0:14030".parse().unwrap())
+            Connect::In("127.0.0.1:14030".parse().unwrap())
         );
         assert_eq!(
             parse_connect("udpin://127.0.0.1:5").unwrap(),
@@ -290,7 +354,9 @@ mod tests {
         );
         let out = parse_connect("udpout:127.0.0.1:14280").unwrap();
         assert_eq!(out, Connect::Out("127.0.0.1:14280".parse().unwrap()));
-        assert_eq!(out.bind_addr(), "0.0.0.0:0".parse().unwrap());
+        assert_eq!(out.bind_addr(), "127.0.0.1:0".parse().unwrap());
+        let far = parse_connect("udpout:192.0.2.7:14280").unwrap();
+        assert_eq!(far.bind_addr(), "0.0.0.0:0".parse().unwrap());
         for bad in [
             "",
             "udpin",
@@ -305,8 +371,94 @@ mod tests {
 
     #[test]
     fn garbage_is_not_from_the_vehicle() {
-        assert!(!from_vehicle(&[]));
-        assert!(!from_vehicle(&[0xFD, 9, 0, 0, 0, 1, 1, 0, 0, 0, 1, 2, 3]));
-        assert!(!from_vehicle(&[0x55; 300]));
+        assert_eq!(from_autopilot(&[], (1, 1)), (false, false));
+        let f = [0xFD, 9, 0, 0, 0, 1, 1, 0, 0, 0, 1, 2, 3];
+        assert_eq!(from_autopilot(&f, (1, 1)), (false, false));
+        assert_eq!(from_autopilot(&[0x55; 300], (1, 1)), (false, false));
+        assert_eq!(from_autopilot(&frame(heartbeat(), 1, 1), (1, 1)), (true, true));
+        assert_eq!(from_autopilot(&frame(heartbeat(), 1, 1), (2, 1)), (false, false));
+    }
+
+    fn heartbeat() -> c::MavMessage {
+        c::MavMessage::HEARTBEAT(c::HEARTBEAT_DATA::default())
+    }
+
+    fn frame(m: c::MavMessage, sys: u8, comp: u8) -> Vec<u8> {
+        codec::encode_v2(&m.into(), sys, comp, 0)
+    }
+
+    fn spoofed_time() -> c::MavMessage {
+        c::MavMessage::SYSTEM_TIME(c::SYSTEM_TIME_DATA {
+            time_unix_usec: 0,
+            time_boot_ms: 4_000_000_000,
+        })
+    }
+
+    #[test]
+    fn only_the_pinned_vehicle_address_is_admitted() {
+        // Given a udpin companion that heard the vehicle at V, when another socket A sends
+        // valid autopilot frames (a SYSTEM_TIME, a GPS_RAW_INT, a HEARTBEAT), then they are
+        // dropped while V keeps talking; after V has been silent for REPIN_SILENCE, a
+        // HEARTBEAT from the autopilot's ids at A pins A (but not a SYSTEM_TIME, nor another
+        // system's HEARTBEAT).
+        let v: SocketAddr = "127.0.0.1:14280".parse().unwrap();
+        let a: SocketAddr = "127.0.0.1:40000".parse().unwrap();
+        let t0 = Instant::now();
+        let mut pin = PeerPin::new(Connect::In("127.0.0.1:14030".parse().unwrap()), (1, 1));
+        assert!(!pin.admit(b"hello", a, t0), "garbage pins nothing");
+        assert!(!pin.admit(&frame(heartbeat(), 2, 1), a, t0), "another system pins nothing");
+        assert_eq!(pin.peer(), None);
+        assert!(pin.admit(&frame(heartbeat(), 1, 1), v, t0));
+        assert_eq!(pin.peer(), Some(v));
+        let gps = c::MavMessage::GPS_RAW_INT(c::GPS_RAW_INT_DATA {
+            fix_type: c::GpsFixType::GPS_FIX_TYPE_3D_FIX,
+            lat: 10,
+            lon: 10,
+            ..Default::default()
+        });
+        let soon = t0 + Duration::from_millis(500);
+        for m in [spoofed_time(), gps, heartbeat()] {
+            assert!(!pin.admit(&frame(m, 1, 1), a, soon));
+        }
+        assert!(pin.admit(b"garbage", v, soon), "the peer's datagrams all go in");
+        assert_eq!(pin.peer(), Some(v));
+        let later = t0 + REPIN_SILENCE + Duration::from_millis(10);
+        assert!(!pin.admit(&frame(spoofed_time(), 1, 1), a, later));
+        assert!(!pin.admit(&frame(heartbeat(), 9, 1), a, later));
+        assert!(pin.admit(&frame(heartbeat(), 1, 1), a, later));
+        assert_eq!(pin.peer(), Some(a));
+        assert_eq!(pin.dropped(), 7);
+        // udpout: the given address only, whatever is silent.
+        let mut out = PeerPin::new(Connect::Out(v), (1, 1));
+        assert!(!out.admit(&frame(heartbeat(), 1, 1), a, later + REPIN_SILENCE));
+        assert!(out.admit(&frame(heartbeat(), 1, 1), v, later));
+        assert!(out.heard());
+    }
+
+    #[test]
+    fn a_spoofed_clock_or_gps_from_another_address_changes_nothing() {
+        // Given a companion fed by the pin, when a SYSTEM_TIME of 4e9 ms comes from the
+        // vehicle's ids at another address, then its clock does not move.
+        let v: SocketAddr = "127.0.0.1:14280".parse().unwrap();
+        let a: SocketAddr = "127.0.0.1:40000".parse().unwrap();
+        let t0 = Instant::now();
+        let mut pin = PeerPin::new(Connect::In("127.0.0.1:14030".parse().unwrap()), (1, 1));
+        let mut comp = Companion::new(CompanionConfig::default());
+        let time = |ms: u32| {
+            frame(
+                c::MavMessage::SYSTEM_TIME(c::SYSTEM_TIME_DATA {
+                    time_unix_usec: 0,
+                    time_boot_ms: ms,
+                }),
+                1,
+                1,
+            )
+        };
+        for (bytes, from) in [(time(10_000), v), (time(4_000_000_000), a), (time(10_100), v)] {
+            if pin.admit(&bytes, from, t0) {
+                comp.handle_datagram(&bytes);
+            }
+        }
+        assert!((comp.time_s() - 10.1).abs() < 1e-9, "{}", comp.time_s());
     }
 }

@@ -2,7 +2,7 @@
 //! endpoint, with PX4 SITL's links. The only wall-clock reader here is the pacer that keeps
 //! the simulation at `--speed` times real time; every timestamp sent is simulation time.
 
-use std::net::{SocketAddr, ToSocketAddrs};
+use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr, ToSocketAddrs};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -25,7 +25,20 @@ pub struct LinkSpec {
     pub remote: Option<SocketAddr>,
 }
 
-/// Parses `udpout:HOST:PORT` (send first to HOST:PORT from `default_local`),
+/// The local address a `udpout` link to `remote` binds: the loopback when the remote is on
+/// the loopback (nothing off the machine can reach the link), else every interface of the
+/// remote's family (the datagrams must leave the machine).
+pub fn local_for(remote: IpAddr) -> IpAddr {
+    match remote {
+        IpAddr::V4(a) if a.is_loopback() => IpAddr::V4(Ipv4Addr::LOCALHOST),
+        IpAddr::V6(a) if a.is_loopback() => IpAddr::V6(Ipv6Addr::LOCALHOST),
+        IpAddr::V4(_) => IpAddr::V4(Ipv4Addr::UNSPECIFIED),
+        IpAddr::V6(_) => IpAddr::V6(Ipv6Addr::UNSPECIFIED),
+    }
+}
+
+/// Parses `udpout:HOST:PORT` (send first to HOST:PORT from `default_local`, bound as
+/// [`local_for`] says),
 /// `udpin:HOST:PORT` (bind there; reply to whoever sends) or `none`.
 ///
 /// # Errors
@@ -48,7 +61,7 @@ pub fn parse_link(name: &str, url: &str, default_local: u16) -> anyhow::Result<O
             let remote = resolve(addr.trim_start_matches("//"))?;
             Ok(Some(LinkSpec {
                 name: name.into(),
-                bind: SocketAddr::from(([0, 0, 0, 0], default_local)),
+                bind: SocketAddr::new(local_for(remote.ip()), default_local),
                 remote: Some(remote),
             }))
         }
@@ -66,11 +79,38 @@ pub fn parse_link(name: &str, url: &str, default_local: u16) -> anyhow::Result<O
 struct Link {
     spec: LinkSpec,
     socket: UdpSocket,
-    peers: Vec<SocketAddr>,
+    peers: Peers,
 }
 
-/// At most this many peers per link (the oldest is forgotten beyond it).
-const PEERS_MAX: usize = 16;
+/// At most this many peers per link (the one heard longest ago is forgotten beyond it).
+pub const PEERS_MAX: usize = 16;
+
+/// The peers of a link, the addresses the vehicle sends to besides a `udpout` remote: the
+/// senders of datagrams that held at least one valid frame (CRC good), the most recently
+/// heard last, at most [`PEERS_MAX`]. A sender of garbage alone never becomes one.
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct Peers {
+    addrs: Vec<SocketAddr>,
+}
+
+impl Peers {
+    /// A datagram from `from` that held `valid_frames` valid frames.
+    pub fn heard(&mut self, from: SocketAddr, valid_frames: u64) {
+        if valid_frames == 0 {
+            return;
+        }
+        if let Some(k) = self.addrs.iter().position(|a| *a == from) {
+            self.addrs.remove(k);
+        } else if self.addrs.len() >= PEERS_MAX {
+            self.addrs.remove(0);
+        }
+        self.addrs.push(from);
+    }
+
+    pub fn iter(&self) -> impl Iterator<Item = &SocketAddr> {
+        self.addrs.iter()
+    }
+}
 /// At most this many datagrams are read per link and loop turn (a flood cannot starve the
 /// simulation; the kernel drops the rest).
 const RECV_BURST: usize = 256;
@@ -103,7 +143,7 @@ pub fn serve(
         let mut open = Vec::new();
         for spec in links {
             let socket = UdpSocket::bind(spec.bind).await.with_context(|| format!("{} link: cannot bind {}", spec.name, spec.bind))?;
-            open.push(Link { spec, socket, peers: Vec::new() });
+            open.push(Link { spec, socket, peers: Peers::default() });
         }
         // The mission protocol's timeouts follow the ground station's clock: `speed` times
         // longer in simulated time; none when unpaced.
@@ -132,13 +172,11 @@ pub fn serve(
                 for _ in 0..RECV_BURST {
                     match link.socket.try_recv_from(&mut buf) {
                         Ok((n, from)) => {
-                            if !link.peers.contains(&from) && Some(from) != link.spec.remote {
-                                if link.peers.len() >= PEERS_MAX {
-                                    link.peers.remove(0);
-                                }
-                                link.peers.push(from);
-                            }
+                            let valid_before = ep.stats.frames_in;
                             ep.handle_datagram(&mut sim, i, &buf[..n]);
+                            if Some(from) != link.spec.remote {
+                                link.peers.heard(from, ep.stats.frames_in - valid_before);
+                            }
                         }
                         Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
                         // ICMP port unreachable from a peer that went away, and the like.
@@ -173,7 +211,7 @@ pub fn serve(
                     if let Some(r) = link.spec.remote {
                         let _ = link.socket.try_send_to(&out.bytes, r);
                     }
-                    for p in &link.peers {
+                    for p in link.peers.iter() {
                         let _ = link.socket.try_send_to(&out.bytes, *p);
                     }
                 }
@@ -205,7 +243,7 @@ pub fn serve(
         }
         let s = ep.stats;
         tracing::info!(
-            "rcaapf sim: run ended ({}); frames in {}, out {}, dropped: garbage {}, bad crc {}, truncated {}, unknown {}, invalid {}, outbox overflow {}",
+            "rcaapf sim: run ended ({}); frames in {}, out {}, dropped: garbage {}, bad crc {}, truncated {}, unknown {}, invalid {}, unknown incompat flags {}, outbox overflow {}",
             outcome.map(|o| o.name()).unwrap_or("?"),
             s.frames_in,
             s.frames_out,
@@ -214,6 +252,7 @@ pub fn serve(
             s.truncated,
             s.unknown_messages,
             s.invalid_fields,
+            s.unknown_incompat_flags,
             s.dropped_out
         );
         Ok(ServeReport { outcome, sim_time_s: sim.time().as_secs_f64(), wall_time_s: start.elapsed().as_secs_f64() })
@@ -229,14 +268,41 @@ mod tests {
         let l = parse_link("gcs", "udpout:127.0.0.1:14550", 18570)
             .unwrap()
             .unwrap();
-        assert_eq!(l.bind, "0.0.0.0:18570".parse().unwrap());
+        assert_eq!(l.bind, "127.0.0.1:18570".parse().unwrap());
         assert_eq!(l.remote, Some("127.0.0.1:14550".parse().unwrap()));
+        let l = parse_link("gcs", "udpout:192.0.2.7:14550", 18570)
+            .unwrap()
+            .unwrap();
+        assert_eq!(l.bind, "0.0.0.0:18570".parse().unwrap());
+        let l = parse_link("gcs", "udpout:[::1]:14550", 18570)
+            .unwrap()
+            .unwrap();
+        assert_eq!(l.bind, "[::1]:18570".parse().unwrap());
         let l = parse_link("api", "udpin:0.0.0.0:14581", 14580)
             .unwrap()
             .unwrap();
         assert_eq!((l.bind, l.remote), ("0.0.0.0:14581".parse().unwrap(), None));
         assert!(parse_link("x", "none", 1).unwrap().is_none());
+        assert!(parse_link("x", "udpin:0.0.0.0:1", 1).unwrap().unwrap().bind.ip().is_unspecified());
         assert!(parse_link("x", "tcp:1.2.3.4:5", 1).is_err());
         assert!(parse_link("x", "udpout:nohost", 1).is_err());
+    }
+
+    #[test]
+    fn only_senders_of_valid_frames_become_peers_and_the_latest_are_kept() {
+        let a = |p: u16| SocketAddr::from(([127, 0, 0, 1], p));
+        let mut peers = Peers::default();
+        peers.heard(a(1), 0);
+        assert_eq!(peers.iter().count(), 0, "garbage alone makes no peer");
+        for p in 1..=(PEERS_MAX as u16 + 1) {
+            peers.heard(a(p), 1);
+        }
+        // Port 1 was heard longest ago: forgotten. Port 2 heard again: kept over port 3.
+        assert!(!peers.iter().any(|x| *x == a(1)));
+        peers.heard(a(2), 1);
+        peers.heard(a(100), 1);
+        assert!(peers.iter().any(|x| *x == a(2)) && !peers.iter().any(|x| *x == a(3)));
+        assert_eq!(peers.iter().count(), PEERS_MAX);
+        assert_eq!(peers.iter().last(), Some(&a(100)));
     }
 }

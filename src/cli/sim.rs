@@ -139,6 +139,25 @@ fn simulation(name: &str, config: SimConfig) -> Result<Simulation, SimError> {
     })
 }
 
+/// The open links of `--gcs`, `--api` and `--onboard`.
+///
+/// # Errors
+/// A link flag that does not parse (the message names it).
+pub fn link_specs(args: &SimArgs) -> anyhow::Result<Vec<super::serve::LinkSpec>> {
+    use super::serve;
+    Ok([
+        (&args.gcs, serve::GCS_LINK),
+        (&args.api, serve::API_LINK),
+        (&args.onboard, serve::ONBOARD_LINK),
+    ]
+    .into_iter()
+    .map(|(url, (n, local, _))| serve::parse_link(n, url, local))
+    .collect::<anyhow::Result<Vec<_>>>()?
+    .into_iter()
+    .flatten()
+    .collect())
+}
+
 /// Reads a scenario file (or the embedded default) into a run configuration
 /// ([`crate::scenario::load`]).
 ///
@@ -165,17 +184,7 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
     }
     if !args.headless {
         use super::serve;
-        let links = [
-            (&args.gcs, serve::GCS_LINK),
-            (&args.api, serve::API_LINK),
-            (&args.onboard, serve::ONBOARD_LINK),
-        ]
-        .into_iter()
-        .map(|(url, (n, local, _))| serve::parse_link(n, url, local))
-        .collect::<anyhow::Result<Vec<_>>>()?
-        .into_iter()
-        .flatten()
-        .collect::<Vec<_>>();
+        let links = link_specs(&args)?;
         if links.is_empty() {
             return Err(SimError::NoLink.into());
         }
@@ -354,4 +363,32 @@ fn physics_only_rtf(cfg: &SimConfig, sim_s: f64) -> f64 {
     let wall = t0.elapsed().as_secs_f64();
     std::hint::black_box(&s);
     sim_s / wall
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser as _;
+
+    #[derive(clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        sim: SimArgs,
+    }
+
+    #[test]
+    fn every_default_link_stays_on_the_loopback() {
+        let args = Cli::parse_from(["rcaapf-sim"]).sim;
+        let links = link_specs(&args).unwrap();
+        assert_eq!(links.len(), 3);
+        for l in &links {
+            assert!(l.bind.ip().is_loopback(), "{l:?}");
+            assert!(l.remote.is_none_or(|r| r.ip().is_loopback()), "{l:?}");
+        }
+        // A flag that names another address exposes that link only.
+        let args = Cli::parse_from(["rcaapf-sim", "--gcs", "udpin:0.0.0.0:18570"]).sim;
+        let links = link_specs(&args).unwrap();
+        assert!(links[0].bind.ip().is_unspecified());
+        assert!(links[1..].iter().all(|l| l.bind.ip().is_loopback()));
+    }
 }

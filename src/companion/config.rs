@@ -17,6 +17,10 @@
 //! dropout_grace_s = 4.0    # a lost fix must stay lost this long before the take-over
 //! approach_alt_m = 15.0    # descend along the recovery route to this (0: mission altitude)
 //!
+//! autopilot_system_id = 1     # the only sender whose frames are read
+//! autopilot_component_id = 1
+//! clock_jump_max_s = 5.0      # a vehicle timestamp further ahead is a clock_jump
+//!
 //! [fast_descent]           # MPC_Z_VEL_MAX_DN / MPC_LAND_SPEED during the recovery
 //! enabled = true
 //! z_vel_max_dn_m_s = 3.0
@@ -75,6 +79,9 @@ struct File {
     fast_descent: Option<FastDescent>,
     gentle_flight: Option<Gentle>,
     recovery_nav: Option<RecoveryNav>,
+    autopilot_system_id: Option<u8>,
+    autopilot_component_id: Option<u8>,
+    clock_jump_max_s: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -173,6 +180,8 @@ pub enum Range {
     NonNegative,
     /// An angle in (0, 90] degrees.
     TiltDeg,
+    /// A MAVLink system or component id of one sender: 1 to 255 (0 is broadcast).
+    MavId,
 }
 
 impl Range {
@@ -181,6 +190,7 @@ impl Range {
             Range::Positive => v.is_finite() && v > 0.0,
             Range::NonNegative => v.is_finite() && v >= 0.0,
             Range::TiltDeg => v > 0.0 && v <= 90.0,
+            Range::MavId => (1.0..=255.0).contains(&v),
         }
     }
 }
@@ -191,6 +201,7 @@ impl std::fmt::Display for Range {
             Range::Positive => "a finite number > 0",
             Range::NonNegative => "a finite number >= 0",
             Range::TiltDeg => "in (0, 90]",
+            Range::MavId => "an id in 1..=255",
         })
     }
 }
@@ -292,6 +303,16 @@ pub fn parse(text: &str) -> Result<CompanionConfig, ParseError> {
     }
     if let Some(v) = f.gps_velocity {
         cfg.gps_velocity = v;
+    }
+    if let Some(v) = f.autopilot_system_id {
+        cfg.autopilot_system_id = check("autopilot_system_id", Range::MavId, f64::from(v))? as u8;
+    }
+    if let Some(v) = f.autopilot_component_id {
+        cfg.autopilot_component_id =
+            check("autopilot_component_id", Range::MavId, f64::from(v))? as u8;
+    }
+    if let Some(v) = f.clock_jump_max_s {
+        cfg.clock_jump_max_s = positive("clock_jump_max_s", v)?;
     }
     if let Some(g) = f.gentle_flight {
         if g.enabled == Some(false) {
@@ -432,6 +453,18 @@ mod tests {
         assert_eq!(c.recovery_nav, d.recovery_nav);
         assert_eq!(c.gentle_flight, d.gentle_flight);
         assert_eq!(c.hold_heading, d.hold_heading);
+    }
+
+    #[test]
+    fn the_autopilot_ids_and_the_clock_jump_are_settings() {
+        let c = parse("autopilot_system_id = 7\nautopilot_component_id = 2\nclock_jump_max_s = 2.5\n")
+            .expect("valid");
+        assert_eq!((c.autopilot_system_id, c.autopilot_component_id), (7, 2));
+        assert_eq!(c.clock_jump_max_s, 2.5);
+        let e = parse("autopilot_system_id = 0\n").unwrap_err().to_string();
+        assert!(e.contains("autopilot_system_id") && e.contains("1..=255"), "{e}");
+        assert!(parse("autopilot_component_id = 256\n").is_err());
+        assert!(parse("clock_jump_max_s = 0.0\n").is_err());
     }
 
     #[test]

@@ -152,6 +152,15 @@ pub enum Event {
         phase: Phase,
         reason: String,
     },
+    /// A vehicle timestamp off the clock's timeline (more than `clock_jump_max_s` ahead, or
+    /// behind): not adopted (`adopted: false`), or adopted once the vehicle's stream kept to
+    /// the new timeline (`adopted: true`). From the clock's time to the timestamp's (s).
+    ClockJump {
+        phase: Phase,
+        adopted: bool,
+        from_s: f64,
+        to_s: f64,
+    },
 }
 
 /// An alarm's fields in [`Event::FaultDetected`] and [`Event::Alarm`].
@@ -216,6 +225,7 @@ impl Event {
             Event::CommandFailed { .. } => "command_failed",
             Event::DownloadFailed { .. } => "download_failed",
             Event::Failed { .. } => "failed",
+            Event::ClockJump { .. } => "clock_jump",
         }
     }
 
@@ -247,7 +257,8 @@ impl Event {
             | Event::Landed { phase }
             | Event::CommandFailed { phase, .. }
             | Event::DownloadFailed { phase, .. }
-            | Event::Failed { phase, .. } => *phase,
+            | Event::Failed { phase, .. }
+            | Event::ClockJump { phase, .. } => *phase,
         }
     }
 

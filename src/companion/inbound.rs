@@ -11,7 +11,10 @@ use rcaapf_mav::geo::{units, GeoPoint, LocalFrame};
 use super::events::Event;
 use super::link::{PendingCommand, Progress};
 use super::phase::{Phase, Step};
-use super::{drag_k_per_m, Companion, Nav, BCOEF_PARAM, MCOEF_PARAM, READMIT_RESET_S, RSS_HOLD_US};
+use super::{
+    drag_k_per_m, Companion, Nav, BCOEF_PARAM, CLOCK_BACK_TOLERANCE_US, CLOCK_RESYNC_COUNT,
+    MCOEF_PARAM, READMIT_RESET_S, RSS_HOLD_US,
+};
 use crate::detect::monitor::GpsMonitor;
 use crate::localize::nav::{GpsFix, ImuInput, NavFilter, NavInit, NavInput, Rewindable};
 use crate::localize::rss::PathLoss;
@@ -48,12 +51,13 @@ impl Companion {
     pub fn handle_datagram(&mut self, bytes: &[u8]) {
         // Each message is handled as it is decoded (decoding reads only `bytes`), with no
         // list of frames or copy of their payloads per datagram; malformed frames are
-        // dropped, as before.
+        // dropped. Only the autopilot's frames are read.
+        let autopilot = (self.cfg.autopilot_system_id, self.cfg.autopilot_component_id);
         codec::visit_datagram_where(
             bytes,
             Self::reads,
             |header, _, message| {
-                if (header.system_id, header.component_id) != (1, 1) {
+                if (header.system_id, header.component_id) != autopilot {
                     return;
                 }
                 match &message {
@@ -66,8 +70,61 @@ impl Companion {
         );
     }
 
-    fn advance_time(&mut self, t_us: u64) {
-        self.now_us = self.now_us.max(t_us);
+    /// A vehicle timestamp: the clock follows it while it stays within
+    /// [`CompanionConfig::clock_jump_max_s`] ahead of the clock and at most
+    /// [`CLOCK_BACK_TOLERANCE_US`] behind it (streams interleave; SYSTEM_TIME is in ms). A
+    /// timestamp outside that window is not adopted and starts a candidate timeline, reported
+    /// as `clock_jump`; the candidate is adopted (reported again, `adopted: true`) once
+    /// [`CLOCK_RESYNC_COUNT`] timestamps in a row follow it forward with none on the clock's
+    /// own timeline between them (a vehicle that was silent for a while). A timeline behind the
+    /// clock (a reboot) is never adopted. The first timestamp sets the clock. Returns whether
+    /// `t_us` is on the clock's timeline (a message stamped off it is not used).
+    fn advance_time(&mut self, t_us: u64) -> bool {
+        if !self.clock_set {
+            self.clock_set = true;
+            self.now_us = t_us;
+            return true;
+        }
+        let ahead_max_us = (self.cfg.clock_jump_max_s * 1e6) as u64;
+        let on_timeline = |now_us: u64| {
+            t_us <= now_us.saturating_add(ahead_max_us)
+                && t_us.saturating_add(CLOCK_BACK_TOLERANCE_US) >= now_us
+        };
+        if on_timeline(self.now_us) {
+            self.now_us = self.now_us.max(t_us);
+            self.clock_candidate = None;
+            return true;
+        }
+        match self.clock_candidate {
+            Some((last_us, n)) if on_timeline(last_us) => {
+                let (last_us, n) = (last_us.max(t_us), n + 1);
+                self.clock_candidate = Some((last_us, n));
+                if n >= CLOCK_RESYNC_COUNT && last_us > self.now_us {
+                    let (from_s, to_us) = (self.time_s(), last_us);
+                    self.clock_candidate = None;
+                    self.now_us = to_us;
+                    let phase = self.phase;
+                    self.emit(Event::ClockJump {
+                        phase,
+                        adopted: true,
+                        from_s,
+                        to_s: to_us as f64 * 1e-6,
+                    });
+                    return true;
+                }
+            }
+            _ => {
+                self.clock_candidate = Some((t_us, 1));
+                let phase = self.phase;
+                self.emit(Event::ClockJump {
+                    phase,
+                    adopted: false,
+                    from_s: self.time_s(),
+                    to_s: t_us as f64 * 1e-6,
+                });
+            }
+        }
+        false
     }
 
     fn on_project_message(&mut self, m: &dialect::MavMessage) {
@@ -77,7 +134,9 @@ impl Companion {
                 self.gbs.insert(g.gbs_id, g.clone());
             }
             dialect::MavMessage::RCAAPF_RSS(r) => {
-                self.advance_time(r.time_usec);
+                if !self.advance_time(r.time_usec) {
+                    return;
+                }
                 match self.rss_batch.as_mut() {
                     Some((t, v)) if *t == r.time_usec => v.push((r.gbs_id, r.rss_dbm as f64)),
                     _ => {
@@ -195,7 +254,9 @@ impl Companion {
                     self.start_sync();
                 }
             }
-            M::SYSTEM_TIME(t) => self.advance_time(t.time_boot_ms as u64 * 1000),
+            M::SYSTEM_TIME(t) => {
+                self.advance_time(t.time_boot_ms as u64 * 1000);
+            }
             M::HOME_POSITION(h) if self.home.is_none() => {
                 let home = GeoPoint::new(
                     units::e7_to_deg(h.latitude),
@@ -315,7 +376,9 @@ impl Companion {
     }
 
     fn on_imu(&mut self, i: &c::HIGHRES_IMU_DATA) {
-        self.advance_time(i.time_usec);
+        if !self.advance_time(i.time_usec) {
+            return;
+        }
         let Some(q) = self.q else { return };
         let prev = self.last_imu_us.replace(i.time_usec);
         let Some(prev) = prev else { return };
@@ -531,3 +594,6 @@ impl Companion {
         }
     }
 }
+
+#[cfg(test)]
+mod tests;

@@ -66,6 +66,12 @@ const READMIT_RESET_S: f64 = 1.0;
 /// The longest an RSS epoch waits for the GPS fix it is fused beside (sim µs): 0.1 s is
 /// 0.5 m of flight at 5 m/s, 0.1 dB at 50 m from a GBS against its 2 dB of shadowing.
 const RSS_HOLD_US: u64 = 100_000;
+/// A vehicle timestamp up to this far behind the clock is on its timeline (the streams
+/// interleave, and SYSTEM_TIME carries milliseconds).
+const CLOCK_BACK_TOLERANCE_US: u64 = 1_000_000;
+/// Timestamps in a row on a timeline ahead of the clock before the clock adopts it (with the
+/// IMU stream at 100 Hz, a fifth of a second of the vehicle's own stream).
+const CLOCK_RESYNC_COUNT: u32 = 20;
 /// How often a flown plan's clearance is checked against the grown sigma (sim µs).
 const CLEARANCE_CHECK_US: u64 = 200_000;
 /// How many times the companion asks for it.
@@ -100,6 +106,10 @@ pub struct Companion {
     pub cfg: CompanionConfig,
     out: Outbox,
     now_us: u64,
+    /// Whether a vehicle timestamp has set `now_us`.
+    clock_set: bool,
+    /// A timeline off the clock's: its latest timestamp (us) and how many in a row followed it.
+    clock_candidate: Option<(u64, u32)>,
     phase: Phase,
     home: Option<GeoPoint>,
     frame: Option<LocalFrame>,
@@ -173,6 +183,8 @@ impl Companion {
             cfg,
             out: Outbox::new(1, COMPONENT_ID),
             now_us: 0,
+            clock_set: false,
+            clock_candidate: None,
             phase: Phase::Connecting,
             home: None,
             frame: None,

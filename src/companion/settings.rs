@@ -81,6 +81,13 @@ pub struct CompanionConfig {
     /// Monitor only (replaying a log): no mission or fence download, no recovery; monitoring
     /// starts once home and the GBS sites are known. Default false.
     pub detect_only: bool,
+    /// The autopilot's system and component: the only frames the companion reads. Default
+    /// (1, 1).
+    pub autopilot_system_id: u8,
+    pub autopilot_component_id: u8,
+    /// A vehicle timestamp more than this far ahead of the companion's clock (s) is not
+    /// adopted at once (event `clock_jump`). Default 5.
+    pub clock_jump_max_s: f64,
 }
 
 impl Default for CompanionConfig {
@@ -129,6 +136,9 @@ impl Default for CompanionConfig {
             // 10/0/20 % against 0/0/0 %, collisions 0/30/30 % against 30/40/10 %.
             gentle_flight: None,
             detect_only: false,
+            autopilot_system_id: 1,
+            autopilot_component_id: 1,
+            clock_jump_max_s: 5.0,
         }
     }
 }

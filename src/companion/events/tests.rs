@@ -112,6 +112,12 @@ fn samples() -> Vec<Event> {
             phase: Phase::Failed,
             reason: "EKF2_GPS_CTRL not confirmed".to_string(),
         },
+        Event::ClockJump {
+            phase: Phase::Nominal,
+            adopted: false,
+            from_s: 12.5,
+            to_s: 4_000_000.0,
+        },
     ]
 }
 
@@ -145,12 +151,13 @@ fn kind_index(e: &Event) -> usize {
         Event::CommandFailed { .. } => 23,
         Event::DownloadFailed { .. } => 24,
         Event::Failed { .. } => 25,
+        Event::ClockJump { .. } => 26,
     }
 }
 
 #[test]
 fn every_event_round_trips_through_json() {
-    let mut seen = [false; 26];
+    let mut seen = [false; 27];
     for (i, event) in samples().into_iter().enumerate() {
         seen[kind_index(&event)] = true;
         let line = TimedEvent {

@@ -1,0 +1,104 @@
+use super::*;
+use crate::companion::CompanionConfig;
+
+fn frame(m: M, sys: u8, comp: u8) -> Vec<u8> {
+    codec::encode_v2(&m.into(), sys, comp, 0)
+}
+
+fn system_time(ms: u32) -> M {
+    M::SYSTEM_TIME(c::SYSTEM_TIME_DATA {
+        time_unix_usec: 0,
+        time_boot_ms: ms,
+    })
+}
+
+fn imu(t_us: u64) -> M {
+    M::HIGHRES_IMU(c::HIGHRES_IMU_DATA {
+        time_usec: t_us,
+        zacc: -9.81,
+        ..Default::default()
+    })
+}
+
+fn close(got_s: f64, want_s: f64) {
+    assert!((got_s - want_s).abs() < 1e-9, "clock at {got_s} s, not {want_s} s");
+}
+
+fn clock_jumps(comp: &mut Companion) -> Vec<(bool, f64)> {
+    comp.drain_events()
+        .into_iter()
+        .filter_map(|e| match e.event {
+            Event::ClockJump { adopted, to_s, .. } => Some((adopted, (to_s * 1e3).round() / 1e3)),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn a_spoofed_clock_from_another_system_changes_nothing() {
+    // Given a companion at vehicle time 10 s, when SYSTEM_TIME = 4e9 ms comes from system 2
+    // (or from the autopilot's system but another component), then the clock stays.
+    let mut comp = Companion::new(CompanionConfig::default());
+    comp.handle_datagram(&frame(system_time(10_000), 1, 1));
+    comp.handle_datagram(&frame(system_time(4_000_000_000), 2, 1));
+    comp.handle_datagram(&frame(system_time(4_000_000_000), 1, 191));
+    close(comp.time_s(), 10.0);
+    assert!(clock_jumps(&mut comp).is_empty());
+    // Another autopilot id configured: system 1's frames are the ones ignored.
+    let mut comp = Companion::new(CompanionConfig {
+        autopilot_system_id: 2,
+        ..CompanionConfig::default()
+    });
+    comp.handle_datagram(&frame(system_time(10_000), 2, 1));
+    comp.handle_datagram(&frame(system_time(20_000), 1, 1));
+    close(comp.time_s(), 10.0);
+}
+
+#[test]
+fn a_clock_jump_from_the_autopilot_is_reported_not_adopted() {
+    // Given a companion at vehicle time 10 s, when the autopilot's SYSTEM_TIME says 4e9 ms,
+    // then the clock stays at 10 s and a clock_jump (not adopted) is reported; a backward
+    // jump likewise; the vehicle's own stream carries on from 10 s.
+    let mut comp = Companion::new(CompanionConfig::default());
+    comp.handle_datagram(&frame(system_time(10_000), 1, 1));
+    comp.handle_datagram(&frame(system_time(4_000_000_000), 1, 1));
+    close(comp.time_s(), 10.0);
+    assert_eq!(clock_jumps(&mut comp), vec![(false, 4_000_000.0)]);
+    comp.handle_datagram(&frame(system_time(10_020), 1, 1));
+    close(comp.time_s(), 10.02);
+    comp.handle_datagram(&frame(system_time(2_000), 1, 1));
+    close(comp.time_s(), 10.02);
+    assert_eq!(clock_jumps(&mut comp), vec![(false, 2.0)]);
+    // An IMU sample stamped off the timeline is not used either (nor does it move the clock).
+    comp.handle_datagram(&frame(imu(4_000_000_000_000), 1, 1));
+    close(comp.time_s(), 10.02);
+    assert_eq!(clock_jumps(&mut comp).len(), 1);
+    // Small steps within the window are the clock's own.
+    comp.handle_datagram(&frame(imu(14_000_000), 1, 1));
+    comp.handle_datagram(&frame(system_time(13_500), 1, 1));
+    close(comp.time_s(), 14.0);
+    assert!(clock_jumps(&mut comp).is_empty());
+}
+
+#[test]
+fn a_vehicle_that_keeps_to_a_later_timeline_is_followed() {
+    // Given a companion at 10 s, when the vehicle's stream resumes at 60 s and keeps going
+    // (it was silent meanwhile), then the clock adopts 60 s after CLOCK_RESYNC_COUNT stamps,
+    // reporting the refusal and the adoption; a timeline behind the clock never is.
+    let mut comp = Companion::new(CompanionConfig::default());
+    comp.handle_datagram(&frame(system_time(10_000), 1, 1));
+    for k in 0..CLOCK_RESYNC_COUNT {
+        comp.handle_datagram(&frame(system_time(60_000 + 10 * k), 1, 1));
+    }
+    let last_s = f64::from(60_000 + 10 * (CLOCK_RESYNC_COUNT - 1)) / 1e3;
+    close(comp.time_s(), last_s);
+    assert_eq!(
+        clock_jumps(&mut comp),
+        vec![(false, 60.0), (true, last_s)]
+    );
+    for k in 0..3 * CLOCK_RESYNC_COUNT {
+        comp.handle_datagram(&frame(system_time(1_000 + 10 * k), 1, 1));
+    }
+    close(comp.time_s(), last_s);
+    assert_eq!(clock_jumps(&mut comp), vec![(false, 1.0)]);
+}
