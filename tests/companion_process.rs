@@ -11,6 +11,7 @@ use std::time::{Duration, Instant};
 use common::process::{free_udp_port, Proc};
 use common::scratch_dir;
 
+use mavlink::dialects::common as c;
 use rcaapf::fly::ScriptedGcs;
 use rcaapf_sim::runner::Simulation;
 
@@ -46,7 +47,6 @@ impl Events {
 /// A ground station's HEARTBEAT (system 255, component 190): a valid frame makes its sender
 /// a peer of the vehicle's `udpin` link (garbage does not).
 fn gcs_heartbeat() -> Vec<u8> {
-    use mavlink::dialects::common as c;
     rcaapf_mav::codec::encode_v2(
         &c::MavMessage::HEARTBEAT(c::HEARTBEAT_DATA {
             mavtype: c::MavType::MAV_TYPE_GCS,
@@ -142,8 +142,10 @@ fn companion_process_syncs_with_the_sim_process() {
 }
 
 /// A loopback relay between the sim's onboard link and a companion in `udpin` mode, injecting
-/// garbage into the companion's port from another socket. The companion must reply to the
-/// relay (the source of the vehicle's frames), not to the garbage sender, and keep going.
+/// garbage and valid frames posing as the autopilot (a SYSTEM_TIME of 4e9 ms, GPS fixes far
+/// away) into the companion's port from another socket. The companion must reply to the relay
+/// (the source of the vehicle's frames), not to that sender, ignore what it sent, and keep
+/// going.
 #[test]
 fn companion_udpin_replies_to_the_vehicle_and_survives_garbage() {
     let (v_port, c_port) = (free_udp_port(), free_udp_port());
@@ -189,6 +191,8 @@ fn companion_udpin_replies_to_the_vehicle_and_survives_garbage() {
     let mut last_garbage = Instant::now();
     let deadline = Instant::now() + Duration::from_secs(30);
     let mut ev = Events::default();
+    let mut monitoring_at: Option<Instant> = None;
+    let spoofed = |m: c::MavMessage| rcaapf_mav::codec::encode_v2(&m.into(), 1, 1, 0);
     while Instant::now() < deadline {
         // Until the vehicle talks, poke it: serve learns a peer from a valid frame.
         if to_companion == 0 && last_poke.elapsed() > Duration::from_millis(200) {
@@ -207,13 +211,30 @@ fn companion_udpin_replies_to_the_vehicle_and_survives_garbage() {
         if to_companion > 0 && last_garbage.elapsed() > Duration::from_millis(20) {
             last_garbage = Instant::now();
             let k = garbage_sent as usize;
-            // Random bytes, a truncated v2 header, a frame with a bad CRC, an empty datagram.
-            let junk: Vec<u8> = match k % 4 {
+            // Random bytes, a truncated v2 header, a frame with a bad CRC, an empty datagram,
+            // and valid frames posing as the autopilot (system 1, component 1): a SYSTEM_TIME
+            // of 4e9 ms and a GPS fix far from the vehicle.
+            let junk: Vec<u8> = match k % 6 {
                 0 => (0..(k * 37 % 500)).map(|i| (i * 131 + k) as u8).collect(),
                 1 => vec![0xFD, 9, 0],
                 2 => vec![
                     0xFD, 9, 0, 0, 0, 1, 1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 0xAA, 0xBB,
                 ],
+                3 => spoofed(c::MavMessage::SYSTEM_TIME(c::SYSTEM_TIME_DATA {
+                    time_unix_usec: 0,
+                    time_boot_ms: 4_000_000_000,
+                })),
+                4 => spoofed(c::MavMessage::GPS_RAW_INT(c::GPS_RAW_INT_DATA {
+                    time_usec: 0,
+                    fix_type: c::GpsFixType::GPS_FIX_TYPE_3D_FIX,
+                    lat: 10_000_000,
+                    lon: 10_000_000,
+                    alt: 100_000,
+                    eph: 100,
+                    epv: 100,
+                    satellites_visible: 12,
+                    ..Default::default()
+                })),
                 _ => Vec::new(),
             };
             let _ = garbage.send_to(&junk, companion);
@@ -223,7 +244,13 @@ fn companion_udpin_replies_to_the_vehicle_and_survives_garbage() {
             garbage_replies += 1;
         }
         ev.drain(&comp);
-        if ev.get("monitoring").is_some() && garbage_sent >= 50 {
+        // Monitoring, then two more seconds of spoofed fixes while monitoring.
+        if monitoring_at.is_none() && ev.get("monitoring").is_some() {
+            monitoring_at = Some(Instant::now());
+        }
+        if monitoring_at.is_some_and(|t| t.elapsed() > Duration::from_secs(2))
+            && garbage_sent >= 50
+        {
             break;
         }
         assert!(sim.running(), "sim exited: {}", sim.stderr());
@@ -242,6 +269,15 @@ fn companion_udpin_replies_to_the_vehicle_and_survives_garbage() {
         garbage_replies, 0,
         "the companion answered the garbage sender"
     );
+    // The spoofed frames changed nothing: no fault, no suspicion, no clock jump, and every
+    // event on the vehicle's own clock.
+    for bad in ["fault_detected", "alarm", "suspect", "gps_gap", "clock_jump"] {
+        assert!(ev.get(bad).is_none(), "{bad} from spoofed frames: {:?}", ev.names());
+    }
+    for e in &ev.all {
+        let t = e["t_s"].as_f64().expect("t_s");
+        assert!(t < 1000.0, "event on a spoofed clock: {e}");
+    }
     // Still alive after the garbage.
     std::thread::sleep(Duration::from_millis(200));
     assert!(comp.running(), "companion exited: {}", comp.stderr());
