@@ -20,6 +20,8 @@ pub const ATTEMPTS: u32 = 6;
 pub struct Outbox {
     pub system_id: u8,
     pub component_id: u8,
+    /// The (system, component) its requests are addressed to. Default (1, 1).
+    pub target: (u8, u8),
     seq: u8,
     frames: std::collections::VecDeque<Vec<u8>>,
 }
@@ -29,6 +31,7 @@ impl Outbox {
         Self {
             system_id,
             component_id,
+            target: (1, 1),
             seq: 0,
             frames: Default::default(),
         }
@@ -90,8 +93,8 @@ impl PendingCommand {
             param6: p[5],
             param7: p[6],
             command: e(self.command as u32),
-            target_system: 1,
-            target_component: 1,
+            target_system: out.target.0,
+            target_component: out.target.1,
             confirmation: self.attempts.min(255) as u8,
         }));
         self.sent_us = now_us;
@@ -160,8 +163,8 @@ impl PendingParam {
     fn send(&mut self, out: &mut Outbox, now_us: u64) {
         out.send(M::PARAM_SET(c::PARAM_SET_DATA {
             param_value: f32::from_bits(self.value_bits),
-            target_system: 1,
-            target_component: 1,
+            target_system: out.target.0,
+            target_component: out.target.1,
             param_id: self.name.as_str().into(),
             param_type: e(self.ty),
         }));
@@ -221,15 +224,15 @@ impl Download {
         let t = e(self.mission_type as u32);
         match self.count {
             None => out.send(M::MISSION_REQUEST_LIST(c::MISSION_REQUEST_LIST_DATA {
-                target_system: 1,
-                target_component: 1,
+                target_system: out.target.0,
+                target_component: out.target.1,
                 mission_type: t,
             })),
             Some(_) => out.send(M::MISSION_REQUEST_INT(c::MISSION_REQUEST_INT_DATA {
                 // Below the announced count, a u16, while items are asked for.
                 seq: u16::try_from(self.items.len()).unwrap_or(u16::MAX),
-                target_system: 1,
-                target_component: 1,
+                target_system: out.target.0,
+                target_component: out.target.1,
                 mission_type: t,
             })),
         }
@@ -262,8 +265,8 @@ impl Download {
                 self.attempts = 0;
                 if self.count.map(usize::from) == Some(self.items.len()) {
                     out.send(M::MISSION_ACK(c::MISSION_ACK_DATA {
-                        target_system: 1,
-                        target_component: 1,
+                        target_system: out.target.0,
+                        target_component: out.target.1,
                         mavtype: e(0),
                         mission_type: e(self.mission_type as u32),
                         opaque_id: 0,
@@ -341,8 +344,8 @@ impl Upload {
     fn count(&mut self, out: &mut Outbox, now_us: u64) {
         out.send(M::MISSION_COUNT(c::MISSION_COUNT_DATA {
             count: self.count,
-            target_system: 1,
-            target_component: 1,
+            target_system: out.target.0,
+            target_component: out.target.1,
             mission_type: e(self.mission_type as u32),
             opaque_id: 0,
         }));
@@ -355,8 +358,8 @@ impl Upload {
                 if let Some(it) = self.items.get(r.seq as usize) {
                     let mut it = it.clone();
                     it.seq = r.seq;
-                    it.target_system = 1;
-                    it.target_component = 1;
+                    it.target_system = out.target.0;
+                    it.target_component = out.target.1;
                     it.mission_type = e(self.mission_type as u32);
                     out.send(M::MISSION_ITEM_INT(it));
                     self.sent_us = now_us;

@@ -179,9 +179,11 @@ pub struct Companion {
 impl Companion {
     pub fn new(cfg: CompanionConfig) -> Self {
         let wind_step = cfg.air_data.map(WindStep::new);
+        let mut out = Outbox::new(1, COMPONENT_ID);
+        out.target = (cfg.autopilot_system_id, cfg.autopilot_component_id);
         Self {
             cfg,
-            out: Outbox::new(1, COMPONENT_ID),
+            out,
             now_us: 0,
             clock_set: false,
             clock_candidate: None,

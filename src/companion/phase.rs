@@ -43,15 +43,15 @@ impl Companion {
         self.out
             .send(M::PARAM_REQUEST_READ(c::PARAM_REQUEST_READ_DATA {
                 param_index: -1,
-                target_system: 1,
-                target_component: 1,
+                target_system: self.out.target.0,
+                target_component: self.out.target.1,
                 param_id: BCOEF_PARAM.into(),
             }));
         self.out
             .send(M::PARAM_REQUEST_READ(c::PARAM_REQUEST_READ_DATA {
                 param_index: -1,
-                target_system: 1,
-                target_component: 1,
+                target_system: self.out.target.0,
+                target_component: self.out.target.1,
                 param_id: MCOEF_PARAM.into(),
             }));
     }
@@ -88,8 +88,8 @@ impl Companion {
         self.out
             .send(M::PARAM_REQUEST_READ(c::PARAM_REQUEST_READ_DATA {
                 param_index: -1,
-                target_system: 1,
-                target_component: 1,
+                target_system: self.out.target.0,
+                target_component: self.out.target.1,
                 param_id: "EKF2_GPS_CTRL".into(),
             }));
         self.send_bcoef_read();
@@ -291,8 +291,8 @@ impl Companion {
             self.out
                 .send(M::PARAM_REQUEST_READ(c::PARAM_REQUEST_READ_DATA {
                     param_index: -1,
-                    target_system: 1,
-                    target_component: 1,
+                    target_system: self.out.target.0,
+                    target_component: self.out.target.1,
                     param_id: "EKF2_GPS_CTRL".into(),
                 }));
             self.read_sent_us = Some(now);

@@ -81,8 +81,8 @@ pub struct CompanionConfig {
     /// Monitor only (replaying a log): no mission or fence download, no recovery; monitoring
     /// starts once home and the GBS sites are known. Default false.
     pub detect_only: bool,
-    /// The autopilot's system and component: the only frames the companion reads. Default
-    /// (1, 1).
+    /// The autopilot's system and component: the only frames the companion reads, and the
+    /// target of its requests. Default (1, 1).
     pub autopilot_system_id: u8,
     pub autopilot_component_id: u8,
     /// A vehicle timestamp more than this far ahead of the companion's clock (s) is not

@@ -102,3 +102,24 @@ fn a_vehicle_that_keeps_to_a_later_timeline_is_followed() {
     close(comp.time_s(), last_s);
     assert_eq!(clock_jumps(&mut comp), vec![(false, 1.0)]);
 }
+
+#[test]
+fn requests_go_to_the_configured_autopilot() {
+    // Given a companion configured for autopilot 2/1, when that autopilot's HEARTBEAT
+    // arrives, then the requests it sends (streams, parameters, the mission download) are
+    // addressed to 2/1, none to 1/1.
+    let mut comp = Companion::new(CompanionConfig {
+        autopilot_system_id: 2,
+        ..CompanionConfig::default()
+    });
+    comp.handle_datagram(&frame(M::HEARTBEAT(c::HEARTBEAT_DATA::default()), 2, 1));
+    comp.poll();
+    let mut targets = Vec::new();
+    while let Some(bytes) = comp.poll_transmit() {
+        let (mut frames, mut errors) = (Vec::new(), Vec::new());
+        codec::decode_datagram(&bytes, &mut frames, &mut errors);
+        targets.extend(frames.iter().filter_map(|f| f.message.as_ref().ok().map(|m| m.target())));
+    }
+    assert!(targets.contains(&(2, 1)), "{targets:?}");
+    assert!(!targets.contains(&(1, 1)), "{targets:?}");
+}
