@@ -133,7 +133,10 @@ fn udp_binds(pid: u32) -> Vec<(String, u16)> {
             let cols: Vec<&str> = line.split_whitespace().collect();
             if cols.len() > 9 && inodes.iter().any(|i| i == cols[9]) {
                 let (addr, port) = cols[1].split_once(':').expect("ADDR:PORT");
-                out.push((addr.to_string(), u16::from_str_radix(port, 16).expect("hex port")));
+                out.push((
+                    addr.to_string(),
+                    u16::from_str_radix(port, 16).expect("hex port"),
+                ));
             }
         }
     }
@@ -168,7 +171,10 @@ fn served_links_bind_only_the_loopback_by_default() {
     }
     assert_eq!(binds.len(), 3, "{binds:?}\n{}", sim.stderr());
     for (addr, port) in &binds {
-        assert!(loopback_hex(addr), "bound {addr}:{port} outside the loopback");
+        assert!(
+            loopback_hex(addr),
+            "bound {addr}:{port} outside the loopback"
+        );
     }
     let ports: Vec<u16> = binds.iter().map(|b| b.1).collect();
     for p in [18570, 14580, 14280] {
@@ -185,14 +191,24 @@ fn a_sender_of_garbage_alone_gets_no_telemetry() {
     let _sim = Proc::spawn(
         "sim",
         &[
-            "sim", "--speed", "5", "--gcs", &format!("udpin:{link}"), "--api", "none",
-            "--onboard", "none", "--max-duration", "60",
+            "sim",
+            "--speed",
+            "5",
+            "--gcs",
+            &format!("udpin:{link}"),
+            "--api",
+            "none",
+            "--onboard",
+            "none",
+            "--max-duration",
+            "60",
         ],
     );
     let junk = UdpSocket::bind("127.0.0.1:0").expect("garbage socket");
     let gcs = UdpSocket::bind("127.0.0.1:0").expect("gcs socket");
     for s in [&junk, &gcs] {
-        s.set_read_timeout(Some(Duration::from_millis(100))).expect("timeout");
+        s.set_read_timeout(Some(Duration::from_millis(100)))
+            .expect("timeout");
     }
     let hb = codec::encode_v2(
         &M::HEARTBEAT(c::HEARTBEAT_DATA {
@@ -223,6 +239,9 @@ fn a_sender_of_garbage_alone_gets_no_telemetry() {
     assert!(gcs_got > 0, "the valid sender got nothing");
     let until = Instant::now() + Duration::from_millis(1000);
     while Instant::now() < until {
-        assert!(junk.recv_from(&mut buf).is_err(), "the garbage sender got telemetry");
+        assert!(
+            junk.recv_from(&mut buf).is_err(),
+            "the garbage sender got telemetry"
+        );
     }
 }

@@ -248,8 +248,7 @@ fn companion_udpin_replies_to_the_vehicle_and_survives_garbage() {
         if monitoring_at.is_none() && ev.get("monitoring").is_some() {
             monitoring_at = Some(Instant::now());
         }
-        if monitoring_at.is_some_and(|t| t.elapsed() > Duration::from_secs(2))
-            && garbage_sent >= 50
+        if monitoring_at.is_some_and(|t| t.elapsed() > Duration::from_secs(2)) && garbage_sent >= 50
         {
             break;
         }
@@ -271,8 +270,18 @@ fn companion_udpin_replies_to_the_vehicle_and_survives_garbage() {
     );
     // The spoofed frames changed nothing: no fault, no suspicion, no clock jump, and every
     // event on the vehicle's own clock.
-    for bad in ["fault_detected", "alarm", "suspect", "gps_gap", "clock_jump"] {
-        assert!(ev.get(bad).is_none(), "{bad} from spoofed frames: {:?}", ev.names());
+    for bad in [
+        "fault_detected",
+        "alarm",
+        "suspect",
+        "gps_gap",
+        "clock_jump",
+    ] {
+        assert!(
+            ev.get(bad).is_none(),
+            "{bad} from spoofed frames: {:?}",
+            ev.names()
+        );
     }
     for e in &ev.all {
         let t = e["t_s"].as_f64().expect("t_s");

@@ -589,12 +589,15 @@ fn a_frame_with_an_unknown_incompatibility_flag_is_dropped_and_counted() {
     g.inbox.clear();
     g.send_raw(&flagged(0x02));
     assert_eq!(g.ep.stats.unknown_incompat_flags, 1, "{:?}", g.ep.stats);
-    assert!(g.take(|m| matches!(m, M::PARAM_VALUE(_)).then_some(())).is_empty());
+    assert!(g
+        .take(|m| matches!(m, M::PARAM_VALUE(_)).then_some(()))
+        .is_empty());
     let mut signed = flagged(codec::IFLAG_SIGNED);
     signed.extend([0u8; 13]);
     g.send_raw(&signed);
     assert_eq!(
-        g.take(|m| matches!(m, M::PARAM_VALUE(_)).then_some(())).len(),
+        g.take(|m| matches!(m, M::PARAM_VALUE(_)).then_some(()))
+            .len(),
         1
     );
 }

@@ -252,7 +252,10 @@ async fn drive(
         },
         if cfg.recovery { "on" } else { "off" }
     );
-    let mut pin = PeerPin::new(connect, (cfg.autopilot_system_id, cfg.autopilot_component_id));
+    let mut pin = PeerPin::new(
+        connect,
+        (cfg.autopilot_system_id, cfg.autopilot_component_id),
+    );
     let mut comp = Companion::new(cfg);
     let mut announce: Option<Vec<u8>> = None;
     let mut last_announce: Option<Instant> = None;
@@ -375,8 +378,14 @@ mod tests {
         let f = [0xFD, 9, 0, 0, 0, 1, 1, 0, 0, 0, 1, 2, 3];
         assert_eq!(from_autopilot(&f, (1, 1)), (false, false));
         assert_eq!(from_autopilot(&[0x55; 300], (1, 1)), (false, false));
-        assert_eq!(from_autopilot(&frame(heartbeat(), 1, 1), (1, 1)), (true, true));
-        assert_eq!(from_autopilot(&frame(heartbeat(), 1, 1), (2, 1)), (false, false));
+        assert_eq!(
+            from_autopilot(&frame(heartbeat(), 1, 1), (1, 1)),
+            (true, true)
+        );
+        assert_eq!(
+            from_autopilot(&frame(heartbeat(), 1, 1), (2, 1)),
+            (false, false)
+        );
     }
 
     fn heartbeat() -> c::MavMessage {
@@ -406,7 +415,10 @@ mod tests {
         let t0 = Instant::now();
         let mut pin = PeerPin::new(Connect::In("127.0.0.1:14030".parse().unwrap()), (1, 1));
         assert!(!pin.admit(b"hello", a, t0), "garbage pins nothing");
-        assert!(!pin.admit(&frame(heartbeat(), 2, 1), a, t0), "another system pins nothing");
+        assert!(
+            !pin.admit(&frame(heartbeat(), 2, 1), a, t0),
+            "another system pins nothing"
+        );
         assert_eq!(pin.peer(), None);
         assert!(pin.admit(&frame(heartbeat(), 1, 1), v, t0));
         assert_eq!(pin.peer(), Some(v));
@@ -420,7 +432,10 @@ mod tests {
         for m in [spoofed_time(), gps, heartbeat()] {
             assert!(!pin.admit(&frame(m, 1, 1), a, soon));
         }
-        assert!(pin.admit(b"garbage", v, soon), "the peer's datagrams all go in");
+        assert!(
+            pin.admit(b"garbage", v, soon),
+            "the peer's datagrams all go in"
+        );
         assert_eq!(pin.peer(), Some(v));
         let later = t0 + REPIN_SILENCE + Duration::from_millis(10);
         assert!(!pin.admit(&frame(spoofed_time(), 1, 1), a, later));
@@ -454,7 +469,11 @@ mod tests {
                 1,
             )
         };
-        for (bytes, from) in [(time(10_000), v), (time(4_000_000_000), a), (time(10_100), v)] {
+        for (bytes, from) in [
+            (time(10_000), v),
+            (time(4_000_000_000), a),
+            (time(10_100), v),
+        ] {
             if pin.admit(&bytes, from, t0) {
                 comp.handle_datagram(&bytes);
             }

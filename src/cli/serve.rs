@@ -283,7 +283,12 @@ mod tests {
             .unwrap();
         assert_eq!((l.bind, l.remote), ("0.0.0.0:14581".parse().unwrap(), None));
         assert!(parse_link("x", "none", 1).unwrap().is_none());
-        assert!(parse_link("x", "udpin:0.0.0.0:1", 1).unwrap().unwrap().bind.ip().is_unspecified());
+        assert!(parse_link("x", "udpin:0.0.0.0:1", 1)
+            .unwrap()
+            .unwrap()
+            .bind
+            .ip()
+            .is_unspecified());
         assert!(parse_link("x", "tcp:1.2.3.4:5", 1).is_err());
         assert!(parse_link("x", "udpout:nohost", 1).is_err());
     }

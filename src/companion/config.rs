@@ -457,12 +457,16 @@ mod tests {
 
     #[test]
     fn the_autopilot_ids_and_the_clock_jump_are_settings() {
-        let c = parse("autopilot_system_id = 7\nautopilot_component_id = 2\nclock_jump_max_s = 2.5\n")
-            .expect("valid");
+        let c =
+            parse("autopilot_system_id = 7\nautopilot_component_id = 2\nclock_jump_max_s = 2.5\n")
+                .expect("valid");
         assert_eq!((c.autopilot_system_id, c.autopilot_component_id), (7, 2));
         assert_eq!(c.clock_jump_max_s, 2.5);
         let e = parse("autopilot_system_id = 0\n").unwrap_err().to_string();
-        assert!(e.contains("autopilot_system_id") && e.contains("1..=255"), "{e}");
+        assert!(
+            e.contains("autopilot_system_id") && e.contains("1..=255"),
+            "{e}"
+        );
         assert!(parse("autopilot_component_id = 256\n").is_err());
         assert!(parse("clock_jump_max_s = 0.0\n").is_err());
     }

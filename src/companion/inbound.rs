@@ -52,7 +52,10 @@ impl Companion {
         // Each message is handled as it is decoded (decoding reads only `bytes`), with no
         // list of frames or copy of their payloads per datagram; malformed frames are
         // dropped. Only the autopilot's frames are read.
-        let autopilot = (self.cfg.autopilot_system_id, self.cfg.autopilot_component_id);
+        let autopilot = (
+            self.cfg.autopilot_system_id,
+            self.cfg.autopilot_component_id,
+        );
         codec::visit_datagram_where(
             bytes,
             Self::reads,

@@ -21,7 +21,10 @@ fn imu(t_us: u64) -> M {
 }
 
 fn close(got_s: f64, want_s: f64) {
-    assert!((got_s - want_s).abs() < 1e-9, "clock at {got_s} s, not {want_s} s");
+    assert!(
+        (got_s - want_s).abs() < 1e-9,
+        "clock at {got_s} s, not {want_s} s"
+    );
 }
 
 fn clock_jumps(comp: &mut Companion) -> Vec<(bool, f64)> {
@@ -92,10 +95,7 @@ fn a_vehicle_that_keeps_to_a_later_timeline_is_followed() {
     }
     let last_s = f64::from(60_000 + 10 * (CLOCK_RESYNC_COUNT - 1)) / 1e3;
     close(comp.time_s(), last_s);
-    assert_eq!(
-        clock_jumps(&mut comp),
-        vec![(false, 60.0), (true, last_s)]
-    );
+    assert_eq!(clock_jumps(&mut comp), vec![(false, 60.0), (true, last_s)]);
     for k in 0..3 * CLOCK_RESYNC_COUNT {
         comp.handle_datagram(&frame(system_time(1_000 + 10 * k), 1, 1));
     }
@@ -118,7 +118,11 @@ fn requests_go_to_the_configured_autopilot() {
     while let Some(bytes) = comp.poll_transmit() {
         let (mut frames, mut errors) = (Vec::new(), Vec::new());
         codec::decode_datagram(&bytes, &mut frames, &mut errors);
-        targets.extend(frames.iter().filter_map(|f| f.message.as_ref().ok().map(|m| m.target())));
+        targets.extend(
+            frames
+                .iter()
+                .filter_map(|f| f.message.as_ref().ok().map(|m| m.target())),
+        );
     }
     assert!(targets.contains(&(2, 1)), "{targets:?}");
     assert!(!targets.contains(&(1, 1)), "{targets:?}");
