@@ -62,7 +62,7 @@ impl Connect {
     pub fn bind_addr(&self) -> SocketAddr {
         match *self {
             Connect::In(a) => a,
-            Connect::Out(r) => SocketAddr::new(super::serve::local_for(r.ip()), 0),
+            Connect::Out(r) => SocketAddr::new(super::udp::local_for(r.ip()), 0),
         }
     }
 }

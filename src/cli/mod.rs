@@ -21,3 +21,4 @@ pub mod report;
 pub mod serve;
 #[cfg(feature = "sim")]
 pub mod sim;
+pub mod udp;

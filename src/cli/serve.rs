@@ -2,7 +2,7 @@
 //! endpoint, with PX4 SITL's links. The only wall-clock reader here is the pacer that keeps
 //! the simulation at `--speed` times real time; every timestamp sent is simulation time.
 
-use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr, ToSocketAddrs};
+use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -25,20 +25,8 @@ pub struct LinkSpec {
     pub remote: Option<SocketAddr>,
 }
 
-/// The local address a `udpout` link to `remote` binds: the loopback when the remote is on
-/// the loopback (nothing off the machine can reach the link), else every interface of the
-/// remote's family (the datagrams must leave the machine).
-pub fn local_for(remote: IpAddr) -> IpAddr {
-    match remote {
-        IpAddr::V4(a) if a.is_loopback() => IpAddr::V4(Ipv4Addr::LOCALHOST),
-        IpAddr::V6(a) if a.is_loopback() => IpAddr::V6(Ipv6Addr::LOCALHOST),
-        IpAddr::V4(_) => IpAddr::V4(Ipv4Addr::UNSPECIFIED),
-        IpAddr::V6(_) => IpAddr::V6(Ipv6Addr::UNSPECIFIED),
-    }
-}
-
 /// Parses `udpout:HOST:PORT` (send first to HOST:PORT from `default_local`, bound as
-/// [`local_for`] says),
+/// [`super::udp::local_for`] says),
 /// `udpin:HOST:PORT` (bind there; reply to whoever sends) or `none`.
 ///
 /// # Errors
@@ -61,7 +49,7 @@ pub fn parse_link(name: &str, url: &str, default_local: u16) -> anyhow::Result<O
             let remote = resolve(addr.trim_start_matches("//"))?;
             Ok(Some(LinkSpec {
                 name: name.into(),
-                bind: SocketAddr::new(local_for(remote.ip()), default_local),
+                bind: SocketAddr::new(super::udp::local_for(remote.ip()), default_local),
                 remote: Some(remote),
             }))
         }
