@@ -13,4 +13,6 @@ pub mod merge;
 pub mod records;
 pub mod shard;
 pub mod summary;
+#[cfg(feature = "sim")]
+pub mod sweep;
 pub mod table1;

@@ -30,6 +30,12 @@ pub enum CampaignCommand {
     /// navigation error, runs per second.
     #[cfg(feature = "sim")]
     Faults(FaultsArgs),
+    /// The fault campaign at every point of a grid of companion settings (`--set KEY=V1,V2,...`,
+    /// repeatable: the cartesian product), each point on the same draws: success with its
+    /// Wilson interval, collisions, detection, delay and false alarms per point, as a table,
+    /// `--csv DIR/sweep.csv` and `DIR/sweep.svg`.
+    #[cfg(feature = "sim")]
+    Sweep(crate::cli::campaign_sweep::SweepArgs),
     /// Joins the outputs of a campaign's shards (`--shard K/N`) into the whole campaign's CSV
     /// rows, in order, and prints its summary. Every shard 0..N-1 must be there once, finished,
     /// of the same campaign, binary version, seed and settings; otherwise nothing is written.
@@ -112,11 +118,24 @@ pub fn run(cmd: CampaignCommand) -> anyhow::Result<ExitCode> {
         CampaignCommand::Table1(args) => table1_cmd(args),
         #[cfg(feature = "sim")]
         CampaignCommand::Faults(args) => faults_cmd(args),
+        #[cfg(feature = "sim")]
+        CampaignCommand::Sweep(args) => crate::cli::campaign_sweep::run(args),
         CampaignCommand::Merge(args) => merge_cmd(args),
     }
 }
 
 fn merge_cmd(args: MergeArgs) -> anyhow::Result<ExitCode> {
+    #[cfg(feature = "sim")]
+    if let [dir] = args.inputs.as_slice() {
+        if crate::cli::campaign_sweep::is_sweep(dir) {
+            anyhow::ensure!(
+                args.csv.is_none(),
+                "{}: a sweep's outputs go to its directory (sweep.csv, point-*/faults.csv); --csv is for a campaign's",
+                dir.display()
+            );
+            return crate::cli::campaign_sweep::merge_to(dir, None);
+        }
+    }
     let paths = merge::manifests(&args.inputs)?;
     let first = shard::read_manifest(&paths[0])?;
     let line = first
@@ -300,7 +319,7 @@ fn world_results(all: &[Stored<WorldRecord>]) -> anyhow::Result<Vec<table1::Worl
 }
 
 /// The shard of `--shard` or of the environment; with one, `--csv` is needed.
-fn shard_of(flag: Option<&str>, has_csv: bool) -> anyhow::Result<Option<Shard>> {
+pub(crate) fn shard_of(flag: Option<&str>, has_csv: bool) -> anyhow::Result<Option<Shard>> {
     let shard = shard::resolve(flag, &|v| std::env::var(v).ok())?;
     if let Some(s) = shard {
         anyhow::ensure!(
@@ -314,7 +333,7 @@ fn shard_of(flag: Option<&str>, has_csv: bool) -> anyhow::Result<Option<Shard>> 
 }
 
 /// The manifest of a run starting now.
-fn new_manifest(
+pub(crate) fn new_manifest(
     campaign: &str,
     seed: u64,
     shard: Option<Shard>,
@@ -344,7 +363,7 @@ fn new_manifest(
 
 /// The output store of `--csv`, with the jobs it already holds (none without `--csv`).
 #[allow(clippy::type_complexity)]
-fn open_store<T: serde::Serialize + serde::de::DeserializeOwned>(
+pub(crate) fn open_store<T: serde::Serialize + serde::de::DeserializeOwned>(
     csv: &Option<PathBuf>,
     campaign: &str,
     shard: Option<Shard>,
@@ -365,7 +384,7 @@ fn open_store<T: serde::Serialize + serde::de::DeserializeOwned>(
     Ok((Some(store), kept))
 }
 
-fn progress_bar(quiet: bool, total: usize, template: &str) -> ProgressBar {
+pub(crate) fn progress_bar(quiet: bool, total: usize, template: &str) -> ProgressBar {
     let bar = if quiet {
         ProgressBar::hidden()
     } else {
@@ -379,7 +398,7 @@ fn progress_bar(quiet: bool, total: usize, template: &str) -> ProgressBar {
 
 /// A short digest of `v`'s `Debug` form (FNV-1a, 64 bits): settings too long for a manifest.
 #[cfg(feature = "sim")]
-fn digest(v: &dyn std::fmt::Debug) -> String {
+pub(crate) fn digest(v: &dyn std::fmt::Debug) -> String {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for b in format!("{v:?}").bytes() {
         h ^= u64::from(b);
@@ -392,6 +411,27 @@ fn digest(v: &dyn std::fmt::Debug) -> String {
 #[cfg(feature = "sim")]
 #[derive(clap::Args, Debug)]
 pub struct FaultsArgs {
+    #[command(flatten)]
+    pub draws: FaultDrawArgs,
+    /// Write one CSV row per run to this file (a directory with --shard). Beside it go
+    /// FILE.manifest.json and FILE.rows.jsonl (every finished mission, exact); a run that finds
+    /// them, of the same campaign, flies only the missions missing.
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    #[arg(long, value_name = "K/N", help = SHARD_HELP)]
+    pub shard: Option<String>,
+    /// No progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Companion settings (TOML; the keys of `rcaapf companion --config`).
+    #[arg(long)]
+    pub companion_config: Option<PathBuf>,
+}
+
+/// What defines a fault campaign's draws and missions (`campaign faults` and `campaign sweep`).
+#[cfg(feature = "sim")]
+#[derive(clap::Args, Debug)]
+pub struct FaultDrawArgs {
     /// Draws per fault kind (each a full mission; doubled by --no-recovery-too). The default
     /// takes about 5 s in release on 2 cores (9 s with --no-recovery-too).
     #[arg(long, default_value_t = 40)]
@@ -401,13 +441,6 @@ pub struct FaultsArgs {
     /// `1 << 63 | run`, shared by the kinds of that run (their missions share a beginning).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Write one CSV row per run to this file (a directory with --shard). Beside it go
-    /// FILE.manifest.json and FILE.rows.jsonl (every finished mission, exact); a run that finds
-    /// them, of the same campaign, flies only the missions missing.
-    #[arg(long)]
-    pub csv: Option<PathBuf>,
-    #[arg(long, value_name = "K/N", help = SHARD_HELP)]
-    pub shard: Option<String>,
     /// Also fly every draw without recovery (detect and report only).
     #[arg(long)]
     pub no_recovery_too: bool,
@@ -421,16 +454,17 @@ pub struct FaultsArgs {
     /// Success: landed within this distance of the mission's goal with no collision (m).
     #[arg(long, default_value_t = 10.0)]
     pub goal_radius: f64,
-    /// No progress bar.
-    #[arg(long)]
-    pub quiet: bool,
-    /// Companion settings (TOML; the keys of `rcaapf companion --config`).
-    #[arg(long)]
-    pub companion_config: Option<PathBuf>,
 }
 
+/// The fault campaign of `args` with the companion settings `companion`.
+///
+/// # Errors
+/// No runs, a bad goal radius, an unknown kind, an unreadable scenario.
 #[cfg(feature = "sim")]
-fn faults_cmd(args: FaultsArgs) -> anyhow::Result<ExitCode> {
+pub(crate) fn fault_config(
+    args: &FaultDrawArgs,
+    companion: crate::companion::CompanionConfig,
+) -> anyhow::Result<crate::campaign::faults::FaultCampaignConfig> {
     use crate::campaign::faults::{self as fc, FaultCampaignConfig, FaultKind, FaultRanges};
     anyhow::ensure!(args.runs > 0, "--runs must be at least 1");
     anyhow::ensure!(
@@ -438,9 +472,6 @@ fn faults_cmd(args: FaultsArgs) -> anyhow::Result<ExitCode> {
         "--goal-radius must be a finite number > 0, got {}",
         args.goal_radius
     );
-    if cfg!(debug_assertions) {
-        tracing::warn!("debug build; runs per second are only meaningful with --release");
-    }
     let kinds = if args.kinds.is_empty() {
         fc::KINDS.to_vec()
     } else {
@@ -467,7 +498,7 @@ fn faults_cmd(args: FaultsArgs) -> anyhow::Result<ExitCode> {
             .map(|p| crate::cli::sim::load_config(Some(p)))
             .collect::<anyhow::Result<Vec<_>>>()?
     };
-    let cfg = FaultCampaignConfig {
+    Ok(FaultCampaignConfig {
         runs: args.runs,
         seed: args.seed,
         kinds,
@@ -475,18 +506,17 @@ fn faults_cmd(args: FaultsArgs) -> anyhow::Result<ExitCode> {
         scenarios,
         ranges: FaultRanges::default(),
         goal_radius_m: args.goal_radius,
-        companion: match &args.companion_config {
-            Some(p) => crate::companion::config::load(p)?,
-            None => crate::companion::CompanionConfig::default(),
-        },
-    };
-    let shard = shard_of(args.shard.as_deref(), args.csv.is_some())?;
-    let specs = fc::jobs(&cfg);
-    let owned: Vec<usize> = (0..specs.len())
-        .filter(|&i| shard.is_none_or(|s| s.owns(specs[i].run)))
-        .collect();
-    let settings_line = summary::faults_settings_line(&cfg);
-    let settings = serde_json::json!({
+        companion,
+    })
+}
+
+/// The manifest settings of the fault campaign `cfg` (what its draws and missions depend on).
+#[cfg(feature = "sim")]
+pub(crate) fn faults_settings(
+    cfg: &crate::campaign::faults::FaultCampaignConfig,
+    settings_line: &str,
+) -> serde_json::Value {
+    serde_json::json!({
         "runs": cfg.runs,
         "kinds": cfg.kinds.iter().map(|k| k.name()).collect::<Vec<_>>(),
         "no_recovery_too": cfg.no_recovery_too,
@@ -495,7 +525,70 @@ fn faults_cmd(args: FaultsArgs) -> anyhow::Result<ExitCode> {
         "goal_radius_m": format!("{:?}", cfg.goal_radius_m),
         "companion": digest(&cfg.companion),
         "settings_line": settings_line,
-    });
+    })
+}
+
+#[cfg(feature = "sim")]
+fn faults_cmd(args: FaultsArgs) -> anyhow::Result<ExitCode> {
+    if cfg!(debug_assertions) {
+        tracing::warn!("debug build; runs per second are only meaningful with --release");
+    }
+    let companion = match &args.companion_config {
+        Some(p) => crate::companion::config::load(p)?,
+        None => crate::companion::CompanionConfig::default(),
+    };
+    let cfg = fault_config(&args.draws, companion)?;
+    let shard = shard_of(args.shard.as_deref(), args.csv.is_some())?;
+    let bar = progress_bar(
+        args.quiet,
+        0,
+        "{bar:40} {pos}/{len} missions, {per_sec}, {elapsed} elapsed, ETA {eta}",
+    );
+    let out = fly_faults(&cfg, shard, &args.csv, &bar)?;
+    bar.finish_and_clear();
+    print!(
+        "{}",
+        summary::faults_text(
+            &out.settings_line,
+            &out.outcomes,
+            out.flown,
+            out.wall_s,
+            rayon::current_num_threads()
+        )
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// What [`fly_faults`] returns.
+#[cfg(feature = "sim")]
+pub(crate) struct FaultsFlown {
+    pub settings_line: String,
+    /// Every mission of the output (the kept and the flown), in job order.
+    pub outcomes: Vec<FaultOutcome>,
+    /// Missions flown by this call, and its wall-clock seconds.
+    pub flown: usize,
+    pub wall_s: f64,
+}
+
+/// Flies the fault campaign `cfg` (shard `shard`), resuming and writing its `--csv` output
+/// `csv` (a directory with a shard); `bar` grows by the missions to fly and counts them.
+///
+/// # Errors
+/// An output of another campaign, unwritable files, a scenario the simulator refuses.
+#[cfg(feature = "sim")]
+pub(crate) fn fly_faults(
+    cfg: &crate::campaign::faults::FaultCampaignConfig,
+    shard: Option<Shard>,
+    csv: &Option<PathBuf>,
+    bar: &ProgressBar,
+) -> anyhow::Result<FaultsFlown> {
+    use crate::campaign::faults as fc;
+    let specs = fc::jobs(cfg);
+    let owned: Vec<usize> = (0..specs.len())
+        .filter(|&i| shard.is_none_or(|s| s.owns(specs[i].run)))
+        .collect();
+    let settings_line = summary::faults_settings_line(cfg);
+    let settings = faults_settings(cfg, &settings_line);
     let manifest = new_manifest(
         "faults",
         cfg.seed,
@@ -503,25 +596,21 @@ fn faults_cmd(args: FaultsArgs) -> anyhow::Result<ExitCode> {
         settings,
         specs.len(),
         owned.len(),
-        &args.csv,
+        csv,
     );
     let (store, mut all) =
-        open_store::<FaultOutcome>(&args.csv, "faults", shard, fc::CSV_HEADER, manifest, &owned)?;
+        open_store::<FaultOutcome>(csv, "faults", shard, fc::CSV_HEADER, manifest, &owned)?;
     let done: HashSet<usize> = all.iter().map(|it| it.job).collect();
     let wanted: Vec<usize> = owned.into_iter().filter(|i| !done.contains(i)).collect();
     let n_flown = wanted.len();
-    let bar = progress_bar(
-        args.quiet,
-        wanted.len(),
-        "{bar:40} {pos}/{len} missions, {per_sec}, {elapsed} elapsed, ETA {eta}",
-    );
+    bar.inc_length(wanted.len() as u64);
     let stored = |i: usize, r: &fc::RunResult| Stored {
         job: i,
         lines: vec![fc::csv_row(r, &cfg.scenarios[r.spec.scenario].0)],
         data: FaultOutcome::from(r),
     };
     let t0 = std::time::Instant::now();
-    let flown = fc::run_jobs(&cfg, &specs, &wanted, &|group| {
+    let flown = fc::run_jobs(cfg, &specs, &wanted, &|group| {
         for (i, r) in group {
             bar.inc(1);
             if let Some(s) = &store {
@@ -530,23 +619,16 @@ fn faults_cmd(args: FaultsArgs) -> anyhow::Result<ExitCode> {
         }
     })
     .map_err(|e| anyhow::anyhow!(e))?;
-    bar.finish_and_clear();
     let wall_s = t0.elapsed().as_secs_f64();
     all.extend(flown.iter().map(|(i, r)| stored(*i, r)));
     all.sort_by_key(|it| it.job);
     if let Some(s) = store {
         s.finish(&all, wall_s)?;
     }
-    let outcomes: Vec<FaultOutcome> = all.into_iter().map(|it| it.data).collect();
-    print!(
-        "{}",
-        summary::faults_text(
-            &settings_line,
-            &outcomes,
-            n_flown,
-            wall_s,
-            rayon::current_num_threads()
-        )
-    );
-    Ok(ExitCode::SUCCESS)
+    Ok(FaultsFlown {
+        settings_line,
+        outcomes: all.into_iter().map(|it| it.data).collect(),
+        flown: n_flown,
+        wall_s,
+    })
 }
