@@ -456,13 +456,13 @@ pub fn chart(keys: &[String], points: &[Vec<String>], rows: &[SweepRow]) -> Line
         });
         if recovery {
             series.push(Series {
-                label: "success, 95 % Wilson low".into(),
+                label: "success, 95 % Wilson interval".into(),
                 color: colors::CYAN,
                 stroke: Stroke::Dots,
                 points: pts(&|r| r.wilson_pct.0),
             });
             series.push(Series {
-                label: "success, 95 % Wilson high".into(),
+                label: String::new(),
                 color: colors::CYAN,
                 stroke: Stroke::Dots,
                 points: pts(&|r| r.wilson_pct.1),
@@ -483,7 +483,7 @@ pub fn chart(keys: &[String], points: &[Vec<String>], rows: &[SweepRow]) -> Line
         vlines: Vec::new(),
         x_range: None,
         y_range: Some((0.0, 100.0)),
-        x_decimals: if x_log_floor.is_some() { 3 } else { 2 },
+        x_decimals: if x_log_floor.is_some() { 3 } else { 1 },
         y_decimals: 0,
         x_log_floor,
     }
