@@ -11,7 +11,13 @@ use common::{output, scratch_dir};
 
 /// The draws of every test: 2 runs of two kinds.
 const DRAWS: &[&str] = &[
-    "--quiet", "--runs", "2", "--kinds", "offset,freeze", "--seed", "5",
+    "--quiet",
+    "--runs",
+    "2",
+    "--kinds",
+    "offset,freeze",
+    "--seed",
+    "5",
 ];
 
 /// The variables a shard is taken from without `--shard`.
@@ -111,8 +117,11 @@ fn manifest_settings(path: &Path) -> serde_json::Value {
 fn each_point_is_the_fault_campaign_with_its_settings_file() {
     let dir = scratch_dir("sweep-points");
     let base = dir.join("base.toml");
-    std::fs::write(&base, "inflation_sigma = 2.5\n[gentle_flight]\nenabled = false\n")
-        .expect("write");
+    std::fs::write(
+        &base,
+        "inflation_sigma = 2.5\n[gentle_flight]\nenabled = false\n",
+    )
+    .expect("write");
     let out = dir.join("sweep");
     let _ = std::fs::remove_dir_all(&out);
     let text = run_ok(&sweep_args(&[
@@ -167,7 +176,11 @@ fn each_point_is_the_fault_campaign_with_its_settings_file() {
     assert!(lines[1].starts_with("0,3,true,4,"), "{table}");
     assert!(lines[2].starts_with("1,5.5,true,4,"), "{table}");
     let svg = read(&out.join("sweep.svg"));
-    assert!(svg.starts_with("<svg") && svg.contains("recovery_nav.rss_gate_sd") && svg.contains("missions (%)"));
+    assert!(
+        svg.starts_with("<svg")
+            && svg.contains("recovery_nav.rss_gate_sd")
+            && svg.contains("missions (%)")
+    );
 }
 
 #[test]
@@ -224,14 +237,22 @@ fn sharded_sweep_merged_is_the_unsharded_one() {
     run_ok(&sweep_args(&shard0));
     let (code, _, err) = rcaapf_env(
         &sweep_args(&args),
-        &[("SLURM_ARRAY_TASK_ID", "1"), ("SLURM_ARRAY_TASK_COUNT", "2")],
+        &[
+            ("SLURM_ARRAY_TASK_ID", "1"),
+            ("SLURM_ARRAY_TASK_COUNT", "2"),
+        ],
     );
     assert_eq!(code, 0, "{err}");
-    assert!(sharded.join("point-1/faults-shard-1-of-2.manifest.json").is_file());
+    assert!(sharded
+        .join("point-1/faults-shard-1-of-2.manifest.json")
+        .is_file());
     assert!(!sharded.join("sweep.csv").exists());
     let merged_text = run_ok(&["campaign", "sweep", "--merge", s(&sharded)]);
     assert_eq!(text_cut(&merged_text), text_cut(&whole_text));
-    assert_eq!(read(&sharded.join("sweep.csv")), read(&whole.join("sweep.csv")));
+    assert_eq!(
+        read(&sharded.join("sweep.csv")),
+        read(&whole.join("sweep.csv"))
+    );
     for i in 0..2 {
         let p = format!("point-{i}/faults.csv");
         assert_eq!(csv_cut(&sharded.join(&p)), csv_cut(&whole.join(&p)), "{p}");

@@ -37,12 +37,15 @@ pub enum SweepError {
     NotAValue {
         key: String,
         value: String,
-        error: toml::de::Error,
+        error: Box<toml::de::Error>,
     },
     /// The settings file's parser refused a value (or, `value` naming several `KEY=V`, a
     /// point's combination of them): its error names the key and the allowed range.
     #[error("--set {value}: {error}")]
-    Invalid { value: String, error: ParseError },
+    Invalid {
+        value: String,
+        error: Box<ParseError>,
+    },
     #[error("--set: the settings cannot be written as TOML: {0}")]
     Write(#[from] toml::ser::Error),
 }
@@ -125,7 +128,7 @@ pub fn parse_set(arg: &str) -> Result<Axis, SweepError> {
         let not_a_value = |error| SweepError::NotAValue {
             key: key.clone(),
             value: text.clone(),
-            error,
+            error: Box::new(error),
         };
         let mut doc: toml::Table = toml::from_str(&format!("v = {text}")).map_err(not_a_value)?;
         let value = match (doc.len(), doc.remove("v")) {
@@ -170,7 +173,7 @@ fn settings_of(table: &toml::Table, label: &str) -> Result<(String, CompanionCon
     let text = toml::to_string(table)?;
     let companion = config::parse(&text).map_err(|error| SweepError::Invalid {
         value: label.to_string(),
-        error,
+        error: Box::new(error),
     })?;
     Ok((text, companion))
 }
@@ -193,11 +196,13 @@ pub fn grid(base: &toml::Table, axes: &[Axis]) -> Result<Vec<Point>, SweepError>
     }
     for a in axes {
         for (text, value) in &a.values {
-            match settings_of(&with_value(base, &a.key, value)?, &format!("{}={text}", a.key)) {
-                Err(SweepError::Invalid {
-                    error: ParseError::NeedsSwitch { .. },
-                    ..
-                }) => {} // may be switched on by another axis: judged per point
+            match settings_of(
+                &with_value(base, &a.key, value)?,
+                &format!("{}={text}", a.key),
+            ) {
+                // May be switched on by another axis: judged per point.
+                Err(SweepError::Invalid { error, .. })
+                    if matches!(*error, ParseError::NeedsSwitch { .. }) => {}
                 other => {
                     other?;
                 }
@@ -509,7 +514,8 @@ mod tests {
         assert_eq!(g.len(), 6);
         assert_eq!(g[4].values, ["3", "4"]);
         assert_eq!(g[4].companion.inflation_sigma, 3.0);
-        let file = config::parse("inflation_sigma = 3\n[recovery_nav]\nrss_gate_sd = 4.0\n").unwrap();
+        let file =
+            config::parse("inflation_sigma = 3\n[recovery_nav]\nrss_gate_sd = 4.0\n").unwrap();
         assert_eq!(
             format!("{:?}", g[4].companion),
             format!("{file:?}"),
@@ -522,7 +528,10 @@ mod tests {
     fn bad_keys_and_values_name_the_flag_and_the_key() {
         let e = grid(&toml::Table::new(), &[parse_set("monitor.rate=1").unwrap()]).unwrap_err();
         let t = e.to_string();
-        assert!(t.starts_with("--set monitor.rate=1: ") && t.contains("monitor"), "{t}");
+        assert!(
+            t.starts_with("--set monitor.rate=1: ") && t.contains("monitor"),
+            "{t}"
+        );
         let e = grid(
             &toml::Table::new(),
             &[parse_set("recovery_nav.rss_gate_sd=4,-1").unwrap()],
@@ -532,9 +541,19 @@ mod tests {
             e.to_string(),
             "--set recovery_nav.rss_gate_sd=-1: recovery_nav.rss_gate_sd: must be a finite number > 0, got -1"
         );
-        assert!(matches!(parse_set("recovery=true,false"), Err(SweepError::Recovery)));
-        assert!(matches!(parse_set("odometry_hz"), Err(SweepError::Syntax { .. })));
+        assert!(matches!(
+            parse_set("recovery=true,false"),
+            Err(SweepError::Recovery)
+        ));
+        assert!(matches!(
+            parse_set("odometry_hz"),
+            Err(SweepError::Syntax { .. })
+        ));
         let e = parse_set("odometry_hz=fast").unwrap_err();
-        assert!(e.to_string().starts_with("--set odometry_hz=fast: not a TOML value"), "{e}");
+        assert!(
+            e.to_string()
+                .starts_with("--set odometry_hz=fast: not a TOML value"),
+            "{e}"
+        );
     }
 }

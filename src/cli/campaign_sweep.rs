@@ -122,10 +122,7 @@ pub fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
         .collect::<Result<Vec<_>, _>>()?;
     let points = sweep::grid(&base, &axes)?;
     let keys: Vec<String> = axes.iter().map(|a| a.key.clone()).collect();
-    let cfg0 = fault_config(
-        &args.draws,
-        crate::companion::CompanionConfig::default(),
-    )?;
+    let cfg0 = fault_config(&args.draws, crate::companion::CompanionConfig::default())?;
     let shard = shard_of(args.shard.as_deref(), args.csv.is_some())?;
     let grid = GridFile {
         version: env!("CARGO_PKG_VERSION").to_string(),
@@ -202,8 +199,8 @@ pub fn run(args: SweepArgs) -> anyhow::Result<ExitCode> {
 }
 
 fn read_grid(path: &Path) -> anyhow::Result<GridFile> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("{}: cannot read", path.display()))?;
     serde_json::from_str(&text).with_context(|| format!("{}: not a sweep's grid", path.display()))
 }
 
