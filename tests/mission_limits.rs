@@ -10,7 +10,8 @@ use rcaapf_sim::qgc_plan::{Plan, PlanError, MAX_LIST_ITEMS};
 
 /// A `.plan` with `n` waypoints.
 fn plan_json(n: usize) -> String {
-    let item = r#"{"type":"SimpleItem","command":16,"frame":3,"params":[0,0,0,null,47.3978,8.5456,20]}"#;
+    let item =
+        r#"{"type":"SimpleItem","command":16,"frame":3,"params":[0,0,0,null,47.3978,8.5456,20]}"#;
     let items = vec![item; n].join(",");
     format!(
         r#"{{"fileType":"Plan","mission":{{"plannedHomePosition":[47.397742,8.545594,488],"items":[{items}]}}}}"#
@@ -33,7 +34,9 @@ fn a_plan_of_more_than_65535_items_is_refused_naming_the_file_and_the_limit() {
     std::fs::write(dir.join("long.plan"), plan_json(MAX_LIST_ITEMS + 1)).unwrap();
     let scenario = dir.join("long.toml");
     std::fs::write(&scenario, "plan = \"long.plan\"\n").unwrap();
-    let err = rcaapf::scenario::load(Some(&scenario)).unwrap_err().to_string();
+    let err = rcaapf::scenario::load(Some(&scenario))
+        .unwrap_err()
+        .to_string();
     for part in [
         scenario.to_str().unwrap(),
         "long.plan",

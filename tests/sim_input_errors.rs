@@ -25,7 +25,10 @@ fn load_err(name: &str, text: &str) -> String {
         Ok(_) => panic!("{name}: accepted:\n{text}"),
         Err(e) => {
             let e = e.to_string();
-            assert!(e.contains(p.to_str().unwrap()), "{name}: file not named: {e}");
+            assert!(
+                e.contains(p.to_str().unwrap()),
+                "{name}: file not named: {e}"
+            );
             e
         }
     }
@@ -61,11 +64,20 @@ fn inf_and_nan_in_every_float_field_of_a_scenario_are_refused() {
         ("initial_yaw_deg = ", "initial_yaw_deg"),
         ("[airframe]\nmass_kg = ", "mass_kg"),
         ("[airframe]\narm_m = ", "arm_m"),
-        ("[airframe]\ninertia_kg_m2 = [0.03, 0.03, ", "inertia_kg_m2[2]"),
+        (
+            "[airframe]\ninertia_kg_m2 = [0.03, 0.03, ",
+            "inertia_kg_m2[2]",
+        ),
         ("[airframe]\nthrust_coeff = ", "thrust_coeff"),
         ("[airframe]\ntorque_coeff = ", "torque_coeff"),
-        ("[airframe]\nmotor_speed_min_rad_s = ", "motor_speed_min_rad_s"),
-        ("[airframe]\nmotor_speed_max_rad_s = ", "motor_speed_max_rad_s"),
+        (
+            "[airframe]\nmotor_speed_min_rad_s = ",
+            "motor_speed_min_rad_s",
+        ),
+        (
+            "[airframe]\nmotor_speed_max_rad_s = ",
+            "motor_speed_max_rad_s",
+        ),
         ("[airframe]\nmotor_tau_s = ", "motor_tau_s"),
         ("[airframe]\ndrag_coeff = ", "drag_coeff"),
         ("[airframe]\nrotor_drag_per_s = ", "rotor_drag_per_s"),
@@ -74,8 +86,14 @@ fn inf_and_nan_in_every_float_field_of_a_scenario_are_refused() {
         ("[imu]\nrate_hz = ", "imu.rate_hz"),
         ("[imu]\naccel_noise_m_s2 = ", "imu.accel_noise_m_s2"),
         ("[imu]\ngyro_noise_rad_s = ", "imu.gyro_noise_rad_s"),
-        ("[imu]\naccel_bias_rw_m_s2_sqrt_s = ", "imu.accel_bias_rw_m_s2_sqrt_s"),
-        ("[imu]\ngyro_bias_rw_rad_s_sqrt_s = ", "imu.gyro_bias_rw_rad_s_sqrt_s"),
+        (
+            "[imu]\naccel_bias_rw_m_s2_sqrt_s = ",
+            "imu.accel_bias_rw_m_s2_sqrt_s",
+        ),
+        (
+            "[imu]\ngyro_bias_rw_rad_s_sqrt_s = ",
+            "imu.gyro_bias_rw_rad_s_sqrt_s",
+        ),
         ("[imu]\naccel_bias_init_m_s2 = ", "imu.accel_bias_init_m_s2"),
         ("[imu]\ngyro_bias_init_rad_s = ", "imu.gyro_bias_init_rad_s"),
         ("[baro]\nrate_hz = ", "baro.rate_hz"),
@@ -103,16 +121,40 @@ fn inf_and_nan_in_every_float_field_of_a_scenario_are_refused() {
         ("[wind]\ndown_m_s = ", "wind.down_m_s"),
         ("[wind]\ngust_sigma_m_s = ", "wind.gust_sigma_m_s"),
         ("[wind]\ngust_tau_s = ", "wind.gust_tau_s"),
-        ("[[gbs]]\nid = 1\neast_m = 0.0\nnorth_m = ", "gbs[0].north_m"),
+        (
+            "[[gbs]]\nid = 1\neast_m = 0.0\nnorth_m = ",
+            "gbs[0].north_m",
+        ),
         ("[[gbs]]\nid = 1\nnorth_m = 0.0\neast_m = ", "gbs[0].east_m"),
-        ("[[gbs]]\nid = 1\nlon_deg = 8.5\nlat_deg = ", "gbs[0].lat_deg"),
-        ("[[gbs]]\nid = 1\nlat_deg = 47.3\nlon_deg = ", "gbs[0].lon_deg"),
-        ("[[gbs]]\nid = 1\nnorth_m = 0.0\neast_m = 0.0\nup_m = ", "gbs[0].up_m"),
-        ("[[gbs]]\nid = 1\nnorth_m = 0.0\neast_m = 0.0\np0_dbm = ", "gbs[0].p0_dbm"),
-        ("[[gbs]]\nid = 1\nnorth_m = 0.0\neast_m = 0.0\nalpha = ", "gbs[0].alpha"),
+        (
+            "[[gbs]]\nid = 1\nlon_deg = 8.5\nlat_deg = ",
+            "gbs[0].lat_deg",
+        ),
+        (
+            "[[gbs]]\nid = 1\nlat_deg = 47.3\nlon_deg = ",
+            "gbs[0].lon_deg",
+        ),
+        (
+            "[[gbs]]\nid = 1\nnorth_m = 0.0\neast_m = 0.0\nup_m = ",
+            "gbs[0].up_m",
+        ),
+        (
+            "[[gbs]]\nid = 1\nnorth_m = 0.0\neast_m = 0.0\np0_dbm = ",
+            "gbs[0].p0_dbm",
+        ),
+        (
+            "[[gbs]]\nid = 1\nnorth_m = 0.0\neast_m = 0.0\nalpha = ",
+            "gbs[0].alpha",
+        ),
         ("[[faults]]\nkind = \"dropout\"\nonset_s = ", "onset_s"),
-        ("[[faults]]\nkind = \"noise\"\nonset_s = 10\nsigma_m = ", "sigma_m"),
-        ("[[faults]]\nkind = \"intermittent\"\nonset_s = 10\non_s = 1\noff_s = ", "off_s"),
+        (
+            "[[faults]]\nkind = \"noise\"\nonset_s = 10\nsigma_m = ",
+            "sigma_m",
+        ),
+        (
+            "[[faults]]\nkind = \"intermittent\"\nonset_s = 10\non_s = 1\noff_s = ",
+            "off_s",
+        ),
         ("[params]\nMPC_XY_CRUISE = ", "params.MPC_XY_CRUISE"),
         ("[params]\nEKF2_GPS_CTRL = ", "params.EKF2_GPS_CTRL"),
     ];
@@ -130,22 +172,40 @@ fn inf_and_nan_in_every_float_field_of_a_scenario_are_refused() {
 #[test]
 fn physics_and_sensor_rates_out_of_range_name_the_file() {
     let e = load_err("physics.toml", "physics_hz = 50.0\n");
-    assert!(e.contains("physics_hz") && e.contains("[100, 20000]"), "{e}");
+    assert!(
+        e.contains("physics_hz") && e.contains("[100, 20000]"),
+        "{e}"
+    );
     let e = load_err("physics_fast.toml", "physics_hz = 1e9\n");
-    assert!(e.contains("physics_hz") && e.contains("[100, 20000]"), "{e}");
-    let e = load_err("gps_rate.toml", "physics_hz = 250.0\n[gps]\nrate_hz = 1000.0\n");
+    assert!(
+        e.contains("physics_hz") && e.contains("[100, 20000]"),
+        "{e}"
+    );
+    let e = load_err(
+        "gps_rate.toml",
+        "physics_hz = 250.0\n[gps]\nrate_hz = 1000.0\n",
+    );
     assert!(e.contains("gps.rate_hz") && e.contains("(0, 250]"), "{e}");
 }
 
 #[test]
 fn fault_onsets_and_periods_out_of_range_are_refused_in_a_scenario() {
-    let e = load_err("late.toml", "[[faults]]\nkind = \"dropout\"\nonset_s = 1e300\n");
-    assert!(e.contains("faults[0]") && e.contains("onset_s") && e.contains("[0, 1e6]"), "{e}");
+    let e = load_err(
+        "late.toml",
+        "[[faults]]\nkind = \"dropout\"\nonset_s = 1e300\n",
+    );
+    assert!(
+        e.contains("faults[0]") && e.contains("onset_s") && e.contains("[0, 1e6]"),
+        "{e}"
+    );
     let e = load_err(
         "fast.toml",
         "[[faults]]\nkind = \"intermittent\"\nonset_s = 10\noff_s = 1e-9\non_s = 1e-9\n",
     );
-    assert!(e.contains("faults[0]") && e.contains("off_s") && e.contains("physics step"), "{e}");
+    assert!(
+        e.contains("faults[0]") && e.contains("off_s") && e.contains("physics step"),
+        "{e}"
+    );
     // One physics step (250 Hz: 4 ms) is enough.
     let p = write_scenario(
         "step.toml",
@@ -157,14 +217,20 @@ fn fault_onsets_and_periods_out_of_range_are_refused_in_a_scenario() {
 #[test]
 fn fault_flags_out_of_range_are_refused_naming_the_flag() {
     let cases: &[(&str, &[&str])] = &[
-        ("dropout@1e300", &["--fault", "dropout@1e300", "onset_s", "[0, 1e6]"]),
+        (
+            "dropout@1e300",
+            &["--fault", "dropout@1e300", "onset_s", "[0, 1e6]"],
+        ),
         ("dropout@inf", &["--fault", "onset_s"]),
         ("dropout@nan", &["--fault", "onset_s"]),
         (
             "intermittent:1e-9,1e-9@10",
             &["--fault", "off_s", "physics step", "0.004"],
         ),
-        ("intermittent:1,1e-9@10", &["--fault", "on_s", "physics step"]),
+        (
+            "intermittent:1,1e-9@10",
+            &["--fault", "on_s", "physics step"],
+        ),
     ];
     for (spec, needles) in cases {
         for cmd in ["sim", "fly"] {
@@ -175,7 +241,10 @@ fn fault_flags_out_of_range_are_refused_naming_the_flag() {
             let (code, _, err) = rcaapf(&args);
             assert_eq!(code, 2, "{cmd} --fault {spec}: {err}");
             for n in *needles {
-                assert!(err.contains(n), "{cmd} --fault {spec}: {n:?} not in {err:?}");
+                assert!(
+                    err.contains(n),
+                    "{cmd} --fault {spec}: {n:?} not in {err:?}"
+                );
             }
             assert!(!err.contains("panicked"), "{err}");
         }

@@ -42,7 +42,9 @@ pub enum PlanError {
     #[error("field `{field}`: {reason}")]
     Field { field: String, reason: String },
     /// A list longer than a MAVLink MISSION_COUNT can announce.
-    #[error("field `{field}`: {count} items, more than the {max} a MAVLink MISSION_COUNT can carry")]
+    #[error(
+        "field `{field}`: {count} items, more than the {max} a MAVLink MISSION_COUNT can carry"
+    )]
     TooManyItems {
         field: &'static str,
         count: usize,

@@ -131,7 +131,10 @@ fn check_nonneg(name: &str, v: f64) -> Result<(), ScenarioError> {
     if v.is_finite() && v >= 0.0 {
         Ok(())
     } else {
-        Err(field(name, format!("must be a finite number >= 0, got {v}")))
+        Err(field(
+            name,
+            format!("must be a finite number >= 0, got {v}"),
+        ))
     }
 }
 
@@ -163,7 +166,12 @@ impl Scenario {
 
     fn validate(&self) -> Result<(), ScenarioError> {
         let physics = crate::runner::PHYSICS_HZ_RANGE;
-        check_in("physics_hz", self.physics_hz, *physics.start(), *physics.end())?;
+        check_in(
+            "physics_hz",
+            self.physics_hz,
+            *physics.start(),
+            *physics.end(),
+        )?;
         check_positive("max_duration_s", self.max_duration_s)?;
         check_in("initial_yaw_deg", self.initial_yaw_deg, -360.0, 360.0)?;
         self.airframe
