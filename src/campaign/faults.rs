@@ -630,6 +630,23 @@ pub fn csv_row(r: &RunResult, scenario_name: &str) -> String {
     )
 }
 
+impl From<&RunResult> for FaultOutcome {
+    fn from(r: &RunResult) -> Self {
+        FaultOutcome {
+            kind: r.spec.kind.name().to_string(),
+            run: r.spec.run,
+            recovery: r.spec.recovery,
+            magnitude: r.spec.magnitude,
+            reached_goal: r.report.reached_goal,
+            collision: r.collision(),
+            outcome: r.report.summary.outcome.clone(),
+            detection_delay_s: r.report.detection_delay_s,
+            nav_rmse_m: r.report.nav_rmse_m,
+            wall_s: r.wall_s,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -70,24 +70,6 @@ impl FaultOutcome {
     }
 }
 
-#[cfg(feature = "sim")]
-impl From<&crate::campaign::faults::RunResult> for FaultOutcome {
-    fn from(r: &crate::campaign::faults::RunResult) -> Self {
-        FaultOutcome {
-            kind: r.spec.kind.name().to_string(),
-            run: r.spec.run,
-            recovery: r.spec.recovery,
-            magnitude: r.spec.magnitude,
-            reached_goal: r.report.reached_goal,
-            collision: r.collision(),
-            outcome: r.report.summary.outcome.clone(),
-            detection_delay_s: r.report.detection_delay_s,
-            nav_rmse_m: r.report.nav_rmse_m,
-            wall_s: r.wall_s,
-        }
-    }
-}
-
 /// One planner's run on a Table 1 world, stored.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PlannerRecord {

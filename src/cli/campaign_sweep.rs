@@ -17,7 +17,7 @@ use crate::campaign::records::FaultOutcome;
 use crate::campaign::shard;
 use crate::campaign::sweep::{self, SweepRow};
 use crate::campaign::{merge as cm, summary};
-use crate::cli::campaign::{fault_config, fly_faults, progress_bar, shard_of, FaultDrawArgs};
+use crate::cli::campaign_run::{fault_config, fly_faults, progress_bar, shard_of, FaultDrawArgs};
 
 const SHARD_HELP: &str = "Fly shard K of N (0-based, 0 <= K < N) of every point: the jobs are \
 all (point, draw) pairs, and the shard takes those whose draw (the run) has run mod N = K. \

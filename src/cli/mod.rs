@@ -8,6 +8,7 @@ pub mod bench_fly;
 #[cfg(feature = "sim")]
 pub mod bench_mavlink;
 pub mod campaign;
+pub mod campaign_run;
 #[cfg(feature = "sim")]
 pub mod campaign_sweep;
 pub mod companion;
