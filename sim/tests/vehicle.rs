@@ -327,6 +327,8 @@ fn parameters_round_trip_with_types_and_bytewise_int32() {
         target_system: 1,
         target_component: 0,
     }));
+    // The list is paced (200 per second): all of it within the second.
+    g.run(1.0);
     let all = values(&mut g);
     assert!(all.len() >= 60 && all.iter().all(|p| p.3 as usize == all.len()));
     for name in [

@@ -140,6 +140,8 @@ pub struct VehicleEndpoint {
     /// Per link: whether the RSS readings go out on it (SET_MESSAGE_INTERVAL(52600, -1) turns
     /// them off for the link that asks, as PX4's streams are per link).
     rss_enabled: Vec<bool>,
+    /// Per link: the parameter list transfer running on it ([`params`]).
+    param_lists: Vec<Option<params::ParamList>>,
     outbox: VecDeque<Outgoing>,
     pub stats: LinkStats,
     pub failure: FailureParams,
@@ -229,6 +231,7 @@ impl VehicleEndpoint {
             sent_len: 0,
             spare: Vec::new(),
             rss_enabled: vec![true; links.max(1)],
+            param_lists: vec![None; links.max(1)],
             outbox: VecDeque::new(),
             stats: LinkStats::default(),
             failure: FailureParams::default(),
@@ -380,6 +383,7 @@ impl VehicleEndpoint {
         if now.0 >= self.streams_due_us {
             self.poll_streams(sim, now);
         }
+        self.poll_param_lists(sim, now);
         let all = self.rss_enabled.iter().all(|e| *e);
         if self.rss_enabled.iter().any(|e| *e) {
             for i in 0..sim.new_rss().len() {

@@ -8,13 +8,69 @@ use crate::params::{ParamInfo, ParamTable, ParamType, ParamValue};
 use crate::runner::Simulation;
 use crate::time::SimTime;
 
+/// Interval between two PARAM_VALUEs of a list transfer on one link: 200 per second, a
+/// 71-parameter list in 0.36 s. PX4 paces its list the same way (a few per send tick, bounded
+/// by the link's bandwidth) rather than queueing it at once.
+pub(super) const PARAM_LIST_INTERVAL_US: u64 = 5_000;
+/// Most PARAM_VALUEs of a list transfer sent in one poll when polls come late.
+const PARAM_LIST_BURST_MAX: usize = 4;
+
+/// A parameter list transfer running on one link: the next index to send and when.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) struct ParamList {
+    next_index: usize,
+    next_us: u64,
+}
+
 impl VehicleEndpoint {
-    /// PARAM_REQUEST_LIST: every parameter's PARAM_VALUE on `link`.
+    /// PARAM_REQUEST_LIST: starts a paced transfer of every parameter's PARAM_VALUE on `link`
+    /// (sent from [`Self::poll_param_lists`]). One transfer per link: the PARAM_VALUEs go to
+    /// everyone on the link whoever asked (any sysid/compid), so a request while one runs
+    /// restarts it from index 0, keeping its pace, instead of adding another.
     pub(super) fn param_request_list(&mut self, sim: &Simulation, link: usize) {
-        let now = sim.time();
+        let now = sim.time().0;
+        let Some(slot) = self.param_lists.get_mut(link) else {
+            return;
+        };
+        let next_us = slot.map_or(now, |l| l.next_us);
+        *slot = Some(ParamList {
+            next_index: 0,
+            next_us,
+        });
+    }
+
+    /// Sends the PARAM_VALUEs of the running list transfers that are due: one every
+    /// [`PARAM_LIST_INTERVAL_US`] per link, at most [`PARAM_LIST_BURST_MAX`] per poll.
+    pub(super) fn poll_param_lists(&mut self, sim: &Simulation, now: SimTime) {
+        if self.param_lists.iter().all(Option::is_none) {
+            return;
+        }
         let infos = self.param_infos(sim);
-        for (i, info) in infos.iter().enumerate() {
-            self.param_value(sim, now, Some(link), info, i, infos.len());
+        for link in 0..self.param_lists.len() {
+            let mut sent = 0;
+            while let Some(mut l) = self.param_lists[link] {
+                if l.next_index >= infos.len() {
+                    self.param_lists[link] = None;
+                    break;
+                }
+                if l.next_us > now.0 || sent >= PARAM_LIST_BURST_MAX {
+                    break;
+                }
+                self.param_value(
+                    sim,
+                    now,
+                    Some(link),
+                    &infos[l.next_index],
+                    l.next_index,
+                    infos.len(),
+                );
+                sent += 1;
+                l.next_index += 1;
+                // Late polls do not build up a backlog to send in one burst later.
+                l.next_us = (l.next_us + PARAM_LIST_INTERVAL_US)
+                    .max(now.0.saturating_sub(PARAM_LIST_INTERVAL_US));
+                self.param_lists[link] = Some(l);
+            }
         }
     }
 
