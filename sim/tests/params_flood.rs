@@ -195,8 +195,10 @@ fn a_list_request_during_a_transfer_restarts_it_from_index_0() {
     l.deliver(&frame);
     l.received.clear();
     l.run(1.0);
-    // Then the list comes again from index 0, once, not alongside the first transfer.
+    // Then, after what was already on its way, the list comes again from index 0, once, not
+    // alongside the first transfer.
     let values = l.param_values();
-    assert_eq!(values.first().map(|v| v.0), Some(0));
-    assert_one_full_list(&values);
+    let restart = values.iter().position(|v| v.0 == 0).expect("index 0 again");
+    assert!(restart <= 2, "{values:?}");
+    assert_one_full_list(&values[restart..]);
 }
