@@ -7,7 +7,7 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
-use common::{output, scratch_dir};
+use common::{csv_without, output, scratch_dir};
 
 /// A small fault campaign: 7 draws of two kinds, with and without recovery (28 missions).
 const FAULTS: &[&str] = &[
@@ -39,45 +39,9 @@ fn with_seed<'a>(args: &[&'a str], seed: &'a str) -> Vec<&'a str> {
 /// Columns that hold wall-clock timings.
 const WALL_COLUMNS: &[&str] = &["wall_ms", "compute_ms"];
 
-/// One CSV line split at the commas outside quotes.
-fn cells(line: &str) -> Vec<String> {
-    let (mut out, mut cur, mut quoted) = (Vec::new(), String::new(), false);
-    for c in line.chars() {
-        match c {
-            '"' => {
-                quoted = !quoted;
-                cur.push(c);
-            }
-            ',' if !quoted => out.push(std::mem::take(&mut cur)),
-            _ => cur.push(c),
-        }
-    }
-    out.push(cur);
-    out
-}
-
 /// The CSV at `path` with the wall-clock columns cut.
 fn csv_cut(path: &Path) -> String {
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let mut lines = text.lines();
-    let header = cells(lines.next().expect("a header"));
-    let keep: Vec<usize> = (0..header.len())
-        .filter(|&i| !WALL_COLUMNS.contains(&header[i].as_str()))
-        .collect();
-    let cut = |l: &str| {
-        let c = cells(l);
-        keep.iter()
-            .map(|&i| c[i].as_str())
-            .collect::<Vec<_>>()
-            .join(",")
-    };
-    let mut out = cut(&header.join(","));
-    out.push('\n');
-    for l in lines {
-        out.push_str(&cut(l));
-        out.push('\n');
-    }
-    out
+    csv_without(path, WALL_COLUMNS)
 }
 
 /// The summary with its wall-clock figures cut: the missions-per-second line, the thread count

@@ -7,7 +7,7 @@ mod common;
 
 use std::path::Path;
 
-use common::{output, scratch_dir};
+use common::{csv_without, output, scratch_dir};
 
 /// The draws of every test: 2 runs of two kinds.
 const DRAWS: &[&str] = &[
@@ -60,39 +60,9 @@ fn sweep_args<'a>(extra: &[&'a str]) -> Vec<&'a str> {
     v
 }
 
-/// One CSV line split at the commas outside quotes.
-fn cells(line: &str) -> Vec<String> {
-    let (mut out, mut cur, mut quoted) = (Vec::new(), String::new(), false);
-    for c in line.chars() {
-        match c {
-            '"' => {
-                quoted = !quoted;
-                cur.push(c);
-            }
-            ',' if !quoted => out.push(std::mem::take(&mut cur)),
-            _ => cur.push(c),
-        }
-    }
-    out.push(cur);
-    out
-}
-
 /// The CSV at `path` without its wall-clock column (`wall_ms`).
 fn csv_cut(path: &Path) -> String {
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let mut lines = text.lines();
-    let header = cells(lines.next().expect("a header"));
-    let keep: Vec<usize> = (0..header.len())
-        .filter(|&i| header[i] != "wall_ms")
-        .collect();
-    let mut out = String::new();
-    for l in std::iter::once(header.join(",").as_str()).chain(lines) {
-        let c = cells(l);
-        let kept: Vec<&str> = keep.iter().map(|&i| c[i].as_str()).collect();
-        out.push_str(&kept.join(","));
-        out.push('\n');
-    }
-    out
+    csv_without(path, &["wall_ms"])
 }
 
 /// The printed table without the wall-clock line.

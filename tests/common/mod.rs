@@ -1,5 +1,5 @@
 //! Shared fixtures of the integration tests: the `rcaapf` binary, the shipped scenarios of
-//! `mission_plans/`, scratch directories, a unit normal draw, and (in [`process`]) child
+//! `mission_plans/`, scratch directories, a unit normal draw, CSVs with columns cut, and (in [`process`]) child
 //! processes killed on drop and free loopback UDP ports. Each test file uses what it needs.
 
 #![allow(dead_code)]
@@ -71,4 +71,40 @@ pub fn default_scenario() -> rcaapf_sim::runner::SimConfig {
     rcaapf::scenario::load(None)
         .unwrap_or_else(|e| panic!("{e}"))
         .1
+}
+
+/// One CSV line split at the commas outside quotes.
+pub fn csv_cells(line: &str) -> Vec<String> {
+    let (mut out, mut cur, mut quoted) = (Vec::new(), String::new(), false);
+    for c in line.chars() {
+        match c {
+            '"' => {
+                quoted = !quoted;
+                cur.push(c);
+            }
+            ',' if !quoted => out.push(std::mem::take(&mut cur)),
+            _ => cur.push(c),
+        }
+    }
+    out.push(cur);
+    out
+}
+
+/// The CSV at `path` without the columns named in `drop` (e.g. wall-clock timings), a line
+/// per row.
+pub fn csv_without(path: &Path, drop: &[&str]) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut lines = text.lines();
+    let header = csv_cells(lines.next().expect("a header"));
+    let keep: Vec<usize> = (0..header.len())
+        .filter(|&i| !drop.contains(&header[i].as_str()))
+        .collect();
+    let mut out = String::new();
+    for l in std::iter::once(header.join(",").as_str()).chain(lines) {
+        let c = csv_cells(l);
+        let kept: Vec<&str> = keep.iter().map(|&i| c[i].as_str()).collect();
+        out.push_str(&kept.join(","));
+        out.push('\n');
+    }
+    out
 }
