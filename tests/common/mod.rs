@@ -1,6 +1,7 @@
 //! Shared fixtures of the integration tests: the `rcaapf` binary, the shipped scenarios of
-//! `mission_plans/`, scratch directories, a unit normal draw, CSVs with columns cut, and (in [`process`]) child
-//! processes killed on drop and free loopback UDP ports. Each test file uses what it needs.
+//! `mission_plans/`, scratch directories, a unit normal draw, CSVs with columns cut, and (in
+//! [`process`]) child processes killed on drop and free loopback UDP ports. Each test file uses
+//! what it needs.
 
 #![allow(dead_code)]
 
