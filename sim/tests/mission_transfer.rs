@@ -4,15 +4,11 @@
 //! ground station's wall-clock seconds, times the speed in simulated time.
 mod common;
 
+use common::{e, wp_item};
 use mavlink::dialects::common::{self as c, MavMessage as M};
-use num_traits::FromPrimitive;
 use rcaapf_mav::codec::{self, AnyMessage};
 use rcaapf_sim::runner::Simulation;
 use rcaapf_sim::vehicle::endpoint::{EndpointConfig, EndpointConfigError, VehicleEndpoint};
-
-fn e<T: FromPrimitive + Default>(v: u32) -> T {
-    T::from_u32(v).unwrap_or_default()
-}
 
 /// A ground station on link 0 that sees every mission-protocol reply (nothing is lost unless
 /// a test throws it away).
@@ -126,28 +122,6 @@ fn count(n: u16) -> M {
         mission_type: e(0),
         opaque_id: 0,
     })
-}
-
-fn wp_item(seq: u16, north: f64, east: f64, alt: f32) -> c::MISSION_ITEM_INT_DATA {
-    let g = rcaapf_mav::geo::LocalFrame::new(common::home())
-        .to_geo(nalgebra::Vector3::new(north, east, 0.0));
-    c::MISSION_ITEM_INT_DATA {
-        param1: 0.0,
-        param2: 1.0,
-        param3: 0.0,
-        param4: f32::NAN,
-        x: (g.lat_deg * 1e7).round() as i32,
-        y: (g.lon_deg * 1e7).round() as i32,
-        z: alt,
-        seq,
-        command: c::MavCmd::MAV_CMD_NAV_WAYPOINT,
-        target_system: 1,
-        target_component: 1,
-        frame: e(6),
-        current: 0,
-        autocontinue: 1,
-        mission_type: c::MavMissionType::MAV_MISSION_TYPE_MISSION,
-    }
 }
 
 fn items(n: u16) -> Vec<c::MISSION_ITEM_INT_DATA> {

@@ -3,6 +3,7 @@
 //! garbage, and a mission flown over MAVLink.
 mod common;
 
+use common::{e, wp_item};
 use mavlink::dialects::common::{self as c, MavMessage as M};
 use num_traits::FromPrimitive;
 use rcaapf_mav::codec::{self, AnyMessage};
@@ -15,10 +16,6 @@ struct Gcs {
     ep: VehicleEndpoint,
     seq: u8,
     inbox: Vec<AnyMessage>,
-}
-
-fn e<T: FromPrimitive + Default>(v: u32) -> T {
-    T::from_u32(v).unwrap_or_default()
 }
 
 impl Gcs {
@@ -163,28 +160,6 @@ impl Gcs {
         assert_eq!(acks.len(), 1, "exactly one ack for command {cmd}: {acks:?}");
         assert_eq!(acks[0].0, cmd);
         acks[0].1
-    }
-}
-
-fn wp_item(seq: u16, north: f64, east: f64, alt: f32) -> c::MISSION_ITEM_INT_DATA {
-    let g = rcaapf_mav::geo::LocalFrame::new(common::home())
-        .to_geo(nalgebra::Vector3::new(north, east, 0.0));
-    c::MISSION_ITEM_INT_DATA {
-        param1: 0.0,
-        param2: 1.0,
-        param3: 0.0,
-        param4: f32::NAN,
-        x: (g.lat_deg * 1e7).round() as i32,
-        y: (g.lon_deg * 1e7).round() as i32,
-        z: alt,
-        seq,
-        command: c::MavCmd::MAV_CMD_NAV_WAYPOINT,
-        target_system: 1,
-        target_component: 1,
-        frame: e(6),
-        current: 0,
-        autocontinue: 1,
-        mission_type: c::MavMissionType::MAV_MISSION_TYPE_MISSION,
     }
 }
 

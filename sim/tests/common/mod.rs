@@ -65,3 +65,37 @@ pub fn takeoff(sim: &mut Simulation, alt_m: f64, settle_s: f64) {
     let t0 = sim.time().as_secs_f64();
     run_until(sim, t0 + alt_m / 1.5 + 3.0 + settle_s, |_| {});
 }
+
+/// The MAVLink enum of value `v` (its default when `v` is none of its values).
+pub fn e<T: num_traits::FromPrimitive + Default>(v: u32) -> T {
+    T::from_u32(v).unwrap_or_default()
+}
+
+/// A MISSION_ITEM_INT waypoint `seq` at (`north`, `east`) m of [`home`] and `alt` m above it
+/// (MAV_FRAME_GLOBAL_RELATIVE_ALT_INT), addressed to the autopilot (1, 1).
+pub fn wp_item(
+    seq: u16,
+    north: f64,
+    east: f64,
+    alt: f32,
+) -> mavlink::dialects::common::MISSION_ITEM_INT_DATA {
+    use mavlink::dialects::common as c;
+    let g = LocalFrame::new(home()).to_geo(Vector3::new(north, east, 0.0));
+    c::MISSION_ITEM_INT_DATA {
+        param1: 0.0,
+        param2: 1.0,
+        param3: 0.0,
+        param4: f32::NAN,
+        x: (g.lat_deg * 1e7).round() as i32,
+        y: (g.lon_deg * 1e7).round() as i32,
+        z: alt,
+        seq,
+        command: c::MavCmd::MAV_CMD_NAV_WAYPOINT,
+        target_system: 1,
+        target_component: 1,
+        frame: e(6),
+        current: 0,
+        autocontinue: 1,
+        mission_type: c::MavMissionType::MAV_MISSION_TYPE_MISSION,
+    }
+}
