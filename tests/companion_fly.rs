@@ -252,3 +252,25 @@ fn a_lost_fix_gets_its_grace_and_a_returning_one_restarts_the_monitor() {
     assert!(readmit > det && t("source_switched").is_some_and(|s| s >= det));
     assert!(report.reached_goal, "{report:?}");
 }
+
+#[test]
+fn the_monitor_table_of_the_settings_file_reaches_the_live_monitor() {
+    // Every test off: the 25 m offset of the default scenario goes unreported.
+    let off = rcaapf::companion::config::parse(
+        "[monitor.tests]\ngate = false\ncusum = false\nfreeze = false\nrss = false\n\
+         dropout = false\nvelocity_step = false\n",
+    )
+    .expect("valid settings");
+    let (report, logs) = fly(default_scenario(), off, 10.0, 0.0, false).expect("flies");
+    assert!(report.detection_delay_s.is_none(), "{:?}", names(&logs.events));
+    assert!(first_event_s(&logs, "fault_detected").is_none());
+    // The gate alone still catches it on the first faulty fix.
+    let gate_only = rcaapf::companion::config::parse(
+        "[monitor.tests]\ncusum = false\nfreeze = false\nrss = false\ndropout = false\n\
+         velocity_step = false\n",
+    )
+    .expect("valid settings");
+    let (report, _) = fly(default_scenario(), gate_only, 10.0, 0.0, false).expect("flies");
+    let delay = report.detection_delay_s.expect("detected by the gate");
+    assert!(delay < 0.5, "gate alone: {delay} s");
+}

@@ -54,11 +54,15 @@
 //! drag_gust_tau_s = 4.0
 //! bcoef_rel_sigma = 0.15   # trust in the vehicle's EKF2_BCOEF_X as the drag prior
 //! ```
+//!
+//! The `[monitor]` table (false-alarm targets, windows, which tests run) is described in
+//! [`super::config_monitor`].
 
 use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
+use super::config_monitor::{self, MonitorSection};
 use super::CompanionConfig;
 use crate::localize::nav::{DragParams, InsParams, LosMixture, NavParams};
 
@@ -82,6 +86,7 @@ struct File {
     autopilot_system_id: Option<u8>,
     autopilot_component_id: Option<u8>,
     clock_jump_max_s: Option<f64>,
+    monitor: Option<MonitorSection>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -172,7 +177,7 @@ fn keyed(key: &str, message: &str) -> String {
 }
 
 /// The allowed range of a number.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Range {
     /// Finite and > 0.
     Positive,
@@ -182,6 +187,18 @@ pub enum Range {
     TiltDeg,
     /// A MAVLink system or component id of one sender: 1 to 255 (0 is broadcast).
     MavId,
+    /// A probability in (0, 1).
+    Probability,
+    /// A fraction in (0, 1].
+    UnitFraction,
+    /// Finite and > 1.
+    AboveOne,
+    /// Finite and above the bound.
+    Above(f64),
+    /// The degree of a polynomial trend: 1 or 2.
+    TrendDegree,
+    /// A whole number of samples, 1 to 1000.
+    Count,
 }
 
 impl Range {
@@ -191,23 +208,38 @@ impl Range {
             Range::NonNegative => v.is_finite() && v >= 0.0,
             Range::TiltDeg => v > 0.0 && v <= 90.0,
             Range::MavId => (1.0..=255.0).contains(&v),
+            Range::Probability => v > 0.0 && v < 1.0,
+            Range::UnitFraction => v > 0.0 && v <= 1.0,
+            Range::AboveOne => v.is_finite() && v > 1.0,
+            Range::Above(b) => v.is_finite() && v > b,
+            Range::TrendDegree => v == 1.0 || v == 2.0,
+            Range::Count => (1.0..=1000.0).contains(&v) && v.fract() == 0.0,
         }
     }
 }
 
 impl std::fmt::Display for Range {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if let Range::Above(b) = self {
+            return write!(f, "a finite number > {b}");
+        }
         f.write_str(match self {
             Range::Positive => "a finite number > 0",
             Range::NonNegative => "a finite number >= 0",
             Range::TiltDeg => "in (0, 90]",
             Range::MavId => "an id in 1..=255",
+            Range::Probability => "in (0, 1)",
+            Range::UnitFraction => "in (0, 1]",
+            Range::AboveOne => "a finite number > 1",
+            Range::Above(_) => unreachable!("written above"),
+            Range::TrendDegree => "1 or 2",
+            Range::Count => "an integer in 1..=1000",
         })
     }
 }
 
 /// `v` if `range` allows it, else the error naming `key`.
-fn check(key: &'static str, range: Range, v: f64) -> Result<f64, ParseError> {
+pub(super) fn check(key: &'static str, range: Range, v: f64) -> Result<f64, ParseError> {
     if range.contains(v) {
         Ok(v)
     } else {
@@ -438,6 +470,9 @@ pub fn parse(text: &str) -> Result<CompanionConfig, ParseError> {
             }
             cfg.recovery_nav = Some(p);
         }
+    }
+    if let Some(m) = f.monitor {
+        config_monitor::apply(m, &mut cfg.monitor)?;
     }
     Ok(cfg)
 }

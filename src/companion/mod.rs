@@ -26,6 +26,7 @@
 //! event log ([`Companion::drain_events`]).
 
 pub mod config;
+mod config_monitor;
 mod events;
 mod inbound;
 pub mod link;

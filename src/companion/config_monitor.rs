@@ -1,0 +1,295 @@
+//! The `[monitor]` part of the companion's settings file: the GPS monitor's false-alarm
+//! targets, windows and which tests run ([`MonitorParams`]). Every key is optional and
+//! overrides [`MonitorParams::default`].
+//!
+//! ```toml
+//! [monitor]
+//! gate_p_false_alarm = 1e-9     # per fix, the chi-square innovation gate
+//! cusum_k = 0.5                 # CUSUM reference, innovation sigmas
+//! cusum_arl0_fixes = 1e9        # in-control run length of each one-sided CUSUM, fixes
+//! hold_fraction = 0.8           # fixes are held from fusion above this part of the threshold
+//! dropout_timeout_s = 0.5       # no fix for this long is a dropout
+//! warmup_s = 10.0               # tests armed this long after the first fix
+//! rewind_margin_s = 0.5         # the rewind starts this long before the estimated onset
+//! history_s = 30.0              # history kept for the rewind
+//!
+//! [monitor.tests]               # which tests run
+//! gate = true
+//! cusum = true
+//! freeze = true
+//! rss = true                    # GPS against the RSS fixes of the base stations
+//! dropout = true
+//! velocity_step = true          # GPS velocity against the IMU-integrated velocity
+//!
+//! [monitor.rss]
+//! min_interval_s = 2.0          # one RSS fix used per this long
+//! inflation = 4.0               # on the RSS fix covariance
+//! reference = 4.0               # CUSUM reference on the NIS (chi-square 2 dof, mean 2)
+//! threshold = 40.0              # CUSUM threshold
+//!
+//! [monitor.velocity_step]
+//! window_s = 8.0
+//! p_false_alarm = 1e-7          # per fix, split over the candidate change times
+//! accel_noise_m_s2_sqrt_hz = 0.02
+//! accel_sample_sigma_m_s2 = 0.3
+//! trend_degree = 2              # 1 or 2
+//! min_height_m = 5.0
+//!
+//! [monitor.freeze]
+//! window_s = 1.0
+//! p_false_alarm = 1e-9
+//! min_repeats = 2
+//! min_motion_sigma = 5.0
+//! min_motion_m = 0.2
+//! ```
+
+use serde::Deserialize;
+
+use super::config::{check, ParseError, Range};
+use crate::detect::monitor::MonitorParams;
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct MonitorSection {
+    gate_p_false_alarm: Option<f64>,
+    cusum_k: Option<f64>,
+    cusum_arl0_fixes: Option<f64>,
+    hold_fraction: Option<f64>,
+    dropout_timeout_s: Option<f64>,
+    warmup_s: Option<f64>,
+    rewind_margin_s: Option<f64>,
+    history_s: Option<f64>,
+    tests: Option<Tests>,
+    rss: Option<Rss>,
+    velocity_step: Option<VelocityStep>,
+    freeze: Option<Freeze>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Tests {
+    gate: Option<bool>,
+    cusum: Option<bool>,
+    freeze: Option<bool>,
+    rss: Option<bool>,
+    dropout: Option<bool>,
+    velocity_step: Option<bool>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Rss {
+    min_interval_s: Option<f64>,
+    inflation: Option<f64>,
+    reference: Option<f64>,
+    threshold: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct VelocityStep {
+    window_s: Option<f64>,
+    p_false_alarm: Option<f64>,
+    accel_noise_m_s2_sqrt_hz: Option<f64>,
+    accel_sample_sigma_m_s2: Option<f64>,
+    trend_degree: Option<f64>,
+    min_height_m: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Freeze {
+    window_s: Option<f64>,
+    p_false_alarm: Option<f64>,
+    min_repeats: Option<f64>,
+    min_motion_sigma: Option<f64>,
+    min_motion_m: Option<f64>,
+}
+
+/// Writes `v` (checked against `range`, named `key`) through `set` when it is given.
+fn set(
+    v: Option<f64>,
+    key: &'static str,
+    range: Range,
+    mut put: impl FnMut(f64),
+) -> Result<(), ParseError> {
+    if let Some(v) = v {
+        put(check(key, range, v)?);
+    }
+    Ok(())
+}
+
+/// The `[monitor]` part over `p`.
+///
+/// # Errors
+/// A value outside its range, naming its key (`monitor.rss.threshold`, ...).
+pub(super) fn apply(s: MonitorSection, p: &mut MonitorParams) -> Result<(), ParseError> {
+    use Range::{Count, NonNegative, Positive, Probability, TrendDegree, UnitFraction};
+    set(s.gate_p_false_alarm, "monitor.gate_p_false_alarm", Probability, |v| {
+        p.gate.p_false_alarm = v
+    })?;
+    set(s.cusum_k, "monitor.cusum_k", Positive, |v| p.cusum_k = v)?;
+    set(s.cusum_arl0_fixes, "monitor.cusum_arl0_fixes", Range::AboveOne, |v| {
+        p.cusum_arl0_fixes = v
+    })?;
+    set(s.hold_fraction, "monitor.hold_fraction", UnitFraction, |v| {
+        p.hold_fraction = v
+    })?;
+    set(s.dropout_timeout_s, "monitor.dropout_timeout_s", Positive, |v| {
+        p.dropout_timeout_s = v
+    })?;
+    set(s.warmup_s, "monitor.warmup_s", NonNegative, |v| p.warmup_s = v)?;
+    set(s.rewind_margin_s, "monitor.rewind_margin_s", NonNegative, |v| {
+        p.rewind_margin_s = v
+    })?;
+    set(s.history_s, "monitor.history_s", Positive, |v| p.history_s = v)?;
+    if let Some(t) = s.tests {
+        let e = &mut p.enabled;
+        for (v, field) in [
+            (t.gate, &mut e.gate),
+            (t.cusum, &mut e.cusum),
+            (t.freeze, &mut e.freeze),
+            (t.rss, &mut e.rss),
+            (t.dropout, &mut e.dropout),
+            (t.velocity_step, &mut e.velocity_step),
+        ] {
+            if let Some(v) = v {
+                *field = v;
+            }
+        }
+    }
+    if let Some(r) = s.rss {
+        let q = &mut p.rss;
+        set(r.min_interval_s, "monitor.rss.min_interval_s", NonNegative, |v| {
+            q.min_interval_s = v
+        })?;
+        set(r.inflation, "monitor.rss.inflation", Positive, |v| q.inflation = v)?;
+        set(r.reference, "monitor.rss.reference", Positive, |v| q.reference = v)?;
+        set(r.threshold, "monitor.rss.threshold", Positive, |v| q.threshold = v)?;
+    }
+    if let Some(r) = s.velocity_step {
+        let q = &mut p.velocity_step;
+        set(r.window_s, "monitor.velocity_step.window_s", Positive, |v| {
+            q.window_s = v
+        })?;
+        set(r.p_false_alarm, "monitor.velocity_step.p_false_alarm", Probability, |v| {
+            q.p_false_alarm = v
+        })?;
+        set(
+            r.accel_noise_m_s2_sqrt_hz,
+            "monitor.velocity_step.accel_noise_m_s2_sqrt_hz",
+            Positive,
+            |v| q.accel_noise_m_s2_sqrt_hz = v,
+        )?;
+        set(
+            r.accel_sample_sigma_m_s2,
+            "monitor.velocity_step.accel_sample_sigma_m_s2",
+            NonNegative,
+            |v| q.accel_sample_sigma_m_s2 = v,
+        )?;
+        set(r.trend_degree, "monitor.velocity_step.trend_degree", TrendDegree, |v| {
+            q.trend_degree = v as usize
+        })?;
+        set(r.min_height_m, "monitor.velocity_step.min_height_m", NonNegative, |v| {
+            q.min_height_m = v
+        })?;
+        // The fit needs candidates after the change inside the window.
+        if q.window_s <= q.max_after_s {
+            return Err(ParseError::OutOfRange {
+                key: "monitor.velocity_step.window_s",
+                range: Range::Above(q.max_after_s),
+                value: q.window_s,
+            });
+        }
+    }
+    if let Some(r) = s.freeze {
+        let q = &mut p.freeze;
+        set(r.window_s, "monitor.freeze.window_s", Positive, |v| q.window_s = v)?;
+        set(r.p_false_alarm, "monitor.freeze.p_false_alarm", Probability, |v| {
+            q.p_false_alarm = v
+        })?;
+        set(r.min_repeats, "monitor.freeze.min_repeats", Count, |v| {
+            q.min_repeats = v as usize
+        })?;
+        set(r.min_motion_sigma, "monitor.freeze.min_motion_sigma", NonNegative, |v| {
+            q.min_motion_sigma = v
+        })?;
+        set(r.min_motion_m, "monitor.freeze.min_motion_m", NonNegative, |v| {
+            q.min_motion_m = v
+        })?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::config::parse;
+    use super::*;
+
+    #[test]
+    fn monitor_keys_override_the_defaults() {
+        let c = parse(
+            "[monitor]\ncusum_arl0_fixes = 1e7\nwarmup_s = 5.0\n\
+             [monitor.tests]\nrss = false\n\
+             [monitor.rss]\nthreshold = 30.0\n\
+             [monitor.velocity_step]\np_false_alarm = 1e-6\ntrend_degree = 1\n\
+             [monitor.freeze]\nmin_repeats = 3\n",
+        )
+        .expect("valid");
+        let m = c.monitor;
+        let d = MonitorParams::default();
+        assert_eq!(m.cusum_arl0_fixes, 1e7);
+        assert_eq!(m.warmup_s, 5.0);
+        assert!(!m.enabled.rss && m.enabled.gate && m.enabled.velocity_step);
+        assert_eq!(m.rss.threshold, 30.0);
+        assert_eq!(m.rss.inflation, d.rss.inflation);
+        assert_eq!(m.velocity_step.p_false_alarm, 1e-6);
+        assert_eq!(m.velocity_step.trend_degree, 1);
+        assert_eq!(m.freeze.min_repeats, 3);
+        assert_eq!(m.hold_fraction, d.hold_fraction);
+    }
+
+    #[test]
+    fn an_empty_monitor_table_is_the_default() {
+        assert_eq!(parse("[monitor]\n").expect("valid").monitor, MonitorParams::default());
+    }
+
+    #[test]
+    fn monitor_errors_name_the_key_and_the_range() {
+        for (text, message) in [
+            (
+                "[monitor]\ngate_p_false_alarm = 1.5\n",
+                "monitor.gate_p_false_alarm: must be in (0, 1), got 1.5",
+            ),
+            (
+                "[monitor]\ncusum_arl0_fixes = 0.5\n",
+                "monitor.cusum_arl0_fixes: must be a finite number > 1, got 0.5",
+            ),
+            (
+                "[monitor]\nhold_fraction = 0.0\n",
+                "monitor.hold_fraction: must be in (0, 1], got 0",
+            ),
+            (
+                "[monitor.rss]\nthreshold = inf\n",
+                "monitor.rss.threshold: must be a finite number > 0, got inf",
+            ),
+            (
+                "[monitor.velocity_step]\ntrend_degree = 3\n",
+                "monitor.velocity_step.trend_degree: must be 1 or 2, got 3",
+            ),
+            (
+                "[monitor.velocity_step]\nwindow_s = 2.0\n",
+                "monitor.velocity_step.window_s: must be a finite number > 4, got 2",
+            ),
+            (
+                "[monitor.freeze]\nmin_repeats = 1.5\n",
+                "monitor.freeze.min_repeats: must be an integer in 1..=1000, got 1.5",
+            ),
+        ] {
+            let e = parse(text).expect_err(text);
+            assert_eq!(e.to_string(), message, "{text}");
+        }
+        let e = parse("[monitor.tests]\nbaro = true\n").expect_err("unknown test");
+        assert!(e.to_string().starts_with("monitor.tests"), "{e}");
+    }
+}
