@@ -34,6 +34,18 @@ pub enum GpsFault {
         #[serde(default)]
         down_m_s: f64,
     },
+    /// A velocity ramp: the spoofed fix accelerates away at a = (`north_m_s2`, `east_m_s2`,
+    /// `down_m_s2`) until its speed offset reaches `max_speed_m_s`, then drags on at that speed.
+    /// Position and velocity consistent: with T = `max_speed_m_s` / |a| and tau = min(t - t0,
+    /// T), the velocity offset is a tau and the position offset a tau^2 / 2 + a T (t - t0 - tau).
+    Ramp {
+        onset_s: f64,
+        north_m_s2: f64,
+        east_m_s2: f64,
+        #[serde(default)]
+        down_m_s2: f64,
+        max_speed_m_s: f64,
+    },
     /// A spoofer steering the vehicle to a point: the fix is dragged at `speed_m_s` away from
     /// the target (the vehicle, correcting the apparent error, flies towards it) until the drag
     /// equals the vehicle's offset from the target at onset.
@@ -53,6 +65,28 @@ pub enum GpsFault {
     Noise { onset_s: f64, sigma_m: f64 },
     /// Alternating dropout: `off_s` without fix, then `on_s` with it, repeating.
     Intermittent { onset_s: f64, off_s: f64, on_s: f64 },
+}
+
+/// Largest ramp acceleration per axis accepted, m/s^2 (1 g).
+pub const MAX_RAMP_M_S2: f64 = 10.0;
+/// Smallest ramp acceleration accepted (magnitude), m/s^2.
+pub const MIN_RAMP_M_S2: f64 = 1e-4;
+/// Largest ramp speed accepted, m/s.
+pub const MAX_RAMP_SPEED_M_S: f64 = 100.0;
+
+/// The offsets of a velocity ramp `dt_s` after its onset: (position m, velocity m/s), both
+/// along `accel_m_s2`, the speed capped at `max_speed_m_s`.
+pub fn ramp_offsets(
+    accel_m_s2: Vector3<f64>,
+    max_speed_m_s: f64,
+    dt_s: f64,
+) -> (Vector3<f64>, Vector3<f64>) {
+    let a = accel_m_s2.norm();
+    let t_cap_s = max_speed_m_s / a;
+    let tau_s = dt_s.min(t_cap_s);
+    let vel = accel_m_s2 * tau_s;
+    let pos = accel_m_s2 * (0.5 * tau_s * tau_s + t_cap_s * (dt_s - tau_s));
+    (pos, vel)
 }
 
 /// Latest onset accepted (s of simulation time, 11.6 days): later than any flight.
@@ -102,7 +136,7 @@ impl FaultParamError {
 pub enum FaultParseError {
     #[error("fault {0:?}: expected KIND[:P1,P2,...]@ONSET_S, e.g. offset:20,0@60")]
     Syntax(String),
-    #[error("fault {spec:?}: unknown kind {kind:?} (offset, drift, drift_toward, freeze, delay, dropout, noise, intermittent)")]
+    #[error("fault {spec:?}: unknown kind {kind:?} (offset, drift, ramp, drift_toward, freeze, delay, dropout, noise, intermittent)")]
     UnknownKind { spec: String, kind: String },
     #[error("fault {spec:?}: {kind} takes {expected} parameters, got {got}")]
     Arity {
@@ -123,6 +157,7 @@ impl GpsFault {
         match *self {
             GpsFault::Offset { onset_s, .. }
             | GpsFault::Drift { onset_s, .. }
+            | GpsFault::Ramp { onset_s, .. }
             | GpsFault::DriftToward { onset_s, .. }
             | GpsFault::Freeze { onset_s }
             | GpsFault::Delay { onset_s, .. }
@@ -137,6 +172,7 @@ impl GpsFault {
         match self {
             GpsFault::Offset { .. } => "offset",
             GpsFault::Drift { .. } => "drift",
+            GpsFault::Ramp { .. } => "ramp",
             GpsFault::DriftToward { .. } => "drift_toward",
             GpsFault::Freeze { .. } => "freeze",
             GpsFault::Delay { .. } => "delay",
@@ -174,6 +210,39 @@ impl GpsFault {
                 ("east_m_s", east_m_s),
                 ("down_m_s", down_m_s),
             ],
+            GpsFault::Ramp {
+                onset_s,
+                north_m_s2,
+                east_m_s2,
+                down_m_s2,
+                max_speed_m_s,
+            } => {
+                for (param, v) in [
+                    ("north_m_s2", north_m_s2),
+                    ("east_m_s2", east_m_s2),
+                    ("down_m_s2", down_m_s2),
+                ] {
+                    if !(v.is_finite() && v.abs() <= MAX_RAMP_M_S2) {
+                        return Err(FaultParamError::new(param, "in [-10, 10] m/s^2", v));
+                    }
+                }
+                let a = Vector3::new(north_m_s2, east_m_s2, down_m_s2).norm();
+                if a < MIN_RAMP_M_S2 {
+                    return Err(FaultParamError::new(
+                        "acceleration",
+                        "at least 1e-4 m/s^2 in magnitude",
+                        a,
+                    ));
+                }
+                if !(max_speed_m_s > 0.0 && max_speed_m_s <= MAX_RAMP_SPEED_M_S) {
+                    return Err(FaultParamError::new(
+                        "max_speed_m_s",
+                        "in (0, 100] m/s",
+                        max_speed_m_s,
+                    ));
+                }
+                vec![("onset_s", onset_s)]
+            }
             GpsFault::DriftToward {
                 onset_s,
                 target_north_m,
@@ -273,7 +342,7 @@ impl GpsFault {
     }
 
     /// Parses the command-line form `KIND[:P1,P2,...]@ONSET_S`:
-    /// `offset:N,E[,D]`, `drift:VN,VE[,VD]`, `drift_toward:N,E,SPEED`, `freeze`, `delay:T`,
+    /// `offset:N,E[,D]`, `drift:VN,VE[,VD]`, `ramp:AN,AE[,AD],VMAX`, `drift_toward:N,E,SPEED`, `freeze`, `delay:T`,
     /// `dropout`, `noise:SIGMA`, `intermittent:OFF,ON`.
     ///
     /// # Errors
@@ -314,6 +383,21 @@ impl GpsFault {
                 down_m_s: a(2),
             },
             ("drift", _) => return Err(arity("2 or 3")),
+            ("ramp", 3) => GpsFault::Ramp {
+                onset_s,
+                north_m_s2: a(0),
+                east_m_s2: a(1),
+                down_m_s2: 0.0,
+                max_speed_m_s: a(2),
+            },
+            ("ramp", 4) => GpsFault::Ramp {
+                onset_s,
+                north_m_s2: a(0),
+                east_m_s2: a(1),
+                down_m_s2: a(2),
+                max_speed_m_s: a(3),
+            },
+            ("ramp", _) => return Err(arity("3 or 4")),
             ("drift_toward", 3) => GpsFault::DriftToward {
                 onset_s,
                 target_north_m: a(0),
@@ -480,6 +564,22 @@ impl GpsFaultInjector {
                     let v = Vector3::new(*north_m_s, *east_m_s, *down_m_s);
                     s.pos_ned_m += v * dt;
                     s.vel_ned_m_s += v;
+                    s
+                }),
+                (
+                    GpsFault::Ramp {
+                        north_m_s2,
+                        east_m_s2,
+                        down_m_s2,
+                        max_speed_m_s,
+                        ..
+                    },
+                    _,
+                ) => out.map(|mut s| {
+                    let a = Vector3::new(*north_m_s2, *east_m_s2, *down_m_s2);
+                    let (dp, dv) = ramp_offsets(a, *max_speed_m_s, dt);
+                    s.pos_ned_m += dp;
+                    s.vel_ned_m_s += dv;
                     s
                 }),
                 (
@@ -668,6 +768,76 @@ mod tests {
                 src.pos_ned_m
             );
         }
+    }
+
+    #[test]
+    fn ramp_accelerates_to_its_speed_with_position_and_velocity_consistent() {
+        // 0.1 m/s^2 east, capped at 1.5 m/s: the cap is reached 15 s after the onset at 5 s.
+        let f = GpsFault::Ramp {
+            onset_s: 5.0,
+            north_m_s2: 0.0,
+            east_m_s2: 0.1,
+            down_m_s2: 0.0,
+            max_speed_m_s: 1.5,
+        };
+        let out = run(f);
+        for (t, s) in &out {
+            let s = s.unwrap();
+            let dt = (t - 5.0).max(0.0);
+            let (want_p, want_v) = if dt <= 15.0 {
+                (0.05 * dt * dt, 0.1 * dt)
+            } else {
+                (0.05 * 225.0 + 1.5 * (dt - 15.0), 1.5)
+            };
+            let dp = s.pos_ned_m - nominal(*t).pos_ned_m;
+            let dv = s.vel_ned_m_s - nominal(*t).vel_ned_m_s;
+            assert!((dp.y - want_p).abs() < 1e-9 && dp.x.abs() < 1e-12, "t={t} dp={dp:?}");
+            assert!((dv.y - want_v).abs() < 1e-9, "t={t} dv={dv:?}");
+        }
+        // Consistent: the position offset is the integral of the velocity offset.
+        let offset = |i: usize| {
+            let (t, s) = &out[i];
+            (s.unwrap().pos_ned_m - nominal(*t).pos_ned_m).y
+        };
+        let vel = |i: usize| {
+            let (t, s) = &out[i];
+            (s.unwrap().vel_ned_m_s - nominal(*t).vel_ned_m_s).y
+        };
+        for i in 51..399 {
+            let trapezoid = 0.5 * (vel(i) + vel(i + 1)) * 0.1;
+            assert!((offset(i + 1) - offset(i) - trapezoid).abs() < 1e-9, "i={i}");
+        }
+    }
+
+    #[test]
+    fn ramp_parses_and_its_parameters_are_checked() {
+        assert_eq!(
+            GpsFault::parse_cli("ramp:0,0.05,3@60").unwrap(),
+            GpsFault::Ramp {
+                onset_s: 60.0,
+                north_m_s2: 0.0,
+                east_m_s2: 0.05,
+                down_m_s2: 0.0,
+                max_speed_m_s: 3.0,
+            }
+        );
+        assert!(matches!(
+            GpsFault::parse_cli("ramp:0,0,0.02,1@60").unwrap(),
+            GpsFault::Ramp { down_m_s2, .. } if down_m_s2 == 0.02
+        ));
+        for (spec, want) in [
+            ("ramp:0,0,3@60", "acceleration must be at least 1e-4 m/s^2 in magnitude, got 0"),
+            ("ramp:0,0.1,0@60", "max_speed_m_s must be in (0, 100] m/s, got 0"),
+            ("ramp:0,20,1@60", "east_m_s2 must be in [-10, 10] m/s^2, got 20"),
+            ("ramp:0,inf,1@60", "east_m_s2 must be in [-10, 10] m/s^2, got inf"),
+        ] {
+            let e = GpsFault::parse_cli(spec).expect_err(spec).to_string();
+            assert!(e.ends_with(want), "{spec}: {e}");
+        }
+        assert!(matches!(
+            GpsFault::parse_cli("ramp:0.1,1@60"),
+            Err(FaultParseError::Arity { .. })
+        ));
     }
 
     #[test]

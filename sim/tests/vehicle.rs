@@ -7,6 +7,7 @@ use common::{e, wp_item};
 use mavlink::dialects::common::{self as c, MavMessage as M};
 use num_traits::FromPrimitive;
 use rcaapf_mav::codec::{self, AnyMessage};
+use rcaapf_sim::faults::GpsFault;
 use rcaapf_sim::runner::Simulation;
 use rcaapf_sim::vehicle::endpoint::VehicleEndpoint;
 
@@ -875,4 +876,53 @@ fn frames_addressed_to_the_autopilot_are_not_forwarded_to_the_other_links() {
     // forward_message keeps what is addressed to the autopilot itself; the GCS took the
     // companion's ACK for the answer to its own upload)
     assert_eq!(forwarded, vec![(47, 1), (253, 2)]);
+}
+
+#[test]
+fn inject_failure_slow_with_an_acceleration_is_a_ramp_and_wrong_has_a_vertical_part() {
+    let mut g = Gcs::new(vec![]);
+    g.sim.autopilot_mut().params.sys.failure_en = 1;
+    let set = |g: &mut Gcs, name: &str, value: f32| {
+        g.send(M::PARAM_SET(c::PARAM_SET_DATA {
+            param_value: value,
+            target_system: 1,
+            target_component: 1,
+            param_id: name.into(),
+            param_type: e(9),
+        }));
+    };
+    set(&mut g, "SIM_GPS_WRONG_D", -12.0);
+    assert_eq!(g.command(420, [4.0, 4.0, 0.0, 0.0, 0.0, 0.0, 0.0]), 0);
+    set(&mut g, "SIM_GPS_SLOW_N", 0.0);
+    set(&mut g, "SIM_GPS_SLOW_E", 0.6);
+    set(&mut g, "SIM_GPS_SLOW_D", 0.8);
+    set(&mut g, "SIM_GPS_SLOW_ACC", 0.05);
+    assert_eq!(g.command(420, [4.0, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0]), 0);
+    let faults: Vec<GpsFault> = g.sim.faults().faults().cloned().collect();
+    assert!(
+        matches!(faults[0], GpsFault::Offset { down_m, .. } if down_m == -12.0),
+        "{faults:?}"
+    );
+    // A ramp of 0.05 m/s^2 along (0, 0.6, 0.8) up to its 1 m/s.
+    let GpsFault::Ramp {
+        north_m_s2,
+        east_m_s2,
+        down_m_s2,
+        max_speed_m_s,
+        ..
+    } = faults[1]
+    else {
+        panic!("{faults:?}")
+    };
+    assert!((max_speed_m_s - 1.0).abs() < 1e-6, "{max_speed_m_s}");
+    assert!(north_m_s2.abs() < 1e-9);
+    assert!((east_m_s2 - 0.03).abs() < 1e-6 && (down_m_s2 - 0.04).abs() < 1e-6);
+    // SIM_GPS_SLOW_ACC 0: the constant drag.
+    set(&mut g, "SIM_GPS_SLOW_ACC", 0.0);
+    assert_eq!(g.command(420, [4.0, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0]), 0);
+    let last = g.sim.faults().faults().last().cloned();
+    assert!(
+        matches!(last, Some(GpsFault::Drift { down_m_s, .. }) if (down_m_s - 0.8).abs() < 1e-6),
+        "{last:?}"
+    );
 }

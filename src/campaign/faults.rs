@@ -178,6 +178,13 @@ pub fn fault_spec(fault: &GpsFault) -> String {
             east_m_s,
             down_m_s,
         } => format!("drift:{north_m_s},{east_m_s},{down_m_s}@{onset_s}"),
+        GpsFault::Ramp {
+            onset_s,
+            north_m_s2,
+            east_m_s2,
+            down_m_s2,
+            max_speed_m_s,
+        } => format!("ramp:{north_m_s2},{east_m_s2},{down_m_s2},{max_speed_m_s}@{onset_s}"),
         GpsFault::DriftToward {
             onset_s,
             target_north_m,

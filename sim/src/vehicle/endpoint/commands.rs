@@ -24,10 +24,16 @@ crate::params::px4_params_pub! {
         wrong_n_m: f64 = 0.0, "SIM_GPS_WRONG_N", "m", [-10000.0, 10000.0];
         /// `wrong`: offset east (m).
         wrong_e_m: f64 = 25.0, "SIM_GPS_WRONG_E", "m", [-10000.0, 10000.0];
+        /// `wrong`: offset down (m).
+        wrong_d_m: f64 = 0.0, "SIM_GPS_WRONG_D", "m", [-10000.0, 10000.0];
         /// `slow`: drag rate north (m/s).
         slow_n_m_s: f64 = 0.5, "SIM_GPS_SLOW_N", "m/s", [-50.0, 50.0];
         /// `slow`: drag rate east (m/s).
         slow_e_m_s: f64 = 0.0, "SIM_GPS_SLOW_E", "m/s", [-50.0, 50.0];
+        /// `slow`: drag rate down (m/s).
+        slow_d_m_s: f64 = 0.0, "SIM_GPS_SLOW_D", "m/s", [-50.0, 50.0];
+        /// `slow`: above 0, a ramp accelerating at this rate (m/s^2) up to the drag rate; 0: at once.
+        slow_acc_m_s2: f64 = 0.0, "SIM_GPS_SLOW_ACC", "m/s^2", [0.0, 10.0];
         /// `delayed`: the delay T of the paper's fault (s).
         delay_s: f64 = 10.0, "SIM_GPS_DELAY", "s", [0.1, 600.0];
         /// `garbage`: extra position noise (m).
@@ -344,14 +350,29 @@ impl VehicleEndpoint {
                         onset_s,
                         north_m: fp.wrong_n_m,
                         east_m: fp.wrong_e_m,
-                        down_m: 0.0,
+                        down_m: fp.wrong_d_m,
                     },
-                    5 => GpsFault::Drift {
-                        onset_s,
-                        north_m_s: fp.slow_n_m_s,
-                        east_m_s: fp.slow_e_m_s,
-                        down_m_s: 0.0,
-                    },
+                    5 => {
+                        let v = [fp.slow_n_m_s, fp.slow_e_m_s, fp.slow_d_m_s];
+                        let speed_m_s = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+                        if fp.slow_acc_m_s2 > 0.0 && speed_m_s > 0.0 {
+                            let k = fp.slow_acc_m_s2 / speed_m_s;
+                            GpsFault::Ramp {
+                                onset_s,
+                                north_m_s2: v[0] * k,
+                                east_m_s2: v[1] * k,
+                                down_m_s2: v[2] * k,
+                                max_speed_m_s: speed_m_s,
+                            }
+                        } else {
+                            GpsFault::Drift {
+                                onset_s,
+                                north_m_s: v[0],
+                                east_m_s: v[1],
+                                down_m_s: v[2],
+                            }
+                        }
+                    }
                     6 => GpsFault::Delay {
                         onset_s,
                         delay_s: fp.delay_s,

@@ -9,7 +9,7 @@ use crate::runner::Simulation;
 use crate::time::SimTime;
 
 /// Interval between two PARAM_VALUEs of a list transfer on one link: 200 per second, a
-/// 71-parameter list in 0.36 s. PX4 paces its list the same way (a few per send tick, bounded
+/// 74-parameter list in 0.37 s. PX4 paces its list the same way (a few per send tick, bounded
 /// by the link's bandwidth) rather than queueing it at once.
 pub(super) const PARAM_LIST_INTERVAL_US: u64 = 5_000;
 /// Most PARAM_VALUEs of a list transfer sent in one poll when polls come late.
