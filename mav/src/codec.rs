@@ -3,10 +3,10 @@
 //! frames, unknown ids, unknown incompatibility flags) becomes a counted [`DecodeError`],
 //! never a panic.
 //!
-//! Signing is not configured: a MAVLink 2 frame with `MAVLINK_IFLAG_SIGNED` (0x01) is parsed
-//! with its 13-byte signature stepped over unchecked, as an unsigned one. A frame with any
-//! other incompatibility flag set cannot be understood (the specification: drop it) and is
-//! dropped as [`DecodeError::UnknownIncompatFlags`].
+//! A MAVLink 2 frame with `MAVLINK_IFLAG_SIGNED` (0x01) is parsed with its 13-byte signature
+//! stepped over, unchecked here: [`crate::signing`] checks it (on the frame's `raw` bytes)
+//! where signing is on. A frame with any other incompatibility flag set cannot be understood
+//! (the specification: drop it) and is dropped as [`DecodeError::UnknownIncompatFlags`].
 
 use mavlink::dialects::common;
 use mavlink_core::{MavlinkVersion, Message};
@@ -110,6 +110,11 @@ fn lookup(id: u32) -> Option<(Known, u8)> {
     let extra = common::MavMessage::extra_crc(id);
     (extra != 0 || common::MavMessage::default_message_from_id(id).is_some())
         .then_some((Known::Common, extra))
+}
+
+/// The CRC_EXTRA of message `id` in the common or project dialect (None: unknown id).
+pub fn crc_extra(id: u32) -> Option<u8> {
+    lookup(id).map(|(_, extra)| extra)
 }
 
 /// Parses the payload of a message of a known id (`known` from [`lookup`]).
