@@ -6,7 +6,7 @@ use num_traits::FromPrimitive;
 
 use super::super::transfer;
 use super::telemetry::{Stream, DEFAULT_RATES, RSS_ID};
-use super::{e, Outgoing, VehicleEndpoint, COMPONENT_ID, SYSTEM_ID};
+use super::{e, VehicleEndpoint, COMPONENT_ID, SYSTEM_ID};
 use crate::autopilot::{CommandError, FlightMode};
 use crate::faults::GpsFault;
 use crate::runner::Simulation;
@@ -133,13 +133,7 @@ impl VehicleEndpoint {
             let extra = <M as mavlink_core::Message>::extra_crc(77);
             let bytes = codec::encode_v2_raw(77, &p, extra, SYSTEM_ID, COMPONENT_ID, self.seq);
             self.seq = self.seq.wrapping_add(1);
-            self.log(now, &bytes);
-            self.stats.frames_out += 1;
-            self.outbox.push_back(Outgoing {
-                link: Some(link),
-                skip: None,
-                bytes,
-            });
+            self.queue(now, Some(link), bytes);
             return;
         }
         let msg = M::COMMAND_ACK(c::COMMAND_ACK_DATA {

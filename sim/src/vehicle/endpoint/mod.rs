@@ -34,6 +34,7 @@ use crate::time::SimTime;
 use rcaapf_mav::codec::{self, AnyMessage, DecodeError, Frame};
 use rcaapf_mav::dialect;
 use rcaapf_mav::geo::GeoPoint;
+use rcaapf_mav::signing::{self, Signing, SigningKey};
 
 pub use commands::FailureParams;
 use telemetry::{Stream, DEFAULT_RATES};
@@ -59,6 +60,14 @@ pub struct LinkStats {
     pub invalid_fields: u64,
     /// MAVLink 2 frames with an incompatibility flag other than SIGNED (dropped).
     pub unknown_incompat_flags: u64,
+    /// With signing on: unsigned frames of messages off the allow-list (dropped).
+    pub unsigned: u64,
+    /// With signing on: frames whose signature does not match (another key, a forged or
+    /// all-zero signature block, bytes changed after signing; dropped).
+    pub bad_signature: u64,
+    /// With signing on: frames whose timestamp is not newer than the last accepted one of
+    /// their (link id, system, component), or more than 60 s ahead (dropped).
+    pub replayed: u64,
     pub frames_out: u64,
     pub dropped_out: u64,
     pub ignored_other_target: u64,
@@ -169,6 +178,30 @@ pub struct VehicleEndpoint {
     errors: Vec<DecodeError>,
     /// Scratch frame of [`codec::encode_v2_with`] (not zeroed again for each frame sent).
     frame_scratch: Box<[u8; codec::V2_FRAME_MAX]>,
+    /// MAVLink 2 signing, when a key is set ([`VehicleEndpoint::set_signing`]).
+    signing: Option<Box<EndpointSigning>>,
+}
+
+/// The endpoint's signing state: one signer per link (link id = link number, each with its
+/// own strictly increasing timestamps) and one verifier for everything received (its replay
+/// window spans the links: a frame heard on one link and replayed on another is refused).
+#[derive(Debug, Clone)]
+struct EndpointSigning {
+    signers: Vec<Signing>,
+    verifier: Signing,
+    /// Unix time (µs) of simulated time 0 for the signing clock.
+    epoch_unix_us: u64,
+}
+
+impl EndpointSigning {
+    /// Every clock at simulated time `now`.
+    fn set_clock(&mut self, now: SimTime) {
+        let t = signing::timestamp_from_unix_us(self.epoch_unix_us.saturating_add(now.0));
+        self.verifier.set_clock(t);
+        for s in &mut self.signers {
+            s.set_clock(t);
+        }
+    }
 }
 
 fn severity(s: Severity) -> c::MavSeverity {
@@ -248,6 +281,7 @@ impl VehicleEndpoint {
             frames: Vec::new(),
             errors: Vec::new(),
             frame_scratch: Box::new([0; codec::V2_FRAME_MAX]),
+            signing: None,
         };
         ep.sync_due();
         ep
@@ -255,6 +289,28 @@ impl VehicleEndpoint {
 
     pub fn links(&self) -> usize {
         self.links
+    }
+
+    /// Signs everything sent with `key` and accepts only frames signed with it (MAVLink 2
+    /// signing, [`rcaapf_mav::signing`]): unsigned frames of messages off
+    /// [`signing::ALLOWED_UNSIGNED`], wrongly signed and replayed ones are dropped and counted
+    /// ([`LinkStats::unsigned`], [`LinkStats::bad_signature`], [`LinkStats::replayed`]).
+    /// The signing clock is the simulation's, simulated time 0 being `epoch_unix_us`
+    /// (Unix µs; [`SIM_EPOCH_UNIX_US`] is the one SYSTEM_TIME reports). Link `i` signs with
+    /// link id `i`. Frames forwarded between links keep the signature they came with.
+    pub fn set_signing(&mut self, key: SigningKey, epoch_unix_us: u64) {
+        self.signing = Some(Box::new(EndpointSigning {
+            signers: (0..self.links)
+                .map(|i| Signing::new(key.clone(), i.min(255) as u8))
+                .collect(),
+            verifier: Signing::new(key, 0),
+            epoch_unix_us,
+        }));
+    }
+
+    /// Whether signing is on.
+    pub fn signing(&self) -> bool {
+        self.signing.is_some()
     }
 
     /// Start recording a `.tlog` (8-byte big-endian µs timestamp + frame, every frame in and
@@ -313,9 +369,40 @@ impl VehicleEndpoint {
         self.queue(now, link, bytes);
     }
 
-    /// Queues an encoded frame of ours (its sequence number already taken).
-    fn queue(&mut self, now: SimTime, link: Option<usize>, bytes: Vec<u8>) {
+    /// Queues an encoded frame of ours (its sequence number already taken). With signing on,
+    /// a frame for every link becomes one signed copy per link.
+    fn queue(&mut self, now: SimTime, link: Option<usize>, mut bytes: Vec<u8>) {
         self.log(now, &bytes);
+        if let Some(mut s) = self.signing.take() {
+            s.set_clock(now);
+            let links: std::ops::Range<usize> = match link {
+                Some(l) => l..l + 1,
+                None => 0..self.links,
+            };
+            for l in links {
+                let mut copy = if link.is_some() {
+                    std::mem::take(&mut bytes)
+                } else {
+                    let mut b = self.buffer();
+                    b.extend_from_slice(&bytes);
+                    b
+                };
+                if let Some(signer) = s.signers.get_mut(l) {
+                    signer.sign(&mut copy);
+                }
+                self.push_out(Some(l), copy);
+            }
+            if link.is_none() {
+                self.recycle(bytes);
+            }
+            self.signing = Some(s);
+            return;
+        }
+        self.push_out(link, bytes);
+    }
+
+    /// Puts a frame of ours in the outbox, dropping the oldest beyond [`OUTBOX_MAX`].
+    fn push_out(&mut self, link: Option<usize>, bytes: Vec<u8>) {
         if self.outbox.len() >= OUTBOX_MAX {
             self.outbox.pop_front();
             self.stats.dropped_out += 1;

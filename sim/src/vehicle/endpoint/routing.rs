@@ -11,6 +11,7 @@ use crate::runner::Simulation;
 use crate::time::SimTime;
 use rcaapf_mav::codec::{self, AnyMessage, DecodeError, Frame};
 use rcaapf_mav::dialect;
+use rcaapf_mav::signing::VerifyError;
 
 impl VehicleEndpoint {
     /// A datagram that arrived on `link`.
@@ -32,7 +33,13 @@ impl VehicleEndpoint {
                 DecodeError::UnknownIncompatFlags(_) => self.stats.unknown_incompat_flags += 1,
             }
         }
+        if let Some(s) = self.signing.as_mut() {
+            s.set_clock(now);
+        }
         for f in &frames {
+            if !self.signature_ok(bytes, f) {
+                continue;
+            }
             self.stats.frames_in += 1;
             // MAVLink routing as PX4 does with forwarding on: frames from other components
             // (a companion, a second GCS) go out on the other links too, except those
@@ -47,7 +54,12 @@ impl VehicleEndpoint {
             if forward || self.tlog.is_some() {
                 // One copy, into a recycled buffer, for the tlog and the forward.
                 let mut out = self.buffer();
-                forward_into(f, bytes, &mut out);
+                if self.signing.is_some() {
+                    // Signed frames go on with their signature (the other side checks it).
+                    out.extend_from_slice(bytes.get(f.raw.clone()).unwrap_or_default());
+                } else {
+                    forward_into(f, bytes, &mut out);
+                }
                 let bytes = out;
                 self.log(now, &bytes);
                 if forward {
@@ -76,6 +88,32 @@ impl VehicleEndpoint {
         }
         self.frames = frames;
         self.errors = errors;
+    }
+
+    /// Whether frame `f` of `datagram` passes the signing check (always, with signing off);
+    /// a refused frame is counted by cause.
+    fn signature_ok(&mut self, datagram: &[u8], f: &Frame) -> bool {
+        let Some(s) = self.signing.as_mut() else {
+            return true;
+        };
+        match s
+            .verifier
+            .verify(datagram.get(f.raw.clone()).unwrap_or_default())
+        {
+            Ok(_) => true,
+            Err(VerifyError::Unsigned { .. }) => {
+                self.stats.unsigned += 1;
+                false
+            }
+            Err(VerifyError::BadSignature) => {
+                self.stats.bad_signature += 1;
+                false
+            }
+            Err(VerifyError::Replayed { .. } | VerifyError::TooFarAhead { .. }) => {
+                self.stats.replayed += 1;
+                false
+            }
+        }
     }
 
     pub(super) fn for_us(&mut self, sys: u8, comp: u8) -> bool {
