@@ -6,12 +6,13 @@
 use mavlink::dialects::common::MavMessage as M;
 use nalgebra::Vector2;
 use rcaapf_mav::codec::{self, AnyMessage};
+use rcaapf_mav::signing::{timestamp_from_unix_us, SigningKey};
 use rcaapf_sim::headless::{Judge, Summary, TruthLog};
 use rcaapf_sim::mission::MissionItem;
 use rcaapf_sim::runner::{ConfigError, Outcome, SimConfig, Simulation};
-use rcaapf_sim::vehicle::endpoint::VehicleEndpoint;
+use rcaapf_sim::vehicle::endpoint::{Outgoing, VehicleEndpoint, SIM_EPOCH_UNIX_US};
 
-use crate::companion::link::{Outbox, PendingCommand, Progress, Upload};
+use crate::companion::link::{Outbox, PendingCommand, Progress, SignedLink, Upload};
 use crate::companion::{Companion, CompanionConfig, Event, Phase, TimedEvent};
 use crate::detect::AlarmKind;
 
@@ -374,7 +375,26 @@ pub fn fly(
     log_hz: f64,
     tlog: bool,
 ) -> Result<(FlyReport, FlyLogs), FlyError> {
+    fly_signed(config, companion, goal_radius_m, log_hz, tlog, None)
+}
+
+/// [`fly`] with every link MAVLink 2 signed with `signing` (when given): the vehicle, the
+/// companion and the ground station sign what they send and take only what verifies.
+///
+/// # Errors
+/// As [`fly`].
+pub fn fly_signed(
+    config: SimConfig,
+    companion: CompanionConfig,
+    goal_radius_m: f64,
+    log_hz: f64,
+    tlog: bool,
+    signing: Option<SigningKey>,
+) -> Result<(FlyReport, FlyLogs), FlyError> {
     let mut flight = Flight::new(config, companion, goal_radius_m, log_hz, tlog)?;
+    if let Some(key) = signing {
+        flight.set_signing(key);
+    }
     while !flight.step() {}
     Ok(flight.finish())
 }
@@ -517,9 +537,64 @@ pub struct Flight {
     sq_err: f64,
     n_err: usize,
     max_err: f64,
+    signing: Option<Box<FlySigning>>,
+}
+
+/// The ground station's and the companion's ends of the signed links of a [`Flight`] (the
+/// vehicle's is its endpoint's), on the simulation's signing clock.
+#[derive(Clone)]
+struct FlySigning {
+    gcs: SignedLink,
+    comp: SignedLink,
+    scratch: Vec<u8>,
+}
+
+impl FlySigning {
+    /// Hands a frame of the vehicle to the ground station and the companion, each taking
+    /// what verifies.
+    fn deliver(
+        &mut self,
+        sim: &Simulation,
+        o: &Outgoing,
+        gcs: &mut ScriptedGcs,
+        comp: &mut Companion,
+    ) {
+        let now = timestamp_from_unix_us(SIM_EPOCH_UNIX_US + sim.time().0);
+        self.gcs.set_clock(now);
+        self.comp.set_clock(now);
+        if o.goes_to(GCS_LINK) && self.gcs.admit(&o.bytes, &mut self.scratch) > 0 {
+            gcs.handle_datagram(&self.scratch);
+        }
+        if o.goes_to(ONBOARD_LINK) && self.comp.admit(&o.bytes, &mut self.scratch) > 0 {
+            comp.handle_datagram(&self.scratch);
+        }
+    }
 }
 
 impl Flight {
+    /// Signs every link with `key` (see [`fly_signed`]).
+    pub fn set_signing(&mut self, key: SigningKey) {
+        self.ep.set_signing(key.clone(), SIM_EPOCH_UNIX_US);
+        let link = |id| {
+            let mut l = SignedLink::new(key.clone(), id);
+            l.set_clock(timestamp_from_unix_us(
+                SIM_EPOCH_UNIX_US + self.sim.time().0,
+            ));
+            l
+        };
+        let (gcs, comp) = (link(0), link(1));
+        self.signing = Some(Box::new(FlySigning {
+            gcs,
+            comp,
+            scratch: Vec::new(),
+        }));
+    }
+
+    /// The vehicle endpoint's counters (with signing on: the frames refused by cause).
+    pub fn link_stats(&self) -> rcaapf_sim::vehicle::endpoint::LinkStats {
+        self.ep.stats
+    }
+
     /// # Errors
     /// [`FlyError::Config`]: a configuration the simulator refuses.
     pub fn new(
@@ -568,6 +643,7 @@ impl Flight {
             sq_err: 0.0,
             n_err: 0,
             max_err: 0.0,
+            signing: None,
         })
     }
 
@@ -614,6 +690,7 @@ impl Flight {
             gcs,
             judge,
             logs,
+            signing,
             ..
         } = self;
         let done = sim.step().is_some();
@@ -626,20 +703,30 @@ impl Flight {
         }
         ep.poll(sim);
         while let Some(o) = ep.poll_transmit() {
-            if o.goes_to(GCS_LINK) {
-                gcs.handle_datagram(&o.bytes);
-            }
-            if o.goes_to(ONBOARD_LINK) {
-                comp.handle_datagram(&o.bytes);
+            if let Some(s) = signing.as_deref_mut() {
+                s.deliver(sim, &o, gcs, comp);
+            } else {
+                if o.goes_to(GCS_LINK) {
+                    gcs.handle_datagram(&o.bytes);
+                }
+                if o.goes_to(ONBOARD_LINK) {
+                    comp.handle_datagram(&o.bytes);
+                }
             }
             ep.recycle(o.bytes);
         }
         comp.poll();
         gcs.poll();
-        while let Some(b) = comp.poll_transmit() {
+        while let Some(mut b) = comp.poll_transmit() {
+            if let Some(s) = signing.as_deref_mut() {
+                s.comp.sign(&mut b);
+            }
             ep.handle_datagram(sim, ONBOARD_LINK, &b);
         }
-        while let Some(b) = gcs.poll_transmit() {
+        while let Some(mut b) = gcs.poll_transmit() {
+            if let Some(s) = signing.as_deref_mut() {
+                s.gcs.sign(&mut b);
+            }
             ep.handle_datagram(sim, GCS_LINK, &b);
         }
         let events = comp.drain_events();

@@ -152,7 +152,8 @@ pub struct Signing {
 const STREAMS_MAX: usize = 1024;
 
 impl Signing {
-    /// Signing with `key` on link `link_id`, the local clock at 0 until [`Self::set_clock`].
+    /// Signing with `key` on link `link_id`, the local clock at 0 until [`Self::set_clock`]
+    /// (while it is 0, no timestamp counts as too far ahead).
     pub fn new(key: SigningKey, link_id: u8) -> Self {
         Self {
             key,
@@ -262,7 +263,9 @@ impl Signing {
                 });
             }
         }
-        if timestamp > self.clock.saturating_add(AHEAD_MAX) {
+        // A side without a clock of its own (0: never set) has no "ahead" to judge by; it
+        // takes the clock of what it accepts ([`Self::set_clock`] by its owner).
+        if self.clock > 0 && timestamp > self.clock.saturating_add(AHEAD_MAX) {
             return Err(VerifyError::TooFarAhead {
                 timestamp,
                 local: self.clock,
@@ -281,6 +284,20 @@ impl Signing {
         self.streams.insert(stream, timestamp);
         Ok(Accepted::Signed)
     }
+}
+
+/// The timestamp of a signed frame (`raw`: magic byte to the end of the signature); None for
+/// an unsigned one.
+pub fn timestamp_of(raw: &[u8]) -> Option<u64> {
+    let signed = raw.first() == Some(&0xFD)
+        && raw.get(2).is_some_and(|f| f & IFLAG_SIGNED != 0)
+        && raw.len() >= 12 + SIGNATURE_LEN;
+    signed.then(|| {
+        let n = raw.len();
+        let mut ts = [0u8; 8];
+        ts[..6].copy_from_slice(&raw[n - 12..n - 6]);
+        u64::from_le_bytes(ts)
+    })
 }
 
 /// The first 6 bytes of SHA-256(key ‖ `frame` ‖ link id ‖ 48-bit timestamp).

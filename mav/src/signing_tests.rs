@@ -140,6 +140,9 @@ fn the_replay_window_is_per_stream_and_bounded_ahead() {
             local: 1_000_000
         })
     );
+    // Without a clock of its own (never set), a side takes any fresh timestamp.
+    let mut clockless = Signing::new(SigningKey::from_passphrase("correct horse"), 0);
+    assert_eq!(clockless.verify(&f), Ok(Accepted::Signed));
     let mut edge = Signing::new(SigningKey::from_passphrase("correct horse"), 2);
     edge.set_clock(1_000_000 + AHEAD_MAX);
     let mut f = encode_v2(&command().into(), 255, 190, 0);

@@ -154,7 +154,8 @@ pub fn run(args: BenchMavlinkArgs) -> anyhow::Result<ExitCode> {
         remote: Some(format!("127.0.0.1:{}", args.port).parse()?),
     };
     let sim = Simulation::new(cfg.clone()).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
-    let server = std::thread::spawn(move || serve::serve(sim, vec![link], f64::INFINITY, None));
+    let server =
+        std::thread::spawn(move || serve::serve(sim, vec![link], f64::INFINITY, None, None));
     client
         .wait(Duration::from_secs(5), |m| {
             matches!(m, M::HEARTBEAT(_)).then_some(())
@@ -193,7 +194,7 @@ pub fn run(args: BenchMavlinkArgs) -> anyhow::Result<ExitCode> {
     let mut cfg1 = cfg.clone();
     cfg1.max_duration_s = 3600.0;
     let sim = Simulation::new(cfg1).map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
-    let server = std::thread::spawn(move || serve::serve(sim, vec![link], 1.0, None));
+    let server = std::thread::spawn(move || serve::serve(sim, vec![link], 1.0, None, None));
     client
         .wait(Duration::from_secs(5), |m| {
             matches!(m, M::HEARTBEAT(_)).then_some(())

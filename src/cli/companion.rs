@@ -25,7 +25,27 @@ use anyhow::Context as _;
 use rcaapf_mav::codec;
 use tokio::net::UdpSocket;
 
+use crate::companion::link::SignedLink;
 use crate::companion::{Companion, CompanionConfig, Event};
+
+/// The link id the companion signs with.
+pub const COMPANION_LINK_ID: u8 = 0;
+
+/// `bytes` with the frames `signing` refuses taken out (into `scratch`), or `bytes` as they
+/// are without signing.
+fn verify<'a>(
+    signing: Option<&mut SignedLink>,
+    bytes: &'a [u8],
+    scratch: &'a mut Vec<u8>,
+) -> &'a [u8] {
+    match signing {
+        Some(s) => {
+            s.admit(bytes, scratch);
+            scratch
+        }
+        None => bytes,
+    }
+}
 
 /// The default link: PX4's onboard pair, companion side.
 pub const DEFAULT_CONNECT: &str = "udpin:127.0.0.1:14030";
@@ -46,6 +66,12 @@ pub struct CompanionArgs {
     /// Settings (TOML, every key optional; see docs/companion.md).
     #[arg(long)]
     pub config: Option<PathBuf>,
+    /// MAVLink 2 signing with the key in FILE (64 hex characters, or a passphrase whose
+    /// SHA-256 is the key): everything sent is signed; unsigned (but RADIO_STATUS), wrongly
+    /// signed and replayed frames are dropped, and in udpin mode only a vehicle whose frames
+    /// verify is pinned.
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<PathBuf>,
 }
 
 /// Where the companion's link goes.
@@ -219,11 +245,13 @@ pub fn run(args: CompanionArgs) -> anyhow::Result<ExitCode> {
     if args.no_recovery {
         cfg.recovery = false;
     }
+    let signing = super::signing_key::load_opt(args.signing_key.as_deref())?
+        .map(|key| SignedLink::new(key, COMPANION_LINK_ID));
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
         .context("tokio runtime")?;
-    match rt.block_on(drive(connect, &args.connect, cfg, events_file)) {
+    match rt.block_on(drive(connect, &args.connect, cfg, events_file, signing)) {
         Ok(never) => match never {},
         Err(e) => Err(e),
     }
@@ -235,13 +263,14 @@ async fn drive(
     url: &str,
     cfg: CompanionConfig,
     mut events_file: Option<(std::io::BufWriter<std::fs::File>, PathBuf)>,
+    mut signing: Option<SignedLink>,
 ) -> anyhow::Result<std::convert::Infallible> {
     let socket = UdpSocket::bind(connect.bind_addr())
         .await
         .with_context(|| format!("--connect {url}: cannot bind {}", connect.bind_addr()))?;
     let local = socket.local_addr().context("local address")?;
     tracing::info!(
-        "rcaapf companion: {} on {local}{}, recovery {}",
+        "rcaapf companion: {} on {local}{}, recovery {}{}",
         match connect {
             Connect::In(_) => "listening",
             Connect::Out(_) => "connecting",
@@ -250,7 +279,8 @@ async fn drive(
             Connect::Out(r) => format!(" -> {r}"),
             Connect::In(_) => String::new(),
         },
-        if cfg.recovery { "on" } else { "off" }
+        if cfg.recovery { "on" } else { "off" },
+        if signing.is_some() { ", signed" } else { "" }
     );
     let mut pin = PeerPin::new(
         connect,
@@ -260,6 +290,7 @@ async fn drive(
     let mut announce: Option<Vec<u8>> = None;
     let mut last_announce: Option<Instant> = None;
     let mut buf = vec![0u8; 65536];
+    let mut verified = Vec::new();
     let stdout = std::io::stdout();
     loop {
         // 1. Wait (wall clock: its only use besides the announcement) for a datagram, then
@@ -270,16 +301,18 @@ async fn drive(
         if let Ok(Ok((n, from))) = tokio::time::timeout(IDLE_WAIT, socket.recv_from(&mut buf)).await
         {
             got += 1;
-            if pin.admit(&buf[..n], from, Instant::now()) {
-                comp.handle_datagram(&buf[..n]);
+            let bytes = verify(signing.as_mut(), &buf[..n], &mut verified);
+            if pin.admit(bytes, from, Instant::now()) {
+                comp.handle_datagram(bytes);
             }
         }
         while got > 0 && got < RECV_BURST {
             match socket.try_recv_from(&mut buf) {
                 Ok((n, from)) => {
                     got += 1;
-                    if pin.admit(&buf[..n], from, Instant::now()) {
-                        comp.handle_datagram(&buf[..n]);
+                    let bytes = verify(signing.as_mut(), &buf[..n], &mut verified);
+                    if pin.admit(bytes, from, Instant::now()) {
+                        comp.handle_datagram(bytes);
                     }
                 }
                 Err(_) => break,
@@ -288,9 +321,12 @@ async fn drive(
         // 2. The core's clock-driven work (its clock: the vehicle's timestamps).
         comp.poll();
         // 3. Output to the vehicle (dropped while no peer is known).
-        while let Some(bytes) = comp.poll_transmit() {
+        while let Some(mut bytes) = comp.poll_transmit() {
             if announce.is_none() {
                 announce = Some(bytes.clone());
+            }
+            if let Some(s) = signing.as_mut() {
+                s.sign(&mut bytes);
             }
             if let Some(p) = pin.peer() {
                 let _ = socket.try_send_to(&bytes, p);
@@ -300,7 +336,17 @@ async fn drive(
             if let (Some(p), Some(a)) = (pin.peer(), announce.as_ref()) {
                 if last_announce.is_none_or(|t| t.elapsed() >= ANNOUNCE_EVERY) {
                     last_announce = Some(Instant::now());
-                    let _ = socket.try_send_to(a, p);
+                    match signing.as_mut() {
+                        // A fresh timestamp each time: a repeated one is a replay.
+                        Some(s) => {
+                            let mut a = a.clone();
+                            s.sign(&mut a);
+                            let _ = socket.try_send_to(&a, p);
+                        }
+                        None => {
+                            let _ = socket.try_send_to(a, p);
+                        }
+                    }
                 }
             }
         }
@@ -332,9 +378,16 @@ async fn drive(
             .any(|e| matches!(e.event, Event::Connected { .. }))
         {
             tracing::info!(
-                "rcaapf companion: vehicle at {} ({} datagrams from other addresses dropped)",
+                "rcaapf companion: vehicle at {} ({} datagrams from other addresses dropped{})",
                 pin.peer().map(|p| p.to_string()).unwrap_or_default(),
-                pin.dropped()
+                pin.dropped(),
+                signing
+                    .as_ref()
+                    .map(|s| format!(
+                        "; frames refused: unsigned {}, bad signature {}, replayed {}",
+                        s.drops.unsigned, s.drops.bad_signature, s.drops.replayed
+                    ))
+                    .unwrap_or_default()
             );
         }
     }
@@ -448,6 +501,38 @@ mod tests {
         assert!(!out.admit(&frame(heartbeat(), 1, 1), a, later + REPIN_SILENCE));
         assert!(out.admit(&frame(heartbeat(), 1, 1), v, later));
         assert!(out.heard());
+    }
+
+    #[test]
+    fn with_signing_only_a_vehicle_whose_frames_verify_is_pinned() {
+        // Given a udpin companion with signing on, when another socket sends the autopilot's
+        // HEARTBEAT unsigned and signed with another key, then nothing is pinned; the
+        // vehicle's signed HEARTBEAT pins the vehicle.
+        use rcaapf_mav::signing::{Signing, SigningKey};
+        let key = SigningKey::from_passphrase("link key");
+        let mut link = SignedLink::new(key.clone(), COMPANION_LINK_ID);
+        let mut pin = PeerPin::new(Connect::In("127.0.0.1:14030".parse().unwrap()), (1, 1));
+        let v: SocketAddr = "127.0.0.1:14280".parse().unwrap();
+        let a: SocketAddr = "127.0.0.1:40000".parse().unwrap();
+        let t0 = Instant::now();
+        let mut wrong = Signing::new(SigningKey::from_passphrase("guess"), 0);
+        wrong.set_clock(10);
+        let mut forged = frame(heartbeat(), 1, 1);
+        wrong.sign(&mut forged);
+        let mut scratch = Vec::new();
+        for b in [frame(heartbeat(), 1, 1), forged] {
+            let bytes = verify(Some(&mut link), &b, &mut scratch);
+            assert!(!pin.admit(bytes, a, t0));
+        }
+        assert_eq!(pin.peer(), None);
+        assert_eq!((link.drops.unsigned, link.drops.bad_signature), (1, 1));
+        let mut vehicle = Signing::new(key, 2);
+        vehicle.set_clock(1_000);
+        let mut good = frame(heartbeat(), 1, 1);
+        vehicle.sign(&mut good);
+        let bytes = verify(Some(&mut link), &good, &mut scratch);
+        assert!(pin.admit(bytes, v, t0));
+        assert_eq!(pin.peer(), Some(v));
     }
 
     #[test]

@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use crate::companion::CompanionConfig;
-use crate::fly::{fly, FlyLogs, FlyReport};
+use crate::fly::{fly_signed, FlyLogs, FlyReport};
 use anyhow::Context as _;
 use rcaapf_mav::world::World;
 
@@ -44,6 +44,10 @@ pub struct FlyArgs {
     /// Truth CSV rows per second (0: none).
     #[arg(long, default_value_t = 10.0)]
     pub log_hz: f64,
+    /// MAVLink 2 signing of the in-process links (vehicle, companion, ground station) with
+    /// the key in FILE (64 hex characters or a passphrase, as `rcaapf sim --signing-key`).
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<PathBuf>,
 }
 
 impl Default for FlyArgs {
@@ -59,6 +63,7 @@ impl Default for FlyArgs {
             goal_radius: 10.0,
             json: false,
             log_hz: 10.0,
+            signing_key: None,
         }
     }
 }
@@ -86,8 +91,9 @@ pub fn run(args: FlyArgs) -> anyhow::Result<ExitCode> {
     if args.free_heading {
         companion.hold_heading = false;
     }
+    let signing = super::signing_key::load_opt(args.signing_key.as_deref())?;
     let t0 = Instant::now();
-    let (report, logs) = fly(cfg, companion, args.goal_radius, args.log_hz, true)
+    let (report, logs) = fly_signed(cfg, companion, args.goal_radius, args.log_hz, true, signing)
         .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
     let wall = t0.elapsed().as_secs_f64();
     write_outputs(&args.out, &report, &logs, &world, &route, &name)

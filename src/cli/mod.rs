@@ -22,6 +22,7 @@ pub mod plan;
 pub mod report;
 #[cfg(feature = "sim")]
 pub mod serve;
+pub mod signing_key;
 #[cfg(feature = "sim")]
 pub mod sim;
 pub mod udp;

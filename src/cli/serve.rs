@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use anyhow::Context as _;
+use rcaapf_mav::signing::SigningKey;
 use rcaapf_sim::runner::{Outcome, Simulation};
 use rcaapf_sim::vehicle::endpoint::{EndpointConfig, VehicleEndpoint};
 use tokio::net::UdpSocket;
@@ -122,6 +123,7 @@ pub fn serve(
     links: Vec<LinkSpec>,
     speed: f64,
     tlog: Option<PathBuf>,
+    signing: Option<(SigningKey, u64)>,
 ) -> anyhow::Result<ServeReport> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -137,6 +139,10 @@ pub fn serve(
         // longer in simulated time; none when unpaced.
         let paced_speed = if speed >= MAX_SPEED { f64::INFINITY } else { speed };
         let mut ep = VehicleEndpoint::with_config(EndpointConfig { links: open.len(), speed: paced_speed }, &sim)?;
+        let signed = signing.is_some();
+        if let Some((key, epoch_unix_us)) = signing {
+            ep.set_signing(key, epoch_unix_us);
+        }
         let mut tlog_file = match &tlog {
             Some(p) => {
                 ep.enable_tlog();
@@ -145,7 +151,8 @@ pub fn serve(
             None => None,
         };
         tracing::info!(
-            "rcaapf sim: serving MAVLink at {speed}x real time on {}",
+            "rcaapf sim: serving MAVLink at {speed}x real time{} on {}",
+            if signed { ", signed" } else { "" },
             open.iter().map(|l| format!("{} {}{}", l.spec.name, l.spec.bind, l.spec.remote.map(|r| format!(" -> {r}")).unwrap_or_default())).collect::<Vec<_>>().join(", ")
         );
         let start = Instant::now();
@@ -231,7 +238,7 @@ pub fn serve(
         }
         let s = ep.stats;
         tracing::info!(
-            "rcaapf sim: run ended ({}); frames in {}, out {}, dropped: garbage {}, bad crc {}, truncated {}, unknown {}, invalid {}, unknown incompat flags {}, outbox overflow {}",
+            "rcaapf sim: run ended ({}); frames in {}, out {}, dropped: garbage {}, bad crc {}, truncated {}, unknown {}, invalid {}, unknown incompat flags {}, unsigned {}, bad signature {}, replayed {}, outbox overflow {}",
             outcome.map(|o| o.name()).unwrap_or("?"),
             s.frames_in,
             s.frames_out,
@@ -241,6 +248,9 @@ pub fn serve(
             s.unknown_messages,
             s.invalid_fields,
             s.unknown_incompat_flags,
+            s.unsigned,
+            s.bad_signature,
+            s.replayed,
             s.dropped_out
         );
         Ok(ServeReport { outcome, sim_time_s: sim.time().as_secs_f64(), wall_time_s: start.elapsed().as_secs_f64() })

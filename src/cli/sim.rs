@@ -54,6 +54,18 @@ pub struct SimArgs {
     /// End a served run after this much simulated time (s); default: never.
     #[arg(long)]
     pub max_duration: Option<f64>,
+    /// MAVLink 2 signing on every link with the key in FILE (64 hex characters, or a
+    /// passphrase: the key is its SHA-256, as MAVProxy's `signing setup PASSPHRASE`).
+    /// Everything sent is signed; unsigned (but RADIO_STATUS), wrongly signed and replayed
+    /// frames are dropped.
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<PathBuf>,
+    /// Unix time (s) of simulated time 0 on the signing clock (default: 1709251200,
+    /// 2024-03-01, the epoch of SYSTEM_TIME). Ground stations that sign on their own wall
+    /// clock (MAVProxy) refuse timestamps a minute behind theirs: give them
+    /// `--signing-epoch $(date +%s)`.
+    #[arg(long, value_name = "UNIX_S", requires = "signing_key")]
+    pub signing_epoch: Option<u64>,
 }
 
 impl SimArgs {
@@ -189,8 +201,22 @@ pub fn run(args: SimArgs) -> anyhow::Result<ExitCode> {
             return Err(SimError::NoLink.into());
         }
         cfg.max_duration_s = args.max_duration.unwrap_or(f64::INFINITY);
+        let signing = super::signing_key::load_opt(args.signing_key.as_deref())?.map(|key| {
+            let epoch_us = args
+                .signing_epoch
+                .map_or(rcaapf_sim::vehicle::endpoint::SIM_EPOCH_UNIX_US, |s| {
+                    s.saturating_mul(1_000_000)
+                });
+            (key, epoch_us)
+        });
         let sim = simulation(&name, cfg)?;
-        let report = serve::serve(sim, links, args.speed.unwrap_or(1.0), args.tlog.clone())?;
+        let report = serve::serve(
+            sim,
+            links,
+            args.speed.unwrap_or(1.0),
+            args.tlog.clone(),
+            signing,
+        )?;
         println!(
             "{}",
             serde_json::json!({"scenario": name, "outcome": report.outcome.map(|o| o.name()), "sim_time_s": report.sim_time_s, "wall_time_s": report.wall_time_s})

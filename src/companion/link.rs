@@ -5,6 +5,7 @@
 use mavlink::dialects::common::{self as c, MavMessage as M};
 use num_traits::FromPrimitive;
 use rcaapf_mav::codec::{self, AnyMessage};
+use rcaapf_mav::signing::{self, Signing, SigningKey, VerifyError};
 
 pub(crate) fn e<T: FromPrimitive + Default>(v: u32) -> T {
     T::from_u32(v).unwrap_or_default()
@@ -414,5 +415,140 @@ pub fn waypoint_item(
         current: 0,
         autocontinue: 1,
         mission_type: e(0),
+    }
+}
+
+/// Frames a [`SignedLink`] refused, by cause.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SigningDrops {
+    /// Unsigned frames of messages off [`signing::ALLOWED_UNSIGNED`] (MAVLink 1 included).
+    pub unsigned: u64,
+    /// Frames whose signature does not match the key.
+    pub bad_signature: u64,
+    /// Frames whose timestamp is not newer than the last accepted one of their (link id,
+    /// system, component), or more than 60 s ahead of the local signing clock.
+    pub replayed: u64,
+}
+
+/// One end of a MAVLink 2 signed link, sans-IO, around a core that speaks unsigned frames
+/// (the companion, a scripted ground station): [`SignedLink::admit`] takes out of a received
+/// datagram the frames that fail [`Signing::verify`], [`SignedLink::sign`] signs a frame to
+/// send. The local signing clock is what [`SignedLink::set_clock`] gives and the newest
+/// timestamp accepted from the other side (as pymavlink does): a companion without a clock
+/// of its own signs on the vehicle's.
+#[derive(Debug, Clone)]
+pub struct SignedLink {
+    signing: Signing,
+    pub drops: SigningDrops,
+    frames: Vec<codec::Frame>,
+    errors: Vec<codec::DecodeError>,
+}
+
+impl SignedLink {
+    /// Signs with `key` on link id `link_id`.
+    pub fn new(key: SigningKey, link_id: u8) -> Self {
+        Self {
+            signing: Signing::new(key, link_id),
+            drops: SigningDrops::default(),
+            frames: Vec::new(),
+            errors: Vec::new(),
+        }
+    }
+
+    /// The local signing clock is at least `timestamp` (10 µs units since 2015-01-01).
+    pub fn set_clock(&mut self, timestamp: u64) {
+        self.signing.set_clock(timestamp);
+    }
+
+    /// `datagram` without the frames refused (counted in [`Self::drops`]) into `out`
+    /// (cleared first); bytes that are no frame (garbage, a truncated or corrupt frame) are
+    /// left in for the core's own counters. Returns the number of frames accepted.
+    pub fn admit(&mut self, datagram: &[u8], out: &mut Vec<u8>) -> usize {
+        out.clear();
+        self.frames.clear();
+        self.errors.clear();
+        codec::decode_datagram(datagram, &mut self.frames, &mut self.errors);
+        let mut from = 0;
+        let mut accepted = 0;
+        for f in &self.frames {
+            let raw = &datagram[f.raw.clone()];
+            match self.signing.verify(raw) {
+                Ok(_) => {
+                    accepted += 1;
+                    if let Some(t) = signing::timestamp_of(raw) {
+                        self.signing.set_clock(t);
+                    }
+                    continue;
+                }
+                Err(VerifyError::Unsigned { .. }) => self.drops.unsigned += 1,
+                Err(VerifyError::BadSignature) => self.drops.bad_signature += 1,
+                Err(VerifyError::Replayed { .. } | VerifyError::TooFarAhead { .. }) => {
+                    self.drops.replayed += 1
+                }
+            }
+            out.extend_from_slice(&datagram[from..f.raw.start]);
+            from = f.raw.end;
+        }
+        out.extend_from_slice(&datagram[from..]);
+        accepted
+    }
+
+    /// Signs `frame` (an unsigned MAVLink 2 frame, as [`Outbox`] makes them) in place.
+    pub fn sign(&mut self, frame: &mut Vec<u8>) {
+        self.signing.sign(frame);
+    }
+}
+
+#[cfg(test)]
+mod signed_link_tests {
+    use super::*;
+
+    fn heartbeat(sys: u8, comp: u8, seq: u8) -> Vec<u8> {
+        codec::encode_v2(
+            &M::HEARTBEAT(c::HEARTBEAT_DATA::default()).into(),
+            sys,
+            comp,
+            seq,
+        )
+    }
+
+    #[test]
+    fn a_signed_link_keeps_only_verified_frames_and_signs_on_the_peers_clock() {
+        // Given a vehicle-side signer at clock 5e6 and a companion-side link with no clock,
+        // when a datagram holds garbage, a signed heartbeat, an unsigned one, one signed with
+        // another key and the signed one again, then only the first signed one and the
+        // garbage are left, the refusals counted by cause, and the companion's next frame is
+        // signed on the vehicle's clock (the timestamp it accepted).
+        let key = SigningKey::from_passphrase("k");
+        let mut vehicle = Signing::new(key.clone(), 2);
+        vehicle.set_clock(5_000_000);
+        let mut other = Signing::new(SigningKey::from_passphrase("other"), 2);
+        other.set_clock(6_000_000);
+        let mut good = heartbeat(1, 1, 0);
+        vehicle.sign(&mut good);
+        let mut forged = heartbeat(1, 1, 1);
+        other.sign(&mut forged);
+        let mut dgram = b"xyz".to_vec();
+        for f in [&good, &heartbeat(1, 1, 2), &forged, &good] {
+            dgram.extend_from_slice(f);
+        }
+        let mut link = SignedLink::new(key.clone(), 0);
+        let mut out = Vec::new();
+        assert_eq!(link.admit(&dgram, &mut out), 1);
+        assert_eq!(out, [b"xyz".as_slice(), &good].concat());
+        assert_eq!(
+            link.drops,
+            SigningDrops {
+                unsigned: 1,
+                bad_signature: 1,
+                replayed: 1
+            }
+        );
+        let mut mine = heartbeat(1, 197, 0);
+        link.sign(&mut mine);
+        assert_eq!(signing::timestamp_of(&mine), Some(5_000_000));
+        let mut checker = Signing::new(key, 9);
+        checker.set_clock(5_000_000);
+        assert!(checker.verify(&mine).is_ok());
     }
 }
