@@ -222,7 +222,7 @@ class Link:
     """A pymavlink GCS connection that records telemetry while tests wait on it."""
 
     def __init__(self, url="udpin:0.0.0.0:14550", source_system=255, source_component=0,
-                 heartbeat_timeout=15.0):
+                 heartbeat_timeout=15.0, signing_key=None):
         self.m = mavutil.mavlink_connection(url, source_system=source_system,
                                             source_component=source_component)
         # At a speed factor the vehicle's telemetry comes N times faster: a large receive buffer
@@ -243,6 +243,11 @@ class Link:
         hb = self.m.wait_heartbeat(timeout=heartbeat_timeout)
         if hb is None:
             raise LinkTimeout(f"no HEARTBEAT on {url} within {heartbeat_timeout} s")
+        if signing_key is not None:
+            # MAVLink 2 signing (32-byte key): every frame sent signed, unsigned ones refused.
+            # Set once the first frame has switched pymavlink to MAVLink 2 (a new parser,
+            # which would not have the key).
+            self.m.setup_signing(signing_key, sign_outgoing=True)
         self._handle(hb)
 
     def close(self):
