@@ -202,3 +202,55 @@ fn a_list_request_during_a_transfer_restarts_it_from_index_0() {
     assert!(restart <= 2, "{values:?}");
     assert_one_full_list(&values[restart..]);
 }
+
+#[test]
+fn each_peer_gets_its_own_list_and_a_repeated_request_restarts_only_its_own() {
+    // Given two peers of one link (1 and 2) asking for the parameter list, peer 1 asking
+    // again half-way, when the transfers run, then each PARAM_VALUE goes to one peer only,
+    // each peer gets every index, peer 1's restarting from 0 without touching peer 2's, and
+    // all transfers together send at most 200 per second.
+    let mut l = Link::new();
+    let req = l.request_list_frame(255, 190);
+    l.ep.handle_datagram_from(&mut l.sim, 0, 1, &req);
+    l.ep.handle_datagram_from(&mut l.sim, 0, 2, &req);
+    let mut got: std::collections::BTreeMap<u32, Vec<u16>> = Default::default();
+    let mut per_100ms = std::collections::BTreeMap::<u64, usize>::new();
+    let end = l.sim.time().0 + 1_500_000;
+    let mut restarted = false;
+    while l.sim.time().0 < end {
+        assert!(l.sim.step().is_none());
+        l.ep.poll(&mut l.sim);
+        while let Some(o) = l.ep.poll_transmit() {
+            let (mut frames, mut errors) = (Vec::new(), Vec::new());
+            codec::decode_datagram(&o.bytes, &mut frames, &mut errors);
+            for f in frames {
+                if let Ok(AnyMessage::Common(M::PARAM_VALUE(v))) = f.message {
+                    let peer = o
+                        .peer
+                        .expect("a PARAM_VALUE of a transfer goes to one peer");
+                    got.entry(peer).or_default().push(v.param_index);
+                    *per_100ms.entry(l.sim.time().0 / 100_000).or_default() += 1;
+                }
+            }
+        }
+        if !restarted && got.get(&1).is_some_and(|v| v.len() == 20) {
+            restarted = true;
+            let req = l.request_list_frame(255, 190);
+            l.ep.handle_datagram_from(&mut l.sim, 0, 1, &req);
+        }
+    }
+    let count = got[&2].len();
+    assert!(count >= 60, "{got:?}");
+    assert_eq!(
+        got[&2],
+        (0..count as u16).collect::<Vec<_>>(),
+        "peer 2 untouched"
+    );
+    let p1 = &got[&1];
+    assert!(p1.len() > count, "{p1:?}");
+    let restart = p1.iter().rposition(|i| *i == 0).unwrap();
+    assert!(restart >= 19 && restart <= 21, "{p1:?}");
+    assert_eq!(p1[restart..], (0..count as u16).collect::<Vec<_>>()[..]);
+    // At most 20 per 100 ms (200 per second) in all, whatever the number of peers.
+    assert!(per_100ms.values().all(|n| *n <= 20 + 4), "{per_100ms:?}");
+}

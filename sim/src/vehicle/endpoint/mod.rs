@@ -79,6 +79,9 @@ pub struct LinkStats {
 pub struct Outgoing {
     pub link: Option<usize>,
     pub skip: Option<usize>,
+    /// Some(p): only for peer `p` of `link` (the answer to a request of that peer,
+    /// [`VehicleEndpoint::handle_datagram_from`]); None: everyone on the link.
+    pub peer: Option<u32>,
     pub bytes: Vec<u8>,
 }
 
@@ -149,8 +152,14 @@ pub struct VehicleEndpoint {
     /// Per link: whether the RSS readings go out on it (SET_MESSAGE_INTERVAL(52600, -1) turns
     /// them off for the link that asks, as PX4's streams are per link).
     rss_enabled: Vec<bool>,
-    /// Per link: the parameter list transfer running on it ([`params`]).
-    param_lists: Vec<Option<params::ParamList>>,
+    /// The parameter list transfers running, one per requesting (link, peer) ([`params`]).
+    param_lists: Vec<params::ParamList>,
+    /// When the next PARAM_VALUE of a list transfer is due (µs), and the transfer whose turn
+    /// it is (an index of `param_lists`).
+    param_next_us: u64,
+    param_turn: usize,
+    /// The peer the datagram being handled came from ([`VehicleEndpoint::handle_datagram_from`]).
+    peer: u32,
     outbox: VecDeque<Outgoing>,
     pub stats: LinkStats,
     pub failure: FailureParams,
@@ -264,7 +273,10 @@ impl VehicleEndpoint {
             sent_len: 0,
             spare: Vec::new(),
             rss_enabled: vec![true; links.max(1)],
-            param_lists: vec![None; links.max(1)],
+            param_lists: Vec::new(),
+            param_next_us: 0,
+            param_turn: 0,
+            peer: 0,
             outbox: VecDeque::new(),
             stats: LinkStats::default(),
             failure: FailureParams::default(),
@@ -356,6 +368,11 @@ impl VehicleEndpoint {
 
     /// Queues a message.
     fn send(&mut self, now: SimTime, link: Option<usize>, msg: AnyMessage) {
+        self.send_to(now, link, None, msg);
+    }
+
+    /// Queues a message for one peer of `link` (`peer`: Some) or everyone on it.
+    fn send_to(&mut self, now: SimTime, link: Option<usize>, peer: Option<u32>, msg: AnyMessage) {
         let mut bytes = self.buffer();
         codec::encode_v2_with(
             &msg,
@@ -366,12 +383,23 @@ impl VehicleEndpoint {
             &mut bytes,
         );
         self.seq = self.seq.wrapping_add(1);
-        self.queue(now, link, bytes);
+        self.queue_to(now, link, peer, bytes);
     }
 
     /// Queues an encoded frame of ours (its sequence number already taken). With signing on,
     /// a frame for every link becomes one signed copy per link.
-    fn queue(&mut self, now: SimTime, link: Option<usize>, mut bytes: Vec<u8>) {
+    fn queue(&mut self, now: SimTime, link: Option<usize>, bytes: Vec<u8>) {
+        self.queue_to(now, link, None, bytes);
+    }
+
+    /// [`Self::queue`] for one peer of `link` (`peer`: Some) or everyone on it.
+    fn queue_to(
+        &mut self,
+        now: SimTime,
+        link: Option<usize>,
+        peer: Option<u32>,
+        mut bytes: Vec<u8>,
+    ) {
         self.log(now, &bytes);
         if let Some(mut s) = self.signing.take() {
             s.set_clock(now);
@@ -390,7 +418,7 @@ impl VehicleEndpoint {
                 if let Some(signer) = s.signers.get_mut(l) {
                     signer.sign(&mut copy);
                 }
-                self.push_out(Some(l), copy);
+                self.push_out(Some(l), peer, copy);
             }
             if link.is_none() {
                 self.recycle(bytes);
@@ -398,11 +426,11 @@ impl VehicleEndpoint {
             self.signing = Some(s);
             return;
         }
-        self.push_out(link, bytes);
+        self.push_out(link, peer, bytes);
     }
 
     /// Puts a frame of ours in the outbox, dropping the oldest beyond [`OUTBOX_MAX`].
-    fn push_out(&mut self, link: Option<usize>, bytes: Vec<u8>) {
+    fn push_out(&mut self, link: Option<usize>, peer: Option<u32>, bytes: Vec<u8>) {
         if self.outbox.len() >= OUTBOX_MAX {
             self.outbox.pop_front();
             self.stats.dropped_out += 1;
@@ -411,6 +439,7 @@ impl VehicleEndpoint {
         self.outbox.push_back(Outgoing {
             link,
             skip: None,
+            peer,
             bytes,
         });
     }

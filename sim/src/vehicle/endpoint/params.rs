@@ -15,62 +15,87 @@ pub(super) const PARAM_LIST_INTERVAL_US: u64 = 5_000;
 /// Most PARAM_VALUEs of a list transfer sent in one poll when polls come late.
 const PARAM_LIST_BURST_MAX: usize = 4;
 
-/// A parameter list transfer running on one link: the next index to send and when.
+/// Most parameter list transfers running at once (one per requesting peer); a request
+/// beyond it ends the transfer that started first.
+pub const PARAM_LISTS_MAX: usize = 64;
+
+/// A parameter list transfer running for one peer of one link: the next index to send.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) struct ParamList {
+    link: usize,
+    /// The requesting peer ([`VehicleEndpoint::handle_datagram_from`]; 0: the whole link).
+    peer: u32,
     next_index: usize,
-    next_us: u64,
 }
 
 impl VehicleEndpoint {
-    /// PARAM_REQUEST_LIST: starts a paced transfer of every parameter's PARAM_VALUE on `link`
-    /// (sent from [`Self::poll_param_lists`]). One transfer per link: the PARAM_VALUEs go to
-    /// everyone on the link whoever asked (any sysid/compid), so a request while one runs
-    /// restarts it from index 0, keeping its pace, instead of adding another.
+    /// PARAM_REQUEST_LIST from the current datagram's peer on `link`: starts a paced
+    /// transfer of every parameter's PARAM_VALUE to that peer (sent from
+    /// [`Self::poll_param_lists`]). One transfer per peer: a request while its transfer runs
+    /// restarts it from index 0, keeping the pace, instead of adding another.
     pub(super) fn param_request_list(&mut self, sim: &Simulation, link: usize) {
         let now = sim.time().0;
-        let Some(slot) = self.param_lists.get_mut(link) else {
+        if link >= self.links {
             return;
-        };
-        let next_us = slot.map_or(now, |l| l.next_us);
-        *slot = Some(ParamList {
+        }
+        let peer = self.peer;
+        if self.param_lists.is_empty() {
+            self.param_next_us = now;
+        }
+        if let Some(l) = self
+            .param_lists
+            .iter_mut()
+            .find(|l| (l.link, l.peer) == (link, peer))
+        {
+            l.next_index = 0;
+            return;
+        }
+        if self.param_lists.len() >= PARAM_LISTS_MAX {
+            self.param_lists.remove(0);
+        }
+        self.param_lists.push(ParamList {
+            link,
+            peer,
             next_index: 0,
-            next_us,
         });
     }
 
     /// Sends the PARAM_VALUEs of the running list transfers that are due: one every
-    /// [`PARAM_LIST_INTERVAL_US`] per link, at most [`PARAM_LIST_BURST_MAX`] per poll.
+    /// [`PARAM_LIST_INTERVAL_US`] in all, the transfers taking turns (so what requests
+    /// return per second is bounded however many peers ask), at most
+    /// [`PARAM_LIST_BURST_MAX`] per poll.
     pub(super) fn poll_param_lists(&mut self, sim: &Simulation, now: SimTime) {
-        if self.param_lists.iter().all(Option::is_none) {
+        if self.param_lists.is_empty() {
             return;
         }
         let infos = self.param_infos(sim);
-        for link in 0..self.param_lists.len() {
-            let mut sent = 0;
-            while let Some(mut l) = self.param_lists[link] {
-                if l.next_index >= infos.len() {
-                    self.param_lists[link] = None;
-                    break;
-                }
-                if l.next_us > now.0 || sent >= PARAM_LIST_BURST_MAX {
-                    break;
-                }
-                self.param_value(
-                    sim,
-                    now,
-                    Some(link),
-                    &infos[l.next_index],
-                    l.next_index,
-                    infos.len(),
-                );
-                sent += 1;
-                l.next_index += 1;
-                // Late polls do not build up a backlog to send in one burst later.
-                l.next_us = (l.next_us + PARAM_LIST_INTERVAL_US)
-                    .max(now.0.saturating_sub(PARAM_LIST_INTERVAL_US));
-                self.param_lists[link] = Some(l);
+        let mut sent = 0;
+        while !self.param_lists.is_empty() {
+            let k = self.param_turn % self.param_lists.len();
+            let l = self.param_lists[k];
+            if l.next_index >= infos.len() {
+                self.param_lists.remove(k);
+                continue;
             }
+            if self.param_next_us > now.0 || sent >= PARAM_LIST_BURST_MAX {
+                break;
+            }
+            let peer = (l.peer != 0).then_some(l.peer);
+            self.param_value_to(
+                sim,
+                now,
+                Some(l.link),
+                peer,
+                &infos[l.next_index],
+                l.next_index,
+                infos.len(),
+            );
+            sent += 1;
+            self.param_lists[k].next_index += 1;
+            self.param_turn = k + 1;
+            // Late polls do not build up a backlog to send in one burst later.
+            self.param_next_us = (self.param_next_us + PARAM_LIST_INTERVAL_US)
+                .max(now.0.saturating_sub(PARAM_LIST_INTERVAL_US));
         }
     }
 
@@ -122,6 +147,21 @@ impl VehicleEndpoint {
         index: usize,
         count: usize,
     ) {
+        self.param_value_to(sim, now, link, None, info, index, count);
+    }
+
+    /// [`Self::param_value`] to one peer of `link` (`peer`: Some), or all on it.
+    #[allow(clippy::too_many_arguments)]
+    fn param_value_to(
+        &mut self,
+        sim: &Simulation,
+        now: SimTime,
+        link: Option<usize>,
+        peer: Option<u32>,
+        info: &ParamInfo,
+        index: usize,
+        count: usize,
+    ) {
         let Some(v) = self.param_get(sim, info.name) else {
             return;
         };
@@ -137,7 +177,7 @@ impl VehicleEndpoint {
             param_id: info.name.into(),
             param_type: e(ty),
         });
-        self.send(now, link, msg.into());
+        self.send_to(now, link, peer, msg.into());
     }
 
     pub(super) fn param_set(&mut self, sim: &mut Simulation, link: usize, d: &c::PARAM_SET_DATA) {

@@ -16,6 +16,20 @@ use rcaapf_mav::signing::VerifyError;
 impl VehicleEndpoint {
     /// A datagram that arrived on `link`.
     pub fn handle_datagram(&mut self, sim: &mut Simulation, link: usize, bytes: &[u8]) {
+        self.handle_datagram_from(sim, link, 0, bytes);
+    }
+
+    /// A datagram that arrived on `link` from peer `peer` (a number the transport gives each
+    /// sender of a link, 0 for the link as a whole): what answers a request of that peer
+    /// alone (a parameter list transfer) goes to it only ([`Outgoing::peer`]).
+    pub fn handle_datagram_from(
+        &mut self,
+        sim: &mut Simulation,
+        link: usize,
+        peer: u32,
+        bytes: &[u8],
+    ) {
+        self.peer = peer;
         let now = sim.time();
         self.stats.datagrams_in += 1;
         let mut frames = std::mem::take(&mut self.frames);
@@ -70,6 +84,7 @@ impl VehicleEndpoint {
                     self.outbox.push_back(Outgoing {
                         link: None,
                         skip: Some(link),
+                        peer: None,
                         bytes,
                     });
                 } else {
