@@ -2,6 +2,7 @@
 //! endpoint, with PX4 SITL's links. The only wall-clock reader here is the pacer that keeps
 //! the simulation at `--speed` times real time; every timestamp sent is simulation time.
 
+use std::collections::VecDeque;
 use std::net::{SocketAddr, ToSocketAddrs};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -9,7 +10,7 @@ use std::time::{Duration, Instant};
 use anyhow::Context as _;
 use rcaapf_mav::signing::SigningKey;
 use rcaapf_sim::runner::{Outcome, Simulation};
-use rcaapf_sim::vehicle::endpoint::{EndpointConfig, VehicleEndpoint};
+use rcaapf_sim::vehicle::endpoint::{EndpointConfig, Outgoing, VehicleEndpoint};
 use tokio::net::UdpSocket;
 
 /// PX4 SITL's ports: (name, local port, remote port).
@@ -69,35 +70,141 @@ struct Link {
     spec: LinkSpec,
     socket: UdpSocket,
     peers: Peers,
+    /// The frames waiting for the `udpout` remote.
+    remote_queue: OutQueue,
 }
 
-/// At most this many peers per link (the one heard longest ago is forgotten beyond it).
+/// At most this many peers per link.
 pub const PEERS_MAX: usize = 16;
+/// A peer silent this long (wall time) may give its place to a new sender.
+pub const PEER_SILENCE: Duration = Duration::from_secs(5);
+/// At most this many frames wait for one peer; the oldest is dropped beyond it.
+pub const PEER_QUEUE_MAX: usize = 1024;
+/// At most this many frames are sent to one peer per loop turn.
+const PEER_SEND_BURST: usize = 256;
+
+/// The frames waiting to be sent to one address: bounded, so that a peer whose frames pile
+/// up (a flood of its own requests) loses its oldest, nobody else's.
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct OutQueue {
+    frames: VecDeque<Vec<u8>>,
+    /// Frames dropped because the queue was full.
+    pub dropped: u64,
+}
+
+impl OutQueue {
+    pub fn push(&mut self, bytes: &[u8]) {
+        if self.frames.len() >= PEER_QUEUE_MAX {
+            self.frames.pop_front();
+            self.dropped += 1;
+        }
+        self.frames.push_back(bytes.to_vec());
+    }
+
+    pub fn len(&self) -> usize {
+        self.frames.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.frames.is_empty()
+    }
+
+    /// Sends up to [`PEER_SEND_BURST`] frames to `to`; what the socket cannot take now
+    /// (would block) waits for the next turn.
+    fn flush(&mut self, socket: &UdpSocket, to: SocketAddr) {
+        for _ in 0..PEER_SEND_BURST {
+            let Some(f) = self.frames.front() else { break };
+            match socket.try_send_to(f, to) {
+                Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
+                // Sent, or refused for good (ICMP unreachable and the like): done with it.
+                _ => {
+                    self.frames.pop_front();
+                }
+            }
+        }
+    }
+}
+
+/// A peer of a link: its address, the number the endpoint knows it by, when it was last
+/// heard with a valid frame, and its own outbound queue.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Peer {
+    pub addr: SocketAddr,
+    pub id: u32,
+    last_heard: Instant,
+    pub queue: OutQueue,
+}
 
 /// The peers of a link, the addresses the vehicle sends to besides a `udpout` remote: the
-/// senders of datagrams that held at least one valid frame (CRC good), the most recently
-/// heard last, at most [`PEERS_MAX`]. A sender of garbage alone never becomes one.
+/// senders of datagrams that held at least one valid frame (CRC good; signed when signing
+/// is on), at most [`PEERS_MAX`]. A sender of garbage alone never becomes one, and a new
+/// sender takes the place of a peer only once that peer has been silent for
+/// [`PEER_SILENCE`]: senders that keep talking cannot push out a ground station that does.
 #[derive(Debug, Default, Clone, PartialEq)]
 pub struct Peers {
-    addrs: Vec<SocketAddr>,
+    peers: Vec<Peer>,
+    next_id: u32,
+    /// Senders of valid frames refused for want of a place.
+    pub refused: u64,
 }
 
 impl Peers {
-    /// A datagram from `from` that held `valid_frames` valid frames.
-    pub fn heard(&mut self, from: SocketAddr, valid_frames: u64) {
+    /// The number `from` is known by: its peer id, or the one it gets if it becomes one.
+    pub fn id_for(&self, from: SocketAddr) -> u32 {
+        self.peers
+            .iter()
+            .find(|p| p.addr == from)
+            .map_or(self.next_id + 1, |p| p.id)
+    }
+
+    /// A datagram from `from` at wall time `now` that held `valid_frames` valid frames.
+    pub fn heard(&mut self, from: SocketAddr, valid_frames: u64, now: Instant) {
         if valid_frames == 0 {
             return;
         }
-        if let Some(k) = self.addrs.iter().position(|a| *a == from) {
-            self.addrs.remove(k);
-        } else if self.addrs.len() >= PEERS_MAX {
-            self.addrs.remove(0);
+        if let Some(p) = self.peers.iter_mut().find(|p| p.addr == from) {
+            p.last_heard = now;
+            return;
         }
-        self.addrs.push(from);
+        if self.peers.len() >= PEERS_MAX {
+            let (k, oldest) = self
+                .peers
+                .iter()
+                .enumerate()
+                .min_by_key(|(_, p)| p.last_heard)
+                .map(|(k, p)| (k, p.last_heard))
+                .expect("a full table");
+            if now.saturating_duration_since(oldest) < PEER_SILENCE {
+                self.refused += 1;
+                return;
+            }
+            self.peers.remove(k);
+        }
+        self.next_id += 1;
+        self.peers.push(Peer {
+            addr: from,
+            id: self.next_id,
+            last_heard: now,
+            queue: OutQueue::default(),
+        });
     }
 
     pub fn iter(&self) -> impl Iterator<Item = &SocketAddr> {
-        self.addrs.iter()
+        self.peers.iter().map(|p| &p.addr)
+    }
+
+    /// Queues `out` for the peers it is for (all, or the one it names).
+    fn queue(&mut self, out: &Outgoing) {
+        for p in &mut self.peers {
+            if out.peer.is_none_or(|id| id == p.id) {
+                p.queue.push(&out.bytes);
+            }
+        }
+    }
+
+    /// Frames dropped from full peer queues, in all.
+    pub fn dropped(&self) -> u64 {
+        self.peers.iter().map(|p| p.queue.dropped).sum()
     }
 }
 /// At most this many datagrams are read per link and loop turn (a flood cannot starve the
@@ -133,7 +240,7 @@ pub fn serve(
         let mut open = Vec::new();
         for spec in links {
             let socket = UdpSocket::bind(spec.bind).await.with_context(|| format!("{} link: cannot bind {}", spec.name, spec.bind))?;
-            open.push(Link { spec, socket, peers: Peers::default() });
+            open.push(Link { spec, socket, peers: Peers::default(), remote_queue: OutQueue::default() });
         }
         // The mission protocol's timeouts follow the ground station's clock: `speed` times
         // longer in simulated time; none when unpaced.
@@ -168,9 +275,12 @@ pub fn serve(
                     match link.socket.try_recv_from(&mut buf) {
                         Ok((n, from)) => {
                             let valid_before = ep.stats.frames_in;
-                            ep.handle_datagram(&mut sim, i, &buf[..n]);
-                            if Some(from) != link.spec.remote {
-                                link.peers.heard(from, ep.stats.frames_in - valid_before);
+                            if Some(from) == link.spec.remote {
+                                ep.handle_datagram(&mut sim, i, &buf[..n]);
+                            } else {
+                                let id = link.peers.id_for(from);
+                                ep.handle_datagram_from(&mut sim, i, id, &buf[..n]);
+                                link.peers.heard(from, ep.stats.frames_in - valid_before, Instant::now());
                             }
                         }
                         Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
@@ -197,18 +307,26 @@ pub fn serve(
                 ep.poll(&mut sim);
                 steps += 1;
             }
-            // 3. Output.
+            // 3. Output: into the queue of each address a frame is for, then each queue sends
+            //    what it can.
             while let Some(out) = ep.poll_transmit() {
-                for (i, link) in open.iter().enumerate() {
+                for (i, link) in open.iter_mut().enumerate() {
                     if !out.goes_to(i) {
                         continue;
                     }
-                    if let Some(r) = link.spec.remote {
-                        let _ = link.socket.try_send_to(&out.bytes, r);
+                    if link.spec.remote.is_some() && out.peer.is_none() {
+                        link.remote_queue.push(&out.bytes);
                     }
-                    for p in link.peers.iter() {
-                        let _ = link.socket.try_send_to(&out.bytes, *p);
-                    }
+                    link.peers.queue(&out);
+                }
+                ep.recycle(out.bytes);
+            }
+            for link in &mut open {
+                if let Some(r) = link.spec.remote {
+                    link.remote_queue.flush(&link.socket, r);
+                }
+                for p in &mut link.peers.peers {
+                    p.queue.flush(&link.socket, p.addr);
                 }
             }
             if let Some((f, p)) = tlog_file.as_mut() {
@@ -237,8 +355,10 @@ pub fn serve(
             }
         }
         let s = ep.stats;
+        let peer_drops: u64 = open.iter().map(|l| l.peers.dropped() + l.remote_queue.dropped).sum();
+        let refused: u64 = open.iter().map(|l| l.peers.refused).sum();
         tracing::info!(
-            "rcaapf sim: run ended ({}); frames in {}, out {}, dropped: garbage {}, bad crc {}, truncated {}, unknown {}, invalid {}, unknown incompat flags {}, unsigned {}, bad signature {}, replayed {}, outbox overflow {}",
+            "rcaapf sim: run ended ({}); frames in {}, out {}, dropped: garbage {}, bad crc {}, truncated {}, unknown {}, invalid {}, unknown incompat flags {}, unsigned {}, bad signature {}, replayed {}, outbox overflow {}, peer queue overflow {}, peers refused {}",
             outcome.map(|o| o.name()).unwrap_or("?"),
             s.frames_in,
             s.frames_out,
@@ -251,7 +371,9 @@ pub fn serve(
             s.unsigned,
             s.bad_signature,
             s.replayed,
-            s.dropped_out
+            s.dropped_out,
+            peer_drops,
+            refused
         );
         Ok(ServeReport { outcome, sim_time_s: sim.time().as_secs_f64(), wall_time_s: start.elapsed().as_secs_f64() })
     })
@@ -292,20 +414,70 @@ mod tests {
     }
 
     #[test]
-    fn only_senders_of_valid_frames_become_peers_and_the_latest_are_kept() {
+    fn only_senders_of_valid_frames_become_peers_and_live_peers_keep_their_place() {
         let a = |p: u16| SocketAddr::from(([127, 0, 0, 1], p));
+        let t0 = Instant::now();
         let mut peers = Peers::default();
-        peers.heard(a(1), 0);
+        peers.heard(a(1), 0, t0);
         assert_eq!(peers.iter().count(), 0, "garbage alone makes no peer");
-        for p in 1..=(PEERS_MAX as u16 + 1) {
-            peers.heard(a(p), 1);
+        for p in 1..=(PEERS_MAX as u16) {
+            peers.heard(a(p), 1, t0);
         }
-        // Port 1 was heard longest ago: forgotten. Port 2 heard again: kept over port 3.
-        assert!(!peers.iter().any(|x| *x == a(1)));
-        peers.heard(a(2), 1);
-        peers.heard(a(100), 1);
-        assert!(peers.iter().any(|x| *x == a(2)) && !peers.iter().any(|x| *x == a(3)));
+        // A full table: a new sender is refused while every peer is live...
+        let soon = t0 + Duration::from_secs(1);
+        peers.heard(a(2), 1, soon);
+        for p in 100..140 {
+            peers.heard(a(p), 1, soon);
+        }
+        assert_eq!(peers.refused, 40);
+        assert!(peers.iter().all(|x| x.port() <= PEERS_MAX as u16));
+        // ...and takes the place of the one silent longest once it has been silent enough.
+        let later = t0 + PEER_SILENCE + Duration::from_millis(1);
+        peers.heard(a(200), 1, later);
+        assert!(
+            !peers.iter().any(|x| *x == a(1)),
+            "port 1, silent, gave its place"
+        );
+        assert!(
+            peers.iter().any(|x| *x == a(2)),
+            "port 2, heard again, kept"
+        );
+        assert!(peers.iter().any(|x| *x == a(200)));
         assert_eq!(peers.iter().count(), PEERS_MAX);
-        assert_eq!(peers.iter().last(), Some(&a(100)));
+        // Ids are stable per peer and new for a new one.
+        let id2 = peers.id_for(a(2));
+        peers.heard(a(2), 1, later);
+        assert_eq!(peers.id_for(a(2)), id2);
+        assert_ne!(peers.id_for(a(200)), id2);
+    }
+
+    #[test]
+    fn a_peer_queue_is_bounded_and_a_frame_for_one_peer_goes_to_it_alone() {
+        let mut q = OutQueue::default();
+        for k in 0..PEER_QUEUE_MAX + 10 {
+            q.push(&[k as u8]);
+        }
+        assert_eq!((q.len(), q.dropped), (PEER_QUEUE_MAX, 10));
+        let t0 = Instant::now();
+        let mut peers = Peers::default();
+        peers.heard(SocketAddr::from(([127, 0, 0, 1], 1)), 1, t0);
+        peers.heard(SocketAddr::from(([127, 0, 0, 1], 2)), 1, t0);
+        let id1 = peers.id_for(SocketAddr::from(([127, 0, 0, 1], 1)));
+        let one = Outgoing {
+            link: Some(0),
+            skip: None,
+            peer: Some(id1),
+            bytes: vec![1],
+        };
+        let all = Outgoing {
+            link: Some(0),
+            skip: None,
+            peer: None,
+            bytes: vec![2],
+        };
+        peers.queue(&one);
+        peers.queue(&all);
+        let lens: Vec<usize> = peers.peers.iter().map(|p| p.queue.len()).collect();
+        assert_eq!(lens, vec![2, 1]);
     }
 }
