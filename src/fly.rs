@@ -6,15 +6,19 @@
 use mavlink::dialects::common::MavMessage as M;
 use nalgebra::Vector2;
 use rcaapf_mav::codec::{self, AnyMessage};
-use rcaapf_mav::signing::{timestamp_from_unix_us, SigningKey};
+use rcaapf_mav::signing::SigningKey;
 use rcaapf_sim::headless::{Judge, Summary, TruthLog};
 use rcaapf_sim::mission::MissionItem;
 use rcaapf_sim::runner::{ConfigError, Outcome, SimConfig, Simulation};
-use rcaapf_sim::vehicle::endpoint::{Outgoing, VehicleEndpoint, SIM_EPOCH_UNIX_US};
+use rcaapf_sim::vehicle::endpoint::VehicleEndpoint;
 
-use crate::companion::link::{Outbox, PendingCommand, Progress, SignedLink, Upload};
+use crate::companion::link::{Outbox, PendingCommand, Progress, Upload};
 use crate::companion::{Companion, CompanionConfig, Event, Phase, TimedEvent};
 use crate::detect::AlarmKind;
+
+#[path = "fly_signing.rs"]
+mod signing;
+use signing::FlySigning;
 
 /// Link numbers of the in-process vehicle.
 pub const GCS_LINK: usize = 0;
@@ -540,61 +544,7 @@ pub struct Flight {
     signing: Option<Box<FlySigning>>,
 }
 
-/// The ground station's and the companion's ends of the signed links of a [`Flight`] (the
-/// vehicle's is its endpoint's), on the simulation's signing clock.
-#[derive(Clone)]
-struct FlySigning {
-    gcs: SignedLink,
-    comp: SignedLink,
-    scratch: Vec<u8>,
-}
-
-impl FlySigning {
-    /// Hands a frame of the vehicle to the ground station and the companion, each taking
-    /// what verifies.
-    fn deliver(
-        &mut self,
-        sim: &Simulation,
-        o: &Outgoing,
-        gcs: &mut ScriptedGcs,
-        comp: &mut Companion,
-    ) {
-        let now = timestamp_from_unix_us(SIM_EPOCH_UNIX_US + sim.time().0);
-        self.gcs.set_clock(now);
-        self.comp.set_clock(now);
-        if o.goes_to(GCS_LINK) && self.gcs.admit(&o.bytes, &mut self.scratch) > 0 {
-            gcs.handle_datagram(&self.scratch);
-        }
-        if o.goes_to(ONBOARD_LINK) && self.comp.admit(&o.bytes, &mut self.scratch) > 0 {
-            comp.handle_datagram(&self.scratch);
-        }
-    }
-}
-
 impl Flight {
-    /// Signs every link with `key` (see [`fly_signed`]).
-    pub fn set_signing(&mut self, key: SigningKey) {
-        self.ep.set_signing(key.clone(), SIM_EPOCH_UNIX_US);
-        let link = |id| {
-            let mut l = SignedLink::new(key.clone(), id);
-            l.set_clock(timestamp_from_unix_us(
-                SIM_EPOCH_UNIX_US + self.sim.time().0,
-            ));
-            l
-        };
-        let (gcs, comp) = (link(0), link(1));
-        self.signing = Some(Box::new(FlySigning {
-            gcs,
-            comp,
-            scratch: Vec::new(),
-        }));
-    }
-
-    /// The vehicle endpoint's counters (with signing on: the frames refused by cause).
-    pub fn link_stats(&self) -> rcaapf_sim::vehicle::endpoint::LinkStats {
-        self.ep.stats
-    }
-
     /// # Errors
     /// [`FlyError::Config`]: a configuration the simulator refuses.
     pub fn new(
