@@ -3,7 +3,8 @@
 - pymavlink with `setup_signing` flies a mission (take-off, a waypoint, a landing) on the GCS
   link while another pymavlink socket, unsigned, commands a force-disarm and RTL in the air:
   the vehicle ignores it and lands where the mission says.
-- MAVProxy's `arm throttle` is ignored before `signing setup PASSPHRASE` and obeyed after it.
+- MAVProxy's `arm throttle` is ignored before `signing setup PASSPHRASE` and obeyed after it;
+  on a udpin link of the vehicle, MAVProxy is answered only once it signs (`signing key`).
 
 Both sign on their wall clock: the vehicle's signing clock starts at the present
 (`--signing-epoch`), as the README says to run it for such ground stations.
@@ -11,6 +12,10 @@ Both sign on their wall clock: the vehicle's signing clock starts at the present
 
 import hashlib
 import math
+import socket
+import subprocess
+import sys
+import threading
 import time
 
 import pytest
@@ -18,6 +23,7 @@ import pytest
 from mavhelpers import (M, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MISSION, Item, Link, deg_e7,
                         truth_ne)
 from pymavlink import mavutil
+from conftest import die_with_parent
 from test_mavproxy import MAVPROXY, MavProxy
 
 PASSPHRASE = "rcaapf-gcs-signing-test"
@@ -25,6 +31,12 @@ KEY = hashlib.sha256(PASSPHRASE.encode("ascii")).digest()
 TAKEOFF_ALT = 15.0
 WAYPOINT_NE = (-40.0, 0.0)
 LAND_NE = (-40.0, -30.0)
+
+
+def free_udp_port():
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 def signed_vehicle(sim, tmp_path, speed):
@@ -102,6 +114,49 @@ def test_mavproxy_signing_setup_connects(sim, tmp_path):
         before = len(mp.lines)
         mp.send("arm throttle")
         mp.expect(r"(^|> )ARMED$", 15, since=before)
+        mp.send("disarm")
+        mp.expect(r"(^|> )DISARMED$", 15)
+    finally:
+        mp.close()
+
+
+class MavProxyTo(MavProxy):
+    """MAVProxy with another master (`--master=URL`)."""
+
+    def __init__(self, master, workdir, log_path):
+        self.cmd = [sys.executable, str(MAVPROXY), f"--master={master}",
+                    f"--state-basedir={workdir}", f"--logfile={workdir / 'mav.tlog'}"]
+        self.lines = []
+        self.cursor = 0
+        self._log = open(log_path, "w", encoding="utf-8", errors="replace")
+        self.proc = subprocess.Popen(self.cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, cwd=workdir,
+                                     preexec_fn=die_with_parent)
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+
+@pytest.mark.timeout_s(120)
+def test_mavproxy_reaches_an_exposed_signed_udpin_link(sim, tmp_path):
+    """The README's way to expose a link: the vehicle binds a udpin GCS link with signing, and
+    MAVProxy sends to it with `signing key PASSPHRASE`: it is heard (it becomes a peer only
+    with signed frames) and its arm is obeyed."""
+    if not MAVPROXY.exists():
+        pytest.fail(f"{MAVPROXY} not installed (tests/gcs/requirements.txt pins MAVProxy)")
+    key_file = tmp_path / "link.key"
+    key_file.write_text(PASSPHRASE + "\n")
+    port = free_udp_port()
+    sim(speed=2, args=["--gcs", f"udpin:127.0.0.1:{port}", "--signing-key", key_file,
+                       "--signing-epoch", int(time.time())])
+    mp = MavProxyTo(f"udpout:127.0.0.1:{port}", tmp_path, tmp_path / "mavproxy.log")
+    try:
+        time.sleep(2.0)
+        assert not any("Detected vehicle" in l for l in mp.lines), \
+            "an unsigned MAVProxy was answered"
+        mp.send(f"signing key {PASSPHRASE}")
+        mp.expect("Detected vehicle 1:1", 30)
+        mp.send("arm throttle")
+        mp.expect(r"(^|> )ARMED$", 15)
         mp.send("disarm")
         mp.expect(r"(^|> )DISARMED$", 15)
     finally:
