@@ -76,6 +76,8 @@ struct Link {
 
 /// At most this many peers per link.
 pub const PEERS_MAX: usize = 16;
+/// The peer number of a sender with no place among the peers.
+pub const NO_PEER: u32 = u32::MAX;
 /// A peer silent this long (wall time) may give its place to a new sender.
 pub const PEER_SILENCE: Duration = Duration::from_secs(5);
 /// At most this many frames wait for one peer; the oldest is dropped beyond it.
@@ -149,12 +151,23 @@ pub struct Peers {
 }
 
 impl Peers {
-    /// The number `from` is known by: its peer id, or the one it gets if it becomes one.
-    pub fn id_for(&self, from: SocketAddr) -> u32 {
-        self.peers
-            .iter()
-            .find(|p| p.addr == from)
-            .map_or(self.next_id + 1, |p| p.id)
+    /// The number `from` is known by at wall time `now`: its peer id, the one it gets if it
+    /// becomes one, or [`NO_PEER`] when there is no place for it (what answers it alone then
+    /// reaches no one).
+    pub fn id_for(&self, from: SocketAddr, now: Instant) -> u32 {
+        if let Some(p) = self.peers.iter().find(|p| p.addr == from) {
+            return p.id;
+        }
+        let room = self.peers.len() < PEERS_MAX
+            || self
+                .peers
+                .iter()
+                .any(|p| now.saturating_duration_since(p.last_heard) >= PEER_SILENCE);
+        if room {
+            self.next_id + 1
+        } else {
+            NO_PEER
+        }
     }
 
     /// A datagram from `from` at wall time `now` that held `valid_frames` valid frames.
@@ -278,9 +291,10 @@ pub fn serve(
                             if Some(from) == link.spec.remote {
                                 ep.handle_datagram(&mut sim, i, &buf[..n]);
                             } else {
-                                let id = link.peers.id_for(from);
+                                let now = Instant::now();
+                                let id = link.peers.id_for(from, now);
                                 ep.handle_datagram_from(&mut sim, i, id, &buf[..n]);
-                                link.peers.heard(from, ep.stats.frames_in - valid_before, Instant::now());
+                                link.peers.heard(from, ep.stats.frames_in - valid_before, now);
                             }
                         }
                         Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
@@ -430,6 +444,11 @@ mod tests {
             peers.heard(a(p), 1, soon);
         }
         assert_eq!(peers.refused, 40);
+        assert_eq!(
+            peers.id_for(a(300), soon),
+            NO_PEER,
+            "no place: no peer number"
+        );
         assert!(peers.iter().all(|x| x.port() <= PEERS_MAX as u16));
         // ...and takes the place of the one silent longest once it has been silent enough.
         let later = t0 + PEER_SILENCE + Duration::from_millis(1);
@@ -445,10 +464,10 @@ mod tests {
         assert!(peers.iter().any(|x| *x == a(200)));
         assert_eq!(peers.iter().count(), PEERS_MAX);
         // Ids are stable per peer and new for a new one.
-        let id2 = peers.id_for(a(2));
+        let id2 = peers.id_for(a(2), later);
         peers.heard(a(2), 1, later);
-        assert_eq!(peers.id_for(a(2)), id2);
-        assert_ne!(peers.id_for(a(200)), id2);
+        assert_eq!(peers.id_for(a(2), later), id2);
+        assert_ne!(peers.id_for(a(200), later), id2);
     }
 
     #[test]
@@ -462,7 +481,7 @@ mod tests {
         let mut peers = Peers::default();
         peers.heard(SocketAddr::from(([127, 0, 0, 1], 1)), 1, t0);
         peers.heard(SocketAddr::from(([127, 0, 0, 1], 2)), 1, t0);
-        let id1 = peers.id_for(SocketAddr::from(([127, 0, 0, 1], 1)));
+        let id1 = peers.id_for(SocketAddr::from(([127, 0, 0, 1], 1)), t0);
         let one = Outgoing {
             link: Some(0),
             skip: None,
