@@ -298,3 +298,28 @@ fn a_signed_fly_flies_as_an_unsigned_one() {
     assert_eq!(run(true), run(false));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn an_unusable_key_file_exits_2_naming_the_flag_and_the_file() {
+    let dir = scratch_dir("signing-bad-key");
+    let empty = key_file(&dir, "empty.key", "");
+    let missing = dir.join("missing.key");
+    for (cmd, path) in [("sim", &missing), ("companion", &empty), ("fly", &missing)] {
+        let path = path.to_str().expect("utf-8");
+        let out = dir.join("out");
+        let mut args = vec![cmd, "--signing-key", path];
+        if cmd == "fly" {
+            args.extend(["--out", out.to_str().expect("utf-8")]);
+        }
+        let (code, _, stderr) = common::rcaapf(&args);
+        assert_eq!(code, 2, "{cmd}: {stderr}");
+        assert!(
+            stderr.contains("--signing-key") && stderr.contains(path),
+            "{cmd}: {stderr}"
+        );
+    }
+    // --signing-epoch alone is refused by the argument parser.
+    let (code, _, stderr) = common::rcaapf(&["sim", "--signing-epoch", "1"]);
+    assert_eq!(code, 2, "{stderr}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
