@@ -19,10 +19,11 @@ use rcaapf_sim::runner::Simulation;
 
 const SPEED: f64 = 4.0;
 /// Measurement windows (wall seconds after the vehicle is first heard): quiet, flood,
-/// amplified requests.
-const QUIET: (f64, f64) = (0.5, 5.5);
-const FLOOD: (f64, f64) = (6.0, 11.0);
-const AMPLIFY: (f64, f64) = (12.0, 17.0);
+/// amplified requests. The quiet one starts after the arming and the mode change (their
+/// extra HEARTBEATs) and every one ends before the landing.
+const QUIET: (f64, f64) = (3.0, 8.0);
+const FLOOD: (f64, f64) = (8.5, 13.5);
+const AMPLIFY: (f64, f64) = (14.5, 19.5);
 
 fn heartbeat(sys: u8, seq: u8) -> Vec<u8> {
     codec::encode_v2(
@@ -182,6 +183,7 @@ fn a_flooded_udpin_link_keeps_the_ground_stations_telemetry_and_mission() {
         "{flood_sent} {amp_sent}"
     );
     assert!(quiet.attitude >= 200, "{quiet:?}");
+    // (A count may be one short at a window's edge: the "- 1.0".)
     for (what, w) in [("flood", flood), ("amplified requests", amplified)] {
         assert!(
             f64::from(w.attitude) >= 0.9 * f64::from(quiet.attitude) - 1.0,

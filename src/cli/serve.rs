@@ -1,6 +1,7 @@
 //! `rcaapf sim` without `--headless`: the tokio + UDP driver around the sans-IO vehicle
-//! endpoint, with PX4 SITL's links. The only wall-clock reader here is the pacer that keeps
-//! the simulation at `--speed` times real time; every timestamp sent is simulation time.
+//! endpoint, with PX4 SITL's links. The wall clock here paces the simulation at `--speed`
+//! times real time and ages the peers of a link (one silent for [`PEER_SILENCE`] may give its
+//! place); every timestamp sent is simulation time.
 
 use std::collections::VecDeque;
 use std::net::{SocketAddr, ToSocketAddrs};
@@ -80,10 +81,9 @@ pub const PEERS_MAX: usize = 16;
 pub const NO_PEER: u32 = u32::MAX;
 /// A peer silent this long (wall time) may give its place to a new sender.
 pub const PEER_SILENCE: Duration = Duration::from_secs(5);
-/// At most this many frames wait for one peer; the oldest is dropped beyond it.
-pub const PEER_QUEUE_MAX: usize = 1024;
-/// At most this many frames are sent to one peer per loop turn.
-const PEER_SEND_BURST: usize = 256;
+/// At most this many frames wait for one peer (as many as the endpoint's own outbox holds);
+/// the oldest is dropped beyond it.
+pub const PEER_QUEUE_MAX: usize = rcaapf_sim::vehicle::endpoint::OUTBOX_MAX;
 
 /// The frames waiting to be sent to one address: bounded, so that a peer whose frames pile
 /// up (a flood of its own requests) loses its oldest, nobody else's.
@@ -111,11 +111,10 @@ impl OutQueue {
         self.frames.is_empty()
     }
 
-    /// Sends up to [`PEER_SEND_BURST`] frames to `to`; what the socket cannot take now
-    /// (would block) waits for the next turn.
+    /// Sends the frames to `to` while the socket takes them; what it cannot take now (would
+    /// block) waits for the next turn.
     fn flush(&mut self, socket: &UdpSocket, to: SocketAddr) {
-        for _ in 0..PEER_SEND_BURST {
-            let Some(f) = self.frames.front() else { break };
+        while let Some(f) = self.frames.front() {
             match socket.try_send_to(f, to) {
                 Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => break,
                 // Sent, or refused for good (ICMP unreachable and the like): done with it.
