@@ -6,6 +6,7 @@
 use mavlink::dialects::common::MavMessage as M;
 use nalgebra::Vector2;
 use rcaapf_mav::codec::{self, AnyMessage};
+use rcaapf_mav::signing::SigningKey;
 use rcaapf_sim::headless::{Judge, Summary, TruthLog};
 use rcaapf_sim::mission::MissionItem;
 use rcaapf_sim::runner::{ConfigError, Outcome, SimConfig, Simulation};
@@ -14,6 +15,10 @@ use rcaapf_sim::vehicle::endpoint::VehicleEndpoint;
 use crate::companion::link::{Outbox, PendingCommand, Progress, Upload};
 use crate::companion::{Companion, CompanionConfig, Event, Phase, TimedEvent};
 use crate::detect::AlarmKind;
+
+#[path = "fly_signing.rs"]
+mod signing;
+use signing::FlySigning;
 
 /// Link numbers of the in-process vehicle.
 pub const GCS_LINK: usize = 0;
@@ -374,7 +379,26 @@ pub fn fly(
     log_hz: f64,
     tlog: bool,
 ) -> Result<(FlyReport, FlyLogs), FlyError> {
+    fly_signed(config, companion, goal_radius_m, log_hz, tlog, None)
+}
+
+/// [`fly`] with every link MAVLink 2 signed with `signing` (when given): the vehicle, the
+/// companion and the ground station sign what they send and take only what verifies.
+///
+/// # Errors
+/// As [`fly`].
+pub fn fly_signed(
+    config: SimConfig,
+    companion: CompanionConfig,
+    goal_radius_m: f64,
+    log_hz: f64,
+    tlog: bool,
+    signing: Option<SigningKey>,
+) -> Result<(FlyReport, FlyLogs), FlyError> {
     let mut flight = Flight::new(config, companion, goal_radius_m, log_hz, tlog)?;
+    if let Some(key) = signing {
+        flight.set_signing(key);
+    }
     while !flight.step() {}
     Ok(flight.finish())
 }
@@ -517,6 +541,7 @@ pub struct Flight {
     sq_err: f64,
     n_err: usize,
     max_err: f64,
+    signing: Option<Box<FlySigning>>,
 }
 
 impl Flight {
@@ -568,6 +593,7 @@ impl Flight {
             sq_err: 0.0,
             n_err: 0,
             max_err: 0.0,
+            signing: None,
         })
     }
 
@@ -614,6 +640,7 @@ impl Flight {
             gcs,
             judge,
             logs,
+            signing,
             ..
         } = self;
         let done = sim.step().is_some();
@@ -626,20 +653,30 @@ impl Flight {
         }
         ep.poll(sim);
         while let Some(o) = ep.poll_transmit() {
-            if o.goes_to(GCS_LINK) {
-                gcs.handle_datagram(&o.bytes);
-            }
-            if o.goes_to(ONBOARD_LINK) {
-                comp.handle_datagram(&o.bytes);
+            if let Some(s) = signing.as_deref_mut() {
+                s.deliver(sim, &o, gcs, comp);
+            } else {
+                if o.goes_to(GCS_LINK) {
+                    gcs.handle_datagram(&o.bytes);
+                }
+                if o.goes_to(ONBOARD_LINK) {
+                    comp.handle_datagram(&o.bytes);
+                }
             }
             ep.recycle(o.bytes);
         }
         comp.poll();
         gcs.poll();
-        while let Some(b) = comp.poll_transmit() {
+        while let Some(mut b) = comp.poll_transmit() {
+            if let Some(s) = signing.as_deref_mut() {
+                s.comp.sign(&mut b);
+            }
             ep.handle_datagram(sim, ONBOARD_LINK, &b);
         }
-        while let Some(b) = gcs.poll_transmit() {
+        while let Some(mut b) = gcs.poll_transmit() {
+            if let Some(s) = signing.as_deref_mut() {
+                s.gcs.sign(&mut b);
+            }
             ep.handle_datagram(sim, GCS_LINK, &b);
         }
         let events = comp.drain_events();
