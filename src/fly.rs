@@ -1,7 +1,12 @@
 //! `rcaapf fly` in-process: the SITL, its MAVLink endpoint, the companion and a scripted
 //! ground station in one lockstep loop. The frames between them are the bytes the UDP drivers
 //! carry between processes; only the transport differs (an in-memory hand-over, one tick of
-//! latency), so a seed reproduces a run bit for bit.
+//! latency), so a seed reproduces a run bit for bit. [`link`] makes that hand-over lossy
+//! (seeded loss, duplication, reordering and delay), and [`Flight::kill_companion`] /
+//! [`Flight::start_companion`] stop the companion and start a fresh one mid-flight.
+
+mod forked;
+pub mod link;
 
 use mavlink::dialects::common::MavMessage as M;
 use nalgebra::Vector2;
@@ -14,6 +19,8 @@ use rcaapf_sim::vehicle::endpoint::VehicleEndpoint;
 use crate::companion::link::{Outbox, PendingCommand, Progress, Upload};
 use crate::companion::{Companion, CompanionConfig, Event, Phase, TimedEvent};
 use crate::detect::AlarmKind;
+pub use forked::{fly_forked, fly_forked_variants, fly_forked_variants_with_link};
+pub use link::{LinkImpairment, LinkStats, LossyLink};
 
 /// Link numbers of the in-process vehicle.
 pub const GCS_LINK: usize = 0;
@@ -374,123 +381,31 @@ pub fn fly(
     log_hz: f64,
     tlog: bool,
 ) -> Result<(FlyReport, FlyLogs), FlyError> {
-    let mut flight = Flight::new(config, companion, goal_radius_m, log_hz, tlog)?;
+    fly_with_link(
+        config,
+        companion,
+        goal_radius_m,
+        log_hz,
+        tlog,
+        &LinkImpairment::default(),
+    )
+}
+
+/// [`fly`] over in-process links impaired by `link` (lossless: [`fly`] itself).
+///
+/// # Errors
+/// [`FlyError::Config`]: a configuration the simulator refuses.
+pub fn fly_with_link(
+    config: SimConfig,
+    companion: CompanionConfig,
+    goal_radius_m: f64,
+    log_hz: f64,
+    tlog: bool,
+    link: &LinkImpairment,
+) -> Result<(FlyReport, FlyLogs), FlyError> {
+    let mut flight = Flight::new(config, companion, goal_radius_m, log_hz, tlog)?.with_link(link);
     while !flight.step() {}
     Ok(flight.finish())
-}
-
-/// Flies `config` (whose own faults, if any, act in every flight) once per fault of `faults`,
-/// each flight with that one fault added: the flights share their fault-free beginning. It is
-/// flown once, to the first onset, copied there (every component of the lockstep loop is plain
-/// data), the copy flown on with its fault to the end, the original on to the next onset, and
-/// so on. Before its onset a fault acts on nothing (the injector passes every fix through and
-/// draws no random number), so each flight is, bit for bit, [`fly`] with that fault in
-/// `config.faults` (`forked_flights_are_the_flights_flown_from_the_start` checks every kind).
-/// The copies fly on rayon's pool while the original goes on (so one group keeps every core
-/// busy too). The reports come back in the order of `faults`, each with the compute time
-/// spent on it (s): its own flight after the copy, plus an even share of the beginning (the
-/// set-up of the loop, `Flight::new`, not counted).
-///
-/// # Errors
-/// [`FlyError::Config`]: a configuration the simulator refuses; [`FlyError::Variant`]: a
-/// fault it refuses, by its index; [`FlyError::Unfinished`]: a flight that did not end.
-pub fn fly_forked(
-    config: SimConfig,
-    companion: CompanionConfig,
-    goal_radius_m: f64,
-    faults: &[rcaapf_sim::faults::GpsFault],
-) -> Result<Vec<(FlyReport, f64)>, FlyError> {
-    let recovery = companion.recovery;
-    let variants: Vec<_> = faults.iter().map(|f| (f.clone(), recovery)).collect();
-    fly_forked_variants(config, companion, goal_radius_m, &variants)
-}
-
-/// [`fly_forked`] with each flight's own recovery setting: `(fault, recovery)`. The companion's
-/// `recovery` matters only from its first alarm on, so a copy taken before any alarm is set to
-/// the variant's; one taken after an alarm (a false alarm of the beginning, or a fault of
-/// `config`'s own), during a dropout's grace or after a gap has ended, flies from the start
-/// instead. Either way each report is [`fly`]'s with that fault and `recovery`
-/// (`forks_with_and_without_recovery_share_the_beginning` checks both).
-///
-/// # Errors
-/// [`FlyError::Config`]: a configuration the simulator refuses; [`FlyError::Variant`]: a
-/// fault it refuses, by its index; [`FlyError::Unfinished`]: a flight that did not end.
-pub fn fly_forked_variants(
-    config: SimConfig,
-    companion: CompanionConfig,
-    goal_radius_m: f64,
-    variants: &[(rcaapf_sim::faults::GpsFault, bool)],
-) -> Result<Vec<(FlyReport, f64)>, FlyError> {
-    // Refused before anything flies (each copy validates its fault again).
-    for (index, (f, _)) in variants.iter().enumerate() {
-        rcaapf_sim::runner::validate_fault(f)
-            .map_err(|error| FlyError::Variant { index, error })?;
-    }
-    let mut order: Vec<usize> = (0..variants.len()).collect();
-    order.sort_by(|&a, &b| variants[a].0.onset_s().total_cmp(&variants[b].0.onset_s()));
-    let (base_config, base_companion) = (config.clone(), companion.clone());
-    let mut trunk = Flight::new(config, companion, goal_radius_m, 0.0, false)?;
-    let mut trunk_done = false;
-    let mut trunk_s = 0.0;
-    let mut n_forked = 0usize;
-    // One slot per flight: (report, compute s, whether it was a copy of the beginning), or why
-    // it could not fly.
-    type Slot = std::sync::Mutex<Option<Result<(FlyReport, f64, bool), FlyError>>>;
-    let slots: Vec<Slot> = variants.iter().map(|_| Default::default()).collect();
-    rayon::scope(|scope| {
-        for i in order {
-            let (fault, recovery) = (&variants[i].0, variants[i].1);
-            let slot = &slots[i];
-            // The trunk stops short of the first step at or after the onset (the step the
-            // fault could first act in); a trunk that has ended carries its ending to every
-            // fork.
-            let t0 = std::time::Instant::now();
-            while !trunk_done && trunk.next_step_time_s() < fault.onset_s() {
-                trunk_done = trunk.step();
-            }
-            let mut fork = trunk.clone();
-            trunk_s += t0.elapsed().as_secs_f64();
-            let copy = fork.add_fault(fault.clone()).is_ok() && fork.set_recovery(recovery);
-            // After an alarm: this one flies from the start instead.
-            let flight = if copy {
-                n_forked += 1;
-                Ok((fork, trunk_done))
-            } else {
-                let mut cfg = base_config.clone();
-                cfg.faults.push(fault.clone());
-                let comp = CompanionConfig {
-                    recovery,
-                    ..base_companion.clone()
-                };
-                Flight::new(cfg, comp, goal_radius_m, 0.0, false).map(|f| (f, false))
-            };
-            scope.spawn(move |_| {
-                let t0 = std::time::Instant::now();
-                let r = flight.map(|(mut f, mut done)| {
-                    while !done {
-                        done = f.step();
-                    }
-                    (f.finish().0, t0.elapsed().as_secs_f64(), copy)
-                });
-                if let Ok(mut s) = slot.lock() {
-                    *s = Some(r);
-                }
-            });
-        }
-    });
-    // The beginning is shared by the copies; a flight from the start paid for its own.
-    let share_s = trunk_s / n_forked.max(1) as f64;
-    let mut reports = Vec::with_capacity(variants.len());
-    for (index, s) in slots.into_iter().enumerate() {
-        match s.into_inner().ok().flatten() {
-            Some(Ok((r, own_s, copy))) => {
-                reports.push((r, own_s + if copy { share_s } else { 0.0 }))
-            }
-            Some(Err(e)) => return Err(e),
-            None => return Err(FlyError::Unfinished { index }),
-        }
-    }
-    Ok(reports)
 }
 
 /// One flight of [`fly`] in progress: the lockstep loop's components and its running records.
@@ -517,6 +432,23 @@ pub struct Flight {
     sq_err: f64,
     n_err: usize,
     max_err: f64,
+    /// The companion's settings, for [`Flight::start_companion`].
+    comp_cfg: CompanionConfig,
+    /// The companion is stopped ([`Flight::kill_companion`]): no frames to or from it.
+    comp_down: bool,
+    /// The simulation's seed (the links' default seed).
+    seed: u64,
+    links: Option<Box<Links>>,
+}
+
+/// The four directions of the impaired links and a delivery buffer.
+#[derive(Clone)]
+struct Links {
+    to_comp: LossyLink,
+    from_comp: LossyLink,
+    to_gcs: LossyLink,
+    from_gcs: LossyLink,
+    due: Vec<Vec<u8>>,
 }
 
 impl Flight {
@@ -531,6 +463,8 @@ impl Flight {
     ) -> Result<Self, FlyError> {
         let onset = config.faults.iter().map(|f| f.onset_s()).reduce(f64::min);
         let recovery = companion.recovery;
+        let seed = config.seed;
+        let comp_cfg = companion.clone();
         let sim = Simulation::new(config)?;
         let mut ep = VehicleEndpoint::new(2, &sim);
         if tlog {
@@ -568,7 +502,74 @@ impl Flight {
             sq_err: 0.0,
             n_err: 0,
             max_err: 0.0,
+            comp_cfg,
+            comp_down: false,
+            seed,
+            links: None,
         })
+    }
+
+    /// The flight over links impaired by `p` (each of the four directions on its own stream
+    /// of `p.seed`, default the simulation's seed); lossless settings leave it as it is.
+    #[must_use]
+    pub fn with_link(mut self, p: &LinkImpairment) -> Self {
+        if p.is_none() {
+            return self;
+        }
+        let seed = p.seed.unwrap_or(self.seed);
+        self.links = Some(Box::new(Links {
+            to_comp: LossyLink::new(*p, seed, 0),
+            from_comp: LossyLink::new(*p, seed, 1),
+            to_gcs: LossyLink::new(*p, seed, 2),
+            from_gcs: LossyLink::new(*p, seed, 3),
+            due: Vec::new(),
+        }));
+        self
+    }
+
+    /// The datagrams each direction of the impaired links has carried: to the companion, from
+    /// it, to the ground station, from it (`None` when lossless).
+    pub fn link_stats(&self) -> Option<[LinkStats; 4]> {
+        self.links.as_ref().map(|l| {
+            [
+                l.to_comp.stats,
+                l.from_comp.stats,
+                l.to_gcs.stats,
+                l.from_gcs.stats,
+            ]
+        })
+    }
+
+    /// Stops the companion (as `kill -9` does): nothing reaches it or comes from it until
+    /// [`Flight::start_companion`].
+    pub fn kill_companion(&mut self) {
+        self.comp_down = true;
+    }
+
+    /// Starts a fresh companion (nothing of the stopped one kept but its event log, which the
+    /// new one's events follow).
+    pub fn start_companion(&mut self) {
+        let cfg = CompanionConfig {
+            recovery: self.recovery,
+            ..self.comp_cfg.clone()
+        };
+        self.comp = Companion::new(cfg);
+        self.comp_down = false;
+    }
+
+    /// The simulated time (s).
+    pub fn time_s(&self) -> f64 {
+        self.sim.time().as_secs_f64()
+    }
+
+    /// The companion's events so far (of every instance, in order).
+    pub fn events(&self) -> &[TimedEvent] {
+        &self.logs.events
+    }
+
+    /// The vehicle's truth.
+    pub fn sim(&self) -> &Simulation {
+        &self.sim
     }
 
     /// The simulated time the next [`Flight::step`] will take the simulation to (s).
@@ -625,22 +626,73 @@ impl Flight {
             logs.rss.push((r.time.as_secs_f64(), r.gbs_id, r.rss_dbm));
         }
         ep.poll(sim);
-        while let Some(o) = ep.poll_transmit() {
-            if o.goes_to(GCS_LINK) {
-                gcs.handle_datagram(&o.bytes);
+        let comp_up = !self.comp_down;
+        match self.links.as_deref_mut() {
+            None => {
+                while let Some(o) = ep.poll_transmit() {
+                    if o.goes_to(GCS_LINK) {
+                        gcs.handle_datagram(&o.bytes);
+                    }
+                    if o.goes_to(ONBOARD_LINK) && comp_up {
+                        comp.handle_datagram(&o.bytes);
+                    }
+                    ep.recycle(o.bytes);
+                }
+                if comp_up {
+                    comp.poll();
+                }
+                gcs.poll();
+                while let Some(b) = comp.poll_transmit() {
+                    if comp_up {
+                        ep.handle_datagram(sim, ONBOARD_LINK, &b);
+                    }
+                }
+                while let Some(b) = gcs.poll_transmit() {
+                    ep.handle_datagram(sim, GCS_LINK, &b);
+                }
             }
-            if o.goes_to(ONBOARD_LINK) {
-                comp.handle_datagram(&o.bytes);
+            Some(l) => {
+                let now_us = sim.time().0;
+                while let Some(o) = ep.poll_transmit() {
+                    if o.goes_to(GCS_LINK) {
+                        l.to_gcs.send(now_us, &o.bytes);
+                    }
+                    if o.goes_to(ONBOARD_LINK) {
+                        l.to_comp.send(now_us, &o.bytes);
+                    }
+                    ep.recycle(o.bytes);
+                }
+                l.to_gcs.deliver(now_us, &mut l.due);
+                for b in l.due.drain(..) {
+                    gcs.handle_datagram(&b);
+                }
+                l.to_comp.deliver(now_us, &mut l.due);
+                for b in l.due.drain(..) {
+                    if comp_up {
+                        comp.handle_datagram(&b);
+                    }
+                }
+                if comp_up {
+                    comp.poll();
+                }
+                gcs.poll();
+                while let Some(b) = comp.poll_transmit() {
+                    if comp_up {
+                        l.from_comp.send(now_us, &b);
+                    }
+                }
+                while let Some(b) = gcs.poll_transmit() {
+                    l.from_gcs.send(now_us, &b);
+                }
+                l.from_comp.deliver(now_us, &mut l.due);
+                for b in l.due.drain(..) {
+                    ep.handle_datagram(sim, ONBOARD_LINK, &b);
+                }
+                l.from_gcs.deliver(now_us, &mut l.due);
+                for b in l.due.drain(..) {
+                    ep.handle_datagram(sim, GCS_LINK, &b);
+                }
             }
-            ep.recycle(o.bytes);
-        }
-        comp.poll();
-        gcs.poll();
-        while let Some(b) = comp.poll_transmit() {
-            ep.handle_datagram(sim, ONBOARD_LINK, &b);
-        }
-        while let Some(b) = gcs.poll_transmit() {
-            ep.handle_datagram(sim, GCS_LINK, &b);
         }
         let events = comp.drain_events();
         // Most steps have none: no iterator to build and drop.

@@ -16,6 +16,7 @@ fn config(no_recovery_too: bool) -> FaultCampaignConfig {
         ranges: FaultRanges::default(),
         goal_radius_m: 10.0,
         companion: rcaapf::companion::CompanionConfig::default(),
+        link: Default::default(),
     }
 }
 

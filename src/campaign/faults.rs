@@ -26,7 +26,7 @@ use crate::campaign::records::FaultOutcome;
 pub use crate::campaign::summary::rows_of;
 use crate::companion::CompanionConfig;
 use crate::detect::AlarmKind;
-use crate::fly::{fly_forked_variants, phase_name, FlyError, FlyReport};
+use crate::fly::{fly_forked_variants_with_link, phase_name, FlyError, FlyReport};
 
 /// The fault kinds of the campaign.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize)]
@@ -140,6 +140,8 @@ pub struct FaultCampaignConfig {
     pub goal_radius_m: f64,
     /// The companion's settings; `recovery` is set per run.
     pub companion: CompanionConfig,
+    /// What the in-process links do to the datagrams (default lossless).
+    pub link: crate::fly::LinkImpairment,
 }
 
 /// One run to fly.
@@ -417,7 +419,8 @@ pub fn run_jobs(
                 .iter()
                 .map(|&i| (specs[i].fault.clone(), specs[i].recovery))
                 .collect();
-            let reports = fly_forked_variants(sim, companion, cfg.goal_radius_m, &variants)
+            let reports =
+                fly_forked_variants_with_link(sim, companion, cfg.goal_radius_m, &variants, &cfg.link)
                 .map_err(|error| FaultCampaignError::Fly {
                     scenario: name.to_string(),
                     error,

@@ -99,7 +99,11 @@ pub fn faults_settings_line(cfg: &FaultCampaignConfig) -> String {
         r.intermittent_on_s.0,
         r.intermittent_on_s.1,
         cfg.goal_radius_m
-    )
+    ) + &if cfg.link.is_none() {
+        String::new()
+    } else {
+        format!("; {}", cfg.link.describe())
+    }
 }
 
 /// What `rcaapf campaign faults` prints: `settings_line`, the wall-clock line (`flown`

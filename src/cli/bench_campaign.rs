@@ -42,6 +42,7 @@ pub fn run(args: BenchCampaignArgs) -> anyhow::Result<ExitCode> {
         ranges: FaultRanges::default(),
         goal_radius_m: 10.0,
         companion: CompanionConfig::default(),
+        link: Default::default(),
     };
     let specs = faults::jobs(&cfg);
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;

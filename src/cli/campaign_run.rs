@@ -129,6 +129,8 @@ pub struct FaultDrawArgs {
     /// Success: landed within this distance of the mission's goal with no collision (m).
     #[arg(long, default_value_t = 10.0)]
     pub goal_radius: f64,
+    #[command(flatten)]
+    pub link: crate::cli::fly::LinkArgs,
 }
 
 /// The fault campaign of `args` with the companion settings `companion`.
@@ -182,6 +184,7 @@ pub(crate) fn fault_config(
         ranges: FaultRanges::default(),
         goal_radius_m: args.goal_radius,
         companion,
+        link: args.link.impairment()?,
     })
 }
 
@@ -191,7 +194,7 @@ pub(crate) fn faults_settings(
     cfg: &crate::campaign::faults::FaultCampaignConfig,
     settings_line: &str,
 ) -> serde_json::Value {
-    serde_json::json!({
+    let mut v = serde_json::json!({
         "runs": cfg.runs,
         "kinds": cfg.kinds.iter().map(|k| k.name()).collect::<Vec<_>>(),
         "no_recovery_too": cfg.no_recovery_too,
@@ -200,7 +203,11 @@ pub(crate) fn faults_settings(
         "goal_radius_m": format!("{:?}", cfg.goal_radius_m),
         "companion": digest(&cfg.companion),
         "settings_line": settings_line,
-    })
+    });
+    if !cfg.link.is_none() {
+        v["link"] = serde_json::json!(cfg.link.describe());
+    }
+    v
 }
 /// What [`fly_faults`] returns.
 #[cfg(feature = "sim")]

@@ -103,6 +103,8 @@ const RECV_BURST: usize = 256;
 const IDLE_WAIT: Duration = Duration::from_millis(200);
 /// Announcement period in udpout mode until the vehicle answers (wall).
 const ANNOUNCE_EVERY: Duration = Duration::from_millis(250);
+/// Silence of the vehicle (wall time) after which the companion announces itself again.
+const ANNOUNCE_SILENCE: Duration = Duration::from_secs(1);
 
 /// What a datagram holds from the autopilot `(system, component)`: a valid frame of its
 /// (CRC good, fields valid), and among them a HEARTBEAT.
@@ -184,6 +186,12 @@ impl PeerPin {
     /// Whether the autopilot has been heard at the peer.
     pub fn heard(&self) -> bool {
         self.last_valid.is_some()
+    }
+
+    /// Whether no valid frame has come for `quiet` (or none ever).
+    pub fn silent(&self, now: Instant, quiet: Duration) -> bool {
+        self.last_valid
+            .is_none_or(|t| now.saturating_duration_since(t) >= quiet)
     }
 
     /// Datagrams dropped (from an address other than the peer's).
@@ -296,7 +304,10 @@ async fn drive(
                 let _ = socket.try_send_to(&bytes, p);
             }
         }
-        if !pin.heard() {
+        // Announced until the vehicle is heard, and again whenever it falls silent (a vehicle
+        // restarted on a `udpin` link answers only peers it has heard from; the companion's
+        // own heartbeat runs on the vehicle's clock, which stops with it).
+        if pin.silent(Instant::now(), ANNOUNCE_SILENCE) {
             if let (Some(p), Some(a)) = (pin.peer(), announce.as_ref()) {
                 if last_announce.is_none_or(|t| t.elapsed() >= ANNOUNCE_EVERY) {
                     last_announce = Some(Instant::now());

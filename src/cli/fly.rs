@@ -7,7 +7,7 @@ use std::process::ExitCode;
 use std::time::Instant;
 
 use crate::companion::CompanionConfig;
-use crate::fly::{fly, FlyLogs, FlyReport};
+use crate::fly::{fly_with_link, FlyLogs, FlyReport, LinkImpairment};
 use anyhow::Context as _;
 use rcaapf_mav::world::World;
 
@@ -44,6 +44,49 @@ pub struct FlyArgs {
     /// Truth CSV rows per second (0: none).
     #[arg(long, default_value_t = 10.0)]
     pub log_hz: f64,
+    #[command(flatten)]
+    pub link: LinkArgs,
+}
+
+/// The in-process links' impairment (`rcaapf fly`, `rcaapf campaign faults` and `sweep`): the
+/// vehicle's links to the companion and to the ground station, each way, each direction on
+/// its own seeded stream. All 0 (the default): the lossless hand-over, outputs unchanged.
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct LinkArgs {
+    /// Fraction of the datagrams dropped, in [0, 1).
+    #[arg(long, default_value_t = 0.0, value_name = "P")]
+    pub link_loss: f64,
+    /// Fraction of the delivered datagrams delivered twice, in [0, 1].
+    #[arg(long, default_value_t = 0.0, value_name = "P")]
+    pub link_dup: f64,
+    /// Fraction of the delivered datagrams held 1-20 ms longer (overtaken by later ones), in
+    /// [0, 1].
+    #[arg(long, default_value_t = 0.0, value_name = "P")]
+    pub link_reorder: f64,
+    /// Latency added to every datagram (s, simulated), in [0, 10].
+    #[arg(long, default_value_t = 0.0, value_name = "S")]
+    pub link_delay: f64,
+    /// Seed of the link's draws (default: the simulation's seed).
+    #[arg(long, value_name = "N")]
+    pub link_seed: Option<u64>,
+}
+
+impl LinkArgs {
+    /// The impairment, checked.
+    ///
+    /// # Errors
+    /// A value out of range, naming the flag and the range.
+    pub fn impairment(&self) -> anyhow::Result<LinkImpairment> {
+        let p = LinkImpairment {
+            loss: self.link_loss,
+            duplicate: self.link_dup,
+            reorder: self.link_reorder,
+            delay_s: self.link_delay,
+            seed: self.link_seed,
+        };
+        p.validate()?;
+        Ok(p)
+    }
 }
 
 impl Default for FlyArgs {
@@ -59,6 +102,7 @@ impl Default for FlyArgs {
             goal_radius: 10.0,
             json: false,
             log_hz: 10.0,
+            link: LinkArgs::default(),
         }
     }
 }
@@ -86,8 +130,9 @@ pub fn run(args: FlyArgs) -> anyhow::Result<ExitCode> {
     if args.free_heading {
         companion.hold_heading = false;
     }
+    let link = args.link.impairment()?;
     let t0 = Instant::now();
-    let (report, logs) = fly(cfg, companion, args.goal_radius, args.log_hz, true)
+    let (report, logs) = fly_with_link(cfg, companion, args.goal_radius, args.log_hz, true, &link)
         .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
     let wall = t0.elapsed().as_secs_f64();
     write_outputs(&args.out, &report, &logs, &world, &route, &name)

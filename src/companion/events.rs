@@ -131,9 +131,13 @@ pub enum Event {
         phase: Phase,
         jump_m: f64,
     },
-    /// A restarted companion took over a recovery under way.
+    /// A restarted companion took over a recovery under way: its filter started from the
+    /// vehicle's LOCAL_POSITION_NED (`position: vehicle`) or, the vehicle having no valid
+    /// position, from an RSS fix (`position: rss`), with this horizontal sigma (m).
     Rejoined {
         phase: Phase,
+        position: String,
+        sigma_m: f64,
         source: NavSource,
     },
     Landed {
@@ -158,6 +162,14 @@ pub enum Event {
     ClockJump {
         phase: Phase,
         adopted: bool,
+        from_s: f64,
+        to_s: f64,
+    },
+    /// The autopilot rebooted (its timestamps went back to a new boot and kept to it): the
+    /// clock is re-based from `from_s` to the new boot's `to_s`, and the companion syncs again
+    /// from scratch (announce, streams, mission and fence).
+    VehicleRebooted {
+        phase: Phase,
         from_s: f64,
         to_s: f64,
     },
@@ -226,6 +238,7 @@ impl Event {
             Event::DownloadFailed { .. } => "download_failed",
             Event::Failed { .. } => "failed",
             Event::ClockJump { .. } => "clock_jump",
+            Event::VehicleRebooted { .. } => "vehicle_rebooted",
         }
     }
 
@@ -258,7 +271,8 @@ impl Event {
             | Event::CommandFailed { phase, .. }
             | Event::DownloadFailed { phase, .. }
             | Event::Failed { phase, .. }
-            | Event::ClockJump { phase, .. } => *phase,
+            | Event::ClockJump { phase, .. }
+            | Event::VehicleRebooted { phase, .. } => *phase,
         }
     }
 

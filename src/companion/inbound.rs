@@ -80,7 +80,9 @@ impl Companion {
     /// as `clock_jump`; the candidate is adopted (reported again, `adopted: true`) once
     /// [`CLOCK_RESYNC_COUNT`] timestamps in a row follow it forward with none on the clock's
     /// own timeline between them (a vehicle that was silent for a while). A timeline behind the
-    /// clock (a reboot) is never adopted. The first timestamp sets the clock. Returns whether
+    /// clock kept to in the same way is a new boot of the autopilot: reported
+    /// (`vehicle_rebooted`), the clock re-based on it and the vehicle synced again from scratch
+    /// ([`Companion::on_reboot`]). The first timestamp sets the clock. Returns whether
     /// `t_us` is on the clock's timeline (a message stamped off it is not used).
     fn advance_time(&mut self, t_us: u64) -> bool {
         if !self.clock_set {
@@ -102,6 +104,11 @@ impl Companion {
             Some((last_us, n)) if on_timeline(last_us) => {
                 let (last_us, n) = (last_us.max(t_us), n + 1);
                 self.clock_candidate = Some((last_us, n));
+                if n >= CLOCK_RESYNC_COUNT && last_us < self.now_us {
+                    // Behind the clock and kept to: the autopilot booted again.
+                    self.on_reboot(last_us);
+                    return false;
+                }
                 if n >= CLOCK_RESYNC_COUNT && last_us > self.now_us {
                     let (from_s, to_us) = (self.time_s(), last_us);
                     self.clock_candidate = None;
@@ -171,7 +178,8 @@ impl Companion {
             Some(Nav::Filter(f)) => {
                 f.fuse_rss(&readings);
             }
-            None => {}
+            // Kept for a rejoin without the vehicle's position (an RSS fix starts it).
+            None => self.last_rss = Some((t, readings)),
         }
     }
 
@@ -249,13 +257,15 @@ impl Companion {
                 Progress::Pending => {}
             }
         }
+        // Any frame of the autopilot starts the sync (a restarted companion on a lossy link
+        // does not wait for the 1 Hz HEARTBEAT).
+        if !self.vehicle_seen {
+            self.vehicle_seen = true;
+            self.start_sync();
+        }
         match m {
             M::HEARTBEAT(h) => {
                 self.armed = h.base_mode.bits() & 128 != 0;
-                if !self.vehicle_seen {
-                    self.vehicle_seen = true;
-                    self.start_sync();
-                }
             }
             M::SYSTEM_TIME(t) => {
                 self.advance_time(t.time_boot_ms as u64 * 1000);
@@ -297,6 +307,7 @@ impl Companion {
                 self.gps_health = healthy;
             }
             M::LOCAL_POSITION_NED(p) => {
+                self.vehicle_pos_us = Some(self.now_us);
                 self.vehicle_pos_ned = Some(Vector3::new(p.x as f64, p.y as f64, p.z as f64));
                 self.vehicle_vel_ned = Some(Vector3::new(p.vx as f64, p.vy as f64, p.vz as f64));
             }

@@ -12,8 +12,9 @@ pub(crate) fn e<T: FromPrimitive + Default>(v: u32) -> T {
 
 /// Retry period of commands, parameter writes and mission transfers (µs of vehicle time).
 pub const RETRY_US: u64 = 500_000;
-/// Attempts before giving up.
-pub const ATTEMPTS: u32 = 6;
+/// Attempts in a row without an answer before giving up: at 20 % loss each way a round trip
+/// fails with probability 0.36, ten in a row with 4e-5.
+pub const ATTEMPTS: u32 = 10;
 
 /// Frames out, with our identity and sequence numbers.
 #[derive(Debug, Clone)]
@@ -314,6 +315,9 @@ pub struct Upload {
     count: u16,
     sent_us: u64,
     attempts: u32,
+    /// Whether the last item has gone out: an accepting MISSION_ACK before it is a late one
+    /// of an earlier upload (duplicated or reordered on the link), not this one's.
+    last_sent: bool,
 }
 
 impl Upload {
@@ -337,6 +341,7 @@ impl Upload {
             count,
             sent_us: now_us,
             attempts: 0,
+            last_sent: count == 0,
         };
         u.count(out, now_us);
         Ok(u)
@@ -364,10 +369,12 @@ impl Upload {
                     out.send(M::MISSION_ITEM_INT(it));
                     self.sent_us = now_us;
                     self.attempts = 0;
+                    self.last_sent |= usize::from(r.seq) + 1 == self.items.len();
                 }
             }
             M::MISSION_ACK(a) if a.mission_type as u32 == self.mission_type as u32 => {
                 return match a.mavtype as u32 {
+                    0 if !self.last_sent => Progress::Pending,
                     0 => Progress::Done(()),
                     r => Progress::Failed(format!("upload rejected with MAV_MISSION_RESULT {r}")),
                 };

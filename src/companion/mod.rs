@@ -76,6 +76,15 @@ const CLOCK_RESYNC_COUNT: u32 = 20;
 const CLEARANCE_CHECK_US: u64 = 200_000;
 /// How many times the companion asks for it.
 const BCOEF_TRIES: u8 = 3;
+/// While syncing, how often an unanswered `EKF2_GPS_CTRL` read, and the home position and GBS
+/// list still missing, are asked for again (sim µs): a restarted companion on a lossy link
+/// takes over within about a second.
+const SYNC_RETRY_US: u64 = 200_000;
+/// A LOCAL_POSITION_NED at most this old starts a rejoining filter (sim µs); without one the
+/// vehicle has no valid position, and an RSS fix starts it.
+const VEHICLE_POS_FRESH_US: u64 = 500_000;
+/// How often the hold of a rejoin is commanded again while it is not acknowledged (sim µs).
+const HOLD_RETRY_US: u64 = 1_000_000;
 /// ISA sea-level air density, kg/m^3.
 const AIR_DENSITY_KG_M3: f64 = 1.225;
 
@@ -174,6 +183,17 @@ pub struct Companion {
     rejoined: bool,
     /// Heading to keep during the recovery (deg).
     hold_yaw_deg: Option<f64>,
+    /// When the unanswered `EKF2_GPS_CTRL` read was last sent (sim µs).
+    gps_ctrl_sent_us: Option<u64>,
+    /// When syncing started, and when home and the GBS list were last asked for (sim µs).
+    sync_started_us: Option<u64>,
+    last_request_us: u64,
+    /// The latest RSS epoch heard before navigation started: (sim µs, (gbs id, dBm)).
+    last_rss: Option<(u64, Vec<(u8, f64)>)>,
+    /// When the latest LOCAL_POSITION_NED came (sim µs).
+    vehicle_pos_us: Option<u64>,
+    /// When the hold of a rejoin was last commanded (sim µs).
+    hold_sent_us: u64,
 }
 
 impl Companion {
@@ -237,6 +257,12 @@ impl Companion {
             events: Vec::new(),
             rejoined: false,
             hold_yaw_deg: None,
+            gps_ctrl_sent_us: None,
+            sync_started_us: None,
+            last_request_us: 0,
+            last_rss: None,
+            vehicle_pos_us: None,
+            hold_sent_us: 0,
         }
     }
 
@@ -294,5 +320,24 @@ impl Companion {
 
     fn set_phase(&mut self, p: Phase) {
         self.phase = p;
+    }
+
+    /// A new boot of the autopilot at `to_us`: everything learnt of the old one is dropped
+    /// (settings and the event log kept), the clock re-based on the new boot, and syncing
+    /// starts again (heartbeat, streams, home, GBS, mission, fence).
+    fn on_reboot(&mut self, to_us: u64) {
+        let from_s = self.time_s();
+        let events = std::mem::take(&mut self.events);
+        *self = Companion::new(self.cfg.clone());
+        self.events = events;
+        self.clock_set = true;
+        self.now_us = to_us;
+        self.emit(Event::VehicleRebooted {
+            phase: self.phase,
+            from_s,
+            to_s: self.time_s(),
+        });
+        self.vehicle_seen = true;
+        self.start_sync();
     }
 }

@@ -8,7 +8,10 @@ use mavlink::dialects::common::{self as c, MavMessage as M};
 
 use super::events::{Event, NavSource};
 use super::link::{self, Download, PendingCommand, PendingParam, Progress};
-use super::{Companion, BCOEF_PARAM, BCOEF_TRIES, CLEARANCE_CHECK_US, MCOEF_PARAM};
+use super::{
+    Companion, BCOEF_PARAM, BCOEF_TRIES, CLEARANCE_CHECK_US, HOLD_RETRY_US, MCOEF_PARAM,
+    SYNC_RETRY_US,
+};
 use crate::detect::Alarm;
 
 /// The companion's phase (see the module documentation of [`crate::companion`]).
@@ -94,6 +97,8 @@ impl Companion {
             }));
         self.send_bcoef_read();
         self.read_sent_us = Some(now);
+        self.gps_ctrl_sent_us = Some(now);
+        self.sync_started_us = Some(now);
         if !self.cfg.detect_only {
             self.download = Some(Download::start(&mut self.out, now, 0));
         }
@@ -285,8 +290,8 @@ impl Companion {
         }
         if self.gps_ctrl_read.is_none()
             && self
-                .read_sent_us
-                .is_some_and(|t| now.saturating_sub(t) > link::RETRY_US)
+                .gps_ctrl_sent_us
+                .is_some_and(|t| now.saturating_sub(t) > SYNC_RETRY_US)
         {
             self.out
                 .send(M::PARAM_REQUEST_READ(c::PARAM_REQUEST_READ_DATA {
@@ -295,8 +300,9 @@ impl Companion {
                     target_component: self.out.target.1,
                     param_id: "EKF2_GPS_CTRL".into(),
                 }));
-            self.read_sent_us = Some(now);
+            self.gps_ctrl_sent_us = Some(now);
         }
+        self.request_missing(now);
         if (self.bcoef_kg_m2.is_none() || self.mcoef_per_s.is_none())
             && self.bcoef_tries > 0
             && self.bcoef_tries < BCOEF_TRIES
@@ -340,8 +346,16 @@ impl Companion {
                 self.step = Some(Step::Plan);
             }
         }
-        // Rejoin after a restart: the autopilot is already off GPS.
-        if self.nav.is_none() && self.synced() && self.gps_ctrl_read == Some(0) && !self.rejoined {
+        // Rejoin after a restart: the autopilot is already off GPS. Only what navigation needs
+        // is waited for (home, the GBS list, the attitude); the mission and fence come on.
+        if self.nav.is_none()
+            && !self.cfg.detect_only
+            && self.gps_ctrl_read == Some(0)
+            && !self.rejoined
+            && self.home.is_some()
+            && self.q.is_some()
+            && self.gbs_count.is_some_and(|n| self.gbs.len() >= n as usize)
+        {
             self.rejoin(now);
         }
         let recovering = matches!(
@@ -360,7 +374,16 @@ impl Companion {
             self.send_odometry();
         }
         match self.step {
-            Some(Step::Plan) if self.command.is_none() => {
+            Some(Step::Hold)
+                if self.rejoined
+                    && self.command.is_none()
+                    && now.saturating_sub(self.hold_sent_us) >= HOLD_RETRY_US =>
+            {
+                self.command_hold(now);
+            }
+            Some(Step::Plan)
+                if self.command.is_none() && self.mission.is_some() && self.fence.is_some() =>
+            {
                 if self.keep_plan() {
                     self.step = Some(Step::Flying);
                 } else if self.replan() {
@@ -410,6 +433,44 @@ impl Companion {
         {
             self.set_phase(Phase::Landed);
             self.emit(Event::Landed { phase: self.phase });
+        }
+    }
+
+    /// AUTO.LOITER, the first step of a recovery's flight.
+    pub(super) fn command_hold(&mut self, now: u64) {
+        self.hold_sent_us = now;
+        self.command = Some(PendingCommand::start(
+            &mut self.out,
+            now,
+            176,
+            [1.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0],
+        ));
+    }
+
+    /// While syncing: the home position and the GBS list asked for again (REQUEST_MESSAGE)
+    /// every [`SYNC_RETRY_US`] while missing (the set-up's one request may be lost).
+    fn request_missing(&mut self, now: u64) {
+        let Some(t0) = self.sync_started_us else {
+            return;
+        };
+        // (A world without GBS answers with none: asked for 10 s, no longer.)
+        if now.saturating_sub(t0.max(self.last_request_us)) < SYNC_RETRY_US
+            || now.saturating_sub(t0) > 10_000_000
+        {
+            return;
+        }
+        let gbs_missing = !self.gbs_count.is_some_and(|n| self.gbs.len() >= n as usize);
+        for (missing, id) in [(self.home.is_none(), 242.0), (gbs_missing, 52601.0)] {
+            if missing {
+                self.last_request_us = now;
+                // Fire and forget: the reply is the message itself.
+                let _ = PendingCommand::start(
+                    &mut self.out,
+                    now,
+                    512,
+                    [id, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                );
+            }
         }
     }
 

@@ -10,10 +10,11 @@ use rcaapf_mav::world::Obstacle;
 use super::events::{Event, NavSource};
 use super::link::{self, e, Upload};
 use super::phase::{Phase, Step};
-use super::{Companion, Nav};
+use super::{Companion, Nav, HOLD_RETRY_US, VEHICLE_POS_FRESH_US};
 use crate::detect::air_data::WindStep;
 use crate::detect::Alarm;
 use crate::localize::nav::{NavFilter, NavInit};
+use crate::localize::{RssEpoch, RssReading};
 use crate::plan::robust::RobustPlanner;
 use crate::plan::world::{Area, Inflation, World};
 use crate::plan::{Outcome as PlanOutcome, Planner};
@@ -443,39 +444,93 @@ impl Companion {
         }
     }
 
-    /// Rejoins a recovery after a restart, the autopilot already off GPS: navigation on
-    /// the vehicle's estimate, the mission resumed.
+    /// Rejoins a recovery after a restart, the autopilot already off GPS: navigation from the
+    /// vehicle's estimate (a LOCAL_POSITION_NED at most [`VEHICLE_POS_FRESH_US`] old) or,
+    /// without one (the vehicle stops sending it once its position is invalid), from an RSS
+    /// fix of the latest epoch at the baro altitude; ODOMETRY from the next poll on, then the
+    /// recovery's flight from the hold (hold, plan, upload, start), as after an alarm.
     pub(super) fn rejoin(&mut self, now: u64) {
-        if let (Some(p), Some(_)) = (self.vehicle_pos_ned, self.q) {
-            // From the vehicle's estimate (the previous instance's, fed to it as EV), on
-            // the recovery filter's model (the INS with drag) when there is one; the wind
-            // is learnt again from the first airborne drag reading.
-            let vel = self
-                .vehicle_vel_ned
-                .filter(|v| v.iter().all(|c| c.is_finite()));
-            let init = NavInit {
-                t_s: self.time_s(),
-                pos_ned_m: p,
-                pos_sigma_m: 5.0,
-                vel_ned_m_s: vel.unwrap_or_else(Vector3::zeros),
-                vel_sigma_m_s: if vel.is_some() { 0.5 } else { 2.0 },
-            };
-            let params = self
-                .cfg
-                .recovery_nav
-                .clone()
-                .unwrap_or_else(|| self.cfg.nav.clone());
-            let mut f = NavFilter::new(params, self.gbs_list(), init);
-            self.apply_vehicle_drag(&mut f);
-            self.nav = Some(Nav::Filter(Box::new(f)));
-            self.rejoined = true;
-            self.set_phase(Phase::Resumed);
-            self.step = Some(Step::Flying);
-            self.next_odom_us = now;
-            self.emit(Event::Rejoined {
-                phase: self.phase,
-                source: NavSource::RssImu,
-            });
-        }
+        let fresh = self
+            .vehicle_pos_us
+            .is_some_and(|t| now.saturating_sub(t) <= VEHICLE_POS_FRESH_US);
+        let (pos, sigma_m, vel, position) = match (fresh, self.vehicle_pos_ned) {
+            (true, Some(p)) => {
+                let vel = self
+                    .vehicle_vel_ned
+                    .filter(|v| v.iter().all(|c| c.is_finite()));
+                (p, 5.0, vel, "vehicle")
+            }
+            _ => {
+                let Some((ne, sigma)) = self.rss_fix() else {
+                    return;
+                };
+                let down = -self.last_baro_alt.unwrap_or(0.0);
+                (Vector3::new(ne.x, ne.y, down), sigma, None, "rss")
+            }
+        };
+        // From the vehicle's estimate (the previous instance's, fed to it as EV) or the RSS
+        // fix, on the recovery filter's model (the INS with drag) when there is one; the wind
+        // is learnt again from the first airborne drag reading.
+        let init = NavInit {
+            t_s: self.time_s(),
+            pos_ned_m: pos,
+            pos_sigma_m: sigma_m,
+            vel_ned_m_s: vel.unwrap_or_else(Vector3::zeros),
+            vel_sigma_m_s: if vel.is_some() { 0.5 } else { 3.0 },
+        };
+        let params = self
+            .cfg
+            .recovery_nav
+            .clone()
+            .unwrap_or_else(|| self.cfg.nav.clone());
+        let mut f = NavFilter::new(params, self.gbs_list(), init);
+        self.apply_vehicle_drag(&mut f);
+        self.nav = Some(Nav::Filter(Box::new(f)));
+        self.rejoined = true;
+        self.set_phase(Phase::Recovering);
+        self.next_odom_us = now;
+        self.emit(Event::Rejoined {
+            phase: self.phase,
+            position: position.to_string(),
+            sigma_m,
+            source: NavSource::RssImu,
+        });
+        // The hold waits for the estimate to reach the autopilot (a vehicle that lost its
+        // position refuses it until then); retried every HOLD_RETRY_US until acknowledged.
+        self.step = Some(Step::Hold);
+        self.hold_sent_us = now.saturating_sub(HOLD_RETRY_US - 300_000);
+    }
+
+    /// An RSS fix of the latest epoch (ML, at the baro altitude): its position (NE, m) and
+    /// horizontal sigma (m, at least 3).
+    fn rss_fix(&self) -> Option<(Vector2<f64>, f64)> {
+        let (_, readings) = self.last_rss.as_ref()?;
+        let gbs = self.gbs_list();
+        let sigma_db = self.cfg.nav.rss_shadow_sigma_db;
+        let readings: Vec<RssReading> = readings
+            .iter()
+            .filter_map(|(id, dbm)| {
+                let g = gbs.iter().find(|g| g.id == *id)?;
+                Some(RssReading {
+                    gbs: *g,
+                    rss_dbm: *dbm,
+                    sigma_db,
+                })
+            })
+            .collect();
+        let epoch = RssEpoch {
+            readings,
+            uav_down_m: -self.last_baro_alt?,
+        };
+        let fix = crate::localize::solve(
+            &epoch,
+            crate::localize::Estimator::Ml,
+            &crate::localize::SolveParams::default(),
+        )
+        .ok()?;
+        let c = fix.cov_ne_m2;
+        let sigma = (0.5 * (c[(0, 0)] + c[(1, 1)])).max(0.0).sqrt();
+        (fix.pos_ne_m.iter().all(|v| v.is_finite()) && sigma.is_finite())
+            .then_some((fix.pos_ne_m, sigma.max(3.0)))
     }
 }

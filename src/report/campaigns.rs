@@ -176,6 +176,7 @@ pub fn run_faults(
         ranges: FaultRanges::default(),
         goal_radius_m: 10.0,
         companion: CompanionConfig::default(),
+        link: Default::default(),
     };
     let results = fc::run(&cfg, &|| {}).map_err(|source| ReportError::Campaign {
         scenario: name,

@@ -94,7 +94,9 @@ fn samples() -> Vec<Event> {
             jump_m: 8.5,
         },
         Event::Rejoined {
-            phase: Phase::Resumed,
+            phase: Phase::Recovering,
+            position: "rss".to_string(),
+            sigma_m: 6.5,
             source: NavSource::RssImu,
         },
         Event::Landed {
@@ -117,6 +119,11 @@ fn samples() -> Vec<Event> {
             adopted: false,
             from_s: 12.5,
             to_s: 4_000_000.0,
+        },
+        Event::VehicleRebooted {
+            phase: Phase::Syncing,
+            from_s: 60.0,
+            to_s: 1.5,
         },
     ]
 }
@@ -152,12 +159,13 @@ fn kind_index(e: &Event) -> usize {
         Event::DownloadFailed { .. } => 24,
         Event::Failed { .. } => 25,
         Event::ClockJump { .. } => 26,
+        Event::VehicleRebooted { .. } => 27,
     }
 }
 
 #[test]
 fn every_event_round_trips_through_json() {
-    let mut seen = [false; 27];
+    let mut seen = [false; 28];
     for (i, event) in samples().into_iter().enumerate() {
         seen[kind_index(&event)] = true;
         let line = TimedEvent {
