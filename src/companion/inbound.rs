@@ -13,7 +13,7 @@ use super::link::{PendingCommand, Progress};
 use super::phase::{Phase, Step};
 use super::{
     drag_k_per_m, Companion, Nav, BCOEF_PARAM, CLOCK_BACK_TOLERANCE_US, CLOCK_RESYNC_COUNT,
-    MCOEF_PARAM, READMIT_RESET_S, RSS_HOLD_US,
+    LOSSY_LINK_HOLD_US, MCOEF_PARAM, READMIT_RESET_S, RSS_HOLD_US,
 };
 use crate::detect::monitor::GpsMonitor;
 use crate::localize::nav::{GpsFix, ImuInput, NavFilter, NavInit, NavInput, Rewindable};
@@ -399,6 +399,7 @@ impl Companion {
         if i.time_usec <= prev {
             return;
         }
+        self.watch_link_loss(i.time_usec - prev);
         // The readings wait for the next GPS fix (at most RSS_HOLD_US; without GPS they go in
         // on their own).
         if self
@@ -466,6 +467,21 @@ impl Companion {
         self.on_alarms(alarms);
     }
 
+    /// IMU samples missing from the requested stream (a gap over 2.5 periods) are the link's
+    /// loss: for [`LOSSY_LINK_HOLD_US`] from then the dropout test wants a report without a
+    /// fix before it takes a silence of fixes for the receiver's.
+    fn watch_link_loss(&mut self, dt_us: u64) {
+        let period_us = 1e6 / self.cfg.imu_rate_hz;
+        let lossy = (dt_us as f64) > 2.5 * period_us;
+        if lossy {
+            self.lossy_until_us = Some(self.now_us + LOSSY_LINK_HOLD_US);
+        }
+        let counting = self.lossy_until_us.is_some_and(|t| self.now_us < t);
+        if let Some(Nav::Monitor(m)) = self.nav.as_mut() {
+            m.count_gps_reports(counting);
+        }
+    }
+
     fn new_monitor(&self, init: NavInit) -> Nav {
         Nav::Monitor(Box::new(GpsMonitor::new(
             self.cfg.monitor,
@@ -476,6 +492,13 @@ impl Companion {
     }
 
     fn on_gps(&mut self, g: &c::GPS_RAW_INT_DATA) {
+        // A report without a fix: on a lossy link, the silence of fixes that follows is the
+        // receiver's only with one of these in it (else the link lost the fixes).
+        if (g.fix_type as u32) < 3 {
+            if let Some(Nav::Monitor(m)) = self.nav.as_mut() {
+                m.on_gps_report();
+            }
+        }
         if (g.fix_type as u32) < 3 || self.last_gps_us == Some(g.time_usec) {
             return;
         }

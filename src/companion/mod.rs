@@ -85,6 +85,8 @@ const SYNC_RETRY_US: u64 = 200_000;
 const VEHICLE_POS_FRESH_US: u64 = 500_000;
 /// How often the hold of a rejoin is commanded again while it is not acknowledged (sim µs).
 const HOLD_RETRY_US: u64 = 1_000_000;
+/// How long after IMU samples were last found missing the link counts as lossy (sim µs).
+const LOSSY_LINK_HOLD_US: u64 = 10_000_000;
 /// ISA sea-level air density, kg/m^3.
 const AIR_DENSITY_KG_M3: f64 = 1.225;
 
@@ -194,6 +196,8 @@ pub struct Companion {
     vehicle_pos_us: Option<u64>,
     /// When the hold of a rejoin was last commanded (sim µs).
     hold_sent_us: u64,
+    /// Until when the link counts as lossy (IMU samples found missing), sim µs.
+    lossy_until_us: Option<u64>,
 }
 
 impl Companion {
@@ -263,6 +267,7 @@ impl Companion {
             last_rss: None,
             vehicle_pos_us: None,
             hold_sent_us: 0,
+            lossy_until_us: None,
         }
     }
 

@@ -280,6 +280,16 @@ impl GpsMonitor {
         self.poll(imu.t_s)
     }
 
+    /// A GPS report without a fix (see [`DropoutTimeout::on_report`]).
+    pub fn on_gps_report(&mut self) {
+        self.dropout.on_report();
+    }
+
+    /// Whether the dropout test counts reports without a fix ([`DropoutTimeout::count_reports`]).
+    pub fn count_gps_reports(&mut self, on: bool) {
+        self.dropout.count_reports(on);
+    }
+
     /// A baro altitude, m up.
     pub fn on_baro(&mut self, t_s: f64, alt_m: f64) {
         self.nav.push(NavInput::Baro { t_s, alt_m });
