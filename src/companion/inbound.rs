@@ -244,6 +244,7 @@ impl Companion {
                         waypoints: self.plan_ne.len().saturating_sub(1),
                     });
                     self.step = Some(Step::Start);
+                    self.hold_sent_us = now;
                     self.command = Some(PendingCommand::start(&mut self.out, now, 300, [0.0; 7]));
                 }
                 Progress::Failed(why) => {

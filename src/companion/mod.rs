@@ -83,7 +83,8 @@ const SYNC_RETRY_US: u64 = 200_000;
 /// A LOCAL_POSITION_NED at most this old starts a rejoining filter (sim µs); without one the
 /// vehicle has no valid position, and an RSS fix starts it.
 const VEHICLE_POS_FRESH_US: u64 = 500_000;
-/// How often the hold of a rejoin is commanded again while it is not acknowledged (sim µs).
+/// How often the hold (or the start) of a recovery's flight is commanded again after a refusal
+/// or while it is not acknowledged (sim µs).
 const HOLD_RETRY_US: u64 = 1_000_000;
 /// How long after IMU samples were last found missing the link counts as lossy (sim µs).
 const LOSSY_LINK_HOLD_US: u64 = 10_000_000;
@@ -194,7 +195,7 @@ pub struct Companion {
     last_rss: Option<(u64, Vec<(u8, f64)>)>,
     /// When the latest LOCAL_POSITION_NED came (sim µs).
     vehicle_pos_us: Option<u64>,
-    /// When the hold of a rejoin was last commanded (sim µs).
+    /// When the hold (or the start) of the recovery's flight was last commanded (sim µs).
     hold_sent_us: u64,
     /// Until when the link counts as lossy (IMU samples found missing), sim µs.
     lossy_until_us: Option<u64>,

@@ -237,12 +237,7 @@ impl Companion {
             });
             self.step = Some(Step::Hold);
             let now = self.now_us;
-            self.command = Some(PendingCommand::start(
-                &mut self.out,
-                now,
-                176,
-                [1.0, 4.0, 3.0, 0.0, 0.0, 0.0, 0.0],
-            ));
+            self.command_hold(now);
         }
     }
 
@@ -374,12 +369,20 @@ impl Companion {
             self.send_odometry();
         }
         match self.step {
+            // A hold or start refused (a vehicle without a position yet) or never acknowledged:
+            // asked again every HOLD_RETRY_US.
             Some(Step::Hold)
-                if self.rejoined
-                    && self.command.is_none()
+                if self.command.is_none()
                     && now.saturating_sub(self.hold_sent_us) >= HOLD_RETRY_US =>
             {
                 self.command_hold(now);
+            }
+            Some(Step::Start)
+                if self.command.is_none()
+                    && now.saturating_sub(self.hold_sent_us) >= HOLD_RETRY_US =>
+            {
+                self.hold_sent_us = now;
+                self.command = Some(PendingCommand::start(&mut self.out, now, 300, [0.0; 7]));
             }
             Some(Step::Plan)
                 if self.command.is_none() && self.mission.is_some() && self.fence.is_some() =>
