@@ -79,7 +79,7 @@ const BCOEF_TRIES: u8 = 3;
 /// While syncing, how often an unanswered `EKF2_GPS_CTRL` read, and the home position and GBS
 /// list still missing, are asked for again (sim µs): a restarted companion on a lossy link
 /// takes over within about a second.
-const SYNC_RETRY_US: u64 = 200_000;
+const SYNC_RETRY_US: u64 = 100_000;
 /// A LOCAL_POSITION_NED at most this old starts a rejoining filter (sim µs); without one the
 /// vehicle has no valid position, and an RSS fix starts it.
 const VEHICLE_POS_FRESH_US: u64 = 500_000;
@@ -188,7 +188,8 @@ pub struct Companion {
     hold_yaw_deg: Option<f64>,
     /// When the unanswered `EKF2_GPS_CTRL` read was last sent (sim µs).
     gps_ctrl_sent_us: Option<u64>,
-    /// When syncing started, and when home and the GBS list were last asked for (sim µs).
+    /// The first poll of the sync on the vehicle's clock, and when home and the GBS list were
+    /// last asked for (sim µs).
     sync_started_us: Option<u64>,
     last_request_us: u64,
     /// The latest RSS epoch heard before navigation started: (sim µs, (gbs id, dBm)).

@@ -98,7 +98,6 @@ impl Companion {
         self.send_bcoef_read();
         self.read_sent_us = Some(now);
         self.gps_ctrl_sent_us = Some(now);
-        self.sync_started_us = Some(now);
         if !self.cfg.detect_only {
             self.download = Some(Download::start(&mut self.out, now, 0));
         }
@@ -453,9 +452,12 @@ impl Companion {
     /// While syncing: the home position and the GBS list asked for again (REQUEST_MESSAGE)
     /// every [`SYNC_RETRY_US`] while missing (the set-up's one request may be lost).
     fn request_missing(&mut self, now: u64) {
-        let Some(t0) = self.sync_started_us else {
+        // From the first poll on the vehicle's clock (a sync begun on a HEARTBEAT may start
+        // before any timestamp has set it).
+        if !self.clock_set {
             return;
-        };
+        }
+        let t0 = *self.sync_started_us.get_or_insert(now);
         // (A world without GBS answers with none: asked for 10 s, no longer.)
         if now.saturating_sub(t0.max(self.last_request_us)) < SYNC_RETRY_US
             || now.saturating_sub(t0) > 10_000_000

@@ -447,8 +447,10 @@ impl Companion {
     /// Rejoins a recovery after a restart, the autopilot already off GPS: navigation from the
     /// vehicle's estimate (a LOCAL_POSITION_NED at most [`VEHICLE_POS_FRESH_US`] old) or,
     /// without one (the vehicle stops sending it once its position is invalid), from an RSS
-    /// fix of the latest epoch at the baro altitude; ODOMETRY from the next poll on, then the
-    /// recovery's flight from the hold (hold, plan, upload, start), as after an alarm.
+    /// fix of the latest epoch at the baro altitude; ODOMETRY from the next poll on. From the
+    /// vehicle's estimate the vehicle flies on with its mission (replanned when the checks
+    /// say so); from an RSS fix the recovery's flight starts again from the hold (hold, plan,
+    /// upload, start), as after an alarm.
     pub(super) fn rejoin(&mut self, now: u64) {
         let fresh = self
             .vehicle_pos_us
@@ -487,8 +489,15 @@ impl Companion {
         self.apply_vehicle_drag(&mut f);
         self.nav = Some(Nav::Filter(Box::new(f)));
         self.rejoined = true;
-        self.set_phase(Phase::Recovering);
         self.next_odom_us = now;
+        // A vehicle that still has its position flies on with its mission (the previous
+        // instance's plan); one that lost it (descending level) is held, and planned for.
+        let held = position == "rss";
+        self.set_phase(if held {
+            Phase::Recovering
+        } else {
+            Phase::Resumed
+        });
         self.emit(Event::Rejoined {
             phase: self.phase,
             position: position.to_string(),
@@ -497,8 +506,12 @@ impl Companion {
         });
         // The hold waits for the estimate to reach the autopilot (a vehicle that lost its
         // position refuses it until then); retried every HOLD_RETRY_US until acknowledged.
-        self.step = Some(Step::Hold);
-        self.hold_sent_us = now.saturating_sub(HOLD_RETRY_US - 300_000);
+        if held {
+            self.step = Some(Step::Hold);
+            self.hold_sent_us = now.saturating_sub(HOLD_RETRY_US - 300_000);
+        } else {
+            self.step = Some(Step::Flying);
+        }
     }
 
     /// An RSS fix of the latest epoch (ML, at the baro altitude): its position (NE, m) and
