@@ -90,7 +90,10 @@ fn the_companions_transfers_complete_at_20_percent_loss() {
         let rate = s.dropped as f64 / s.sent as f64;
         assert!((0.17..0.23).contains(&rate), "{stats:?}");
     }
-    assert!(stats.iter().all(|s| s.dropped > 0 && s.duplicated > 0), "{stats:?}");
+    assert!(
+        stats.iter().all(|s| s.dropped > 0 && s.duplicated > 0),
+        "{stats:?}"
+    );
 }
 
 /// Flies `fault` on the no-fault scenario until the companion has resumed the mission (and
@@ -102,7 +105,12 @@ fn restart(
     loss: f64,
     after_s: f64,
     gap_s: f64,
-) -> (f64, Vec<rcaapf::companion::TimedEvent>, bool, rcaapf::fly::FlyReport) {
+) -> (
+    f64,
+    Vec<rcaapf::companion::TimedEvent>,
+    bool,
+    rcaapf::fly::FlyReport,
+) {
     let mut cfg = common::scenario("no_fault");
     cfg.faults.push(fault);
     let mut f = Flight::new(cfg, CompanionConfig::default(), 10.0, 0.0, false)
@@ -110,10 +118,13 @@ fn restart(
         .with_link(&lossy(loss));
     let mut resumed_s = None;
     while resumed_s.is_none_or(|t| f.time_s() < t + after_s) {
-        assert!(!f.step(), "ended before the restart: {:?}", names(f.events()));
+        assert!(
+            !f.step(),
+            "ended before the restart: {:?}",
+            names(f.events())
+        );
         if resumed_s.is_none()
-            && f
-                .events()
+            && f.events()
                 .iter()
                 .any(|e| matches!(e.event, Event::MissionResumed { .. }))
         {
@@ -171,7 +182,9 @@ fn check_restart(fault_name: &str, loss: f64, gap_s: f64) {
     assert!(!n.contains(&"monitoring"), "{n:?}");
     eprintln!(
         "restart {fault_name} loss {loss} gap {gap_s}: rejoined +{:.2} s, {} m from the goal, {}",
-        rejoined.t_s - t0, report.final_distance_to_goal_m, report.summary.outcome
+        rejoined.t_s - t0,
+        report.final_distance_to_goal_m,
+        report.summary.outcome
     );
     // Whether the vehicle then reaches the goal depends on the fresh filter's dead
     // reckoning (started without the learnt biases); it is printed, not asserted.

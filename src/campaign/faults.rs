@@ -419,12 +419,17 @@ pub fn run_jobs(
                 .iter()
                 .map(|&i| (specs[i].fault.clone(), specs[i].recovery))
                 .collect();
-            let reports =
-                fly_forked_variants_with_link(sim, companion, cfg.goal_radius_m, &variants, &cfg.link)
-                .map_err(|error| FaultCampaignError::Fly {
-                    scenario: name.to_string(),
-                    error,
-                })?;
+            let reports = fly_forked_variants_with_link(
+                sim,
+                companion,
+                cfg.goal_radius_m,
+                &variants,
+                &cfg.link,
+            )
+            .map_err(|error| FaultCampaignError::Fly {
+                scenario: name.to_string(),
+                error,
+            })?;
             let done: Vec<(usize, RunResult)> = members
                 .into_iter()
                 .zip(reports)

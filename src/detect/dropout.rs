@@ -105,7 +105,9 @@ mod tests {
         d.count_reports(true);
         d.on_fix(0.1);
         d.on_report();
-        let a = d.poll(0.61).expect("a report without a fix: the receiver lost it");
+        let a = d
+            .poll(0.61)
+            .expect("a report without a fix: the receiver lost it");
         assert!((a.t_onset_est_s - 0.2).abs() < 1e-12);
         // Without reports counted (a lossless link, a log replay), the timeout alone.
         let mut d = DropoutTimeout::default();

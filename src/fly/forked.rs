@@ -110,7 +110,8 @@ pub fn fly_forked_variants_with_link(
                     recovery,
                     ..base_companion.clone()
                 };
-                Flight::new(cfg, comp, goal_radius_m, 0.0, false).map(|f| (f.with_link(link), false))
+                Flight::new(cfg, comp, goal_radius_m, 0.0, false)
+                    .map(|f| (f.with_link(link), false))
             };
             scope.spawn(move |_| {
                 let t0 = std::time::Instant::now();
@@ -140,4 +141,3 @@ pub fn fly_forked_variants_with_link(
     }
     Ok(reports)
 }
-

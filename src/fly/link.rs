@@ -48,7 +48,8 @@ impl LinkImpairment {
     /// [`LinkError`] for the first field out of range (or not finite).
     pub fn validate(&self) -> Result<(), LinkError> {
         let check = |flag, value: f64, max, open| {
-            let ok = value.is_finite() && value >= 0.0 && if open { value < max } else { value <= max };
+            let ok =
+                value.is_finite() && value >= 0.0 && if open { value < max } else { value <= max };
             if ok {
                 Ok(())
             } else {
@@ -221,16 +222,51 @@ mod tests {
     #[test]
     fn settings_out_of_range_are_refused_by_flag() {
         for (p, flag) in [
-            (LinkImpairment { loss: 1.0, ..Default::default() }, "--link-loss"),
-            (LinkImpairment { loss: f64::NAN, ..Default::default() }, "--link-loss"),
-            (LinkImpairment { duplicate: -0.1, ..Default::default() }, "--link-dup"),
-            (LinkImpairment { reorder: 2.0, ..Default::default() }, "--link-reorder"),
-            (LinkImpairment { delay_s: f64::INFINITY, ..Default::default() }, "--link-delay"),
+            (
+                LinkImpairment {
+                    loss: 1.0,
+                    ..Default::default()
+                },
+                "--link-loss",
+            ),
+            (
+                LinkImpairment {
+                    loss: f64::NAN,
+                    ..Default::default()
+                },
+                "--link-loss",
+            ),
+            (
+                LinkImpairment {
+                    duplicate: -0.1,
+                    ..Default::default()
+                },
+                "--link-dup",
+            ),
+            (
+                LinkImpairment {
+                    reorder: 2.0,
+                    ..Default::default()
+                },
+                "--link-reorder",
+            ),
+            (
+                LinkImpairment {
+                    delay_s: f64::INFINITY,
+                    ..Default::default()
+                },
+                "--link-delay",
+            ),
         ] {
             let e = p.validate().expect_err("refused");
             assert_eq!(e.flag, flag);
             assert!(e.to_string().starts_with(flag), "{e}");
         }
-        assert!(LinkImpairment { loss: 0.2, ..Default::default() }.validate().is_ok());
+        assert!(LinkImpairment {
+            loss: 0.2,
+            ..Default::default()
+        }
+        .validate()
+        .is_ok());
     }
 }

@@ -87,7 +87,7 @@ fn a_clock_jump_from_the_autopilot_is_reported_not_adopted() {
 fn a_vehicle_that_keeps_to_a_later_timeline_is_followed() {
     // Given a companion at 10 s, when the vehicle's stream resumes at 60 s and keeps going
     // (it was silent meanwhile), then the clock adopts 60 s after CLOCK_RESYNC_COUNT stamps,
-    // reporting the refusal and the adoption; a timeline behind the clock never is.
+    // reporting the refusal and the adoption.
     let mut comp = Companion::new(CompanionConfig::default());
     comp.handle_datagram(&frame(system_time(10_000), 1, 1));
     for k in 0..CLOCK_RESYNC_COUNT {
@@ -96,11 +96,74 @@ fn a_vehicle_that_keeps_to_a_later_timeline_is_followed() {
     let last_s = f64::from(60_000 + 10 * (CLOCK_RESYNC_COUNT - 1)) / 1e3;
     close(comp.time_s(), last_s);
     assert_eq!(clock_jumps(&mut comp), vec![(false, 60.0), (true, last_s)]);
+}
+
+#[test]
+fn a_backward_stamp_in_the_vehicles_stream_is_refused() {
+    // Given a companion at 60 s, when backward stamps (1 s) interleave with the vehicle's own
+    // stream, then none is adopted and no reboot is reported.
+    let mut comp = Companion::new(CompanionConfig::default());
+    comp.handle_datagram(&frame(system_time(60_000), 1, 1));
     for k in 0..3 * CLOCK_RESYNC_COUNT {
         comp.handle_datagram(&frame(system_time(1_000 + 10 * k), 1, 1));
+        comp.handle_datagram(&frame(system_time(60_000 + 10 * k), 1, 1));
     }
+    assert!(comp.time_s() > 60.0);
+    let events = comp.drain_events();
+    assert!(
+        !events
+            .iter()
+            .any(|e| matches!(e.event, Event::VehicleRebooted { .. })),
+        "{events:?}"
+    );
+}
+
+#[test]
+fn an_autopilot_reboot_rebases_the_clock_and_syncs_again() {
+    // Given a companion synced to a vehicle at 60 s, when the vehicle's stamps go back to a
+    // new boot (1 s on) and keep to it, then after CLOCK_RESYNC_COUNT of them it reports
+    // vehicle_rebooted, its clock follows the new boot, it syncs again (connected, the
+    // stream and mission requests) and its heartbeat goes out on the new clock.
+    let mut comp = Companion::new(CompanionConfig::default());
+    comp.handle_datagram(&frame(M::HEARTBEAT(c::HEARTBEAT_DATA::default()), 1, 1));
+    comp.handle_datagram(&frame(system_time(60_000), 1, 1));
+    comp.poll();
+    while comp.poll_transmit().is_some() {}
+    comp.drain_events();
+    for k in 0..CLOCK_RESYNC_COUNT {
+        comp.handle_datagram(&frame(imu(1_000_000 + 10_000 * u64::from(k)), 1, 1));
+    }
+    let events = comp.drain_events();
+    let names: Vec<_> = events.iter().map(|e| e.event.name()).collect();
+    assert_eq!(
+        names,
+        ["clock_jump", "vehicle_rebooted", "connected"],
+        "{events:?}"
+    );
+    let last_s = 1.0 + 0.01 * f64::from(CLOCK_RESYNC_COUNT - 1);
     close(comp.time_s(), last_s);
-    assert_eq!(clock_jumps(&mut comp), vec![(false, 1.0)]);
+    match &events[1].event {
+        Event::VehicleRebooted { from_s, to_s, .. } => {
+            close(*from_s, 60.0);
+            close(*to_s, last_s);
+        }
+        e => panic!("{e:?}"),
+    }
+    assert_eq!(comp.phase(), crate::companion::Phase::Syncing);
+    // The new boot's stream is the clock's own now.
+    comp.handle_datagram(&frame(system_time(1_300), 1, 1));
+    close(comp.time_s(), 1.3);
+    comp.poll();
+    let mut ids = Vec::new();
+    while let Some(bytes) = comp.poll_transmit() {
+        let (mut frames, mut errors) = (Vec::new(), Vec::new());
+        codec::decode_datagram(&bytes, &mut frames, &mut errors);
+        ids.extend(frames.iter().map(|f| f.header.message_id));
+    }
+    // HEARTBEAT, COMMAND_LONG (streams), PARAM_REQUEST_READ, MISSION_REQUEST_LIST.
+    for id in [0, 76, 20, 43] {
+        assert!(ids.contains(&id), "message {id} not sent: {ids:?}");
+    }
 }
 
 #[test]
