@@ -136,6 +136,8 @@ pub enum Event {
     /// position, from an RSS fix (`position: rss`), with this horizontal sigma (m).
     Rejoined {
         phase: Phase,
+        /// Since the companion's first vehicle timestamp (s).
+        after_s: f64,
         position: String,
         sigma_m: f64,
         source: NavSource,

@@ -88,6 +88,7 @@ impl Companion {
         if !self.clock_set {
             self.clock_set = true;
             self.now_us = t_us;
+            self.first_stamp_us = t_us;
             return true;
         }
         let ahead_max_us = (self.cfg.clock_jump_max_s * 1e6) as u64;

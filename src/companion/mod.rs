@@ -200,6 +200,8 @@ pub struct Companion {
     hold_sent_us: u64,
     /// Until when the link counts as lossy (IMU samples found missing), sim µs.
     lossy_until_us: Option<u64>,
+    /// The first vehicle timestamp (sim µs).
+    first_stamp_us: u64,
 }
 
 impl Companion {
@@ -270,6 +272,7 @@ impl Companion {
             vehicle_pos_us: None,
             hold_sent_us: 0,
             lossy_until_us: None,
+            first_stamp_us: 0,
         }
     }
 
@@ -339,6 +342,7 @@ impl Companion {
         self.events = events;
         self.clock_set = true;
         self.now_us = to_us;
+        self.first_stamp_us = to_us;
         self.emit(Event::VehicleRebooted {
             phase: self.phase,
             from_s,

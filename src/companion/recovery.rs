@@ -500,6 +500,7 @@ impl Companion {
         });
         self.emit(Event::Rejoined {
             phase: self.phase,
+            after_s: now.saturating_sub(self.first_stamp_us) as f64 * 1e-6,
             position: position.to_string(),
             sigma_m,
             source: NavSource::RssImu,

@@ -95,6 +95,7 @@ fn samples() -> Vec<Event> {
         },
         Event::Rejoined {
             phase: Phase::Recovering,
+            after_s: 0.4,
             position: "rss".to_string(),
             sigma_m: 6.5,
             source: NavSource::RssImu,
