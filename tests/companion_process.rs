@@ -392,7 +392,8 @@ fn companion_process_recovers_from_an_offset_over_udp() {
         "detected at vehicle time {t} s (onset 30 s): {f}"
     );
     // Kill the companion mid-recovery and start another: it syncs again, reads that the
-    // autopilot is off GPS (EKF2_GPS_CTRL = 0) and rejoins instead of monitoring GPS.
+    // autopilot is off GPS (EKF2_GPS_CTRL = 0) and rejoins instead of monitoring GPS; the
+    // mission and fence are downloaded too.
     drop(comp);
     let killed = Instant::now();
     let mut comp = Proc::spawn(
@@ -401,7 +402,7 @@ fn companion_process_recovers_from_an_offset_over_udp() {
     );
     let mut ev = Events::default();
     let deadline = Instant::now() + Duration::from_secs(30);
-    while Instant::now() < deadline && ev.get("rejoined").is_none() {
+    while Instant::now() < deadline && !ev.has_all(&["rejoined", "fence_downloaded"]) {
         // A bounded burst per turn, so the deadline is checked even under a steady stream.
         for _ in 0..256 {
             let Ok((n, from)) = sock.recv_from(&mut buf) else {
@@ -433,5 +434,7 @@ fn companion_process_recovers_from_an_offset_over_udp() {
     );
     assert!(ev.get("monitoring").is_none(), "{names:?}");
     let pos = |n: &str| names.iter().position(|x| x == n);
-    assert!(pos("fence_downloaded") < pos("rejoined"), "{names:?}");
+    // It rejoins on what navigation needs (home, GBS, attitude), not waiting for the lists.
+    assert!(pos("connected") < pos("rejoined"), "{names:?}");
+    assert!(pos("fence_downloaded").is_some(), "{names:?}");
 }
