@@ -220,3 +220,35 @@ fn a_companion_restarted_after_the_vehicle_lost_its_position_rejoins_from_rss() 
         assert_eq!(position.as_deref(), Some("rss"), "{:?}", names(&ev));
     }
 }
+
+#[test]
+fn forked_flights_over_a_lossy_link_are_the_flights_flown_from_the_start() {
+    // Given 20 % loss, when two faults fly as copies of one shared beginning, then each
+    // report is the one of a flight with that fault from the start over the same link.
+    let link = lossy(0.2);
+    let faults = [
+        GpsFault::Dropout { onset_s: 40.0 },
+        GpsFault::Freeze { onset_s: 55.0 },
+    ];
+    let cfg = common::scenario("no_fault");
+    let variants: Vec<_> = faults.iter().map(|f| (f.clone(), true)).collect();
+    let forked = rcaapf::fly::fly_forked_variants_with_link(
+        cfg.clone(),
+        CompanionConfig::default(),
+        10.0,
+        &variants,
+        &link,
+    )
+    .expect("flies");
+    for (f, (report, _)) in faults.iter().zip(forked) {
+        let mut c = cfg.clone();
+        c.faults.push(f.clone());
+        let (alone, _) =
+            fly_with_link(c, CompanionConfig::default(), 10.0, 0.0, false, &link).expect("flies");
+        assert_eq!(
+            serde_json::to_string(&report).expect("json"),
+            serde_json::to_string(&alone).expect("json"),
+            "{f:?}"
+        );
+    }
+}
