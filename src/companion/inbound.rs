@@ -148,6 +148,16 @@ impl Companion {
                 if !self.advance_time(r.time_usec) {
                     return;
                 }
+                // A reading of an older epoch (overtaken on the link) or one this epoch already
+                // has (duplicated) is not fused again.
+                let late = self.last_rss_us.is_some_and(|t| r.time_usec < t);
+                let again = self.rss_batch.as_ref().is_some_and(|(t, v)| {
+                    *t == r.time_usec && v.iter().any(|(id, _)| *id == r.gbs_id)
+                });
+                if late || again {
+                    return;
+                }
+                self.last_rss_us = Some(r.time_usec);
                 match self.rss_batch.as_mut() {
                     Some((t, v)) if *t == r.time_usec => v.push((r.gbs_id, r.rss_dbm as f64)),
                     _ => {
@@ -396,11 +406,13 @@ impl Companion {
             return;
         }
         let Some(q) = self.q else { return };
-        let prev = self.last_imu_us.replace(i.time_usec);
-        let Some(prev) = prev else { return };
-        if i.time_usec <= prev {
+        // A sample older than the latest (overtaken on the link, or repeated) is dropped, and
+        // the latest kept: its interval has been integrated.
+        if self.last_imu_us.is_some_and(|t| i.time_usec <= t) {
             return;
         }
+        let prev = self.last_imu_us.replace(i.time_usec);
+        let Some(prev) = prev else { return };
         self.watch_link_loss(i.time_usec - prev);
         // The readings wait for the next GPS fix (at most RSS_HOLD_US; without GPS they go in
         // on their own).
@@ -494,6 +506,10 @@ impl Companion {
     }
 
     fn on_gps(&mut self, g: &c::GPS_RAW_INT_DATA) {
+        // A fix older than the latest (overtaken on the link) is not used.
+        if self.last_gps_us.is_some_and(|t| g.time_usec < t) && (g.fix_type as u32) >= 3 {
+            return;
+        }
         // A report without a fix: on a lossy link, the silence of fixes that follows is the
         // receiver's only with one of these in it (else the link lost the fixes).
         if (g.fix_type as u32) < 3 {

@@ -202,6 +202,8 @@ pub struct Companion {
     lossy_until_us: Option<u64>,
     /// The first vehicle timestamp (sim µs).
     first_stamp_us: u64,
+    /// The epoch of the latest RSS reading taken (sim µs).
+    last_rss_us: Option<u64>,
 }
 
 impl Companion {
@@ -273,6 +275,7 @@ impl Companion {
             hold_sent_us: 0,
             lossy_until_us: None,
             first_stamp_us: 0,
+            last_rss_us: None,
         }
     }
 
