@@ -252,3 +252,29 @@ fn forked_flights_over_a_lossy_link_are_the_flights_flown_from_the_start() {
         );
     }
 }
+
+#[test]
+fn link_settings_out_of_range_are_refused_naming_the_flag() {
+    // Given `rcaapf fly`, when a link setting is out of its range, then it exits with an
+    // error naming the flag and the range, and flies nothing.
+    for (flag, value) in [
+        ("--link-loss", "1"),
+        ("--link-dup", "-0.1"),
+        ("--link-reorder", "NaN"),
+        ("--link-delay", "11"),
+    ] {
+        let dir = common::scratch_dir("link-flags");
+        let (code, _, err) = common::rcaapf(&[
+            "fly",
+            "--out",
+            dir.to_str().expect("utf-8"),
+            &format!("{flag}={value}"),
+        ]);
+        assert_ne!(code, 0, "{flag} {value} accepted");
+        assert!(
+            err.contains(flag) && err.contains("must be a finite number in [0"),
+            "{err}"
+        );
+        assert!(!dir.join("summary.json").exists(), "{flag} {value}: flew");
+    }
+}

@@ -329,8 +329,26 @@ fn an_autopilot_restarted_under_a_running_companion_is_synced_again_within_two_s
     // companion, which the new vehicle does not know, is heard by it again, reports
     // vehicle_rebooted and has downloaded the mission and fence again within 2 s of
     // simulated time of it.
-    let v_port = free_udp_port();
-    let vehicle = format!("127.0.0.1:{v_port}");
+    reboot_under_companion(false);
+}
+
+#[test]
+fn an_autopilot_restarted_under_a_udpin_companion_is_synced_again_within_two_seconds() {
+    // Given a udpin companion and `rcaapf sim` sending to it (udpout, from its onboard
+    // link's source port), when the sim is killed and a new one starts, then the companion
+    // takes the new boot's frames, reports vehicle_rebooted and is synced again within 2 s
+    // of simulated time of it.
+    reboot_under_companion(true);
+}
+
+fn reboot_under_companion(companion_udpin: bool) {
+    let port = free_udp_port();
+    let addr = format!("127.0.0.1:{port}");
+    let (onboard, connect) = if companion_udpin {
+        (format!("udpout:{addr}"), format!("udpin:{addr}"))
+    } else {
+        (format!("udpin:{addr}"), format!("udpout:{addr}"))
+    };
     let sim_args = [
         "sim",
         "--speed",
@@ -340,19 +358,14 @@ fn an_autopilot_restarted_under_a_running_companion_is_synced_again_within_two_s
         "--api",
         "none",
         "--onboard",
-        &format!("udpin:{vehicle}"),
+        &onboard,
         "--max-duration",
         "300",
     ];
     let sim = Proc::spawn("sim", &sim_args);
     let comp = Proc::spawn(
         "companion",
-        &[
-            "companion",
-            "--connect",
-            &format!("udpout:{vehicle}"),
-            "--no-recovery",
-        ],
+        &["companion", "--connect", &connect, "--no-recovery"],
     );
     let mut ev = Vec::new();
     let deadline = Instant::now() + Duration::from_secs(30);
