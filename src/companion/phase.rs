@@ -464,7 +464,7 @@ impl Companion {
         {
             return;
         }
-        let gbs_missing = !self.gbs_count.is_some_and(|n| self.gbs.len() >= n as usize);
+        let gbs_missing = self.gbs_count.is_none_or(|n| self.gbs.len() < n as usize);
         for (missing, id) in [(self.home.is_none(), 242.0), (gbs_missing, 52601.0)] {
             if missing {
                 self.last_request_us = now;
