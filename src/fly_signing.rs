@@ -19,25 +19,44 @@ pub(super) struct FlySigning {
 }
 
 impl FlySigning {
-    /// Hands a frame of the vehicle to the ground station and the companion, each taking
-    /// what verifies.
+    /// Hands a frame of the vehicle to the ground station and (when `comp_up`) the
+    /// companion, each taking what verifies.
     pub(super) fn deliver(
         &mut self,
         sim: &Simulation,
         o: &Outgoing,
         gcs: &mut ScriptedGcs,
         comp: &mut Companion,
+        comp_up: bool,
     ) {
-        let now = timestamp_from_unix_us(SIM_EPOCH_UNIX_US + sim.time().0);
-        self.gcs.set_clock(now);
-        self.comp.set_clock(now);
-        if o.goes_to(GCS_LINK) && self.gcs.admit(&o.bytes, &mut self.scratch) > 0 {
+        if o.goes_to(GCS_LINK) {
+            self.to_gcs(sim, &o.bytes, gcs);
+        }
+        if o.goes_to(ONBOARD_LINK) && comp_up {
+            self.to_comp(sim, &o.bytes, comp);
+        }
+    }
+
+    /// A datagram of the vehicle to the ground station: what verifies.
+    pub(super) fn to_gcs(&mut self, sim: &Simulation, bytes: &[u8], gcs: &mut ScriptedGcs) {
+        self.gcs.set_clock(clock(sim));
+        if self.gcs.admit(bytes, &mut self.scratch) > 0 {
             gcs.handle_datagram(&self.scratch);
         }
-        if o.goes_to(ONBOARD_LINK) && self.comp.admit(&o.bytes, &mut self.scratch) > 0 {
+    }
+
+    /// A datagram of the vehicle to the companion: what verifies.
+    pub(super) fn to_comp(&mut self, sim: &Simulation, bytes: &[u8], comp: &mut Companion) {
+        self.comp.set_clock(clock(sim));
+        if self.comp.admit(bytes, &mut self.scratch) > 0 {
             comp.handle_datagram(&self.scratch);
         }
     }
+}
+
+/// The signing timestamp of the simulation's clock.
+fn clock(sim: &Simulation) -> u64 {
+    timestamp_from_unix_us(SIM_EPOCH_UNIX_US + sim.time().0)
 }
 
 impl Flight {
@@ -60,7 +79,7 @@ impl Flight {
     }
 
     /// The vehicle endpoint's counters (with signing on: the frames refused by cause).
-    pub fn link_stats(&self) -> rcaapf_sim::vehicle::endpoint::LinkStats {
+    pub fn endpoint_stats(&self) -> rcaapf_sim::vehicle::endpoint::LinkStats {
         self.ep.stats
     }
 }

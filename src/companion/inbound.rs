@@ -13,7 +13,7 @@ use super::link::{PendingCommand, Progress};
 use super::phase::{Phase, Step};
 use super::{
     drag_k_per_m, Companion, Nav, BCOEF_PARAM, CLOCK_BACK_TOLERANCE_US, CLOCK_RESYNC_COUNT,
-    MCOEF_PARAM, READMIT_RESET_S, RSS_HOLD_US,
+    LOSSY_LINK_HOLD_US, MCOEF_PARAM, READMIT_RESET_S, RSS_HOLD_US,
 };
 use crate::detect::monitor::GpsMonitor;
 use crate::localize::nav::{GpsFix, ImuInput, NavFilter, NavInit, NavInput, Rewindable};
@@ -80,12 +80,15 @@ impl Companion {
     /// as `clock_jump`; the candidate is adopted (reported again, `adopted: true`) once
     /// [`CLOCK_RESYNC_COUNT`] timestamps in a row follow it forward with none on the clock's
     /// own timeline between them (a vehicle that was silent for a while). A timeline behind the
-    /// clock (a reboot) is never adopted. The first timestamp sets the clock. Returns whether
+    /// clock kept to in the same way is a new boot of the autopilot: reported
+    /// (`vehicle_rebooted`), the clock re-based on it and the vehicle synced again from scratch
+    /// ([`Companion::on_reboot`]). The first timestamp sets the clock. Returns whether
     /// `t_us` is on the clock's timeline (a message stamped off it is not used).
     fn advance_time(&mut self, t_us: u64) -> bool {
         if !self.clock_set {
             self.clock_set = true;
             self.now_us = t_us;
+            self.first_stamp_us = t_us;
             return true;
         }
         let ahead_max_us = (self.cfg.clock_jump_max_s * 1e6) as u64;
@@ -102,6 +105,11 @@ impl Companion {
             Some((last_us, n)) if on_timeline(last_us) => {
                 let (last_us, n) = (last_us.max(t_us), n + 1);
                 self.clock_candidate = Some((last_us, n));
+                if n >= CLOCK_RESYNC_COUNT && last_us < self.now_us {
+                    // Behind the clock and kept to: the autopilot booted again.
+                    self.on_reboot(last_us);
+                    return false;
+                }
                 if n >= CLOCK_RESYNC_COUNT && last_us > self.now_us {
                     let (from_s, to_us) = (self.time_s(), last_us);
                     self.clock_candidate = None;
@@ -140,6 +148,16 @@ impl Companion {
                 if !self.advance_time(r.time_usec) {
                     return;
                 }
+                // A reading of an older epoch (overtaken on the link) or one this epoch already
+                // has (duplicated) is not fused again.
+                let late = self.last_rss_us.is_some_and(|t| r.time_usec < t);
+                let again = self.rss_batch.as_ref().is_some_and(|(t, v)| {
+                    *t == r.time_usec && v.iter().any(|(id, _)| *id == r.gbs_id)
+                });
+                if late || again {
+                    return;
+                }
+                self.last_rss_us = Some(r.time_usec);
                 match self.rss_batch.as_mut() {
                     Some((t, v)) if *t == r.time_usec => v.push((r.gbs_id, r.rss_dbm as f64)),
                     _ => {
@@ -171,7 +189,8 @@ impl Companion {
             Some(Nav::Filter(f)) => {
                 f.fuse_rss(&readings);
             }
-            None => {}
+            // Kept for a rejoin without the vehicle's position (an RSS fix starts it).
+            None => self.last_rss = Some((t, readings)),
         }
     }
 
@@ -236,6 +255,7 @@ impl Companion {
                         waypoints: self.plan_ne.len().saturating_sub(1),
                     });
                     self.step = Some(Step::Start);
+                    self.hold_sent_us = now;
                     self.command = Some(PendingCommand::start(&mut self.out, now, 300, [0.0; 7]));
                 }
                 Progress::Failed(why) => {
@@ -249,13 +269,15 @@ impl Companion {
                 Progress::Pending => {}
             }
         }
+        // Any frame of the autopilot starts the sync (a restarted companion on a lossy link
+        // does not wait for the 1 Hz HEARTBEAT).
+        if !self.vehicle_seen {
+            self.vehicle_seen = true;
+            self.start_sync();
+        }
         match m {
             M::HEARTBEAT(h) => {
                 self.armed = h.base_mode.bits() & 128 != 0;
-                if !self.vehicle_seen {
-                    self.vehicle_seen = true;
-                    self.start_sync();
-                }
             }
             M::SYSTEM_TIME(t) => {
                 self.advance_time(t.time_boot_ms as u64 * 1000);
@@ -297,6 +319,7 @@ impl Companion {
                 self.gps_health = healthy;
             }
             M::LOCAL_POSITION_NED(p) => {
+                self.vehicle_pos_us = Some(self.now_us);
                 self.vehicle_pos_ned = Some(Vector3::new(p.x as f64, p.y as f64, p.z as f64));
                 self.vehicle_vel_ned = Some(Vector3::new(p.vx as f64, p.vy as f64, p.vz as f64));
             }
@@ -383,11 +406,14 @@ impl Companion {
             return;
         }
         let Some(q) = self.q else { return };
-        let prev = self.last_imu_us.replace(i.time_usec);
-        let Some(prev) = prev else { return };
-        if i.time_usec <= prev {
+        // A sample older than the latest (overtaken on the link, or repeated) is dropped, and
+        // the latest kept: its interval has been integrated.
+        if self.last_imu_us.is_some_and(|t| i.time_usec <= t) {
             return;
         }
+        let prev = self.last_imu_us.replace(i.time_usec);
+        let Some(prev) = prev else { return };
+        self.watch_link_loss(i.time_usec - prev);
         // The readings wait for the next GPS fix (at most RSS_HOLD_US; without GPS they go in
         // on their own).
         if self
@@ -455,6 +481,21 @@ impl Companion {
         self.on_alarms(alarms);
     }
 
+    /// IMU samples missing from the requested stream (a gap over 2.5 periods) are the link's
+    /// loss: for [`LOSSY_LINK_HOLD_US`] from then the dropout test wants a report without a
+    /// fix before it takes a silence of fixes for the receiver's.
+    fn watch_link_loss(&mut self, dt_us: u64) {
+        let period_us = 1e6 / self.cfg.imu_rate_hz;
+        let lossy = (dt_us as f64) > 2.5 * period_us;
+        if lossy {
+            self.lossy_until_us = Some(self.now_us + LOSSY_LINK_HOLD_US);
+        }
+        let counting = self.lossy_until_us.is_some_and(|t| self.now_us < t);
+        if let Some(Nav::Monitor(m)) = self.nav.as_mut() {
+            m.count_gps_reports(counting);
+        }
+    }
+
     fn new_monitor(&self, init: NavInit) -> Nav {
         Nav::Monitor(Box::new(GpsMonitor::new(
             self.cfg.monitor,
@@ -465,6 +506,17 @@ impl Companion {
     }
 
     fn on_gps(&mut self, g: &c::GPS_RAW_INT_DATA) {
+        // A fix older than the latest (overtaken on the link) is not used.
+        if self.last_gps_us.is_some_and(|t| g.time_usec < t) && (g.fix_type as u32) >= 3 {
+            return;
+        }
+        // A report without a fix: on a lossy link, the silence of fixes that follows is the
+        // receiver's only with one of these in it (else the link lost the fixes).
+        if (g.fix_type as u32) < 3 {
+            if let Some(Nav::Monitor(m)) = self.nav.as_mut() {
+                m.on_gps_report();
+            }
+        }
         if (g.fix_type as u32) < 3 || self.last_gps_us == Some(g.time_usec) {
             return;
         }
