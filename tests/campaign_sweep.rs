@@ -160,7 +160,7 @@ fn bad_keys_and_values_are_refused_naming_them() {
     let cases: [(&str, &[&str]); 4] = [
         (
             "monitor.false_alarm_per_h=0.1,0.01",
-            &["--set monitor.false_alarm_per_h=0.1: ", "unknown field `monitor`", "inflation_sigma"],
+            &["--set monitor.false_alarm_per_h=0.1: ", "unknown field `false_alarm_per_h`", "gate_p_false_alarm"],
         ),
         (
             "recovery_nav.rss_gate_sd=4,-1",

@@ -262,7 +262,11 @@ fn the_monitor_table_of_the_settings_file_reaches_the_live_monitor() {
     )
     .expect("valid settings");
     let (report, logs) = fly(default_scenario(), off, 10.0, 0.0, false).expect("flies");
-    assert!(report.detection_delay_s.is_none(), "{:?}", names(&logs.events));
+    assert!(
+        report.detection_delay_s.is_none(),
+        "{:?}",
+        names(&logs.events)
+    );
     assert!(first_event_s(&logs, "fault_detected").is_none());
     // The gate alone still catches it on the first faulty fix.
     let gate_only = rcaapf::companion::config::parse(

@@ -791,7 +791,10 @@ mod tests {
             };
             let dp = s.pos_ned_m - nominal(*t).pos_ned_m;
             let dv = s.vel_ned_m_s - nominal(*t).vel_ned_m_s;
-            assert!((dp.y - want_p).abs() < 1e-9 && dp.x.abs() < 1e-12, "t={t} dp={dp:?}");
+            assert!(
+                (dp.y - want_p).abs() < 1e-9 && dp.x.abs() < 1e-12,
+                "t={t} dp={dp:?}"
+            );
             assert!((dv.y - want_v).abs() < 1e-9, "t={t} dv={dv:?}");
         }
         // Consistent: the position offset is the integral of the velocity offset.
@@ -805,7 +808,10 @@ mod tests {
         };
         for i in 51..399 {
             let trapezoid = 0.5 * (vel(i) + vel(i + 1)) * 0.1;
-            assert!((offset(i + 1) - offset(i) - trapezoid).abs() < 1e-9, "i={i}");
+            assert!(
+                (offset(i + 1) - offset(i) - trapezoid).abs() < 1e-9,
+                "i={i}"
+            );
         }
     }
 
@@ -826,10 +832,22 @@ mod tests {
             GpsFault::Ramp { down_m_s2, .. } if down_m_s2 == 0.02
         ));
         for (spec, want) in [
-            ("ramp:0,0,3@60", "acceleration must be at least 1e-4 m/s^2 in magnitude, got 0"),
-            ("ramp:0,0.1,0@60", "max_speed_m_s must be in (0, 100] m/s, got 0"),
-            ("ramp:0,20,1@60", "east_m_s2 must be in [-10, 10] m/s^2, got 20"),
-            ("ramp:0,inf,1@60", "east_m_s2 must be in [-10, 10] m/s^2, got inf"),
+            (
+                "ramp:0,0,3@60",
+                "acceleration must be at least 1e-4 m/s^2 in magnitude, got 0",
+            ),
+            (
+                "ramp:0,0.1,0@60",
+                "max_speed_m_s must be in (0, 100] m/s, got 0",
+            ),
+            (
+                "ramp:0,20,1@60",
+                "east_m_s2 must be in [-10, 10] m/s^2, got 20",
+            ),
+            (
+                "ramp:0,inf,1@60",
+                "east_m_s2 must be in [-10, 10] m/s^2, got inf",
+            ),
         ] {
             let e = GpsFault::parse_cli(spec).expect_err(spec).to_string();
             assert!(e.ends_with(want), "{spec}: {e}");

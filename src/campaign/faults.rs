@@ -39,10 +39,16 @@ pub enum FaultKind {
     Dropout,
     Noise,
     Intermittent,
+    /// A velocity ramp ([`GpsFault::Ramp`]), horizontal.
+    Ramp,
+    /// A vertical offset ([`GpsFault::Offset`] down only), up or down.
+    VerticalOffset,
+    /// A vertical drag ([`GpsFault::Drift`] down only), up or down.
+    VerticalDrift,
 }
 
 /// Every kind, in table order; a kind's position here is its random stream.
-pub const KINDS: [FaultKind; 7] = [
+pub const KINDS: [FaultKind; 10] = [
     FaultKind::Offset,
     FaultKind::Drift,
     FaultKind::Freeze,
@@ -50,6 +56,9 @@ pub const KINDS: [FaultKind; 7] = [
     FaultKind::Dropout,
     FaultKind::Noise,
     FaultKind::Intermittent,
+    FaultKind::Ramp,
+    FaultKind::VerticalOffset,
+    FaultKind::VerticalDrift,
 ];
 
 impl FaultKind {
@@ -63,6 +72,9 @@ impl FaultKind {
             FaultKind::Dropout => "dropout",
             FaultKind::Noise => "noise",
             FaultKind::Intermittent => "intermittent",
+            FaultKind::Ramp => "ramp",
+            FaultKind::VerticalOffset => "vertical_offset",
+            FaultKind::VerticalDrift => "vertical_drift",
         }
     }
 
@@ -83,13 +95,17 @@ impl FaultKind {
             FaultKind::Delay => "s delay",
             FaultKind::Noise => "m sigma",
             FaultKind::Intermittent => "s off",
+            FaultKind::Ramp => "m/s^2",
+            FaultKind::VerticalOffset => "m",
+            FaultKind::VerticalDrift => "m/s",
             FaultKind::Freeze | FaultKind::Dropout => "-",
         }
     }
 }
 
 /// The ranges faults are drawn from (uniform in each; directions uniform on the circle).
-/// Every drawn number is rounded to 0.01 so that the printed `--fault` form is exact.
+/// Every drawn number is rounded (to 0.01; ramp accelerations to 0.001, their axes to 1e-4) so
+/// that the printed `--fault` form is exact.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FaultRanges {
     /// Onset (s of simulation time). Default 30..120: the default mission flies from about
@@ -97,8 +113,16 @@ pub struct FaultRanges {
     pub onset_s: (f64, f64),
     /// Horizontal offset length (m). Default 10..50 (the paper's attack: 25 m).
     pub offset_m: (f64, f64),
-    /// Drift rate (m/s). Default 0.2..2.
+    /// Drift rate (m/s). Default 0.05..2.
     pub drift_m_s: (f64, f64),
+    /// Ramp acceleration (m/s^2) and the speed it stops at (m/s). Defaults 0.005..0.2 and
+    /// 0.5..3.
+    pub ramp_m_s2: (f64, f64),
+    pub ramp_max_speed_m_s: (f64, f64),
+    /// Vertical offset length (m) and vertical drag rate (m/s), up or down with equal odds.
+    /// Defaults 5..30 and 0.05..1.
+    pub vertical_offset_m: (f64, f64),
+    pub vertical_drift_m_s: (f64, f64),
     /// The paper's delay T (s). Default 2..15.
     pub delay_s: (f64, f64),
     /// Added position noise (m, 1 sigma). Default 5..25.
@@ -113,7 +137,11 @@ impl Default for FaultRanges {
         Self {
             onset_s: (30.0, 120.0),
             offset_m: (10.0, 50.0),
-            drift_m_s: (0.2, 2.0),
+            drift_m_s: (0.05, 2.0),
+            ramp_m_s2: (0.005, 0.2),
+            ramp_max_speed_m_s: (0.5, 3.0),
+            vertical_offset_m: (5.0, 30.0),
+            vertical_drift_m_s: (0.05, 1.0),
             delay_s: (2.0, 15.0),
             noise_m: (5.0, 25.0),
             intermittent_off_s: (1.0, 5.0),
@@ -207,6 +235,15 @@ fn round2(x: f64) -> f64 {
     (x * 100.0).round() / 100.0
 }
 
+/// Ramp accelerations keep three decimals (the smallest is 0.005 m/s^2) and their axes four.
+fn round3(x: f64) -> f64 {
+    (x * 1000.0).round() / 1000.0
+}
+
+fn round4(x: f64) -> f64 {
+    (x * 10000.0).round() / 10000.0
+}
+
 fn uniform(rng: &mut ChaCha8Rng, (lo, hi): (f64, f64)) -> f64 {
     round2(lo + (hi - lo) * rng.random::<f64>())
 }
@@ -274,6 +311,49 @@ pub fn draw(ranges: &FaultRanges, seed: u64, kind: FaultKind, run: usize) -> (Gp
                     sigma_m: m,
                 },
                 m,
+            )
+        }
+        FaultKind::Ramp => {
+            let a = round3(
+                ranges.ramp_m_s2.0
+                    + (ranges.ramp_m_s2.1 - ranges.ramp_m_s2.0) * rng.random::<f64>(),
+            );
+            let v = uniform(&mut rng, ranges.ramp_max_speed_m_s);
+            (
+                GpsFault::Ramp {
+                    onset_s,
+                    north_m_s2: round4(a * c),
+                    east_m_s2: round4(a * s),
+                    down_m_s2: 0.0,
+                    max_speed_m_s: v,
+                },
+                a,
+            )
+        }
+        FaultKind::VerticalOffset => {
+            let m = uniform(&mut rng, ranges.vertical_offset_m);
+            let down_m = if c < 0.0 { -m } else { m };
+            (
+                GpsFault::Offset {
+                    onset_s,
+                    north_m: 0.0,
+                    east_m: 0.0,
+                    down_m,
+                },
+                m,
+            )
+        }
+        FaultKind::VerticalDrift => {
+            let v = uniform(&mut rng, ranges.vertical_drift_m_s);
+            let down_m_s = if c < 0.0 { -v } else { v };
+            (
+                GpsFault::Drift {
+                    onset_s,
+                    north_m_s: 0.0,
+                    east_m_s: 0.0,
+                    down_m_s,
+                },
+                v,
             )
         }
         FaultKind::Intermittent => {
@@ -711,7 +791,31 @@ mod tests {
             for run in 0..20 {
                 let (f, m, s) = draw(&r, 7, kind, run);
                 assert_eq!((f.clone(), m, s), draw(&r, 7, kind, run));
-                assert_eq!(f.kind_name(), kind.name());
+                // The vertical kinds draw an offset or a drift straight up or down.
+                let fault_kind = match kind {
+                    FaultKind::VerticalOffset => "offset",
+                    FaultKind::VerticalDrift => "drift",
+                    k => k.name(),
+                };
+                assert_eq!(f.kind_name(), fault_kind);
+                if let GpsFault::Offset {
+                    north_m,
+                    east_m,
+                    down_m,
+                    ..
+                } = f
+                {
+                    assert_eq!(
+                        kind == FaultKind::VerticalOffset,
+                        north_m == 0.0 && east_m == 0.0
+                    );
+                    assert!(
+                        kind != FaultKind::VerticalOffset || (5.0..=30.0).contains(&down_m.abs())
+                    );
+                }
+                if kind == FaultKind::Ramp {
+                    assert!((0.005..=0.2).contains(&m), "{m}");
+                }
                 assert!((30.0..=120.0).contains(&f.onset_s()));
                 let back = GpsFault::parse_cli(&fault_spec(&f)).unwrap();
                 assert_eq!(back, f, "{}", fault_spec(&f));

@@ -68,28 +68,23 @@ pub fn rows_of(results: &[FaultOutcome]) -> Vec<Row> {
     out
 }
 
-/// The fault campaign's settings line.
+/// The ranges the faults are drawn from, as the campaign's outputs state them.
 #[cfg(feature = "sim")]
-pub fn faults_settings_line(cfg: &FaultCampaignConfig) -> String {
-    let r = &cfg.ranges;
+pub fn ranges_text(r: &crate::campaign::faults::FaultRanges) -> String {
     format!(
-        "Fault campaign: seed {}, {} draws per kind, recovery on{}; scenarios {}; onset {}-{} s, \
-         offset {}-{} m, drift {}-{} m/s, delay {}-{} s, noise {}-{} m, intermittent off {}-{} s \
-         on {}-{} s; success = landed within {} m of the goal, no collision",
-        cfg.seed,
-        cfg.runs,
-        if cfg.no_recovery_too { " and off" } else { "" },
-        cfg.scenarios
-            .iter()
-            .map(|(n, _)| n.as_str())
-            .collect::<Vec<_>>()
-            .join(", "),
+        "onset {}-{} s, offset {}-{} m, drift {}-{} m/s, ramp {}-{} m/s^2 up to {}-{} m/s, \
+         delay {}-{} s, noise {}-{} m, intermittent off {}-{} s on {}-{} s, vertical offset \
+         {}-{} m, vertical drift {}-{} m/s, freeze, dropout",
         r.onset_s.0,
         r.onset_s.1,
         r.offset_m.0,
         r.offset_m.1,
         r.drift_m_s.0,
         r.drift_m_s.1,
+        r.ramp_m_s2.0,
+        r.ramp_m_s2.1,
+        r.ramp_max_speed_m_s.0,
+        r.ramp_max_speed_m_s.1,
         r.delay_s.0,
         r.delay_s.1,
         r.noise_m.0,
@@ -98,6 +93,28 @@ pub fn faults_settings_line(cfg: &FaultCampaignConfig) -> String {
         r.intermittent_off_s.1,
         r.intermittent_on_s.0,
         r.intermittent_on_s.1,
+        r.vertical_offset_m.0,
+        r.vertical_offset_m.1,
+        r.vertical_drift_m_s.0,
+        r.vertical_drift_m_s.1,
+    )
+}
+
+/// The fault campaign's settings line.
+#[cfg(feature = "sim")]
+pub fn faults_settings_line(cfg: &FaultCampaignConfig) -> String {
+    format!(
+        "Fault campaign: seed {}, {} draws per kind, recovery on{}; scenarios {}; {}; \
+         success = landed within {} m of the goal, no collision",
+        cfg.seed,
+        cfg.runs,
+        if cfg.no_recovery_too { " and off" } else { "" },
+        cfg.scenarios
+            .iter()
+            .map(|(n, _)| n.as_str())
+            .collect::<Vec<_>>()
+            .join(", "),
+        ranges_text(&cfg.ranges),
         cfg.goal_radius_m
     )
 }

@@ -119,7 +119,7 @@ pub struct FaultDrawArgs {
     /// Also fly every draw without recovery (detect and report only).
     #[arg(long)]
     pub no_recovery_too: bool,
-    /// Fault kinds, comma-separated (default: all seven).
+    /// Fault kinds, comma-separated (default: all ten).
     #[arg(long, value_delimiter = ',')]
     pub kinds: Vec<String>,
     /// Scenario files to fly (their faults are replaced by the drawn one; run r flies scenario

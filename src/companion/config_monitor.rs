@@ -125,24 +125,43 @@ fn set(
 /// A value outside its range, naming its key (`monitor.rss.threshold`, ...).
 pub(super) fn apply(s: MonitorSection, p: &mut MonitorParams) -> Result<(), ParseError> {
     use Range::{Count, NonNegative, Positive, Probability, TrendDegree, UnitFraction};
-    set(s.gate_p_false_alarm, "monitor.gate_p_false_alarm", Probability, |v| {
-        p.gate.p_false_alarm = v
-    })?;
+    set(
+        s.gate_p_false_alarm,
+        "monitor.gate_p_false_alarm",
+        Probability,
+        |v| p.gate.p_false_alarm = v,
+    )?;
     set(s.cusum_k, "monitor.cusum_k", Positive, |v| p.cusum_k = v)?;
-    set(s.cusum_arl0_fixes, "monitor.cusum_arl0_fixes", Range::AboveOne, |v| {
-        p.cusum_arl0_fixes = v
+    set(
+        s.cusum_arl0_fixes,
+        "monitor.cusum_arl0_fixes",
+        Range::AboveOne,
+        |v| p.cusum_arl0_fixes = v,
+    )?;
+    set(
+        s.hold_fraction,
+        "monitor.hold_fraction",
+        UnitFraction,
+        |v| p.hold_fraction = v,
+    )?;
+    set(
+        s.dropout_timeout_s,
+        "monitor.dropout_timeout_s",
+        Positive,
+        |v| p.dropout_timeout_s = v,
+    )?;
+    set(s.warmup_s, "monitor.warmup_s", NonNegative, |v| {
+        p.warmup_s = v
     })?;
-    set(s.hold_fraction, "monitor.hold_fraction", UnitFraction, |v| {
-        p.hold_fraction = v
+    set(
+        s.rewind_margin_s,
+        "monitor.rewind_margin_s",
+        NonNegative,
+        |v| p.rewind_margin_s = v,
+    )?;
+    set(s.history_s, "monitor.history_s", Positive, |v| {
+        p.history_s = v
     })?;
-    set(s.dropout_timeout_s, "monitor.dropout_timeout_s", Positive, |v| {
-        p.dropout_timeout_s = v
-    })?;
-    set(s.warmup_s, "monitor.warmup_s", NonNegative, |v| p.warmup_s = v)?;
-    set(s.rewind_margin_s, "monitor.rewind_margin_s", NonNegative, |v| {
-        p.rewind_margin_s = v
-    })?;
-    set(s.history_s, "monitor.history_s", Positive, |v| p.history_s = v)?;
     if let Some(t) = s.tests {
         let e = &mut p.enabled;
         for (v, field) in [
@@ -160,21 +179,36 @@ pub(super) fn apply(s: MonitorSection, p: &mut MonitorParams) -> Result<(), Pars
     }
     if let Some(r) = s.rss {
         let q = &mut p.rss;
-        set(r.min_interval_s, "monitor.rss.min_interval_s", NonNegative, |v| {
-            q.min_interval_s = v
+        set(
+            r.min_interval_s,
+            "monitor.rss.min_interval_s",
+            NonNegative,
+            |v| q.min_interval_s = v,
+        )?;
+        set(r.inflation, "monitor.rss.inflation", Positive, |v| {
+            q.inflation = v
         })?;
-        set(r.inflation, "monitor.rss.inflation", Positive, |v| q.inflation = v)?;
-        set(r.reference, "monitor.rss.reference", Positive, |v| q.reference = v)?;
-        set(r.threshold, "monitor.rss.threshold", Positive, |v| q.threshold = v)?;
+        set(r.reference, "monitor.rss.reference", Positive, |v| {
+            q.reference = v
+        })?;
+        set(r.threshold, "monitor.rss.threshold", Positive, |v| {
+            q.threshold = v
+        })?;
     }
     if let Some(r) = s.velocity_step {
         let q = &mut p.velocity_step;
-        set(r.window_s, "monitor.velocity_step.window_s", Positive, |v| {
-            q.window_s = v
-        })?;
-        set(r.p_false_alarm, "monitor.velocity_step.p_false_alarm", Probability, |v| {
-            q.p_false_alarm = v
-        })?;
+        set(
+            r.window_s,
+            "monitor.velocity_step.window_s",
+            Positive,
+            |v| q.window_s = v,
+        )?;
+        set(
+            r.p_false_alarm,
+            "monitor.velocity_step.p_false_alarm",
+            Probability,
+            |v| q.p_false_alarm = v,
+        )?;
         set(
             r.accel_noise_m_s2_sqrt_hz,
             "monitor.velocity_step.accel_noise_m_s2_sqrt_hz",
@@ -187,12 +221,18 @@ pub(super) fn apply(s: MonitorSection, p: &mut MonitorParams) -> Result<(), Pars
             NonNegative,
             |v| q.accel_sample_sigma_m_s2 = v,
         )?;
-        set(r.trend_degree, "monitor.velocity_step.trend_degree", TrendDegree, |v| {
-            q.trend_degree = v as usize
-        })?;
-        set(r.min_height_m, "monitor.velocity_step.min_height_m", NonNegative, |v| {
-            q.min_height_m = v
-        })?;
+        set(
+            r.trend_degree,
+            "monitor.velocity_step.trend_degree",
+            TrendDegree,
+            |v| q.trend_degree = v as usize,
+        )?;
+        set(
+            r.min_height_m,
+            "monitor.velocity_step.min_height_m",
+            NonNegative,
+            |v| q.min_height_m = v,
+        )?;
         // The fit needs candidates after the change inside the window.
         if q.window_s <= q.max_after_s {
             return Err(ParseError::OutOfRange {
@@ -204,19 +244,30 @@ pub(super) fn apply(s: MonitorSection, p: &mut MonitorParams) -> Result<(), Pars
     }
     if let Some(r) = s.freeze {
         let q = &mut p.freeze;
-        set(r.window_s, "monitor.freeze.window_s", Positive, |v| q.window_s = v)?;
-        set(r.p_false_alarm, "monitor.freeze.p_false_alarm", Probability, |v| {
-            q.p_false_alarm = v
+        set(r.window_s, "monitor.freeze.window_s", Positive, |v| {
+            q.window_s = v
         })?;
+        set(
+            r.p_false_alarm,
+            "monitor.freeze.p_false_alarm",
+            Probability,
+            |v| q.p_false_alarm = v,
+        )?;
         set(r.min_repeats, "monitor.freeze.min_repeats", Count, |v| {
             q.min_repeats = v as usize
         })?;
-        set(r.min_motion_sigma, "monitor.freeze.min_motion_sigma", NonNegative, |v| {
-            q.min_motion_sigma = v
-        })?;
-        set(r.min_motion_m, "monitor.freeze.min_motion_m", NonNegative, |v| {
-            q.min_motion_m = v
-        })?;
+        set(
+            r.min_motion_sigma,
+            "monitor.freeze.min_motion_sigma",
+            NonNegative,
+            |v| q.min_motion_sigma = v,
+        )?;
+        set(
+            r.min_motion_m,
+            "monitor.freeze.min_motion_m",
+            NonNegative,
+            |v| q.min_motion_m = v,
+        )?;
     }
     Ok(())
 }
@@ -251,7 +302,10 @@ mod tests {
 
     #[test]
     fn an_empty_monitor_table_is_the_default() {
-        assert_eq!(parse("[monitor]\n").expect("valid").monitor, MonitorParams::default());
+        assert_eq!(
+            parse("[monitor]\n").expect("valid").monitor,
+            MonitorParams::default()
+        );
     }
 
     #[test]

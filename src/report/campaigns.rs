@@ -214,16 +214,14 @@ pub fn faults_section(
         "rcaapf campaign faults --runs {} --seed {} --no-recovery-too",
         cfg.runs, cfg.seed
     );
-    let r = &cfg.ranges;
     let mut md = format!(
         "## Fault campaign: full missions under drawn GPS faults\n\n\
          Size `{size}`: {} draws per fault kind, each flown with recovery and without ({} \
          missions), seed {}, scenario `{}`; measured in {wall_s:.1} s. Command: `{command}`.\n\n\
          Each mission is the SITL, the MAVLink vehicle, the companion and a scripted ground \
-         station in lockstep. Faults: onset {}-{} s, offset {}-{} m, drift {}-{} m/s, delay \
-         {}-{} s, noise {}-{} m, freeze, dropout, intermittent. Success: landed within {} m of \
-         the goal with no collision. Intervals are 95 % Wilson intervals with the runs as \
-         clusters (a run's kinds share their seed and beginning).\n\n",
+         station in lockstep. Faults: {}. Success: landed within {} m of the goal with no \
+         collision. Intervals are 95 % Wilson intervals with the runs as clusters (a run's \
+         kinds share their seed and beginning).\n\n",
         cfg.runs,
         results.len(),
         cfg.seed,
@@ -232,16 +230,7 @@ pub fn faults_section(
             .map(|s| s.0.as_str())
             .collect::<Vec<_>>()
             .join(", "),
-        r.onset_s.0,
-        r.onset_s.1,
-        r.offset_m.0,
-        r.offset_m.1,
-        r.drift_m_s.0,
-        r.drift_m_s.1,
-        r.delay_s.0,
-        r.delay_s.1,
-        r.noise_m.0,
-        r.noise_m.1,
+        crate::campaign::summary::ranges_text(&cfg.ranges),
         cfg.goal_radius_m,
     );
     let mut summary = Vec::new();
