@@ -1,5 +1,6 @@
 //! Monte Carlo campaigns. [`table1`] reproduces the paper's Table 1 over generated worlds;
-//! [`faults`] flies full missions under drawn GPS faults, with and without recovery.
+//! [`faults`] flies full missions under drawn GPS faults, with and without recovery;
+//! [`detection`] sweeps the detection delay against the fault's size.
 //! [`shard`] slices a campaign into shards and keeps its output resumable, [`merge`] joins the
 //! shards again, [`records`] and [`summary`] hold what is kept of each job and what is printed.
 //!
@@ -7,6 +8,8 @@
 //! campaign seed and the world's identity (not from a shared stream), so the thread that happens
 //! to run it does not matter. Only the compute times vary from run to run.
 
+#[cfg(feature = "sim")]
+pub mod detection;
 #[cfg(feature = "sim")]
 pub mod faults;
 pub mod merge;

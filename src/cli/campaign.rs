@@ -38,6 +38,11 @@ pub enum CampaignCommand {
     /// `--csv DIR/sweep.csv` and `DIR/sweep.svg`.
     #[cfg(feature = "sim")]
     Sweep(crate::cli::campaign_sweep::SweepArgs),
+    /// The detection delay (median, 95th percentile) against the fault's size per kind
+    /// (offset, drift, ramp, freeze, delay), with the CUSUM bound ln(ARL0)/KL and the fix's
+    /// error at the alarm; and the false alarms per hour of fault-free flight.
+    #[cfg(feature = "sim")]
+    Detection(crate::cli::campaign_detection::DetectionArgs),
     /// Joins the outputs of a campaign's shards (`--shard K/N`) into the whole campaign's CSV
     /// rows, in order, and prints its summary. Every shard 0..N-1 must be there once, finished,
     /// of the same campaign, binary version, seed and settings; otherwise nothing is written.
@@ -122,6 +127,8 @@ pub fn run(cmd: CampaignCommand) -> anyhow::Result<ExitCode> {
         CampaignCommand::Faults(args) => faults_cmd(args),
         #[cfg(feature = "sim")]
         CampaignCommand::Sweep(args) => crate::cli::campaign_sweep::run(args),
+        #[cfg(feature = "sim")]
+        CampaignCommand::Detection(args) => crate::cli::campaign_detection::run(args),
         CampaignCommand::Merge(args) => merge_cmd(args),
     }
 }

@@ -8,6 +8,8 @@ pub mod bench_fly;
 #[cfg(feature = "sim")]
 pub mod bench_mavlink;
 pub mod campaign;
+#[cfg(feature = "sim")]
+pub mod campaign_detection;
 pub mod campaign_run;
 #[cfg(feature = "sim")]
 pub mod campaign_sweep;
