@@ -71,3 +71,64 @@ fn an_offset_in_a_recorded_flight_is_found_and_a_clean_flight_stays_silent() {
         "{err}"
     );
 }
+
+/// The first alarm of the live companion in a flight's event log: (kind, detection time s). A
+/// lost fix (`gps_gap`) is the monitor's dropout alarm, whatever the grace makes of it.
+fn live_first_alarm(events: &Path) -> (String, f64) {
+    let text = std::fs::read_to_string(events).expect("events.jsonl");
+    text.lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).expect("JSON"))
+        .find_map(|v| match v["event"].as_str()? {
+            "gps_gap" => Some(("dropout".to_string(), v["detect_s"].as_f64()?)),
+            "fault_detected" | "alarm" => {
+                Some((v["kind"].as_str()?.to_string(), v["detect_s"].as_f64()?))
+            }
+            _ => None,
+        })
+        .expect("an alarm in the live flight")
+}
+
+#[test]
+fn every_shipped_fault_scenario_replays_from_its_tlog_to_the_live_alarm() {
+    let dir = scratch_dir("detect-tlog-live");
+    for kind in [
+        "offset",
+        "drift",
+        "drift_toward",
+        "freeze",
+        "delay",
+        "dropout",
+        "noise",
+        "intermittent",
+    ] {
+        let name = format!("fault_{kind}");
+        let out = dir.join(&name);
+        let (code, _, err) = output(
+            bin()
+                .args(["fly", "--log-hz", "0", "--scenario"])
+                .arg(scenario_path(&name))
+                .arg("--out")
+                .arg(&out),
+        );
+        assert_eq!(code, 0, "{name}: {err}");
+        let (live_kind, live_s) = live_first_alarm(&out.join("events.jsonl"));
+        let (code, replay, err) = output(
+            bin()
+                .args(["detect", "--tlog"])
+                .arg(out.join("flight.tlog"))
+                .arg("--scenario")
+                .arg(scenario_path(&name)),
+        );
+        assert_eq!(code, 0, "{name}: {err}");
+        let first: serde_json::Value =
+            serde_json::from_str(replay.lines().next().expect("an alarm in the replay"))
+                .expect("JSON");
+        let t = first["t_detect_s"].as_f64().unwrap();
+        assert_eq!(first["kind"], live_kind.as_str(), "{name}: {replay}");
+        // Within one 10 Hz row of the live alarm.
+        assert!(
+            (t - live_s).abs() <= 0.1 + 1e-9,
+            "{name}: live {live_s} s, replay {t} s"
+        );
+    }
+}
