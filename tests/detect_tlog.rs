@@ -89,7 +89,7 @@ fn live_first_alarm(events: &Path) -> (String, f64) {
 }
 
 #[test]
-fn every_shipped_fault_scenario_replays_from_its_tlog_to_the_live_alarm() {
+fn every_shipped_fault_scenario_replays_from_its_tlog_and_truth_csv_to_the_live_alarm() {
     let dir = scratch_dir("detect-tlog-live");
     for kind in [
         "offset",
@@ -105,13 +105,31 @@ fn every_shipped_fault_scenario_replays_from_its_tlog_to_the_live_alarm() {
         let out = dir.join(&name);
         let (code, _, err) = output(
             bin()
-                .args(["fly", "--log-hz", "0", "--scenario"])
+                .args(["fly", "--scenario"])
                 .arg(scenario_path(&name))
                 .arg("--out")
                 .arg(&out),
         );
         assert_eq!(code, 0, "{name}: {err}");
         let (live_kind, live_s) = live_first_alarm(&out.join("events.jsonl"));
+        // The 10 Hz truth CSV: IMU means over each row, the fixes' arrival times.
+        let (code, replay, err) = output(
+            bin()
+                .args(["detect", "--truth-csv"])
+                .arg(out.join("truth.csv"))
+                .arg("--scenario")
+                .arg(scenario_path(&name)),
+        );
+        assert_eq!(code, 0, "{name}: {err}");
+        let first: serde_json::Value =
+            serde_json::from_str(replay.lines().next().expect("an alarm from the CSV"))
+                .expect("JSON");
+        let t = first["t_detect_s"].as_f64().unwrap();
+        assert_eq!(first["kind"], live_kind.as_str(), "{name} (CSV): {replay}");
+        assert!(
+            (t - live_s).abs() <= 0.1 + 1e-9,
+            "{name} (CSV): live {live_s} s, replay {t} s"
+        );
         let (code, replay, err) = output(
             bin()
                 .args(["detect", "--tlog"])

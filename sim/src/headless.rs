@@ -293,7 +293,7 @@ impl TruthLog {
 
     pub fn header(&self) -> String {
         let mut h = String::from(
-            "t_s,north_m,east_m,down_m,vn_m_s,ve_m_s,vd_m_s,roll_rad,pitch_rad,yaw_rad,gps_north_m,gps_east_m,gps_down_m,gps_vn_m_s,gps_ve_m_s,gps_vd_m_s,gps_valid,gps_fault,est_north_m,est_east_m,est_down_m,est_vn_m_s,est_ve_m_s,est_vd_m_s,est_roll_rad,est_pitch_rad,est_yaw_rad,mode,imu_ax_m_s2,imu_ay_m_s2,imu_az_m_s2,imu_p_rad_s,imu_q_rad_s,imu_r_rad_s,baro_alt_m",
+            "t_s,north_m,east_m,down_m,vn_m_s,ve_m_s,vd_m_s,roll_rad,pitch_rad,yaw_rad,gps_north_m,gps_east_m,gps_down_m,gps_vn_m_s,gps_ve_m_s,gps_vd_m_s,gps_valid,gps_fault,est_north_m,est_east_m,est_down_m,est_vn_m_s,est_ve_m_s,est_vd_m_s,est_roll_rad,est_pitch_rad,est_yaw_rad,mode,imu_ax_m_s2,imu_ay_m_s2,imu_az_m_s2,imu_p_rad_s,imu_q_rad_s,imu_r_rad_s,baro_alt_m,gps_t_s",
         );
         for id in &self.gbs_ids {
             let _ = write!(h, ",rss_gbs{id}_dbm");
@@ -363,6 +363,13 @@ impl TruthLog {
             out,
             ",{}",
             sim.last_baro().map(|b| f(b.alt_m)).unwrap_or_default()
+        );
+        // The last fix's arrival time: a new fix shows even when its values repeat (a frozen
+        // receiver), as a log of the receiver's messages shows it.
+        let _ = write!(
+            out,
+            ",{}",
+            gps.map(|g| f(g.time.as_secs_f64())).unwrap_or_default()
         );
         for r in sim.rss_latest() {
             let _ = write!(out, ",{}", r.map(|r| f(r.rss_dbm)).unwrap_or_default());

@@ -162,6 +162,8 @@ pub struct TruthCsv<'a> {
     est_att_cols: Option<(usize, usize, usize)>,
     /// `gps_vn_m_s,gps_ve_m_s,gps_vd_m_s`, when present.
     gps_vel_cols: Option<(usize, usize, usize)>,
+    /// `gps_t_s`, the last fix's arrival time, when present.
+    gps_t_col: Option<usize>,
 }
 
 /// The positions of three columns, when all are present.
@@ -213,6 +215,7 @@ impl<'a> TruthCsv<'a> {
             rss_cols,
             est_att_cols: three(&cols, "est_roll_rad", "est_pitch_rad", "est_yaw_rad"),
             gps_vel_cols: three(&cols, "gps_vn_m_s", "gps_ve_m_s", "gps_vd_m_s"),
+            gps_t_col: cols.iter().position(|c| *c == "gps_t_s"),
         })
     }
 
@@ -329,6 +332,16 @@ impl TruthRow<'_> {
     pub fn attitude(&self) -> Option<UnitQuaternion<f64>> {
         self.optional3(self.csv.est_att_cols)
             .map(|(r, p, y)| UnitQuaternion::from_euler_angles(r, p, y))
+    }
+
+    /// The last fix's arrival time (s), when the log has the `gps_t_s` column and the row's
+    /// value parses as a finite number.
+    pub fn gps_fix_t_s(&self) -> Option<f64> {
+        let i = self.csv.gps_t_col?;
+        self.fields
+            .get(i)
+            .and_then(|s| s.trim().parse::<f64>().ok())
+            .filter(|t| t.is_finite())
     }
 
     /// The GPS velocity (NED, m/s), when the log has it and the row's values parse.

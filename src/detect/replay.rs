@@ -46,6 +46,10 @@ impl GyroAttitude {
     }
 }
 
+/// The velocity-step test's error of one IMU sample of a truth CSV, m/s^2: the columns are the
+/// mean specific force over the row's interval.
+pub const CSV_MEAN_SAMPLE_SIGMA_M_S2: f64 = 0.1;
+
 /// The monitor over the rows of one truth CSV: started on the first new fix after the first
 /// row, then fed each row's IMU sample, baro, RSS readings and new fix.
 pub struct CsvReplay {
@@ -59,6 +63,8 @@ pub struct CsvReplay {
     prev_gps_vel: Option<(f64, Vector3<f64>)>,
     acc_ref: Vector3<f64>,
     last_baro: f64,
+    prev_t_init: bool,
+    prev_fix_t: Option<f64>,
 }
 
 impl CsvReplay {
@@ -69,6 +75,12 @@ impl CsvReplay {
         // it allows for): that test is off then.
         let mut params = MonitorParams::default();
         params.enabled.velocity_step = csv.has_attitude();
+        // The IMU columns are means over each row's interval, not held point samples: what one
+        // of them misses of the specific force is far less than a point sample's vibration and
+        // manoeuvre content. At 0.1 m/s^2 a 10 Hz log of the shipped 0.5 m/s drift raises the
+        // live alarm in the same row, and 12 fault-free flights of the four fault-free
+        // scenarios none (at the default 0.3 the drift goes unseen).
+        params.velocity_step.accel_sample_sigma_m_s2 = CSV_MEAN_SAMPLE_SIGMA_M_S2;
         Self {
             params,
             nav_params,
@@ -83,6 +95,8 @@ impl CsvReplay {
             prev_gps_vel: None,
             acc_ref: Vector3::zeros(),
             last_baro: f64::NAN,
+            prev_t_init: false,
+            prev_fix_t: None,
         }
     }
 
@@ -105,17 +119,34 @@ impl CsvReplay {
             return Ok(Vec::new());
         };
         // The autopilot's attitude estimate when the log has it (MAVLink ATTITUDE), else our own.
+        let q_prev = self.att.q;
         match row.attitude() {
             Some(q) => self.att.q = q,
             None => self.att.update(&accel, &gyro, &self.acc_ref, dt),
         }
-        // A new fix is a row whose GPS values differ from the previous row's (the log repeats the
-        // last fix between fixes); a frozen fix therefore shows as "no new fix" and is caught by
-        // the dropout timeout, or by the freeze test when the log rate equals the fix rate.
-        let new_fix = match (gps, gps_valid) {
-            (Some(p), true) => self.prev_gps != Some(p),
+        // The IMU columns are means over the row's interval: rotated by the attitude halfway
+        // through it.
+        // (With the end attitude instead, 4 of the 12 fault-free flights above false-alarm.)
+        let q_mid = if self.prev_t_init {
+            q_prev.slerp(&self.att.q, 0.5)
+        } else {
+            self.att.q
+        };
+        self.prev_t_init = true;
+        // Without `gps_t_s`, a new fix is a row whose GPS values differ from the previous row's
+        // (the log repeats the last fix between fixes); a frozen fix then shows as "no new fix"
+        // and is caught by the dropout timeout.
+        // With the fixes' arrival times (`gps_t_s`) a new fix is a new time, so a frozen fix
+        // is a fix (the freeze test sees it, as live).
+        let fix_t = row.gps_fix_t_s();
+        let new_fix = match (gps, gps_valid, fix_t) {
+            (Some(_), true, Some(ft)) => self.prev_fix_t != Some(ft),
+            (Some(p), true, None) => self.prev_gps != Some(p),
             _ => false,
         };
+        if new_fix {
+            self.prev_fix_t = fix_t;
+        }
         let Some(m) = self.monitor.as_mut() else {
             if let (true, Some(p)) = (new_fix && dt > 0.0, gps) {
                 let init = NavInit {
@@ -140,7 +171,7 @@ impl CsvReplay {
             dt_s: dt,
             accel_b_m_s2: accel,
             gyro_b_rad_s: gyro,
-            q_nb: self.att.q,
+            q_nb: q_mid,
         });
         if let Some(b) = row.num("baro_alt_m")? {
             if b != self.last_baro {
@@ -164,8 +195,10 @@ impl CsvReplay {
                 if let Some(v) = vel {
                     self.prev_gps_vel = Some((t, v));
                 }
+                // At its arrival time when the log has it (within the row's interval).
+                let t_fix = fix_t.filter(|ft| *ft <= t && t - *ft < 0.05).unwrap_or(t);
                 alarms.extend(m.on_gps(GpsFix {
-                    t_s: t,
+                    t_s: t_fix,
                     pos_ned_m: p,
                     vel_ned_m_s: vel,
                 }));
