@@ -11,7 +11,6 @@ pub mod link;
 use mavlink::dialects::common::MavMessage as M;
 use nalgebra::Vector2;
 use rcaapf_mav::codec::{self, AnyMessage};
-use rcaapf_mav::signing::SigningKey;
 use rcaapf_sim::headless::{Judge, Summary, TruthLog};
 use rcaapf_sim::mission::MissionItem;
 use rcaapf_sim::runner::{ConfigError, Outcome, SimConfig, Simulation};
@@ -26,6 +25,7 @@ pub use link::{LinkImpairment, LinkStats, LossyLink};
 #[path = "fly_signing.rs"]
 mod signing;
 use signing::FlySigning;
+pub use signing::{fly_signed, fly_with_link_signed};
 
 /// Link numbers of the in-process vehicle.
 pub const GCS_LINK: usize = 0;
@@ -396,30 +396,6 @@ pub fn fly(
     )
 }
 
-/// [`fly`] with every link MAVLink 2 signed with `signing` (when given): the vehicle, the
-/// companion and the ground station sign what they send and take only what verifies.
-///
-/// # Errors
-/// As [`fly`].
-pub fn fly_signed(
-    config: SimConfig,
-    companion: CompanionConfig,
-    goal_radius_m: f64,
-    log_hz: f64,
-    tlog: bool,
-    signing: Option<SigningKey>,
-) -> Result<(FlyReport, FlyLogs), FlyError> {
-    fly_with_link_signed(
-        config,
-        companion,
-        goal_radius_m,
-        log_hz,
-        tlog,
-        &LinkImpairment::default(),
-        signing,
-    )
-}
-
 /// [`fly`] over in-process links impaired by `link` (lossless: [`fly`] itself).
 ///
 /// # Errors
@@ -433,27 +409,6 @@ pub fn fly_with_link(
     link: &LinkImpairment,
 ) -> Result<(FlyReport, FlyLogs), FlyError> {
     fly_with_link_signed(config, companion, goal_radius_m, log_hz, tlog, link, None)
-}
-
-/// [`fly_with_link`], every link signed with `signing` when given ([`fly_signed`]).
-///
-/// # Errors
-/// [`FlyError::Config`]: a configuration the simulator refuses.
-pub fn fly_with_link_signed(
-    config: SimConfig,
-    companion: CompanionConfig,
-    goal_radius_m: f64,
-    log_hz: f64,
-    tlog: bool,
-    link: &LinkImpairment,
-    signing: Option<SigningKey>,
-) -> Result<(FlyReport, FlyLogs), FlyError> {
-    let mut flight = Flight::new(config, companion, goal_radius_m, log_hz, tlog)?.with_link(link);
-    if let Some(key) = signing {
-        flight.set_signing(key);
-    }
-    while !flight.step() {}
-    Ok(flight.finish())
 }
 
 /// One flight of [`fly`] in progress: the lockstep loop's components and its running records.

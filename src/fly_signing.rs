@@ -5,9 +5,58 @@ use rcaapf_mav::signing::{timestamp_from_unix_us, SigningKey};
 use rcaapf_sim::runner::Simulation;
 use rcaapf_sim::vehicle::endpoint::{Outgoing, SIM_EPOCH_UNIX_US};
 
-use super::{Flight, ScriptedGcs, GCS_LINK, ONBOARD_LINK};
+use super::{
+    Flight, FlyError, FlyLogs, FlyReport, LinkImpairment, ScriptedGcs, GCS_LINK, ONBOARD_LINK,
+};
 use crate::companion::link::SignedLink;
 use crate::companion::Companion;
+use crate::companion::CompanionConfig;
+use rcaapf_sim::runner::SimConfig;
+
+/// [`super::fly`] with every link MAVLink 2 signed with `signing` (when given): the vehicle, the
+/// companion and the ground station sign what they send and take only what verifies.
+///
+/// # Errors
+/// As [`super::fly`].
+pub fn fly_signed(
+    config: SimConfig,
+    companion: CompanionConfig,
+    goal_radius_m: f64,
+    log_hz: f64,
+    tlog: bool,
+    signing: Option<SigningKey>,
+) -> Result<(FlyReport, FlyLogs), FlyError> {
+    fly_with_link_signed(
+        config,
+        companion,
+        goal_radius_m,
+        log_hz,
+        tlog,
+        &LinkImpairment::default(),
+        signing,
+    )
+}
+
+/// [`super::fly_with_link`], every link signed with `signing` when given ([`fly_signed`]).
+///
+/// # Errors
+/// [`FlyError::Config`]: a configuration the simulator refuses.
+pub fn fly_with_link_signed(
+    config: SimConfig,
+    companion: CompanionConfig,
+    goal_radius_m: f64,
+    log_hz: f64,
+    tlog: bool,
+    link: &LinkImpairment,
+    signing: Option<SigningKey>,
+) -> Result<(FlyReport, FlyLogs), FlyError> {
+    let mut flight = Flight::new(config, companion, goal_radius_m, log_hz, tlog)?.with_link(link);
+    if let Some(key) = signing {
+        flight.set_signing(key);
+    }
+    while !flight.step() {}
+    Ok(flight.finish())
+}
 
 /// The ground station's and the companion's ends of the signed links of a [`Flight`] (the
 /// vehicle's is its endpoint's), on the simulation's signing clock.
