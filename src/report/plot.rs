@@ -31,7 +31,9 @@ pub mod colors {
     /// Obstacle fill.
     pub const OBSTACLE: Rgb = (170, 170, 170);
     /// Series colours in order.
-    pub const CYCLE: [Rgb; 8] = [BLUE, ORANGE, GREEN, RED, PURPLE, BROWN, PINK, CYAN];
+    pub const CYCLE: [Rgb; 10] = [
+        BLUE, ORANGE, GREEN, RED, PURPLE, BROWN, PINK, CYAN, OLIVE, GREY,
+    ];
 }
 
 /// How a series is drawn.
