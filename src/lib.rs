@@ -14,6 +14,7 @@ pub mod campaign;
 pub mod cli;
 pub mod companion;
 pub mod detect;
+pub mod files;
 #[cfg(feature = "sim")]
 pub mod fly;
 pub mod localize;

@@ -48,7 +48,7 @@ pub fn load(path: Option<&Path>) -> Result<(String, SimConfig), ScenarioFileErro
             .map_err(built_in)?;
         return Ok((s.name, cfg));
     };
-    let text = std::fs::read_to_string(p).map_err(|error| ScenarioFileError::Read {
+    let text = crate::files::read_text(p, crate::files::MAX_SCENARIO_BYTES).map_err(|error| ScenarioFileError::Read {
         path: p.to_path_buf(),
         error,
     })?;
@@ -61,7 +61,7 @@ pub fn load(path: Option<&Path>) -> Result<(String, SimConfig), ScenarioFileErro
     let cfg = s
         .to_config(|name| {
             let plan_path = dir.join(name);
-            std::fs::read_to_string(&plan_path)
+            crate::files::read_text(&plan_path, crate::files::MAX_PLAN_BYTES)
                 .map_err(|e| format!("cannot read {}: {e}", plan_path.display()))
         })
         .map_err(invalid)?;

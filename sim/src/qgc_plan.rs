@@ -6,7 +6,7 @@ use serde_json::Value;
 
 use crate::mission::{frame, MissionItem, RawItem};
 use rcaapf_mav::geo::{GeoPoint, LocalFrame};
-use rcaapf_mav::world::Obstacle;
+use rcaapf_mav::world::{Obstacle, MAX_OBSTACLES, MAX_POLYGON_VERTICES};
 
 /// A geofence zone in WGS84.
 #[derive(Debug, Clone, PartialEq)]
@@ -149,8 +149,9 @@ impl Plan {
     ///
     /// # Errors
     /// [`PlanError::Json`] for malformed JSON (with line and column), [`PlanError::Field`] for
-    /// a missing or invalid field, an unsupported item or a fence polygon with fewer than 3
-    /// vertices, [`PlanError::TooManyItems`] for a mission, geofence or rally list of more
+    /// a missing or invalid field, an unsupported item, a fence polygon with fewer than 3
+    /// vertices or a geofence of more than [`MAX_OBSTACLES`] zones or [`MAX_POLYGON_VERTICES`]
+    /// polygon vertices, [`PlanError::TooManyItems`] for a mission, geofence or rally list of more
     /// than [`MAX_LIST_ITEMS`] items.
     pub fn parse(text: &str) -> Result<Plan, PlanError> {
         let root: Value = serde_json::from_str(text).map_err(|e| PlanError::Json(e.to_string()))?;
@@ -309,6 +310,35 @@ impl Plan {
                         vertices,
                         inclusion,
                     });
+                }
+            }
+        }
+        // The planners' limits (rcaapf_mav::world): the companion plans around every zone.
+        if fence.len() > MAX_OBSTACLES {
+            return Err(err(
+                "geoFence",
+                format!(
+                    "{} circles and polygons, at most {MAX_OBSTACLES} are allowed",
+                    fence.len()
+                ),
+            ));
+        }
+        let mut vertices_total = 0;
+        for (i, z) in fence.iter().enumerate() {
+            if let FenceZone::Polygon { vertices, .. } = z {
+                vertices_total += vertices.len();
+                if vertices_total > MAX_POLYGON_VERTICES {
+                    let k = i - fence
+                        .iter()
+                        .filter(|z| matches!(z, FenceZone::Circle { .. }))
+                        .count();
+                    return Err(err(
+                        format!("geoFence.polygons[{k}].polygon"),
+                        format!(
+                            "{vertices_total} polygon vertices up to this polygon, at most \
+                             {MAX_POLYGON_VERTICES} are allowed in all"
+                        ),
+                    ));
                 }
             }
         }

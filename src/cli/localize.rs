@@ -204,7 +204,7 @@ fn parse_input(file: &Path, text: &str) -> anyhow::Result<Problem> {
 /// An unreadable or malformed input file (the binary exits with code 2). Epochs that cannot be
 /// solved are not errors: they carry `"error"` in the output.
 pub fn run(args: LocalizeArgs) -> anyhow::Result<ExitCode> {
-    let text = std::fs::read_to_string(&args.input)
+    let text = crate::files::read_text(&args.input, crate::files::MAX_LOCALIZE_BYTES)
         .with_context(|| format!("{}: cannot read the input file", args.input.display()))?;
     let problem = parse_input(&args.input, &text)?;
     let params = SolveParams::default();

@@ -283,6 +283,23 @@ impl WorldFile {
                     format!("{}.vertices", obstacle_field(*index)),
                     format!("needs at least 3 vertices, got {count}"),
                 ),
+                WorldError::TooManyObstacles { count } => (
+                    "obstacles".to_string(),
+                    format!(
+                        "{n_circles} circles and {} polygons make {count} obstacles, at most \
+                         {} are allowed",
+                        count - n_circles,
+                        crate::plan::world::MAX_OBSTACLES
+                    ),
+                ),
+                WorldError::TooManyVertices { index, total } => (
+                    format!("{}.vertices", obstacle_field(*index)),
+                    format!(
+                        "{total} polygon vertices up to this polygon, at most {} are allowed in \
+                         all",
+                        crate::plan::world::MAX_POLYGON_VERTICES
+                    ),
+                ),
                 WorldError::PolygonNotSimple { index } => (
                     format!("{}.vertices", obstacle_field(*index)),
                     "the polygon is not simple (edges cross, fold back or repeat a vertex)"
@@ -397,7 +414,7 @@ pub fn parse_world(file: &Path, text: &str) -> anyhow::Result<WorldFile> {
 /// # Errors
 /// As [`parse_world`] and [`WorldFile::validate`], or when the file cannot be read.
 pub fn load_world(file: &Path) -> anyhow::Result<LoadedWorld> {
-    let text = std::fs::read_to_string(file)
+    let text = crate::files::read_text(file, crate::files::MAX_WORLD_BYTES)
         .with_context(|| format!("{}: cannot read the world file", file.display()))?;
     parse_world(file, &text)?.validate(file)
 }

@@ -5,11 +5,12 @@
 //!
 //! A [`World`] can only be built through [`World::new`], which validates it: every `World` has a
 //! non-empty finite area, non-negative finite radii and inflation, and simple polygons of at least
-//! three vertices. Start and goal are checked per query by [`World::check_endpoint`].
+//! three vertices, at most [`MAX_OBSTACLES`] obstacles and [`MAX_POLYGON_VERTICES`] polygon
+//! vertices in all (the planners' time stays under a second). Start and goal are checked per query by [`World::check_endpoint`].
 
 use std::fmt;
 
-pub use rcaapf_mav::world::Obstacle;
+pub use rcaapf_mav::world::{Obstacle, MAX_OBSTACLES, MAX_POLYGON_VERTICES};
 
 use super::geometry::{
     dist_point_polygon, dist_point_segment, dist_segment_polygon, polygon_is_simple, signed_area2,
@@ -111,6 +112,16 @@ pub enum WorldError {
     /// A self-intersecting polygon, or one with repeated or folded-back vertices.
     #[error("obstacle {index}: the polygon is not simple (its edges cross or fold back)")]
     PolygonNotSimple { index: usize },
+    /// More obstacles than [`MAX_OBSTACLES`].
+    #[error("{count} obstacles: at most {MAX_OBSTACLES} are allowed")]
+    TooManyObstacles { count: usize },
+    /// The polygons up to obstacle `index` have more vertices in all than
+    /// [`MAX_POLYGON_VERTICES`].
+    #[error(
+        "obstacle {index}: {total} polygon vertices up to this polygon, at most \
+         {MAX_POLYGON_VERTICES} are allowed in all"
+    )]
+    TooManyVertices { index: usize, total: usize },
 }
 
 /// Which end of a query a [`PlanError`] is about.
@@ -228,6 +239,23 @@ impl World {
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(WorldError::BadInflation { field, value_m: v });
+            }
+        }
+        if obstacles.len() > MAX_OBSTACLES {
+            return Err(WorldError::TooManyObstacles {
+                count: obstacles.len(),
+            });
+        }
+        let mut total_vertices = 0usize;
+        for (index, o) in obstacles.iter().enumerate() {
+            if let Obstacle::Polygon { vertices_ne_m } = o {
+                total_vertices += vertices_ne_m.len();
+                if total_vertices > MAX_POLYGON_VERTICES {
+                    return Err(WorldError::TooManyVertices {
+                        index,
+                        total: total_vertices,
+                    });
+                }
             }
         }
         let mut circles = Vec::new();

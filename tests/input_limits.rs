@@ -1,0 +1,187 @@
+//! Size limits and numeric ranges of the inputs: worlds of `rcaapf plan` (obstacles, polygon
+//! vertices, file size), plan geofences, scenario and settings file sizes, and the numeric flags
+//! of sim, fly, campaign and bench detect. Each refusal names the file or flag, the field and
+//! the limit or range. `every_numeric_flag_outside_its_range_is_refused_naming_it` writes how
+//! many bad values it tried to target/reliability/bad_flags.json (docs/reliability.md).
+
+mod common;
+
+use std::path::Path;
+
+use common::{rcaapf, scratch_dir};
+use rcaapf::cli::plan::{load_world, parse_world};
+use rcaapf::plan::world::{MAX_OBSTACLES, MAX_POLYGON_VERTICES};
+use rcaapf_sim::qgc_plan::Plan;
+
+/// A world file of `circles` tiny circles on a grid and polygons of `vertices` vertices each
+/// (regular, radius 0.4 m) on the same grid, in a 1 km square, start and goal in its corners.
+fn world_json(circles: usize, polygons: &[usize]) -> String {
+    let cell = |k: usize| (10.0 + (k % 90) as f64 * 10.0, 10.0 + (k / 90) as f64 * 5.0);
+    let cs: Vec<String> = (0..circles)
+        .map(|k| {
+            let (n, e) = cell(k);
+            format!(r#"{{"north_m":{n},"east_m":{e},"radius_m":0.1}}"#)
+        })
+        .collect();
+    let ps: Vec<String> = polygons
+        .iter()
+        .enumerate()
+        .map(|(j, &m)| {
+            let (n, e) = cell(circles + j);
+            let vs: Vec<String> = (0..m)
+                .map(|i| {
+                    let a = std::f64::consts::TAU * i as f64 / m as f64;
+                    format!("[{},{}]", n + 0.4 * a.cos(), e + 0.4 * a.sin())
+                })
+                .collect();
+            format!(r#"{{"vertices":[{}]}}"#, vs.join(","))
+        })
+        .collect();
+    format!(
+        r#"{{"area":{{"north_min_m":0,"north_max_m":1000,"east_min_m":0,"east_max_m":1000}},
+        "start":{{"north_m":1,"east_m":1}},"goal":{{"north_m":999,"east_m":999}},
+        "obstacles":[{}],"polygons":[{}],"vehicle_radius_m":0.5}}"#,
+        cs.join(","),
+        ps.join(",")
+    )
+}
+
+fn validate(text: &str) -> Result<(), String> {
+    let file = Path::new("w.json");
+    parse_world(file, text)
+        .and_then(|w| w.validate(file))
+        .map(|_| ())
+        .map_err(|e| format!("{e:#}"))
+}
+
+#[test]
+fn a_world_of_more_than_2000_obstacles_is_refused_naming_the_field_and_the_limit() {
+    assert_eq!(MAX_OBSTACLES, 2_000);
+    validate(&world_json(MAX_OBSTACLES - 1, &[3])).expect("2,000 obstacles are read");
+    let e = validate(&world_json(MAX_OBSTACLES, &[3])).unwrap_err();
+    for part in ["w.json", "field `obstacles`", "2000 circles and 1 polygons", "2001", "2000"] {
+        assert!(e.contains(part), "{part:?} missing from: {e}");
+    }
+}
+
+#[test]
+fn a_world_of_more_than_2000_polygon_vertices_is_refused_naming_the_polygon() {
+    assert_eq!(MAX_POLYGON_VERTICES, 2_000);
+    validate(&world_json(0, &[1000, 1000])).expect("2,000 vertices are read");
+    let e = validate(&world_json(0, &[1000, 998, 2])).unwrap_err();
+    assert!(e.contains("needs at least 3 vertices"), "{e}");
+    let e = validate(&world_json(1, &[1000, 1000, 3])).unwrap_err();
+    for part in ["w.json", "field `polygons[2].vertices`", "2003 polygon vertices", "2000"] {
+        assert!(e.contains(part), "{part:?} missing from: {e}");
+    }
+}
+
+#[test]
+fn a_world_file_over_4_mib_is_refused_before_it_is_parsed() {
+    let dir = scratch_dir("input-limits-world");
+    let p = dir.join("huge.json");
+    // Not even JSON: the size is checked before the text is read.
+    std::fs::write(&p, vec![b' '; (4 << 20) + 1]).unwrap();
+    let e = format!("{:#}", load_world(&p).unwrap_err());
+    for part in [p.to_str().unwrap(), "4194305 bytes", "4194304 bytes allowed"] {
+        assert!(e.contains(part), "{part:?} missing from: {e}");
+    }
+    let (code, _, err) = rcaapf(&["plan", "--world", p.to_str().unwrap()]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("4194304 bytes allowed"), "{err}");
+}
+
+/// A `.plan` whose geofence has `circles` exclusion circles and polygons of `vertices`
+/// vertices each.
+fn plan_json(circles: usize, polygons: &[usize]) -> String {
+    let circle = r#"{"circle":{"center":[47.3982,8.5456],"radius":10},"inclusion":false,"version":1}"#;
+    let cs = vec![circle; circles].join(",");
+    let ps: Vec<String> = polygons
+        .iter()
+        .map(|&m| {
+            let vs: Vec<String> = (0..m)
+                .map(|i| {
+                    let a = std::f64::consts::TAU * i as f64 / m as f64;
+                    format!("[{},{}]", 47.399 + 1e-4 * a.cos(), 8.545 + 1e-4 * a.sin())
+                })
+                .collect();
+            format!(r#"{{"polygon":[{}],"inclusion":false,"version":1}}"#, vs.join(","))
+        })
+        .collect();
+    format!(
+        r#"{{"fileType":"Plan","mission":{{"plannedHomePosition":[47.397742,8.545594,488],"items":[]}},
+        "geoFence":{{"version":2,"circles":[{cs}],"polygons":[{}]}}}}"#,
+        ps.join(",")
+    )
+}
+
+#[test]
+fn a_plan_geofence_beyond_the_planner_limits_is_refused_naming_the_field() {
+    Plan::parse(&plan_json(MAX_OBSTACLES - 2, &[1000, 1000])).expect("at the limits");
+    let e = Plan::parse(&plan_json(MAX_OBSTACLES, &[3])).unwrap_err().to_string();
+    for part in ["field `geoFence`", "2001 circles and polygons", "at most 2000"] {
+        assert!(e.contains(part), "{part:?} missing from: {e}");
+    }
+    let e = Plan::parse(&plan_json(5, &[1000, 999, 3])).unwrap_err().to_string();
+    for part in ["field `geoFence.polygons[2].polygon`", "2002 polygon vertices", "2000"] {
+        assert!(e.contains(part), "{part:?} missing from: {e}");
+    }
+}
+
+#[test]
+fn scenario_and_settings_files_over_1_mib_are_refused_naming_the_file_and_the_limit() {
+    let dir = scratch_dir("input-limits-files");
+    let big = format!("# {}\n", "x".repeat(1 << 20));
+    let scenario = dir.join("big.toml");
+    std::fs::write(&scenario, &big).unwrap();
+    let e = rcaapf::scenario::load(Some(&scenario)).unwrap_err().to_string();
+    for part in [scenario.to_str().unwrap(), "1048579 bytes", "1048576 bytes allowed"] {
+        assert!(e.contains(part), "{part:?} missing from: {e}");
+    }
+    let settings = dir.join("big_settings.toml");
+    std::fs::write(&settings, &big).unwrap();
+    let e = rcaapf::companion::config::load(&settings).unwrap_err().to_string();
+    for part in [settings.to_str().unwrap(), "1048576 bytes allowed"] {
+        assert!(e.contains(part), "{part:?} missing from: {e}");
+    }
+}
+
+#[test]
+fn every_numeric_flag_outside_its_range_is_refused_naming_it() {
+    let cases: &[(&[&str], &str, &str)] = &[
+        (&["fly"], "--log-hz", "[0, 1000]"),
+        (&["fly"], "--goal-radius", "(0, 1000000]"),
+        (&["sim", "--headless"], "--log-hz", "(0, 1000]"),
+        (&["sim", "--headless"], "--max-duration", "(0, 10000000]"),
+        (&["sim", "--headless"], "--speed", "(0, 1000000]"),
+        (&["campaign", "faults"], "--goal-radius", "(0, 1000000]"),
+        (&["campaign", "table1"], "--radius-min-m", "[0, 1000000]"),
+        (&["campaign", "table1"], "--radius-max-m", "[0, 1000000]"),
+        (&["campaign", "table1"], "--margin-m", "[0, 1000000]"),
+        (&["bench", "detect"], "--hours", "[0, 10000]"),
+    ];
+    let mut tried = 0;
+    for (args, flag, range) in cases {
+        for bad in ["nan", "inf", "-inf", "-1", "1e300"] {
+            let arg = format!("{flag}={bad}");
+            let mut a = args.to_vec();
+            a.push(&arg);
+            let (code, _, err) = rcaapf(&a);
+            assert_eq!(code, 2, "{a:?}: {err}");
+            for part in [*flag, *range, bad] {
+                assert!(err.contains(part), "{a:?}: {part:?} missing from: {err}");
+            }
+            tried += 1;
+        }
+    }
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/reliability");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(
+        dir.join("bad_flags.json"),
+        format!(
+            r#"{{"figure":"bad_flag_values","value":{tried},"flags":{},"test":"tests/input_limits.rs::every_numeric_flag_outside_its_range_is_refused_naming_it"}}"#,
+            cases.len()
+        ),
+    )
+    .unwrap();
+}
