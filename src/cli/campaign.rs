@@ -98,13 +98,13 @@ pub struct Table1Args {
     #[arg(long)]
     pub write_worlds: Option<PathBuf>,
     /// Smallest obstacle radius of the generator (m); default 1.0.
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::number_in(0.0, 1e6))]
     pub radius_min_m: Option<f64>,
     /// Largest obstacle radius of the generator (m); default 2.0.
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::number_in(0.0, 1e6))]
     pub radius_max_m: Option<f64>,
     /// Margin for position uncertainty added to the 0.5 m vehicle radius (m); default 0.5.
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::number_in(0.0, 1e6))]
     pub margin_m: Option<f64>,
     /// No progress bar.
     #[arg(long)]

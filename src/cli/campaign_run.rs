@@ -127,7 +127,7 @@ pub struct FaultDrawArgs {
     #[arg(long = "scenario")]
     pub scenarios: Vec<PathBuf>,
     /// Success: landed within this distance of the mission's goal with no collision (m).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = super::flags::positive_up_to(1e6))]
     pub goal_radius: f64,
 }
 

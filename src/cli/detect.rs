@@ -32,7 +32,7 @@ pub struct BenchDetectArgs {
     #[arg(long, default_value_t = 20)]
     pub flights: usize,
     /// Hours of fault-free flight for the false-alarm rate.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = super::flags::number_in(0.0, 1e4))]
     pub hours: f64,
     /// First seed.
     #[arg(long, default_value_t = 1)]

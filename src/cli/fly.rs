@@ -33,7 +33,7 @@ pub struct FlyArgs {
     #[arg(long = "fault", value_name = "KIND:PARAMS@T")]
     pub faults: Vec<String>,
     /// The goal counts as reached when the vehicle lands within this distance of it (m).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = super::flags::positive_up_to(1e6))]
     pub goal_radius: f64,
     /// Print the summary as one JSON object.
     #[arg(long)]
@@ -42,7 +42,7 @@ pub struct FlyArgs {
     #[arg(long)]
     pub companion_config: Option<PathBuf>,
     /// Truth CSV rows per second (0: none).
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = super::flags::number_in(0.0, 1000.0))]
     pub log_hz: f64,
 }
 
@@ -73,7 +73,16 @@ pub fn run(args: FlyArgs) -> anyhow::Result<ExitCode> {
     for f in &args.faults {
         cfg.faults.push(super::sim::parse_fault(f, cfg.physics_hz)?);
     }
-    anyhow::ensure!(args.goal_radius > 0.0, "--goal-radius must be > 0");
+    anyhow::ensure!(
+        args.goal_radius.is_finite() && args.goal_radius > 0.0,
+        "--goal-radius must be a finite number > 0 (m), got {}",
+        args.goal_radius
+    );
+    anyhow::ensure!(
+        (0.0..=1000.0).contains(&args.log_hz),
+        "--log-hz must be a finite number in [0, 1000], got {}",
+        args.log_hz
+    );
     let world = cfg.world.clone();
     let route = crate::report::flight::config_route_ne_m(&cfg);
     let mut companion = match &args.companion_config {

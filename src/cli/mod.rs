@@ -14,6 +14,7 @@ pub mod campaign_sweep;
 pub mod companion;
 #[cfg(feature = "sim")]
 pub mod detect;
+pub mod flags;
 #[cfg(feature = "sim")]
 pub mod fly;
 pub mod localize;

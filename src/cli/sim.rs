@@ -28,7 +28,7 @@ pub struct SimArgs {
     #[arg(long)]
     pub truth_csv: Option<PathBuf>,
     /// Rows per second in the truth CSV.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(long, default_value_t = 10.0, value_parser = super::flags::positive_up_to(1000.0))]
     pub log_hz: f64,
     /// Print the summary as one JSON object.
     #[arg(long)]
@@ -52,7 +52,7 @@ pub struct SimArgs {
     #[arg(long)]
     pub tlog: Option<PathBuf>,
     /// End a served run after this much simulated time (s); default: never.
-    #[arg(long)]
+    #[arg(long, value_parser = super::flags::positive_up_to(1e7))]
     pub max_duration: Option<f64>,
 }
 
@@ -83,7 +83,7 @@ pub struct BenchSimArgs {
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
     /// `--speed` is neither a number > 0 nor `max` (clap adds the flag's name).
-    #[error("expected a positive number or `max`, got {value:?}")]
+    #[error("expected a number in (0, {MAX_SPEED}] or `max`, got {value:?}")]
     Speed { value: String },
     #[error("--log-hz must be in (0, 1000], got {value}")]
     LogHz { value: f64 },
@@ -118,13 +118,16 @@ pub fn parse_fault(spec: &str, physics_hz: f64) -> Result<GpsFault, SimError> {
     GpsFault::parse_cli_at(spec, physics_hz).map_err(|error| SimError::Fault { error })
 }
 
-/// `--speed`: a positive number or `max` (unpaced).
+/// Fastest pace `--speed` takes as a number (`max` runs unpaced).
+pub const MAX_SPEED: f64 = 1e6;
+
+/// `--speed`: a number in (0, [`MAX_SPEED`]] or `max` (unpaced).
 fn parse_speed(s: &str) -> Result<f64, SimError> {
     if s == "max" {
         return Ok(f64::INFINITY);
     }
     match s.parse::<f64>() {
-        Ok(v) if v > 0.0 && !v.is_nan() => Ok(v),
+        Ok(v) if v > 0.0 && v <= MAX_SPEED => Ok(v),
         _ => Err(SimError::Speed {
             value: s.to_string(),
         }),
