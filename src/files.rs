@@ -11,8 +11,8 @@ pub const MAX_SCENARIO_BYTES: u64 = 1 << 20;
 /// Largest QGroundControl plan read: 64 MiB (65,535 mission items of about 400 bytes each,
 /// pretty-printed, take 26 MB).
 pub const MAX_PLAN_BYTES: u64 = 64 << 20;
-/// Largest world file of `rcaapf plan` read: 4 MiB (2,000 obstacles and 2,000 polygon
-/// vertices, pretty-printed, take under 300 kB).
+/// Largest world file of `rcaapf plan` read: 4 MiB (1,000 circles and polygon vertices,
+/// pretty-printed, take under 200 kB).
 pub const MAX_WORLD_BYTES: u64 = 4 << 20;
 /// Largest companion settings file read: 1 MiB.
 pub const MAX_SETTINGS_BYTES: u64 = 1 << 20;

@@ -10,7 +10,7 @@ use std::path::Path;
 
 use common::{rcaapf, scratch_dir};
 use rcaapf::cli::plan::{load_world, parse_world};
-use rcaapf::plan::world::{MAX_OBSTACLES, MAX_POLYGON_VERTICES};
+use rcaapf::plan::world::MAX_OBSTACLE_POINTS;
 use rcaapf_sim::qgc_plan::Plan;
 
 /// A world file of `circles` tiny circles on a grid and polygons of `vertices` vertices each
@@ -55,23 +55,28 @@ fn validate(text: &str) -> Result<(), String> {
 }
 
 #[test]
-fn a_world_of_more_than_2000_obstacles_is_refused_naming_the_field_and_the_limit() {
-    assert_eq!(MAX_OBSTACLES, 2_000);
-    validate(&world_json(MAX_OBSTACLES - 1, &[3])).expect("2,000 obstacles are read");
-    let e = validate(&world_json(MAX_OBSTACLES, &[3])).unwrap_err();
-    for part in ["w.json", "field `obstacles`", "2000 circles and 1 polygons", "2001", "2000"] {
+fn a_world_of_more_than_1000_circles_is_refused_naming_the_field_and_the_limit() {
+    assert_eq!(MAX_OBSTACLE_POINTS, 1_000);
+    validate(&world_json(MAX_OBSTACLE_POINTS, &[])).expect("1,000 circles are read");
+    let e = validate(&world_json(MAX_OBSTACLE_POINTS + 1, &[])).unwrap_err();
+    for part in ["w.json", "field `obstacles`", "1001 circles and 0 polygon vertices", "1000"] {
         assert!(e.contains(part), "{part:?} missing from: {e}");
     }
 }
 
 #[test]
-fn a_world_of_more_than_2000_polygon_vertices_is_refused_naming_the_polygon() {
-    assert_eq!(MAX_POLYGON_VERTICES, 2_000);
-    validate(&world_json(0, &[1000, 1000])).expect("2,000 vertices are read");
-    let e = validate(&world_json(0, &[1000, 998, 2])).unwrap_err();
+fn a_world_of_more_than_1000_circles_and_vertices_is_refused_naming_the_polygon() {
+    validate(&world_json(0, &[500, 500])).expect("1,000 vertices are read");
+    validate(&world_json(400, &[300, 300])).expect("1,000 circles and vertices are read");
+    let e = validate(&world_json(0, &[500, 498, 2])).unwrap_err();
     assert!(e.contains("needs at least 3 vertices"), "{e}");
-    let e = validate(&world_json(1, &[1000, 1000, 3])).unwrap_err();
-    for part in ["w.json", "field `polygons[2].vertices`", "2003 polygon vertices", "2000"] {
+    let e = validate(&world_json(1, &[500, 500, 3])).unwrap_err();
+    for part in [
+        "w.json",
+        "field `polygons[1].vertices`",
+        "1 circles and 1000 polygon vertices",
+        "at most 1000",
+    ] {
         assert!(e.contains(part), "{part:?} missing from: {e}");
     }
 }
@@ -117,13 +122,17 @@ fn plan_json(circles: usize, polygons: &[usize]) -> String {
 
 #[test]
 fn a_plan_geofence_beyond_the_planner_limits_is_refused_naming_the_field() {
-    Plan::parse(&plan_json(MAX_OBSTACLES - 2, &[1000, 1000])).expect("at the limits");
-    let e = Plan::parse(&plan_json(MAX_OBSTACLES, &[3])).unwrap_err().to_string();
-    for part in ["field `geoFence`", "2001 circles and polygons", "at most 2000"] {
+    Plan::parse(&plan_json(400, &[300, 300])).expect("at the limit");
+    let e = Plan::parse(&plan_json(1001, &[])).unwrap_err().to_string();
+    for part in ["field `geoFence.circles`", "1001 circles", "at most 1000"] {
         assert!(e.contains(part), "{part:?} missing from: {e}");
     }
-    let e = Plan::parse(&plan_json(5, &[1000, 999, 3])).unwrap_err().to_string();
-    for part in ["field `geoFence.polygons[2].polygon`", "2002 polygon vertices", "2000"] {
+    let e = Plan::parse(&plan_json(5, &[500, 495, 3])).unwrap_err().to_string();
+    for part in [
+        "field `geoFence.polygons[2].polygon`",
+        "5 circles and 998 polygon vertices",
+        "at most 1000",
+    ] {
         assert!(e.contains(part), "{part:?} missing from: {e}");
     }
 }

@@ -4,14 +4,11 @@
 
 use nalgebra::{Vector2, Vector3};
 
-/// Most obstacles (circles and polygons) of a world the planners take, and of a plan file's
-/// geofence: the planners' work grows faster than linearly with the obstacles (10,000 circles
-/// take about 7 s), this many plan in about 0.2 s (docs/formats.md, "Size limits").
-pub const MAX_OBSTACLES: usize = 2_000;
-
-/// Most polygon vertices of a world, over all its polygons (and of a plan file's geofence): a
-/// 10,000-vertex polygon takes the robust planner about 12 s, this many about 0.3 s.
-pub const MAX_POLYGON_VERTICES: usize = 2_000;
+/// Largest world the planners take, and largest plan-file geofence: circles plus polygon
+/// vertices, over all obstacles. The planners' time and memory grow faster than the square of
+/// this size when the obstacles stand in the way (500 circles beside a 500-vertex polygon: 2.3
+/// s, 275 MB; 1,000 and 1,000: 22 s, 825 MB); see docs/formats.md, "Size limits".
+pub const MAX_OBSTACLE_POINTS: usize = 1_000;
 
 /// An obstacle's footprint.
 #[derive(Debug, Clone, PartialEq)]

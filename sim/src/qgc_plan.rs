@@ -6,7 +6,7 @@ use serde_json::Value;
 
 use crate::mission::{frame, MissionItem, RawItem};
 use rcaapf_mav::geo::{GeoPoint, LocalFrame};
-use rcaapf_mav::world::{Obstacle, MAX_OBSTACLES, MAX_POLYGON_VERTICES};
+use rcaapf_mav::world::{Obstacle, MAX_OBSTACLE_POINTS};
 
 /// A geofence zone in WGS84.
 #[derive(Debug, Clone, PartialEq)]
@@ -150,8 +150,8 @@ impl Plan {
     /// # Errors
     /// [`PlanError::Json`] for malformed JSON (with line and column), [`PlanError::Field`] for
     /// a missing or invalid field, an unsupported item, a fence polygon with fewer than 3
-    /// vertices or a geofence of more than [`MAX_OBSTACLES`] zones or [`MAX_POLYGON_VERTICES`]
-    /// polygon vertices, [`PlanError::TooManyItems`] for a mission, geofence or rally list of more
+    /// vertices or a geofence of more than [`MAX_OBSTACLE_POINTS`] circles and polygon
+    /// vertices, [`PlanError::TooManyItems`] for a mission, geofence or rally list of more
     /// than [`MAX_LIST_ITEMS`] items.
     pub fn parse(text: &str) -> Result<Plan, PlanError> {
         let root: Value = serde_json::from_str(text).map_err(|e| PlanError::Json(e.to_string()))?;
@@ -313,33 +313,32 @@ impl Plan {
                 }
             }
         }
-        // The planners' limits (rcaapf_mav::world): the companion plans around every zone.
-        if fence.len() > MAX_OBSTACLES {
+        // The planners' limit (rcaapf_mav::world): the companion plans around every zone.
+        let circles = fence
+            .iter()
+            .filter(|z| matches!(z, FenceZone::Circle { .. }))
+            .count();
+        if circles > MAX_OBSTACLE_POINTS {
             return Err(err(
-                "geoFence",
-                format!(
-                    "{} circles and polygons, at most {MAX_OBSTACLES} are allowed",
-                    fence.len()
-                ),
+                "geoFence.circles",
+                format!("{circles} circles, at most {MAX_OBSTACLE_POINTS} are allowed"),
             ));
         }
-        let mut vertices_total = 0;
+        let mut points = circles;
         for (i, z) in fence.iter().enumerate() {
-            if let FenceZone::Polygon { vertices, .. } = z {
-                vertices_total += vertices.len();
-                if vertices_total > MAX_POLYGON_VERTICES {
-                    let k = i - fence
-                        .iter()
-                        .filter(|z| matches!(z, FenceZone::Circle { .. }))
-                        .count();
-                    return Err(err(
-                        format!("geoFence.polygons[{k}].polygon"),
-                        format!(
-                            "{vertices_total} polygon vertices up to this polygon, at most \
-                             {MAX_POLYGON_VERTICES} are allowed in all"
-                        ),
-                    ));
-                }
+            let FenceZone::Polygon { vertices, .. } = z else {
+                continue;
+            };
+            points += vertices.len();
+            if points > MAX_OBSTACLE_POINTS {
+                return Err(err(
+                    format!("geoFence.polygons[{}].polygon", i - circles),
+                    format!(
+                        "{circles} circles and {} polygon vertices up to here, at most \
+                         {MAX_OBSTACLE_POINTS} circles and vertices are allowed in all",
+                        points - circles
+                    ),
+                ));
             }
         }
         // The vehicle's fence list holds a circle as one item and a polygon as one per vertex.

@@ -283,21 +283,20 @@ impl WorldFile {
                     format!("{}.vertices", obstacle_field(*index)),
                     format!("needs at least 3 vertices, got {count}"),
                 ),
-                WorldError::TooManyObstacles { count } => (
-                    "obstacles".to_string(),
+                WorldError::TooLarge {
+                    index,
+                    circles,
+                    vertices,
+                } => (
+                    if *vertices == 0 {
+                        "obstacles".to_string()
+                    } else {
+                        format!("{}.vertices", obstacle_field(*index))
+                    },
                     format!(
-                        "{n_circles} circles and {} polygons make {count} obstacles, at most \
-                         {} are allowed",
-                        count - n_circles,
-                        crate::plan::world::MAX_OBSTACLES
-                    ),
-                ),
-                WorldError::TooManyVertices { index, total } => (
-                    format!("{}.vertices", obstacle_field(*index)),
-                    format!(
-                        "{total} polygon vertices up to this polygon, at most {} are allowed in \
-                         all",
-                        crate::plan::world::MAX_POLYGON_VERTICES
+                        "{circles} circles and {vertices} polygon vertices up to here, at most {} \
+                         circles and vertices are allowed in all",
+                        crate::plan::world::MAX_OBSTACLE_POINTS
                     ),
                 ),
                 WorldError::PolygonNotSimple { index } => (

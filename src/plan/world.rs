@@ -5,12 +5,12 @@
 //!
 //! A [`World`] can only be built through [`World::new`], which validates it: every `World` has a
 //! non-empty finite area, non-negative finite radii and inflation, and simple polygons of at least
-//! three vertices, at most [`MAX_OBSTACLES`] obstacles and [`MAX_POLYGON_VERTICES`] polygon
-//! vertices in all (the planners' time stays under a second). Start and goal are checked per query by [`World::check_endpoint`].
+//! three vertices, and at most [`MAX_OBSTACLE_POINTS`] circles and polygon vertices in all (the
+//! planners' time stays within seconds). Start and goal are checked per query by [`World::check_endpoint`].
 
 use std::fmt;
 
-pub use rcaapf_mav::world::{Obstacle, MAX_OBSTACLES, MAX_POLYGON_VERTICES};
+pub use rcaapf_mav::world::{Obstacle, MAX_OBSTACLE_POINTS};
 
 use super::geometry::{
     dist_point_polygon, dist_point_segment, dist_segment_polygon, polygon_is_simple, signed_area2,
@@ -112,16 +112,17 @@ pub enum WorldError {
     /// A self-intersecting polygon, or one with repeated or folded-back vertices.
     #[error("obstacle {index}: the polygon is not simple (its edges cross or fold back)")]
     PolygonNotSimple { index: usize },
-    /// More obstacles than [`MAX_OBSTACLES`].
-    #[error("{count} obstacles: at most {MAX_OBSTACLES} are allowed")]
-    TooManyObstacles { count: usize },
-    /// The polygons up to obstacle `index` have more vertices in all than
-    /// [`MAX_POLYGON_VERTICES`].
+    /// The circles and the polygon vertices up to obstacle `index` (the last circle when the
+    /// circles alone are too many) are more than [`MAX_OBSTACLE_POINTS`].
     #[error(
-        "obstacle {index}: {total} polygon vertices up to this polygon, at most \
-         {MAX_POLYGON_VERTICES} are allowed in all"
+        "obstacle {index}: {circles} circles and {vertices} polygon vertices up to here, at most \
+         {MAX_OBSTACLE_POINTS} circles and vertices are allowed in all"
     )]
-    TooManyVertices { index: usize, total: usize },
+    TooLarge {
+        index: usize,
+        circles: usize,
+        vertices: usize,
+    },
 }
 
 /// Which end of a query a [`PlanError`] is about.
@@ -241,19 +242,24 @@ impl World {
                 return Err(WorldError::BadInflation { field, value_m: v });
             }
         }
-        if obstacles.len() > MAX_OBSTACLES {
-            return Err(WorldError::TooManyObstacles {
-                count: obstacles.len(),
+        let is_circle = |o: &Obstacle| matches!(o, Obstacle::Circle { .. });
+        let circles = obstacles.iter().filter(|o| is_circle(o)).count();
+        if circles > MAX_OBSTACLE_POINTS {
+            return Err(WorldError::TooLarge {
+                index: obstacles.iter().rposition(is_circle).unwrap_or(0),
+                circles,
+                vertices: 0,
             });
         }
-        let mut total_vertices = 0usize;
+        let mut vertices = 0usize;
         for (index, o) in obstacles.iter().enumerate() {
             if let Obstacle::Polygon { vertices_ne_m } = o {
-                total_vertices += vertices_ne_m.len();
-                if total_vertices > MAX_POLYGON_VERTICES {
-                    return Err(WorldError::TooManyVertices {
+                vertices += vertices_ne_m.len();
+                if circles + vertices > MAX_OBSTACLE_POINTS {
+                    return Err(WorldError::TooLarge {
                         index,
-                        total: total_vertices,
+                        circles,
+                        vertices,
                     });
                 }
             }
