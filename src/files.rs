@@ -30,7 +30,9 @@ pub fn read_text(path: &Path, max_bytes: u64) -> std::io::Result<String> {
         .take(max_bytes + 1)
         .read_to_end(&mut bytes)?;
     if bytes.len() as u64 > max_bytes {
-        let size = std::fs::metadata(path).map(|m| m.len()).unwrap_or(bytes.len() as u64);
+        let size = std::fs::metadata(path)
+            .map(|m| m.len())
+            .unwrap_or(bytes.len() as u64);
         return Err(std::io::Error::new(
             std::io::ErrorKind::InvalidData,
             format!("{size} bytes, larger than the {max_bytes} bytes allowed"),

@@ -48,9 +48,11 @@ pub fn load(path: Option<&Path>) -> Result<(String, SimConfig), ScenarioFileErro
             .map_err(built_in)?;
         return Ok((s.name, cfg));
     };
-    let text = crate::files::read_text(p, crate::files::MAX_SCENARIO_BYTES).map_err(|error| ScenarioFileError::Read {
-        path: p.to_path_buf(),
-        error,
+    let text = crate::files::read_text(p, crate::files::MAX_SCENARIO_BYTES).map_err(|error| {
+        ScenarioFileError::Read {
+            path: p.to_path_buf(),
+            error,
+        }
     })?;
     let invalid = |error| ScenarioFileError::Invalid {
         path: p.to_path_buf(),

@@ -10,7 +10,12 @@ fuzz_target!(|data: &[u8]| {
     let mut errors: Vec<DecodeError> = Vec::new();
     codec::decode_datagram(data, &mut frames, &mut errors);
     let (mut visited, mut visit_errors) = (0usize, 0usize);
-    codec::visit_datagram_where(data, |_| true, |_, _, _| visited += 1, |_| visit_errors += 1);
+    codec::visit_datagram_where(
+        data,
+        |_| true,
+        |_, _, _| visited += 1,
+        |_| visit_errors += 1,
+    );
     assert_eq!((visited, visit_errors), (frames.len(), errors.len()));
     for f in &frames {
         assert!(f.raw.end <= data.len() && f.raw.start < f.raw.end);
@@ -18,7 +23,10 @@ fuzz_target!(|data: &[u8]| {
         let once = codec::encode_v2(m, f.header.system_id, f.header.component_id, 7);
         let (mut again, mut again_errors) = (Vec::new(), Vec::new());
         codec::decode_datagram(&once, &mut again, &mut again_errors);
-        assert!(again_errors.is_empty(), "{again_errors:?} re-decoding {m:?}");
+        assert!(
+            again_errors.is_empty(),
+            "{again_errors:?} re-decoding {m:?}"
+        );
         assert_eq!(again.len(), 1);
         let m2 = again[0].message.as_ref().expect("re-decoded message");
         let twice = codec::encode_v2(m2, f.header.system_id, f.header.component_id, 7);

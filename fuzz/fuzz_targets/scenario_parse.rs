@@ -9,8 +9,12 @@ use rcaapf_sim::scenario::Scenario;
 const PLAN: &str = include_str!("../../mission_plans/default.plan");
 
 fuzz_target!(|data: &[u8]| {
-    let Ok(text) = std::str::from_utf8(data) else { return };
+    let Ok(text) = std::str::from_utf8(data) else {
+        return;
+    };
     let Ok(s) = Scenario::parse(text) else { return };
-    let Ok(cfg) = s.to_config(|_| Ok::<_, String>(PLAN.to_string())) else { return };
+    let Ok(cfg) = s.to_config(|_| Ok::<_, String>(PLAN.to_string())) else {
+        return;
+    };
     let _ = Simulation::new(cfg);
 });

@@ -6,7 +6,9 @@ use libfuzzer_sys::fuzz_target;
 use rcaapf::companion::{config, Companion};
 
 fuzz_target!(|data: &[u8]| {
-    let Ok(text) = std::str::from_utf8(data) else { return };
+    let Ok(text) = std::str::from_utf8(data) else {
+        return;
+    };
     let Ok(cfg) = config::parse(text) else { return };
     let mut c = Companion::new(cfg);
     c.poll();

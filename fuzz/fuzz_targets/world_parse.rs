@@ -9,9 +9,13 @@ use rcaapf::cli::plan::parse_world;
 use rcaapf::plan::Planner;
 
 fuzz_target!(|data: &[u8]| {
-    let Ok(text) = std::str::from_utf8(data) else { return };
+    let Ok(text) = std::str::from_utf8(data) else {
+        return;
+    };
     let file = Path::new("fuzz.json");
-    let Ok(w) = parse_world(file, text) else { return };
+    let Ok(w) = parse_world(file, text) else {
+        return;
+    };
     let Ok(w) = w.validate(file) else { return };
     let _ = w.robust.plan(&w.world, w.start, w.goal);
     let _ = w.apf.plan(&w.world, w.start, w.goal);

@@ -28,12 +28,20 @@ mod tests {
         assert_eq!(p("0"), Ok(0.0));
         assert_eq!(p("1000"), Ok(1000.0));
         for bad in ["-1", "1000.5", "inf", "nan", "NaN", "1e300", "x", ""] {
-            assert_eq!(p(bad), Err("must be a finite number in [0, 1000]".to_string()), "{bad}");
+            assert_eq!(
+                p(bad),
+                Err("must be a finite number in [0, 1000]".to_string()),
+                "{bad}"
+            );
         }
         let q = positive_up_to(1e6);
         assert_eq!(q("0.5"), Ok(0.5));
         for bad in ["0", "-0", "-3", "inf", "nan", "2e6"] {
-            assert_eq!(q(bad), Err("must be a finite number in (0, 1000000]".to_string()), "{bad}");
+            assert_eq!(
+                q(bad),
+                Err("must be a finite number in (0, 1000000]".to_string()),
+                "{bad}"
+            );
         }
     }
 }

@@ -233,10 +233,13 @@ fn non_negative(key: &'static str, v: f64) -> Result<f64, ParseError> {
 /// [`ConfigError::Read`] for an unreadable file, [`ConfigError::Invalid`] (with the
 /// [`ParseError`] naming the key) for bad TOML, an unknown key or an out-of-range value.
 pub fn load(path: &Path) -> Result<CompanionConfig, ConfigError> {
-    let text = crate::files::read_text(path, crate::files::MAX_SETTINGS_BYTES).map_err(|error| ConfigError::Read {
-        path: path.to_path_buf(),
-        error,
-    })?;
+    let text =
+        crate::files::read_text(path, crate::files::MAX_SETTINGS_BYTES).map_err(|error| {
+            ConfigError::Read {
+                path: path.to_path_buf(),
+                error,
+            }
+        })?;
     parse(&text).map_err(|error| ConfigError::Invalid {
         path: path.to_path_buf(),
         error,
