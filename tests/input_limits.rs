@@ -46,6 +46,20 @@ fn world_json(circles: usize, polygons: &[usize]) -> String {
     )
 }
 
+/// Records in target/reliability/ that the size limit `name` was tried (docs/reliability.md sums
+/// them).
+fn record_limit(name: &str, test: &str) {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/reliability");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(
+        dir.join(format!("size_limit_{name}.json")),
+        format!(
+            r#"{{"figure":"size_limits","value":1,"limit":"{name}","test":"tests/input_limits.rs::{test}"}}"#
+        ),
+    )
+    .unwrap();
+}
+
 fn validate(text: &str) -> Result<(), String> {
     let file = Path::new("w.json");
     parse_world(file, text)
@@ -59,9 +73,18 @@ fn a_world_of_more_than_1000_circles_is_refused_naming_the_field_and_the_limit()
     assert_eq!(MAX_OBSTACLE_POINTS, 1_000);
     validate(&world_json(MAX_OBSTACLE_POINTS, &[])).expect("1,000 circles are read");
     let e = validate(&world_json(MAX_OBSTACLE_POINTS + 1, &[])).unwrap_err();
-    for part in ["w.json", "field `obstacles`", "1001 circles and 0 polygon vertices", "1000"] {
+    for part in [
+        "w.json",
+        "field `obstacles`",
+        "1001 circles and 0 polygon vertices",
+        "1000",
+    ] {
         assert!(e.contains(part), "{part:?} missing from: {e}");
     }
+    record_limit(
+        "world_circles",
+        "a_world_of_more_than_1000_circles_is_refused_naming_the_field_and_the_limit",
+    );
 }
 
 #[test]
@@ -79,6 +102,10 @@ fn a_world_of_more_than_1000_circles_and_vertices_is_refused_naming_the_polygon(
     ] {
         assert!(e.contains(part), "{part:?} missing from: {e}");
     }
+    record_limit(
+        "world_vertices",
+        "a_world_of_more_than_1000_circles_and_vertices_is_refused_naming_the_polygon",
+    );
 }
 
 #[test]
@@ -88,18 +115,27 @@ fn a_world_file_over_4_mib_is_refused_before_it_is_parsed() {
     // Not even JSON: the size is checked before the text is read.
     std::fs::write(&p, vec![b' '; (4 << 20) + 1]).unwrap();
     let e = format!("{:#}", load_world(&p).unwrap_err());
-    for part in [p.to_str().unwrap(), "4194305 bytes", "4194304 bytes allowed"] {
+    for part in [
+        p.to_str().unwrap(),
+        "4194305 bytes",
+        "4194304 bytes allowed",
+    ] {
         assert!(e.contains(part), "{part:?} missing from: {e}");
     }
     let (code, _, err) = rcaapf(&["plan", "--world", p.to_str().unwrap()]);
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("4194304 bytes allowed"), "{err}");
+    record_limit(
+        "world_file_bytes",
+        "a_world_file_over_4_mib_is_refused_before_it_is_parsed",
+    );
 }
 
 /// A `.plan` whose geofence has `circles` exclusion circles and polygons of `vertices`
 /// vertices each.
 fn plan_json(circles: usize, polygons: &[usize]) -> String {
-    let circle = r#"{"circle":{"center":[47.3982,8.5456],"radius":10},"inclusion":false,"version":1}"#;
+    let circle =
+        r#"{"circle":{"center":[47.3982,8.5456],"radius":10},"inclusion":false,"version":1}"#;
     let cs = vec![circle; circles].join(",");
     let ps: Vec<String> = polygons
         .iter()
@@ -110,7 +146,10 @@ fn plan_json(circles: usize, polygons: &[usize]) -> String {
                     format!("[{},{}]", 47.399 + 1e-4 * a.cos(), 8.545 + 1e-4 * a.sin())
                 })
                 .collect();
-            format!(r#"{{"polygon":[{}],"inclusion":false,"version":1}}"#, vs.join(","))
+            format!(
+                r#"{{"polygon":[{}],"inclusion":false,"version":1}}"#,
+                vs.join(",")
+            )
         })
         .collect();
     format!(
@@ -127,7 +166,9 @@ fn a_plan_geofence_beyond_the_planner_limits_is_refused_naming_the_field() {
     for part in ["field `geoFence.circles`", "1001 circles", "at most 1000"] {
         assert!(e.contains(part), "{part:?} missing from: {e}");
     }
-    let e = Plan::parse(&plan_json(5, &[500, 495, 3])).unwrap_err().to_string();
+    let e = Plan::parse(&plan_json(5, &[500, 495, 3]))
+        .unwrap_err()
+        .to_string();
     for part in [
         "field `geoFence.polygons[2].polygon`",
         "5 circles and 998 polygon vertices",
@@ -135,6 +176,10 @@ fn a_plan_geofence_beyond_the_planner_limits_is_refused_naming_the_field() {
     ] {
         assert!(e.contains(part), "{part:?} missing from: {e}");
     }
+    record_limit(
+        "plan_geofence",
+        "a_plan_geofence_beyond_the_planner_limits_is_refused_naming_the_field",
+    );
 }
 
 #[test]
@@ -143,16 +188,28 @@ fn scenario_and_settings_files_over_1_mib_are_refused_naming_the_file_and_the_li
     let big = format!("# {}\n", "x".repeat(1 << 20));
     let scenario = dir.join("big.toml");
     std::fs::write(&scenario, &big).unwrap();
-    let e = rcaapf::scenario::load(Some(&scenario)).unwrap_err().to_string();
-    for part in [scenario.to_str().unwrap(), "1048579 bytes", "1048576 bytes allowed"] {
+    let e = rcaapf::scenario::load(Some(&scenario))
+        .unwrap_err()
+        .to_string();
+    for part in [
+        scenario.to_str().unwrap(),
+        "1048579 bytes",
+        "1048576 bytes allowed",
+    ] {
         assert!(e.contains(part), "{part:?} missing from: {e}");
     }
     let settings = dir.join("big_settings.toml");
     std::fs::write(&settings, &big).unwrap();
-    let e = rcaapf::companion::config::load(&settings).unwrap_err().to_string();
+    let e = rcaapf::companion::config::load(&settings)
+        .unwrap_err()
+        .to_string();
     for part in [settings.to_str().unwrap(), "1048576 bytes allowed"] {
         assert!(e.contains(part), "{part:?} missing from: {e}");
     }
+    record_limit(
+        "scenario_and_settings_file_bytes",
+        "scenario_and_settings_files_over_1_mib_are_refused_naming_the_file_and_the_limit",
+    );
 }
 
 #[test]
