@@ -251,3 +251,96 @@ fn every_numeric_flag_outside_its_range_is_refused_naming_it() {
     )
     .unwrap();
 }
+
+/// Records in target/reliability/ how many bad file values `test` tried.
+fn record_bad_values(name: &str, n: usize, test: &str) {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/reliability");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(
+        dir.join(format!("bad_values_{name}.json")),
+        format!(
+            r#"{{"figure":"bad_file_values","value":{n},"test":"tests/input_limits.rs::{test}"}}"#
+        ),
+    )
+    .unwrap();
+}
+
+#[test]
+fn absurd_companion_settings_are_refused_naming_the_key_and_the_limit() {
+    let keys = [
+        ("", "odometry_hz"),
+        ("", "inflation_sigma"),
+        ("", "vehicle_radius_m"),
+        ("", "imu_rate_hz"),
+        ("", "replan_sigma_growth"),
+        ("", "learn_gusts_min_m_s"),
+        ("", "dropout_grace_s"),
+        ("", "approach_alt_m"),
+        ("", "clock_jump_max_s"),
+        ("fast_descent", "z_vel_max_dn_m_s"),
+        ("gentle_flight", "cruise_m_s"),
+        ("recovery_nav", "rss_corr_dist_m"),
+        ("recovery_nav", "yaw_ref_sigma_deg"),
+        ("recovery_nav", "drag_gust_tau_s"),
+        ("recovery_nav", "bcoef_rel_sigma"),
+    ];
+    let mut tried = 0;
+    for (table, key) in keys {
+        for bad in ["1e30", "inf", "nan", "-1"] {
+            let text = if table.is_empty() {
+                format!("{key} = {bad}\n")
+            } else {
+                format!("[{table}]\n{key} = {bad}\n")
+            };
+            let e = rcaapf::companion::config::parse(&text)
+                .expect_err(&text)
+                .to_string();
+            assert!(e.contains(key), "{text}: {e}");
+            if bad == "1e30" {
+                assert!(e.contains("at most 1000000"), "{text}: {e}");
+            }
+            tried += 1;
+        }
+    }
+    record_bad_values(
+        "settings",
+        tried,
+        "absurd_companion_settings_are_refused_naming_the_key_and_the_limit",
+    );
+}
+
+#[test]
+fn world_values_beyond_1000_km_are_refused_naming_the_field() {
+    let base = world_json(1, &[3]);
+    let cases = [
+        (
+            "\"north_max_m\":1000",
+            "\"north_max_m\":1e300",
+            "area.north_max_m",
+        ),
+        ("\"east_min_m\":0", "\"east_min_m\":-2e6", "area.east_min_m"),
+        (
+            "\"radius_m\":0.1",
+            "\"radius_m\":1e7",
+            "obstacles[0].radius_m",
+        ),
+        ("\"north_m\":10,", "\"north_m\":1e300,", "obstacles[0]"),
+        ("[20.4,", "[1e7,", "polygons[0]"),
+        (
+            "\"vehicle_radius_m\":0.5",
+            "\"vehicle_radius_m\":1e300",
+            "vehicle_radius_m",
+        ),
+    ];
+    for (from, to, field) in cases {
+        assert!(base.contains(from), "{from}");
+        let e = validate(&base.replacen(from, to, 1)).unwrap_err();
+        assert!(e.contains(&format!("field `{field}")), "{to}: {e}");
+        assert!(e.contains("1000000"), "{to}: {e}");
+    }
+    record_bad_values(
+        "world",
+        cases.len(),
+        "world_values_beyond_1000_km_are_refused_naming_the_field",
+    );
+}

@@ -26,6 +26,7 @@ FIGURES = [
     ("loss_rates", "Link loss rates held", "max", "the lossy-link tests"),
     ("restarts", "Restarts survived", "sum", "the companion and autopilot restart tests"),
     ("bad_flag_values", "Bad flag values refused (flag, range and value named)", "sum", None),
+    ("bad_file_values", "Bad file values refused (file, field and range named)", "sum", None),
     ("size_limits", "Size limits enforced (file, field and limit named)", "sum", None),
 ]
 

@@ -17,6 +17,7 @@ use crate::plan::{
     apf::{ApfParams, ApfPlanner, AreaRule},
     exact,
     robust::{RobustParams, RobustPlanner},
+    world::MAX_COORD_M,
     Area, Endpoint, Inflation, Obstacle, Outcome, PlanError, Planner, World, WorldError, V2,
 };
 
@@ -260,24 +261,25 @@ impl WorldFile {
         };
         let world = World::new(area, obstacles, inflation).map_err(|e| {
             let (field, reason) = match &e {
-                WorldError::AreaNotFinite { field } => {
-                    (format!("area.{field}"), "must be finite".to_string())
-                }
+                WorldError::AreaNotFinite { field } => (
+                    format!("area.{field}"),
+                    format!("must be finite and within ±{MAX_COORD_M} m"),
+                ),
                 WorldError::AreaEmpty { axis, min, max } => (
                     format!("area.{axis}_max_m"),
                     format!("must be greater than {axis}_min_m ({min}), got {max}"),
                 ),
                 WorldError::BadInflation { field, value_m } => (
                     field.to_string(),
-                    format!("must be a finite number >= 0, got {value_m}"),
+                    format!("must be a finite number in [0, {MAX_COORD_M}], got {value_m}"),
                 ),
                 WorldError::ObstacleNotFinite { index } => (
                     obstacle_field(*index),
-                    "coordinates must be finite".to_string(),
+                    format!("coordinates must be finite and within ±{MAX_COORD_M} m"),
                 ),
                 WorldError::BadRadius { index, radius_m } => (
                     format!("{}.radius_m", obstacle_field(*index)),
-                    format!("must be >= 0, got {radius_m}"),
+                    format!("must be in [0, {MAX_COORD_M}], got {radius_m}"),
                 ),
                 WorldError::PolygonTooFewVertices { index, count } => (
                     format!("{}.vertices", obstacle_field(*index)),

@@ -155,6 +155,10 @@ pub enum ParseError {
         range: Range,
         value: f64,
     },
+    /// A number of the right sign above [`MAX_VALUE`] (every key's value is a rate, a
+    /// distance, a duration, a speed or a noise density far below it).
+    #[error("{key}: must be at most {MAX_VALUE}, got {value}")]
+    TooLarge { key: &'static str, value: f64 },
     /// A key of a part that is switched off (`switch = false`).
     #[error("{key}: needs {switch} = true")]
     NeedsSwitch {
@@ -206,9 +210,14 @@ impl std::fmt::Display for Range {
     }
 }
 
-/// `v` if `range` allows it, else the error naming `key`.
+/// Largest value of any key.
+pub const MAX_VALUE: f64 = 1e6;
+
+/// `v` if `range` allows it and it is at most [`MAX_VALUE`], else the error naming `key`.
 fn check(key: &'static str, range: Range, v: f64) -> Result<f64, ParseError> {
-    if range.contains(v) {
+    if range.contains(v) && v > MAX_VALUE {
+        Err(ParseError::TooLarge { key, value: v })
+    } else if range.contains(v) {
         Ok(v)
     } else {
         Err(ParseError::OutOfRange {

@@ -17,6 +17,15 @@ use super::geometry::{
     V2,
 };
 
+/// Largest coordinate, radius or inflation of a world (m): 1000 km, far beyond any flight area,
+/// small enough for the planners' arithmetic.
+pub const MAX_COORD_M: f64 = 1e6;
+
+/// A coordinate a world may hold.
+fn coord_ok(v: f64) -> bool {
+    v.is_finite() && v.abs() <= MAX_COORD_M
+}
+
 /// The rectangle the vehicle's position must stay in (local NED, m). Mirrors the horizontal part
 /// of the SITL's `world::Area`.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -88,7 +97,7 @@ impl Inflation {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum WorldError {
     /// A bound of the area is NaN or infinite.
-    #[error("area: `{field}` must be finite")]
+    #[error("area: `{field}` must be finite and within ±{MAX_COORD_M} m")]
     AreaNotFinite { field: &'static str },
     /// `min >= max` on an axis.
     #[error("area: `{axis}_min_m` ({min}) must be less than `{axis}_max_m` ({max})")]
@@ -98,13 +107,13 @@ pub enum WorldError {
         max: f64,
     },
     /// Negative or non-finite vehicle radius or margin.
-    #[error("`{field}` must be a finite number >= 0 (got {value_m})")]
+    #[error("`{field}` must be a finite number in [0, {MAX_COORD_M}] (got {value_m})")]
     BadInflation { field: &'static str, value_m: f64 },
     /// A coordinate of an obstacle is NaN or infinite.
-    #[error("obstacle {index}: coordinates must be finite")]
+    #[error("obstacle {index}: coordinates must be finite and within ±{MAX_COORD_M} m")]
     ObstacleNotFinite { index: usize },
     /// A circle with a negative (or non-finite) radius.
-    #[error("obstacle {index}: `radius_m` must be >= 0 (got {radius_m})")]
+    #[error("obstacle {index}: `radius_m` must be in [0, {MAX_COORD_M}] (got {radius_m})")]
     BadRadius { index: usize, radius_m: f64 },
     /// A polygon with fewer than three vertices.
     #[error("obstacle {index}: a polygon needs at least 3 vertices (got {count})")]
@@ -216,7 +225,7 @@ impl World {
             ("east_min_m", area.east_min_m),
             ("east_max_m", area.east_max_m),
         ] {
-            if !v.is_finite() {
+            if !coord_ok(v) {
                 return Err(WorldError::AreaNotFinite { field });
             }
         }
@@ -238,7 +247,7 @@ impl World {
             ("vehicle_radius_m", inflation.vehicle_radius_m),
             ("margin_m", inflation.margin_m),
         ] {
-            if !(v.is_finite() && v >= 0.0) {
+            if !(coord_ok(v) && v >= 0.0) {
                 return Err(WorldError::BadInflation { field, value_m: v });
             }
         }
@@ -272,10 +281,10 @@ impl World {
                     center_ne_m,
                     radius_m,
                 } => {
-                    if !(center_ne_m.x.is_finite() && center_ne_m.y.is_finite()) {
+                    if !(coord_ok(center_ne_m.x) && coord_ok(center_ne_m.y)) {
                         return Err(WorldError::ObstacleNotFinite { index });
                     }
-                    if !(radius_m.is_finite() && *radius_m >= 0.0) {
+                    if !(coord_ok(*radius_m) && *radius_m >= 0.0) {
                         return Err(WorldError::BadRadius {
                             index,
                             radius_m: *radius_m,
@@ -286,7 +295,7 @@ impl World {
                 Obstacle::Polygon { vertices_ne_m } => {
                     if vertices_ne_m
                         .iter()
-                        .any(|v| !(v.x.is_finite() && v.y.is_finite()))
+                        .any(|v| !(coord_ok(v.x) && coord_ok(v.y)))
                     {
                         return Err(WorldError::ObstacleNotFinite { index });
                     }
