@@ -344,3 +344,35 @@ fn world_values_beyond_1000_km_are_refused_naming_the_field() {
         "world_values_beyond_1000_km_are_refused_naming_the_field",
     );
 }
+
+#[test]
+fn absurd_localize_inputs_are_refused_naming_the_file_field_and_range() {
+    let dir = scratch_dir("input-limits-localize");
+    let base = std::fs::read_to_string(common::plans_dir().join("localize/four_gbs_ml.json"))
+        .unwrap()
+        .replace([' ', '\n'], "");
+    let cases = [
+        ("\"north_m\":200,", "\"north_m\":1e300,", "gbs[1].north_m", "1000000"),
+        ("\"alpha\":2.0", "\"alpha\":1e300", "gbs[0].alpha", "(0, 10]"),
+        ("\"p0_dbm\":-30", "\"p0_dbm\":1e300", "gbs[0].p0_dbm", "[-300, 300]"),
+        ("\"uav_up_m\":60", "\"uav_up_m\":1e300", "uav_up_m", "1000000"),
+        ("\"sigma_db\":2.0", "\"sigma_db\":1e300", "sigma_db", "(0, 100]"),
+        ("\"rss_dbm\":-68.78", "\"rss_dbm\":1e300", "epochs[0].rss[0].rss_dbm", "300"),
+        ("\"t_s\":0.0", "\"t_s\":1e300", "epochs[0].t_s", "1000000000"),
+    ];
+    for (from, to, field, range) in cases {
+        assert!(base.contains(from), "{from} not in {base}");
+        let p = dir.join("l.json");
+        std::fs::write(&p, base.replacen(from, to, 1)).unwrap();
+        let (code, _, err) = rcaapf(&["localize", "--input", p.to_str().unwrap()]);
+        assert_eq!(code, 2, "{to}: {err}");
+        for part in ["l.json", &format!("field `{field}`"), range] {
+            assert!(err.contains(part), "{to}: {part:?} missing from: {err}");
+        }
+    }
+    record_bad_values(
+        "localize",
+        cases.len(),
+        "absurd_localize_inputs_are_refused_naming_the_file_field_and_range",
+    );
+}

@@ -98,23 +98,35 @@ struct Problem {
     epochs: Vec<(f64, RssEpoch)>,
 }
 
-fn positive(file: &Path, field: &str, v: f64) -> anyhow::Result<f64> {
-    if v.is_finite() && v > 0.0 {
+/// Largest distance of a site or altitude from the origin (m): 1000 km.
+const MAX_DISTANCE_M: f64 = 1e6;
+/// Widest range of a power or reading (dBm).
+const MAX_DBM: f64 = 300.0;
+/// Largest shadowing sigma (dB) and path-loss exponent.
+const MAX_SIGMA_DB: f64 = 100.0;
+const MAX_ALPHA: f64 = 10.0;
+/// Largest |t_s| of an epoch (s).
+const MAX_T_S: f64 = 1e9;
+
+/// `v` in (0, `max`].
+fn positive(file: &Path, field: &str, v: f64, max: f64) -> anyhow::Result<f64> {
+    if v.is_finite() && v > 0.0 && v <= max {
         Ok(v)
     } else {
         bail!(
-            "{}: field `{field}`: must be a finite number > 0, got {v}",
+            "{}: field `{field}`: must be a finite number in (0, {max}], got {v}",
             file.display()
         )
     }
 }
 
-fn finite(file: &Path, field: &str, v: f64) -> anyhow::Result<f64> {
-    if v.is_finite() {
+/// `v` in [-`max`, `max`].
+fn finite(file: &Path, field: &str, v: f64, max: f64) -> anyhow::Result<f64> {
+    if v.is_finite() && v.abs() <= max {
         Ok(v)
     } else {
         bail!(
-            "{}: field `{field}`: must be a finite number, got {v}",
+            "{}: field `{field}`: must be a finite number in [-{max}, {max}], got {v}",
             file.display()
         )
     }
@@ -134,25 +146,25 @@ fn parse_input(file: &Path, text: &str) -> anyhow::Result<Problem> {
         .estimator
         .parse()
         .map_err(|e: String| anyhow::anyhow!("{}: field `estimator`: {e}", file.display()))?;
-    let sigma_db = positive(file, "sigma_db", input.sigma_db)?;
-    let uav_up_m = finite(file, "uav_up_m", input.uav_up_m)?;
+    let sigma_db = positive(file, "sigma_db", input.sigma_db, MAX_SIGMA_DB)?;
+    let uav_up_m = finite(file, "uav_up_m", input.uav_up_m, MAX_DISTANCE_M)?;
     let mut sites: HashMap<u8, (Gbs, f64)> = HashMap::new();
     for (i, g) in input.gbs.iter().enumerate() {
         let f = |name: &str| format!("gbs[{i}].{name}");
         let gbs = Gbs {
             id: g.id,
             pos_ned_m: Vector3::new(
-                finite(file, &f("north_m"), g.north_m)?,
-                finite(file, &f("east_m"), g.east_m)?,
-                -finite(file, &f("up_m"), g.up_m)?,
+                finite(file, &f("north_m"), g.north_m, MAX_DISTANCE_M)?,
+                finite(file, &f("east_m"), g.east_m, MAX_DISTANCE_M)?,
+                -finite(file, &f("up_m"), g.up_m, MAX_DISTANCE_M)?,
             ),
             path_loss: PathLoss {
-                p0_dbm: finite(file, &f("p0_dbm"), g.p0_dbm)?,
-                alpha: positive(file, &f("alpha"), g.alpha)?,
+                p0_dbm: finite(file, &f("p0_dbm"), g.p0_dbm, MAX_DBM)?,
+                alpha: positive(file, &f("alpha"), g.alpha, MAX_ALPHA)?,
             },
         };
         let s = match g.sigma_db {
-            Some(s) => positive(file, &f("sigma_db"), s)?,
+            Some(s) => positive(file, &f("sigma_db"), s, MAX_SIGMA_DB)?,
             None => sigma_db,
         };
         if sites.insert(g.id, (gbs, s)).is_some() {
@@ -166,9 +178,9 @@ fn parse_input(file: &Path, text: &str) -> anyhow::Result<Problem> {
     }
     let mut epochs = Vec::with_capacity(input.epochs.len());
     for (i, e) in input.epochs.iter().enumerate() {
-        let t_s = finite(file, &format!("epochs[{i}].t_s"), e.t_s)?;
+        let t_s = finite(file, &format!("epochs[{i}].t_s"), e.t_s, MAX_T_S)?;
         let up = match e.uav_up_m {
-            Some(u) => finite(file, &format!("epochs[{i}].uav_up_m"), u)?,
+            Some(u) => finite(file, &format!("epochs[{i}].uav_up_m"), u, MAX_DISTANCE_M)?,
             None => uav_up_m,
         };
         let mut readings = Vec::with_capacity(e.rss.len());
@@ -180,7 +192,12 @@ fn parse_input(file: &Path, text: &str) -> anyhow::Result<Problem> {
                     r.gbs
                 );
             };
-            let rss_dbm = finite(file, &format!("epochs[{i}].rss[{j}].rss_dbm"), r.rss_dbm)?;
+            let rss_dbm = finite(
+                file,
+                &format!("epochs[{i}].rss[{j}].rss_dbm"),
+                r.rss_dbm,
+                MAX_DBM,
+            )?;
             readings.push(RssReading {
                 gbs,
                 rss_dbm,
