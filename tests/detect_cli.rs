@@ -90,6 +90,17 @@ fn a_fault_free_log_gives_no_alarm() {
     );
 }
 
+/// `csv` with the field of column `name` on row `row` (0: the first after the header) set to
+/// `value`.
+fn with_field(csv: &str, row: usize, name: &str, value: &str) -> String {
+    let col = HEADER.split(',').position(|h| h == name).expect("a column");
+    let mut lines: Vec<String> = csv.lines().map(str::to_string).collect();
+    let mut cells: Vec<&str> = lines[row + 1].split(',').collect();
+    cells[col] = value;
+    lines[row + 1] = cells.join(",");
+    lines.join("\n") + "\n"
+}
+
 #[test]
 fn malformed_logs_exit_2_naming_file_line_and_column() {
     let good = log(1e9);
@@ -104,6 +115,16 @@ fn malformed_logs_exit_2_naming_file_line_and_column() {
             "nan.csv",
             good.replacen(",LOITER,", ",LOITER,abc", 1),
             "line 2: field `imu_ax_m_s2`: not a number",
+        ),
+        (
+            "inf.csv",
+            with_field(&good, 0, "imu_ax_m_s2", "inf"),
+            "line 2: field `imu_ax_m_s2`: must be a finite number in [-1000000000, 1000000000]",
+        ),
+        (
+            "huge.csv",
+            with_field(&good, 0, "imu_ax_m_s2", "1e300"),
+            "line 2: field `imu_ax_m_s2`: must be a finite number in [-1000000000, 1000000000]",
         ),
         (
             "back.csv",

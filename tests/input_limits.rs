@@ -352,13 +352,48 @@ fn absurd_localize_inputs_are_refused_naming_the_file_field_and_range() {
         .unwrap()
         .replace([' ', '\n'], "");
     let cases = [
-        ("\"north_m\":200,", "\"north_m\":1e300,", "gbs[1].north_m", "1000000"),
-        ("\"alpha\":2.0", "\"alpha\":1e300", "gbs[0].alpha", "(0, 10]"),
-        ("\"p0_dbm\":-30", "\"p0_dbm\":1e300", "gbs[0].p0_dbm", "[-300, 300]"),
-        ("\"uav_up_m\":60", "\"uav_up_m\":1e300", "uav_up_m", "1000000"),
-        ("\"sigma_db\":2.0", "\"sigma_db\":1e300", "sigma_db", "(0, 100]"),
-        ("\"rss_dbm\":-68.78", "\"rss_dbm\":1e300", "epochs[0].rss[0].rss_dbm", "300"),
-        ("\"t_s\":0.0", "\"t_s\":1e300", "epochs[0].t_s", "1000000000"),
+        (
+            "\"north_m\":200,",
+            "\"north_m\":1e300,",
+            "gbs[1].north_m",
+            "1000000",
+        ),
+        (
+            "\"alpha\":2.0",
+            "\"alpha\":1e300",
+            "gbs[0].alpha",
+            "(0, 10]",
+        ),
+        (
+            "\"p0_dbm\":-30",
+            "\"p0_dbm\":1e300",
+            "gbs[0].p0_dbm",
+            "[-300, 300]",
+        ),
+        (
+            "\"uav_up_m\":60",
+            "\"uav_up_m\":1e300",
+            "uav_up_m",
+            "1000000",
+        ),
+        (
+            "\"sigma_db\":2.0",
+            "\"sigma_db\":1e300",
+            "sigma_db",
+            "(0, 100]",
+        ),
+        (
+            "\"rss_dbm\":-68.78",
+            "\"rss_dbm\":1e300",
+            "epochs[0].rss[0].rss_dbm",
+            "300",
+        ),
+        (
+            "\"t_s\":0.0",
+            "\"t_s\":1e300",
+            "epochs[0].t_s",
+            "1000000000",
+        ),
     ];
     for (from, to, field, range) in cases {
         assert!(base.contains(from), "{from} not in {base}");

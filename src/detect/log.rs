@@ -49,6 +49,18 @@ pub enum LogError {
         field: &'static str,
         value: String,
     },
+    /// A number that is not finite or beyond [`MAX_ABS_VALUE`].
+    #[error(
+        "{}: line {line}: field `{field}`: must be a finite number in [-{MAX_ABS_VALUE}, \
+         {MAX_ABS_VALUE}], got {value}",
+        .file.display()
+    )]
+    OutOfRange {
+        file: PathBuf,
+        line: usize,
+        field: &'static str,
+        value: f64,
+    },
     /// A row without its time.
     #[error("{}: line {line}: field `t_s`: empty", .file.display())]
     EmptyTime { file: PathBuf, line: usize },
@@ -245,6 +257,15 @@ pub struct TruthRow<'a> {
     fields: Vec<&'a str>,
 }
 
+/// Largest magnitude of a number of the truth CSV: far beyond any time (s), position (m), rate
+/// or reading of a flight.
+pub const MAX_ABS_VALUE: f64 = 1e9;
+
+/// A number the detector can use: finite and within [`MAX_ABS_VALUE`].
+fn usable(v: f64) -> bool {
+    v.is_finite() && v.abs() <= MAX_ABS_VALUE
+}
+
 impl TruthRow<'_> {
     /// The number in column `name` (one of the needed columns), `None` when the field is empty.
     ///
@@ -263,14 +284,21 @@ impl TruthRow<'_> {
         if s.is_empty() {
             return Ok(None);
         }
-        s.parse::<f64>()
-            .map(Some)
-            .map_err(|_| LogError::NotANumber {
+        let v = s.parse::<f64>().map_err(|_| LogError::NotANumber {
+            file: self.csv.file.to_path_buf(),
+            line: self.line,
+            field: name,
+            value: s.to_string(),
+        })?;
+        if !usable(v) {
+            return Err(LogError::OutOfRange {
                 file: self.csv.file.to_path_buf(),
                 line: self.line,
                 field: name,
-                value: s.to_string(),
-            })
+                value: v,
+            });
+        }
+        Ok(Some(v))
     }
 
     /// The row's time, s.
@@ -317,6 +345,7 @@ impl TruthRow<'_> {
             self.fields
                 .get(i)
                 .and_then(|s| s.trim().parse::<f64>().ok())
+                .filter(|v| usable(*v))
         };
         match (g(a), g(b), g(c)) {
             (Some(x), Some(y), Some(z)) => Some((x, y, z)),
@@ -346,6 +375,7 @@ impl TruthRow<'_> {
                 self.fields
                     .get(*i)
                     .and_then(|s| s.trim().parse::<f64>().ok())
+                    .filter(|v| usable(*v))
                     .map(|v| (*id, v))
             })
             .collect()
