@@ -264,7 +264,7 @@ impl Companion {
             }
         }
         if now >= self.next_hb_us {
-            self.next_hb_us = now + 1_000_000;
+            self.next_hb_us = now.saturating_add(1_000_000);
             self.out.send(M::HEARTBEAT(c::HEARTBEAT_DATA {
                 custom_mode: 0,
                 mavtype: c::MavType::MAV_TYPE_ONBOARD_CONTROLLER,
@@ -356,7 +356,7 @@ impl Companion {
             )
         );
         if recovering && now >= self.next_odom_us {
-            self.next_odom_us = now + (1e6 / self.cfg.odometry_hz) as u64;
+            self.next_odom_us = now.saturating_add((1e6 / self.cfg.odometry_hz) as u64);
             self.send_odometry();
         }
         match self.step {
