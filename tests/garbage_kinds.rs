@@ -27,8 +27,10 @@ fn param_read(seq: u8) -> Vec<u8> {
     )
 }
 
-/// (kind, datagram, the counter it must raise by one).
-fn kinds() -> Vec<(&'static str, Vec<u8>, fn(&LinkStats) -> u64)> {
+/// A kind of malformed datagram: its name, a datagram of it, the counter it must raise by one.
+type Kind = (&'static str, Vec<u8>, fn(&LinkStats) -> u64);
+
+fn kinds() -> Vec<Kind> {
     let good = param_read(0);
     let n = good.len();
     let mut bad_crc = good.clone();
