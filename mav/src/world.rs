@@ -4,6 +4,12 @@
 
 use nalgebra::{Vector2, Vector3};
 
+/// Largest world the planners take, and largest plan-file geofence: circles plus polygon
+/// vertices, over all obstacles. The planners' time and memory grow faster than the square of
+/// this size when the obstacles stand in the way (500 circles beside a 500-vertex polygon: 2.3
+/// s, 275 MB; 1,000 and 1,000: 22 s, 825 MB); see docs/formats.md, "Size limits".
+pub const MAX_OBSTACLE_POINTS: usize = 1_000;
+
 /// An obstacle's footprint.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Obstacle {

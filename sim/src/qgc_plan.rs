@@ -6,7 +6,7 @@ use serde_json::Value;
 
 use crate::mission::{frame, MissionItem, RawItem};
 use rcaapf_mav::geo::{GeoPoint, LocalFrame};
-use rcaapf_mav::world::Obstacle;
+use rcaapf_mav::world::{Obstacle, MAX_OBSTACLE_POINTS};
 
 /// A geofence zone in WGS84.
 #[derive(Debug, Clone, PartialEq)]
@@ -149,7 +149,8 @@ impl Plan {
     ///
     /// # Errors
     /// [`PlanError::Json`] for malformed JSON (with line and column), [`PlanError::Field`] for
-    /// a missing or invalid field, an unsupported item or a fence polygon with fewer than 3
+    /// a missing or invalid field, an unsupported item, a fence polygon with fewer than 3
+    /// vertices or a geofence of more than [`MAX_OBSTACLE_POINTS`] circles and polygon
     /// vertices, [`PlanError::TooManyItems`] for a mission, geofence or rally list of more
     /// than [`MAX_LIST_ITEMS`] items.
     pub fn parse(text: &str) -> Result<Plan, PlanError> {
@@ -310,6 +311,34 @@ impl Plan {
                         inclusion,
                     });
                 }
+            }
+        }
+        // The planners' limit (rcaapf_mav::world): the companion plans around every zone.
+        let circles = fence
+            .iter()
+            .filter(|z| matches!(z, FenceZone::Circle { .. }))
+            .count();
+        if circles > MAX_OBSTACLE_POINTS {
+            return Err(err(
+                "geoFence.circles",
+                format!("{circles} circles, at most {MAX_OBSTACLE_POINTS} are allowed"),
+            ));
+        }
+        let mut points = circles;
+        for (i, z) in fence.iter().enumerate() {
+            let FenceZone::Polygon { vertices, .. } = z else {
+                continue;
+            };
+            points += vertices.len();
+            if points > MAX_OBSTACLE_POINTS {
+                return Err(err(
+                    format!("geoFence.polygons[{}].polygon", i - circles),
+                    format!(
+                        "{circles} circles and {} polygon vertices up to here, at most \
+                         {MAX_OBSTACLE_POINTS} circles and vertices are allowed in all",
+                        points - circles
+                    ),
+                ));
             }
         }
         // The vehicle's fence list holds a circle as one item and a polygon as one per vertex.

@@ -160,6 +160,14 @@ pub enum ParseError {
         range: Range,
         value: f64,
     },
+    /// A number of the right sign above [`MAX_VALUE`] (every key's value is a rate, a
+    /// distance, a duration, a speed or a noise density far below it).
+    #[error("{key}: must be at most {max}, got {value}")]
+    TooLarge {
+        key: &'static str,
+        value: f64,
+        max: f64,
+    },
     /// A key of a part that is switched off (`switch = false`).
     #[error("{key}: needs {switch} = true")]
     NeedsSwitch {
@@ -238,9 +246,28 @@ impl std::fmt::Display for Range {
     }
 }
 
-/// `v` if `range` allows it, else the error naming `key`.
+/// Largest value of any key (except a run length, [`Range::AboveOne`], up to
+/// [`MAX_RUN_LENGTH`]).
+pub const MAX_VALUE: f64 = 1e6;
+
+/// Largest run length (fixes), e.g. `monitor.cusum_arl0_fixes`.
+pub const MAX_RUN_LENGTH: f64 = 1e15;
+
+/// `v` if `range` allows it and it is at most [`MAX_VALUE`] ([`MAX_RUN_LENGTH`] for a run
+/// length), else the error naming `key`.
 pub(super) fn check(key: &'static str, range: Range, v: f64) -> Result<f64, ParseError> {
-    if range.contains(v) {
+    let cap = if range == Range::AboveOne {
+        MAX_RUN_LENGTH
+    } else {
+        MAX_VALUE
+    };
+    if range.contains(v) && v > cap {
+        Err(ParseError::TooLarge {
+            key,
+            value: v,
+            max: cap,
+        })
+    } else if range.contains(v) {
         Ok(v)
     } else {
         Err(ParseError::OutOfRange {
@@ -265,10 +292,13 @@ fn non_negative(key: &'static str, v: f64) -> Result<f64, ParseError> {
 /// [`ConfigError::Read`] for an unreadable file, [`ConfigError::Invalid`] (with the
 /// [`ParseError`] naming the key) for bad TOML, an unknown key or an out-of-range value.
 pub fn load(path: &Path) -> Result<CompanionConfig, ConfigError> {
-    let text = std::fs::read_to_string(path).map_err(|error| ConfigError::Read {
-        path: path.to_path_buf(),
-        error,
-    })?;
+    let text =
+        crate::files::read_text(path, crate::files::MAX_SETTINGS_BYTES).map_err(|error| {
+            ConfigError::Read {
+                path: path.to_path_buf(),
+                error,
+            }
+        })?;
     parse(&text).map_err(|error| ConfigError::Invalid {
         path: path.to_path_buf(),
         error,
