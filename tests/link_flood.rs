@@ -202,4 +202,28 @@ fn a_flooded_udpin_link_keeps_the_ground_stations_telemetry_and_mission() {
     let (x, y) = last_ned.expect("LOCAL_POSITION_NED");
     let d = ((f64::from(x) - goal.x).powi(2) + (f64::from(y) - goal.y).powi(2)).sqrt();
     assert!(d < 10.0, "landed {d:.1} m from the goal");
+    let test =
+        "tests/link_flood.rs::a_flooded_udpin_link_keeps_the_ground_stations_telemetry_and_mission";
+    common::record_reliability(
+        "flood_senders",
+        "flood_rates",
+        400.0,
+        "datagrams/s",
+        &format!(
+            "40 other senders at 10 each on a udpin link, {flood_sent} datagrams; the ground station kept {} of {} ATTITUDE and {} of {} HEARTBEAT in 5 s",
+            flood.attitude, quiet.attitude, flood.heartbeat, quiet.heartbeat
+        ),
+        test,
+    );
+    common::record_reliability(
+        "flood_amplified",
+        "amplification_held",
+        20.0,
+        "datagrams/s of PARAM_REQUEST_LIST",
+        &format!(
+            "{amp_sent} datagrams of {} bytes; the ground station kept {} of {} ATTITUDE and {} of {} HEARTBEAT in 5 s",
+            amp.len(), amplified.attitude, quiet.attitude, amplified.heartbeat, quiet.heartbeat
+        ),
+        test,
+    );
 }

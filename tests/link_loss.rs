@@ -202,6 +202,14 @@ fn a_companion_restarted_mid_recovery_takes_over_within_a_second() {
             check_restart("offset", loss, gap_s);
         }
     }
+    common::record_reliability(
+        "restart_companion_mid_recovery",
+        "restarts",
+        6.0,
+        "",
+        "companion killed mid-recovery, restarted after 0.3, 2 and 10 s at 0 and 20 % loss: each took over within 1 s",
+        "tests/link_loss.rs::a_companion_restarted_mid_recovery_takes_over_within_a_second",
+    );
 }
 
 #[test]

@@ -198,11 +198,30 @@ fn twenty_uploads(speed: &str) {
 #[test]
 fn twenty_uploads_through_a_lossy_proxy_at_speed_1_are_all_acknowledged() {
     twenty_uploads("1");
+    record_uploads("1");
 }
 
 #[test]
 fn twenty_uploads_through_a_lossy_proxy_at_speed_5_are_all_acknowledged() {
     twenty_uploads("5");
+    record_uploads("5");
+}
+
+fn record_uploads(speed: &str) {
+    let l = lossy();
+    common::record_reliability(
+        &format!("loss_uploads_speed_{speed}"),
+        "loss_rates",
+        l.loss,
+        "of the datagrams lost each way",
+        &format!(
+            "20 of 20 mission uploads acknowledged at --speed {speed}, {} duplicated, {} reordered",
+            l.duplicate, l.reorder
+        ),
+        &format!(
+            "tests/link_process.rs::twenty_uploads_through_a_lossy_proxy_at_speed_{speed}_are_all_acknowledged"
+        ),
+    );
 }
 
 /// The companion's events, parsed, as they are printed.
@@ -342,6 +361,19 @@ fn an_autopilot_restarted_under_a_udpin_companion_is_synced_again_within_two_sec
 }
 
 fn reboot_under_companion(companion_udpin: bool) {
+    reboot_under_companion_checked(companion_udpin);
+    let side = if companion_udpin { "udpin" } else { "udpout" };
+    common::record_reliability(
+        &format!("restart_autopilot_{side}"),
+        "restarts",
+        1.0,
+        "",
+        &format!("an autopilot reboot under a {side} companion, in sync again within 2 s"),
+        &format!("tests/link_process.rs::an_autopilot_restarted_under_a_{}companion_is_synced_again_within_two_seconds", if companion_udpin { "udpin_" } else { "running_" }),
+    );
+}
+
+fn reboot_under_companion_checked(companion_udpin: bool) {
     let port = free_udp_port();
     let addr = format!("127.0.0.1:{port}");
     let (onboard, connect) = if companion_udpin {

@@ -23,6 +23,7 @@ import sys
 FIGURES = [
     ("garbage_kinds", "Kinds of malformed datagram dropped and counted", "sum", None),
     ("flood_rates", "Flood rates held (datagrams/s)", "max", "the flood test of the link"),
+    ("amplification_held", "Amplified requests held (datagrams/s)", "max", "the flood test of the link"),
     ("loss_rates", "Link loss rates held", "max", "the lossy-link tests"),
     ("restarts", "Restarts survived", "sum", "the companion and autopilot restart tests"),
     ("bad_flag_values", "Bad flag values refused (flag, range and value named)", "sum", None),

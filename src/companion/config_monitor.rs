@@ -301,6 +301,17 @@ mod tests {
     }
 
     #[test]
+    fn the_default_run_length_restated_is_taken_and_beyond_1e15_refused() {
+        let c = parse("[monitor]\ncusum_arl0_fixes = 1e9\n").expect("the default restated");
+        assert_eq!(c.monitor, MonitorParams::default());
+        let e = parse("[monitor]\ncusum_arl0_fixes = 1e16\n").expect_err("too long");
+        assert_eq!(
+            e.to_string(),
+            "monitor.cusum_arl0_fixes: must be at most 1000000000000000, got 10000000000000000"
+        );
+    }
+
+    #[test]
     fn an_empty_monitor_table_is_the_default() {
         assert_eq!(
             parse("[monitor]\n").expect("valid").monitor,

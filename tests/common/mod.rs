@@ -110,3 +110,23 @@ pub fn csv_without(path: &Path, drop: &[&str]) -> String {
     }
     out
 }
+
+/// Writes one result file of docs/reliability.md into target/reliability/ (`tools/reliability.py`
+/// reads them): `figure` (a row of the page), its `value` and `unit`, a `text` beside it and the
+/// `test` that measured it. `file` names the file (one per figure and test).
+#[allow(dead_code)]
+pub fn record_reliability(
+    file: &str,
+    figure: &str,
+    value: f64,
+    unit: &str,
+    text: &str,
+    test: &str,
+) {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/reliability");
+    std::fs::create_dir_all(&dir).expect("target/reliability");
+    let v = serde_json::json!({
+        "figure": figure, "value": value, "unit": unit, "text": text, "test": test,
+    });
+    std::fs::write(dir.join(format!("{file}.json")), v.to_string()).expect("result file");
+}
