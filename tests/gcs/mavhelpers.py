@@ -240,9 +240,19 @@ class Link:
         self.heartbeat = None
         self.heartbeat_wall = []
         self.first_frame_magic = None
-        hb = self.m.wait_heartbeat(timeout=heartbeat_timeout)
+        # The autopilot's HEARTBEAT (a companion's, forwarded by the vehicle, may come first):
+        # the ground station's target is the autopilot, as QGroundControl's is.
+        deadline = time.monotonic() + heartbeat_timeout
+        hb = None
+        while hb is None and time.monotonic() < deadline:
+            msg = self.m.wait_heartbeat(timeout=max(0.0, deadline - time.monotonic()))
+            if msg is not None and msg.get_srcSystem() == VEHICLE_SYSID \
+                    and msg.get_srcComponent() == VEHICLE_COMPID:
+                hb = msg
         if hb is None:
-            raise LinkTimeout(f"no HEARTBEAT on {url} within {heartbeat_timeout} s")
+            raise LinkTimeout(f"no HEARTBEAT of the vehicle on {url} within {heartbeat_timeout} s")
+        self.m.target_system = VEHICLE_SYSID
+        self.m.target_component = VEHICLE_COMPID
         if signing_key is not None:
             # MAVLink 2 signing (32-byte key): every frame sent signed, unsigned ones refused.
             # Set once the first frame has switched pymavlink to MAVLink 2 (a new parser,
@@ -346,9 +356,25 @@ class Link:
 
     # -- commands
 
+    def wait_armable(self, timeout=15.0):
+        """Waits for the vehicle's pre-arm checks to pass (SYS_STATUS health bit
+        MAV_SYS_STATUS_PREARM_CHECK), as a ground station waits before it offers to arm: a
+        vehicle just started refuses ARM (TEMPORARILY_REJECTED, estimator not ready). Returns
+        whether they passed; the caller's ARM then tells what the vehicle says."""
+        try:
+            self.recv("SYS_STATUS",
+                      lambda s: s.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK,
+                      timeout, "SYS_STATUS with the pre-arm checks passed")
+            return True
+        except LinkTimeout:
+            return False
+
     def command(self, cmd, params=(0, 0, 0, 0, 0, 0, 0), timeout=1.0, attempts=3):
-        """COMMAND_LONG with retries (confirmation counts up); returns the final COMMAND_ACK."""
+        """COMMAND_LONG with retries (confirmation counts up); returns the final COMMAND_ACK.
+        An ARM (param1 1) waits for the pre-arm checks first (wait_armable)."""
         p = list(params) + [0.0] * (7 - len(params))
+        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM and p[0] == 1 and p[1] == 0:
+            self.wait_armable()
         for attempt in range(attempts):
             self.m.mav.command_long_send(self.ts, self.tc, cmd, attempt, *p)
             try:
@@ -381,7 +407,8 @@ class Link:
         ack = self.command(cmd, params)
         assert ack.result == M.MAV_RESULT_ACCEPTED, (
             f"{what or cmd}: COMMAND_ACK result {ack.result} ({MAV_RESULT.get(ack.result)}), "
-            "expected 0 (ACCEPTED)")
+            f"expected 0 (ACCEPTED); last STATUSTEXT {self.statustext[-3:]}, "
+            f"time_boot_ms {self.boot_ms}")
         return ack
 
     def set_message_interval(self, msg_id, hz):

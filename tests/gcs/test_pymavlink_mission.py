@@ -93,7 +93,9 @@ def _fly(link, vehicle):
     diffs += compare_items(fence, link.download(FENCE), "fence")
     assert not diffs, "downloaded items differ from the uploaded ones:\n" + "\n".join(diffs)
 
-    # Arm (pymavlink's helper), MISSION_START (pymavlink's set_mode_auto).
+    # Arm (pymavlink's helper) once the pre-arm checks pass, MISSION_START (pymavlink's
+    # set_mode_auto).
+    link.wait_armable()
     link.m.arducopter_arm()
     ack = link._ack(M.MAV_CMD_COMPONENT_ARM_DISARM, 2.0)
     assert ack.result == M.MAV_RESULT_ACCEPTED, f"ARM: result {ack.result}"
