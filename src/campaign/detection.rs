@@ -318,14 +318,11 @@ pub fn rows(cfg: &DetectionSweepConfig, runs: &[SweepRun]) -> Vec<SweepRow> {
                 .collect();
             let delays: Vec<f64> = of.iter().filter_map(|r| r.delay_s).collect();
             let n = of.len();
-            let p95 = {
-                let mut all: Vec<f64> = of
-                    .iter()
-                    .map(|r| r.delay_s.unwrap_or(f64::INFINITY))
-                    .collect();
-                all.sort_by(f64::total_cmp);
-                quantile(&all, 0.95).filter(|v| v.is_finite())
-            };
+            let all: Vec<f64> = of
+                .iter()
+                .map(|r| r.delay_s.unwrap_or(f64::INFINITY))
+                .collect();
+            let p95 = quantile(&all, 0.95).filter(|v| v.is_finite());
             let errs: Vec<f64> = of.iter().filter_map(|r| r.error_at_detection_m).collect();
             SweepRow {
                 kind,
