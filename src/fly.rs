@@ -572,6 +572,11 @@ impl Flight {
         &self.logs.events
     }
 
+    /// The companion (the one running, or the last one stopped).
+    pub fn companion(&self) -> &Companion {
+        &self.comp
+    }
+
     /// The vehicle's truth.
     pub fn sim(&self) -> &Simulation {
         &self.sim

@@ -1,6 +1,7 @@
 //! Monte Carlo campaigns. [`table1`] reproduces the paper's Table 1 over generated worlds;
 //! [`faults`] flies full missions under drawn GPS faults, with and without recovery;
-//! [`detection`] sweeps the detection delay against the fault's size.
+//! [`detection`] sweeps the detection delay against the fault's size; [`nees`] measures
+//! whether each estimator's claimed covariance matches its error.
 //! [`shard`] slices a campaign into shards and keeps its output resumable, [`merge`] joins the
 //! shards again, [`records`] and [`summary`] hold what is kept of each job and what is printed.
 //!
@@ -13,6 +14,8 @@ pub mod detection;
 #[cfg(feature = "sim")]
 pub mod faults;
 pub mod merge;
+#[cfg(feature = "sim")]
+pub mod nees;
 pub mod records;
 pub mod shard;
 pub mod summary;

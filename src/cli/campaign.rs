@@ -43,6 +43,12 @@ pub enum CampaignCommand {
     /// error at the alarm; and the false alarms per hour of fault-free flight.
     #[cfg(feature = "sim")]
     Detection(crate::cli::campaign_detection::DetectionArgs),
+    /// Whether each estimator's claimed covariance is true: the normalised estimation error
+    /// squared (NEES) of the GPS-aided filter, the recovery filter with and without GPS, and
+    /// the RSS snapshot fix, against the truth over fault-free flights and GPS dropouts, with
+    /// the share of times inside the 95 % chi-square band.
+    #[cfg(feature = "sim")]
+    Nees(crate::cli::campaign_nees::NeesArgs),
     /// Joins the outputs of a campaign's shards (`--shard K/N`) into the whole campaign's CSV
     /// rows, in order, and prints its summary. Every shard 0..N-1 must be there once, finished,
     /// of the same campaign, binary version, seed and settings; otherwise nothing is written.
@@ -129,6 +135,8 @@ pub fn run(cmd: CampaignCommand) -> anyhow::Result<ExitCode> {
         CampaignCommand::Sweep(args) => crate::cli::campaign_sweep::run(args),
         #[cfg(feature = "sim")]
         CampaignCommand::Detection(args) => crate::cli::campaign_detection::run(args),
+        #[cfg(feature = "sim")]
+        CampaignCommand::Nees(args) => crate::cli::campaign_nees::run(args),
         CampaignCommand::Merge(args) => merge_cmd(args),
     }
 }

@@ -10,6 +10,8 @@ pub mod bench_mavlink;
 pub mod campaign;
 #[cfg(feature = "sim")]
 pub mod campaign_detection;
+#[cfg(feature = "sim")]
+pub mod campaign_nees;
 pub mod campaign_run;
 #[cfg(feature = "sim")]
 pub mod campaign_sweep;

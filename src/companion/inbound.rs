@@ -387,7 +387,8 @@ impl Companion {
         }
     }
 
-    pub(super) fn gbs_list(&self) -> Vec<Gbs> {
+    /// The ground base stations the vehicle announced.
+    pub fn gbs_list(&self) -> Vec<Gbs> {
         self.gbs
             .values()
             .map(|g| Gbs {

@@ -1,0 +1,127 @@
+//! `rcaapf campaign nees`: the consistency of each estimator ([`crate::campaign::nees`]) as a
+//! Markdown table on stdout, with `--json FILE` (one row per estimator, one JSON object per
+//! line).
+
+use std::io::Write as _;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+
+use crate::campaign::nees::{self, NeesConfig};
+
+/// The shipped fault-free scenarios flown by default (as the detection sweep's false alarms).
+const SCENARIOS: [&str; 4] = [
+    "mission_plans/no_fault.toml",
+    "mission_plans/windy_no_fault.toml",
+    "mission_plans/fig12_no_fault.toml",
+    "mission_plans/mistuned_drag_no_fault.toml",
+];
+
+/// Arguments of `rcaapf campaign nees`.
+#[derive(clap::Args, Debug)]
+pub struct NeesArgs {
+    /// Flights per scenario, each on its own simulation seed: this many fault-free, and as
+    /// many with a GPS dropout at `--dropout-onset`.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u32).range(1..=10_000))]
+    pub runs: u32,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Scenarios (repeatable; their own faults removed). Default: the four shipped fault-free
+    /// ones (mission_plans/no_fault, windy_no_fault, fig12_no_fault, mistuned_drag_no_fault).
+    #[arg(long = "scenario", value_name = "FILE")]
+    pub scenarios: Vec<PathBuf>,
+    /// Onset of the GPS dropout of the GPS-free flights, s, in [10, 1000].
+    #[arg(long, default_value_t = 40.0, value_parser = onset)]
+    pub dropout_onset: f64,
+    /// Companion settings (TOML, as `rcaapf companion --config`).
+    #[arg(long)]
+    pub companion_config: Option<PathBuf>,
+    /// Write the rows here, one JSON object per line.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<PathBuf>,
+    /// Write every sample here (estimator, scenario, run, time index, NEES, error, sigma), one
+    /// JSON object per line.
+    #[arg(long, value_name = "FILE")]
+    pub samples: Option<PathBuf>,
+}
+
+fn onset(text: &str) -> Result<f64, String> {
+    let v: f64 = text
+        .parse()
+        .map_err(|_| format!("{text:?} is not a number of seconds"))?;
+    if v.is_finite() && (10.0..=1000.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!(
+            "{v}: must be in [10, 1000] s (the dropout must strike in flight)"
+        ))
+    }
+}
+
+/// Flies the campaign and prints its table.
+pub fn run(args: NeesArgs) -> anyhow::Result<ExitCode> {
+    let companion = match &args.companion_config {
+        Some(p) => crate::companion::config::load(p)?,
+        None => crate::companion::CompanionConfig::default(),
+    };
+    let files: Vec<PathBuf> = if args.scenarios.is_empty() {
+        SCENARIOS.iter().map(PathBuf::from).collect()
+    } else {
+        args.scenarios.clone()
+    };
+    let scenarios = files
+        .iter()
+        .map(|f| crate::scenario::load(Some(f)).map_err(anyhow::Error::from))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let cfg = NeesConfig {
+        runs: args.runs as usize,
+        seed: args.seed,
+        scenarios,
+        dropout_onset_s: args.dropout_onset,
+        interval_s: 1.0,
+        companion,
+    };
+    let samples = nees::run(&cfg)?;
+    let rows = nees::rows(&samples);
+    println!(
+        "Estimator consistency: seed {}, {} fault-free flights and {} with a GPS dropout at {} s \
+         per scenario ({}), sampled each second in flight\n",
+        cfg.seed,
+        cfg.runs,
+        cfg.runs,
+        cfg.dropout_onset_s,
+        cfg.scenarios
+            .iter()
+            .map(|(n, _)| n.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    print!("{}", nees::markdown(&rows));
+    if cfg.scenarios.len() > 1 {
+        for (i, (name, _)) in cfg.scenarios.iter().enumerate() {
+            println!("\n{name}:\n");
+            print!("{}", nees::markdown(&nees::rows_of(&samples, Some(i))));
+        }
+    }
+    if let Some(path) = &args.json {
+        write_lines(path, &rows)?;
+    }
+    if let Some(path) = &args.samples {
+        write_lines(path, &samples)?;
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn write_lines<T: serde::Serialize>(path: &std::path::Path, items: &[T]) -> anyhow::Result<()> {
+    let mut f = std::io::BufWriter::new(
+        std::fs::File::create(path)
+            .with_context(|| format!("{}: cannot create", path.display()))?,
+    );
+    for r in items {
+        serde_json::to_writer(&mut f, r)?;
+        writeln!(f)?;
+    }
+    f.flush()
+        .with_context(|| format!("{}: cannot write", path.display()))
+}
