@@ -216,6 +216,7 @@ fn fly_sampled(
             &truth_track,
             &gbs,
             sigma_db,
+            cfg.companion.nav.los_mixture,
             t0,
             interval_s,
             scenario,
@@ -232,6 +233,7 @@ fn snapshot_samples(
     truth_track: &[(f64, Vector3<f64>)],
     gbs: &[crate::localize::Gbs],
     sigma_db: f64,
+    mixture: Option<crate::localize::nav::LosMixture>,
     takeoff_s: f64,
     interval_s: f64,
     scenario: usize,
@@ -269,11 +271,12 @@ fn snapshot_samples(
             readings,
             uav_down_m: truth.z,
         };
-        let Ok(fix) = crate::localize::solve(
-            &epoch,
-            crate::localize::Estimator::Ml,
-            &crate::localize::SolveParams::default(),
-        ) else {
+        let params = crate::localize::SolveParams::default();
+        let fix = match mixture {
+            Some(m) => crate::localize::solve_ml_mixture(&epoch, &m, &params, 2),
+            None => crate::localize::solve(&epoch, crate::localize::Estimator::Ml, &params),
+        };
+        let Ok(fix) = fix else {
             continue;
         };
         let e: Vector2<f64> = fix.pos_ne_m - truth.xy();
@@ -364,11 +367,36 @@ pub fn rows(samples: &[NeesSample]) -> Vec<NeesRow> {
 
 /// One row per estimator with samples of scenario `scenario` (all: None), in table order.
 pub fn rows_of(samples: &[NeesSample], scenario: Option<usize>) -> Vec<NeesRow> {
+    rows_where(samples, |s| scenario.is_none_or(|sc| s.scenario == sc))
+}
+
+/// The bins of time since the GPS loss of [`gps_free_by_time`], s.
+pub const SINCE_LOSS_BINS_S: [(u32, u32); 5] =
+    [(0, 10), (10, 30), (30, 60), (60, 120), (120, u32::MAX)];
+
+/// The GPS-free recovery filter's row per bin of time since the loss ([`SINCE_LOSS_BINS_S`],
+/// in sampling intervals of 1 s), with the bin; bins without samples left out.
+pub fn gps_free_by_time(samples: &[NeesSample]) -> Vec<((u32, u32), NeesRow)> {
+    SINCE_LOSS_BINS_S
+        .iter()
+        .filter_map(|&(lo, hi)| {
+            rows_where(samples, |s| {
+                s.filter == NeesFilter::RecoveryGpsFree && (lo..hi).contains(&s.t_index)
+            })
+            .into_iter()
+            .next()
+            .map(|r| ((lo, hi), r))
+        })
+        .collect()
+}
+
+/// One row per estimator with samples that `keep`, in table order.
+pub fn rows_where(samples: &[NeesSample], keep: impl Fn(&NeesSample) -> bool) -> Vec<NeesRow> {
     let mut out = Vec::new();
     for filter in NEES_FILTERS {
         let of: Vec<&NeesSample> = samples
             .iter()
-            .filter(|s| s.filter == filter && scenario.is_none_or(|sc| s.scenario == sc))
+            .filter(|s| s.filter == filter && keep(s))
             .collect();
         if of.is_empty() {
             continue;
@@ -439,16 +467,40 @@ pub fn rows_of(samples: &[NeesSample], scenario: Option<usize>) -> Vec<NeesRow> 
 
 /// The table, Markdown.
 pub fn markdown(rows: &[NeesRow]) -> String {
+    let labelled: Vec<(String, &NeesRow)> = rows
+        .iter()
+        .map(|r| (r.filter.name().to_string(), r))
+        .collect();
+    markdown_labelled("filter", &labelled)
+}
+
+/// The GPS-free rows per time since the loss, Markdown.
+pub fn markdown_by_time(rows: &[((u32, u32), NeesRow)]) -> String {
+    let labelled: Vec<(String, &NeesRow)> = rows
+        .iter()
+        .map(|((lo, hi), r)| {
+            let bin = if *hi == u32::MAX {
+                format!("{lo} s and more")
+            } else {
+                format!("{lo}-{hi} s")
+            };
+            (bin, r)
+        })
+        .collect();
+    markdown_labelled("since the loss", &labelled)
+}
+
+fn markdown_labelled(first: &str, rows: &[(String, &NeesRow)]) -> String {
     let opt = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.2}"));
-    let mut s = String::from(
-        "| filter | runs | samples | position NEES/dof (3-D) | horizontal NEES/dof | \
+    let mut s = format!(
+        "| {first} | runs | samples | position NEES/dof (3-D) | horizontal NEES/dof | \
          horizontal velocity NEES/dof | RMS error per axis m | RMS claimed sigma m | \
          times in 95 % band | above | below |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
     );
-    for r in rows {
+    for (label, r) in rows {
         s += &format!(
             "| {} | {} | {} | {} | {:.2} | {} | {:.2} | {:.2} | {:.0} % of {} | {:.0} % | {:.0} % |\n",
-            r.filter.name(),
+            label,
             r.runs,
             r.samples,
             opt(r.pos_nees_per_dof),

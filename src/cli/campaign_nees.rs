@@ -98,6 +98,11 @@ pub fn run(args: NeesArgs) -> anyhow::Result<ExitCode> {
             .join(", ")
     );
     print!("{}", nees::markdown(&rows));
+    let by_time = nees::gps_free_by_time(&samples);
+    if !by_time.is_empty() {
+        println!("\nrecovery_gps_free by the time since the GPS loss:\n");
+        print!("{}", nees::markdown_by_time(&by_time));
+    }
     if cfg.scenarios.len() > 1 {
         for (i, (name, _)) in cfg.scenarios.iter().enumerate() {
             println!("\n{name}:\n");

@@ -515,7 +515,8 @@ impl Companion {
         }
     }
 
-    /// An RSS fix of the latest epoch (ML, at the baro altitude): its position (NE, m) and
+    /// An RSS fix of the latest epoch (ML, at the baro altitude, [`crate::localize::solve_ml_mixture`]
+    /// with the LOS/NLOS mixture of the settings): its position (NE, m) and
     /// horizontal sigma (m, at least 3).
     fn rss_fix(&self) -> Option<(Vector2<f64>, f64)> {
         let (_, readings) = self.last_rss.as_ref()?;
@@ -536,11 +537,14 @@ impl Companion {
             readings,
             uav_down_m: -self.last_baro_alt?,
         };
-        let fix = crate::localize::solve(
-            &epoch,
-            crate::localize::Estimator::Ml,
-            &crate::localize::SolveParams::default(),
-        )
+        let params = crate::localize::SolveParams::default();
+        // With the environment's LOS/NLOS mixture known, each reading is taken with the
+        // mixture's mean and variance (taking every link as LOS understates the fix's error
+        // many times over: `rcaapf campaign nees`, rss_snapshot).
+        let fix = match self.cfg.nav.los_mixture {
+            Some(m) => crate::localize::solve_ml_mixture(&epoch, &m, &params, 2),
+            None => crate::localize::solve(&epoch, crate::localize::Estimator::Ml, &params),
+        }
         .ok()?;
         let c = fix.cov_ne_m2;
         let sigma = (0.5 * (c[(0, 0)] + c[(1, 1)])).max(0.0).sqrt();

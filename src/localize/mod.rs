@@ -22,7 +22,7 @@ pub mod rss;
 pub mod synth;
 pub mod trilateration;
 
-use nalgebra::{Matrix2, Vector2};
+use nalgebra::{Matrix2, Vector2, Vector3};
 
 pub use grid::GridParams;
 pub use nls::LmParams;
@@ -210,5 +210,144 @@ pub fn solve(
                 iterations: evals,
             })
         }
+    }
+}
+
+/// Eq. (1)'s LOS probability of the link from a GBS to a point (`delta` = point minus antenna,
+/// NED, m): the elevation above the antenna in degrees.
+pub fn los_probability(mixture: &nav::LosMixture, delta_ned_m: &Vector3<f64>) -> f64 {
+    let r_h = delta_ned_m.xy().norm().max(1e-6);
+    let theta_deg = (-delta_ned_m.z).atan2(r_h).to_degrees();
+    1.0 / (1.0 + mixture.a * (-mixture.b * (theta_deg - mixture.a)).exp())
+}
+
+/// The maximum-likelihood fix (eq. (11)) of an epoch whose links may be NLOS (eq. (1)): each
+/// reading taken as a Gaussian with the LOS/NLOS mixture's mean and variance at the fix's
+/// elevation (moment matching: the mean NLOS loss `(1 - p_los) L` added back, the variance
+/// `p sigma_los^2 + (1 - p)(sigma_nlos^2 + L^2) - ((1 - p) L)^2`), iterated from the LOS fix
+/// `iterations` times. With every link LOS this is [`solve`] with [`Estimator::Ml`]; under NLOS
+/// the plain fix is biased towards the GBSs it hears weakly and its inverse Fisher information
+/// understates the error many times over (`rcaapf campaign nees`, `rss_snapshot`).
+///
+/// # Errors
+/// As [`solve`].
+pub fn solve_ml_mixture(
+    epoch: &RssEpoch,
+    mixture: &nav::LosMixture,
+    params: &SolveParams,
+    iterations: usize,
+) -> Result<Fix, LocalizeError> {
+    let mut fix = solve(epoch, Estimator::Ml, params)?;
+    for _ in 0..iterations {
+        let at = epoch.pos_ned_m(&fix.pos_ne_m);
+        let readings = epoch
+            .readings
+            .iter()
+            .map(|r| {
+                let p_los = los_probability(mixture, &(at - r.gbs.pos_ned_m));
+                let var = nav::mixture_var_db2(p_los, r.sigma_db, mixture);
+                RssReading {
+                    rss_dbm: r.rss_dbm + (1.0 - p_los) * mixture.nlos_extra_db,
+                    sigma_db: var.max(r.sigma_db * r.sigma_db).sqrt(),
+                    ..*r
+                }
+            })
+            .collect();
+        let adjusted = RssEpoch {
+            readings,
+            uav_down_m: epoch.uav_down_m,
+        };
+        fix = solve(&adjusted, Estimator::Ml, params)?;
+    }
+    Ok(fix)
+}
+
+#[cfg(test)]
+mod mixture_tests {
+    use nalgebra::{Vector2, Vector3};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::{Distribution, Normal};
+
+    use super::*;
+
+    /// Mean horizontal NEES of the plain ML fix and of the mixture fix over `n` epochs drawn
+    /// with eq. (1)'s LOS/NLOS links (urban constants, 10 dB NLOS loss, 2 / 4 dB shadowing).
+    fn mean_nees(n: usize) -> (f64, f64) {
+        let mixture = nav::LosMixture::default();
+        let gbs = synth::ring(
+            3,
+            300.0,
+            Vector2::new(0.0, 0.0),
+            PathLoss {
+                p0_dbm: -30.0,
+                alpha: 2.2,
+            },
+        );
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let (los, nlos) = (
+            Normal::new(0.0, 2.0).expect("sigma"),
+            Normal::new(0.0, 4.0).expect("sigma"),
+        );
+        let (mut plain, mut mixed, mut k) = (0.0, 0.0, 0usize);
+        let nees = |f: &Fix, t: &Vector3<f64>| {
+            let e = f.pos_ne_m - t.xy();
+            f.cov_ne_m2
+                .try_inverse()
+                .map(|i| (e.transpose() * i * e)[(0, 0)])
+        };
+        for _ in 0..n {
+            let truth = Vector3::new(
+                rng.random_range(-150.0..150.0),
+                rng.random_range(-150.0..150.0),
+                -rng.random_range(20.0..60.0),
+            );
+            let readings = gbs
+                .iter()
+                .map(|g| {
+                    let p = los_probability(&mixture, &(truth - g.pos_ned_m));
+                    let e = if rng.random::<f64>() < p {
+                        los.sample(&mut rng)
+                    } else {
+                        nlos.sample(&mut rng) - mixture.nlos_extra_db
+                    };
+                    RssReading {
+                        gbs: *g,
+                        rss_dbm: g.mean_rss_dbm(&truth) + e,
+                        sigma_db: 2.0,
+                    }
+                })
+                .collect();
+            let epoch = RssEpoch {
+                readings,
+                uav_down_m: truth.z,
+            };
+            let params = SolveParams::default();
+            let (Ok(a), Ok(b)) = (
+                solve(&epoch, Estimator::Ml, &params),
+                solve_ml_mixture(&epoch, &mixture, &params, 2),
+            ) else {
+                continue;
+            };
+            if let (Some(x), Some(y)) = (nees(&a, &truth), nees(&b, &truth)) {
+                plain += x;
+                mixed += y;
+                k += 1;
+            }
+        }
+        assert!(k > n / 2, "{k} of {n} epochs solved");
+        (plain / k as f64, mixed / k as f64)
+    }
+
+    #[test]
+    fn the_mixture_fix_claims_a_covariance_near_its_error_where_the_los_fix_understates_it() {
+        // A consistent 2-D fix has a mean NEES of 2.
+        let (plain, mixed) = mean_nees(400);
+        eprintln!("mean NEES: plain {plain}, mixture {mixed}");
+        assert!(plain > 6.0, "plain ML fix: mean NEES {plain}");
+        assert!(
+            mixed < 0.5 * plain && mixed < 4.0,
+            "mixture fix: mean NEES {mixed} (plain {plain})"
+        );
     }
 }

@@ -72,6 +72,7 @@ pub use gps::GpsFix;
 pub use imu::ImuInput;
 pub use params::{DragParams, InsParams, LosMixture, NavParams};
 pub use rewind::{NavInput, Rewindable};
+pub(crate) use rss::mixture_var_db2;
 pub use state::NavInit;
 pub use update::{Innovation, ScalarInnovation};
 

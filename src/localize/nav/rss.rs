@@ -8,7 +8,7 @@ use crate::localize::rss::{LN_10, MIN_DISTANCE_M};
 
 /// Variance of the eq. (1) LOS/NLOS mixture about its mean, dB^2:
 /// `P sl^2 + (1 - P)(sn^2 + L^2) - ((1 - P) L)^2`.
-pub(super) fn mixture_var_db2(p_los: f64, sigma_los_db: f64, m: &LosMixture) -> f64 {
+pub(crate) fn mixture_var_db2(p_los: f64, sigma_los_db: f64, m: &LosMixture) -> f64 {
     let (sl, sn, l) = (sigma_los_db, m.sigma_nlos_db, m.nlos_extra_db);
     p_los * sl * sl + (1.0 - p_los) * (sn * sn + l * l) - ((1.0 - p_los) * l).powi(2)
 }
