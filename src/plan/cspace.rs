@@ -265,6 +265,16 @@ impl<'w> CSpace<'w> {
             }
             circle_circle_angles(c, r, k.a, k.r, &mut angles);
             circle_circle_angles(c, r, k.b, k.r, &mut angles);
+            // A capsule ending at the circle's centre (a polygon vertex's bend and its edges'
+            // bands): its offset sides touch the circle at the edge's normals, a tangency that
+            // rounding may or may not report as crossings; split there explicitly, so the half
+            // towards the edge is blocked and the other half is not (one test point would
+            // decide the whole circle).
+            if len > 0.0 && [k.a, k.b].iter().any(|e| (e - c).norm() <= TOUCH_TOL_M) {
+                let n = V2::new(-e.y, e.x);
+                angles.push(angle_of(n));
+                angles.push(angle_of(-n));
+            }
             let inside = |p: V2| dist_point_segment(p, k.a, k.b) < k.r - TOUCH_TOL_M;
             if split_and_test(c, r, &mut angles, inside, &mut out) {
                 return vec![(0.0, TAU)];
@@ -496,6 +506,44 @@ pub(crate) fn angle_on(c: V2, p: V2) -> f64 {
 mod tests {
     use super::*;
     use crate::plan::world::Obstacle;
+
+    #[test]
+    fn a_polygon_vertex_whose_edge_bands_touch_its_bend_at_the_normals_keeps_its_outer_arc() {
+        // Given a triangle whose vertex at (258.7, 561.95) is a tip of a 50-vertex star (where
+        // the offset sides of both edge bands touch the vertex's bend exactly at the normals,
+        // a tangency rounding reports as no crossing), inflated by 0.5 m.
+        let (v, prev, next) = (
+            V2::new(258.71202325191655, 561.9522227103307),
+            V2::new(291.6485409138474, 582.4921783260803),
+            V2::new(263.35518395133687, 529.8951925239213),
+        );
+        let w = World::new(
+            crate::plan::world::Area {
+                north_min_m: 0.0,
+                north_max_m: 1000.0,
+                east_min_m: 0.0,
+                east_max_m: 1000.0,
+            },
+            vec![Obstacle::Polygon {
+                vertices_ne_m: vec![prev, v, next],
+            }],
+            crate::plan::world::Inflation::default(),
+        )
+        .expect("world");
+        let cs = CSpace::new(&w, 0.5);
+        let b = cs
+            .bends
+            .iter()
+            .find(|b| (b.c - v).norm() < 1e-9)
+            .expect("the vertex's bend");
+        // Then the arc facing away from the triangle is free, the one inside blocked.
+        let blocked = cs.blocked_intervals(b.c, b.r);
+        let away = angle_of(v - (prev + next) * 0.5);
+        let inward = angle_of((prev + next) * 0.5 - v);
+        let inside = |a: f64| blocked.iter().any(|&(lo, hi)| lo < a && a < hi);
+        assert!(!inside(away.rem_euclid(TAU)), "{blocked:?}");
+        assert!(inside(inward.rem_euclid(TAU)), "{blocked:?}");
+    }
 
     fn world(obstacles: Vec<Obstacle>) -> World {
         World::square_100_m(obstacles, 1.0)
