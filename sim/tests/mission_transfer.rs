@@ -257,3 +257,29 @@ fn a_speed_that_is_not_a_positive_number_is_refused() {
         assert!(err.to_string().contains("must be > 0"), "{err}");
     }
 }
+
+fn fence_count(n: u16) -> M {
+    M::MISSION_COUNT(c::MISSION_COUNT_DATA {
+        count: n,
+        target_system: 1,
+        target_component: 1,
+        mission_type: e(1),
+        opaque_id: 0,
+    })
+}
+
+#[test]
+fn a_geofence_above_the_planners_limit_is_refused_for_lack_of_space() {
+    // Given a vehicle, when a ground station announces a geofence of one item more than the
+    // planners' limit of circles and vertices, then the upload is refused with
+    // MAV_MISSION_NO_SPACE before any item is asked for; at the limit it starts.
+    let mut g = Gcs::new(Vec::new());
+    let limit = rcaapf_sim::vehicle::transfer::MAX_FENCE_ITEMS;
+    assert_eq!(limit as usize, rcaapf_mav::world::MAX_OBSTACLE_POINTS);
+    g.send(fence_count(limit + 1));
+    assert_eq!(g.acks(), vec![4], "MAV_MISSION_NO_SPACE");
+    assert!(g.requests().is_empty());
+    g.send(fence_count(limit));
+    assert!(g.acks().is_empty());
+    assert_eq!(g.requests(), vec![0]);
+}

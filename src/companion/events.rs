@@ -37,6 +37,14 @@ pub enum Event {
         phase: Phase,
         items: usize,
     },
+    /// The geofence holds more circles and polygon vertices than the planners take
+    /// ([`MAX_OBSTACLE_POINTS`](rcaapf_mav::world::MAX_OBSTACLE_POINTS)): a recovery will find
+    /// no plan around it.
+    FenceTooLarge {
+        phase: Phase,
+        limit: usize,
+        points: usize,
+    },
     /// The monitor started, with this many GBS sites.
     Monitoring {
         phase: Phase,
@@ -216,6 +224,7 @@ impl Event {
             Event::Connected { .. } => "connected",
             Event::MissionDownloaded { .. } => "mission_downloaded",
             Event::FenceDownloaded { .. } => "fence_downloaded",
+            Event::FenceTooLarge { .. } => "fence_too_large",
             Event::Monitoring { .. } => "monitoring",
             Event::Suspect { .. } => "suspect",
             Event::GpsGap { .. } => "gps_gap",
@@ -250,6 +259,7 @@ impl Event {
             Event::Connected { phase }
             | Event::MissionDownloaded { phase, .. }
             | Event::FenceDownloaded { phase, .. }
+            | Event::FenceTooLarge { phase, .. }
             | Event::Monitoring { phase, .. }
             | Event::Suspect { phase, .. }
             | Event::GpsGap { phase, .. }

@@ -120,6 +120,19 @@ impl Companion {
                     phase: self.phase,
                     items: items.len(),
                 });
+                // One item per circle or polygon vertex (the return point aside).
+                let points = items
+                    .iter()
+                    .filter(|it| matches!(it.command as u32, 5001..=5004))
+                    .count();
+                let limit = crate::plan::world::MAX_OBSTACLE_POINTS;
+                if points > limit {
+                    self.emit(Event::FenceTooLarge {
+                        phase: self.phase,
+                        limit,
+                        points,
+                    });
+                }
                 self.fence = Some(items);
             }
         }

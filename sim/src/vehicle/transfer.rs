@@ -25,7 +25,7 @@ use crate::runner::Simulation;
 use crate::time::SimTime;
 use rcaapf_mav::codec::Frame;
 use rcaapf_mav::geo::units;
-use rcaapf_mav::world::Obstacle;
+use rcaapf_mav::world::{Obstacle, MAX_OBSTACLE_POINTS};
 
 pub const MISSION_ACCEPTED: u32 = 0;
 pub const MISSION_ERROR: u32 = 1;
@@ -42,6 +42,9 @@ pub const MISSION_OPERATION_CANCELLED: u32 = 15;
 
 /// Longest list accepted per type.
 pub const MAX_ITEMS: u16 = 2000;
+/// Longest geofence accepted: one item per circle or polygon vertex, at most the planners'
+/// [`MAX_OBSTACLE_POINTS`] (a companion plans around every zone of the fence it downloads).
+pub const MAX_FENCE_ITEMS: u16 = MAX_OBSTACLE_POINTS as u16;
 /// An upload's item is asked for again after this long without it (µs of wall-clock time).
 pub const RETRY_US: u64 = 250_000;
 /// An upload is abandoned after this long without progress (µs of wall-clock time).
@@ -503,7 +506,7 @@ impl MissionStores {
                     }
                     return;
                 }
-                if d.count > MAX_ITEMS {
+                if d.count > MAX_ITEMS || (t == 1 && d.count > MAX_FENCE_ITEMS) {
                     self.send_ack(link, f, t, MISSION_NO_SPACE, out);
                     return;
                 }

@@ -126,6 +126,11 @@ fn samples() -> Vec<Event> {
             from_s: 60.0,
             to_s: 1.5,
         },
+        Event::FenceTooLarge {
+            phase: Phase::Syncing,
+            limit: 1_000,
+            points: 1_001,
+        },
     ]
 }
 
@@ -161,12 +166,13 @@ fn kind_index(e: &Event) -> usize {
         Event::Failed { .. } => 25,
         Event::ClockJump { .. } => 26,
         Event::VehicleRebooted { .. } => 27,
+        Event::FenceTooLarge { .. } => 28,
     }
 }
 
 #[test]
 fn every_event_round_trips_through_json() {
-    let mut seen = [false; 28];
+    let mut seen = [false; 29];
     for (i, event) in samples().into_iter().enumerate() {
         seen[kind_index(&event)] = true;
         let line = TimedEvent {

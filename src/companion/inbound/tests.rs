@@ -190,3 +190,38 @@ fn requests_go_to_the_configured_autopilot() {
     assert!(targets.contains(&(2, 1)), "{targets:?}");
     assert!(!targets.contains(&(1, 1)), "{targets:?}");
 }
+
+fn fence_items(n: usize) -> Vec<c::MISSION_ITEM_INT_DATA> {
+    (0..n)
+        .map(|i| c::MISSION_ITEM_INT_DATA {
+            seq: i as u16,
+            command: c::MavCmd::MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION,
+            param1: 5.0,
+            x: 473_977_000 + i as i32 * 1_000,
+            y: 85_456_000,
+            ..Default::default()
+        })
+        .collect()
+}
+
+#[test]
+fn a_fence_above_the_planners_limit_is_reported_on_download() {
+    // Given a companion, when it downloads a fence of 1,001 exclusion circles, then it
+    // reports the fence too large for the planners (limit 1,000); 1,000 pass quietly.
+    let mut comp = Companion::new(CompanionConfig::default());
+    comp.on_download(1, fence_items(1_001));
+    let too_large: Vec<(usize, usize)> = comp
+        .drain_events()
+        .into_iter()
+        .filter_map(|e| match e.event {
+            Event::FenceTooLarge { limit, points, .. } => Some((limit, points)),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(too_large, vec![(1_000, 1_001)]);
+    comp.on_download(1, fence_items(1_000));
+    assert!(comp
+        .drain_events()
+        .iter()
+        .all(|e| !matches!(e.event, Event::FenceTooLarge { .. })));
+}
