@@ -3,7 +3,8 @@
 //! a valid request right after it is answered. Writes the kinds tried to
 //! target/reliability/garbage_kinds.json (docs/reliability.md).
 
-use std::path::Path;
+mod common;
+
 
 use mavlink::dialects::common::{self as c, MavMessage as M};
 use mavlink::Message;
@@ -114,16 +115,13 @@ fn each_kind_of_malformed_datagram_is_dropped_counted_and_the_next_request_answe
         companion.poll_transmit().is_some(),
         "the companion stopped sending"
     );
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/reliability");
-    std::fs::create_dir_all(&dir).unwrap();
-    let names: Vec<String> = tried.iter().map(|k| format!("\"{k}\"")).collect();
-    std::fs::write(
-        dir.join("garbage_kinds.json"),
-        format!(
-            r#"{{"figure":"garbage_kinds","value":{},"kinds":[{}],"test":"tests/garbage_kinds.rs::each_kind_of_malformed_datagram_is_dropped_counted_and_the_next_request_answered"}}"#,
-            tried.len(),
-            names.join(",")
-        ),
-    )
-    .unwrap();
+    common::write_reliability(
+        "garbage_kinds",
+        &serde_json::json!({
+            "figure": "garbage_kinds",
+            "value": tried.len(),
+            "kinds": tried,
+            "test": "tests/garbage_kinds.rs::each_kind_of_malformed_datagram_is_dropped_counted_and_the_next_request_answered",
+        }),
+    );
 }

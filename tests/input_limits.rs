@@ -49,15 +49,13 @@ fn world_json(circles: usize, polygons: &[usize]) -> String {
 /// Records in target/reliability/ that the size limit `name` was tried (docs/reliability.md sums
 /// them).
 fn record_limit(name: &str, test: &str) {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/reliability");
-    std::fs::create_dir_all(&dir).unwrap();
-    std::fs::write(
-        dir.join(format!("size_limit_{name}.json")),
-        format!(
-            r#"{{"figure":"size_limits","value":1,"limit":"{name}","test":"tests/input_limits.rs::{test}"}}"#
-        ),
-    )
-    .unwrap();
+    common::write_reliability(
+        &format!("size_limit_{name}"),
+        &serde_json::json!({
+            "figure": "size_limits", "value": 1, "limit": name,
+            "test": format!("tests/input_limits.rs::{test}"),
+        }),
+    );
 }
 
 fn validate(text: &str) -> Result<(), String> {
@@ -240,29 +238,24 @@ fn every_numeric_flag_outside_its_range_is_refused_naming_it() {
             tried += 1;
         }
     }
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/reliability");
-    std::fs::create_dir_all(&dir).unwrap();
-    std::fs::write(
-        dir.join("bad_flags.json"),
-        format!(
-            r#"{{"figure":"bad_flag_values","value":{tried},"flags":{},"test":"tests/input_limits.rs::every_numeric_flag_outside_its_range_is_refused_naming_it"}}"#,
-            cases.len()
-        ),
-    )
-    .unwrap();
+    common::write_reliability(
+        "bad_flags",
+        &serde_json::json!({
+            "figure": "bad_flag_values", "value": tried, "flags": cases.len(),
+            "test": "tests/input_limits.rs::every_numeric_flag_outside_its_range_is_refused_naming_it",
+        }),
+    );
 }
 
 /// Records in target/reliability/ how many bad file values `test` tried.
 fn record_bad_values(name: &str, n: usize, test: &str) {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/reliability");
-    std::fs::create_dir_all(&dir).unwrap();
-    std::fs::write(
-        dir.join(format!("bad_values_{name}.json")),
-        format!(
-            r#"{{"figure":"bad_file_values","value":{n},"test":"tests/input_limits.rs::{test}"}}"#
-        ),
-    )
-    .unwrap();
+    common::write_reliability(
+        &format!("bad_values_{name}"),
+        &serde_json::json!({
+            "figure": "bad_file_values", "value": n,
+            "test": format!("tests/input_limits.rs::{test}"),
+        }),
+    );
 }
 
 #[test]

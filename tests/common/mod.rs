@@ -123,10 +123,18 @@ pub fn record_reliability(
     text: &str,
     test: &str,
 ) {
+    write_reliability(
+        file,
+        &serde_json::json!({
+            "figure": figure, "value": value, "unit": unit, "text": text, "test": test,
+        }),
+    );
+}
+
+/// Writes `target/reliability/FILE.json` (a figure of docs/reliability.md with fields of its
+/// own: `figure`, `value`, `test` and any others tools/reliability.py reads).
+pub fn write_reliability(file: &str, v: &serde_json::Value) {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/reliability");
     std::fs::create_dir_all(&dir).expect("target/reliability");
-    let v = serde_json::json!({
-        "figure": figure, "value": value, "unit": unit, "text": text, "test": test,
-    });
     std::fs::write(dir.join(format!("{file}.json")), v.to_string()).expect("result file");
 }
