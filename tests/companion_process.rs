@@ -8,56 +8,12 @@ mod common;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
-use common::process::{free_udp_port, Proc};
+use common::process::{free_udp_port, gcs_heartbeat, EventLog, Proc};
 use common::scratch_dir;
 
 use mavlink::dialects::common as c;
 use rcaapf::fly::ScriptedGcs;
 use rcaapf_sim::runner::Simulation;
-
-/// The companion's events seen so far, parsed.
-#[derive(Default)]
-struct Events {
-    all: Vec<serde_json::Value>,
-}
-
-impl Events {
-    /// Reads what `p` has printed, without waiting.
-    fn drain(&mut self, p: &Proc) {
-        while let Ok(line) = p.lines.try_recv() {
-            let v: serde_json::Value = serde_json::from_str(&line)
-                .unwrap_or_else(|e| panic!("{}: not a JSON line ({e}): {line:?}", p.name));
-            self.all.push(v);
-        }
-    }
-    fn names(&self) -> Vec<String> {
-        self.all
-            .iter()
-            .map(|v| v["event"].as_str().unwrap_or("?").to_string())
-            .collect()
-    }
-    fn get(&self, name: &str) -> Option<&serde_json::Value> {
-        self.all.iter().find(|v| v["event"] == name)
-    }
-    fn has_all(&self, names: &[&str]) -> bool {
-        names.iter().all(|n| self.get(n).is_some())
-    }
-}
-
-/// A ground station's HEARTBEAT (system 255, component 190): a valid frame makes its sender
-/// a peer of the vehicle's `udpin` link (garbage does not).
-fn gcs_heartbeat() -> Vec<u8> {
-    rcaapf_mav::codec::encode_v2(
-        &c::MavMessage::HEARTBEAT(c::HEARTBEAT_DATA {
-            mavtype: c::MavType::MAV_TYPE_GCS,
-            ..Default::default()
-        })
-        .into(),
-        255,
-        190,
-        0,
-    )
-}
 
 const SYNC_EVENTS: [&str; 4] = [
     "connected",
@@ -102,7 +58,7 @@ fn companion_process_syncs_with_the_sim_process() {
         ],
     );
     let deadline = Instant::now() + Duration::from_secs(30);
-    let mut ev = Events::default();
+    let mut ev = EventLog::default();
     while !ev.has_all(&SYNC_EVENTS) && Instant::now() < deadline {
         std::thread::sleep(Duration::from_millis(50));
         ev.drain(&comp);
@@ -190,14 +146,14 @@ fn companion_udpin_replies_to_the_vehicle_and_survives_garbage() {
     let mut last_poke = Instant::now() - Duration::from_secs(1);
     let mut last_garbage = Instant::now();
     let deadline = Instant::now() + Duration::from_secs(30);
-    let mut ev = Events::default();
+    let mut ev = EventLog::default();
     let mut monitoring_at: Option<Instant> = None;
     let spoofed = |m: c::MavMessage| rcaapf_mav::codec::encode_v2(&m.into(), 1, 1, 0);
     while Instant::now() < deadline {
         // Until the vehicle talks, poke it: serve learns a peer from a valid frame.
         if to_companion == 0 && last_poke.elapsed() > Duration::from_millis(200) {
             last_poke = Instant::now();
-            let _ = relay.send_to(&gcs_heartbeat(), vehicle);
+            let _ = relay.send_to(&gcs_heartbeat(255, 0), vehicle);
         }
         if let Ok((n, from)) = relay.recv_from(&mut buf) {
             if from == vehicle {
@@ -344,11 +300,11 @@ fn companion_process_recovers_from_an_offset_over_udp() {
         "mission_resumed",
     ];
     let deadline = Instant::now() + Duration::from_secs(60);
-    let mut ev = Events::default();
+    let mut ev = EventLog::default();
     while Instant::now() < deadline && !ev.has_all(&wanted) {
         if !heard && last_poke.elapsed() > Duration::from_millis(200) {
             last_poke = Instant::now();
-            let _ = sock.send_to(&gcs_heartbeat(), gcs_link);
+            let _ = sock.send_to(&gcs_heartbeat(255, 0), gcs_link);
         }
         // A bounded burst per turn, so the deadline is checked even under a steady stream.
         for _ in 0..256 {
@@ -400,7 +356,7 @@ fn companion_process_recovers_from_an_offset_over_udp() {
         "companion (restarted)",
         &["companion", "--connect", &format!("udpout:{vehicle}")],
     );
-    let mut ev = Events::default();
+    let mut ev = EventLog::default();
     let deadline = Instant::now() + Duration::from_secs(30);
     while Instant::now() < deadline && !ev.has_all(&["rejoined", "fence_downloaded"]) {
         // A bounded burst per turn, so the deadline is checked even under a steady stream.

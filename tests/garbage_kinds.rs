@@ -5,7 +5,6 @@
 
 mod common;
 
-
 use mavlink::dialects::common::{self as c, MavMessage as M};
 use mavlink::Message;
 use rcaapf::companion::{Companion, CompanionConfig};

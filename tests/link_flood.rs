@@ -10,7 +10,7 @@ mod common;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
-use common::process::{free_udp_port, Proc};
+use common::process::{free_udp_port, gcs_heartbeat, Proc};
 
 use mavlink::dialects::common::{self as c, MavMessage as M};
 use rcaapf::fly::{mission_goal, ScriptedGcs};
@@ -24,18 +24,6 @@ const SPEED: f64 = 4.0;
 const QUIET: (f64, f64) = (3.0, 8.0);
 const FLOOD: (f64, f64) = (8.5, 13.5);
 const AMPLIFY: (f64, f64) = (14.5, 19.5);
-
-fn heartbeat(sys: u8, seq: u8) -> Vec<u8> {
-    codec::encode_v2(
-        &AnyMessage::from(M::HEARTBEAT(c::HEARTBEAT_DATA {
-            mavtype: c::MavType::MAV_TYPE_GCS,
-            ..Default::default()
-        })),
-        sys,
-        190,
-        seq,
-    )
-}
 
 /// One datagram of PARAM_REQUEST_LIST frames, as large as UDP takes.
 fn amplifier_datagram() -> Vec<u8> {
@@ -104,7 +92,7 @@ fn a_flooded_udpin_link_keeps_the_ground_stations_telemetry_and_mission() {
     while Instant::now() < deadline && !gcs.finished() {
         if last_hb.elapsed() >= Duration::from_millis(250) {
             last_hb = Instant::now();
-            let _ = sock.send_to(&heartbeat(255, hb_seq), link);
+            let _ = sock.send_to(&gcs_heartbeat(255, hb_seq), link);
             hb_seq = hb_seq.wrapping_add(1);
         }
         let t = heard_at.map_or(-1.0, |h| h.elapsed().as_secs_f64());
@@ -114,7 +102,7 @@ fn a_flooded_udpin_link_keeps_the_ground_stations_telemetry_and_mission() {
             while flood_sent < due {
                 let k = (flood_sent % 40) as usize;
                 let bytes = if (flood_sent / 40) % 2 == 0 {
-                    heartbeat(100 + k as u8, flood_sent as u8)
+                    gcs_heartbeat(100 + k as u8, flood_sent as u8)
                 } else {
                     (0..64).map(|i| (i * 37 + k) as u8).collect()
                 };

@@ -10,7 +10,7 @@ use std::net::{SocketAddr, UdpSocket};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use common::process::{free_udp_port, Proc};
+use common::process::{free_udp_port, gcs_heartbeat, EventLog, Proc};
 use common::scratch_dir;
 
 use mavlink::dialects::common::{self as c, MavMessage as M};
@@ -35,16 +35,6 @@ fn signer(passphrase: &str) -> Signing {
 
 fn frame(m: M, seq: u8) -> Vec<u8> {
     codec::encode_v2(&AnyMessage::from(m), 255, 190, seq)
-}
-
-fn gcs_heartbeat(seq: u8) -> Vec<u8> {
-    frame(
-        M::HEARTBEAT(c::HEARTBEAT_DATA {
-            mavtype: c::MavType::MAV_TYPE_GCS,
-            ..Default::default()
-        }),
-        seq,
-    )
 }
 
 /// MAV_CMD_REQUEST_MESSAGE for AUTOPILOT_VERSION: harmless, and answered with a COMMAND_ACK
@@ -127,7 +117,7 @@ fn signed_sim_refuses_unsigned_replayed_and_wrong_key_commands() {
     let deadline = Instant::now() + Duration::from_secs(3);
     let mut heard = 0;
     while Instant::now() < deadline && heard == 0 {
-        let _ = sock.send_to(&gcs_heartbeat(0), vehicle);
+        let _ = sock.send_to(&gcs_heartbeat(255, 0), vehicle);
         heard = listen(&sock, &mut checker, Duration::from_millis(200)).1;
     }
     assert_eq!(heard, 0, "an unsigned sender became a peer");
@@ -135,7 +125,7 @@ fn signed_sim_refuses_unsigned_replayed_and_wrong_key_commands() {
     let deadline = Instant::now() + Duration::from_secs(10);
     let mut seq = 1u8;
     while Instant::now() < deadline && heard == 0 {
-        let mut hb = gcs_heartbeat(seq);
+        let mut hb = gcs_heartbeat(255, seq);
         good.sign(&mut hb);
         seq += 1;
         let _ = sock.send_to(&hb, vehicle);
@@ -244,17 +234,14 @@ fn companion_events(sim_key: &str, comp_key: &str, wait: Duration) -> Vec<String
         ],
     );
     let deadline = Instant::now() + wait;
-    let mut names = Vec::new();
-    while Instant::now() < deadline && !names.iter().any(|n| n == "monitoring") {
+    let mut ev = EventLog::default();
+    while Instant::now() < deadline && ev.get("monitoring").is_none() {
         std::thread::sleep(Duration::from_millis(50));
-        while let Ok(line) = comp.lines.try_recv() {
-            let v: serde_json::Value = serde_json::from_str(&line).expect("JSON line");
-            names.push(v["event"].as_str().unwrap_or("?").to_string());
-        }
+        ev.drain(&comp);
         assert!(sim.running(), "sim exited: {}", sim.stderr());
         assert!(comp.running(), "companion exited: {}", comp.stderr());
     }
-    names
+    ev.names()
 }
 
 #[test]

@@ -88,3 +88,50 @@ pub fn free_udp_port() -> u16 {
         .expect("an ephemeral port")
         .port()
 }
+
+/// A ground station's HEARTBEAT from system `sys`, component 190 (a valid frame makes its
+/// sender a peer of a `udpin` link; garbage does not).
+pub fn gcs_heartbeat(sys: u8, seq: u8) -> Vec<u8> {
+    use mavlink::dialects::common as c;
+    rcaapf_mav::codec::encode_v2(
+        &rcaapf_mav::codec::AnyMessage::from(c::MavMessage::HEARTBEAT(c::HEARTBEAT_DATA {
+            mavtype: c::MavType::MAV_TYPE_GCS,
+            ..Default::default()
+        })),
+        sys,
+        190,
+        seq,
+    )
+}
+
+/// The event log a companion process prints (one JSON object per line), parsed as it comes.
+#[derive(Default)]
+pub struct EventLog {
+    pub all: Vec<serde_json::Value>,
+}
+
+impl EventLog {
+    /// Reads what `p` has printed, without waiting; a line that is not JSON fails the test.
+    pub fn drain(&mut self, p: &Proc) {
+        while let Ok(line) = p.lines.try_recv() {
+            let v: serde_json::Value = serde_json::from_str(&line)
+                .unwrap_or_else(|e| panic!("{}: not a JSON line ({e}): {line:?}", p.name));
+            self.all.push(v);
+        }
+    }
+    /// The events' names, in order.
+    pub fn names(&self) -> Vec<String> {
+        self.all
+            .iter()
+            .map(|v| v["event"].as_str().unwrap_or("?").to_string())
+            .collect()
+    }
+    /// The first event called `name`.
+    pub fn get(&self, name: &str) -> Option<&serde_json::Value> {
+        self.all.iter().find(|v| v["event"] == name)
+    }
+    /// Whether every one of `names` has come.
+    pub fn has_all(&self, names: &[&str]) -> bool {
+        names.iter().all(|n| self.get(n).is_some())
+    }
+}
