@@ -7,6 +7,7 @@
 
 mod forked;
 pub mod link;
+mod restart;
 
 use mavlink::dialects::common::MavMessage as M;
 use nalgebra::Vector2;
@@ -443,6 +444,8 @@ pub struct Flight {
     seed: u64,
     links: Option<Box<Links>>,
     signing: Option<Box<FlySigning>>,
+    /// The companion's checkpoint ([`Flight::with_checkpoints`]).
+    checkpoints: Option<Box<restart::CheckpointStore>>,
 }
 
 /// The four directions of the impaired links and a delivery buffer.
@@ -511,6 +514,7 @@ impl Flight {
             seed,
             links: None,
             signing: None,
+            checkpoints: None,
         })
     }
 
@@ -552,14 +556,22 @@ impl Flight {
     }
 
     /// Starts a fresh companion (nothing of the stopped one kept but its event log, which the
-    /// new one's events follow).
+    /// new one's events follow, and, [`Flight::with_checkpoints`], its last checkpoint).
     pub fn start_companion(&mut self) {
         let cfg = CompanionConfig {
             recovery: self.recovery,
             ..self.comp_cfg.clone()
         };
         self.comp = Companion::new(cfg);
+        if let Some(cp) = self.checkpoints.as_ref().and_then(|c| c.read()) {
+            self.comp.resume_from(cp);
+        }
         self.comp_down = false;
+    }
+
+    /// The companion (the running instance, or the stopped one while it is down).
+    pub fn companion(&self) -> &Companion {
+        &self.comp
     }
 
     /// The simulated time (s).
@@ -743,6 +755,9 @@ impl Flight {
             }
         }
         let now_us = sim.time().0;
+        if let Some(c) = self.checkpoints.as_deref_mut().filter(|_| comp_up) {
+            c.maybe_write(comp, now_us);
+        }
         if let Some(s) = self.est_csv.as_mut().filter(|_| now_us >= self.next_est_us) {
             self.next_est_us = now_us + self.est_period_us;
             estimate_row(s, sim, comp);

@@ -175,6 +175,8 @@ pub enum Event {
         from_s: f64,
         to_s: f64,
     },
+    /// A previous instance's checkpoint not used at the rejoin, and why.
+    CheckpointRefused { phase: Phase, reason: String },
 }
 
 /// An alarm's fields in [`Event::FaultDetected`] and [`Event::Alarm`].
@@ -241,6 +243,7 @@ impl Event {
             Event::Failed { .. } => "failed",
             Event::ClockJump { .. } => "clock_jump",
             Event::VehicleRebooted { .. } => "vehicle_rebooted",
+            Event::CheckpointRefused { .. } => "checkpoint_refused",
         }
     }
 
@@ -274,7 +277,8 @@ impl Event {
             | Event::DownloadFailed { phase, .. }
             | Event::Failed { phase, .. }
             | Event::ClockJump { phase, .. }
-            | Event::VehicleRebooted { phase, .. } => *phase,
+            | Event::VehicleRebooted { phase, .. }
+            | Event::CheckpointRefused { phase, .. } => *phase,
         }
     }
 

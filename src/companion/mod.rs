@@ -25,6 +25,7 @@
 //! Every transition goes out as STATUSTEXT with the prefix [`STATUS_PREFIX`] and into the
 //! event log ([`Companion::drain_events`]).
 
+mod checkpoint;
 pub mod config;
 mod config_monitor;
 mod events;
@@ -34,6 +35,7 @@ mod phase;
 mod recovery;
 mod settings;
 
+pub use checkpoint::{Checkpoint, CHECKPOINT_MAX_AGE_US};
 pub use events::{AlarmFields, Event, NavSource, TimedEvent};
 pub use phase::Phase;
 pub use settings::CompanionConfig;
@@ -205,6 +207,8 @@ pub struct Companion {
     first_stamp_us: u64,
     /// The epoch of the latest RSS reading taken (sim µs).
     last_rss_us: Option<u64>,
+    /// A previous instance's checkpoint, for the rejoin ([`Companion::resume_from`]).
+    resume: Option<Box<Checkpoint>>,
 }
 
 impl Companion {
@@ -277,6 +281,7 @@ impl Companion {
             lossy_until_us: None,
             first_stamp_us: 0,
             last_rss_us: None,
+            resume: None,
         }
     }
 

@@ -454,7 +454,22 @@ impl Companion {
     pub(super) fn rejoin(&mut self, now: u64) {
         let fresh = self
             .vehicle_pos_us
-            .is_some_and(|t| now.saturating_sub(t) <= VEHICLE_POS_FRESH_US);
+            .is_some_and(|t| now.saturating_sub(t) <= VEHICLE_POS_FRESH_US)
+            && self.vehicle_pos_ned.is_some();
+        if let Some(cp) = self.resume.take() {
+            match self.checkpoint_fits(&cp) {
+                Ok(f) => {
+                    let (sigma_m, held) = self.rejoin_from_checkpoint(&cp, f, fresh);
+                    let position = if fresh { "checkpoint_vehicle" } else { "checkpoint" };
+                    self.finish_rejoin(now, position, sigma_m, held);
+                    return;
+                }
+                Err(reason) => self.emit(Event::CheckpointRefused {
+                    phase: self.phase,
+                    reason,
+                }),
+            }
+        }
         let (pos, sigma_m, vel, position) = match (fresh, self.vehicle_pos_ned) {
             (true, Some(p)) => {
                 let vel = self
@@ -488,11 +503,16 @@ impl Companion {
         let mut f = NavFilter::new(params, self.gbs_list(), init);
         self.apply_vehicle_drag(&mut f);
         self.nav = Some(Nav::Filter(Box::new(f)));
-        self.rejoined = true;
-        self.next_odom_us = now;
         // A vehicle that still has its position flies on with its mission (the previous
         // instance's plan); one that lost it (descending level) is held, and planned for.
-        let held = position == "rss";
+        self.finish_rejoin(now, position, sigma_m, position == "rss");
+    }
+
+    /// The rejoin's phase, event and first step, navigation set: `held` starts the
+    /// recovery's flight again from the hold, else the vehicle flies on with its mission.
+    fn finish_rejoin(&mut self, now: u64, position: &str, sigma_m: f64, held: bool) {
+        self.rejoined = true;
+        self.next_odom_us = now;
         self.set_phase(if held {
             Phase::Recovering
         } else {

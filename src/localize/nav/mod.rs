@@ -55,6 +55,7 @@ mod imu;
 mod params;
 mod rewind;
 mod rss;
+mod snapshot;
 mod state;
 mod update;
 
@@ -72,6 +73,7 @@ pub use gps::GpsFix;
 pub use imu::ImuInput;
 pub use params::{DragParams, InsParams, LosMixture, NavParams};
 pub use rewind::{NavInput, Rewindable};
+pub use snapshot::{NavSnapshot, SnapshotError};
 pub use state::NavInit;
 pub use update::{Innovation, ScalarInnovation};
 
