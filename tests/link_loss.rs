@@ -116,6 +116,9 @@ fn restart(
     let mut f = Flight::new(cfg, CompanionConfig::default(), 10.0, 0.0, false)
         .expect("config")
         .with_link(&lossy(loss));
+    if std::env::var("CKPT").is_ok() {
+        f = f.with_checkpoints();
+    }
     let mut resumed_s = None;
     while resumed_s.is_none_or(|t| f.time_s() < t + after_s) {
         assert!(
@@ -131,9 +134,13 @@ fn restart(
             resumed_s = Some(f.time_s());
         }
     }
+    let mut twin = std::env::var("TRACE").is_ok().then(|| f.clone());
     f.kill_companion();
     let killed_s = f.time_s();
     let mut ended = false;
+    if std::env::var("TRACE").is_ok() {
+        trace(&f, killed_s);
+    }
     while f.time_s() < killed_s + gap_s {
         if f.step() {
             ended = true;
@@ -147,10 +154,52 @@ fn restart(
     let restart_s = f.time_s();
     let first_new = f.events().len();
     f.start_companion();
-    while !ended && !f.step() {}
+    let show = std::env::var("TRACE").is_ok();
+    let mut next_trace_s = restart_s;
+    while !ended && !f.step() {
+        if let Some(t) = twin.as_mut() {
+            while t.time_s() < f.time_s() && !t.step() {}
+        }
+        if show && f.time_s() >= next_trace_s {
+            next_trace_s += if f.time_s() - restart_s < 4.0 { 0.25 } else { 2.0 };
+            trace(&f, restart_s);
+            if let Some(t) = twin.as_ref() {
+                trace(t, restart_s);
+            }
+        }
+    }
+    if let Some(mut t) = twin {
+        while !t.step() {}
+        let (r, _) = t.finish();
+        eprintln!("twin (not killed): {} m from the goal, {}", r.final_distance_to_goal_m, r.summary.outcome);
+    }
     let ev = f.events()[first_new..].to_vec();
     let (report, _) = f.finish();
     (restart_s, ev, collided || ended, report)
+}
+
+fn trace(f: &Flight, t0: f64) {
+    let t = f.sim().truth().pos_ned_m;
+    let ap = f.sim().autopilot();
+    let e = ap.estimate();
+    let c = f.companion().estimate();
+    let tv = f.sim().truth().vel_ned_m_s;
+    let w = f.sim().wind_ned_m_s();
+    let ba = f.companion().nav_filter().map(|n| {
+        let v = n.vel_ned_m_s() - tv;
+        let wind = n.drag_k_and_wind().map(|(_, x)| x - w).unwrap_or_default();
+        let att = n.attitude().map(|q| {
+            let e = q * f.sim().truth().q_nb.inverse();
+            e.scaled_axis() * 57.3
+        }).unwrap_or_default();
+        nalgebra::Vector6::new(v.x, v.y, wind.x, wind.y, att.x, att.y)
+    });
+    eprintln!(
+        "T {:.2} truth {:.1} {:.1} {:.1} ap-err {:.1} {:.1} valid {} mode {:?} comp-err {:?} ba {:?}",
+        f.time_s() - t0, t.x, t.y, t.z, e.pos_ned_m.x - t.x, e.pos_ned_m.y - t.y, e.hpos_valid,
+        ap.mode(), c.map(|(p, s)| format!("{:.1} {:.1} sd {:.1}", p.x - t.x, p.y - t.y, s)),
+        ba.map(|b| format!("verr {:.2} {:.2} werr {:.2} {:.2} atterr {:.2} {:.2}", b[0], b[1], b[2], b[3], b[4], b[5]))
+    );
 }
 
 fn check_restart(fault_name: &str, loss: f64, gap_s: f64) {
@@ -163,7 +212,8 @@ fn check_restart(fault_name: &str, loss: f64, gap_s: f64) {
         },
         _ => GpsFault::Dropout { onset_s: 30.0 },
     };
-    let (t0, ev, gap_ended, report) = restart(fault, loss, 1.0, gap_s);
+    let after_s: f64 = std::env::var("AFTER").ok().and_then(|v| v.parse().ok()).unwrap_or(1.0);
+    let (t0, ev, gap_ended, report) = restart(fault, loss, after_s, gap_s);
     let n = names(&ev);
     if std::env::var("SHOW").is_ok() {
         for e in &ev {

@@ -177,6 +177,9 @@ pub enum Event {
     },
     /// A previous instance's checkpoint not used at the rejoin, and why.
     CheckpointRefused { phase: Phase, reason: String },
+    /// A vehicle timestamp past any plausible boot time (`MAX_BOOT_US`): refused, the first
+    /// of a run reported.
+    BadClock { phase: Phase, t_s: f64 },
 }
 
 /// An alarm's fields in [`Event::FaultDetected`] and [`Event::Alarm`].
@@ -244,6 +247,7 @@ impl Event {
             Event::ClockJump { .. } => "clock_jump",
             Event::VehicleRebooted { .. } => "vehicle_rebooted",
             Event::CheckpointRefused { .. } => "checkpoint_refused",
+            Event::BadClock { .. } => "bad_clock",
         }
     }
 
@@ -278,7 +282,8 @@ impl Event {
             | Event::Failed { phase, .. }
             | Event::ClockJump { phase, .. }
             | Event::VehicleRebooted { phase, .. }
-            | Event::CheckpointRefused { phase, .. } => *phase,
+            | Event::CheckpointRefused { phase, .. }
+            | Event::BadClock { phase, .. } => *phase,
         }
     }
 

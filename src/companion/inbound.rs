@@ -13,6 +13,7 @@ use super::link::{PendingCommand, Progress};
 use super::phase::{Phase, Step};
 use super::{
     drag_k_per_m, Companion, Nav, BCOEF_PARAM, CLOCK_BACK_TOLERANCE_US, CLOCK_RESYNC_COUNT,
+    MAX_BOOT_US,
     LOSSY_LINK_HOLD_US, MCOEF_PARAM, READMIT_RESET_S, RSS_HOLD_US,
 };
 use crate::detect::monitor::GpsMonitor;
@@ -82,9 +83,23 @@ impl Companion {
     /// own timeline between them (a vehicle that was silent for a while). A timeline behind the
     /// clock kept to in the same way is a new boot of the autopilot: reported
     /// (`vehicle_rebooted`), the clock re-based on it and the vehicle synced again from scratch
-    /// ([`Companion::on_reboot`]). The first timestamp sets the clock. Returns whether
+    /// ([`Companion::on_reboot`]). The first timestamp sets the clock. A timestamp over
+    /// [`MAX_BOOT_US`] is none of these: refused, counted, and reported (`bad_clock`) at the
+    /// first of a run. Returns whether
     /// `t_us` is on the clock's timeline (a message stamped off it is not used).
     fn advance_time(&mut self, t_us: u64) -> bool {
+        if t_us > MAX_BOOT_US {
+            self.bad_clock_stamps += 1;
+            if !self.in_bad_clock {
+                self.in_bad_clock = true;
+                self.emit(Event::BadClock {
+                    phase: self.phase,
+                    t_s: t_us as f64 * 1e-6,
+                });
+            }
+            return false;
+        }
+        self.in_bad_clock = false;
         if !self.clock_set {
             self.clock_set = true;
             self.now_us = t_us;

@@ -72,6 +72,10 @@ const RSS_HOLD_US: u64 = 100_000;
 /// A vehicle timestamp up to this far behind the clock is on its timeline (the streams
 /// interleave, and SYSTEM_TIME carries milliseconds).
 const CLOCK_BACK_TOLERANCE_US: u64 = 1_000_000;
+/// The latest plausible vehicle timestamp (µs since boot): 10 years (PX4's `hrt_absolute_time`
+/// counts from the boot). A later one is a bad clock (corrupt or hostile), refused and counted
+/// ([`Companion::bad_clock_stamps`]), whether it would be the first or a new timeline.
+pub const MAX_BOOT_US: u64 = 10 * 365 * 86_400 * 1_000_000;
 /// Timestamps in a row on a timeline ahead of the clock before the clock adopts it (with the
 /// IMU stream at 100 Hz, a fifth of a second of the vehicle's own stream).
 const CLOCK_RESYNC_COUNT: u32 = 20;
@@ -209,6 +213,10 @@ pub struct Companion {
     last_rss_us: Option<u64>,
     /// A previous instance's checkpoint, for the rejoin ([`Companion::resume_from`]).
     resume: Option<Box<Checkpoint>>,
+    /// Vehicle timestamps refused as a bad clock (over [`MAX_BOOT_US`]), and whether the
+    /// latest one was.
+    bad_clock_stamps: u64,
+    in_bad_clock: bool,
 }
 
 impl Companion {
@@ -282,7 +290,14 @@ impl Companion {
             first_stamp_us: 0,
             last_rss_us: None,
             resume: None,
+            bad_clock_stamps: 0,
+            in_bad_clock: false,
         }
+    }
+
+    /// Vehicle timestamps refused as a bad clock: later than [`MAX_BOOT_US`].
+    pub fn bad_clock_stamps(&self) -> u64 {
+        self.bad_clock_stamps
     }
 
     pub fn phase(&self) -> Phase {
