@@ -72,6 +72,12 @@ pub struct CompanionArgs {
     /// verify is pinned.
     #[arg(long, value_name = "FILE")]
     pub signing_key: Option<PathBuf>,
+    /// Keep the navigation checkpoint in FILE: written atomically each second of the
+    /// vehicle's clock while recovering, read at start; a companion started again resumes
+    /// from it if it matches the vehicle (same home and boot, at most 60 s old, a recovery
+    /// under way). Off by default.
+    #[arg(long, value_name = "FILE")]
+    pub state_file: Option<PathBuf>,
 }
 
 /// Where the companion's link goes.
@@ -259,9 +265,53 @@ pub fn run(args: CompanionArgs) -> anyhow::Result<ExitCode> {
         .enable_all()
         .build()
         .context("tokio runtime")?;
-    match rt.block_on(drive(connect, &args.connect, cfg, events_file, signing)) {
+    let state = match &args.state_file {
+        // A checkpoint that cannot be read is reported and not used: the companion starts
+        // as without one (a recovery needs it up more than it needs the file).
+        Some(p) => Some(State {
+            resume: super::state_file::read(p).unwrap_or_else(|e| {
+                tracing::warn!("rcaapf companion: {e:#}; starting without it");
+                None
+            }),
+            path: p.clone(),
+            next_us: 0,
+            warned: false,
+        }),
+        None => None,
+    };
+    match rt.block_on(drive(connect, &args.connect, cfg, events_file, signing, state)) {
         Ok(never) => match never {},
         Err(e) => Err(e),
+    }
+}
+
+/// `--state-file`: the checkpoint read at start, the file, when the next write is due (vehicle
+/// µs), and whether a failed write has been reported.
+struct State {
+    resume: Option<crate::companion::Checkpoint>,
+    path: PathBuf,
+    next_us: u64,
+    warned: bool,
+}
+
+impl State {
+    /// Writes the companion's checkpoint when due (nothing outside a recovery). A failed write
+    /// is reported once and the companion goes on: its recovery matters more than the file.
+    fn maybe_write(&mut self, comp: &Companion) {
+        let now_us = (comp.time_s() * 1e6) as u64;
+        if now_us < self.next_us {
+            return;
+        }
+        self.next_us = now_us - now_us % super::state_file::STATE_PERIOD_US
+            + super::state_file::STATE_PERIOD_US;
+        if let Some(cp) = comp.checkpoint() {
+            if let Err(e) = super::state_file::write(&self.path, &cp) {
+                if !self.warned {
+                    self.warned = true;
+                    tracing::warn!("rcaapf companion: {e:#}");
+                }
+            }
+        }
     }
 }
 
@@ -272,6 +322,7 @@ async fn drive(
     cfg: CompanionConfig,
     mut events_file: Option<(std::io::BufWriter<std::fs::File>, PathBuf)>,
     mut signing: Option<SignedLink>,
+    mut state: Option<State>,
 ) -> anyhow::Result<std::convert::Infallible> {
     let socket = UdpSocket::bind(connect.bind_addr())
         .await
@@ -295,6 +346,13 @@ async fn drive(
         (cfg.autopilot_system_id, cfg.autopilot_component_id),
     );
     let mut comp = Companion::new(cfg);
+    if let Some(cp) = state.as_mut().and_then(|s| s.resume.take()) {
+        tracing::info!(
+            "rcaapf companion: resuming from the checkpoint at {:.3} s if it matches the vehicle",
+            cp.t_us as f64 * 1e-6
+        );
+        comp.resume_from(cp);
+    }
     let mut announce: Option<Vec<u8>> = None;
     let mut last_announce: Option<Instant> = None;
     let mut buf = vec![0u8; 65536];
@@ -326,8 +384,12 @@ async fn drive(
                 Err(_) => break,
             }
         }
-        // 2. The core's clock-driven work (its clock: the vehicle's timestamps).
+        // 2. The core's clock-driven work (its clock: the vehicle's timestamps), and the
+        //    checkpoint on its clock.
         comp.poll();
+        if let Some(s) = state.as_mut() {
+            s.maybe_write(&comp);
+        }
         // 3. Output to the vehicle (dropped while no peer is known).
         while let Some(mut bytes) = comp.poll_transmit() {
             if announce.is_none() {

@@ -28,4 +28,5 @@ pub mod serve;
 pub mod signing_key;
 #[cfg(feature = "sim")]
 pub mod sim;
+pub mod state_file;
 pub mod udp;

@@ -308,6 +308,128 @@ fn fly_gap(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::companion::CompanionConfig;
+    use crate::localize::nav::NavInit;
+    use nalgebra::Vector3;
+    use rcaapf_mav::dialect;
+    use rcaapf_mav::geo::GeoPoint;
+
+    fn gbs(id: u8) -> dialect::RCAAPF_GBS_DATA {
+        dialect::RCAAPF_GBS_DATA {
+            lat: 0,
+            lon: 0,
+            north_m: 10.0 * id as f32,
+            east_m: 0.0,
+            up_m: 5.0,
+            p0_dbm: -40.0,
+            alpha: 2.5,
+            gbs_id: id,
+            count: 2,
+        }
+    }
+
+    /// A companion at `now_s` on the vehicle's clock, home set, `EKF2_GPS_CTRL` read as
+    /// `gps_ctrl`, two GBSs known.
+    fn companion(now_s: f64, gps_ctrl: i32) -> Companion {
+        let mut c = Companion::new(CompanionConfig::default());
+        c.home = Some(GeoPoint::new(47.0, 8.0, 400.0));
+        c.now_us = (now_s * 1e6) as u64;
+        c.gps_ctrl_read = Some(gps_ctrl);
+        for id in [1, 2] {
+            c.gbs.insert(id, gbs(id));
+        }
+        c.gbs_count = Some(2);
+        c
+    }
+
+    fn recovering(now_s: f64) -> Companion {
+        let mut c = companion(now_s, 0);
+        let params = c.cfg.recovery_nav.clone().unwrap_or_else(|| c.cfg.nav.clone());
+        let init = NavInit {
+            t_s: now_s,
+            pos_ned_m: Vector3::new(5.0, -3.0, -30.0),
+            pos_sigma_m: 2.0,
+            vel_ned_m_s: Vector3::new(4.0, 1.0, 0.0),
+            vel_sigma_m_s: 0.3,
+        };
+        c.nav = Some(Nav::Filter(Box::new(NavFilter::new(params, c.gbs_list(), init))));
+        c.phase = Phase::Resumed;
+        c.step = Some(Step::Flying);
+        c.plan_ne = vec![Vector2::new(5.0, -3.0), Vector2::new(100.0, 50.0)];
+        c
+    }
+
+    #[test]
+    fn a_checkpoint_is_taken_only_while_recovering_and_survives_json() {
+        // Given a companion syncing and one recovering, when each is asked for a checkpoint,
+        // then only the recovering one gives one, and it reads back from JSON unchanged.
+        assert!(companion(50.0, 0).checkpoint().is_none());
+        let cp = recovering(50.0).checkpoint().expect("recovering");
+        let json = serde_json::to_string(&cp).expect("json");
+        let back: Checkpoint = serde_json::from_str(&json).expect("parses");
+        // (JSON numbers read back to the last bit or one off it.)
+        let close = |a: &[f64], b: &[f64]| {
+            a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-12 * x.abs().max(1.0))
+        };
+        assert!(close(&back.nav.x, &cp.nav.x) && close(&back.nav.p, &cp.nav.p));
+        assert_eq!(back.nav.gbs_ids, cp.nav.gbs_ids);
+        assert_eq!((back.phase, back.step), (cp.phase, cp.step));
+        assert_eq!(back.t_us, 50_000_000);
+        assert_eq!(back.plan_ne_m, vec![[5.0, -3.0], [100.0, 50.0]]);
+    }
+
+    #[test]
+    fn a_checkpoint_of_another_vehicle_boot_or_time_is_refused() {
+        // Given a checkpoint taken at 50 s, when a restarted companion checks it, then it fits
+        // 5 s later on the same vehicle with GPS off; it is refused with the reason for
+        // another home, a clock behind it (another boot), 61 s later, a vehicle on GPS,
+        // another version, and another GBS list.
+        let cp = recovering(50.0).checkpoint().expect("recovering");
+        assert!(companion(55.0, 0).checkpoint_fits(&cp).is_ok());
+        let refused = |c: &Companion, cp: &Checkpoint, why: &str| {
+            let e = c.checkpoint_fits(cp).expect_err(why);
+            assert!(e.contains(why), "{e}");
+        };
+        let mut other = companion(55.0, 0);
+        other.home = Some(GeoPoint::new(47.0001, 8.0, 400.0));
+        refused(&other, &cp, "another home");
+        refused(&companion(40.0, 0), &cp, "another boot");
+        refused(&companion(111.0, 0), &cp, "s old");
+        refused(&companion(55.0, 1), &cp, "no recovery under way");
+        let mut v2 = cp.clone();
+        v2.version = 2;
+        refused(&companion(55.0, 0), &v2, "version 2");
+        let mut three = companion(55.0, 0);
+        three.gbs.insert(3, gbs(3));
+        refused(&three, &cp, "GBS ids");
+    }
+
+    #[test]
+    fn a_rejoin_from_a_fitting_checkpoint_flies_on_with_its_plan_and_reports_it() {
+        // Given a checkpoint taken at 50 s while flying the plan, when a restarted companion
+        // rejoins at 50.5 s with the vehicle's position fresh, then it navigates from the
+        // checkpoint moved along the plan (not from the vehicle's position with 5 m sigma),
+        // flies on (resumed) with the checkpoint's plan, and reports `checkpoint_vehicle`.
+        let cp = recovering(50.0).checkpoint().expect("recovering");
+        let mut c = companion(50.5, 0);
+        c.q = Some(nalgebra::UnitQuaternion::identity());
+        c.vehicle_pos_us = Some(c.now_us);
+        c.vehicle_pos_ned = Some(Vector3::new(7.0, -2.5, -30.0));
+        c.vehicle_vel_ned = Some(Vector3::new(4.0, 1.0, 0.0));
+        c.resume_from(cp);
+        c.rejoin(c.now_us);
+        let (pos, sigma) = c.estimate().expect("navigating");
+        assert!((pos.xy() - Vector2::new(7.0, -2.5)).norm() < 1.5, "{pos}");
+        assert!(sigma < 2.5, "{sigma}");
+        assert_eq!(c.phase, Phase::Resumed);
+        assert_eq!(c.plan_ne.len(), 2);
+        let ev = c.drain_events();
+        let position = ev.iter().find_map(|e| match &e.event {
+            crate::companion::Event::Rejoined { position, .. } => Some(position.clone()),
+            _ => None,
+        });
+        assert_eq!(position.as_deref(), Some("checkpoint_vehicle"), "{ev:?}");
+    }
 
     #[test]
     fn the_gap_model_flies_the_plan_at_cruise_and_stops_without_one() {

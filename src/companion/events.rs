@@ -179,7 +179,7 @@ pub enum Event {
     CheckpointRefused { phase: Phase, reason: String },
     /// A vehicle timestamp past any plausible boot time (`MAX_BOOT_US`): refused, the first
     /// of a run reported.
-    BadClock { phase: Phase, t_s: f64 },
+    BadClock { phase: Phase, stamp_s: f64 },
 }
 
 /// An alarm's fields in [`Event::FaultDetected`] and [`Event::Alarm`].

@@ -94,7 +94,7 @@ impl Companion {
                 self.in_bad_clock = true;
                 self.emit(Event::BadClock {
                     phase: self.phase,
-                    t_s: t_us as f64 * 1e-6,
+                    stamp_s: t_us as f64 * 1e-6,
                 });
             }
             return false;

@@ -126,6 +126,14 @@ fn samples() -> Vec<Event> {
             from_s: 60.0,
             to_s: 1.5,
         },
+        Event::CheckpointRefused {
+            phase: Phase::Syncing,
+            reason: "62.0 s old (at most 60 s)".to_string(),
+        },
+        Event::BadClock {
+            phase: Phase::Connecting,
+            stamp_s: 1.8e13,
+        },
     ]
 }
 
@@ -161,12 +169,14 @@ fn kind_index(e: &Event) -> usize {
         Event::Failed { .. } => 25,
         Event::ClockJump { .. } => 26,
         Event::VehicleRebooted { .. } => 27,
+        Event::CheckpointRefused { .. } => 28,
+        Event::BadClock { .. } => 29,
     }
 }
 
 #[test]
 fn every_event_round_trips_through_json() {
-    let mut seen = [false; 28];
+    let mut seen = [false; 30];
     for (i, event) in samples().into_iter().enumerate() {
         seen[kind_index(&event)] = true;
         let line = TimedEvent {

@@ -113,14 +113,6 @@ impl NavFilter {
             vel_sigma_m_s: 1.0,
         };
         let mut f = NavFilter::new(params, gbs, init);
-        let n = f.x.len();
-        if s.x.len() != n || s.p.len() != n * n {
-            return Err(SnapshotError::Dimension {
-                got: s.x.len(),
-                got_p: s.p.len(),
-                want: n,
-            });
-        }
         let want: Vec<u8> = f.gbs.iter().map(|g| g.id).collect();
         if s.gbs_ids != want
             || s.shadow_var_db2.len() != want.len()
@@ -129,6 +121,14 @@ impl NavFilter {
             return Err(SnapshotError::Gbs {
                 got: s.gbs_ids.clone(),
                 want,
+            });
+        }
+        let n = f.x.len();
+        if s.x.len() != n || s.p.len() != n * n {
+            return Err(SnapshotError::Dimension {
+                got: s.x.len(),
+                got_p: s.p.len(),
+                want: n,
             });
         }
         let all_finite = s.t_s.is_finite()
@@ -278,5 +278,99 @@ impl NavFilter {
     /// The horizontal velocity's variance (m^2/s^2, the mean of north and east).
     pub fn horizontal_vel_var_m2_s2(&self) -> f64 {
         0.5 * (self.p[(IV, IV)] + self.p[(IV + 1, IV + 1)])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::localize::nav::{ImuInput, NavInit};
+    use crate::localize::rss::PathLoss;
+
+    fn filter() -> NavFilter {
+        let gbs = vec![Gbs {
+            id: 4,
+            pos_ned_m: Vector3::new(50.0, 0.0, -5.0),
+            path_loss: PathLoss {
+                p0_dbm: -40.0,
+                alpha: 2.5,
+            },
+        }];
+        let init = NavInit {
+            t_s: 10.0,
+            pos_ned_m: Vector3::new(1.0, 2.0, -30.0),
+            pos_sigma_m: 2.0,
+            vel_ned_m_s: Vector3::new(3.0, 0.0, 0.0),
+            vel_sigma_m_s: 0.5,
+        };
+        let mut f = NavFilter::new(NavParams::default(), gbs, init);
+        for k in 1..=7 {
+            f.predict(&imu(10.0 + 0.01 * k as f64));
+        }
+        f.fuse_rss(&[(4, -75.0)]);
+        f
+    }
+
+    fn imu(t_s: f64) -> ImuInput {
+        ImuInput {
+            t_s,
+            dt_s: 0.01,
+            accel_b_m_s2: Vector3::new(0.1, 0.0, -9.8),
+            gyro_b_rad_s: Vector3::zeros(),
+            q_nb: UnitQuaternion::identity(),
+        }
+    }
+
+    #[test]
+    fn a_snapshot_read_back_from_json_is_the_filter() {
+        // Given a filter with samples pending, when it is snapshot and rebuilt from it, then
+        // its state and covariance are the snapshot's, bit for bit, it predicts the next
+        // sample's state as the original does, and the snapshot survives JSON.
+        let mut f = filter();
+        let s = f.snapshot();
+        let back: NavSnapshot =
+            serde_json::from_str(&serde_json::to_string(&s).expect("json")).expect("parses");
+        // JSON numbers read back to the last bit or one off it: the rebuilt filter is compared
+        // with the snapshot itself.
+        let mut g = NavFilter::from_snapshot(NavParams::default(), f.gbs.clone(), &s)
+            .expect("fits");
+        assert_eq!(g.snapshot(), s);
+        let close = |a: &[f64], b: &[f64]| {
+            a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-12 * x.abs().max(1.0))
+        };
+        assert!(close(&back.x, &s.x) && close(&back.p, &s.p) && back.gbs_ids == s.gbs_ids);
+        f.predict(&imu(10.08));
+        g.predict(&imu(10.08));
+        assert_eq!(f.pos_ned_m(), g.pos_ned_m());
+        assert_eq!(f.vel_ned_m_s(), g.vel_ned_m_s());
+        // Another GBS list or another model (no INS): refused.
+        assert!(matches!(
+            NavFilter::from_snapshot(NavParams::default(), Vec::new(), &s),
+            Err(SnapshotError::Gbs { .. })
+        ));
+        let mut other = NavParams::default();
+        other.ins = Some(crate::localize::nav::InsParams::default());
+        assert!(matches!(
+            NavFilter::from_snapshot(other, f.gbs.clone(), &s),
+            Err(SnapshotError::Dimension { .. })
+        ));
+    }
+
+    #[test]
+    fn a_coast_moves_at_the_velocity_and_grows_the_covariance_by_the_unseen_acceleration() {
+        // Given a filter, when it coasts 4 s with a 0.5 m/s^2 white acceleration, then its
+        // position moved by v dt and each horizontal position variance grew by
+        // P_vv dt^2 + 2 P_pv dt + s^2 dt^3 / 3, its velocity variance by s^2 dt.
+        let mut f = filter();
+        f.propagate_cov();
+        let (p0, v0) = (f.pos_ned_m(), f.vel_ned_m_s());
+        let (pp, pv, vv) = (f.p[(IP, IP)], f.p[(IP, IV)], f.p[(IV, IV)]);
+        let dt = 4.0;
+        f.coast(f.t_s + dt, 0.5, None);
+        assert!((f.pos_ned_m() - (p0 + v0 * dt)).norm() < 1e-9);
+        let want = pp + vv * dt * dt + 2.0 * pv * dt + 0.25 * dt.powi(3) / 3.0;
+        assert!((f.p[(IP, IP)] - want).abs() < 1e-9, "{} {want}", f.p[(IP, IP)]);
+        assert!((f.p[(IV, IV)] - (vv + 0.25 * dt)).abs() < 1e-9);
+        assert!(f.t_s == 14.07);
     }
 }
