@@ -96,31 +96,56 @@ fn the_companions_transfers_complete_at_20_percent_loss() {
     );
 }
 
-/// Flies `fault` on the no-fault scenario until the companion has resumed the mission (and
-/// `after_s` more), kills it for `gap_s`, starts a fresh one, and flies to the end. Returns
-/// the restart time (s), the events of the fresh companion, whether the vehicle collided
-/// during the gap, and the report.
-fn restart(
-    fault: GpsFault,
-    loss: f64,
-    after_s: f64,
-    gap_s: f64,
-) -> (
-    f64,
-    Vec<rcaapf::companion::TimedEvent>,
-    bool,
-    rcaapf::fly::FlyReport,
-) {
+/// A companion killed mid-recovery and started again: when it started (s), the fresh
+/// instance's events, whether the vehicle collided (or the flight ended) during the gap, the
+/// fresh companion's horizontal sigma at the end (m), and the report.
+struct Restarted {
+    restart_s: f64,
+    events: Vec<rcaapf::companion::TimedEvent>,
+    ended_in_gap: bool,
+    final_sigma_m: f64,
+    report: rcaapf::fly::FlyReport,
+}
+
+fn fault(name: &str) -> GpsFault {
+    match name {
+        "offset" => GpsFault::Offset {
+            onset_s: 30.0,
+            north_m: 0.0,
+            east_m: 25.0,
+            down_m: 0.0,
+        },
+        _ => GpsFault::Dropout { onset_s: 30.0 },
+    }
+}
+
+fn flight(fault_name: &str, loss: f64, checkpoints: bool) -> Flight {
     let mut cfg = common::scenario("no_fault");
-    cfg.faults.push(fault);
-    let mut f = Flight::new(cfg, CompanionConfig::default(), 10.0, 0.0, false)
+    cfg.faults.push(fault(fault_name));
+    let f = Flight::new(cfg, CompanionConfig::default(), 10.0, 0.0, false)
         .expect("config")
         .with_link(&lossy(loss));
-    if std::env::var("CKPT").is_ok() {
-        f = f.with_checkpoints();
+    if checkpoints {
+        f.with_checkpoints()
+    } else {
+        f
     }
+}
+
+/// The same flight with its companion never killed: its distance from the goal at the end (m).
+fn uninterrupted(fault_name: &str, loss: f64) -> f64 {
+    let mut f = flight(fault_name, loss, false);
+    while !f.step() {}
+    f.finish().0.final_distance_to_goal_m
+}
+
+/// Flies `fault` on the no-fault scenario until the companion has resumed the mission (and
+/// 1 s more), kills it for `gap_s`, starts a fresh one (from the last checkpoint with
+/// `checkpoints`), and flies to the end.
+fn restart(fault_name: &str, loss: f64, gap_s: f64, checkpoints: bool) -> Restarted {
+    let mut f = flight(fault_name, loss, checkpoints);
     let mut resumed_s = None;
-    while resumed_s.is_none_or(|t| f.time_s() < t + after_s) {
+    while resumed_s.is_none_or(|t| f.time_s() < t + 1.0) {
         assert!(
             !f.step(),
             "ended before the restart: {:?}",
@@ -134,13 +159,9 @@ fn restart(
             resumed_s = Some(f.time_s());
         }
     }
-    let mut twin = std::env::var("TRACE").is_ok().then(|| f.clone());
     f.kill_companion();
     let killed_s = f.time_s();
     let mut ended = false;
-    if std::env::var("TRACE").is_ok() {
-        trace(&f, killed_s);
-    }
     while f.time_s() < killed_s + gap_s {
         if f.step() {
             ended = true;
@@ -154,102 +175,88 @@ fn restart(
     let restart_s = f.time_s();
     let first_new = f.events().len();
     f.start_companion();
-    let show = std::env::var("TRACE").is_ok();
-    let mut next_trace_s = restart_s;
-    while !ended && !f.step() {
-        if let Some(t) = twin.as_mut() {
-            while t.time_s() < f.time_s() && !t.step() {}
-        }
-        if show && f.time_s() >= next_trace_s {
-            next_trace_s += if f.time_s() - restart_s < 4.0 { 0.25 } else { 2.0 };
-            trace(&f, restart_s);
-            if let Some(t) = twin.as_ref() {
-                trace(t, restart_s);
-            }
-        }
-    }
-    if let Some(mut t) = twin {
-        while !t.step() {}
-        let (r, _) = t.finish();
-        eprintln!("twin (not killed): {} m from the goal, {}", r.final_distance_to_goal_m, r.summary.outcome);
-    }
-    let ev = f.events()[first_new..].to_vec();
+    while !ended && !f.step() {}
+    let events = f.events()[first_new..].to_vec();
+    let final_sigma_m = f.companion().estimate().map_or(f64::NAN, |(_, s)| s);
     let (report, _) = f.finish();
-    (restart_s, ev, collided || ended, report)
-}
-
-fn trace(f: &Flight, t0: f64) {
-    let t = f.sim().truth().pos_ned_m;
-    let ap = f.sim().autopilot();
-    let e = ap.estimate();
-    let c = f.companion().estimate();
-    let tv = f.sim().truth().vel_ned_m_s;
-    let w = f.sim().wind_ned_m_s();
-    let ba = f.companion().nav_filter().map(|n| {
-        let v = n.vel_ned_m_s() - tv;
-        let wind = n.drag_k_and_wind().map(|(_, x)| x - w).unwrap_or_default();
-        let att = n.attitude().map(|q| {
-            let e = q * f.sim().truth().q_nb.inverse();
-            e.scaled_axis() * 57.3
-        }).unwrap_or_default();
-        nalgebra::Vector6::new(v.x, v.y, wind.x, wind.y, att.x, att.y)
-    });
-    eprintln!(
-        "T {:.2} truth {:.1} {:.1} {:.1} ap-err {:.1} {:.1} valid {} mode {:?} comp-err {:?} ba {:?}",
-        f.time_s() - t0, t.x, t.y, t.z, e.pos_ned_m.x - t.x, e.pos_ned_m.y - t.y, e.hpos_valid,
-        ap.mode(), c.map(|(p, s)| format!("{:.1} {:.1} sd {:.1}", p.x - t.x, p.y - t.y, s)),
-        ba.map(|b| format!("verr {:.2} {:.2} werr {:.2} {:.2} atterr {:.2} {:.2}", b[0], b[1], b[2], b[3], b[4], b[5]))
-    );
-}
-
-fn check_restart(fault_name: &str, loss: f64, gap_s: f64) {
-    let fault: GpsFault = match fault_name {
-        "offset" => GpsFault::Offset {
-            onset_s: 30.0,
-            north_m: 0.0,
-            east_m: 25.0,
-            down_m: 0.0,
-        },
-        _ => GpsFault::Dropout { onset_s: 30.0 },
-    };
-    let after_s: f64 = std::env::var("AFTER").ok().and_then(|v| v.parse().ok()).unwrap_or(1.0);
-    let (t0, ev, gap_ended, report) = restart(fault, loss, after_s, gap_s);
-    let n = names(&ev);
-    if std::env::var("SHOW").is_ok() {
-        for e in &ev {
-            eprintln!("  +{:.3} {}", e.t_s - t0, e.event.name());
-        }
+    Restarted {
+        restart_s,
+        events,
+        ended_in_gap: collided || ended,
+        final_sigma_m,
+        report,
     }
-    let rejoined = ev
+}
+
+/// The restart's take-over: rejoined within 1 s of simulated time, never monitoring again
+/// (the vehicle is off GPS), never failed. Returns how the rejoin started its navigation.
+fn check_rejoin(fault_name: &str, loss: f64, gap_s: f64, r: &Restarted) -> String {
+    let n = names(&r.events);
+    let (t_s, position) = r
+        .events
         .iter()
-        .find(|e| matches!(e.event, Event::Rejoined { .. }))
-        .unwrap_or_else(|| panic!("gap {gap_s} s, loss {loss}: no rejoin: {n:?}"));
+        .find_map(|e| match &e.event {
+            Event::Rejoined { position, .. } => Some((e.t_s, position.clone())),
+            _ => None,
+        })
+        .unwrap_or_else(|| panic!("{fault_name}, gap {gap_s} s, loss {loss}: no rejoin: {n:?}"));
     assert!(
-        rejoined.t_s - t0 <= 1.0,
+        t_s - r.restart_s <= 1.0,
         "gap {gap_s} s, loss {loss}: rejoined {:.2} s after the restart: {n:?}",
-        rejoined.t_s - t0
+        t_s - r.restart_s
     );
     assert!(!n.contains(&"monitoring"), "{n:?}");
-    eprintln!(
-        "restart {fault_name} loss {loss} gap {gap_s}: rejoined +{:.2} s, {} m from the goal, {}",
-        rejoined.t_s - t0,
-        report.final_distance_to_goal_m,
-        report.summary.outcome
-    );
-    // Whether the vehicle then reaches the goal depends on the fresh filter's dead
-    // reckoning (started without the learnt biases); it is printed, not asserted.
-    let _ = gap_ended;
     assert!(!n.contains(&"failed"), "{n:?}");
+    eprintln!(
+        "restart {fault_name} loss {loss} gap {gap_s}: rejoined +{:.2} s from {position}, {:.1} m from the goal (sigma {:.1} m), {}",
+        t_s - r.restart_s,
+        r.report.final_distance_to_goal_m,
+        r.final_sigma_m,
+        r.report.summary.outcome
+    );
+    position
 }
 
 #[test]
 fn a_companion_restarted_mid_recovery_takes_over_within_a_second() {
     // Given an offset at 30 s and the companion killed 1 s after it resumed the mission,
-    // when a fresh one starts 0.3 s, 2 s or 10 s later, over a lossless link and at 20 %
-    // loss, then it rejoins within 1 s of simulated time and flies the recovery on.
+    // when a fresh one starts 0.3 s, 2 s or 10 s later from the checkpoint the killed one
+    // wrote each second, over a lossless link and at 20 % loss, then it rejoins within 1 s of
+    // simulated time from the checkpoint.
+    // - After 0.3 s and 2 s the vehicle still has its position (it dead-reckons for
+    //   EKF2_NOAID_TOUT, 5 s): the checkpoint, coasted and fused with the vehicle's
+    //   LOCAL_POSITION_NED, flies on as the killed companion would have: the vehicle lands
+    //   within the goal radius or, where the flight never killed does not either, no more
+    //   than 4 m farther from the goal than that flight (whose own end varies by 4 m between
+    //   the loss settings: 8.0 and 12.1 m).
+    // - After 10 s the vehicle has been without any position source for 5 s and descends:
+    //   the companion starts from the checkpoint moved along a model of that flight (7-9 m
+    //   sigma; the RSS geometry alone gives a single-epoch fix of some 400 m sigma, see
+    //   `a_companion_restarted_after_the_vehicle_lost_its_position_rejoins_from_rss`).
+    //   Where the vehicle then ends is printed, not asserted: one of the two flights lands
+    //   (16 m from the goal at 0 % loss), the other collides (docs/companion.md, restarts).
+    let mut figures = Vec::new();
     for loss in [0.0, 0.2] {
+        let reference_m = uninterrupted("offset", loss);
+        eprintln!("uninterrupted offset loss {loss}: {reference_m:.1} m from the goal");
         for gap_s in [0.3, 2.0, 10.0] {
-            check_restart("offset", loss, gap_s);
+            let r = restart("offset", loss, gap_s, true);
+            let position = check_rejoin("offset", loss, gap_s, &r);
+            figures.push(r.report.final_distance_to_goal_m);
+            if r.ended_in_gap {
+                continue;
+            }
+            let d = r.report.final_distance_to_goal_m;
+            if gap_s < 5.0 {
+                assert_eq!(position, "checkpoint_vehicle");
+                assert_eq!(r.report.summary.outcome, "landed", "gap {gap_s} s, loss {loss}");
+                assert!(
+                    d <= r.report.goal_radius_m.max(reference_m + 4.0),
+                    "gap {gap_s} s, loss {loss}: {d:.1} m from the goal, the uninterrupted flight {reference_m:.1} m"
+                );
+            } else {
+                assert_eq!(position, "checkpoint");
+            }
         }
     }
     common::record_reliability(
@@ -257,25 +264,39 @@ fn a_companion_restarted_mid_recovery_takes_over_within_a_second() {
         "restarts",
         6.0,
         "",
-        "companion killed mid-recovery, restarted after 0.3, 2 and 10 s at 0 and 20 % loss: each took over within 1 s",
+        "companion killed mid-recovery, restarted from its checkpoint after 0.3, 2 and 10 s at 0 and 20 % loss: each took over within 1 s; after 0.3 and 2 s each landed within 4 m of the uninterrupted flight's distance from the goal",
         "tests/link_loss.rs::a_companion_restarted_mid_recovery_takes_over_within_a_second",
     );
+    eprintln!("distances from the goal (m): {figures:.1?}");
 }
 
 #[test]
 fn a_companion_restarted_after_the_vehicle_lost_its_position_rejoins_from_rss() {
     // Given a GPS dropout at 30 s and the companion killed for 10 s (the vehicle's position
     // times out, it stops sending LOCAL_POSITION_NED and descends), when a fresh companion
-    // starts, then it rejoins from an RSS fix within 1 s, at 0 % and 20 % loss.
+    // starts without a checkpoint (none kept, or refused), then it rejoins from an RSS fix
+    // within 1 s, at 0 % and 20 % loss.
     for loss in [0.0, 0.2] {
-        let fault = GpsFault::Dropout { onset_s: 30.0 };
-        let (_, ev, _, _) = restart(fault, loss, 1.0, 10.0);
-        check_restart("dropout", loss, 10.0);
-        let position = ev.iter().find_map(|e| match &e.event {
-            Event::Rejoined { position, .. } => Some(position.clone()),
+        let r = restart("dropout", loss, 10.0, false);
+        assert_eq!(check_rejoin("dropout", loss, 10.0, &r), "rss");
+        let sigma = r.events.iter().find_map(|e| match &e.event {
+            Event::Rejoined { sigma_m, .. } => Some(*sigma_m),
             _ => None,
         });
-        assert_eq!(position.as_deref(), Some("rss"), "{:?}", names(&ev));
+        eprintln!("dropout loss {loss}: the RSS fix's sigma {sigma:?} m");
+    }
+}
+
+#[test]
+fn a_companion_restarted_from_its_checkpoint_after_the_vehicle_lost_its_position_takes_over() {
+    // Given a GPS dropout at 30 s and the companion killed for 10 s, when a fresh companion
+    // starts with the killed one's checkpoint, then it rejoins within 1 s from the
+    // checkpoint (not from the RSS fix), at 0 % and 20 % loss. (Where the vehicle then ends
+    // is printed: see the offset's 10 s gaps.)
+    for loss in [0.0, 0.2] {
+        let r = restart("dropout", loss, 10.0, true);
+        assert!(!r.ended_in_gap);
+        assert_eq!(check_rejoin("dropout", loss, 10.0, &r), "checkpoint");
     }
 }
 

@@ -41,6 +41,9 @@ const FAILSAFE_VEL_VAR_M2_S2: f64 = 1.0;
 /// the gap when the companion did not set them (`gentle_flight`).
 const PX4_CRUISE_M_S: f64 = 5.0;
 const PX4_ACC_HOR_M_S2: f64 = 3.0;
+/// The period the checkpoint is written at (s; `rcaapf companion --state-file`, and
+/// `Flight::with_checkpoints`).
+pub const CHECKPOINT_PERIOD_S: f64 = 1.0;
 /// The step of the gap's flight model (s).
 const MODEL_STEP_S: f64 = 0.1;
 
@@ -180,7 +183,9 @@ impl Companion {
         // way) or a stop (a hold), until its position times out (if the gap is that long);
         // then the failsafe's stop.
         let now_s = self.time_s();
-        let lost_s = (f.t_s() + VEHICLE_NOAID_TOUT_S).min(now_s);
+        // The killed companion's last ODOMETRY (the vehicle's last aiding) came within a
+        // checkpoint period after the checkpoint: half a period, on average.
+        let lost_s = (f.t_s() + 0.5 * CHECKPOINT_PERIOD_S + VEHICLE_NOAID_TOUT_S).min(now_s);
         let flying = matches!(cp.step, Some(Step::Flying)) && cp.plan_ne_m.len() >= 2;
         let plan: Vec<Vector2<f64>> = if flying {
             cp.plan_ne_m.iter().map(|p| Vector2::new(p[0], p[1])).collect()
