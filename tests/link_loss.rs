@@ -249,7 +249,10 @@ fn a_companion_restarted_mid_recovery_takes_over_within_a_second() {
             let d = r.report.final_distance_to_goal_m;
             if gap_s < 5.0 {
                 assert_eq!(position, "checkpoint_vehicle");
-                assert_eq!(r.report.summary.outcome, "landed", "gap {gap_s} s, loss {loss}");
+                assert_eq!(
+                    r.report.summary.outcome, "landed",
+                    "gap {gap_s} s, loss {loss}"
+                );
                 assert!(
                     d <= r.report.goal_radius_m.max(reference_m + 4.0),
                     "gap {gap_s} s, loss {loss}: {d:.1} m from the goal, the uninterrupted flight {reference_m:.1} m"

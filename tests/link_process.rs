@@ -450,3 +450,92 @@ fn reboot_under_companion_checked(companion_udpin: bool) {
     );
     eprintln!("back in sync {in_sync_s:.2} s after the reboot");
 }
+
+#[test]
+fn a_udpin_companion_repins_a_vehicle_restarted_on_another_source_port() {
+    // Given a udpin companion and `rcaapf sim` reaching it through a relay (so the vehicle's
+    // source port is the relay's), when the sim and its relay are killed and a new sim starts
+    // behind a new relay (a new boot from another source port, its clock not behind the
+    // companion's by then), then the companion drops the new address's frames while the old
+    // one has been silent under 3 s of wall time (REPIN_SILENCE), then pins it, reports
+    // peer_changed and is synced again (mission and fence downloaded) within REPIN_SILENCE +
+    // 3 s of wall time of the old vehicle's end; it logs the new address.
+    let port = free_udp_port();
+    let addr: SocketAddr = format!("127.0.0.1:{port}").parse().expect("address");
+    let relay = Proxy::start(addr, LinkImpairment::default(), 1);
+    let sim_args = |to: SocketAddr| {
+        [
+            "sim".to_string(),
+            "--speed".into(),
+            "5".into(),
+            "--gcs".into(),
+            "none".into(),
+            "--api".into(),
+            "none".into(),
+            "--onboard".into(),
+            format!("udpout:{to}"),
+            "--max-duration".into(),
+            "300".into(),
+        ]
+    };
+    let spawn_sim = |name: &'static str, to: SocketAddr| {
+        let a = sim_args(to);
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
+        Proc::spawn(name, &a)
+    };
+    let sim = spawn_sim("sim", relay.addr);
+    let comp = Proc::spawn(
+        "companion",
+        &[
+            "companion",
+            "--connect",
+            &format!("udpin:{addr}"),
+            "--no-recovery",
+        ],
+    );
+    let mut ev = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while find(&ev, "monitoring").is_none() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(50));
+        drain(&comp, &mut ev);
+    }
+    assert!(
+        find(&ev, "monitoring").is_some(),
+        "{:?} {}",
+        names(&ev),
+        comp.stderr()
+    );
+    std::thread::sleep(Duration::from_secs(2));
+    drop(sim);
+    let old_end = Instant::now();
+    drop(relay);
+    let relay = Proxy::start(addr, LinkImpairment::default(), 2);
+    let mut sim = spawn_sim("sim (restarted)", relay.addr);
+    let mut ev = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let done = |ev: &[serde_json::Value]| {
+        let i = ev.iter().position(|v| v["event"] == "peer_changed");
+        i.is_some_and(|i| ev[i..].iter().any(|v| v["event"] == "fence_downloaded"))
+    };
+    while !done(&ev) && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(20));
+        drain(&comp, &mut ev);
+        assert!(sim.running(), "sim exited: {}", sim.stderr());
+    }
+    let wall_s = old_end.elapsed().as_secs_f64();
+    assert!(done(&ev), "{:?}\n{}", names(&ev), comp.stderr());
+    let silence_s = rcaapf::cli::companion::REPIN_SILENCE.as_secs_f64();
+    assert!(
+        (silence_s..=silence_s + 3.0).contains(&wall_s),
+        "in sync {wall_s:.2} s of wall time after the old vehicle ended"
+    );
+    let new_peer = relay.upstream_from.to_string();
+    assert!(
+        comp.stderr().contains(&format!("vehicle at {new_peer}")),
+        "{}",
+        comp.stderr()
+    );
+    eprintln!(
+        "re-pinned to {new_peer} and in sync {wall_s:.2} s of wall time after the old vehicle ended"
+    );
+}

@@ -171,6 +171,8 @@ pub struct PeerPin {
     autopilot: (u8, u8),
     last_valid: Option<Instant>,
     dropped: u64,
+    /// The pin moved to a new address since [`PeerPin::take_moved`] last said so.
+    moved: bool,
 }
 
 impl PeerPin {
@@ -185,6 +187,7 @@ impl PeerPin {
             autopilot,
             last_valid: None,
             dropped: 0,
+            moved: false,
         }
     }
 
@@ -203,11 +206,20 @@ impl PeerPin {
             self.dropped += 1;
             return false;
         }
+        if self.peer.is_some_and(|p| p != from) {
+            self.moved = true;
+        }
         self.peer = Some(from);
         if valid {
             self.last_valid = Some(now);
         }
         true
+    }
+
+    /// Whether the pin moved to a new address since the last call (the vehicle there is
+    /// synced again: [`Companion::peer_changed`]).
+    pub fn take_moved(&mut self) -> bool {
+        std::mem::take(&mut self.moved)
     }
 
     /// Where replies go (None: nowhere yet).
@@ -279,7 +291,14 @@ pub fn run(args: CompanionArgs) -> anyhow::Result<ExitCode> {
         }),
         None => None,
     };
-    match rt.block_on(drive(connect, &args.connect, cfg, events_file, signing, state)) {
+    match rt.block_on(drive(
+        connect,
+        &args.connect,
+        cfg,
+        events_file,
+        signing,
+        state,
+    )) {
         Ok(never) => match never {},
         Err(e) => Err(e),
     }
@@ -369,6 +388,9 @@ async fn drive(
             got += 1;
             let bytes = verify(signing.as_mut(), &buf[..n], &mut verified);
             if pin.admit(bytes, from, Instant::now()) {
+                if pin.take_moved() {
+                    comp.peer_changed();
+                }
                 comp.handle_datagram(bytes);
             }
         }
@@ -378,6 +400,9 @@ async fn drive(
                     got += 1;
                     let bytes = verify(signing.as_mut(), &buf[..n], &mut verified);
                     if pin.admit(bytes, from, Instant::now()) {
+                        if pin.take_moved() {
+                            comp.peer_changed();
+                        }
                         comp.handle_datagram(bytes);
                     }
                 }
@@ -448,7 +473,7 @@ async fn drive(
         }
         if events
             .iter()
-            .any(|e| matches!(e.event, Event::Connected { .. }))
+            .any(|e| matches!(e.event, Event::Connected { .. } | Event::PeerChanged { .. }))
         {
             tracing::info!(
                 "rcaapf companion: vehicle at {} ({} datagrams from other addresses dropped{})",
@@ -548,6 +573,7 @@ mod tests {
         assert_eq!(pin.peer(), None);
         assert!(pin.admit(&frame(heartbeat(), 1, 1), v, t0));
         assert_eq!(pin.peer(), Some(v));
+        assert!(!pin.take_moved(), "the first pin is no move");
         let gps = c::MavMessage::GPS_RAW_INT(c::GPS_RAW_INT_DATA {
             fix_type: c::GpsFixType::GPS_FIX_TYPE_3D_FIX,
             lat: 10,
@@ -568,6 +594,9 @@ mod tests {
         assert!(!pin.admit(&frame(heartbeat(), 9, 1), a, later));
         assert!(pin.admit(&frame(heartbeat(), 1, 1), a, later));
         assert_eq!(pin.peer(), Some(a));
+        // The move is told once (the companion syncs the vehicle there again).
+        assert!(pin.take_moved());
+        assert!(!pin.take_moved());
         assert_eq!(pin.dropped(), 7);
         // udpout: the given address only, whatever is silent.
         let mut out = PeerPin::new(Connect::Out(v), (1, 1));

@@ -27,13 +27,29 @@ fn temporary(path: &Path) -> PathBuf {
 pub fn write(path: &Path, cp: &Checkpoint) -> anyhow::Result<()> {
     let tmp = temporary(path);
     let bytes = serde_json::to_vec(cp).context("checkpoint to JSON")?;
-    let mut f = std::fs::File::create(&tmp)
-        .with_context(|| format!("--state-file {}: cannot create {}", path.display(), tmp.display()))?;
+    let mut f = std::fs::File::create(&tmp).with_context(|| {
+        format!(
+            "--state-file {}: cannot create {}",
+            path.display(),
+            tmp.display()
+        )
+    })?;
     f.write_all(&bytes)
         .and_then(|()| f.sync_all())
-        .with_context(|| format!("--state-file {}: cannot write {}", path.display(), tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("--state-file {}: cannot rename {} to it", path.display(), tmp.display()))
+        .with_context(|| {
+            format!(
+                "--state-file {}: cannot write {}",
+                path.display(),
+                tmp.display()
+            )
+        })?;
+    std::fs::rename(&tmp, path).with_context(|| {
+        format!(
+            "--state-file {}: cannot rename {} to it",
+            path.display(),
+            tmp.display()
+        )
+    })
 }
 
 /// The checkpoint in `path`: `Ok(None)` when there is no file.
@@ -49,9 +65,12 @@ pub fn read(path: &Path) -> anyhow::Result<Option<Checkpoint>> {
             return Err(e).with_context(|| format!("--state-file {}: cannot read", path.display()))
         }
     };
-    serde_json::from_slice(&bytes)
-        .map(Some)
-        .with_context(|| format!("--state-file {}: not a companion checkpoint", path.display()))
+    serde_json::from_slice(&bytes).map(Some).with_context(|| {
+        format!(
+            "--state-file {}: not a companion checkpoint",
+            path.display()
+        )
+    })
 }
 
 #[cfg(test)]
@@ -71,7 +90,9 @@ mod tests {
         std::fs::write(&path, b"{\"version\": 1").expect("write");
         let err = format!("{:#}", read(&path).expect_err("refused"));
         assert!(
-            err.contains("--state-file") && err.contains("nav.json") && err.contains("not a companion checkpoint"),
+            err.contains("--state-file")
+                && err.contains("nav.json")
+                && err.contains("not a companion checkpoint"),
             "{err}"
         );
         let _ = std::fs::remove_dir_all(&dir);

@@ -172,9 +172,8 @@ impl Companion {
         fresh: bool,
     ) -> (f64, bool) {
         let held = !fresh || !matches!(cp.step, Some(Step::Flying)) || cp.plan_ne_m.len() < 2;
-        let quat = |q: [f64; 4]| {
-            UnitQuaternion::new_normalize(Quaternion::new(q[0], q[1], q[2], q[3]))
-        };
+        let quat =
+            |q: [f64; 4]| UnitQuaternion::new_normalize(Quaternion::new(q[0], q[1], q[2], q[3]));
         let attitude = match (f.attitude(), cp.autopilot_q_nb, self.q) {
             (Some(ins), Some(ap), Some(now)) => Some(ins * quat(ap).inverse() * now),
             _ => None,
@@ -188,14 +187,19 @@ impl Companion {
         let lost_s = (f.t_s() + 0.5 * CHECKPOINT_PERIOD_S + VEHICLE_NOAID_TOUT_S).min(now_s);
         let flying = matches!(cp.step, Some(Step::Flying)) && cp.plan_ne_m.len() >= 2;
         let plan: Vec<Vector2<f64>> = if flying {
-            cp.plan_ne_m.iter().map(|p| Vector2::new(p[0], p[1])).collect()
+            cp.plan_ne_m
+                .iter()
+                .map(|p| Vector2::new(p[0], p[1]))
+                .collect()
         } else {
             Vec::new()
         };
         let (cruise, acc) = self
             .cfg
             .gentle_flight
-            .map_or((PX4_CRUISE_M_S, PX4_ACC_HOR_M_S2), |(c, _, a)| (c as f64, a as f64));
+            .map_or((PX4_CRUISE_M_S, PX4_ACC_HOR_M_S2), |(c, _, a)| {
+                (c as f64, a as f64)
+            });
         let (p, v) = fly_gap(
             f.pos_ned_m().xy(),
             f.vel_ned_m_s().xy(),
@@ -349,7 +353,11 @@ mod tests {
 
     fn recovering(now_s: f64) -> Companion {
         let mut c = companion(now_s, 0);
-        let params = c.cfg.recovery_nav.clone().unwrap_or_else(|| c.cfg.nav.clone());
+        let params = c
+            .cfg
+            .recovery_nav
+            .clone()
+            .unwrap_or_else(|| c.cfg.nav.clone());
         let init = NavInit {
             t_s: now_s,
             pos_ned_m: Vector3::new(5.0, -3.0, -30.0),
@@ -357,7 +365,11 @@ mod tests {
             vel_ned_m_s: Vector3::new(4.0, 1.0, 0.0),
             vel_sigma_m_s: 0.3,
         };
-        c.nav = Some(Nav::Filter(Box::new(NavFilter::new(params, c.gbs_list(), init))));
+        c.nav = Some(Nav::Filter(Box::new(NavFilter::new(
+            params,
+            c.gbs_list(),
+            init,
+        ))));
         c.phase = Phase::Resumed;
         c.step = Some(Step::Flying);
         c.plan_ne = vec![Vector2::new(5.0, -3.0), Vector2::new(100.0, 50.0)];
@@ -374,7 +386,10 @@ mod tests {
         let back: Checkpoint = serde_json::from_str(&json).expect("parses");
         // (JSON numbers read back to the last bit or one off it.)
         let close = |a: &[f64], b: &[f64]| {
-            a.len() == b.len() && a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-12 * x.abs().max(1.0))
+            a.len() == b.len()
+                && a.iter()
+                    .zip(b)
+                    .all(|(x, y)| (x - y).abs() <= 1e-12 * x.abs().max(1.0))
         };
         assert!(close(&back.nav.x, &cp.nav.x) && close(&back.nav.p, &cp.nav.p));
         assert_eq!(back.nav.gbs_ids, cp.nav.gbs_ids);
@@ -407,6 +422,23 @@ mod tests {
         let mut three = companion(55.0, 0);
         three.gbs.insert(3, gbs(3));
         refused(&three, &cp, "GBS ids");
+    }
+
+    #[test]
+    fn a_vehicle_at_a_new_address_is_synced_again_with_the_recovery_handed_on() {
+        // Given a recovering companion, when its vehicle's frames come from a new address,
+        // then it starts again from connecting (the clock unset), reports peer_changed, and
+        // keeps its recovery as a checkpoint for the rejoin.
+        let mut c = recovering(50.0);
+        c.peer_changed();
+        assert_eq!(c.phase, Phase::Connecting);
+        assert!(!c.clock_set && c.nav.is_none());
+        assert_eq!(c.resume.as_ref().map(|cp| cp.t_us), Some(50_000_000));
+        let ev = c.drain_events();
+        assert!(
+            ev.iter().any(|e| e.event.name() == "peer_changed"),
+            "{ev:?}"
+        );
     }
 
     #[test]
@@ -446,7 +478,14 @@ mod tests {
         let (p, v) = fly_gap(Vector2::zeros(), Vector2::zeros(), &plan, 5.0, 3.0, 10.0);
         assert!((p.x - 45.83).abs() < 0.2 && p.y.abs() < 1e-9, "{p}");
         assert!((v.x - 5.0).abs() < 1e-9, "{v}");
-        let (p, v) = fly_gap(Vector2::zeros(), Vector2::new(0.0, 5.0), &[], 5.0, 3.0, 10.0);
+        let (p, v) = fly_gap(
+            Vector2::zeros(),
+            Vector2::new(0.0, 5.0),
+            &[],
+            5.0,
+            3.0,
+            10.0,
+        );
         assert!((p.y - 25.0 / 6.0).abs() < 0.2, "{p}");
         assert!(v.norm() < 1e-9, "{v}");
     }

@@ -176,10 +176,21 @@ pub enum Event {
         to_s: f64,
     },
     /// A previous instance's checkpoint not used at the rejoin, and why.
-    CheckpointRefused { phase: Phase, reason: String },
+    CheckpointRefused {
+        phase: Phase,
+        reason: String,
+    },
     /// A vehicle timestamp past any plausible boot time (`MAX_BOOT_US`): refused, the first
     /// of a run reported.
-    BadClock { phase: Phase, stamp_s: f64 },
+    BadClock {
+        phase: Phase,
+        stamp_s: f64,
+    },
+    /// The vehicle's frames come from a new address: synced again from scratch
+    /// (`Companion::peer_changed`).
+    PeerChanged {
+        phase: Phase,
+    },
 }
 
 /// An alarm's fields in [`Event::FaultDetected`] and [`Event::Alarm`].
@@ -248,6 +259,7 @@ impl Event {
             Event::VehicleRebooted { .. } => "vehicle_rebooted",
             Event::CheckpointRefused { .. } => "checkpoint_refused",
             Event::BadClock { .. } => "bad_clock",
+            Event::PeerChanged { .. } => "peer_changed",
         }
     }
 
@@ -283,7 +295,8 @@ impl Event {
             | Event::ClockJump { phase, .. }
             | Event::VehicleRebooted { phase, .. }
             | Event::CheckpointRefused { phase, .. }
-            | Event::BadClock { phase, .. } => *phase,
+            | Event::BadClock { phase, .. }
+            | Event::PeerChanged { phase } => *phase,
         }
     }
 

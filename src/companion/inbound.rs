@@ -13,8 +13,7 @@ use super::link::{PendingCommand, Progress};
 use super::phase::{Phase, Step};
 use super::{
     drag_k_per_m, Companion, Nav, BCOEF_PARAM, CLOCK_BACK_TOLERANCE_US, CLOCK_RESYNC_COUNT,
-    MAX_BOOT_US,
-    LOSSY_LINK_HOLD_US, MCOEF_PARAM, READMIT_RESET_S, RSS_HOLD_US,
+    LOSSY_LINK_HOLD_US, MAX_BOOT_US, MCOEF_PARAM, READMIT_RESET_S, RSS_HOLD_US,
 };
 use crate::detect::monitor::GpsMonitor;
 use crate::localize::nav::{GpsFix, ImuInput, NavFilter, NavInit, NavInput, Rewindable};

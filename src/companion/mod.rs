@@ -356,6 +356,25 @@ impl Companion {
         self.phase = p;
     }
 
+    /// The I/O layer took the vehicle's frames from a new address (`rcaapf companion`'s udpin
+    /// pin moved: a vehicle restarted on another port). Its clock need not have gone back
+    /// behind the companion's (a new boot that took longer to come up than the old one had
+    /// flown), so it is taken as a new vehicle: everything learnt of the old one is dropped
+    /// (settings and the event log kept), `peer_changed` reported, the clock set by the next
+    /// timestamp and the sync started again by the next frame. A recovery under way is handed
+    /// on as a checkpoint ([`Companion::resume_from`]): the rejoin uses it if it fits the
+    /// vehicle (the same boot on a new port), else reports `checkpoint_refused`.
+    pub fn peer_changed(&mut self) {
+        let cp = self.checkpoint();
+        let events = std::mem::take(&mut self.events);
+        *self = Companion::new(self.cfg.clone());
+        self.events = events;
+        self.emit(Event::PeerChanged { phase: self.phase });
+        if let Some(cp) = cp {
+            self.resume_from(cp);
+        }
+    }
+
     /// A new boot of the autopilot at `to_us`: everything learnt of the old one is dropped
     /// (settings and the event log kept), the clock re-based on the new boot, and syncing
     /// starts again (heartbeat, streams, home, GBS, mission, fence).

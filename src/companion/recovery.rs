@@ -460,7 +460,11 @@ impl Companion {
             match self.checkpoint_fits(&cp) {
                 Ok(f) => {
                     let (sigma_m, held) = self.rejoin_from_checkpoint(&cp, f, fresh);
-                    let position = if fresh { "checkpoint_vehicle" } else { "checkpoint" };
+                    let position = if fresh {
+                        "checkpoint_vehicle"
+                    } else {
+                        "checkpoint"
+                    };
                     self.finish_rejoin(now, position, sigma_m, held);
                     return;
                 }

@@ -15,6 +15,8 @@ use rcaapf::fly::{LinkImpairment, LinkStats, LossyLink};
 pub struct Proxy {
     /// Where the client sends.
     pub addr: SocketAddr,
+    /// Where the upstream hears the client's datagrams from.
+    pub upstream_from: SocketAddr,
     stop: Arc<AtomicBool>,
     stats: Arc<Mutex<[LinkStats; 2]>>,
     thread: Option<JoinHandle<()>>,
@@ -26,6 +28,7 @@ impl Proxy {
         let front = UdpSocket::bind("127.0.0.1:0").expect("proxy front socket");
         let back = UdpSocket::bind("127.0.0.1:0").expect("proxy back socket");
         let addr = front.local_addr().expect("front address");
+        let upstream_from = back.local_addr().expect("back address");
         for s in [&front, &back] {
             s.set_nonblocking(true).expect("nonblocking");
         }
@@ -73,6 +76,7 @@ impl Proxy {
         });
         Proxy {
             addr,
+            upstream_from,
             stop,
             stats,
             thread: Some(thread),

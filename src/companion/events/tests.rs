@@ -134,6 +134,9 @@ fn samples() -> Vec<Event> {
             phase: Phase::Connecting,
             stamp_s: 1.8e13,
         },
+        Event::PeerChanged {
+            phase: Phase::Connecting,
+        },
     ]
 }
 
@@ -171,12 +174,13 @@ fn kind_index(e: &Event) -> usize {
         Event::VehicleRebooted { .. } => 27,
         Event::CheckpointRefused { .. } => 28,
         Event::BadClock { .. } => 29,
+        Event::PeerChanged { .. } => 30,
     }
 }
 
 #[test]
 fn every_event_round_trips_through_json() {
-    let mut seen = [false; 30];
+    let mut seen = [false; 31];
     for (i, event) in samples().into_iter().enumerate() {
         seen[kind_index(&event)] = true;
         let line = TimedEvent {

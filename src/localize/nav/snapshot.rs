@@ -132,7 +132,11 @@ impl NavFilter {
             });
         }
         let all_finite = s.t_s.is_finite()
-            && s.x.iter().chain(&s.p).chain(&s.shadow_var_db2).all(|v| v.is_finite())
+            && s.x
+                .iter()
+                .chain(&s.p)
+                .chain(&s.shadow_var_db2)
+                .all(|v| v.is_finite())
             && s.q_nb.is_none_or(|q| q.iter().all(|v| v.is_finite()));
         if !all_finite {
             return Err(SnapshotError::NonFinite);
@@ -265,7 +269,11 @@ impl NavFilter {
     /// kept: a model of the motion the filter did not see (the coast's mean), its uncertainty
     /// the coast's.
     pub fn set_horizontal_motion(&mut self, pos_ne_m: &Vector2<f64>, vel_ne_m_s: &Vector2<f64>) {
-        if !(pos_ne_m.iter().chain(vel_ne_m_s.iter()).all(|v| v.is_finite())) {
+        if !(pos_ne_m
+            .iter()
+            .chain(vel_ne_m_s.iter())
+            .all(|v| v.is_finite()))
+        {
             return;
         }
         self.propagate_cov();
@@ -332,11 +340,13 @@ mod tests {
             serde_json::from_str(&serde_json::to_string(&s).expect("json")).expect("parses");
         // JSON numbers read back to the last bit or one off it: the rebuilt filter is compared
         // with the snapshot itself.
-        let mut g = NavFilter::from_snapshot(NavParams::default(), f.gbs.clone(), &s)
-            .expect("fits");
+        let mut g =
+            NavFilter::from_snapshot(NavParams::default(), f.gbs.clone(), &s).expect("fits");
         assert_eq!(g.snapshot(), s);
         let close = |a: &[f64], b: &[f64]| {
-            a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-12 * x.abs().max(1.0))
+            a.iter()
+                .zip(b)
+                .all(|(x, y)| (x - y).abs() <= 1e-12 * x.abs().max(1.0))
         };
         assert!(close(&back.x, &s.x) && close(&back.p, &s.p) && back.gbs_ids == s.gbs_ids);
         f.predict(&imu(10.08));
@@ -369,7 +379,11 @@ mod tests {
         f.coast(f.t_s + dt, 0.5, None);
         assert!((f.pos_ned_m() - (p0 + v0 * dt)).norm() < 1e-9);
         let want = pp + vv * dt * dt + 2.0 * pv * dt + 0.25 * dt.powi(3) / 3.0;
-        assert!((f.p[(IP, IP)] - want).abs() < 1e-9, "{} {want}", f.p[(IP, IP)]);
+        assert!(
+            (f.p[(IP, IP)] - want).abs() < 1e-9,
+            "{} {want}",
+            f.p[(IP, IP)]
+        );
         assert!((f.p[(IV, IV)] - (vv + 0.25 * dt)).abs() < 1e-9);
         assert!(f.t_s == 14.07);
     }
