@@ -103,6 +103,10 @@ struct Restarted {
     restart_s: f64,
     events: Vec<rcaapf::companion::TimedEvent>,
     ended_in_gap: bool,
+    /// The fresh companion's first estimate: its horizontal error against the truth and its
+    /// sigma (m).
+    start_error_m: f64,
+    start_sigma_m: f64,
     final_sigma_m: f64,
     report: rcaapf::fly::FlyReport,
 }
@@ -175,7 +179,13 @@ fn restart(fault_name: &str, loss: f64, gap_s: f64, checkpoints: bool) -> Restar
     let restart_s = f.time_s();
     let first_new = f.events().len();
     f.start_companion();
-    while !ended && !f.step() {}
+    let (mut start_error_m, mut start_sigma_m) = (f64::NAN, f64::NAN);
+    while !ended && !f.step() {
+        if let (Some((p, sigma)), true) = (f.companion().estimate(), start_error_m.is_nan()) {
+            start_error_m = (p - f.sim().truth().pos_ned_m).xy().norm();
+            start_sigma_m = sigma;
+        }
+    }
     let events = f.events()[first_new..].to_vec();
     let final_sigma_m = f.companion().estimate().map_or(f64::NAN, |(_, s)| s);
     let (report, _) = f.finish();
@@ -183,6 +193,8 @@ fn restart(fault_name: &str, loss: f64, gap_s: f64, checkpoints: bool) -> Restar
         restart_s,
         events,
         ended_in_gap: collided || ended,
+        start_error_m,
+        start_sigma_m,
         final_sigma_m,
         report,
     }
@@ -208,8 +220,10 @@ fn check_rejoin(fault_name: &str, loss: f64, gap_s: f64, r: &Restarted) -> Strin
     assert!(!n.contains(&"monitoring"), "{n:?}");
     assert!(!n.contains(&"failed"), "{n:?}");
     eprintln!(
-        "restart {fault_name} loss {loss} gap {gap_s}: rejoined +{:.2} s from {position}, {:.1} m from the goal (sigma {:.1} m), {}",
+        "restart {fault_name} loss {loss} gap {gap_s}: rejoined +{:.2} s from {position} {:.1} m off the truth (sigma {:.1} m), landed {:.1} m from the goal (sigma {:.1} m), {}",
         t_s - r.restart_s,
+        r.start_error_m,
+        r.start_sigma_m,
         r.report.final_distance_to_goal_m,
         r.final_sigma_m,
         r.report.summary.outcome
@@ -297,6 +311,8 @@ fn a_companion_restarted_from_its_checkpoint_after_the_vehicle_lost_its_position
     // checkpoint (not from the RSS fix), at 0 % and 20 % loss. (Where the vehicle then ends
     // is printed: see the offset's 10 s gaps.)
     for loss in [0.0, 0.2] {
+        let reference_m = uninterrupted("dropout", loss);
+        eprintln!("uninterrupted dropout loss {loss}: {reference_m:.1} m from the goal");
         let r = restart("dropout", loss, 10.0, true);
         assert!(!r.ended_in_gap);
         assert_eq!(check_rejoin("dropout", loss, 10.0, &r), "checkpoint");

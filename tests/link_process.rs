@@ -538,4 +538,12 @@ fn a_udpin_companion_repins_a_vehicle_restarted_on_another_source_port() {
     eprintln!(
         "re-pinned to {new_peer} and in sync {wall_s:.2} s of wall time after the old vehicle ended"
     );
+    common::record_reliability(
+        "restart_vehicle_new_port",
+        "restarts",
+        1.0,
+        "",
+        "a vehicle restarted on another source port under a udpin companion: re-pinned after the 3 s silence and in sync again within 3 s more",
+        "tests/link_process.rs::a_udpin_companion_repins_a_vehicle_restarted_on_another_source_port",
+    );
 }

@@ -21,8 +21,8 @@ pub const CHECKPOINT_MAX_AGE_US: u64 = 60_000_000;
 /// The home positions of checkpoint and vehicle agree to this (deg; 1e-7 is the e7 unit).
 const HOME_TOLERANCE_DEG: f64 = 2e-7;
 /// What the gap's flight model ([`fly_gap`]) leaves unexplained, as a white acceleration per
-/// axis (m/s^2) over the gap: 10 s gaps ended 1.7, 5.8 and 6.2 m from the model's position
-/// (`tests/link_loss.rs` with `TRACE=1`), against the 7 m sigma this gives over 11 s.
+/// axis (m/s^2) over the gap: after 10 s gaps the coasted start was 2.4-7.4 m off the truth
+/// (four flights, `tests/link_loss.rs`), against the 7.5-8.7 m sigma this gives.
 pub const COAST_ACCEL_SIGMA_M_S2: f64 = 0.4;
 /// The vehicle's LOCAL_POSITION_NED after the gap, fused as a measurement of the position
 /// (m) and velocity (m/s) per axis: the vehicle integrated its IMU across the gap from the
@@ -34,8 +34,8 @@ const VEHICLE_VEL_SIGMA_M_S: f64 = 0.3;
 /// descends level (s): PX4's `EKF2_NOAID_TOUT` default, the simulated vehicle's.
 const VEHICLE_NOAID_TOUT_S: f64 = 5.0;
 /// The velocity variance (m^2/s^2) of a vehicle in the descent of the no-position failsafe:
-/// it brakes to a standstill on its own dead-reckoned velocity (measured: 0.4-0.6 m/s off
-/// after 10 s without aiding, `tests/link_loss.rs` with `TRACE=1`).
+/// it brakes to a standstill on its own dead-reckoned velocity (measured: still at 0.4 m/s
+/// at the end of a 10 s gap, `tests/link_loss.rs`).
 const FAILSAFE_VEL_VAR_M2_S2: f64 = 1.0;
 /// PX4's `MPC_XY_CRUISE` (m/s) and `MPC_ACC_HOR` (m/s^2) defaults, the vehicle's flight in
 /// the gap when the companion did not set them (`gentle_flight`).
