@@ -246,9 +246,10 @@ fn names(ev: &[serde_json::Value]) -> Vec<String> {
 #[test]
 fn a_companion_restarted_behind_a_lossy_proxy_takes_over_within_a_second() {
     // Given the vehicle (--speed 5, an offset at 30 s) and a udpout companion behind the
-    // lossy proxy, when the companion is killed after it resumed the mission and a fresh one
-    // starts 2 s of simulated time later (from a new port), then the vehicle answers it and
-    // it rejoins within 1 s of simulated time of its first vehicle timestamp.
+    // lossy proxy, both with `--state-file`, when the companion is killed after it resumed
+    // the mission and a fresh one starts 2 s of simulated time later (from a new port), then
+    // the vehicle answers it and it rejoins within 1 s of simulated time of its first vehicle
+    // timestamp, from the checkpoint the killed one wrote (fused with the vehicle's position).
     let (v_port, g_port) = (free_udp_port(), free_udp_port());
     let vehicle: SocketAddr = format!("127.0.0.1:{v_port}").parse().expect("addr");
     let gcs_link: SocketAddr = format!("127.0.0.1:{g_port}").parse().expect("addr");
@@ -275,7 +276,11 @@ fn a_companion_restarted_behind_a_lossy_proxy_takes_over_within_a_second() {
     );
     let proxy = Proxy::start(vehicle, lossy(), 7);
     let connect = format!("udpout:{}", proxy.addr);
-    let mut comp = Proc::spawn("companion", &["companion", "--connect", &connect]);
+    let state = common::scratch_dir("restart-state").join("nav.json");
+    let _ = std::fs::remove_file(&state);
+    let state = state.to_str().expect("utf-8").to_string();
+    let comp_args = ["companion", "--connect", &connect, "--state-file", &state];
+    let mut comp = Proc::spawn("companion", &comp_args);
     let mut gcs = ScriptedGcs::new(&Simulation::new(common::scenario("no_fault")).expect("cfg"));
     let sock = UdpSocket::bind("127.0.0.1:0").expect("gcs socket");
     sock.set_read_timeout(Some(Duration::from_millis(5)))
@@ -314,16 +319,22 @@ fn a_companion_restarted_behind_a_lossy_proxy_takes_over_within_a_second() {
         assert!(comp.running(), "companion exited: {}", comp.stderr());
     }
     assert!(find(&ev, "mission_resumed").is_some(), "{:?}", names(&ev));
+    // A second of vehicle time more: a checkpoint written after the resume.
+    let until = Instant::now() + Duration::from_millis(200);
+    while Instant::now() < until {
+        step(&mut gcs);
+    }
     drop(comp);
+    assert!(
+        std::path::Path::new(&state).exists(),
+        "no checkpoint in {state}"
+    );
     // 2 s of simulated time at --speed 5.
     let until = Instant::now() + Duration::from_millis(400);
     while Instant::now() < until {
         step(&mut gcs);
     }
-    let comp = Proc::spawn(
-        "companion (restarted)",
-        &["companion", "--connect", &connect],
-    );
+    let comp = Proc::spawn("companion (restarted)", &comp_args);
     let mut ev = Vec::new();
     let deadline = Instant::now() + Duration::from_secs(30);
     while find(&ev, "rejoined").is_none() && Instant::now() < deadline {
@@ -338,7 +349,11 @@ fn a_companion_restarted_behind_a_lossy_proxy_takes_over_within_a_second() {
         "rejoined {after} s after the first timestamp: {r}"
     );
     assert!(find(&ev, "monitoring").is_none(), "{:?}", names(&ev));
-    eprintln!("restarted companion rejoined {after:.2} s after its first vehicle timestamp");
+    assert_eq!(r["position"], "checkpoint_vehicle", "{r} {:?}", names(&ev));
+    eprintln!(
+        "restarted companion rejoined {after:.2} s after its first vehicle timestamp, from {}",
+        r["position"]
+    );
 }
 
 #[test]

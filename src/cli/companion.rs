@@ -277,20 +277,17 @@ pub fn run(args: CompanionArgs) -> anyhow::Result<ExitCode> {
         .enable_all()
         .build()
         .context("tokio runtime")?;
-    let state = match &args.state_file {
-        // A checkpoint that cannot be read is reported and not used: the companion starts
-        // as without one (a recovery needs it up more than it needs the file).
-        Some(p) => Some(State {
-            resume: super::state_file::read(p).unwrap_or_else(|e| {
-                tracing::warn!("rcaapf companion: {e:#}; starting without it");
-                None
-            }),
-            path: p.clone(),
-            next_us: 0,
-            warned: false,
+    // A checkpoint that cannot be read is reported and not used: the companion starts as
+    // without one (a recovery needs it up more than it needs the file).
+    let state = args.state_file.as_ref().map(|p| State {
+        resume: super::state_file::read(p).unwrap_or_else(|e| {
+            tracing::warn!("rcaapf companion: {e:#}; starting without it");
+            None
         }),
-        None => None,
-    };
+        path: p.clone(),
+        next_us: 0,
+        warned: false,
+    });
     match rt.block_on(drive(
         connect,
         &args.connect,

@@ -358,8 +358,10 @@ mod tests {
             NavFilter::from_snapshot(NavParams::default(), Vec::new(), &s),
             Err(SnapshotError::Gbs { .. })
         ));
-        let mut other = NavParams::default();
-        other.ins = Some(crate::localize::nav::InsParams::default());
+        let other = NavParams {
+            ins: Some(crate::localize::nav::InsParams::default()),
+            ..Default::default()
+        };
         assert!(matches!(
             NavFilter::from_snapshot(other, f.gbs.clone(), &s),
             Err(SnapshotError::Dimension { .. })
