@@ -246,9 +246,10 @@ fn names(ev: &[serde_json::Value]) -> Vec<String> {
 #[test]
 fn a_companion_restarted_behind_a_lossy_proxy_takes_over_within_a_second() {
     // Given the vehicle (--speed 5, an offset at 30 s) and a udpout companion behind the
-    // lossy proxy, when the companion is killed after it resumed the mission and a fresh one
-    // starts 2 s of simulated time later (from a new port), then the vehicle answers it and
-    // it rejoins within 1 s of simulated time of its first vehicle timestamp.
+    // lossy proxy, both with `--state-file`, when the companion is killed after it resumed
+    // the mission and a fresh one starts 2 s of simulated time later (from a new port), then
+    // the vehicle answers it and it rejoins within 1 s of simulated time of its first vehicle
+    // timestamp, from the checkpoint the killed one wrote (fused with the vehicle's position).
     let (v_port, g_port) = (free_udp_port(), free_udp_port());
     let vehicle: SocketAddr = format!("127.0.0.1:{v_port}").parse().expect("addr");
     let gcs_link: SocketAddr = format!("127.0.0.1:{g_port}").parse().expect("addr");
@@ -275,7 +276,11 @@ fn a_companion_restarted_behind_a_lossy_proxy_takes_over_within_a_second() {
     );
     let proxy = Proxy::start(vehicle, lossy(), 7);
     let connect = format!("udpout:{}", proxy.addr);
-    let mut comp = Proc::spawn("companion", &["companion", "--connect", &connect]);
+    let state = common::scratch_dir("restart-state").join("nav.json");
+    let _ = std::fs::remove_file(&state);
+    let state = state.to_str().expect("utf-8").to_string();
+    let comp_args = ["companion", "--connect", &connect, "--state-file", &state];
+    let mut comp = Proc::spawn("companion", &comp_args);
     let mut gcs = ScriptedGcs::new(&Simulation::new(common::scenario("no_fault")).expect("cfg"));
     let sock = UdpSocket::bind("127.0.0.1:0").expect("gcs socket");
     sock.set_read_timeout(Some(Duration::from_millis(5)))
@@ -314,16 +319,22 @@ fn a_companion_restarted_behind_a_lossy_proxy_takes_over_within_a_second() {
         assert!(comp.running(), "companion exited: {}", comp.stderr());
     }
     assert!(find(&ev, "mission_resumed").is_some(), "{:?}", names(&ev));
+    // A second of vehicle time more: a checkpoint written after the resume.
+    let until = Instant::now() + Duration::from_millis(200);
+    while Instant::now() < until {
+        step(&mut gcs);
+    }
     drop(comp);
+    assert!(
+        std::path::Path::new(&state).exists(),
+        "no checkpoint in {state}"
+    );
     // 2 s of simulated time at --speed 5.
     let until = Instant::now() + Duration::from_millis(400);
     while Instant::now() < until {
         step(&mut gcs);
     }
-    let comp = Proc::spawn(
-        "companion (restarted)",
-        &["companion", "--connect", &connect],
-    );
+    let comp = Proc::spawn("companion (restarted)", &comp_args);
     let mut ev = Vec::new();
     let deadline = Instant::now() + Duration::from_secs(30);
     while find(&ev, "rejoined").is_none() && Instant::now() < deadline {
@@ -338,7 +349,11 @@ fn a_companion_restarted_behind_a_lossy_proxy_takes_over_within_a_second() {
         "rejoined {after} s after the first timestamp: {r}"
     );
     assert!(find(&ev, "monitoring").is_none(), "{:?}", names(&ev));
-    eprintln!("restarted companion rejoined {after:.2} s after its first vehicle timestamp");
+    assert_eq!(r["position"], "checkpoint_vehicle", "{r} {:?}", names(&ev));
+    eprintln!(
+        "restarted companion rejoined {after:.2} s after its first vehicle timestamp, from {}",
+        r["position"]
+    );
 }
 
 #[test]
@@ -449,4 +464,101 @@ fn reboot_under_companion_checked(companion_udpin: bool) {
         "{rebooted}"
     );
     eprintln!("back in sync {in_sync_s:.2} s after the reboot");
+}
+
+#[test]
+fn a_udpin_companion_repins_a_vehicle_restarted_on_another_source_port() {
+    // Given a udpin companion and `rcaapf sim` reaching it through a relay (so the vehicle's
+    // source port is the relay's), when the sim and its relay are killed and a new sim starts
+    // behind a new relay (a new boot from another source port, its clock not behind the
+    // companion's by then), then the companion drops the new address's frames while the old
+    // one has been silent under 3 s of wall time (REPIN_SILENCE), then pins it, reports
+    // peer_changed and is synced again (mission and fence downloaded) within REPIN_SILENCE +
+    // 3 s of wall time of the old vehicle's end; it logs the new address.
+    let port = free_udp_port();
+    let addr: SocketAddr = format!("127.0.0.1:{port}").parse().expect("address");
+    let relay = Proxy::start(addr, LinkImpairment::default(), 1);
+    let sim_args = |to: SocketAddr| {
+        [
+            "sim".to_string(),
+            "--speed".into(),
+            "5".into(),
+            "--gcs".into(),
+            "none".into(),
+            "--api".into(),
+            "none".into(),
+            "--onboard".into(),
+            format!("udpout:{to}"),
+            "--max-duration".into(),
+            "300".into(),
+        ]
+    };
+    let spawn_sim = |name: &'static str, to: SocketAddr| {
+        let a = sim_args(to);
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
+        Proc::spawn(name, &a)
+    };
+    let sim = spawn_sim("sim", relay.addr);
+    let comp = Proc::spawn(
+        "companion",
+        &[
+            "companion",
+            "--connect",
+            &format!("udpin:{addr}"),
+            "--no-recovery",
+        ],
+    );
+    let mut ev = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while find(&ev, "monitoring").is_none() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(50));
+        drain(&comp, &mut ev);
+    }
+    assert!(
+        find(&ev, "monitoring").is_some(),
+        "{:?} {}",
+        names(&ev),
+        comp.stderr()
+    );
+    std::thread::sleep(Duration::from_secs(2));
+    drop(sim);
+    let old_end = Instant::now();
+    drop(relay);
+    let relay = Proxy::start(addr, LinkImpairment::default(), 2);
+    let mut sim = spawn_sim("sim (restarted)", relay.addr);
+    let mut ev = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let done = |ev: &[serde_json::Value]| {
+        let i = ev.iter().position(|v| v["event"] == "peer_changed");
+        i.is_some_and(|i| ev[i..].iter().any(|v| v["event"] == "fence_downloaded"))
+    };
+    while !done(&ev) && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(20));
+        drain(&comp, &mut ev);
+        assert!(sim.running(), "sim exited: {}", sim.stderr());
+    }
+    let wall_s = old_end.elapsed().as_secs_f64();
+    assert!(done(&ev), "{:?}\n{}", names(&ev), comp.stderr());
+    let silence_s = rcaapf::cli::companion::REPIN_SILENCE.as_secs_f64();
+    assert!(
+        (silence_s..=silence_s + 3.0).contains(&wall_s),
+        "in sync {wall_s:.2} s of wall time after the old vehicle ended"
+    );
+    let new_peer = relay.upstream_from.to_string();
+    assert!(
+        comp.stderr().contains(&format!("vehicle at {new_peer}")),
+        "{}",
+        comp.stderr()
+    );
+    eprintln!(
+        "re-pinned to {new_peer} and in sync {wall_s:.2} s of wall time after the old vehicle ended"
+    );
+    common::record_reliability(
+        "restart_vehicle_new_port",
+        "restarts",
+        1.0,
+        "",
+        "a vehicle restarted on another source port under a udpin companion: re-pinned after the 3 s silence and in sync again within 3 s more",
+        "tests/link_process.rs::a_udpin_companion_repins_a_vehicle_restarted_on_another_source_port",
+    );
 }

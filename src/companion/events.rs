@@ -183,6 +183,22 @@ pub enum Event {
         from_s: f64,
         to_s: f64,
     },
+    /// A previous instance's checkpoint not used at the rejoin, and why.
+    CheckpointRefused {
+        phase: Phase,
+        reason: String,
+    },
+    /// A vehicle timestamp past any plausible boot time (`MAX_BOOT_US`): refused, the first
+    /// of a run reported.
+    BadClock {
+        phase: Phase,
+        stamp_s: f64,
+    },
+    /// The vehicle's frames come from a new address: synced again from scratch
+    /// (`Companion::peer_changed`).
+    PeerChanged {
+        phase: Phase,
+    },
 }
 
 /// An alarm's fields in [`Event::FaultDetected`] and [`Event::Alarm`].
@@ -250,6 +266,9 @@ impl Event {
             Event::Failed { .. } => "failed",
             Event::ClockJump { .. } => "clock_jump",
             Event::VehicleRebooted { .. } => "vehicle_rebooted",
+            Event::CheckpointRefused { .. } => "checkpoint_refused",
+            Event::BadClock { .. } => "bad_clock",
+            Event::PeerChanged { .. } => "peer_changed",
         }
     }
 
@@ -284,7 +303,10 @@ impl Event {
             | Event::DownloadFailed { phase, .. }
             | Event::Failed { phase, .. }
             | Event::ClockJump { phase, .. }
-            | Event::VehicleRebooted { phase, .. } => *phase,
+            | Event::VehicleRebooted { phase, .. }
+            | Event::CheckpointRefused { phase, .. }
+            | Event::BadClock { phase, .. }
+            | Event::PeerChanged { phase } => *phase,
         }
     }
 

@@ -25,6 +25,7 @@
 //! Every transition goes out as STATUSTEXT with the prefix [`STATUS_PREFIX`] and into the
 //! event log ([`Companion::drain_events`]).
 
+mod checkpoint;
 pub mod config;
 mod config_monitor;
 mod events;
@@ -34,6 +35,7 @@ mod phase;
 mod recovery;
 mod settings;
 
+pub use checkpoint::{Checkpoint, CHECKPOINT_MAX_AGE_US};
 pub use events::{AlarmFields, Event, NavSource, TimedEvent};
 pub use phase::Phase;
 pub use settings::CompanionConfig;
@@ -70,6 +72,10 @@ const RSS_HOLD_US: u64 = 100_000;
 /// A vehicle timestamp up to this far behind the clock is on its timeline (the streams
 /// interleave, and SYSTEM_TIME carries milliseconds).
 const CLOCK_BACK_TOLERANCE_US: u64 = 1_000_000;
+/// The latest plausible vehicle timestamp (µs since boot): 10 years (PX4's `hrt_absolute_time`
+/// counts from the boot). A later one is a bad clock (corrupt or hostile), refused and counted
+/// ([`Companion::bad_clock_stamps`]), whether it would be the first or a new timeline.
+pub const MAX_BOOT_US: u64 = 10 * 365 * 86_400 * 1_000_000;
 /// Timestamps in a row on a timeline ahead of the clock before the clock adopts it (with the
 /// IMU stream at 100 Hz, a fifth of a second of the vehicle's own stream).
 const CLOCK_RESYNC_COUNT: u32 = 20;
@@ -205,6 +211,12 @@ pub struct Companion {
     first_stamp_us: u64,
     /// The epoch of the latest RSS reading taken (sim µs).
     last_rss_us: Option<u64>,
+    /// A previous instance's checkpoint, for the rejoin ([`Companion::resume_from`]).
+    resume: Option<Box<Checkpoint>>,
+    /// Vehicle timestamps refused as a bad clock (over [`MAX_BOOT_US`]), and whether the
+    /// latest one was.
+    bad_clock_stamps: u64,
+    in_bad_clock: bool,
 }
 
 impl Companion {
@@ -277,7 +289,15 @@ impl Companion {
             lossy_until_us: None,
             first_stamp_us: 0,
             last_rss_us: None,
+            resume: None,
+            bad_clock_stamps: 0,
+            in_bad_clock: false,
         }
+    }
+
+    /// Vehicle timestamps refused as a bad clock: later than [`MAX_BOOT_US`].
+    pub fn bad_clock_stamps(&self) -> u64 {
+        self.bad_clock_stamps
     }
 
     pub fn phase(&self) -> Phase {
@@ -334,6 +354,25 @@ impl Companion {
 
     fn set_phase(&mut self, p: Phase) {
         self.phase = p;
+    }
+
+    /// The I/O layer took the vehicle's frames from a new address (`rcaapf companion`'s udpin
+    /// pin moved: a vehicle restarted on another port). Its clock need not have gone back
+    /// behind the companion's (a new boot that took longer to come up than the old one had
+    /// flown), so it is taken as a new vehicle: everything learnt of the old one is dropped
+    /// (settings and the event log kept), `peer_changed` reported, the clock set by the next
+    /// timestamp and the sync started again by the next frame. A recovery under way is handed
+    /// on as a checkpoint ([`Companion::resume_from`]): the rejoin uses it if it fits the
+    /// vehicle (the same boot on a new port), else reports `checkpoint_refused`.
+    pub fn peer_changed(&mut self) {
+        let cp = self.checkpoint();
+        let events = std::mem::take(&mut self.events);
+        *self = Companion::new(self.cfg.clone());
+        self.events = events;
+        self.emit(Event::PeerChanged { phase: self.phase });
+        if let Some(cp) = cp {
+            self.resume_from(cp);
+        }
     }
 
     /// A new boot of the autopilot at `to_us`: everything learnt of the old one is dropped

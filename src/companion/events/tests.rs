@@ -131,6 +131,17 @@ fn samples() -> Vec<Event> {
             limit: 1_000,
             points: 1_001,
         },
+        Event::CheckpointRefused {
+            phase: Phase::Syncing,
+            reason: "62.0 s old (at most 60 s)".to_string(),
+        },
+        Event::BadClock {
+            phase: Phase::Connecting,
+            stamp_s: 1.8e13,
+        },
+        Event::PeerChanged {
+            phase: Phase::Connecting,
+        },
     ]
 }
 
@@ -166,13 +177,16 @@ fn kind_index(e: &Event) -> usize {
         Event::Failed { .. } => 25,
         Event::ClockJump { .. } => 26,
         Event::VehicleRebooted { .. } => 27,
-        Event::FenceTooLarge { .. } => 28,
+        Event::CheckpointRefused { .. } => 28,
+        Event::BadClock { .. } => 29,
+        Event::PeerChanged { .. } => 30,
+        Event::FenceTooLarge { .. } => 31,
     }
 }
 
 #[test]
 fn every_event_round_trips_through_json() {
-    let mut seen = [false; 29];
+    let mut seen = [false; 32];
     for (i, event) in samples().into_iter().enumerate() {
         seen[kind_index(&event)] = true;
         let line = TimedEvent {

@@ -55,6 +55,7 @@ mod imu;
 mod params;
 mod rewind;
 mod rss;
+mod snapshot;
 mod state;
 mod update;
 
@@ -73,6 +74,7 @@ pub use imu::ImuInput;
 pub use params::{DragParams, InsParams, LosMixture, NavParams};
 pub use rewind::{NavInput, Rewindable};
 pub(crate) use rss::mixture_var_db2;
+pub use snapshot::{NavSnapshot, SnapshotError};
 pub use state::NavInit;
 pub use update::{Innovation, ScalarInnovation};
 
