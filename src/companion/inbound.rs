@@ -16,6 +16,7 @@ use super::{
     LOSSY_LINK_HOLD_US, MCOEF_PARAM, READMIT_RESET_S, RSS_HOLD_US,
 };
 use crate::detect::monitor::GpsMonitor;
+use crate::detect::Alarm;
 use crate::localize::nav::{GpsFix, ImuInput, NavFilter, NavInit, NavInput, Rewindable};
 use crate::localize::rss::PathLoss;
 use crate::localize::Gbs;
@@ -430,12 +431,28 @@ impl Companion {
             gyro_b_rad_s: Vector3::new(i.xgyro as f64, i.ygyro as f64, i.zgyro as f64),
             q_nb: q,
         };
+        // Samples lost on the link: their span bridged from the two around it.
+        let (bridge, imu) = match self.last_imu.replace(imu) {
+            Some(p) => imu.bridged(&p, 1.0 / self.cfg.imu_rate_hz),
+            None => (None, imu),
+        };
         let home_alt = self.home.map(|h| h.alt_m);
         let baro = home_alt.map(|h| i.pressure_alt as f64 - h);
         let baro_new = baro.filter(|b| self.last_baro_alt != Some(*b));
         if baro_new.is_some() {
             self.last_baro_alt = baro_new;
         }
+        let mut alarms = Vec::new();
+        if let Some(b) = bridge {
+            alarms = self.integrate_imu(b, None);
+        }
+        alarms.extend(self.integrate_imu(imu, baro_new));
+        self.on_alarms(alarms);
+    }
+
+    /// One IMU input (and a new baro altitude beside it) into the navigation filters; the
+    /// monitor's alarms.
+    fn integrate_imu(&mut self, imu: ImuInput, baro_new: Option<f64>) -> Vec<Alarm> {
         let mut alarms = Vec::new();
         // The drag is air drag only in the air: MAV_LANDED_STATE_IN_AIR, or TAKEOFF / LANDING
         // clear of the ground (the descent at the goal is flown on it too).
@@ -478,7 +495,7 @@ impl Companion {
             }
             None => {}
         }
-        self.on_alarms(alarms);
+        alarms
     }
 
     /// IMU samples missing from the requested stream (a gap over 2.5 periods) are the link's

@@ -48,7 +48,7 @@ use rcaapf_mav::geo::{GeoPoint, LocalFrame};
 use crate::detect::air_data::WindStep;
 use crate::detect::monitor::GpsMonitor;
 use crate::detect::Alarm;
-use crate::localize::nav::{NavFilter, Rewindable};
+use crate::localize::nav::{ImuInput, NavFilter, Rewindable};
 use link::{Download, Outbox, PendingCommand, PendingParam, Upload};
 use phase::Step;
 
@@ -148,6 +148,8 @@ pub struct Companion {
     last_zupt_s: f64,
     q: Option<UnitQuaternion<f64>>,
     last_imu_us: Option<u64>,
+    /// The latest IMU sample integrated (the far side of a gap, [`ImuInput::bridged`]).
+    last_imu: Option<ImuInput>,
     last_baro_alt: Option<f64>,
     last_gps_us: Option<u64>,
     rss_batch: Option<(u64, Vec<(u8, f64)>)>,
@@ -228,6 +230,7 @@ impl Companion {
             nav: None,
             q: None,
             last_imu_us: None,
+            last_imu: None,
             last_baro_alt: None,
             last_gps_us: None,
             rss_batch: None,

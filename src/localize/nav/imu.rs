@@ -25,6 +25,49 @@ pub struct ImuInput {
     pub q_nb: UnitQuaternion<f64>,
 }
 
+/// A gap longer than this many stream periods since the previous sample is samples lost on
+/// the way ([`ImuInput::bridged`]): the stream's own intervals vary by a sample of the IMU
+/// (8 and 12 ms for a 100 Hz stream of a 250 Hz IMU).
+pub const IMU_GAP_PERIODS: f64 = 1.5;
+
+impl ImuInput {
+    /// This sample, received after `prev` on a stream with period `period_s` whose samples each
+    /// report the mean over their own interval (HIGHRES_IMU as an autopilot integrates it
+    /// between publications), as the inputs to integrate. When the interval since `prev` spans
+    /// more than [`IMU_GAP_PERIODS`] periods, the samples between them were lost and their
+    /// means with them: the span they covered, up to one period before this sample, is bridged
+    /// by the mean of the two samples around it (the line through the two means at the middles
+    /// of their intervals has that mean over the missing span), at their mid attitude, and
+    /// this sample covers its own period only. Holding this sample over the whole gap instead
+    /// misses the change of the specific force and the rate across the gap (a manoeuvre's tilt
+    /// and braking), an error in velocity and attitude that the dead reckoning keeps.
+    /// Otherwise (no gap, or `period_s` not positive) this sample alone, as it is.
+    pub fn bridged(self, prev: &ImuInput, period_s: f64) -> (Option<ImuInput>, ImuInput) {
+        let gap = period_s > 0.0 && self.dt_s > IMU_GAP_PERIODS * period_s;
+        if !gap {
+            return (None, self);
+        }
+        let bridge = ImuInput {
+            t_s: self.t_s - period_s,
+            dt_s: self.dt_s - period_s,
+            accel_b_m_s2: 0.5 * (prev.accel_b_m_s2 + self.accel_b_m_s2),
+            gyro_b_rad_s: 0.5 * (prev.gyro_b_rad_s + self.gyro_b_rad_s),
+            // Half the rotation from one to the other (no slerp: it panics on opposite ones).
+            q_nb: prev.q_nb
+                * UnitQuaternion::from_scaled_axis(
+                    (prev.q_nb.inverse() * self.q_nb).scaled_axis() * 0.5,
+                ),
+        };
+        (
+            Some(bridge),
+            ImuInput {
+                dt_s: period_s,
+                ..self
+            },
+        )
+    }
+}
+
 impl NavFilter {
     /// Prediction over one IMU sample: `a = R_nb (f_b - b_a) + g`, `p += v dt + a dt^2 / 2`,
     /// `v += a dt`, Gauss-Markov decay of the GPS error, baro drift and shadowing (the latter over
@@ -137,5 +180,112 @@ impl NavFilter {
             self.q_nb = Some(UnitQuaternion::from_scaled_axis(d) * q);
             self.x.fixed_rows_mut::<3>(ia).fill(0.0);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// A 100 Hz stream of interval means of a specific force and rate ramping up (a braking
+    /// manoeuvre: jerk 5 m/s^3, rate 2 rad/s^2), one sample in five lost at random; the
+    /// velocity and the angle integrated from what arrives, against the exact integrals.
+    fn integrate_lossy(bridge: bool) -> (f64, f64) {
+        let (period, jerk, rate_acc) = (0.01, 5.0, 2.0);
+        let mean = |t0: f64, t1: f64, slope: f64| slope * 0.5 * (t0 + t1);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let (mut v, mut angle) = (0.0, 0.0);
+        let mut prev: Option<ImuInput> = None;
+        let n = 100;
+        for k in 1..=n {
+            let (t0, t1) = ((k - 1) as f64 * period, k as f64 * period);
+            let lost = k < n && rng.random::<f64>() < 0.2;
+            if lost {
+                continue;
+            }
+            let Some(p) = prev else {
+                prev = Some(ImuInput {
+                    t_s: t1,
+                    dt_s: period,
+                    accel_b_m_s2: Vector3::new(mean(t0, t1, jerk), 0.0, 0.0),
+                    gyro_b_rad_s: Vector3::new(0.0, 0.0, mean(t0, t1, rate_acc)),
+                    q_nb: UnitQuaternion::identity(),
+                });
+                v = mean(t0, t1, jerk) * t1;
+                angle = mean(t0, t1, rate_acc) * t1;
+                continue;
+            };
+            let s = ImuInput {
+                t_s: t1,
+                dt_s: t1 - p.t_s,
+                accel_b_m_s2: Vector3::new(mean(t0, t1, jerk), 0.0, 0.0),
+                gyro_b_rad_s: Vector3::new(0.0, 0.0, mean(t0, t1, rate_acc)),
+                q_nb: UnitQuaternion::identity(),
+            };
+            let (b, s2) = if bridge {
+                s.bridged(&p, period)
+            } else {
+                (None, s)
+            };
+            for i in b.iter().chain(std::iter::once(&s2)) {
+                v += i.accel_b_m_s2.x * i.dt_s;
+                angle += i.gyro_b_rad_s.z * i.dt_s;
+            }
+            prev = Some(s);
+        }
+        let t = n as f64 * period;
+        (
+            (v - 0.5 * jerk * t * t).abs(),
+            (angle - 0.5 * rate_acc * t * t).abs(),
+        )
+    }
+
+    #[test]
+    fn samples_lost_on_the_link_are_bridged_from_the_two_around_them() {
+        let (dv_held, da_held) = integrate_lossy(false);
+        let (dv, da) = integrate_lossy(true);
+        // Held over the gap, the later sample adds jerk T^2 per lost sample.
+        assert!(dv_held > 0.005 && da_held > 0.002, "{dv_held} {da_held}");
+        // Bridged, a ramp is integrated exactly.
+        assert!(dv < 1e-9 && da < 1e-9, "{dv} {da}");
+    }
+
+    #[test]
+    fn a_sample_without_a_gap_is_left_as_it_is() {
+        let q = UnitQuaternion::from_euler_angles(0.1, -0.2, 3.0);
+        let prev = ImuInput {
+            t_s: 1.0,
+            dt_s: 0.008,
+            accel_b_m_s2: Vector3::new(1.0, 2.0, -9.0),
+            gyro_b_rad_s: Vector3::new(0.1, 0.0, 0.3),
+            q_nb: q,
+        };
+        // 12 ms after an 8 ms one: a 100 Hz stream of a 250 Hz IMU, nothing lost.
+        let s = ImuInput {
+            t_s: 1.012,
+            dt_s: 0.012,
+            accel_b_m_s2: Vector3::new(3.0, 0.0, -10.0),
+            gyro_b_rad_s: Vector3::new(0.3, 0.2, -0.1),
+            q_nb: q.inverse(),
+        };
+        assert_eq!(s.bridged(&prev, 0.01), (None, s));
+        assert_eq!(s.bridged(&prev, 0.0), (None, s));
+        // 22 ms: one lost. The bridge ends a period before the sample, at the mean values and
+        // the attitude half-way.
+        let late = ImuInput {
+            t_s: 1.022,
+            dt_s: 0.022,
+            ..s
+        };
+        let (b, own) = late.bridged(&prev, 0.01);
+        let b = b.expect("a bridge");
+        assert!((b.t_s - 1.012).abs() < 1e-12 && (b.dt_s - 0.012).abs() < 1e-12);
+        assert!((own.dt_s - 0.01).abs() < 1e-12 && own.t_s == late.t_s);
+        assert_eq!(b.accel_b_m_s2, Vector3::new(2.0, 1.0, -9.5));
+        let half = q.angle_to(&b.q_nb);
+        assert!((half - 0.5 * q.angle_to(&s.q_nb)).abs() < 1e-9, "{half}");
+        assert!((b.q_nb.angle_to(&s.q_nb) - half).abs() < 1e-9);
     }
 }
