@@ -20,6 +20,7 @@
 //! autopilot_system_id = 1     # the only sender whose frames are read
 //! autopilot_component_id = 1
 //! clock_jump_max_s = 5.0      # a vehicle timestamp further ahead is a clock_jump
+//! link_retry_s = 0.1          # requests to the autopilot unanswered this long go again
 //!
 //! [fast_descent]           # MPC_Z_VEL_MAX_DN / MPC_LAND_SPEED during the recovery
 //! enabled = true
@@ -86,6 +87,7 @@ struct File {
     autopilot_system_id: Option<u8>,
     autopilot_component_id: Option<u8>,
     clock_jump_max_s: Option<f64>,
+    link_retry_s: Option<f64>,
     monitor: Option<MonitorSection>,
 }
 
@@ -376,6 +378,10 @@ pub fn parse(text: &str) -> Result<CompanionConfig, ParseError> {
     if let Some(v) = f.clock_jump_max_s {
         cfg.clock_jump_max_s = positive("clock_jump_max_s", v)?;
     }
+    if let Some(v) = f.link_retry_s {
+        // Above a millisecond: a retry each tick would only flood the link.
+        cfg.link_retry_s = check("link_retry_s", Range::Above(0.001), v)?;
+    }
     if let Some(g) = f.gentle_flight {
         if g.enabled == Some(false) {
             cfg.gentle_flight = None;
@@ -534,6 +540,12 @@ mod tests {
         );
         assert!(parse("autopilot_component_id = 256\n").is_err());
         assert!(parse("clock_jump_max_s = 0.0\n").is_err());
+        assert_eq!(
+            parse("link_retry_s = 0.5\n").expect("valid").link_retry_s,
+            0.5
+        );
+        let e = parse("link_retry_s = 0.0001\n").unwrap_err().to_string();
+        assert!(e.contains("link_retry_s") && e.contains("> 0.001"), "{e}");
     }
 
     #[test]

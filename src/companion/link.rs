@@ -26,6 +26,9 @@ pub struct Outbox {
     pub target: (u8, u8),
     seq: u8,
     frames: std::collections::VecDeque<Vec<u8>>,
+    /// How long an operation waits for its answer before it asks again (µs of vehicle time).
+    /// Default [`RETRY_US`].
+    pub retry_us: u64,
 }
 
 impl Outbox {
@@ -36,7 +39,15 @@ impl Outbox {
             target: (1, 1),
             seq: 0,
             frames: Default::default(),
+            retry_us: RETRY_US,
         }
+    }
+    /// Attempts before an operation gives up: [`ATTEMPTS`] at [`RETRY_US`], as many more as a
+    /// shorter `retry_us` fits in the same time.
+    pub fn max_attempts(&self) -> u32 {
+        let t = u64::from(ATTEMPTS) * RETRY_US;
+        let n = t.div_ceil(self.retry_us.max(1)).max(u64::from(ATTEMPTS));
+        u32::try_from(n).unwrap_or(u32::MAX)
     }
     pub fn send(&mut self, m: impl Into<AnyMessage>) {
         let bytes = codec::encode_v2(&m.into(), self.system_id, self.component_id, self.seq);
@@ -117,10 +128,10 @@ impl PendingCommand {
         }
     }
     pub fn poll(&mut self, out: &mut Outbox, now_us: u64) -> Progress<u32> {
-        if now_us.saturating_sub(self.sent_us) < RETRY_US {
+        if now_us.saturating_sub(self.sent_us) < out.retry_us {
             return Progress::Pending;
         }
-        if self.attempts >= ATTEMPTS {
+        if self.attempts >= out.max_attempts() {
             return Progress::Failed(format!("command {} not acknowledged", self.command));
         }
         self.send(out, now_us);
@@ -189,10 +200,10 @@ impl PendingParam {
         }
     }
     pub fn poll(&mut self, out: &mut Outbox, now_us: u64) -> Progress<()> {
-        if now_us.saturating_sub(self.sent_us) < RETRY_US {
+        if now_us.saturating_sub(self.sent_us) < out.retry_us {
             return Progress::Pending;
         }
-        if self.attempts >= ATTEMPTS {
+        if self.attempts >= out.max_attempts() {
             return Progress::Failed(format!("parameter {} not confirmed", self.name));
         }
         self.send(out, now_us);
@@ -286,10 +297,10 @@ impl Download {
         out: &mut Outbox,
         now_us: u64,
     ) -> Progress<Vec<c::MISSION_ITEM_INT_DATA>> {
-        if now_us.saturating_sub(self.sent_us) < RETRY_US {
+        if now_us.saturating_sub(self.sent_us) < out.retry_us {
             return Progress::Pending;
         }
-        if self.attempts >= ATTEMPTS {
+        if self.attempts >= out.max_attempts() {
             return Progress::Failed(format!(
                 "download of list type {} timed out",
                 self.mission_type
@@ -319,6 +330,8 @@ pub struct Upload {
     /// Whether the last item has gone out: an accepting MISSION_ACK before it is a late one
     /// of an earlier upload (duplicated or reordered on the link), not this one's.
     last_sent: bool,
+    /// The item last sent on request, if any: what a silence repeats.
+    sent_seq: Option<u16>,
 }
 
 impl Upload {
@@ -343,6 +356,7 @@ impl Upload {
             sent_us: now_us,
             attempts: 0,
             last_sent: count == 0,
+            sent_seq: None,
         };
         u.count(out, now_us);
         Ok(u)
@@ -361,16 +375,8 @@ impl Upload {
     pub fn on_message(&mut self, out: &mut Outbox, now_us: u64, m: &M) -> Progress<()> {
         match m {
             M::MISSION_REQUEST_INT(r) if r.mission_type as u32 == self.mission_type as u32 => {
-                if let Some(it) = self.items.get(r.seq as usize) {
-                    let mut it = it.clone();
-                    it.seq = r.seq;
-                    it.target_system = out.target.0;
-                    it.target_component = out.target.1;
-                    it.mission_type = e(self.mission_type as u32);
-                    out.send(M::MISSION_ITEM_INT(it));
-                    self.sent_us = now_us;
+                if self.send_item(out, now_us, r.seq) {
                     self.attempts = 0;
-                    self.last_sent |= usize::from(r.seq) + 1 == self.items.len();
                 }
             }
             M::MISSION_ACK(a) if a.mission_type as u32 == self.mission_type as u32 => {
@@ -384,16 +390,42 @@ impl Upload {
         }
         Progress::Pending
     }
+    /// Item `seq` to the vehicle; `false` (nothing sent) when there is no such item.
+    fn send_item(&mut self, out: &mut Outbox, now_us: u64, seq: u16) -> bool {
+        let Some(it) = self.items.get(usize::from(seq)) else {
+            return false;
+        };
+        let mut it = it.clone();
+        it.seq = seq;
+        it.target_system = out.target.0;
+        it.target_component = out.target.1;
+        it.mission_type = e(self.mission_type as u32);
+        out.send(M::MISSION_ITEM_INT(it));
+        self.sent_us = now_us;
+        self.sent_seq = Some(seq);
+        self.last_sent |= usize::from(seq) + 1 == self.items.len();
+        true
+    }
+
     pub fn poll(&mut self, out: &mut Outbox, now_us: u64) -> Progress<()> {
-        // The vehicle drives an upload with its requests; we only resend the count when it
-        // has said nothing for a while (a lost MISSION_COUNT).
-        if now_us.saturating_sub(self.sent_us) < 2 * RETRY_US {
+        // The vehicle drives an upload with its requests; we only speak again when it has said
+        // nothing for a while: the count again before its first request (a lost MISSION_COUNT;
+        // once it has asked, a count would start the transfer over), else the item last sent
+        // (a lost item or request: it asks again for the one it needs; after the last one, a
+        // lost MISSION_ACK: it acknowledges again).
+        if now_us.saturating_sub(self.sent_us) < 2 * out.retry_us {
             return Progress::Pending;
         }
-        if self.attempts >= ATTEMPTS {
+        if self.attempts >= out.max_attempts() {
             return Progress::Failed("upload timed out".into());
         }
-        self.count(out, now_us);
+        match self.sent_seq {
+            Some(seq) => {
+                self.send_item(out, now_us, seq);
+                self.attempts += 1;
+            }
+            None => self.count(out, now_us),
+        }
         Progress::Pending
     }
 }
@@ -557,5 +589,92 @@ mod signed_link_tests {
         let mut checker = Signing::new(key, 9);
         checker.set_clock(5_000_000);
         assert!(checker.verify(&mine).is_ok());
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The messages waiting in `out`, taken out.
+    fn sent(out: &mut Outbox) -> Vec<M> {
+        let mut msgs = Vec::new();
+        while let Some(bytes) = out.pop() {
+            let (mut frames, mut errors) = (Vec::new(), Vec::new());
+            codec::decode_datagram(&bytes, &mut frames, &mut errors);
+            for f in frames {
+                if let Ok(AnyMessage::Common(m)) = f.message {
+                    msgs.push(m);
+                }
+            }
+        }
+        msgs
+    }
+
+    fn request(seq: u16) -> M {
+        M::MISSION_REQUEST_INT(c::MISSION_REQUEST_INT_DATA {
+            seq,
+            target_system: 1,
+            target_component: 191,
+            mission_type: e(0),
+        })
+    }
+
+    #[test]
+    fn an_upload_silent_after_a_request_repeats_the_item_not_the_count() {
+        // Given an upload the vehicle has asked item 1 of, when it then says nothing for two
+        // retry periods (its next request lost), then the item goes again: a MISSION_COUNT
+        // would start the transfer over on the vehicle.
+        let item = waypoint_item(16, 47.4, 8.5, 20.0, [0.0; 4]);
+        let mut out = Outbox::new(1, 191);
+        out.retry_us = 100_000;
+        let mut u = Upload::start(&mut out, 0, 0, vec![item; 3]).expect("fits");
+        assert!(matches!(sent(&mut out)[..], [M::MISSION_COUNT(_)]));
+        // Before any request, the silence repeats the count (a lost MISSION_COUNT).
+        assert_eq!(u.poll(&mut out, 200_000), Progress::Pending);
+        assert!(matches!(sent(&mut out)[..], [M::MISSION_COUNT(_)]));
+        for (t_us, seq) in [(210_000, 0), (220_000, 1)] {
+            assert_eq!(
+                u.on_message(&mut out, t_us, &request(seq)),
+                Progress::Pending
+            );
+            assert!(matches!(&sent(&mut out)[..], [M::MISSION_ITEM_INT(i)] if i.seq == seq));
+        }
+        assert_eq!(u.poll(&mut out, 419_000), Progress::Pending);
+        assert!(sent(&mut out).is_empty(), "within two retry periods");
+        assert_eq!(u.poll(&mut out, 420_000), Progress::Pending);
+        let again = sent(&mut out);
+        assert!(
+            matches!(&again[..], [M::MISSION_ITEM_INT(i)] if i.seq == 1),
+            "{again:?}"
+        );
+    }
+
+    #[test]
+    fn a_shorter_retry_asks_sooner_and_gives_up_as_late() {
+        // Given an Outbox retrying every 0.1 s, when a parameter write is never confirmed,
+        // then it is sent again each 0.1 s, and given up after 5 s, as ten tries at the
+        // default 0.5 s are.
+        let mut out = Outbox::new(1, 191);
+        out.retry_us = 100_000;
+        assert_eq!(out.max_attempts(), 50);
+        let mut p = PendingParam::int(&mut out, 0, "EKF2_GPS_CTRL", 0);
+        assert_eq!(sent(&mut out).len(), 1);
+        assert_eq!(p.poll(&mut out, 99_999), Progress::Pending);
+        assert!(sent(&mut out).is_empty());
+        let mut t_us = 100_000;
+        let mut failed_at = None;
+        while t_us <= 6_000_000 {
+            match p.poll(&mut out, t_us) {
+                Progress::Failed(_) => {
+                    failed_at = Some(t_us);
+                    break;
+                }
+                _ => assert!(matches!(sent(&mut out)[..], [M::PARAM_SET(_)]), "at {t_us}"),
+            }
+            t_us += 100_000;
+        }
+        assert_eq!(failed_at, Some(5_000_000));
+        assert_eq!(Outbox::new(1, 191).max_attempts(), ATTEMPTS);
     }
 }

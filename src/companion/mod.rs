@@ -214,6 +214,7 @@ impl Companion {
         let wind_step = cfg.air_data.map(WindStep::new);
         let mut out = Outbox::new(1, COMPONENT_ID);
         out.target = (cfg.autopilot_system_id, cfg.autopilot_component_id);
+        out.retry_us = (cfg.link_retry_s * 1e6).round().max(1.0) as u64;
         Self {
             cfg,
             out,

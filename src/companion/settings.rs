@@ -88,6 +88,11 @@ pub struct CompanionConfig {
     /// A vehicle timestamp more than this far ahead of the companion's clock (s) is not
     /// adopted at once (event `clock_jump`). Default 5.
     pub clock_jump_max_s: f64,
+    /// How long the companion's commands, parameter writes and mission transfers wait for the
+    /// autopilot's answer before they ask again (s); they give up after as long as ten tries at
+    /// 0.5 s take (5 s). Default 0.1: an onboard link answers within milliseconds, and each
+    /// request or answer lost on it costs the take-over this long.
+    pub link_retry_s: f64,
 }
 
 impl Default for CompanionConfig {
@@ -139,6 +144,7 @@ impl Default for CompanionConfig {
             autopilot_system_id: 1,
             autopilot_component_id: 1,
             clock_jump_max_s: 5.0,
+            link_retry_s: 0.1,
         }
     }
 }
