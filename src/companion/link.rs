@@ -375,7 +375,9 @@ impl Upload {
     pub fn on_message(&mut self, out: &mut Outbox, now_us: u64, m: &M) -> Progress<()> {
         match m {
             M::MISSION_REQUEST_INT(r) if r.mission_type as u32 == self.mission_type as u32 => {
-                if self.send_item(out, now_us, r.seq) {
+                // A request for an item there is not leaves the count of tries as it is.
+                let sent = self.send_item(out, now_us, r.seq);
+                if sent {
                     self.attempts = 0;
                 }
             }
