@@ -277,6 +277,7 @@ fn absurd_companion_settings_are_refused_naming_the_key_and_the_limit() {
         ("", "dropout_grace_s"),
         ("", "approach_alt_m"),
         ("", "clock_jump_max_s"),
+        ("", "link_retry_s"),
         ("fast_descent", "z_vel_max_dn_m_s"),
         ("gentle_flight", "cruise_m_s"),
         ("recovery_nav", "rss_corr_dist_m"),
