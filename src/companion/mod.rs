@@ -50,7 +50,7 @@ use rcaapf_mav::geo::{GeoPoint, LocalFrame};
 use crate::detect::air_data::WindStep;
 use crate::detect::monitor::GpsMonitor;
 use crate::detect::Alarm;
-use crate::localize::nav::{NavFilter, Rewindable};
+use crate::localize::nav::{ImuInput, NavFilter, Rewindable};
 use link::{Download, Outbox, PendingCommand, PendingParam, Upload};
 use phase::Step;
 
@@ -154,6 +154,8 @@ pub struct Companion {
     last_zupt_s: f64,
     q: Option<UnitQuaternion<f64>>,
     last_imu_us: Option<u64>,
+    /// The latest IMU sample integrated (the far side of a gap, [`ImuInput::bridged`]).
+    last_imu: Option<ImuInput>,
     last_baro_alt: Option<f64>,
     last_gps_us: Option<u64>,
     rss_batch: Option<(u64, Vec<(u8, f64)>)>,
@@ -224,6 +226,7 @@ impl Companion {
         let wind_step = cfg.air_data.map(WindStep::new);
         let mut out = Outbox::new(1, COMPONENT_ID);
         out.target = (cfg.autopilot_system_id, cfg.autopilot_component_id);
+        out.retry_us = (cfg.link_retry_s * 1e6).round().max(1.0) as u64;
         Self {
             cfg,
             out,
@@ -240,6 +243,7 @@ impl Companion {
             nav: None,
             q: None,
             last_imu_us: None,
+            last_imu: None,
             last_baro_alt: None,
             last_gps_us: None,
             rss_batch: None,
