@@ -349,7 +349,13 @@ fn a_companion_restarted_behind_a_lossy_proxy_takes_over_within_a_second() {
         "rejoined {after} s after the first timestamp: {r}"
     );
     assert!(find(&ev, "monitoring").is_none(), "{:?}", names(&ev));
-    assert_eq!(r["position"], "checkpoint_vehicle", "{r} {:?}", names(&ev));
+    // From the checkpoint, with the vehicle's LOCAL_POSITION_NED fused when one came through
+    // the lossy proxy before the rejoin ("checkpoint_vehicle"), else coasted ("checkpoint").
+    assert!(
+        r["position"] == "checkpoint_vehicle" || r["position"] == "checkpoint",
+        "{r} {:?}",
+        names(&ev)
+    );
     eprintln!(
         "restarted companion rejoined {after:.2} s after its first vehicle timestamp, from {}",
         r["position"]
