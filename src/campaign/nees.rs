@@ -31,7 +31,6 @@ use crate::companion::CompanionConfig;
 use crate::detect::stats::chi2_threshold;
 use crate::fly::{Flight, FlyError};
 use crate::localize::nav::NavFilter;
-use crate::localize::{RssEpoch, RssReading};
 
 /// The estimators whose consistency is measured, in table order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
@@ -256,26 +255,13 @@ fn snapshot_samples(
         if -truth.z <= 2.0 || t_s < takeoff_s {
             continue;
         }
-        let readings: Vec<RssReading> = epoch_rows
-            .iter()
-            .filter_map(|(_, id, dbm)| {
-                let g = gbs.iter().find(|g| g.id == *id)?;
-                Some(RssReading {
-                    gbs: *g,
-                    rss_dbm: *dbm,
-                    sigma_db,
-                })
-            })
-            .collect();
-        let epoch = RssEpoch {
-            readings,
-            uav_down_m: truth.z,
-        };
-        let params = crate::localize::SolveParams::default();
-        let fix = match mixture {
-            Some(m) => crate::localize::solve_ml_mixture(&epoch, &m, &params, 2),
-            None => crate::localize::solve(&epoch, crate::localize::Estimator::Ml, &params),
-        };
+        let fix = crate::localize::snapshot_fix(
+            gbs,
+            epoch_rows.iter().map(|(_, id, dbm)| (*id, *dbm)),
+            sigma_db,
+            truth.z,
+            mixture,
+        );
         let Ok(fix) = fix else {
             continue;
         };

@@ -14,7 +14,6 @@ use super::{Companion, Nav, HOLD_RETRY_US, VEHICLE_POS_FRESH_US};
 use crate::detect::air_data::WindStep;
 use crate::detect::Alarm;
 use crate::localize::nav::{NavFilter, NavInit};
-use crate::localize::{RssEpoch, RssReading};
 use crate::plan::robust::RobustPlanner;
 use crate::plan::world::{Area, Inflation, World};
 use crate::plan::{Outcome as PlanOutcome, Planner};
@@ -545,30 +544,16 @@ impl Companion {
     fn rss_fix(&self) -> Option<(Vector2<f64>, f64)> {
         let (_, readings) = self.last_rss.as_ref()?;
         let gbs = self.gbs_list();
-        let sigma_db = self.cfg.nav.rss_shadow_sigma_db;
-        let readings: Vec<RssReading> = readings
-            .iter()
-            .filter_map(|(id, dbm)| {
-                let g = gbs.iter().find(|g| g.id == *id)?;
-                Some(RssReading {
-                    gbs: *g,
-                    rss_dbm: *dbm,
-                    sigma_db,
-                })
-            })
-            .collect();
-        let epoch = RssEpoch {
-            readings,
-            uav_down_m: -self.last_baro_alt?,
-        };
-        let params = crate::localize::SolveParams::default();
         // With the environment's LOS/NLOS mixture known, each reading is taken with the
         // mixture's mean and variance (taking every link as LOS understates the fix's error
         // many times over: `rcaapf campaign nees`, rss_snapshot).
-        let fix = match self.cfg.nav.los_mixture {
-            Some(m) => crate::localize::solve_ml_mixture(&epoch, &m, &params, 2),
-            None => crate::localize::solve(&epoch, crate::localize::Estimator::Ml, &params),
-        }
+        let fix = crate::localize::snapshot_fix(
+            &gbs,
+            readings.iter().copied(),
+            self.cfg.nav.rss_shadow_sigma_db,
+            -self.last_baro_alt?,
+            self.cfg.nav.los_mixture,
+        )
         .ok()?;
         let c = fix.cov_ne_m2;
         let sigma = (0.5 * (c[(0, 0)] + c[(1, 1)])).max(0.0).sqrt();

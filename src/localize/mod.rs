@@ -262,6 +262,42 @@ pub fn solve_ml_mixture(
     Ok(fix)
 }
 
+/// The ML fix of one epoch of readings `(gbs id, dBm)` of the stations `gbs` (readings of
+/// unknown stations left out), each with shadowing `sigma_db`, at depth `uav_down_m`: with the
+/// environment's `mixture` known [`solve_ml_mixture`] (two iterations), else [`solve`] with
+/// [`Estimator::Ml`].
+///
+/// # Errors
+/// As [`solve`].
+pub fn snapshot_fix(
+    gbs: &[Gbs],
+    readings: impl IntoIterator<Item = (u8, f64)>,
+    sigma_db: f64,
+    uav_down_m: f64,
+    mixture: Option<nav::LosMixture>,
+) -> Result<Fix, LocalizeError> {
+    let readings = readings
+        .into_iter()
+        .filter_map(|(id, rss_dbm)| {
+            let g = gbs.iter().find(|g| g.id == id)?;
+            Some(RssReading {
+                gbs: *g,
+                rss_dbm,
+                sigma_db,
+            })
+        })
+        .collect();
+    let epoch = RssEpoch {
+        readings,
+        uav_down_m,
+    };
+    let params = SolveParams::default();
+    match mixture {
+        Some(m) => solve_ml_mixture(&epoch, &m, &params, 2),
+        None => solve(&epoch, Estimator::Ml, &params),
+    }
+}
+
 #[cfg(test)]
 mod mixture_tests {
     use nalgebra::{Vector2, Vector3};
