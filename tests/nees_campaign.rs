@@ -7,6 +7,10 @@ use rcaapf::campaign::nees::{self, NeesConfig, NeesFilter};
 use rcaapf::companion::CompanionConfig;
 
 fn campaign(companion: CompanionConfig) -> Vec<nees::NeesRow> {
+    nees::rows(&samples(companion))
+}
+
+fn samples(companion: CompanionConfig) -> Vec<nees::NeesSample> {
     let cfg = NeesConfig {
         runs: 3,
         seed: 1,
@@ -15,7 +19,7 @@ fn campaign(companion: CompanionConfig) -> Vec<nees::NeesRow> {
         interval_s: 1.0,
         companion,
     };
-    nees::rows(&nees::run(&cfg).expect("flies"))
+    nees::run(&cfg).expect("flies")
 }
 
 fn row(rows: &[nees::NeesRow], f: NeesFilter) -> &nees::NeesRow {
@@ -30,7 +34,20 @@ fn the_gps_aided_filters_claim_what_they_err_and_every_estimator_is_measured() {
     // is compared with the truth each second in flight, then the GPS-aided filters' mean
     // horizontal NEES per degree of freedom lies near 1 (consistent), and the recovery
     // filter without GPS and the RSS snapshot have samples of their own.
-    let rows = campaign(CompanionConfig::default());
+    let all = samples(CompanionConfig::default());
+    let rows = nees::rows(&all);
+    // The figure draws the GPS-free filter's error and claimed sigma, one pair of lines.
+    let chart = nees::gps_free_chart(&all, &["no_fault".to_string()]);
+    assert_eq!(
+        chart.series.len(),
+        2,
+        "{:?}",
+        chart.series.iter().map(|s| &s.label).collect::<Vec<_>>()
+    );
+    assert!(chart
+        .series
+        .iter()
+        .all(|s| s.points.len() > 30 && s.points.iter().all(|p| p.1 > 0.0)));
     for f in [NeesFilter::GpsAided, NeesFilter::RecoveryAided] {
         let r = row(&rows, f);
         assert_eq!(r.runs, 3, "{r:?}");

@@ -31,6 +31,7 @@ use crate::companion::CompanionConfig;
 use crate::detect::stats::chi2_threshold;
 use crate::fly::{Flight, FlyError};
 use crate::localize::nav::NavFilter;
+use crate::report::plot::{colors, LineChart, Series, Stroke};
 
 /// The estimators whose consistency is measured, in table order.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
@@ -449,6 +450,60 @@ pub fn rows_where(samples: &[NeesSample], keep: impl Fn(&NeesSample) -> bool) ->
         });
     }
     out
+}
+
+/// The GPS-free recovery filter per scenario against the time since the GPS loss: the RMS
+/// horizontal error per axis over the runs (solid) beside the RMS sigma it claims (dashed), each
+/// second with at least half the runs still flying. A consistent filter's two lines coincide.
+pub fn gps_free_chart(samples: &[NeesSample], scenarios: &[String]) -> LineChart {
+    let mut series = Vec::new();
+    for (i, name) in scenarios.iter().enumerate() {
+        let of: Vec<&NeesSample> = samples
+            .iter()
+            .filter(|s| s.filter == NeesFilter::RecoveryGpsFree && s.scenario == i)
+            .collect();
+        let runs = {
+            let mut r: Vec<usize> = of.iter().map(|s| s.run).collect();
+            r.sort_unstable();
+            r.dedup();
+            r.len()
+        };
+        let mut by_t: std::collections::BTreeMap<u32, (f64, f64, usize)> = Default::default();
+        for s in &of {
+            let e = by_t.entry(s.t_index).or_default();
+            e.0 += s.err_h_m * s.err_h_m / 2.0;
+            e.1 += s.sigma_h_m * s.sigma_h_m;
+            e.2 += 1;
+        }
+        let kept: Vec<(f64, f64, f64)> = by_t
+            .iter()
+            .filter(|(_, (_, _, n))| 2 * n >= runs && *n > 0)
+            .map(|(t, (e2, s2, n))| (*t as f64, (e2 / *n as f64).sqrt(), (s2 / *n as f64).sqrt()))
+            .collect();
+        let color = colors::CYCLE[i % colors::CYCLE.len()];
+        series.push(Series {
+            label: format!("{name}: RMS error"),
+            color,
+            stroke: Stroke::Solid,
+            points: kept.iter().map(|(t, e, _)| (*t, *e)).collect(),
+        });
+        series.push(Series {
+            label: format!("{name}: claimed sigma"),
+            color,
+            stroke: Stroke::Dashed,
+            points: kept.iter().map(|(t, _, s)| (*t, *s)).collect(),
+        });
+    }
+    series.retain(|s| !s.points.is_empty());
+    LineChart {
+        title: "GPS-free recovery filter: error against claimed sigma".into(),
+        x_label: "time since the GPS loss (s)".into(),
+        y_label: "horizontal position, per axis (m)".into(),
+        series,
+        x_decimals: 0,
+        y_decimals: 0,
+        ..LineChart::default()
+    }
 }
 
 /// The table, Markdown.

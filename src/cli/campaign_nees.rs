@@ -40,6 +40,10 @@ pub struct NeesArgs {
     /// Write the rows here, one JSON object per line.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
+    /// Write the figure (the GPS-free filter's RMS error and claimed sigma against the time
+    /// since the GPS loss, per scenario) here, SVG.
+    #[arg(long, value_name = "FILE")]
+    pub svg: Option<PathBuf>,
     /// Write every sample here (estimator, scenario, run, time index, NEES, error, sigma), one
     /// JSON object per line.
     #[arg(long, value_name = "FILE")]
@@ -108,6 +112,11 @@ pub fn run(args: NeesArgs) -> anyhow::Result<ExitCode> {
             println!("\n{name}:\n");
             print!("{}", nees::markdown(&nees::rows_of(&samples, Some(i))));
         }
+    }
+    if let Some(path) = &args.svg {
+        let names: Vec<String> = cfg.scenarios.iter().map(|(n, _)| n.clone()).collect();
+        let svg = crate::report::plot::line_chart_svg(&nees::gps_free_chart(&samples, &names))?;
+        std::fs::write(path, svg).with_context(|| format!("{}: cannot write", path.display()))?;
     }
     if let Some(path) = &args.json {
         write_lines(path, &rows)?;
