@@ -18,6 +18,16 @@ use rcaapf::fly::{LinkImpairment, ScriptedGcs};
 use rcaapf_mav::codec::{self, AnyMessage};
 use rcaapf_sim::runner::Simulation;
 
+/// The tests of this file one at a time: each runs `rcaapf sim` at up to five times real time
+/// (and a companion) against wall-clock timeouts, so on two cores they would starve each other.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 fn lossy() -> LinkImpairment {
     LinkImpairment {
         loss: 0.2,
@@ -169,7 +179,10 @@ fn twenty_uploads(speed: &str) {
         }
         match gcs.upload(items.clone()) {
             Progress::Done(()) => acked += 1,
-            _ => failed += 1,
+            p => {
+                eprintln!("upload {k} at --speed {speed}: {p:?}");
+                failed += 1;
+            }
         }
         let back = match gcs.download() {
             Progress::Done(items) => items,
@@ -197,12 +210,14 @@ fn twenty_uploads(speed: &str) {
 
 #[test]
 fn twenty_uploads_through_a_lossy_proxy_at_speed_1_are_all_acknowledged() {
+    let _serial = one_at_a_time();
     twenty_uploads("1");
     record_uploads("1");
 }
 
 #[test]
 fn twenty_uploads_through_a_lossy_proxy_at_speed_5_are_all_acknowledged() {
+    let _serial = one_at_a_time();
     twenty_uploads("5");
     record_uploads("5");
 }
@@ -233,6 +248,22 @@ fn drain(p: &Proc, into: &mut Vec<serde_json::Value>) {
     }
 }
 
+/// Waits (30 s at most) until the companion `comp` is monitoring its vehicle.
+fn wait_for_monitoring(comp: &Proc) {
+    let mut ev = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while find(&ev, "monitoring").is_none() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(50));
+        drain(comp, &mut ev);
+    }
+    assert!(
+        find(&ev, "monitoring").is_some(),
+        "{:?} {}",
+        names(&ev),
+        comp.stderr()
+    );
+}
+
 fn find<'a>(ev: &'a [serde_json::Value], name: &str) -> Option<&'a serde_json::Value> {
     ev.iter().find(|v| v["event"] == name)
 }
@@ -245,6 +276,7 @@ fn names(ev: &[serde_json::Value]) -> Vec<String> {
 
 #[test]
 fn a_companion_restarted_behind_a_lossy_proxy_takes_over_within_a_second() {
+    let _serial = one_at_a_time();
     // Given the vehicle (--speed 5, an offset at 30 s) and a udpout companion behind the
     // lossy proxy, both with `--state-file`, when the companion is killed after it resumed
     // the mission and a fresh one starts 2 s of simulated time later (from a new port), then
@@ -364,6 +396,7 @@ fn a_companion_restarted_behind_a_lossy_proxy_takes_over_within_a_second() {
 
 #[test]
 fn an_autopilot_restarted_under_a_running_companion_is_synced_again_within_two_seconds() {
+    let _serial = one_at_a_time();
     // Given `rcaapf sim` (udpin) and a udpout companion synced to it, when the sim is killed
     // and a new one starts on the same port (a new boot, its timestamps from 0), then the
     // companion, which the new vehicle does not know, is heard by it again, reports
@@ -374,6 +407,7 @@ fn an_autopilot_restarted_under_a_running_companion_is_synced_again_within_two_s
 
 #[test]
 fn an_autopilot_restarted_under_a_udpin_companion_is_synced_again_within_two_seconds() {
+    let _serial = one_at_a_time();
     // Given a udpin companion and `rcaapf sim` sending to it (udpout, from its onboard
     // link's source port), when the sim is killed and a new one starts, then the companion
     // takes the new boot's frames, reports vehicle_rebooted and is synced again within 2 s
@@ -420,18 +454,7 @@ fn reboot_under_companion_checked(companion_udpin: bool) {
         "companion",
         &["companion", "--connect", &connect, "--no-recovery"],
     );
-    let mut ev = Vec::new();
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while find(&ev, "monitoring").is_none() && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(50));
-        drain(&comp, &mut ev);
-    }
-    assert!(
-        find(&ev, "monitoring").is_some(),
-        "{:?} {}",
-        names(&ev),
-        comp.stderr()
-    );
+    wait_for_monitoring(&comp);
     // Let the first boot run a few seconds more, so the new boot's clock is behind.
     std::thread::sleep(Duration::from_secs(2));
     drop(sim);
@@ -474,6 +497,7 @@ fn reboot_under_companion_checked(companion_udpin: bool) {
 
 #[test]
 fn a_udpin_companion_repins_a_vehicle_restarted_on_another_source_port() {
+    let _serial = one_at_a_time();
     // Given a udpin companion and `rcaapf sim` reaching it through a relay (so the vehicle's
     // source port is the relay's), when the sim and its relay are killed and a new sim starts
     // behind a new relay (a new boot from another source port, its clock not behind the
@@ -514,18 +538,7 @@ fn a_udpin_companion_repins_a_vehicle_restarted_on_another_source_port() {
             "--no-recovery",
         ],
     );
-    let mut ev = Vec::new();
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while find(&ev, "monitoring").is_none() && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(50));
-        drain(&comp, &mut ev);
-    }
-    assert!(
-        find(&ev, "monitoring").is_some(),
-        "{:?} {}",
-        names(&ev),
-        comp.stderr()
-    );
+    wait_for_monitoring(&comp);
     std::thread::sleep(Duration::from_secs(2));
     drop(sim);
     let old_end = Instant::now();

@@ -422,11 +422,17 @@ impl Upload {
             return Progress::Failed("upload timed out".into());
         }
         match self.sent_seq {
-            Some(seq) => {
+            // After half the tries in silence (5 s) the vehicle has most likely dropped the
+            // transfer, as a vehicle does after 5 s without progress: the count again starts
+            // it over.
+            Some(seq) if 2 * self.attempts < out.max_attempts() => {
                 self.send_item(out, now_us, seq);
                 self.attempts += 1;
             }
-            None => self.count(out, now_us),
+            _ => {
+                self.sent_seq = None;
+                self.count(out, now_us);
+            }
         }
         Progress::Pending
     }
@@ -649,6 +655,38 @@ mod tests {
         assert!(
             matches!(&again[..], [M::MISSION_ITEM_INT(i)] if i.seq == 1),
             "{again:?}"
+        );
+    }
+
+    #[test]
+    fn an_upload_silent_for_half_its_tries_starts_over_with_the_count() {
+        // Given an upload the vehicle has asked item 0 of, when it then says nothing at all,
+        // then the item goes again each silence until half the tries are spent (5 s), and
+        // then the MISSION_COUNT: a vehicle drops a transfer 5 s without progress, and only a
+        // count starts it again.
+        let item = waypoint_item(16, 47.4, 8.5, 20.0, [0.0; 4]);
+        let mut out = Outbox::new(1, 191);
+        let mut u = Upload::start(&mut out, 0, 0, vec![item; 3]).expect("fits");
+        sent(&mut out);
+        assert_eq!(
+            u.on_message(&mut out, 10_000, &request(0)),
+            Progress::Pending
+        );
+        sent(&mut out);
+        let mut kinds = Vec::new();
+        let mut t_us = 10_000;
+        for _ in 0..7 {
+            t_us += 2 * RETRY_US;
+            assert_eq!(u.poll(&mut out, t_us), Progress::Pending);
+            kinds.extend(sent(&mut out).iter().map(|m| match m {
+                M::MISSION_ITEM_INT(_) => "item",
+                M::MISSION_COUNT(_) => "count",
+                _ => "other",
+            }));
+        }
+        assert_eq!(
+            kinds,
+            ["item", "item", "item", "item", "item", "count", "count"]
         );
     }
 
