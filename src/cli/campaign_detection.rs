@@ -12,7 +12,7 @@ use crate::campaign::detection::{self as det, DetectionSweepConfig, SweepKind, S
 
 /// The shipped fault-free scenarios the false-alarm rate is measured on by default: calm,
 /// windy and gusty, the paper's Fig. 12 mission, a vehicle whose stated drag is 20 % off.
-const FAULT_FREE: [&str; 4] = [
+pub const FAULT_FREE: [&str; 4] = [
     "mission_plans/no_fault.toml",
     "mission_plans/windy_no_fault.toml",
     "mission_plans/fig12_no_fault.toml",

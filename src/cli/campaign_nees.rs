@@ -10,14 +10,6 @@ use anyhow::Context;
 
 use crate::campaign::nees::{self, NeesConfig};
 
-/// The shipped fault-free scenarios flown by default (as the detection sweep's false alarms).
-const SCENARIOS: [&str; 4] = [
-    "mission_plans/no_fault.toml",
-    "mission_plans/windy_no_fault.toml",
-    "mission_plans/fig12_no_fault.toml",
-    "mission_plans/mistuned_drag_no_fault.toml",
-];
-
 /// Arguments of `rcaapf campaign nees`.
 #[derive(clap::Args, Debug)]
 pub struct NeesArgs {
@@ -70,7 +62,10 @@ pub fn run(args: NeesArgs) -> anyhow::Result<ExitCode> {
         None => crate::companion::CompanionConfig::default(),
     };
     let files: Vec<PathBuf> = if args.scenarios.is_empty() {
-        SCENARIOS.iter().map(PathBuf::from).collect()
+        crate::cli::campaign_detection::FAULT_FREE
+            .iter()
+            .map(PathBuf::from)
+            .collect()
     } else {
         args.scenarios.clone()
     };

@@ -47,10 +47,7 @@ impl NavFilter {
             let mut r_var = self.params.rss_white_db.powi(2);
             if let Some(mx) = self.params.los_mixture {
                 // Eq. (1) at the estimate's elevation above the GBS antenna.
-                let el = -delta.z;
-                let r_h = delta.xy().norm().max(1e-6);
-                let theta_deg = el.atan2(r_h).to_degrees();
-                let p_los = 1.0 / (1.0 + mx.a * (-mx.b * (theta_deg - mx.a)).exp());
+                let p_los = crate::localize::los_probability(&mx, &delta);
                 let l = mx.nlos_extra_db;
                 if self.params.rss_los_posterior {
                     // Posterior LOS/NLOS weights of this reading, each mode a Gaussian about
