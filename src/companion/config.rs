@@ -49,7 +49,9 @@
 //! drag = true              # the accelerometer's drag reading as a velocity (NavParams::drag)
 //! drag_accel_sigma_m_s2 = 0.05
 //! drag_wind_sigma_m_s = 3.0
-//! drag_wind_rw_m_s_sqrt_s = 0.02
+//! drag_wind_rw_m_s_sqrt_s = 0.003  # calm air
+//! drag_wind_rw_per_gust_per_sqrt_s = 0.2  # in gusts: this times the gusts' spread, if more
+//! drag_accel_sigma_min_m_s2 = 0.02  # the adaptive drag noise's floor
 //! drag_k_rw_per_m_sqrt_s = 1e-5
 //! drag_gust_sigma_m_s = 0.0  # gusts as a Gauss-Markov state (0: none)
 //! drag_gust_tau_s = 4.0
@@ -127,6 +129,8 @@ struct RecoveryNav {
     drag_accel_sigma_m_s2: Option<f64>,
     drag_wind_sigma_m_s: Option<f64>,
     drag_wind_rw_m_s_sqrt_s: Option<f64>,
+    drag_wind_rw_per_gust_per_sqrt_s: Option<f64>,
+    drag_accel_sigma_min_m_s2: Option<f64>,
     drag_k_rw_per_m_sqrt_s: Option<f64>,
     drag_gust_sigma_m_s: Option<f64>,
     drag_gust_tau_s: Option<f64>,
@@ -454,7 +458,7 @@ pub fn parse(text: &str) -> Result<CompanionConfig, ParseError> {
             }
             // (value, key, its range, field)
             type SetDrag = fn(&mut DragParams, f64);
-            let drag_keys: [(Option<f64>, &'static str, Range, SetDrag); 6] = [
+            let drag_keys: [(Option<f64>, &'static str, Range, SetDrag); 8] = [
                 (
                     r.drag_accel_sigma_m_s2,
                     "recovery_nav.drag_accel_sigma_m_s2",
@@ -472,6 +476,18 @@ pub fn parse(text: &str) -> Result<CompanionConfig, ParseError> {
                     "recovery_nav.drag_wind_rw_m_s_sqrt_s",
                     Range::NonNegative,
                     |d, v| d.wind_rw_m_s_sqrt_s = v,
+                ),
+                (
+                    r.drag_wind_rw_per_gust_per_sqrt_s,
+                    "recovery_nav.drag_wind_rw_per_gust_per_sqrt_s",
+                    Range::NonNegative,
+                    |d, v| d.wind_rw_per_gust_per_sqrt_s = v,
+                ),
+                (
+                    r.drag_accel_sigma_min_m_s2,
+                    "recovery_nav.drag_accel_sigma_min_m_s2",
+                    Range::Positive,
+                    |d, v| d.accel_sigma_min_m_s2 = v,
                 ),
                 (
                     r.drag_k_rw_per_m_sqrt_s,

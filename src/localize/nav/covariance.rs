@@ -185,8 +185,9 @@ impl NavFilter {
         if let (Some(id), Some(d)) = (self.idrag(), pr.drag) {
             qv.push((id, id, d.k_rw_per_m_sqrt_s.powi(2) * dt));
             qv.push((id + 1, id + 1, d.mu_rw_per_s_sqrt_s.powi(2) * dt));
-            qv.push((id + 2, id + 2, d.wind_rw_m_s_sqrt_s.powi(2) * dt));
-            qv.push((id + 3, id + 3, d.wind_rw_m_s_sqrt_s.powi(2) * dt));
+            let qw = d.wind_rw_in_air().powi(2);
+            qv.push((id + 2, id + 2, qw * dt));
+            qv.push((id + 3, id + 3, qw * dt));
             let rho = (-dt / d.gust_tau_s.max(1e-3)).exp();
             for g in [id + 4, id + 5] {
                 qv.push((g, g, d.gust_sigma_m_s.powi(2) * (1.0 - rho * rho)));

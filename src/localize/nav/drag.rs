@@ -223,7 +223,7 @@ impl NavFilter {
     /// (`v - a window / 2`: at 2 m/s^2 and 4 m/s the end of a 0.1 s window reads 0.07 m/s^2 more
     /// drag than its mean, more than the noise). `r_nb` is the attitude used for the last
     /// prediction. Returns the innovation, or `None` without drag fusion or when gated out.
-    fn fuse_drag(
+    pub(super) fn fuse_drag(
         &mut self,
         f_mean_b: &Vector3<f64>,
         s: f64,
@@ -308,7 +308,9 @@ impl NavFilter {
                     .sum();
                 self.drag_nu2[row] += (nu[row] * nu[row] - self.drag_nu2[row]) * a;
                 let extra = self.drag_nu2[row] - hph;
-                r[(row, row)] = r[(row, row)].max(extra);
+                // Down to the floor in calm air (DragParams::accel_sigma_min_m_s2).
+                let floor = d.accel_sigma_min_m_s2.min(d.accel_sigma_m_s2);
+                r[(row, row)] = extra.max(floor.powi(2));
                 // The excess over the model's own noise.
                 let slope2 = dh_du[(row, 0)].powi(2) + dh_du[(row, 1)].powi(2);
                 if slope2 > 1e-6 {

@@ -61,6 +61,8 @@ mod update;
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tests_air;
 
 use std::collections::VecDeque;
 

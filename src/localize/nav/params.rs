@@ -95,8 +95,19 @@ pub struct DragParams {
     pub mu_rw_per_s_sqrt_s: f64,
     /// Initial wind standard deviation per horizontal axis, m/s. Default 3.
     pub wind_sigma_m_s: f64,
-    /// Wind random walk, m/s/sqrt(s). Default 0.02.
+    /// Wind random walk in calm air, m/s/sqrt(s). Default 0.003: the wind's uncertainty at the
+    /// GPS loss grows by this walk into a velocity error the drag cannot see, and measured on
+    /// `no_fault` (8 dropout flights, `rcaapf campaign nees --runs 8`) 0.02 claimed 10.6 m of
+    /// horizontal sigma for a 2.9 m RMS error 60-120 s after the loss; below 0.003 the claim
+    /// no longer falls (what is left is the drag coefficients' and the attitude's share).
     pub wind_rw_m_s_sqrt_s: f64,
+    /// In gusty air (gust states on, [`DragParams::gust_sigma_m_s`] above 0) the mean wind
+    /// walks at `max(wind_rw_m_s_sqrt_s, this * gust_sigma_m_s)`, 1/sqrt(s): the claim
+    /// follows the air the innovations measured. Default 0.2: in `windy_no_fault` (1 m/s
+    /// gusts, 8 dropout flights) the GPS-free filter's horizontal NEES per dof was 2.5 at 0.1,
+    /// 0.91 at 0.2 and 0.72 at 0.3 (RMS error 36, 27 and 30 m); the calm 0.003 alone leaves
+    /// it at 6. 0: the calm walk in any air.
+    pub wind_rw_per_gust_per_sqrt_s: f64,
     /// Gusts on top of the mean wind, per horizontal axis: standard deviation (m/s) and time
     /// constant (s) of a first-order Gauss-Markov process. Default 0 (calm: the states stay
     /// at zero) and 4. A gust changes the drag without changing the ground velocity, so in
@@ -119,6 +130,16 @@ pub struct DragParams {
     /// Time constant of the adaptive drag noise (the innovations' mean square, s); 0: fixed
     /// noise. Default 10.
     pub adaptive_tau_s: f64,
+    /// Smallest noise the adaptive drag noise may take, m/s^2: the noise is the innovations'
+    /// mean square less `H P H^T` (Mehra 1972), down to this in calm air and up without bound
+    /// in gusts. At or above `accel_sigma_m_s2` the noise is only ever raised from it. Default
+    /// 0.02: in calm air the innovations are ~0.009 m/s^2 RMS, and the fixed 0.05 claimed
+    /// the drag coefficients, the wind and so the velocity at the GPS loss ~3 times worse
+    /// than they were. Measured on `fig12_no_fault` (8 dropout flights): horizontal RMS error
+    /// and claimed sigma 1.37 / 3.36 m at 0.05, 1.39 / 2.85 at 0.02, 1.58 / 2.78 at 0.015,
+    /// 1.94 / 2.74 at 0.012 (the model's error in manoeuvres comes faster than the noise
+    /// adapts). The gusty-air tests stay against `accel_sigma_m_s2`.
+    pub accel_sigma_min_m_s2: f64,
     /// Innovation gate, standard deviations (a touchdown's contact force is not drag).
     /// Default 5.
     pub gate_sd: f64,
@@ -148,16 +169,28 @@ impl Default for DragParams {
             mu_sigma_per_s: 0.15,
             mu_rw_per_s_sqrt_s: 1e-5,
             wind_sigma_m_s: 3.0,
-            wind_rw_m_s_sqrt_s: 0.02,
+            wind_rw_m_s_sqrt_s: 0.003,
+            wind_rw_per_gust_per_sqrt_s: 0.2,
             gust_sigma_m_s: 0.0,
             gust_tau_s: 4.0,
             accel_sigma_m_s2: 0.05,
             interval_s: 0.1,
             adaptive_tau_s: 10.0,
+            accel_sigma_min_m_s2: 0.02,
             gate_sd: 5.0,
             corrects_attitude: false,
             auto_gusts: true,
         }
+    }
+}
+
+impl DragParams {
+    /// The mean wind's random walk in the air the filter has learnt, m/s/sqrt(s): the calm
+    /// `wind_rw_m_s_sqrt_s`, or in gusts `wind_rw_per_gust_per_sqrt_s * gust_sigma_m_s` when
+    /// that is more.
+    pub fn wind_rw_in_air(&self) -> f64 {
+        self.wind_rw_m_s_sqrt_s
+            .max(self.wind_rw_per_gust_per_sqrt_s * self.gust_sigma_m_s)
     }
 }
 
