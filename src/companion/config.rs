@@ -49,7 +49,7 @@
 //! drag = true              # the accelerometer's drag reading as a velocity (NavParams::drag)
 //! drag_accel_sigma_m_s2 = 0.05
 //! drag_wind_sigma_m_s = 3.0
-//! drag_wind_rw_m_s_sqrt_s = 0.003  # calm air
+//! drag_wind_rw_m_s_sqrt_s = 0.01  # calm air
 //! drag_wind_rw_per_gust_per_sqrt_s = 0.2  # in gusts: this times the gusts' spread, if more
 //! drag_accel_sigma_min_m_s2 = 0.02  # the adaptive drag noise's floor
 //! drag_k_rw_per_m_sqrt_s = 1e-5

@@ -95,17 +95,21 @@ pub struct DragParams {
     pub mu_rw_per_s_sqrt_s: f64,
     /// Initial wind standard deviation per horizontal axis, m/s. Default 3.
     pub wind_sigma_m_s: f64,
-    /// Wind random walk in calm air, m/s/sqrt(s). Default 0.003: the wind's uncertainty at the
-    /// GPS loss grows by this walk into a velocity error the drag cannot see, and measured on
-    /// `no_fault` (8 dropout flights, `rcaapf campaign nees --runs 8`) 0.02 claimed 10.6 m of
-    /// horizontal sigma for a 2.9 m RMS error 60-120 s after the loss; below 0.003 the claim
-    /// no longer falls (what is left is the drag coefficients' and the attitude's share).
+    /// Wind random walk in calm air, m/s/sqrt(s). Default 0.01: the wind's uncertainty at the
+    /// GPS loss grows by this walk into a velocity error the drag cannot see. Measured with
+    /// `rcaapf campaign nees --runs 20` (calm scenarios, with the noise floor below): 0.02
+    /// claims ~2 times the error after a minute without GPS; 0.01 and 0.003 claim 1.4-1.8
+    /// times it (horizontal NEES per dof 0.46-0.57 and 0.47-0.54). 0.006 and below cost the
+    /// default fault campaign (`rcaapf campaign faults --runs 40`, seven kinds) two
+    /// collisions, both in one flight whose position error at the fault was 2.7 sigma: the
+    /// recovery plan's margin is 3 sigma at the time of planning and is replanned as the sigma
+    /// grows, and a slowly growing sigma no longer triggers that replan.
     pub wind_rw_m_s_sqrt_s: f64,
     /// In gusty air (gust states on, [`DragParams::gust_sigma_m_s`] above 0) the mean wind
     /// walks at `max(wind_rw_m_s_sqrt_s, this * gust_sigma_m_s)`, 1/sqrt(s): the claim
     /// follows the air the innovations measured. Default 0.2: in `windy_no_fault` (1 m/s
     /// gusts, 8 dropout flights) the GPS-free filter's horizontal NEES per dof was 2.5 at 0.1,
-    /// 0.91 at 0.2 and 0.72 at 0.3 (RMS error 36, 27 and 30 m); the calm 0.003 alone leaves
+    /// 0.91 at 0.2 and 0.72 at 0.3 (RMS error 36, 27 and 30 m); the calm walk alone leaves
     /// it at 6. 0: the calm walk in any air.
     pub wind_rw_per_gust_per_sqrt_s: f64,
     /// Gusts on top of the mean wind, per horizontal axis: standard deviation (m/s) and time
@@ -169,7 +173,7 @@ impl Default for DragParams {
             mu_sigma_per_s: 0.15,
             mu_rw_per_s_sqrt_s: 1e-5,
             wind_sigma_m_s: 3.0,
-            wind_rw_m_s_sqrt_s: 0.003,
+            wind_rw_m_s_sqrt_s: 0.01,
             wind_rw_per_gust_per_sqrt_s: 0.2,
             gust_sigma_m_s: 0.0,
             gust_tau_s: 4.0,

@@ -145,7 +145,7 @@ fn learnt_gusts_make_the_mean_wind_walk_faster() {
         wind_sigma_m_s(&f).powi(2) - before
     };
     let (calm, gusty) = (growth(None), growth(Some(1.0)));
-    // 10 s of walk: 0.003^2 * 10 in calm air, (0.2 * 1)^2 * 10 in 1 m/s gusts.
-    assert!((calm - 9e-5).abs() < 1e-5, "calm growth {calm}");
+    // 10 s of walk: 0.01^2 * 10 in calm air, (0.2 * 1)^2 * 10 in 1 m/s gusts.
+    assert!((calm - 1e-3).abs() < 1e-4, "calm growth {calm}");
     assert!((gusty - 0.4).abs() < 0.04, "gusty growth {gusty}");
 }
