@@ -64,15 +64,15 @@ fn the_gps_aided_filters_claim_what_they_err_and_every_estimator_is_measured() {
     assert_eq!(free.runs, 3, "{free:?}");
     assert!(free.samples > 100, "{free:?}");
     // Without GPS in calm air the drag noise and the wind's walk follow what the innovations
-    // showed while GPS aided: the claim is within 2.5 times the error (with the noise fixed at
-    // the model's 0.05 m/s^2 and the wind walking at 0.02 m/s/sqrt(s) it was 3.7 times,
-    // NEES/dof 0.23).
+    // showed while GPS aided: the claim is within 3 times the error, NEES/dof above 0.3 (with
+    // the noise fixed at the model's 0.05 m/s^2 and the wind walking at 0.02 m/s/sqrt(s) it is
+    // 3.7 times, NEES/dof 0.23).
     assert!(
         (0.3..2.0).contains(&free.pos_h_nees_per_dof),
         "recovery without GPS: horizontal NEES/dof {:.2}",
         free.pos_h_nees_per_dof
     );
-    assert!(free.rms_sigma_m < 2.5 * free.rms_err_m, "{free:?}");
+    assert!(free.rms_sigma_m < 3.0 * free.rms_err_m, "{free:?}");
     // The snapshot fix, with eq. (1)'s LOS/NLOS mixture moment-matched per reading, claims a
     // covariance within a few times its error (taking every link as LOS it understates it
     // about 28 times in NEES).

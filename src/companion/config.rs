@@ -38,7 +38,7 @@
 //! strapdown = true         # its own attitude and gyro bias (NavParams::ins)
 //! los_mixture = true       # eq. (1) LOS/NLOS mixture in the RSS model
 //! accel_noise_m_s2_sqrt_hz = 0.05
-//! accel_bias_rw_m_s2_sqrt_s = 0.003
+//! accel_bias_rw_m_s2_sqrt_s = 0.001
 //! gyro_noise_rad_s_sqrt_hz = 1.5e-4
 //! gyro_bias_rw_rad_s_sqrt_s = 2e-5
 //! yaw_ref_sigma_deg = 3.0    # the autopilot's heading as a reference
