@@ -51,7 +51,7 @@
 //! drag_wind_sigma_m_s = 3.0
 //! drag_wind_rw_m_s_sqrt_s = 0.01  # calm air
 //! drag_wind_rw_per_gust_per_sqrt_s = 0.2  # in gusts: this times the gusts' spread, if more
-//! drag_accel_sigma_min_m_s2 = 0.02  # the adaptive drag noise's floor
+//! drag_accel_sigma_min_m_s2 = 0.05  # the adaptive drag noise's floor (at 0.05: only raised)
 //! drag_k_rw_per_m_sqrt_s = 1e-5
 //! drag_gust_sigma_m_s = 0.0  # gusts as a Gauss-Markov state (0: none)
 //! drag_gust_tau_s = 4.0

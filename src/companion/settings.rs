@@ -125,9 +125,10 @@ impl Default for CompanionConfig {
                 // The bias walk sets how fast the drag's velocity reading is claimed to drift
                 // once GPS is lost (the bias enters it directly). PX4's 0.003 is a tuning for
                 // EKF2; the SITL accelerometer walks at 0.0002. Measured with `rcaapf campaign
-                // nees --runs 20`: 0.001 flies the calm scenarios' GPS-free recovery with an
-                // RMS error of 1.9-2.7 m against 2.0-3.2 m at 0.003, claims a tenth less, and
-                // brings the seven older fault kinds home as often (278/280).
+                // nees --runs 20`, with the drag noise floored at 0.02: 0.001 flies the calm
+                // scenarios' GPS-free recovery with an RMS error of 1.9-2.7 m against 2.0-3.2 m
+                // at 0.003, claims a tenth less, and brings the seven older fault kinds home as
+                // often (278/280).
                 accel_bias_rw_m_s2_sqrt_s: 0.001,
                 drag: Some(DragParams::default()),
                 ..NavParams::default()

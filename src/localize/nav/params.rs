@@ -137,12 +137,14 @@ pub struct DragParams {
     /// Smallest noise the adaptive drag noise may take, m/s^2: the noise is the innovations'
     /// mean square less `H P H^T` (Mehra 1972), down to this in calm air and up without bound
     /// in gusts. At or above `accel_sigma_m_s2` the noise is only ever raised from it. Default
-    /// 0.02: in calm air the innovations are ~0.009 m/s^2 RMS, and the fixed 0.05 claimed
-    /// the drag coefficients, the wind and so the velocity at the GPS loss ~3 times worse
-    /// than they were. Measured on `fig12_no_fault` (8 dropout flights): horizontal RMS error
-    /// and claimed sigma 1.37 / 3.36 m at 0.05, 1.39 / 2.85 at 0.02, 1.58 / 2.78 at 0.015,
-    /// 1.94 / 2.74 at 0.012 (the model's error in manoeuvres comes faster than the noise
-    /// adapts). The gusty-air tests stay against `accel_sigma_m_s2`.
+    /// 0.05 (only raised). In calm air the innovations are ~0.009 m/s^2 RMS, and 0.05 claims
+    /// the drag coefficients, the wind and so the velocity at the GPS loss ~3 times worse than
+    /// they are. Measured on `fig12_no_fault` (8 dropout flights, calm wind walk 0.003):
+    /// horizontal RMS error and claimed sigma 1.37 / 3.36 m at 0.05, 1.39 / 2.85 at 0.02, 1.58
+    /// / 2.78 at 0.015, 1.94 / 2.74 at 0.012 (the model's error in manoeuvres comes faster than
+    /// the noise adapts); at 0.02 a companion restarted mid-recovery from its checkpoint 2 s
+    /// after the kill lands 12 m from the goal where the flight never killed lands 6 m from it
+    /// (`tests/link_loss.rs`). The gusty-air tests stay against `accel_sigma_m_s2`.
     pub accel_sigma_min_m_s2: f64,
     /// Innovation gate, standard deviations (a touchdown's contact force is not drag).
     /// Default 5.
@@ -180,7 +182,7 @@ impl Default for DragParams {
             accel_sigma_m_s2: 0.05,
             interval_s: 0.1,
             adaptive_tau_s: 10.0,
-            accel_sigma_min_m_s2: 0.02,
+            accel_sigma_min_m_s2: 0.05,
             gate_sd: 5.0,
             corrects_attitude: false,
             auto_gusts: true,

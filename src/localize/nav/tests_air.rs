@@ -70,7 +70,15 @@ fn flown(drag: DragParams, noise_m_s2: f64, secs: u32) -> NavFilter {
     f
 }
 
-/// The drag noise as it was fixed at the model's figure, raised only.
+/// The drag noise adapted down to 0.02 m/s^2 in calm air.
+fn floored() -> DragParams {
+    DragParams {
+        accel_sigma_min_m_s2: 0.02,
+        ..DragParams::default()
+    }
+}
+
+/// The drag noise at the model's figure, only ever raised from it.
 fn raised_only() -> DragParams {
     DragParams {
         accel_sigma_min_m_s2: DragParams::default().accel_sigma_m_s2,
@@ -98,7 +106,7 @@ fn drag_noise(drag: DragParams, noise_m_s2: f64) -> f64 {
 fn calm_innovations_lower_the_drag_noise_to_its_floor() {
     // 0.005 m/s^2 of noise, a tenth of the model's 0.05: the adaptive noise falls to its
     // floor (0.02); raised only, it stays at the model's.
-    let adaptive = drag_noise(DragParams::default(), 0.005);
+    let adaptive = drag_noise(floored(), 0.005);
     let fixed = drag_noise(raised_only(), 0.005);
     assert!(
         (adaptive - 0.02f64.powi(2)).abs() < 1e-9,
@@ -113,7 +121,7 @@ fn calm_innovations_lower_the_drag_noise_to_its_floor() {
 #[test]
 fn gusty_innovations_raise_the_drag_noise_either_way() {
     // 0.3 m/s^2 of noise: both raise the noise towards the innovations' 0.09 (m/s^2)^2.
-    for d in [DragParams::default(), raised_only()] {
+    for d in [floored(), raised_only()] {
         let r = drag_noise(d, 0.3);
         assert!(r > 0.05 && r < 0.15, "gusty air: {r}");
     }
