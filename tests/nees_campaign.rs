@@ -63,10 +63,9 @@ fn the_gps_aided_filters_claim_what_they_err_and_every_estimator_is_measured() {
     let free = row(&rows, NeesFilter::RecoveryGpsFree);
     assert_eq!(free.runs, 3, "{free:?}");
     assert!(free.samples > 100, "{free:?}");
-    // Without GPS in calm air the drag noise and the wind's walk follow what the innovations
-    // showed while GPS aided: the claim is within 3 times the error, NEES/dof above 0.3 (with
-    // the noise fixed at the model's 0.05 m/s^2 and the wind walking at 0.02 m/s/sqrt(s) it is
-    // 3.7 times, NEES/dof 0.23).
+    // Without GPS in calm air the wind walks at the calm 0.01 m/s/sqrt(s) and the accelerometer
+    // bias at 0.001: the claim is within 3 times the error, NEES/dof above 0.3 (with both
+    // walks at 0.02 and 0.003 it is 3.7 times, NEES/dof 0.23).
     assert!(
         (0.3..2.0).contains(&free.pos_h_nees_per_dof),
         "recovery without GPS: horizontal NEES/dof {:.2}",

@@ -97,7 +97,7 @@ pub struct DragParams {
     pub wind_sigma_m_s: f64,
     /// Wind random walk in calm air, m/s/sqrt(s). Default 0.01: the wind's uncertainty at the
     /// GPS loss grows by this walk into a velocity error the drag cannot see. Measured with
-    /// `rcaapf campaign nees --runs 20` (calm scenarios, with the noise floor below): 0.02
+    /// `rcaapf campaign nees --runs 20` (calm scenarios, the drag noise floored at 0.02): 0.02
     /// claims ~2 times the error after a minute without GPS; 0.01 and 0.003 claim 1.4-1.8
     /// times it (horizontal NEES per dof 0.46-0.57 and 0.47-0.54). 0.006 and below cost the
     /// default fault campaign (`rcaapf campaign faults --runs 40`, seven kinds) two
@@ -108,7 +108,7 @@ pub struct DragParams {
     /// In gusty air (gust states on, [`DragParams::gust_sigma_m_s`] above 0) the mean wind
     /// walks at `max(wind_rw_m_s_sqrt_s, this * gust_sigma_m_s)`, 1/sqrt(s): the claim
     /// follows the air the innovations measured. Default 0.2: in `windy_no_fault` (1 m/s
-    /// gusts, 8 dropout flights) the GPS-free filter's horizontal NEES per dof was 2.5 at 0.1,
+    /// gusts, 8 dropout flights, the drag noise floored at 0.015) the GPS-free filter's horizontal NEES per dof was 2.5 at 0.1,
     /// 0.91 at 0.2 and 0.72 at 0.3 (RMS error 36, 27 and 30 m); the calm walk alone leaves
     /// it at 6. 0: the calm walk in any air.
     pub wind_rw_per_gust_per_sqrt_s: f64,
