@@ -20,6 +20,7 @@
 //! rss = true                    # GPS against the RSS fixes of the base stations
 //! dropout = true
 //! velocity_step = true          # GPS velocity against the IMU-integrated velocity
+//! velocity_step_ins = true      # the same on the companion's INS (calm air, tilt converged)
 //!
 //! [monitor.rss]
 //! min_interval_s = 2.0          # one RSS fix used per this long
@@ -34,6 +35,14 @@
 //! accel_sample_sigma_m_s2 = 0.3
 //! trend_degree = 2              # 1 or 2
 //! min_height_m = 5.0
+//!
+//! [monitor.velocity_step_ins]
+//! window_s = 20.0
+//! max_after_s = 10.0            # longest time after the candidate change (> 1: the first is 1 s)
+//! p_false_alarm = 1e-7
+//! accel_noise_m_s2_sqrt_hz = 0.005
+//! max_tilt_sigma_deg = 0.3      # the INS is a reference while its tilt sigma is under this
+//! max_gust_sigma_m_s = 0.3      # ... and the measured gusts under this
 //!
 //! [monitor.freeze]
 //! window_s = 1.0
@@ -62,6 +71,7 @@ pub(super) struct MonitorSection {
     tests: Option<Tests>,
     rss: Option<Rss>,
     velocity_step: Option<VelocityStep>,
+    velocity_step_ins: Option<VelocityStepIns>,
     freeze: Option<Freeze>,
 }
 
@@ -74,6 +84,7 @@ struct Tests {
     rss: Option<bool>,
     dropout: Option<bool>,
     velocity_step: Option<bool>,
+    velocity_step_ins: Option<bool>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -94,6 +105,17 @@ struct VelocityStep {
     accel_sample_sigma_m_s2: Option<f64>,
     trend_degree: Option<f64>,
     min_height_m: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct VelocityStepIns {
+    window_s: Option<f64>,
+    max_after_s: Option<f64>,
+    p_false_alarm: Option<f64>,
+    accel_noise_m_s2_sqrt_hz: Option<f64>,
+    max_tilt_sigma_deg: Option<f64>,
+    max_gust_sigma_m_s: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -171,6 +193,7 @@ pub(super) fn apply(s: MonitorSection, p: &mut MonitorParams) -> Result<(), Pars
             (t.rss, &mut e.rss),
             (t.dropout, &mut e.dropout),
             (t.velocity_step, &mut e.velocity_step),
+            (t.velocity_step_ins, &mut e.velocity_step_ins),
         ] {
             if let Some(v) = v {
                 *field = v;
@@ -242,6 +265,53 @@ pub(super) fn apply(s: MonitorSection, p: &mut MonitorParams) -> Result<(), Pars
             });
         }
     }
+    if let Some(r) = s.velocity_step_ins {
+        let q = &mut p.velocity_step_ins;
+        set(
+            r.window_s,
+            "monitor.velocity_step_ins.window_s",
+            Positive,
+            |v| q.step.window_s = v,
+        )?;
+        set(
+            r.max_after_s,
+            "monitor.velocity_step_ins.max_after_s",
+            Range::AboveOne,
+            |v| q.step.max_after_s = v,
+        )?;
+        set(
+            r.p_false_alarm,
+            "monitor.velocity_step_ins.p_false_alarm",
+            Probability,
+            |v| q.step.p_false_alarm = v,
+        )?;
+        set(
+            r.accel_noise_m_s2_sqrt_hz,
+            "monitor.velocity_step_ins.accel_noise_m_s2_sqrt_hz",
+            Positive,
+            |v| q.step.accel_noise_m_s2_sqrt_hz = v,
+        )?;
+        set(
+            r.max_tilt_sigma_deg,
+            "monitor.velocity_step_ins.max_tilt_sigma_deg",
+            Positive,
+            |v| q.max_tilt_sigma_deg = v,
+        )?;
+        set(
+            r.max_gust_sigma_m_s,
+            "monitor.velocity_step_ins.max_gust_sigma_m_s",
+            Positive,
+            |v| q.max_gust_sigma_m_s = v,
+        )?;
+        // The fit needs candidates after the change inside the window.
+        if q.step.window_s <= q.step.max_after_s {
+            return Err(ParseError::OutOfRange {
+                key: "monitor.velocity_step_ins.window_s",
+                range: Range::Above(q.step.max_after_s),
+                value: q.step.window_s,
+            });
+        }
+    }
     if let Some(r) = s.freeze {
         let q = &mut p.freeze;
         set(r.window_s, "monitor.freeze.window_s", Positive, |v| {
@@ -284,6 +354,7 @@ mod tests {
              [monitor.tests]\nrss = false\n\
              [monitor.rss]\nthreshold = 30.0\n\
              [monitor.velocity_step]\np_false_alarm = 1e-6\ntrend_degree = 1\n\
+             [monitor.velocity_step_ins]\nmax_after_s = 8.0\nmax_gust_sigma_m_s = 0.2\n\
              [monitor.freeze]\nmin_repeats = 3\n",
         )
         .expect("valid");
@@ -298,6 +369,14 @@ mod tests {
         assert_eq!(m.velocity_step.trend_degree, 1);
         assert_eq!(m.freeze.min_repeats, 3);
         assert_eq!(m.hold_fraction, d.hold_fraction);
+        assert_eq!(m.velocity_step_ins.step.max_after_s, 8.0);
+        assert_eq!(m.velocity_step_ins.max_gust_sigma_m_s, 0.2);
+        assert_eq!(
+            m.velocity_step_ins.max_tilt_sigma_deg,
+            d.velocity_step_ins.max_tilt_sigma_deg
+        );
+        let off = parse("[monitor.tests]\nvelocity_step_ins = false\n").expect("valid");
+        assert!(!off.monitor.enabled.velocity_step_ins && off.monitor.enabled.velocity_step);
     }
 
     #[test]
@@ -345,6 +424,14 @@ mod tests {
             (
                 "[monitor.velocity_step]\nwindow_s = 2.0\n",
                 "monitor.velocity_step.window_s: must be a finite number > 4, got 2",
+            ),
+            (
+                "[monitor.velocity_step_ins]\nmax_after_s = 25.0\n",
+                "monitor.velocity_step_ins.window_s: must be a finite number > 25, got 20",
+            ),
+            (
+                "[monitor.velocity_step_ins]\nmax_tilt_sigma_deg = -1\n",
+                "monitor.velocity_step_ins.max_tilt_sigma_deg: must be a finite number > 0, got -1",
             ),
             (
                 "[monitor.freeze]\nmin_repeats = 1.5\n",

@@ -15,7 +15,7 @@ use super::{
     drag_k_per_m, Companion, Nav, BCOEF_PARAM, CLOCK_BACK_TOLERANCE_US, CLOCK_RESYNC_COUNT,
     LOSSY_LINK_HOLD_US, MAX_BOOT_US, MCOEF_PARAM, READMIT_RESET_S, RSS_HOLD_US,
 };
-use crate::detect::monitor::GpsMonitor;
+use crate::detect::monitor::{ins_reference_accel, GpsMonitor};
 use crate::detect::Alarm;
 use crate::localize::nav::{GpsFix, ImuInput, NavFilter, NavInit, NavInput, Rewindable};
 use crate::localize::rss::PathLoss;
@@ -459,15 +459,15 @@ impl Companion {
         }
         let mut alarms = Vec::new();
         if let Some(b) = bridge {
-            alarms = self.integrate_imu(b, None);
+            alarms = self.integrate_imu(b, None, true);
         }
-        alarms.extend(self.integrate_imu(imu, baro_new));
+        alarms.extend(self.integrate_imu(imu, baro_new, false));
         self.on_alarms(alarms);
     }
 
     /// One IMU input (and a new baro altitude beside it) into the navigation filters; the
-    /// monitor's alarms.
-    fn integrate_imu(&mut self, imu: ImuInput, baro_new: Option<f64>) -> Vec<Alarm> {
+    /// monitor's alarms. `bridged`: the input spans samples lost on the link.
+    fn integrate_imu(&mut self, imu: ImuInput, baro_new: Option<f64>, bridged: bool) -> Vec<Alarm> {
         let mut alarms = Vec::new();
         // The drag is air drag only in the air: MAV_LANDED_STATE_IN_AIR, or TAKEOFF / LANDING
         // clear of the ground (the descent at the goal is flown on it too).
@@ -488,6 +488,16 @@ impl Companion {
                             alt_m: b,
                         });
                     }
+                    // The second velocity-step reference: this INS, GPS-aided until the alarm,
+                    // in calm air once its tilt has converged.
+                    let gusts = self.last_gust_sigma_m_s;
+                    let reference = ins_reference_accel(
+                        &r.filter,
+                        &imu,
+                        gusts,
+                        &self.cfg.monitor.velocity_step_ins,
+                    );
+                    m.on_reference_imu(imu.t_s, imu.dt_s, reference, bridged);
                 }
             }
             Some(Nav::Filter(f)) => {
@@ -673,6 +683,9 @@ impl Companion {
                     if steady && u.xy().norm() > 2.0 {
                         if let Some(a) = w.update(t_s, Vector2::new(v.x - u.x, v.y - u.y)) {
                             alarms.push(a);
+                        }
+                        if let Some(g) = w.gust_sigma_m_s() {
+                            self.last_gust_sigma_m_s = Some(g);
                         }
                     }
                 }

@@ -144,6 +144,9 @@ pub struct Companion {
     gps_gap: Option<(Alarm, f64)>,
     /// The air-data test ([`CompanionConfig::air_data`]).
     wind_step: Option<WindStep>,
+    /// The gusts the air-data test measured last (m/s), kept across its restarts at turns: the
+    /// INS is a velocity-step reference only in calm air ([`crate::detect::monitor::ins_reference_accel`]).
+    last_gust_sigma_m_s: Option<f64>,
     /// When the last dropout within the grace ended (s).
     last_gap_end_s: Option<f64>,
     /// GPS fixes fused again after a dropout take-over ([`CompanionConfig::readmit_gate_sd`]).
@@ -272,6 +275,7 @@ impl Companion {
             gps_gap: None,
             last_gap_end_s: None,
             wind_step,
+            last_gust_sigma_m_s: None,
             gps_readmitted: 0,
             readmit_rejected: None,
             last_zupt_s: f64::NEG_INFINITY,

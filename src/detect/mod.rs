@@ -10,6 +10,7 @@
 //! | [`rss_consistency::RssConsistency`] | slow drags that stay inside the innovation gate | CUSUM of the GPS-vs-RSS-fix NIS |
 //! | [`dropout::DropoutTimeout`] | no fix | time since the last fix |
 //! | [`velocity_step::VelocityStep`] | a consistent drag (the GPS velocity steps, the IMU felt nothing) | Wald test of a step in GPS velocity minus IMU-integrated velocity, quadratic trend removed |
+//! | the same on the companion's INS ([`monitor::ins_reference_accel`]) | slower consistent drags, in calm air | the same test, the specific force rotated by the strapdown attitude, bias removed, over a longer window |
 //! | [`air_data::WindStep`] | a slow consistent drag (run by the companion, from its drag-aided filter) | CUSUM of the apparent wind, GPS velocity minus the accelerometer's drag airspeed |
 //!
 //! All are sans-IO structs: `update(...)` takes plain values and returns an [`Alarm`] when one

@@ -49,6 +49,9 @@ pub struct MonitorParams {
     /// GPS-velocity step against the IMU (its `latency_s` and `vel_sigma_m_s` are taken from the
     /// filter's parameters).
     pub velocity_step: VelocityStepParams,
+    /// The same test on a second reference, the companion's strapdown INS
+    /// ([`GpsMonitor::on_reference_imu`]); its `latency_s` and `vel_sigma_m_s` are the filter's.
+    pub velocity_step_ins: InsReferenceParams,
     /// Dropout timeout, s. Default 0.5.
     pub dropout_timeout_s: f64,
     /// Receiver fix period, s. Default 0.1.
@@ -64,6 +67,61 @@ pub struct MonitorParams {
     pub imu_max_gap_s: f64,
     /// Which tests run (all by default); for ablations and per-test false-alarm counts.
     pub enabled: EnabledTests,
+}
+
+/// When the companion's strapdown INS serves as the velocity-step reference, and how the test on
+/// it is set.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct InsReferenceParams {
+    /// The test's settings. Default [`VelocityStepParams::ins_reference`].
+    pub step: VelocityStepParams,
+    /// The INS is a reference only while the larger of its roll and pitch error sigmas is under
+    /// this, deg. Default 0.3 (reached after the first turns; its tilt converges from ~0.6 deg
+    /// at take-off).
+    pub max_tilt_sigma_deg: f64,
+    /// ... and while the air-data test has measured the gusts ([`crate::detect::air_data::WindStep::gust_sigma_m_s`])
+    /// under this, m/s. Default 0.3: in gusts the INS's drag fusion moves its tilt (5 of 25
+    /// fault-free flights of the gusty scenario false-alarmed without this condition).
+    pub max_gust_sigma_m_s: f64,
+    /// Error of the specific force over an interval bridged across IMU samples lost on the link
+    /// ([`ImuInput::bridged`]), m/s^2. Default 0.3 (the autopilot-attitude test's
+    /// `accel_sample_sigma_m_s2`); the INS test's own intervals carry none.
+    pub bridged_sample_sigma_m_s2: f64,
+}
+
+impl Default for InsReferenceParams {
+    fn default() -> Self {
+        Self {
+            step: VelocityStepParams::ins_reference(),
+            max_tilt_sigma_deg: 0.3,
+            max_gust_sigma_m_s: 0.3,
+            bridged_sample_sigma_m_s2: 0.3,
+        }
+    }
+}
+
+/// The specific force of `imu` rotated by the strapdown attitude of `ins` with the INS's
+/// accelerometer bias removed, plus gravity (NED, m/s^2): the reference of the second velocity-step
+/// test, `R_nb (f_b - b_a) + g`. `None` (the test's window is emptied) without an INS attitude,
+/// while the INS's tilt sigma is above [`InsReferenceParams::max_tilt_sigma_deg`], or unless the
+/// measured gusts (`gust_sigma_m_s`) are under [`InsReferenceParams::max_gust_sigma_m_s`].
+pub fn ins_reference_accel(
+    ins: &NavFilter,
+    imu: &ImuInput,
+    gust_sigma_m_s: Option<f64>,
+    p: &InsReferenceParams,
+) -> Option<Vector3<f64>> {
+    if !gust_sigma_m_s.is_some_and(|g| g < p.max_gust_sigma_m_s) {
+        return None;
+    }
+    let c = ins.attitude_cov_rad2()?;
+    let tilt_sigma_deg = c[(0, 0)].max(c[(1, 1)]).max(0.0).sqrt().to_degrees();
+    if !(tilt_sigma_deg < p.max_tilt_sigma_deg) {
+        return None;
+    }
+    let q = ins.attitude()?;
+    let a = q * (imu.accel_b_m_s2 - ins.accel_bias_m_s2()) + Vector3::new(0.0, 0.0, GRAVITY_M_S2);
+    a.iter().all(|v| v.is_finite()).then_some(a)
 }
 
 /// The longest step [`NavFilter::predict`] integrates, s (it only moves the clock beyond).
@@ -112,6 +170,8 @@ pub struct EnabledTests {
     pub rss: bool,
     pub dropout: bool,
     pub velocity_step: bool,
+    /// The velocity-step test on the companion's INS ([`GpsMonitor::on_reference_imu`]).
+    pub velocity_step_ins: bool,
 }
 
 impl Default for EnabledTests {
@@ -123,6 +183,7 @@ impl Default for EnabledTests {
             rss: true,
             dropout: true,
             velocity_step: true,
+            velocity_step_ins: true,
         }
     }
 }
@@ -137,6 +198,7 @@ impl EnabledTests {
             rss: kind == AlarmKind::RssInconsistent,
             dropout: kind == AlarmKind::Dropout,
             velocity_step: kind == AlarmKind::VelocityStep,
+            velocity_step_ins: kind == AlarmKind::VelocityStep,
         }
     }
 }
@@ -151,6 +213,7 @@ impl Default for MonitorParams {
             freeze: FreezeParams::default(),
             rss: RssConsistencyParams::default(),
             velocity_step: VelocityStepParams::default(),
+            velocity_step_ins: InsReferenceParams::default(),
             dropout_timeout_s: 0.5,
             gps_period_s: 0.1,
             warmup_s: 10.0,
@@ -173,6 +236,7 @@ pub struct GpsMonitor {
     rss: RssConsistency,
     dropout: DropoutTimeout,
     velocity_step: VelocityStep,
+    velocity_step_ins: VelocityStep,
     fired: Vec<AlarmKind>,
     t_first_fix_s: Option<f64>,
     last_fix: Option<GpsFix>,
@@ -191,6 +255,11 @@ impl GpsMonitor {
             vel_sigma_m_s: nav_params.gps_vel_sigma_m_s,
             ..params.velocity_step
         };
+        let vs_ins_params = VelocityStepParams {
+            latency_s: nav_params.gps_latency_s,
+            vel_sigma_m_s: nav_params.gps_vel_sigma_m_s,
+            ..params.velocity_step_ins.step
+        };
         let filter = NavFilter::new(nav_params, gbs, init);
         let cusum_h = cusum_threshold(params.cusum_k, params.cusum_arl0_fixes);
         Self {
@@ -202,6 +271,7 @@ impl GpsMonitor {
             rss: RssConsistency::new(params.rss),
             dropout: DropoutTimeout::new(params.dropout_timeout_s, params.gps_period_s),
             velocity_step: VelocityStep::new(vs_params),
+            velocity_step_ins: VelocityStep::new(vs_ins_params),
             fired: Vec::new(),
             t_first_fix_s: None,
             last_fix: None,
@@ -278,6 +348,35 @@ impl GpsMonitor {
             self.velocity_step.on_imu(imu.t_s, imu.dt_s, &a);
         }
         self.poll(imu.t_s)
+    }
+
+    /// The IMU sample's specific force on the second velocity-step reference
+    /// ([`ins_reference_accel`]), or `None` while there is none: the test's reference and window
+    /// are emptied, and it tests nothing until they refill. Without these calls (a log replay)
+    /// the second test never runs.
+    /// `bridged`: the interval spans samples lost on the link ([`ImuInput::bridged`]).
+    pub fn on_reference_imu(
+        &mut self,
+        t_s: f64,
+        dt_s: f64,
+        accel_ned_m_s2: Option<Vector3<f64>>,
+        bridged: bool,
+    ) {
+        if !self.params.enabled.velocity_step_ins {
+            return;
+        }
+        let p = self.params.velocity_step_ins;
+        let sigma = if bridged {
+            p.bridged_sample_sigma_m_s2
+        } else {
+            p.step.accel_sample_sigma_m_s2
+        };
+        match accel_ned_m_s2 {
+            Some(a) => self
+                .velocity_step_ins
+                .on_imu_with_sample_sigma(t_s, dt_s, &a, sigma),
+            None => self.velocity_step_ins.reset(),
+        }
     }
 
     /// A GPS report without a fix (see [`DropoutTimeout::on_report`]).
@@ -368,6 +467,17 @@ impl GpsMonitor {
             Some(v) => self.velocity_step.update(t, v.xy()),
             None => None,
         };
+        let vs_ins = match fix
+            .vel_ned_m_s
+            .filter(|_| self.params.enabled.velocity_step_ins)
+        {
+            Some(_) if low => {
+                self.velocity_step_ins.clear_window();
+                None
+            }
+            Some(v) => self.velocity_step_ins.update(t, v.xy()),
+            None => None,
+        };
         if self.armed(t) {
             candidates.extend(vs);
             let on = self.params.enabled;
@@ -397,6 +507,9 @@ impl GpsMonitor {
                     .update_ned(t, fix.pos_ned_m, disp, disp_var, disp_var_v)
             };
             candidates.extend(freeze.filter(|_| on.freeze));
+            // Last: on a fix that trips another test too, that test names the fault (a log
+            // replay, which has no INS, names it the same).
+            candidates.extend(vs_ins);
         }
         let hold = self.cusum.statistic() > self.params.hold_fraction * self.cusum_h;
         let mut alarms = Vec::new();
@@ -410,5 +523,124 @@ impl GpsMonitor {
         let c = f.pos_cov_m2();
         self.post_fix_pos = Some((f.pos_ned_m(), 0.5 * (c[(0, 0)] + c[(1, 1)]), c[(2, 2)]));
         alarms
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::localize::nav::InsParams;
+    use nalgebra::UnitQuaternion;
+
+    fn ins_filter() -> NavFilter {
+        let params = NavParams {
+            ins: Some(InsParams::default()),
+            ..NavParams::default()
+        };
+        let init = NavInit {
+            t_s: 0.0,
+            pos_ned_m: Vector3::new(0.0, 0.0, -20.0),
+            pos_sigma_m: 1.0,
+            vel_ned_m_s: Vector3::zeros(),
+            vel_sigma_m_s: 0.2,
+        };
+        NavFilter::new(params, Vec::new(), init)
+    }
+
+    fn imu(t_s: f64) -> ImuInput {
+        ImuInput {
+            t_s,
+            dt_s: 0.01,
+            accel_b_m_s2: Vector3::new(0.3, -0.2, -GRAVITY_M_S2),
+            gyro_b_rad_s: Vector3::zeros(),
+            q_nb: UnitQuaternion::from_euler_angles(0.05, -0.02, 0.7),
+        }
+    }
+
+    #[test]
+    fn the_ins_is_a_reference_only_in_calm_air_with_its_tilt_converged() {
+        let mut f = ins_filter();
+        for k in 1..=20 {
+            f.predict(&imu(k as f64 * 0.01));
+        }
+        // The autopilot's attitude has moved; the INS's gyro felt no rotation.
+        let s = ImuInput {
+            q_nb: UnitQuaternion::from_euler_angles(0.0, 0.0, 0.7),
+            ..imu(0.21)
+        };
+        f.predict(&s);
+        let loose = InsReferenceParams {
+            max_tilt_sigma_deg: 90.0,
+            ..InsReferenceParams::default()
+        };
+        // No gusts measured yet, or gusts above the limit: no reference.
+        assert_eq!(ins_reference_accel(&f, &s, None, &loose), None);
+        assert_eq!(ins_reference_accel(&f, &s, Some(0.5), &loose), None);
+        // Calm: the INS's attitude and bias, not the autopilot's attitude.
+        let a = ins_reference_accel(&f, &s, Some(0.1), &loose).expect("a reference");
+        let q = f.attitude().expect("an INS attitude");
+        let expected =
+            q * (s.accel_b_m_s2 - f.accel_bias_m_s2()) + Vector3::new(0.0, 0.0, GRAVITY_M_S2);
+        assert!((a - expected).norm() < 1e-12, "{a} against {expected}");
+        assert!(
+            (a - (s.q_nb * s.accel_b_m_s2 + Vector3::new(0.0, 0.0, GRAVITY_M_S2))).norm() > 0.01
+        );
+        // A tilt not yet learnt (its sigma from the start, above 0.3 deg) is no reference.
+        let tilt_deg = f.attitude_cov_rad2().unwrap()[(0, 0)].sqrt().to_degrees();
+        assert!(tilt_deg > 0.3, "{tilt_deg}");
+        assert_eq!(
+            ins_reference_accel(&f, &s, Some(0.1), &InsReferenceParams::default()),
+            None
+        );
+    }
+
+    #[test]
+    fn the_second_test_runs_only_while_fed_and_enabled() {
+        let init = NavInit {
+            t_s: 0.0,
+            pos_ned_m: Vector3::new(0.0, 0.0, -20.0),
+            pos_sigma_m: 1.0,
+            vel_ned_m_s: Vector3::zeros(),
+            vel_sigma_m_s: 0.2,
+        };
+        let mut m = GpsMonitor::new(
+            MonitorParams::default(),
+            NavParams::default(),
+            Vec::new(),
+            init,
+        );
+        // A level hover (the reference sees no acceleration), GPS velocity steps by 1 m/s at 15 s.
+        let a = Vector3::zeros();
+        let mut fired = None;
+        for k in 1..=3000 {
+            let t = k as f64 * 0.01;
+            m.on_reference_imu(t, 0.01, Some(a), false);
+            if k % 10 == 0 {
+                let v = if t >= 15.0 { 1.0 } else { 0.0 };
+                let d = m.velocity_step_ins.update(t, Vector2::new(v, 0.0));
+                if d.is_some() && fired.is_none() {
+                    fired = Some(t);
+                }
+            }
+        }
+        let t = fired.expect("the step is found");
+        assert!((15.0..16.5).contains(&t), "found at {t}");
+        // Without a reference (None), nothing is tested.
+        m.on_reference_imu(30.01, 0.01, None, false);
+        assert_eq!(
+            m.velocity_step_ins.update(30.1, Vector2::new(5.0, 0.0)),
+            None
+        );
+        // Switched off, the reference is never fed.
+        let mut p = MonitorParams::default();
+        p.enabled.velocity_step_ins = false;
+        let mut off = GpsMonitor::new(p, NavParams::default(), Vec::new(), init);
+        for k in 1..=300 {
+            off.on_reference_imu(k as f64 * 0.01, 0.01, Some(a), false);
+        }
+        assert_eq!(
+            off.velocity_step_ins.update(3.0, Vector2::new(1.0, 0.0)),
+            None
+        );
     }
 }

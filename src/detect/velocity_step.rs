@@ -29,6 +29,12 @@
 //! `max_after_s`) of fixes after it, at `p_false_alarm / number of candidates` each (Bonferroni).
 //! The onset estimate is the candidate change time that crossed.
 //!
+//! The reference's error is what limits the test. With the autopilot's attitude (its complementary
+//! filter swings the tilt error by 0.3-0.5 deg over 8-10 s in steady cruise in the SITL) it
+//! needs the loose defaults below; with the companion's strapdown INS, bias removed
+//! ([`super::monitor::ins_reference_accel`], [`VelocityStepParams::ins_reference`]), a 20 s window
+//! and a tenth of the acceleration error hold.
+//!
 //! The model is checked, not assumed: `tests/detect_velocity_step.rs` measures the statistic's
 //! tail under (1), and `rcaapf bench detect` counts false alarms over 10 h of SITL flight, where
 //! the reference error is the autopilot's real tilt error (up to ~1 deg).
@@ -99,6 +105,23 @@ impl Default for VelocityStepParams {
 }
 
 impl VelocityStepParams {
+    /// The settings for a reference rotated by an attitude whose error changes slowly (the
+    /// companion's strapdown INS, its accelerometer bias removed: [`super::monitor::ins_reference_accel`]),
+    /// not the autopilot's: over a 20 s window with candidates 1-10 s after the change, a white
+    /// acceleration error of 0.005 m/s^2/sqrt(Hz) and no sample term. The autopilot's attitude
+    /// filter in the SITL swings its tilt error by 0.3-0.5 deg over 8-10 s in steady cruise, which
+    /// this model does not carry (with that attitude, 100 of 100 fault-free flights false-alarm).
+    pub fn ins_reference() -> Self {
+        Self {
+            window_s: 20.0,
+            max_after_s: 10.0,
+            after_step_s: 1.0,
+            accel_noise_m_s2_sqrt_hz: 0.005,
+            accel_sample_sigma_m_s2: 0.0,
+            ..Self::default()
+        }
+    }
+
     /// The candidate times after the change, s.
     pub fn candidates_after_s(&self) -> Vec<f64> {
         let step = self.after_step_s.max(0.05);
@@ -201,6 +224,20 @@ impl VelocityStep {
     /// (`R_nb f_b + g`, NED m/s^2), held over the interval. Non-finite input or a non-positive
     /// interval is ignored; an interval longer than the window restarts the reference.
     pub fn on_imu(&mut self, t_s: f64, dt_s: f64, accel_ned_m_s2: &Vector3<f64>) {
+        let sigma = self.params.accel_sample_sigma_m_s2;
+        self.on_imu_with_sample_sigma(t_s, dt_s, accel_ned_m_s2, sigma);
+    }
+
+    /// [`VelocityStep::on_imu`] with the error of this interval's specific force given
+    /// (`sample_sigma_m_s2` in place of [`VelocityStepParams::accel_sample_sigma_m_s2`]), e.g.
+    /// for an interval bridged over samples lost on the link.
+    pub fn on_imu_with_sample_sigma(
+        &mut self,
+        t_s: f64,
+        dt_s: f64,
+        accel_ned_m_s2: &Vector3<f64>,
+        sample_sigma_m_s2: f64,
+    ) {
         if dt_s.is_nan()
             || dt_s <= 0.0
             || !t_s.is_finite()
@@ -218,7 +255,7 @@ impl VelocityStep {
             var_m2_s2: 0.0,
         });
         let var_step =
-            p.accel_noise_m_s2_sqrt_hz.powi(2) * dt_s + (p.accel_sample_sigma_m_s2 * dt_s).powi(2);
+            p.accel_noise_m_s2_sqrt_hz.powi(2) * dt_s + (sample_sigma_m_s2 * dt_s).powi(2);
         self.reference.push_back(RefPoint {
             t_s,
             vel_ne_m_s: prev.vel_ne_m_s + accel_ned_m_s2.xy() * dt_s,
@@ -557,5 +594,35 @@ mod tests {
             }
         }
         assert!(compared > 300, "{compared}");
+    }
+
+    #[test]
+    fn an_interval_bridged_over_lost_samples_weighs_less() {
+        // The same step in the same residuals; one reference has 0.5 s bridged across lost
+        // samples just before the step, with a held-sample error of 0.3 m/s^2.
+        let p = VelocityStepParams::ins_reference();
+        let stat = |bridged: bool| {
+            let mut vs = VelocityStep::new(p);
+            let mut last = 0.0;
+            for k in 1..=2500 {
+                let t = k as f64 * 0.01;
+                let sigma = if bridged && (14.5..15.0).contains(&t) {
+                    0.3
+                } else {
+                    0.0
+                };
+                vs.on_imu_with_sample_sigma(t, 0.01, &Vector3::zeros(), sigma);
+                if k % 10 == 0 {
+                    let v = if t >= 15.0 { 0.12 } else { 0.0 };
+                    vs.update(t, Vector2::new(v, 0.0));
+                    if (t - 20.0).abs() < 1e-9 {
+                        last = vs.statistic();
+                    }
+                }
+            }
+            last
+        };
+        let (clean, bridged) = (stat(false), stat(true));
+        assert!(bridged < 0.9 * clean, "bridged {bridged} against {clean}");
     }
 }

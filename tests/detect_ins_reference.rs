@@ -1,0 +1,47 @@
+//! The velocity-step test on the companion's strapdown INS: a slow consistent drag that the
+//! test on the autopilot's attitude cannot tell from that attitude's own error.
+
+mod common;
+
+use rcaapf::companion::CompanionConfig;
+use rcaapf::detect::AlarmKind;
+use rcaapf::fly::fly;
+use rcaapf_sim::faults::GpsFault;
+
+/// A 0.25 m/s drag from 96.94 s in the default mission (draw 30 of the drift kind in
+/// `rcaapf campaign faults`, seed 1): caught by the INS test about 10 s in, and the vehicle lands
+/// at the goal; with that test off nothing catches it and the vehicle lands 22 m off.
+#[test]
+fn a_quarter_metre_per_second_drag_is_caught_only_on_the_ins_reference() {
+    let run = |ins_test: bool| {
+        let mut sim = common::scenario("no_fault");
+        sim.seed = 8_918_480_499_072_747_911;
+        sim.faults = vec![GpsFault::parse_cli("drift:-0.09,0.23,0@96.94").expect("fault")];
+        let mut comp = CompanionConfig::default();
+        comp.monitor.enabled.velocity_step_ins = ins_test;
+        fly(sim, comp, 10.0, 0.0, false).expect("flight").0
+    };
+    let with = run(true);
+    assert_eq!(
+        with.detected_kind,
+        Some(AlarmKind::VelocityStep),
+        "{with:?}"
+    );
+    let delay = with.detection_delay_s.expect("a delay");
+    assert!(
+        (0.0..15.0).contains(&delay),
+        "detected {delay} s after the onset"
+    );
+    assert!(
+        with.reached_goal,
+        "{} m from the goal",
+        with.final_distance_to_goal_m
+    );
+    let without = run(false);
+    assert_eq!(without.detected_kind, None, "{without:?}");
+    assert!(
+        !without.reached_goal,
+        "{} m",
+        without.final_distance_to_goal_m
+    );
+}
