@@ -37,8 +37,8 @@
 //! min_height_m = 5.0
 //!
 //! [monitor.velocity_step_ins]
-//! window_s = 20.0
-//! max_after_s = 10.0            # longest time after the candidate change (> 1: the first is 1 s)
+//! window_s = 30.0
+//! max_after_s = 15.0            # longest time after the candidate change (> 1: the first is 1 s)
 //! p_false_alarm = 1e-7
 //! accel_noise_m_s2_sqrt_hz = 0.005
 //! max_tilt_sigma_deg = 0.3      # the INS is a reference while its tilt sigma is under this
@@ -426,8 +426,8 @@ mod tests {
                 "monitor.velocity_step.window_s: must be a finite number > 4, got 2",
             ),
             (
-                "[monitor.velocity_step_ins]\nmax_after_s = 25.0\n",
-                "monitor.velocity_step_ins.window_s: must be a finite number > 25, got 20",
+                "[monitor.velocity_step_ins]\nmax_after_s = 35.0\n",
+                "monitor.velocity_step_ins.window_s: must be a finite number > 35, got 30",
             ),
             (
                 "[monitor.velocity_step_ins]\nmax_tilt_sigma_deg = -1\n",

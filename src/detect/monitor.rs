@@ -81,7 +81,8 @@ pub struct InsReferenceParams {
     pub max_tilt_sigma_deg: f64,
     /// ... and while the air-data test has measured the gusts ([`crate::detect::air_data::WindStep::gust_sigma_m_s`])
     /// under this, m/s. Default 0.3: in gusts the INS's drag fusion moves its tilt (5 of 25
-    /// fault-free flights of the gusty scenario false-alarmed without this condition).
+    /// fault-free flights of the gusty scenario false-alarmed without this condition, over a 20 s
+    /// window).
     pub max_gust_sigma_m_s: f64,
     /// Error of the specific force over an interval bridged across IMU samples lost on the link
     /// ([`ImuInput::bridged`]), m/s^2. Default 0.3 (the autopilot-attitude test's

@@ -32,7 +32,7 @@
 //! The reference's error is what limits the test. With the autopilot's attitude (its complementary
 //! filter swings the tilt error by 0.3-0.5 deg over 8-10 s in steady cruise in the SITL) it
 //! needs the loose defaults below; with the companion's strapdown INS, bias removed
-//! ([`super::monitor::ins_reference_accel`], [`VelocityStepParams::ins_reference`]), a 20 s window
+//! ([`super::monitor::ins_reference_accel`], [`VelocityStepParams::ins_reference`]), a 30 s window
 //! and a tenth of the acceleration error hold.
 //!
 //! The model is checked, not assumed: `tests/detect_velocity_step.rs` measures the statistic's
@@ -107,14 +107,15 @@ impl Default for VelocityStepParams {
 impl VelocityStepParams {
     /// The settings for a reference rotated by an attitude whose error changes slowly (the
     /// companion's strapdown INS, its accelerometer bias removed: [`super::monitor::ins_reference_accel`]),
-    /// not the autopilot's: over a 20 s window with candidates 1-10 s after the change, a white
+    /// not the autopilot's: over a 30 s window with candidates 1-15 s after the change, a white
     /// acceleration error of 0.005 m/s^2/sqrt(Hz) and no sample term. The autopilot's attitude
     /// filter in the SITL swings its tilt error by 0.3-0.5 deg over 8-10 s in steady cruise, which
-    /// this model does not carry (with that attitude, 100 of 100 fault-free flights false-alarm).
+    /// this model does not carry (with that attitude, this model over a 20 s window false-alarmed in
+    /// 100 of 100 fault-free flights).
     pub fn ins_reference() -> Self {
         Self {
-            window_s: 20.0,
-            max_after_s: 10.0,
+            window_s: 30.0,
+            max_after_s: 15.0,
             after_step_s: 1.0,
             accel_noise_m_s2_sqrt_hz: 0.005,
             accel_sample_sigma_m_s2: 0.0,
