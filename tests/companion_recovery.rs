@@ -135,13 +135,15 @@ fn assert_caught_and_home(report: &FlyReport, kind: AlarmKind, max_delay_s: Opti
 #[test]
 fn a_slow_drag_is_caught_by_the_air_data_test_and_flown_home() {
     // A 0.37 m/s drag from the fault campaign. The velocity-step test (at 1e-7 per fix)
-    // catches it first; with that test off, the air-data test must still catch it on its own.
+    // catches it first; with both velocity-step tests off (on the autopilot's attitude and on
+    // the INS), the air-data test must still catch it on its own.
     let cfg = drift_draw(8194935392876938222, 98.53, -0.25, -0.28);
     let (report, _) = run(cfg.clone(), CompanionConfig::default());
     assert_caught_and_home(&report, AlarmKind::VelocityStep, Some((5.0, 2.5)));
 
     let mut companion = CompanionConfig::default();
     companion.monitor.enabled.velocity_step = false;
+    companion.monitor.enabled.velocity_step_ins = false;
     let (report, _) = run(cfg, companion);
     assert_caught_and_home(&report, AlarmKind::WindStep, Some((10.0, 4.9)));
 }
