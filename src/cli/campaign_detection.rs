@@ -2,7 +2,6 @@
 //! Markdown table on stdout, with `--svg FILE` (one chart per kind, stacked) and `--json FILE`
 //! (every flown draw, one JSON object per line).
 
-use std::io::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -156,20 +155,14 @@ pub fn run(args: DetectionArgs) -> anyhow::Result<ExitCode> {
             .with_context(|| format!("{}: cannot write", path.display()))?;
     }
     if let Some(path) = &args.json {
-        let mut f = std::io::BufWriter::new(
-            std::fs::File::create(path)
-                .with_context(|| format!("{}: cannot create", path.display()))?,
-        );
+        let mut f = crate::cli::json_lines::JsonLines::create(path)?;
         for r in &runs {
-            serde_json::to_writer(&mut f, r)?;
-            writeln!(f)?;
+            f.push(r)?;
         }
         for r in &free {
-            serde_json::to_writer(&mut f, r)?;
-            writeln!(f)?;
+            f.push(r)?;
         }
-        f.flush()
-            .with_context(|| format!("{}: cannot write", path.display()))?;
+        f.finish()?;
     }
     Ok(ExitCode::SUCCESS)
 }

@@ -2,7 +2,6 @@
 //! Markdown table on stdout, with `--json FILE` (one row per estimator, one JSON object per
 //! line).
 
-use std::io::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -114,23 +113,10 @@ pub fn run(args: NeesArgs) -> anyhow::Result<ExitCode> {
         std::fs::write(path, svg).with_context(|| format!("{}: cannot write", path.display()))?;
     }
     if let Some(path) = &args.json {
-        write_lines(path, &rows)?;
+        crate::cli::json_lines::write(path, &rows)?;
     }
     if let Some(path) = &args.samples {
-        write_lines(path, &samples)?;
+        crate::cli::json_lines::write(path, &samples)?;
     }
     Ok(ExitCode::SUCCESS)
-}
-
-fn write_lines<T: serde::Serialize>(path: &std::path::Path, items: &[T]) -> anyhow::Result<()> {
-    let mut f = std::io::BufWriter::new(
-        std::fs::File::create(path)
-            .with_context(|| format!("{}: cannot create", path.display()))?,
-    );
-    for r in items {
-        serde_json::to_writer(&mut f, r)?;
-        writeln!(f)?;
-    }
-    f.flush()
-        .with_context(|| format!("{}: cannot write", path.display()))
 }

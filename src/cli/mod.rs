@@ -21,6 +21,8 @@ pub mod detect;
 pub mod flags;
 #[cfg(feature = "sim")]
 pub mod fly;
+#[cfg(feature = "sim")]
+pub mod json_lines;
 pub mod localize;
 pub mod plan;
 #[cfg(feature = "sim")]

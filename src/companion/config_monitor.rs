@@ -257,13 +257,11 @@ pub(super) fn apply(s: MonitorSection, p: &mut MonitorParams) -> Result<(), Pars
             |v| q.min_height_m = v,
         )?;
         // The fit needs candidates after the change inside the window.
-        if q.window_s <= q.max_after_s {
-            return Err(ParseError::OutOfRange {
-                key: "monitor.velocity_step.window_s",
-                range: Range::Above(q.max_after_s),
-                value: q.window_s,
-            });
-        }
+        check(
+            "monitor.velocity_step.window_s",
+            Range::Above(q.max_after_s),
+            q.window_s,
+        )?;
     }
     if let Some(r) = s.velocity_step_ins {
         let q = &mut p.velocity_step_ins;
@@ -304,13 +302,11 @@ pub(super) fn apply(s: MonitorSection, p: &mut MonitorParams) -> Result<(), Pars
             |v| q.max_gust_sigma_m_s = v,
         )?;
         // The fit needs candidates after the change inside the window.
-        if q.step.window_s <= q.step.max_after_s {
-            return Err(ParseError::OutOfRange {
-                key: "monitor.velocity_step_ins.window_s",
-                range: Range::Above(q.step.max_after_s),
-                value: q.step.window_s,
-            });
-        }
+        check(
+            "monitor.velocity_step_ins.window_s",
+            Range::Above(q.step.max_after_s),
+            q.step.window_s,
+        )?;
     }
     if let Some(r) = s.freeze {
         let q = &mut p.freeze;

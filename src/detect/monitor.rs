@@ -125,6 +125,25 @@ pub fn ins_reference_accel(
     a.iter().all(|v| v.is_finite()).then_some(a)
 }
 
+/// A fix's velocity into a velocity-step test (when it runs and the fix has one); below the
+/// minimum height its window is emptied instead.
+fn step_on_fix(
+    test: &mut VelocityStep,
+    enabled: bool,
+    low: bool,
+    t_s: f64,
+    vel_ned_m_s: Option<Vector3<f64>>,
+) -> Option<Alarm> {
+    match vel_ned_m_s.filter(|_| enabled) {
+        Some(_) if low => {
+            test.clear_window();
+            None
+        }
+        Some(v) => test.update(t_s, v.xy()),
+        None => None,
+    }
+}
+
 /// The longest step [`NavFilter::predict`] integrates, s (it only moves the clock beyond).
 pub const NAV_MAX_STEP_S: f64 = 0.1;
 
@@ -457,31 +476,23 @@ impl GpsMonitor {
         let mut candidates = Vec::new();
         // The velocity-step test fills its window from the first fix; it raises once armed.
         let low = -self.nav.filter.pos_ned_m().z < self.params.velocity_step.min_height_m;
-        let vs = match fix
-            .vel_ned_m_s
-            .filter(|_| self.params.enabled.velocity_step)
-        {
-            Some(_) if low => {
-                self.velocity_step.clear_window();
-                None
-            }
-            Some(v) => self.velocity_step.update(t, v.xy()),
-            None => None,
-        };
-        let vs_ins = match fix
-            .vel_ned_m_s
-            .filter(|_| self.params.enabled.velocity_step_ins)
-        {
-            Some(_) if low => {
-                self.velocity_step_ins.clear_window();
-                None
-            }
-            Some(v) => self.velocity_step_ins.update(t, v.xy()),
-            None => None,
-        };
+        let on = self.params.enabled;
+        let vs = step_on_fix(
+            &mut self.velocity_step,
+            on.velocity_step,
+            low,
+            t,
+            fix.vel_ned_m_s,
+        );
+        let vs_ins = step_on_fix(
+            &mut self.velocity_step_ins,
+            on.velocity_step_ins,
+            low,
+            t,
+            fix.vel_ned_m_s,
+        );
         if self.armed(t) {
             candidates.extend(vs);
-            let on = self.params.enabled;
             let gate_threshold = self.gate_threshold(innov.nu.len());
             if let Some(a) = ChiSquareGate::test(t, innov.nis, gate_threshold).filter(|_| on.gate) {
                 candidates.push(a);
