@@ -6,7 +6,7 @@
 //!
 //! Draw `run` flies every (kind, size) of the grid on one simulation seed and one onset
 //! (uniform in [`DetectionSweepConfig::onset_s`], the direction uniform on the circle), forked
-//! from one fault-free trunk ([`fly_forked_variants`]): the sizes of a kind are compared on the
+//! from one fault-free trunk ([`crate::fly::fly_forked_variants`]): the sizes of a kind are compared on the
 //! same noise. Same seed, same table.
 
 use rand::{Rng, SeedableRng};
@@ -17,7 +17,9 @@ use rcaapf_sim::runner::SimConfig;
 
 use crate::campaign::faults::sim_seed;
 use crate::companion::CompanionConfig;
-use crate::fly::{fly, fly_forked_variants, FlyError, FlyReport};
+use crate::fly::{
+    fly_forked_variants_with_link, fly_with_link, FlyError, FlyReport, LinkImpairment,
+};
 use crate::report::plot::{colors, LineChart, Series, Stroke};
 
 /// The kinds the sweep varies, each over its own sizes.
@@ -172,6 +174,8 @@ pub struct DetectionSweepConfig {
     pub fault_free: Vec<(String, SimConfig)>,
     pub fault_free_runs: usize,
     pub companion: CompanionConfig,
+    /// What the in-process links do to the datagrams (default lossless).
+    pub link: LinkImpairment,
 }
 
 /// One flown draw of one (kind, size).
@@ -197,6 +201,12 @@ pub struct FaultFreeRun {
     pub run: usize,
     pub flown_s: f64,
     pub false_alarm: bool,
+    /// The false alarm's test ([`crate::detect::AlarmKind::name`]) and time, s.
+    pub alarm_kind: Option<&'static str>,
+    pub alarm_t_s: Option<f64>,
+    /// The flight's simulation seed (`rcaapf fly --scenario FILE --seed SIM_SEED` flies it
+    /// again).
+    pub sim_seed: u64,
 }
 
 fn run_rng(seed: u64, run: usize) -> ChaCha8Rng {
@@ -244,7 +254,13 @@ pub fn run(cfg: &DetectionSweepConfig) -> Result<(Vec<SweepRun>, Vec<FaultFreeRu
             let mut sim = cfg.scenario.clone();
             sim.seed = sim_seed(cfg.seed, run);
             sim.faults = Vec::new();
-            let reports = fly_forked_variants(sim, cfg.companion.clone(), 10.0, &variants)?;
+            let reports = fly_forked_variants_with_link(
+                sim,
+                cfg.companion.clone(),
+                10.0,
+                &variants,
+                &cfg.link,
+            )?;
             Ok(points
                 .iter()
                 .zip(reports)
@@ -262,12 +278,15 @@ pub fn run(cfg: &DetectionSweepConfig) -> Result<(Vec<SweepRun>, Vec<FaultFreeRu
             let mut sim = base.clone();
             sim.seed = sim_seed(cfg.seed, run);
             sim.faults = Vec::new();
-            let (r, _) = fly(sim, cfg.companion.clone(), 10.0, 0.0, false)?;
+            let (r, _) = fly_with_link(sim, cfg.companion.clone(), 10.0, 0.0, false, &cfg.link)?;
             Ok(FaultFreeRun {
                 scenario: name.clone(),
                 run,
                 flown_s: r.summary.flight_time_s,
                 false_alarm: r.detection_time_s.is_some(),
+                alarm_kind: r.detected_kind.map(|k| k.name()),
+                alarm_t_s: r.detection_time_s,
+                sim_seed: sim_seed(cfg.seed, run),
             })
         })
         .collect::<Result<_, FlyError>>()?;
@@ -551,6 +570,7 @@ mod tests {
             fault_free: Vec::new(),
             fault_free_runs: 0,
             companion: CompanionConfig::default(),
+            link: LinkImpairment::default(),
         };
         let r = rows(&cfg, &[run(Some(1.0)), run(Some(3.0)), run(None)]);
         assert_eq!((r[0].runs, r[0].detected, r[0].reached_goal), (3, 2, 2));

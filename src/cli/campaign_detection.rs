@@ -54,6 +54,8 @@ pub struct DetectionArgs {
     /// Write every flown draw here, one JSON object per line.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
+    #[command(flatten)]
+    pub link: crate::cli::fly::LinkArgs,
 }
 
 fn onset_range(text: &str) -> anyhow::Result<(f64, f64)> {
@@ -133,12 +135,22 @@ pub fn run(args: DetectionArgs) -> anyhow::Result<ExitCode> {
         fault_free,
         fault_free_runs: args.fault_free_runs,
         companion,
+        link: args.link.impairment()?,
     };
     let (runs, free) = det::run(&cfg)?;
     let rows = det::rows(&cfg, &runs);
+    let link = if cfg.link.is_none() {
+        String::new()
+    } else {
+        let l = &cfg.link;
+        format!(
+            "; link loss {} dup {} reorder {} delay {} s",
+            l.loss, l.duplicate, l.reorder, l.delay_s
+        )
+    };
     println!(
         "Detection sweep: seed {}, {} draws per size, onset {}-{} s, horizontal faults in a \
-         direction drawn per draw, ramps up to {} m/s\n",
+         direction drawn per draw, ramps up to {} m/s{link}\n",
         cfg.seed,
         cfg.runs,
         cfg.onset_s.0,

@@ -10,6 +10,7 @@
 //! inflation_sigma = 3.0
 //! vehicle_radius_m = 0.5
 //! imu_rate_hz = 100.0
+//! imu_bridge_error_per_change = 0.25  # error of an IMU interval bridged over lost samples
 //! replan_sigma_growth = 1.5
 //! learn_gusts_min_m_s = 0.3  # gusts seen before the fault become filter states (0: never)
 //! hold_heading = true
@@ -77,6 +78,7 @@ struct File {
     inflation_sigma: Option<f64>,
     vehicle_radius_m: Option<f64>,
     imu_rate_hz: Option<f64>,
+    imu_bridge_error_per_change: Option<f64>,
     replan_sigma_growth: Option<f64>,
     learn_gusts_min_m_s: Option<f64>,
     hold_heading: Option<bool>,
@@ -339,6 +341,9 @@ pub fn parse(text: &str) -> Result<CompanionConfig, ParseError> {
     }
     if let Some(v) = f.imu_rate_hz {
         cfg.imu_rate_hz = positive("imu_rate_hz", v)?;
+    }
+    if let Some(v) = f.imu_bridge_error_per_change {
+        cfg.imu_bridge_error_per_change = non_negative("imu_bridge_error_per_change", v)?;
     }
     if let Some(v) = f.replan_sigma_growth {
         cfg.replan_sigma_growth = positive("replan_sigma_growth", v)?;

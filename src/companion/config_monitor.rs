@@ -43,6 +43,7 @@
 //! accel_noise_m_s2_sqrt_hz = 0.005
 //! max_tilt_sigma_deg = 0.3      # the INS is a reference while its tilt sigma is under this
 //! max_gust_sigma_m_s = 0.3      # ... and the measured gusts under this
+//! bridged_sample_sigma_m_s2 = 0.1  # least error of an IMU interval bridged over lost samples
 //!
 //! [monitor.freeze]
 //! window_s = 1.0
@@ -116,6 +117,7 @@ struct VelocityStepIns {
     accel_noise_m_s2_sqrt_hz: Option<f64>,
     max_tilt_sigma_deg: Option<f64>,
     max_gust_sigma_m_s: Option<f64>,
+    bridged_sample_sigma_m_s2: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -301,6 +303,12 @@ pub(super) fn apply(s: MonitorSection, p: &mut MonitorParams) -> Result<(), Pars
             Positive,
             |v| q.max_gust_sigma_m_s = v,
         )?;
+        set(
+            r.bridged_sample_sigma_m_s2,
+            "monitor.velocity_step_ins.bridged_sample_sigma_m_s2",
+            NonNegative,
+            |v| q.bridged_sample_sigma_m_s2 = v,
+        )?;
         // The fit needs candidates after the change inside the window.
         check(
             "monitor.velocity_step_ins.window_s",
@@ -351,6 +359,7 @@ mod tests {
              [monitor.rss]\nthreshold = 30.0\n\
              [monitor.velocity_step]\np_false_alarm = 1e-6\ntrend_degree = 1\n\
              [monitor.velocity_step_ins]\nmax_after_s = 8.0\nmax_gust_sigma_m_s = 0.2\n\
+             bridged_sample_sigma_m_s2 = 0.25\n\
              [monitor.freeze]\nmin_repeats = 3\n",
         )
         .expect("valid");
@@ -367,6 +376,7 @@ mod tests {
         assert_eq!(m.hold_fraction, d.hold_fraction);
         assert_eq!(m.velocity_step_ins.step.max_after_s, 8.0);
         assert_eq!(m.velocity_step_ins.max_gust_sigma_m_s, 0.2);
+        assert_eq!(m.velocity_step_ins.bridged_sample_sigma_m_s2, 0.25);
         assert_eq!(
             m.velocity_step_ins.max_tilt_sigma_deg,
             d.velocity_step_ins.max_tilt_sigma_deg
@@ -428,6 +438,10 @@ mod tests {
             (
                 "[monitor.velocity_step_ins]\nmax_tilt_sigma_deg = -1\n",
                 "monitor.velocity_step_ins.max_tilt_sigma_deg: must be a finite number > 0, got -1",
+            ),
+            (
+                "[monitor.velocity_step_ins]\nbridged_sample_sigma_m_s2 = nan\n",
+                "monitor.velocity_step_ins.bridged_sample_sigma_m_s2: must be a finite number >= 0, got NaN",
             ),
             (
                 "[monitor.freeze]\nmin_repeats = 1.5\n",

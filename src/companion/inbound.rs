@@ -17,7 +17,9 @@ use super::{
 };
 use crate::detect::monitor::{ins_reference_accel, GpsMonitor};
 use crate::detect::Alarm;
-use crate::localize::nav::{GpsFix, ImuInput, NavFilter, NavInit, NavInput, Rewindable};
+use crate::localize::nav::{
+    BridgeError, GpsFix, ImuInput, NavFilter, NavInit, NavInput, Rewindable,
+};
 use crate::localize::rss::PathLoss;
 use crate::localize::Gbs;
 
@@ -446,9 +448,16 @@ impl Companion {
             gyro_b_rad_s: Vector3::new(i.xgyro as f64, i.ygyro as f64, i.zgyro as f64),
             q_nb: q,
         };
-        // Samples lost on the link: their span bridged from the two around it.
+        // Samples lost on the link: their span bridged from the two around it, with the
+        // error of that guess.
         let (bridge, imu) = match self.last_imu.replace(imu) {
-            Some(p) => imu.bridged(&p, 1.0 / self.cfg.imu_rate_hz),
+            Some(p) => match imu.bridged(&p, 1.0 / self.cfg.imu_rate_hz) {
+                (Some(b), own) => {
+                    let per_change = self.cfg.imu_bridge_error_per_change;
+                    (Some((b, imu.bridge_error(&p, per_change))), own)
+                }
+                (None, own) => (None, own),
+            },
             None => (None, imu),
         };
         let home_alt = self.home.map(|h| h.alt_m);
@@ -459,15 +468,21 @@ impl Companion {
         }
         let mut alarms = Vec::new();
         if let Some(b) = bridge {
-            alarms = self.integrate_imu(b, None, true);
+            alarms = self.integrate_imu(b.0, None, Some(b.1));
         }
-        alarms.extend(self.integrate_imu(imu, baro_new, false));
+        alarms.extend(self.integrate_imu(imu, baro_new, None));
         self.on_alarms(alarms);
     }
 
     /// One IMU input (and a new baro altitude beside it) into the navigation filters; the
-    /// monitor's alarms. `bridged`: the input spans samples lost on the link.
-    fn integrate_imu(&mut self, imu: ImuInput, baro_new: Option<f64>, bridged: bool) -> Vec<Alarm> {
+    /// monitor's alarms. `bridge`: the input spans samples lost on the link, with the error of
+    /// its guessed means ([`ImuInput::bridge_error`]).
+    fn integrate_imu(
+        &mut self,
+        imu: ImuInput,
+        baro_new: Option<f64>,
+        bridge: Option<BridgeError>,
+    ) -> Vec<Alarm> {
         let mut alarms = Vec::new();
         // The drag is air drag only in the air: MAV_LANDED_STATE_IN_AIR, or TAKEOFF / LANDING
         // clear of the ground (the descent at the goal is flown on it too).
@@ -482,6 +497,9 @@ impl Companion {
                 if let Some(r) = self.recovery_nav.as_mut() {
                     r.filter.set_airborne(airborne);
                     r.push(NavInput::Imu(imu));
+                    if let Some(error) = bridge {
+                        r.push(NavInput::BridgeError { bridge: imu, error });
+                    }
                     if let Some(b) = baro_new {
                         r.push(NavInput::Baro {
                             t_s: imu.t_s,
@@ -497,12 +515,22 @@ impl Companion {
                         gusts,
                         &self.cfg.monitor.velocity_step_ins,
                     );
-                    m.on_reference_imu(imu.t_s, imu.dt_s, reference, bridged);
+                    // The bridge's error in the specific force, horizontal (the larger axis).
+                    let bridged_sigma = bridge.map(|e| {
+                        let r = imu.q_nb.to_rotation_matrix().into_inner();
+                        let s2 = e.accel_b_m_s2.component_mul(&e.accel_b_m_s2);
+                        let c = r * nalgebra::Matrix3::from_diagonal(&s2) * r.transpose();
+                        c[(0, 0)].max(c[(1, 1)]).max(0.0).sqrt()
+                    });
+                    m.on_reference_imu(imu.t_s, imu.dt_s, reference, bridged_sigma);
                 }
             }
             Some(Nav::Filter(f)) => {
                 f.set_airborne(airborne);
                 f.predict(&imu);
+                if let Some(error) = bridge {
+                    f.add_bridge_error(&imu, &error);
+                }
                 if let Some(b) = baro_new {
                     f.fuse_baro(b);
                 }

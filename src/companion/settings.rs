@@ -21,6 +21,10 @@ pub struct CompanionConfig {
     /// its interval, and measured on fig12_no_fault and no_fault (12 draws of four kinds) 100 Hz
     /// flew as well as 250 Hz at 1.5x the missions per second.
     pub imu_rate_hz: f64,
+    /// Error of an IMU interval bridged over samples lost on the link, per unit of change
+    /// between the samples around it ([`crate::localize::nav::ImuInput::bridge_error`]; 0: the
+    /// guess taken as exact). Default [`crate::localize::nav::BRIDGE_ERROR_PER_CHANGE`].
+    pub imu_bridge_error_per_change: f64,
     pub monitor: MonitorParams,
     /// The monitor's filter: the detectors' residuals come from it. Default: the autopilot's
     /// attitude, the eq. (1) LOS/NLOS mixture.
@@ -103,6 +107,7 @@ impl Default for CompanionConfig {
             inflation_sigma: 3.0,
             vehicle_radius_m: 0.5,
             imu_rate_hz: 100.0,
+            imu_bridge_error_per_change: crate::localize::nav::BRIDGE_ERROR_PER_CHANGE,
             monitor: MonitorParams::default(),
             // The LOS/NLOS mixture of eq. (1) with the urban constants the radio survey gives
             // (the SITL's defaults): measured on default, fault_freeze, fault_dropout and

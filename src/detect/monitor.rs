@@ -84,9 +84,12 @@ pub struct InsReferenceParams {
     /// fault-free flights of the gusty scenario false-alarmed without this condition, over a 20 s
     /// window).
     pub max_gust_sigma_m_s: f64,
-    /// Error of the specific force over an interval bridged across IMU samples lost on the link
-    /// ([`ImuInput::bridged`]), m/s^2. Default 0.3 (the autopilot-attitude test's
-    /// `accel_sample_sigma_m_s2`); the INS test's own intervals carry none.
+    /// Least error of the specific force over an interval bridged across IMU samples lost on
+    /// the link ([`ImuInput::bridged`]), m/s^2; more when the samples around the gap differ
+    /// ([`ImuInput::bridge_error`]). Default 0.1: in 400 fault-free flights at 20 % link loss
+    /// (`rcaapf campaign detection --kinds drift --runs 20 --fault-free-runs 100 --link-loss
+    /// 0.2`) no false alarm of this test at 0.1 or 0.3, one at 0.05; 0.2 m/s drags caught in 8
+    /// of 20 draws at 0.1, 3 at 0.3. The INS test's own intervals carry none.
     pub bridged_sample_sigma_m_s2: f64,
 }
 
@@ -96,7 +99,7 @@ impl Default for InsReferenceParams {
             step: VelocityStepParams::ins_reference(),
             max_tilt_sigma_deg: 0.3,
             max_gust_sigma_m_s: 0.3,
-            bridged_sample_sigma_m_s2: 0.3,
+            bridged_sample_sigma_m_s2: 0.1,
         }
     }
 }
@@ -374,22 +377,23 @@ impl GpsMonitor {
     /// ([`ins_reference_accel`]), or `None` while there is none: the test's reference and window
     /// are emptied, and it tests nothing until they refill. Without these calls (a log replay)
     /// the second test never runs.
-    /// `bridged`: the interval spans samples lost on the link ([`ImuInput::bridged`]).
+    /// `bridged_sigma_m_s2`: the interval spans samples lost on the link
+    /// ([`ImuInput::bridged`]), its specific force guessed with this horizontal error
+    /// ([`ImuInput::bridge_error`]; at least [`InsReferenceParams::bridged_sample_sigma_m_s2`]).
     pub fn on_reference_imu(
         &mut self,
         t_s: f64,
         dt_s: f64,
         accel_ned_m_s2: Option<Vector3<f64>>,
-        bridged: bool,
+        bridged_sigma_m_s2: Option<f64>,
     ) {
         if !self.params.enabled.velocity_step_ins {
             return;
         }
         let p = self.params.velocity_step_ins;
-        let sigma = if bridged {
-            p.bridged_sample_sigma_m_s2
-        } else {
-            p.step.accel_sample_sigma_m_s2
+        let sigma = match bridged_sigma_m_s2 {
+            Some(s) => s.max(p.bridged_sample_sigma_m_s2),
+            None => p.step.accel_sample_sigma_m_s2,
         };
         match accel_ned_m_s2 {
             Some(a) => self
@@ -626,7 +630,7 @@ mod tests {
         let mut fired = None;
         for k in 1..=3000 {
             let t = k as f64 * 0.01;
-            m.on_reference_imu(t, 0.01, Some(a), false);
+            m.on_reference_imu(t, 0.01, Some(a), None);
             if k % 10 == 0 {
                 let v = if t >= 15.0 { 1.0 } else { 0.0 };
                 let d = m.velocity_step_ins.update(t, Vector2::new(v, 0.0));
@@ -638,7 +642,7 @@ mod tests {
         let t = fired.expect("the step is found");
         assert!((15.0..16.5).contains(&t), "found at {t}");
         // Without a reference (None), nothing is tested.
-        m.on_reference_imu(30.01, 0.01, None, false);
+        m.on_reference_imu(30.01, 0.01, None, None);
         assert_eq!(
             m.velocity_step_ins.update(30.1, Vector2::new(5.0, 0.0)),
             None
@@ -648,7 +652,7 @@ mod tests {
         p.enabled.velocity_step_ins = false;
         let mut off = GpsMonitor::new(p, NavParams::default(), Vec::new(), init);
         for k in 1..=300 {
-            off.on_reference_imu(k as f64 * 0.01, 0.01, Some(a), false);
+            off.on_reference_imu(k as f64 * 0.01, 0.01, Some(a), None);
         }
         assert_eq!(
             off.velocity_step_ins.update(3.0, Vector2::new(1.0, 0.0)),

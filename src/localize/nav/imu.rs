@@ -2,8 +2,9 @@
 //! attitude too), the covariance propagation it owes, and the drag window and heading
 //! reference it drives.
 
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::{DMatrix, Matrix3, UnitQuaternion, Vector3};
 
+use super::rewind::BridgeError;
 use super::state::vec3_at;
 #[cfg(doc)]
 use super::NavParams;
@@ -29,6 +30,14 @@ pub struct ImuInput {
 /// the way ([`ImuInput::bridged`]): the stream's own intervals vary by a sample of the IMU
 /// (8 and 12 ms for a 100 Hz stream of a 250 Hz IMU).
 pub const IMU_GAP_PERIODS: f64 = 1.5;
+
+/// The error of a bridged interval's mean ([`ImuInput::bridge_error`]) per unit of change
+/// between the two samples around it. Measured in the SITL's default flight (100 Hz
+/// HIGHRES_IMU, `rcaapf fly` seed 4695691143475415472): a sample's mean guessed as the mean of
+/// its two neighbours misses by 0.27-0.36 times half their difference (RMS over the flight, the
+/// roll and pitch rates, correlation 0.5-0.6), up to 0.17 rad/s in a turn; 0.25 times the
+/// whole difference is the larger of those.
+pub const BRIDGE_ERROR_PER_CHANGE: f64 = 0.25;
 
 impl ImuInput {
     /// This sample, received after `prev` on a stream with period `period_s` whose samples each
@@ -68,7 +77,59 @@ impl ImuInput {
     }
 }
 
+impl ImuInput {
+    /// The error of the means [`ImuInput::bridged`] gives the span between `prev` and this
+    /// sample, per body axis: `per_change` (default [`BRIDGE_ERROR_PER_CHANGE`]) times the
+    /// change between the two. Their own white noise is left out: it is what an interval that
+    /// was not lost has too, and the filters' process noise carries it.
+    pub fn bridge_error(&self, prev: &ImuInput, per_change: f64) -> BridgeError {
+        BridgeError {
+            gyro_b_rad_s: (self.gyro_b_rad_s - prev.gyro_b_rad_s).abs() * per_change,
+            accel_b_m_s2: (self.accel_b_m_s2 - prev.accel_b_m_s2).abs() * per_change,
+        }
+    }
+}
+
 impl NavFilter {
+    /// The interval `bridge`, bridged over lost IMU samples and predicted with guessed means
+    /// ([`ImuInput::bridged`]): their error `error` (body axes, rotated to NED by the attitude)
+    /// over the interval, `(sigma dt)^2`, is added to the velocity covariance and, in the
+    /// strapdown mode, to the attitude error's. Non-finite input, or an interval that
+    /// [`NavFilter::predict`] does not integrate, changes nothing.
+    pub fn add_bridge_error(&mut self, bridge: &ImuInput, error: &BridgeError) {
+        let dt_s = bridge.dt_s;
+        let finite = error
+            .gyro_b_rad_s
+            .iter()
+            .chain(error.accel_b_m_s2.iter())
+            .all(|v| v.is_finite());
+        if !(dt_s > 0.0 && dt_s <= 0.1 + 1e-9 && finite) {
+            return;
+        }
+        let r = self
+            .q_nb
+            .unwrap_or(bridge.q_nb)
+            .to_rotation_matrix()
+            .into_inner();
+        let cov = |sigma: &Vector3<f64>| {
+            let d = sigma * dt_s;
+            let m = r * Matrix3::from_diagonal(&d.component_mul(&d)) * r.transpose();
+            // Exactly symmetric, as the propagation needs P.
+            (m + m.transpose()) * 0.5
+        };
+        let add = |p: &mut DMatrix<f64>, at: usize, m: &Matrix3<f64>| {
+            for i in 0..3 {
+                for j in 0..3 {
+                    p[(at + i, at + j)] += m[(i, j)];
+                }
+            }
+        };
+        add(&mut self.p, IV, &cov(&error.accel_b_m_s2));
+        if let Some(ia) = self.ia() {
+            add(&mut self.p, ia, &cov(&error.gyro_b_rad_s));
+        }
+    }
+
     /// Prediction over one IMU sample: `a = R_nb (f_b - b_a) + g`, `p += v dt + a dt^2 / 2`,
     /// `v += a dt`, Gauss-Markov decay of the GPS error, baro drift and shadowing (the latter over
     /// the distance travelled), and `P = F P F^T + Q`. Samples with `dt_s` outside (0, 0.1] s

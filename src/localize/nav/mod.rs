@@ -72,9 +72,9 @@ use crate::localize::rss::Gbs;
 use crate::work::Work;
 
 pub use gps::GpsFix;
-pub use imu::ImuInput;
+pub use imu::{ImuInput, BRIDGE_ERROR_PER_CHANGE};
 pub use params::{DragParams, InsParams, LosMixture, NavParams};
-pub use rewind::{NavInput, Rewindable};
+pub use rewind::{BridgeError, NavInput, Rewindable};
 pub(crate) use rss::mixture_var_db2;
 pub use snapshot::{NavSnapshot, SnapshotError};
 pub use state::NavInit;

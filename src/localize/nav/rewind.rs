@@ -3,6 +3,8 @@
 
 use std::collections::VecDeque;
 
+use nalgebra::Vector3;
+
 use super::{GpsFix, ImuInput, NavFilter};
 
 /// One input to the filter, as kept in the rewind history.
@@ -16,13 +18,29 @@ pub enum NavInput {
     Baro { t_s: f64, alt_m: f64 },
     /// RSS readings `(gbs id, dBm)`.
     Rss { t_s: f64, readings: Vec<(u8, f64)> },
+    /// The error of an IMU interval bridged over samples lost on the link, after its
+    /// prediction ([`NavFilter::add_bridge_error`]).
+    BridgeError {
+        bridge: ImuInput,
+        error: BridgeError,
+    },
+}
+
+/// The error of the means an interval bridged over lost IMU samples was given
+/// ([`ImuInput::bridge_error`]), per body axis, 1 sigma.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BridgeError {
+    /// Angular rate, rad/s.
+    pub gyro_b_rad_s: Vector3<f64>,
+    /// Specific force, m/s^2.
+    pub accel_b_m_s2: Vector3<f64>,
 }
 
 impl NavInput {
     /// The input's time, s.
     pub fn t_s(&self) -> f64 {
         match self {
-            NavInput::Imu(i) => i.t_s,
+            NavInput::Imu(i) | NavInput::BridgeError { bridge: i, .. } => i.t_s,
             NavInput::Gps(g) => g.t_s,
             NavInput::Baro { t_s, .. } | NavInput::Rss { t_s, .. } => *t_s,
         }
@@ -87,6 +105,7 @@ impl Rewindable {
             NavInput::Rss { readings, .. } => {
                 filter.fuse_rss(readings);
             }
+            NavInput::BridgeError { bridge, error } => filter.add_bridge_error(bridge, error),
         }
     }
 

@@ -330,3 +330,52 @@ fn decimated_covariance_follows_the_per_sample_one() {
         );
     }
 }
+
+#[test]
+fn a_bridged_interval_adds_its_error_to_the_attitude_and_velocity_covariance() {
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut f = flown_filter(&mut rng);
+    let before = f.clone();
+    let ia = f.ia().expect("strapdown");
+    let prev = random_imu(&mut rng, 1.51);
+    let mut next = random_imu(&mut rng, 1.55);
+    next.dt_s = 0.04;
+    // A roll-rate swing of 0.4 rad/s across three lost samples, the force unchanged.
+    next.gyro_b_rad_s = prev.gyro_b_rad_s + Vector3::new(0.4, 0.0, 0.0);
+    next.accel_b_m_s2 = prev.accel_b_m_s2;
+    let error = next.bridge_error(&prev, BRIDGE_ERROR_PER_CHANGE);
+    assert_eq!(error.gyro_b_rad_s, Vector3::new(0.1, 0.0, 0.0));
+    assert_eq!(error.accel_b_m_s2, Vector3::zeros());
+    let (bridge, _) = next.bridged(&prev, 0.01);
+    let bridge = bridge.expect("a gap of four periods");
+    f.add_bridge_error(&bridge, &error);
+    // The roll axis rotated to NED by the filter's attitude: (0.1 rad/s * 0.03 s)^2.
+    let r = f
+        .attitude()
+        .expect("attitude")
+        .to_rotation_matrix()
+        .into_inner();
+    let axis = r.column(0);
+    let added = &f.p - &before.p;
+    for i in 0..3 {
+        for j in 0..3 {
+            let want = 0.003f64.powi(2) * axis[i] * axis[j];
+            assert!((added[(ia + i, ia + j)] - want).abs() < 1e-15, "{i} {j}");
+            assert_eq!(
+                added[(IV + i, IV + j)],
+                0.0,
+                "no force error: velocity unchanged"
+            );
+        }
+    }
+    assert_eq!(f.p, f.p.transpose(), "exactly symmetric");
+    assert_eq!(f.x, before.x, "the state is not moved");
+    // Outside what the prediction integrates, nothing.
+    let mut g = before.clone();
+    let long = ImuInput {
+        dt_s: 0.5,
+        ..bridge
+    };
+    g.add_bridge_error(&long, &error);
+    assert_eq!(g.p, before.p);
+}
