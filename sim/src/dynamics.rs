@@ -204,6 +204,9 @@ pub struct RigidBodyState {
     pub gyro_rate_b_rad_s: Vector3<f64>,
     /// On the ground with the weight carried by the ground.
     pub on_ground: bool,
+    /// Velocity change of a touchdown in the last step: the ground stopping the vehicle that
+    /// came down onto it (NED, m/s; in `acc_ned_m_s2` too). Zero in the air and at rest.
+    pub impact_dv_ned_m_s: Vector3<f64>,
 }
 
 impl RigidBodyState {
@@ -217,6 +220,7 @@ impl RigidBodyState {
             acc_ned_m_s2: Vector3::zeros(),
             gyro_rate_b_rad_s: Vector3::zeros(),
             on_ground: pos_ned_m.z >= 0.0,
+            impact_dv_ned_m_s: Vector3::zeros(),
         }
     }
 
@@ -466,8 +470,10 @@ impl Dynamics {
     ) -> Option<Touchdown> {
         if s.pos_ned_m.z < 0.0 {
             s.on_ground = false;
+            s.impact_dv_ned_m_s = Vector3::zeros();
             return None;
         }
+        let v_free = s.vel_ned_m_s;
         let af = &self.airframe;
         let (thrust, _) = s.motor_wrench(af);
         let lifting =
@@ -503,6 +509,11 @@ impl Dynamics {
             s.gyro_rate_b_rad_s = step / dt_s;
         }
         s.acc_ned_m_s2 = (s.vel_ned_m_s - v0) / dt_s;
+        s.impact_dv_ned_m_s = if impact.is_some() {
+            s.vel_ned_m_s - v_free
+        } else {
+            Vector3::zeros()
+        };
         impact
     }
 }

@@ -206,6 +206,8 @@ pub struct Simulation {
     gps_t: Periodic,
     radio_t: Periodic,
     last_imu_time: Option<SimTime>,
+    /// Touchdown velocity changes since the last IMU sample ([`RigidBodyState::impact_dv_ned_m_s`]).
+    impact_dv_since_imu_m_s: Vector3<f64>,
     last_imu: Option<ImuSample>,
     /// Running sums of the IMU samples (specific force, rate) and their count, for streams
     /// that report the mean over their interval.
@@ -349,6 +351,7 @@ impl Simulation {
             autopilot,
             time: SimTime::ZERO,
             last_imu_time: None,
+            impact_dv_since_imu_m_s: Vector3::zeros(),
             last_imu: None,
             imu_sums: (Vector3::zeros(), Vector3::zeros(), 0),
             last_baro: None,
@@ -538,7 +541,23 @@ impl Simulation {
                 .map(|t| (now.0 - t.0) as f64 * 1e-6)
                 .unwrap_or(self.imu_t.period_s());
             self.last_imu_time = Some(now);
-            let s = self.imu.measure(now, &self.truth, dt);
+            // The accelerometer integrates over its interval: a touchdown's stop within it
+            // shows in its sample spread over the interval, whichever physics step it came in
+            // (a point sample of the step's acceleration misses it, or when taken in that very
+            // step counts the step's spike over the whole interval). An interval of one step
+            // is its own mean.
+            let one_step = self.impact_dv_since_imu_m_s == self.truth.impact_dv_ned_m_s
+                && (dt - self.dt_s()).abs() < 1e-9;
+            let s = if self.impact_dv_since_imu_m_s == Vector3::zeros() || one_step {
+                self.impact_dv_since_imu_m_s = Vector3::zeros();
+                self.imu.measure(now, &self.truth, dt)
+            } else {
+                let mut felt = self.truth;
+                felt.acc_ned_m_s2 +=
+                    self.impact_dv_since_imu_m_s / dt - self.truth.impact_dv_ned_m_s / self.dt_s();
+                self.impact_dv_since_imu_m_s = Vector3::zeros();
+                self.imu.measure(now, &felt, dt)
+            };
             self.last_imu = Some(s);
             self.imu_sums.0 += s.accel_b_m_s2;
             self.imu_sums.1 += s.gyro_b_rad_s;
@@ -572,6 +591,7 @@ impl Simulation {
         let touchdown = self
             .dynamics
             .step(&mut self.truth, &cmd, &self.wind_ned_m_s, dt);
+        self.impact_dv_since_imu_m_s += self.truth.impact_dv_ned_m_s;
 
         if let Some(td) = touchdown {
             if td.vertical_speed_m_s > CRASH_SPEED_M_S || td.tilt_rad > CRASH_TILT_RAD {
