@@ -186,7 +186,7 @@ px4_params! {
         z_vel_max_dn: f64 = 1.5, "MPC_Z_VEL_MAX_DN", "m/s", [0.5, 4.0];
         /// Maximum tilt in flight (deg).
         tiltmax_air_deg: f64 = 45.0, "MPC_TILTMAX_AIR", "deg", [20.0, 89.0];
-        /// Maximum tilt while landing (deg): no banked touchdown while chasing a position.
+        /// Maximum tilt while taking off, until the vehicle flies (deg): no tip-over at lift-off.
         tiltmax_lnd_deg: f64 = 12.0, "MPC_TILTMAX_LND", "deg", [10.0, 89.0];
         /// Minimum collective thrust as a fraction of the maximum.
         thr_min: f64 = 0.05, "MPC_THR_MIN", "norm", [0.05, 1.0];

@@ -4,10 +4,11 @@ mod common;
 use std::collections::BTreeMap;
 
 use nalgebra::Vector3;
+use rcaapf_sim::autopilot::LandedState;
 use rcaapf_sim::faults::GpsFault;
 use rcaapf_sim::headless::{run_headless, TruthLog};
 use rcaapf_sim::mission::MissionItem;
-use rcaapf_sim::runner::{SimConfig, Simulation};
+use rcaapf_sim::runner::{SimConfig, Simulation, WindParams};
 use rcaapf_sim::scenario::Scenario;
 
 fn plans_dir() -> std::path::PathBuf {
@@ -87,6 +88,71 @@ fn no_fault_mission_passes_every_waypoint_and_lands_at_the_last() {
     assert!(max_tilt < tilt_limit, "tilt {}", max_tilt.to_degrees());
     assert!(summary.min_obstacle_clearance_m > 5.0);
     assert!(summary.max_tracking_error_m < 8.0, "{summary:?}");
+}
+
+/// The summary of a mission that climbs to 40 m, flies to a waypoint 120 m out and lands on it
+/// in `wind`, and the truth's largest horizontal distance from the landing point while it
+/// descends to land below 20 m.
+fn land_in_wind(wind: WindParams, seed: u64) -> (rcaapf_sim::headless::Summary, f64) {
+    let goal = common::wp(90.0, 80.0, 40.0);
+    let MissionItem::Waypoint { pos, .. } = &goal else {
+        unreachable!()
+    };
+    let land = MissionItem::Land {
+        lat_lon_deg: Some((pos.lat_deg, pos.lon_deg)),
+    };
+    let mut cfg = common::config(vec![goal, land]);
+    cfg.wind = wind;
+    cfg.seed = seed;
+    cfg.max_duration_s = 240.0;
+    let mut sim = Simulation::new(cfg).unwrap();
+    let frame = *sim.autopilot().frame();
+    let goal_ne = frame
+        .to_ned(
+            sim.autopilot().mission()[0]
+                .position()
+                .unwrap()
+                .to_geo(&frame.home()),
+        )
+        .xy();
+    let mut max_off_m: f64 = 0.0;
+    let summary = run_headless(&mut sim, |s| {
+        let p = s.truth().pos_ned_m;
+        if -p.z < 20.0 && s.autopilot().landed_state() == LandedState::Landing {
+            max_off_m = max_off_m.max((p.xy() - goal_ne).norm());
+        }
+    });
+    (summary, max_off_m)
+}
+
+#[test]
+fn a_mission_landing_in_a_steady_wind_holds_the_landing_point() {
+    // Given a 4.3 m/s wind from the south-east, steady, then with 1 m/s gusts (the bounds
+    // leave room for the GPS error the autopilot flies on: these flights touch down 0.7 m
+    // and 2.0 m from the point)
+    for (gust_sigma_m_s, seed, touchdown_max_m, off_max_m) in
+        [(0.0, 1, 2.0, 2.5), (1.0, 7, 3.0, 3.0)]
+    {
+        let wind = WindParams {
+            north_m_s: 3.5,
+            east_m_s: -2.5,
+            gust_sigma_m_s,
+            ..WindParams::default()
+        };
+        // When the mission descends onto its landing point
+        let (summary, max_off_m) = land_in_wind(wind, seed);
+        // Then it holds the point against the wind on the way down, under MPC_TILTMAX_AIR, and
+        // touches down on it
+        assert_eq!(summary.outcome, "landed", "{summary:?}");
+        assert!(
+            summary.final_distance_to_last_waypoint_m < touchdown_max_m,
+            "gusts {gust_sigma_m_s} m/s: {summary:?}"
+        );
+        assert!(
+            max_off_m < off_max_m,
+            "gusts {gust_sigma_m_s} m/s: {max_off_m:.2} m off the landing point below 20 m"
+        );
+    }
 }
 
 fn truth_csv(cfg: SimConfig) -> String {

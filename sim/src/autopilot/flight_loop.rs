@@ -118,7 +118,7 @@ impl Autopilot {
                     }
                 }
                 let level = self.level_descent();
-                self.pos_ctl.landing = self.landed == LandedState::Landing;
+                self.pos_ctl.takeoff_ramp = self.landed == LandedState::Takeoff;
                 self.att_sp = if level {
                     self.pos_ctl.update_level(&self.params.pos, &kin, &sp, dt)
                 } else {

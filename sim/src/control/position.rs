@@ -54,8 +54,11 @@ pub struct PositionControl {
     mass_kg: f64,
     thrust_max_n: f64,
     vel_int: Vector3<f64>,
-    /// Landing: the tilt limit is `MPC_TILTMAX_LND` (PX4 applies it in the land phase).
-    pub landing: bool,
+    /// Taking off, not yet flying: the tilt limit is `MPC_TILTMAX_LND`. PX4's
+    /// `mc_pos_control` applies it while its takeoff state is short of `flight` and flies
+    /// everything else, the landing included, under `MPC_TILTMAX_AIR`: a landing held to
+    /// 12 deg cannot hold its point in a 4 m/s wind and drifts downwind.
+    pub takeoff_ramp: bool,
 }
 
 impl PositionControl {
@@ -65,7 +68,7 @@ impl PositionControl {
             mass_kg,
             thrust_max_n,
             vel_int: Vector3::zeros(),
-            landing: false,
+            takeoff_ramp: false,
         }
     }
 
@@ -154,7 +157,7 @@ impl PositionControl {
         } else {
             up
         };
-        let tilt_max = if self.landing {
+        let tilt_max = if self.takeoff_ramp {
             p.tiltmax_air_deg.min(p.tiltmax_lnd_deg)
         } else {
             p.tiltmax_air_deg
@@ -268,6 +271,35 @@ mod tests {
             assert!(tilt <= p.tiltmax_air_deg.to_radians() + 1e-9, "{tilt}");
             assert!(out.thrust_n <= 36.8 + 1e-9);
         }
+    }
+
+    #[test]
+    fn the_takeoff_tilt_limit_holds_during_the_takeoff_ramp_only() {
+        // A point 50 m north asks for the full tilt: MPC_TILTMAX_LND while taking off,
+        // MPC_TILTMAX_AIR in flight (a landing included).
+        let p = PositionControlParams::default();
+        let state = VehicleKinematics {
+            pos_ned_m: Vector3::new(0.0, 0.0, -5.0),
+            vel_ned_m_s: Vector3::zeros(),
+            acc_ned_m_s2: Vector3::zeros(),
+        };
+        let sp = PositionSetpoint::hold(Vector3::new(50.0, 0.0, -5.0), 0.0);
+        let tilt_deg = |takeoff_ramp: bool| {
+            let mut c = PositionControl::new(1.2, 36.8);
+            c.takeoff_ramp = takeoff_ramp;
+            let out = c.update(&p, &state, &sp, 0.02);
+            (out.q_sp * Vector3::z()).z.acos().to_degrees()
+        };
+        assert!(
+            (tilt_deg(true) - p.tiltmax_lnd_deg).abs() < 1e-6,
+            "{}",
+            tilt_deg(true)
+        );
+        assert!(
+            (tilt_deg(false) - p.tiltmax_air_deg).abs() < 1e-6,
+            "{}",
+            tilt_deg(false)
+        );
     }
 
     #[test]
