@@ -10,7 +10,7 @@
 //! inflation_sigma = 3.0
 //! vehicle_radius_m = 0.5
 //! imu_rate_hz = 100.0
-//! imu_bridge_error_per_change = 0.25  # error of an IMU interval bridged over lost samples
+//! imu_bridge_error_per_change = 0.5  # error of an IMU interval bridged over lost samples
 //! replan_sigma_growth = 1.5
 //! learn_gusts_min_m_s = 0.3  # gusts seen before the fault become filter states (0: never)
 //! hold_heading = true

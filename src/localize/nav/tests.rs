@@ -344,12 +344,12 @@ fn a_bridged_interval_adds_its_error_to_the_attitude_and_velocity_covariance() {
     next.gyro_b_rad_s = prev.gyro_b_rad_s + Vector3::new(0.4, 0.0, 0.0);
     next.accel_b_m_s2 = prev.accel_b_m_s2;
     let error = next.bridge_error(&prev, BRIDGE_ERROR_PER_CHANGE);
-    assert_eq!(error.gyro_b_rad_s, Vector3::new(0.1, 0.0, 0.0));
+    assert_eq!(error.gyro_b_rad_s, Vector3::new(0.2, 0.0, 0.0));
     assert_eq!(error.accel_b_m_s2, Vector3::zeros());
     let (bridge, _) = next.bridged(&prev, 0.01);
     let bridge = bridge.expect("a gap of four periods");
     f.add_bridge_error(&bridge, &error);
-    // The roll axis rotated to NED by the filter's attitude: (0.1 rad/s * 0.03 s)^2.
+    // The roll axis rotated to NED by the filter's attitude: (0.2 rad/s * 0.03 s)^2.
     let r = f
         .attitude()
         .expect("attitude")
@@ -359,7 +359,7 @@ fn a_bridged_interval_adds_its_error_to_the_attitude_and_velocity_covariance() {
     let added = &f.p - &before.p;
     for i in 0..3 {
         for j in 0..3 {
-            let want = 0.003f64.powi(2) * axis[i] * axis[j];
+            let want = 0.006f64.powi(2) * axis[i] * axis[j];
             assert!((added[(ia + i, ia + j)] - want).abs() < 1e-15, "{i} {j}");
             assert_eq!(
                 added[(IV + i, IV + j)],
