@@ -10,7 +10,6 @@
 //! hold_fraction = 0.8           # fixes are held from fusion above this part of the threshold
 //! dropout_timeout_s = 0.5       # no fix for this long is a dropout
 //! warmup_s = 10.0               # tests armed this long after the first fix
-//! landing_quiet_height_m = 1.0   # fix tests rest while landing below this height (0: never)
 //! rewind_margin_s = 0.5         # the rewind starts this long before the estimated onset
 //! history_s = 30.0              # history kept for the rewind
 //!
@@ -68,7 +67,6 @@ pub(super) struct MonitorSection {
     hold_fraction: Option<f64>,
     dropout_timeout_s: Option<f64>,
     warmup_s: Option<f64>,
-    landing_quiet_height_m: Option<f64>,
     rewind_margin_s: Option<f64>,
     history_s: Option<f64>,
     tests: Option<Tests>,
@@ -175,12 +173,6 @@ pub(super) fn apply(s: MonitorSection, p: &mut MonitorParams) -> Result<(), Pars
         "monitor.dropout_timeout_s",
         Positive,
         |v| p.dropout_timeout_s = v,
-    )?;
-    set(
-        s.landing_quiet_height_m,
-        "monitor.landing_quiet_height_m",
-        NonNegative,
-        |v| p.landing_quiet_height_m = v,
     )?;
     set(s.warmup_s, "monitor.warmup_s", NonNegative, |v| {
         p.warmup_s = v
@@ -362,7 +354,7 @@ mod tests {
     #[test]
     fn monitor_keys_override_the_defaults() {
         let c = parse(
-            "[monitor]\ncusum_arl0_fixes = 1e7\nwarmup_s = 5.0\nlanding_quiet_height_m = 2.5\n\
+            "[monitor]\ncusum_arl0_fixes = 1e7\nwarmup_s = 5.0\n\
              [monitor.tests]\nrss = false\n\
              [monitor.rss]\nthreshold = 30.0\n\
              [monitor.velocity_step]\np_false_alarm = 1e-6\ntrend_degree = 1\n\
@@ -375,7 +367,6 @@ mod tests {
         let d = MonitorParams::default();
         assert_eq!(m.cusum_arl0_fixes, 1e7);
         assert_eq!(m.warmup_s, 5.0);
-        assert_eq!(m.landing_quiet_height_m, 2.5);
         assert!(!m.enabled.rss && m.enabled.gate && m.enabled.velocity_step);
         assert_eq!(m.rss.threshold, 30.0);
         assert_eq!(m.rss.inflation, d.rss.inflation);

@@ -318,9 +318,6 @@ impl Companion {
             }
             M::EXTENDED_SYS_STATE(s) => {
                 self.landed_state = s.landed_state as u8;
-                if let Some(Nav::Monitor(m)) = self.nav.as_mut() {
-                    m.set_landing(self.landed_state == 4);
-                }
                 if self.landed_state == 2 {
                     self.was_flying = true;
                 }

@@ -65,16 +65,6 @@ pub struct MonitorParams {
     /// Longest IMU interval that is integrated (split into sub-steps of at most
     /// [`NAV_MAX_STEP_S`]), s. Default 0.5. Longer gaps only move the filter's clock.
     pub imu_max_gap_s: f64,
-    /// While the vehicle lands ([`GpsMonitor::set_landing`]) within this height of home (the
-    /// filter's), m, the fix tests are not run; the fixes are still fused. Default 1.0: the
-    /// ground stops the vehicle within a physics step, and the next fixes, measured a
-    /// latency before they arrive, still carry the descent that the filter's latency
-    /// correction (its acceleration averaged over the latency) has already taken back half
-    /// of: the gate fired at touchdown in 2 of 400 fault-free flights of
-    /// `rcaapf campaign detection --fault-free-runs 100` for each of seeds 2 and 3 (NIS 51 on
-    /// the fix after touchdown in `windy_no_fault`, sim seed 6834557900787689463). The last
-    /// metre of the descent, 1.4 s at the SITL's 0.7 m/s, is the cost. 0: never.
-    pub landing_quiet_height_m: f64,
     /// Which tests run (all by default); for ablations and per-test false-alarm counts.
     pub enabled: EnabledTests,
 }
@@ -253,7 +243,6 @@ impl Default for MonitorParams {
             rewind_margin_s: 0.5,
             history_s: 30.0,
             imu_max_gap_s: 0.5,
-            landing_quiet_height_m: 1.0,
             enabled: EnabledTests::default(),
         }
     }
@@ -278,8 +267,6 @@ pub struct GpsMonitor {
     gps_cov_ne_m2: Matrix2<f64>,
     /// The gate's threshold per number of rows ([`GpsMonitor::gate_threshold`]).
     gate_thresholds: Vec<(usize, f64)>,
-    /// The vehicle is landing ([`GpsMonitor::set_landing`]).
-    landing: bool,
 }
 
 impl GpsMonitor {
@@ -314,19 +301,7 @@ impl GpsMonitor {
             post_fix_pos: None,
             gps_cov_ne_m2: Matrix2::identity() * gps_var,
             gate_thresholds: Vec::new(),
-            landing: false,
         }
-    }
-
-    /// Whether the vehicle is landing (MAV_LANDED_STATE_LANDING): within
-    /// [`MonitorParams::landing_quiet_height_m`] of the ground the fix tests then rest.
-    pub fn set_landing(&mut self, landing: bool) {
-        self.landing = landing;
-    }
-
-    /// Whether the fix tests rest now ([`MonitorParams::landing_quiet_height_m`]).
-    fn touching_down(&self) -> bool {
-        self.landing && -self.nav.filter.pos_ned_m().z < self.params.landing_quiet_height_m
     }
 
     /// The navigation filter (position and covariance, GPS-free after the first alarm).
@@ -520,7 +495,7 @@ impl GpsMonitor {
             t,
             fix.vel_ned_m_s,
         );
-        if self.armed(t) && !self.touching_down() {
+        if self.armed(t) {
             candidates.extend(vs);
             let gate_threshold = self.gate_threshold(innov.nu.len());
             if let Some(a) = ChiSquareGate::test(t, innov.nis, gate_threshold).filter(|_| on.gate) {
@@ -683,53 +658,5 @@ mod tests {
             off.velocity_step_ins.update(3.0, Vector2::new(1.0, 0.0)),
             None
         );
-    }
-
-    #[test]
-    fn the_fix_tests_rest_in_the_last_metre_of_a_landing() {
-        let init = NavInit {
-            t_s: 0.0,
-            pos_ned_m: Vector3::new(0.0, 0.0, -0.5),
-            pos_sigma_m: 1.0,
-            vel_ned_m_s: Vector3::zeros(),
-            vel_sigma_m_s: 0.2,
-        };
-        // Hovering half a metre up, level; a fix 30 m off at 20 s.
-        let fly = |landing: bool, height_m: f64| {
-            let mut m = GpsMonitor::new(
-                MonitorParams::default(),
-                NavParams::default(),
-                Vec::new(),
-                NavInit {
-                    pos_ned_m: Vector3::new(0.0, 0.0, -height_m),
-                    ..init
-                },
-            );
-            m.set_landing(landing);
-            let level = UnitQuaternion::identity();
-            let mut alarms = Vec::new();
-            for k in 1..=2000 {
-                let t = k as f64 * 0.01;
-                m.on_imu(ImuInput {
-                    t_s: t,
-                    dt_s: 0.01,
-                    accel_b_m_s2: Vector3::new(0.0, 0.0, -GRAVITY_M_S2),
-                    gyro_b_rad_s: Vector3::zeros(),
-                    q_nb: level,
-                });
-                if k % 10 == 0 {
-                    let off = if t >= 20.0 { 30.0 } else { 0.0 };
-                    alarms.extend(m.on_gps(GpsFix {
-                        t_s: t,
-                        pos_ned_m: Vector3::new(off, 0.0, -height_m),
-                        vel_ned_m_s: Some(Vector3::zeros()),
-                    }));
-                }
-            }
-            alarms.first().map(|a| a.kind)
-        };
-        assert_eq!(fly(false, 0.5), Some(AlarmKind::Gate), "not landing");
-        assert_eq!(fly(true, 3.0), Some(AlarmKind::Gate), "landing, 3 m up");
-        assert_eq!(fly(true, 0.5), None, "landing, half a metre up");
     }
 }
