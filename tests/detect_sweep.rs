@@ -72,7 +72,10 @@ fn bad_flags_are_refused_naming_them() {
         (vec!["--onset", "60,inf"], "--onset \"60,inf\""),
         (vec!["--kinds", "bogus"], "--kinds: unknown kind \"bogus\""),
         (vec!["--runs", "0"], "--runs 0: must be in 1..=10000"),
-        (vec!["--link-loss", "1.5"], "--link-loss = 1.5: must be a finite number in [0, 1)"),
+        (
+            vec!["--link-loss", "1.5"],
+            "--link-loss = 1.5: must be a finite number in [0, 1)",
+        ),
     ] {
         let mut a = vec!["campaign", "detection"];
         a.extend(args.iter());
@@ -104,7 +107,10 @@ fn the_false_alarms_are_flown_over_the_lossy_link_asked_for_and_named() {
         json.to_str().unwrap(),
     ]);
     assert_eq!(code, 0, "{err}");
-    assert!(out.contains("; link loss 0.2 dup 0 reorder 0 delay 0 s"), "{out}");
+    assert!(
+        out.contains("; link loss 0.2 dup 0 reorder 0 delay 0 s"),
+        "{out}"
+    );
     let lines = std::fs::read_to_string(&json).expect("draws written");
     let free: Vec<serde_json::Value> = lines
         .lines()
@@ -115,6 +121,10 @@ fn the_false_alarms_are_flown_over_the_lossy_link_asked_for_and_named() {
     let f = &free[0];
     // The flight named by its seed, and its alarm (if any) by test and time.
     assert!(f["sim_seed"].as_u64().is_some(), "{f}");
-    assert_eq!(f["alarm_kind"].is_null(), !f["false_alarm"].as_bool().unwrap(), "{f}");
+    assert_eq!(
+        f["alarm_kind"].is_null(),
+        !f["false_alarm"].as_bool().unwrap(),
+        "{f}"
+    );
     assert_eq!(f["alarm_t_s"].is_null(), f["alarm_kind"].is_null(), "{f}");
 }
