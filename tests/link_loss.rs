@@ -307,7 +307,7 @@ fn a_companion_restarted_mid_recovery_takes_over_within_a_second() {
         "{d:.1} m from the goal on average, the uninterrupted flights {reference:.1} m"
     );
     let text = format!(
-        "companion killed mid-recovery, restarted from its checkpoint after 0.3, 2 and 10 s at 0 and 20 % loss: each took over within 1 s; the 10 flights after 0.3 and 2 s gaps (20 % loss on four link seeds) all landed, {d:.1} m from the goal on average against {reference:.1} m for the flights never killed"
+        "companion killed mid-recovery, restarted from its checkpoint after 0.3, 2 and 10 s at 0 and 20 % loss: each took over within 1 s; the 10 flights after 0.3 and 2 s gaps (lossless, and 20 % loss on four link seeds) all landed, {d:.1} m from the goal on average against {reference:.1} m for the flights never killed"
     );
     common::record_reliability(
         "restart_companion_mid_recovery",
