@@ -507,7 +507,11 @@ impl Companion {
                         });
                     }
                     // The second velocity-step reference: this INS, GPS-aided until the alarm,
-                    // in calm air once its tilt has converged.
+                    // in calm air once its tilt has converged (nothing to compute while that
+                    // test is off).
+                    if !self.cfg.monitor.enabled.velocity_step_ins {
+                        return alarms;
+                    }
                     let gusts = self.last_gust_sigma_m_s;
                     let reference = ins_reference_accel(
                         &r.filter,
