@@ -549,15 +549,14 @@ impl Simulation {
             let one_step = self.impact_dv_since_imu_m_s == self.truth.impact_dv_ned_m_s
                 && (dt - self.dt_s()).abs() < 1e-9;
             let s = if self.impact_dv_since_imu_m_s == Vector3::zeros() || one_step {
-                self.impact_dv_since_imu_m_s = Vector3::zeros();
                 self.imu.measure(now, &self.truth, dt)
             } else {
                 let mut felt = self.truth;
                 felt.acc_ned_m_s2 +=
                     self.impact_dv_since_imu_m_s / dt - self.truth.impact_dv_ned_m_s / self.dt_s();
-                self.impact_dv_since_imu_m_s = Vector3::zeros();
                 self.imu.measure(now, &felt, dt)
             };
+            self.impact_dv_since_imu_m_s = Vector3::zeros();
             self.last_imu = Some(s);
             self.imu_sums.0 += s.accel_b_m_s2;
             self.imu_sums.1 += s.gyro_b_rad_s;

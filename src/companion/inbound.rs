@@ -15,7 +15,7 @@ use super::{
     drag_k_per_m, Companion, Nav, BCOEF_PARAM, CLOCK_BACK_TOLERANCE_US, CLOCK_RESYNC_COUNT,
     LOSSY_LINK_HOLD_US, MAX_BOOT_US, MCOEF_PARAM, READMIT_RESET_S, RSS_HOLD_US,
 };
-use crate::detect::monitor::{ins_reference_accel, GpsMonitor};
+use crate::detect::monitor::GpsMonitor;
 use crate::detect::Alarm;
 use crate::localize::nav::{
     BridgeError, GpsFix, ImuInput, NavFilter, NavInit, NavInput, Rewindable,
@@ -506,27 +506,8 @@ impl Companion {
                             alt_m: b,
                         });
                     }
-                    // The second velocity-step reference: this INS, GPS-aided until the alarm,
-                    // in calm air once its tilt has converged (nothing to compute while that
-                    // test is off).
-                    if !self.cfg.monitor.enabled.velocity_step_ins {
-                        return alarms;
-                    }
-                    let gusts = self.last_gust_sigma_m_s;
-                    let reference = ins_reference_accel(
-                        &r.filter,
-                        &imu,
-                        gusts,
-                        &self.cfg.monitor.velocity_step_ins,
-                    );
-                    // The bridge's error in the specific force, horizontal (the larger axis).
-                    let bridged_sigma = bridge.map(|e| {
-                        let r = imu.q_nb.to_rotation_matrix().into_inner();
-                        let s2 = e.accel_b_m_s2.component_mul(&e.accel_b_m_s2);
-                        let c = r * nalgebra::Matrix3::from_diagonal(&s2) * r.transpose();
-                        c[(0, 0)].max(c[(1, 1)]).max(0.0).sqrt()
-                    });
-                    m.on_reference_imu(imu.t_s, imu.dt_s, reference, bridged_sigma);
+                    // The second velocity-step reference: this INS, GPS-aided until the alarm.
+                    m.on_ins_imu(&r.filter, &imu, self.last_gust_sigma_m_s, bridge.as_ref());
                 }
             }
             Some(Nav::Filter(f)) => {

@@ -22,7 +22,8 @@ use super::stats::cusum_threshold;
 use super::velocity_step::{VelocityStep, VelocityStepParams};
 use super::{Alarm, AlarmKind};
 use crate::localize::nav::{
-    GpsFix, ImuInput, NavFilter, NavInit, NavInput, NavParams, Rewindable, GRAVITY_M_S2,
+    BridgeError, GpsFix, ImuInput, NavFilter, NavInit, NavInput, NavParams, Rewindable,
+    GRAVITY_M_S2,
 };
 use crate::localize::{Fix, Gbs};
 
@@ -403,6 +404,27 @@ impl GpsMonitor {
         }
     }
 
+    /// One IMU interval of the companion's strapdown INS `ins` (GPS-aided until the alarm) into
+    /// the second velocity-step test: its reference [`ins_reference_accel`] at the gusts last
+    /// measured, `bridge` the error of an interval bridged over samples lost on the link
+    /// (its horizontal part, [`BridgeError::accel_sigma_h_m_s2`]). Nothing is computed while
+    /// that test is off.
+    pub fn on_ins_imu(
+        &mut self,
+        ins: &NavFilter,
+        imu: &ImuInput,
+        gust_sigma_m_s: Option<f64>,
+        bridge: Option<&BridgeError>,
+    ) {
+        if !self.params.enabled.velocity_step_ins {
+            return;
+        }
+        let reference =
+            ins_reference_accel(ins, imu, gust_sigma_m_s, &self.params.velocity_step_ins);
+        let bridged_sigma = bridge.map(|e| e.accel_sigma_h_m_s2(&imu.q_nb));
+        self.on_reference_imu(imu.t_s, imu.dt_s, reference, bridged_sigma);
+    }
+
     /// A GPS report without a fix (see [`DropoutTimeout::on_report`]).
     pub fn on_gps_report(&mut self) {
         self.dropout.on_report();
@@ -548,19 +570,23 @@ mod tests {
     use crate::localize::nav::InsParams;
     use nalgebra::UnitQuaternion;
 
-    fn ins_filter() -> NavFilter {
-        let params = NavParams {
-            ins: Some(InsParams::default()),
-            ..NavParams::default()
-        };
-        let init = NavInit {
+    /// 20 m up, at rest.
+    fn hover_init() -> NavInit {
+        NavInit {
             t_s: 0.0,
             pos_ned_m: Vector3::new(0.0, 0.0, -20.0),
             pos_sigma_m: 1.0,
             vel_ned_m_s: Vector3::zeros(),
             vel_sigma_m_s: 0.2,
+        }
+    }
+
+    fn ins_filter() -> NavFilter {
+        let params = NavParams {
+            ins: Some(InsParams::default()),
+            ..NavParams::default()
         };
-        NavFilter::new(params, Vec::new(), init)
+        NavFilter::new(params, Vec::new(), hover_init())
     }
 
     fn imu(t_s: f64) -> ImuInput {
@@ -612,13 +638,7 @@ mod tests {
 
     #[test]
     fn the_second_test_runs_only_while_fed_and_enabled() {
-        let init = NavInit {
-            t_s: 0.0,
-            pos_ned_m: Vector3::new(0.0, 0.0, -20.0),
-            pos_sigma_m: 1.0,
-            vel_ned_m_s: Vector3::zeros(),
-            vel_sigma_m_s: 0.2,
-        };
+        let init = hover_init();
         let mut m = GpsMonitor::new(
             MonitorParams::default(),
             NavParams::default(),

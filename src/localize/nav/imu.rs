@@ -43,6 +43,12 @@ pub const IMU_GAP_PERIODS: f64 = 1.5;
 /// caught in 7 of 20 draws against 8.
 pub const BRIDGE_ERROR_PER_CHANGE: f64 = 0.5;
 
+/// Whether [`NavFilter::predict`] integrates an interval of `dt_s`: in (0, 0.1] s, plus float
+/// jitter (log rows 0.1 s apart come out 0.1 + 2e-14).
+fn integrated(dt_s: f64) -> bool {
+    dt_s > 0.0 && dt_s <= 0.1 + 1e-9
+}
+
 impl ImuInput {
     /// This sample, received after `prev` on a stream with period `period_s` whose samples each
     /// report the mean over their own interval (HIGHRES_IMU as an autopilot integrates it
@@ -79,9 +85,7 @@ impl ImuInput {
             },
         )
     }
-}
 
-impl ImuInput {
     /// The error of the means [`ImuInput::bridged`] gives the span between `prev` and this
     /// sample, per body axis: `per_change` (default [`BRIDGE_ERROR_PER_CHANGE`]) times the
     /// change between the two. Their own white noise is left out: it is what an interval that
@@ -107,7 +111,7 @@ impl NavFilter {
             .iter()
             .chain(error.accel_b_m_s2.iter())
             .all(|v| v.is_finite());
-        if !(dt_s > 0.0 && dt_s <= 0.1 + 1e-9 && finite) {
+        if !(integrated(dt_s) && finite) {
             return;
         }
         let r = self
@@ -115,12 +119,7 @@ impl NavFilter {
             .unwrap_or(bridge.q_nb)
             .to_rotation_matrix()
             .into_inner();
-        let cov = |sigma: &Vector3<f64>| {
-            let d = sigma * dt_s;
-            let m = r * Matrix3::from_diagonal(&d.component_mul(&d)) * r.transpose();
-            // Exactly symmetric, as the propagation needs P.
-            (m + m.transpose()) * 0.5
-        };
+        let cov = |sigma: &Vector3<f64>| BridgeError::ned_cov(&(sigma * dt_s), &r);
         let add = |p: &mut DMatrix<f64>, at: usize, m: &Matrix3<f64>| {
             for i in 0..3 {
                 for j in 0..3 {
@@ -149,8 +148,7 @@ impl NavFilter {
         }
         let finite = imu.accel_b_m_s2.iter().all(|v| v.is_finite())
             && (ins.is_none() || imu.gyro_b_rad_s.iter().all(|v| v.is_finite()));
-        // 0.1 s plus float jitter (log rows 0.1 s apart come out 0.1 + 2e-14).
-        let usable = dt > 0.0 && dt <= 0.1 + 1e-9 && finite;
+        let usable = integrated(dt) && finite;
         if !usable {
             self.t_s = imu.t_s;
             return;

@@ -3,7 +3,7 @@
 
 use std::collections::VecDeque;
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
 use super::{GpsFix, ImuInput, NavFilter};
 
@@ -34,6 +34,22 @@ pub struct BridgeError {
     pub gyro_b_rad_s: Vector3<f64>,
     /// Specific force, m/s^2.
     pub accel_b_m_s2: Vector3<f64>,
+}
+
+impl BridgeError {
+    /// The covariance of the per-body-axis sigmas `sigma_b` in NED, rotated by `r_nb` (exactly
+    /// symmetric, as the filter's covariance must stay).
+    pub fn ned_cov(sigma_b: &Vector3<f64>, r_nb: &Matrix3<f64>) -> Matrix3<f64> {
+        let m = r_nb * Matrix3::from_diagonal(&sigma_b.component_mul(sigma_b)) * r_nb.transpose();
+        (m + m.transpose()) * 0.5
+    }
+
+    /// The horizontal error of the specific force in NED at the attitude `q_nb` (the larger of
+    /// north and east), m/s^2.
+    pub fn accel_sigma_h_m_s2(&self, q_nb: &UnitQuaternion<f64>) -> f64 {
+        let c = Self::ned_cov(&self.accel_b_m_s2, q_nb.to_rotation_matrix().matrix());
+        c[(0, 0)].max(c[(1, 1)]).max(0.0).sqrt()
+    }
 }
 
 impl NavInput {
