@@ -245,14 +245,14 @@ fn a_companion_restarted_mid_recovery_takes_over_within_a_second() {
     // - After 0.3 s and 2 s the vehicle still has its position (it dead-reckons for
     //   EKF2_NOAID_TOUT, 5 s): the checkpoint, coasted (and fused with the vehicle's
     //   LOCAL_POSITION_NED when one gets through in time), flies on as the killed companion
-    //   would have: every such flight lands, and on average no more than 4 m farther from the
-    //   goal than the flights never killed (a single GPS-free landing varies by several
-    //   metres: the companion's sigma there is 6-7 m).
+    //   would have.
     // - After 10 s the vehicle has been without any position source for 5 s and descends:
     //   the companion starts from the checkpoint moved along a model of that flight (7-9 m
     //   sigma; the RSS geometry alone gives a single-epoch fix of some 400 m sigma, see
     //   `a_companion_restarted_after_the_vehicle_lost_its_position_rejoins_from_rss`).
-    //   Where the vehicle then ends is printed, not asserted (docs/companion.md, restarts).
+    // Every flight lands, and on average no more than 4 m farther from the goal than the
+    // flights never killed (a single GPS-free landing varies by several metres: the
+    // companion's sigma there is 6-10 m).
     let mut figures = Vec::new();
     let (mut restarted_m, mut reference_m) = (Vec::new(), Vec::new());
     for (loss, seed) in [
@@ -267,12 +267,7 @@ fn a_companion_restarted_mid_recovery_takes_over_within_a_second() {
         eprintln!(
             "uninterrupted offset loss {loss} link seed {seed:?}: {reference:.1} m from the goal"
         );
-        let gaps: &[f64] = if seed.is_none() {
-            &[0.3, 2.0, 10.0]
-        } else {
-            &[0.3, 2.0]
-        };
-        for &gap_s in gaps {
+        for gap_s in [0.3, 2.0, 10.0] {
             let r = restart("offset", &link, gap_s, true);
             let position = check_rejoin("offset", loss, gap_s, &r);
             figures.push(r.report.final_distance_to_goal_m);
@@ -284,30 +279,30 @@ fn a_companion_restarted_mid_recovery_takes_over_within_a_second() {
                     position == "checkpoint_vehicle" || position == "checkpoint",
                     "{position}"
                 );
-                assert_eq!(
-                    r.report.summary.outcome, "landed",
-                    "gap {gap_s} s, loss {loss}, link seed {seed:?}"
-                );
-                restarted_m.push(r.report.final_distance_to_goal_m);
-                reference_m.push(reference);
             } else {
                 assert_eq!(position, "checkpoint");
             }
+            assert_eq!(
+                r.report.summary.outcome, "landed",
+                "gap {gap_s} s, loss {loss}, link seed {seed:?}"
+            );
+            restarted_m.push(r.report.final_distance_to_goal_m);
+            reference_m.push(reference);
         }
     }
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     let (d, reference) = (mean(&restarted_m), mean(&reference_m));
     eprintln!(
-        "after 0.3 and 2 s gaps: landed {d:.1} m from the goal on average, the flights never killed {reference:.1} m ({} flights)",
+        "after 0.3, 2 and 10 s gaps: landed {d:.1} m from the goal on average, the flights never killed {reference:.1} m ({} flights)",
         restarted_m.len()
     );
-    assert_eq!(restarted_m.len(), 10, "every short-gap flight lands");
+    assert_eq!(restarted_m.len(), 15, "every flight lands");
     assert!(
         d <= reference + 4.0,
         "{d:.1} m from the goal on average, the uninterrupted flights {reference:.1} m"
     );
     let text = format!(
-        "companion killed mid-recovery, restarted from its checkpoint after 0.3, 2 and 10 s at 0 and 20 % loss: each took over within 1 s; the 10 flights after 0.3 and 2 s gaps (lossless, and 20 % loss on four link seeds) all landed, {d:.1} m from the goal on average against {reference:.1} m for the flights never killed"
+        "companion killed mid-recovery, restarted from its checkpoint after 0.3, 2 and 10 s at 0 and 20 % loss: each took over within 1 s; the 15 flights (lossless, and 20 % loss on four link seeds) all landed, {d:.1} m from the goal on average against {reference:.1} m for the flights never killed"
     );
     common::record_reliability(
         "restart_companion_mid_recovery",
@@ -341,14 +336,14 @@ fn a_companion_restarted_after_the_vehicle_lost_its_position_rejoins_from_rss() 
 fn a_companion_restarted_from_its_checkpoint_after_the_vehicle_lost_its_position_takes_over() {
     // Given a GPS dropout at 30 s and the companion killed for 10 s, when a fresh companion
     // starts with the killed one's checkpoint, then it rejoins within 1 s from the
-    // checkpoint (not from the RSS fix), at 0 % and 20 % loss. (Where the vehicle then ends
-    // is printed: see the offset's 10 s gaps.)
+    // checkpoint (not from the RSS fix), at 0 % and 20 % loss, and the vehicle lands.
     for loss in [0.0, 0.2] {
         let reference_m = uninterrupted("dropout", &lossy(loss));
         eprintln!("uninterrupted dropout loss {loss}: {reference_m:.1} m from the goal");
         let r = restart("dropout", &lossy(loss), 10.0, true);
         assert!(!r.ended_in_gap);
         assert_eq!(check_rejoin("dropout", loss, 10.0, &r), "checkpoint");
+        assert_eq!(r.report.summary.outcome, "landed", "dropout, loss {loss}");
     }
 }
 

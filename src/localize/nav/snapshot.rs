@@ -249,6 +249,10 @@ impl NavFilter {
         self.drag_sum_b = Vector3::zeros();
         self.drag_window_s = 0.0;
         self.airspeeds.clear();
+        // The kept baro innovations are of readings before the gap, against the state before
+        // the coast moved it: fused after it, they would pin the height where it was.
+        self.baro_nu_sum_m = 0.0;
+        self.baro_n = 0;
         self.symmetrise();
         self.t_s = t_s;
     }
@@ -388,5 +392,53 @@ mod tests {
         );
         assert!((f.p[(IV, IV)] - (vv + 0.25 * dt)).abs() < 1e-9);
         assert!(f.t_s == 14.07);
+    }
+
+    #[test]
+    fn baro_readings_kept_before_a_coast_are_not_fused_after_it() {
+        // Given a filter keeping baro innovations between its fusions (the default
+        // interval), holding one reading at its own height when the process stopped, when it
+        // coasts 10 s (a vehicle that descended 15 m meanwhile), then the next update fuses
+        // nothing kept from before the gap (which would claim the old height within half a
+        // metre: in a flight, the vertical velocity then ran to 25 m/s to follow the baro),
+        // and the first readings after the gap bring the height within 2 m of the baro.
+        let mut f = filter();
+        assert!(f.params.baro_interval_s > 0.0);
+        let h0 = f.baro_prediction_m();
+        f.last_baro_fuse_s = f.t_s;
+        assert!(f.fuse_baro(h0).is_none(), "kept, not fused yet");
+        assert_eq!(f.baro_n, 1);
+        let t0 = f.t_s;
+        f.coast(t0 + 10.0, 0.4, None);
+        let var_coasted_m2 = f.p[(IP + 2, IP + 2)];
+        assert!(var_coasted_m2 > 25.0, "{var_coasted_m2}");
+        // The next update (an RSS reading) fuses what is kept alongside: nothing from before
+        // the gap, so the height keeps most of the coast's uncertainty (the RSS reading sees
+        // a little of it) until a new baro reading comes.
+        f.fuse_rss(&[(4, -75.0)]);
+        assert!(
+            f.p[(IP + 2, IP + 2)] > 0.25 * var_coasted_m2,
+            "height variance {:.2} m^2 after the first update, {var_coasted_m2:.2} coasted",
+            f.p[(IP + 2, IP + 2)]
+        );
+        // 0.5 s of samples, a baro reading with each and an RSS reading every 0.1 s (whose
+        // update fuses the kept baro innovations alongside).
+        let t1 = f.t_s;
+        for k in 1..=50 {
+            let t = t1 + 0.01 * k as f64;
+            f.predict(&ImuInput {
+                accel_b_m_s2: Vector3::new(0.0, 0.0, -9.80665),
+                ..imu(t)
+            });
+            f.fuse_baro(h0 - 15.0);
+            if k % 10 == 0 {
+                f.fuse_rss(&[(4, -75.0)]);
+            }
+        }
+        let err_m = (f.baro_prediction_m() - (h0 - 15.0)).abs();
+        assert!(
+            err_m < 2.0,
+            "height {err_m:.2} m off the baro after the gap"
+        );
     }
 }
