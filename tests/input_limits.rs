@@ -272,6 +272,7 @@ fn absurd_companion_settings_are_refused_naming_the_key_and_the_limit() {
         ("", "clock_jump_max_s"),
         ("", "link_retry_s"),
         ("", "imu_bridge_error_per_change"),
+        ("", "rejoin_max_sigma_m"),
         ("monitor.velocity_step_ins", "bridged_sample_sigma_m_s2"),
         ("fast_descent", "z_vel_max_dn_m_s"),
         ("gentle_flight", "cruise_m_s"),

@@ -128,10 +128,15 @@ fn fault(name: &str) -> GpsFault {
     }
 }
 
-fn flight(fault_name: &str, link: &LinkImpairment, checkpoints: bool) -> Flight {
+fn flight(
+    fault_name: &str,
+    link: &LinkImpairment,
+    checkpoints: bool,
+    companion: CompanionConfig,
+) -> Flight {
     let mut cfg = common::scenario("no_fault");
     cfg.faults.push(fault(fault_name));
-    let f = Flight::new(cfg, CompanionConfig::default(), 10.0, 0.0, false)
+    let f = Flight::new(cfg, companion, 10.0, 0.0, false)
         .expect("config")
         .with_link(link);
     if checkpoints {
@@ -143,7 +148,7 @@ fn flight(fault_name: &str, link: &LinkImpairment, checkpoints: bool) -> Flight 
 
 /// The same flight with its companion never killed: its distance from the goal at the end (m).
 fn uninterrupted(fault_name: &str, link: &LinkImpairment) -> f64 {
-    let mut f = flight(fault_name, link, false);
+    let mut f = flight(fault_name, link, false, CompanionConfig::default());
     while !f.step() {}
     f.finish().0.final_distance_to_goal_m
 }
@@ -152,7 +157,23 @@ fn uninterrupted(fault_name: &str, link: &LinkImpairment) -> f64 {
 /// 1 s more), kills it for `gap_s`, starts a fresh one (from the last checkpoint with
 /// `checkpoints`), and flies to the end.
 fn restart(fault_name: &str, link: &LinkImpairment, gap_s: f64, checkpoints: bool) -> Restarted {
-    let mut f = flight(fault_name, link, checkpoints);
+    restart_with(
+        fault_name,
+        link,
+        gap_s,
+        checkpoints,
+        CompanionConfig::default(),
+    )
+}
+
+fn restart_with(
+    fault_name: &str,
+    link: &LinkImpairment,
+    gap_s: f64,
+    checkpoints: bool,
+    companion: CompanionConfig,
+) -> Restarted {
+    let mut f = flight(fault_name, link, checkpoints, companion);
     let mut resumed_s = None;
     while resumed_s.is_none_or(|t| f.time_s() < t + 1.0) {
         assert!(
@@ -208,6 +229,17 @@ fn restart(fault_name: &str, link: &LinkImpairment, gap_s: f64, checkpoints: boo
 /// The restart's take-over: rejoined within 1 s of simulated time, never monitoring again
 /// (the vehicle is off GPS), never failed. Returns how the rejoin started its navigation.
 fn check_rejoin(fault_name: &str, loss: f64, gap_s: f64, r: &Restarted) -> String {
+    let position = rejoined_within_a_second(fault_name, loss, gap_s, r);
+    assert!(
+        !names(&r.events).contains(&"failed"),
+        "{:?}",
+        names(&r.events)
+    );
+    position
+}
+
+/// Rejoined within 1 s of simulated time, never monitoring again (the vehicle is off GPS).
+fn rejoined_within_a_second(fault_name: &str, loss: f64, gap_s: f64, r: &Restarted) -> String {
     let n = names(&r.events);
     let (t_s, position) = r
         .events
@@ -223,7 +255,6 @@ fn check_rejoin(fault_name: &str, loss: f64, gap_s: f64, r: &Restarted) -> Strin
         t_s - r.restart_s
     );
     assert!(!n.contains(&"monitoring"), "{n:?}");
-    assert!(!n.contains(&"failed"), "{n:?}");
     eprintln!(
         "restart {fault_name} loss {loss} gap {gap_s}: rejoined +{:.2} s from {position} {:.1} m off the truth (sigma {:.1} m), landed {:.1} m from the goal (sigma {:.1} m), {}",
         t_s - r.restart_s,
@@ -248,7 +279,7 @@ fn a_companion_restarted_mid_recovery_takes_over_within_a_second() {
     //   would have.
     // - After 10 s the vehicle has been without any position source for 5 s and descends:
     //   the companion starts from the checkpoint moved along a model of that flight (7-9 m
-    //   sigma; the RSS geometry alone gives a single-epoch fix of some 400 m sigma, see
+    //   sigma; the RSS geometry alone gives a single-epoch fix of over 100 m sigma, see
     //   `a_companion_restarted_after_the_vehicle_lost_its_position_rejoins_from_rss`).
     // Every flight lands, and on average no more than 4 m farther from the goal than the
     // flights never killed (a single GPS-free landing varies by several metres: the
@@ -320,15 +351,47 @@ fn a_companion_restarted_after_the_vehicle_lost_its_position_rejoins_from_rss() 
     // Given a GPS dropout at 30 s and the companion killed for 10 s (the vehicle's position
     // times out, it stops sending LOCAL_POSITION_NED and descends), when a fresh companion
     // starts without a checkpoint (none kept, or refused), then it rejoins from an RSS fix
-    // within 1 s, at 0 % and 20 % loss.
+    // within 1 s, at 0 % and 20 % loss; that fix's sigma (100-400 m) is over
+    // `rejoin_max_sigma_m`, so it does not fly the vehicle: `failed`, and the vehicle's own
+    // failsafe lands it where it is, clear of the obstacles. Allowed to fly from such a fix
+    // (the limit raised), the companion flies a plan from 150-260 m off the truth into an
+    // obstacle.
     for loss in [0.0, 0.2] {
         let r = restart("dropout", &lossy(loss), 10.0, false);
-        assert_eq!(check_rejoin("dropout", loss, 10.0, &r), "rss");
+        assert_eq!(rejoined_within_a_second("dropout", loss, 10.0, &r), "rss");
         let sigma = r.events.iter().find_map(|e| match &e.event {
             Event::Rejoined { sigma_m, .. } => Some(*sigma_m),
             _ => None,
         });
         eprintln!("dropout loss {loss}: the RSS fix's sigma {sigma:?} m");
+        assert!(sigma.is_some_and(|s| s > 50.0), "{sigma:?}");
+        let reason = r.events.iter().find_map(|e| match &e.event {
+            Event::Failed { reason, .. } => Some(reason.clone()),
+            _ => None,
+        });
+        assert!(
+            reason
+                .as_deref()
+                .is_some_and(|w| w.contains("rejoin_max_sigma_m")),
+            "{reason:?}"
+        );
+        assert_eq!(r.report.summary.outcome, "landed", "dropout, loss {loss}");
+
+        let blind = restart_with(
+            "dropout",
+            &lossy(loss),
+            10.0,
+            false,
+            CompanionConfig {
+                rejoin_max_sigma_m: 1e6,
+                ..Default::default()
+            },
+        );
+        assert_eq!(check_rejoin("dropout", loss, 10.0, &blind), "rss");
+        assert_eq!(
+            blind.report.summary.outcome, "collision",
+            "flown blind, loss {loss}"
+        );
     }
 }
 

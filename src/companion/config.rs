@@ -17,6 +17,7 @@
 //! gps_velocity = true
 //! dropout_grace_s = 4.0    # a lost fix must stay lost this long before the take-over
 //! approach_alt_m = 15.0    # descend along the recovery route to this (0: mission altitude)
+//! rejoin_max_sigma_m = 50.0  # a rejoin from an RSS fix less certain than this does not fly
 //!
 //! autopilot_system_id = 1     # the only sender whose frames are read
 //! autopilot_component_id = 1
@@ -85,6 +86,7 @@ struct File {
     dropout_grace_s: Option<f64>,
     gps_velocity: Option<bool>,
     approach_alt_m: Option<f64>,
+    rejoin_max_sigma_m: Option<f64>,
     fast_descent: Option<FastDescent>,
     gentle_flight: Option<Gentle>,
     recovery_nav: Option<RecoveryNav>,
@@ -358,6 +360,9 @@ pub fn parse(text: &str) -> Result<CompanionConfig, ParseError> {
     if let Some(v) = f.approach_alt_m {
         // 0 flies the recovery at the mission's altitude.
         cfg.approach_alt_m = (non_negative("approach_alt_m", v)? > 0.0).then_some(v);
+    }
+    if let Some(v) = f.rejoin_max_sigma_m {
+        cfg.rejoin_max_sigma_m = positive("rejoin_max_sigma_m", v)?;
     }
     if let Some(d) = f.fast_descent {
         if d.enabled == Some(false) {

@@ -509,6 +509,16 @@ impl Companion {
         // A vehicle that still has its position flies on with its mission (the previous
         // instance's plan); one that lost it (descending level) is held, and planned for.
         self.finish_rejoin(now, position, sigma_m, position == "rss");
+        // ... unless the fix is too uncertain to fly on: no ODOMETRY, no command, the vehicle
+        // left to its failsafe's level descent (a plan from a fix 150 m off flies into the
+        // obstacles its margin cannot cover).
+        let limit_m = self.cfg.rejoin_max_sigma_m;
+        if position == "rss" && sigma_m > limit_m {
+            self.fail(&format!(
+                "the RSS fix's sigma is {sigma_m:.0} m, over rejoin_max_sigma_m ({limit_m} m): \
+                 the vehicle is left to its no-position failsafe"
+            ));
+        }
     }
 
     /// The rejoin's phase, event and first step, navigation set: `held` starts the

@@ -75,6 +75,12 @@ pub struct CompanionConfig {
     /// Descend along the recovery route to this altitude above home at the goal (m), so the
     /// landing there is short; None flies at the mission's altitude. Default 15.
     pub approach_alt_m: Option<f64>,
+    /// A companion rejoining a vehicle that lost its position, with no checkpoint, starts
+    /// from a single-epoch RSS fix; with a sigma above this (m) no plan can keep its margin
+    /// and the vehicle is left to its no-position failsafe (it descends level and lands where
+    /// it is) instead of being flown blind. Default 50: the fix's sigma is 100-400 m with the
+    /// shipped GBS layouts, and a GPS-free flight's sigma stays under 15 m.
+    pub rejoin_max_sigma_m: f64,
     /// During the recovery, descend faster: (`MPC_Z_VEL_MAX_DN`, `MPC_LAND_SPEED`), m/s.
     /// Default (3, 1.2): touchdown well under the 3 m/s a landing gear takes. None keeps the
     /// autopilot's.
@@ -147,6 +153,7 @@ impl Default for CompanionConfig {
             intermittent_window_s: 120.0,
             readmit_gate_sd: Some(3.0),
             approach_alt_m: Some(15.0),
+            rejoin_max_sigma_m: 50.0,
             fast_descent: Some((3.0, 1.2)),
             gps_velocity: true,
             // Measured on fig12_no_fault (10 draws each of offset, freeze, delay): with the
