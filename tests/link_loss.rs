@@ -312,6 +312,12 @@ fn a_companion_restarted_mid_recovery_takes_over_within_a_second() {
                 );
             } else {
                 assert_eq!(position, "checkpoint");
+                // The coasted start (7-9 m sigma) brings it home as well.
+                assert!(
+                    r.report.final_distance_to_goal_m < 15.0,
+                    "gap {gap_s} s, loss {loss}, link seed {seed:?}: landed {:.1} m from the goal",
+                    r.report.final_distance_to_goal_m
+                );
             }
             assert_eq!(
                 r.report.summary.outcome, "landed",
@@ -354,8 +360,8 @@ fn a_companion_restarted_after_the_vehicle_lost_its_position_rejoins_from_rss() 
     // within 1 s, at 0 % and 20 % loss; that fix's sigma (100-400 m) is over
     // `rejoin_max_sigma_m`, so it does not fly the vehicle: `failed`, and the vehicle's own
     // failsafe lands it where it is, clear of the obstacles. Allowed to fly from such a fix
-    // (the limit raised), the companion flies a plan from 150-260 m off the truth into an
-    // obstacle.
+    // (the limit raised), the companion flies a plan from 83-283 m off the truth and the
+    // vehicle does not land (it crashes or hits an obstacle).
     for loss in [0.0, 0.2] {
         let r = restart("dropout", &lossy(loss), 10.0, false);
         assert_eq!(rejoined_within_a_second("dropout", loss, 10.0, &r), "rss");
@@ -364,7 +370,8 @@ fn a_companion_restarted_after_the_vehicle_lost_its_position_rejoins_from_rss() 
             _ => None,
         });
         eprintln!("dropout loss {loss}: the RSS fix's sigma {sigma:?} m");
-        assert!(sigma.is_some_and(|s| s > 50.0), "{sigma:?}");
+        let limit_m = CompanionConfig::default().rejoin_max_sigma_m;
+        assert!(sigma.is_some_and(|s| s > limit_m), "{sigma:?}");
         let reason = r.events.iter().find_map(|e| match &e.event {
             Event::Failed { reason, .. } => Some(reason.clone()),
             _ => None,
@@ -388,8 +395,8 @@ fn a_companion_restarted_after_the_vehicle_lost_its_position_rejoins_from_rss() 
             },
         );
         assert_eq!(check_rejoin("dropout", loss, 10.0, &blind), "rss");
-        assert_eq!(
-            blind.report.summary.outcome, "collision",
+        assert_ne!(
+            blind.report.summary.outcome, "landed",
             "flown blind, loss {loss}"
         );
     }
@@ -407,6 +414,31 @@ fn a_companion_restarted_from_its_checkpoint_after_the_vehicle_lost_its_position
         assert!(!r.ended_in_gap);
         assert_eq!(check_rejoin("dropout", loss, 10.0, &r), "checkpoint");
         assert_eq!(r.report.summary.outcome, "landed", "dropout, loss {loss}");
+        assert!(
+            r.report.final_distance_to_goal_m < 15.0,
+            "dropout, loss {loss}: landed {:.1} m from the goal",
+            r.report.final_distance_to_goal_m
+        );
+    }
+}
+
+#[test]
+fn a_companion_restarted_without_a_checkpoint_after_a_short_gap_rejoins_from_the_vehicle() {
+    // Given an offset at 30 s and the companion killed for 0.3 s, when a fresh companion
+    // starts without a checkpoint, then it rejoins within 1 s from the vehicle's estimate
+    // (the vehicle still has its position: it is not taken for lost before its
+    // LOCAL_POSITION_NED has had time to come) and the vehicle lands, at 0 % and 20 % loss.
+    for (loss, seed) in [(0.0, None), (0.2, None), (0.2, Some(4)), (0.2, Some(2))] {
+        let r = restart("offset", &lossy_seeded(loss, seed), 0.3, false);
+        assert_eq!(
+            check_rejoin("offset", loss, 0.3, &r),
+            "vehicle",
+            "link seed {seed:?}"
+        );
+        assert_eq!(
+            r.report.summary.outcome, "landed",
+            "loss {loss}, link seed {seed:?}"
+        );
     }
 }
 

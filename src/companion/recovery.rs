@@ -481,6 +481,12 @@ impl Companion {
                 (p, 5.0, vel, "vehicle")
             }
             _ => {
+                // A vehicle that still has its position sends it at 10 Hz: the RSS path (and
+                // its `rejoin_max_sigma_m` refusal, which is final) only once none has come
+                // for VEHICLE_POS_FRESH_US since the first timestamp.
+                if now.saturating_sub(self.first_stamp_us) < VEHICLE_POS_FRESH_US {
+                    return;
+                }
                 let Some((ne, sigma)) = self.rss_fix() else {
                     return;
                 };

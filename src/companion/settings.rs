@@ -78,8 +78,8 @@ pub struct CompanionConfig {
     /// A companion rejoining a vehicle that lost its position, with no checkpoint, starts
     /// from a single-epoch RSS fix; with a sigma above this (m) no plan can keep its margin
     /// and the vehicle is left to its no-position failsafe (it descends level and lands where
-    /// it is) instead of being flown blind. Default 50: the fix's sigma is 100-400 m with the
-    /// shipped GBS layouts, and a GPS-free flight's sigma stays under 15 m.
+    /// it is) instead of being flown blind. Default 50: the fix's sigma is 146-148 m in the
+    /// restart tests (tests/link_loss.rs), and a GPS-free flight's sigma stays under 15 m.
     pub rejoin_max_sigma_m: f64,
     /// During the recovery, descend faster: (`MPC_Z_VEL_MAX_DN`, `MPC_LAND_SPEED`), m/s.
     /// Default (3, 1.2): touchdown well under the 3 m/s a landing gear takes. None keeps the
