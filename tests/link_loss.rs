@@ -357,11 +357,12 @@ fn a_companion_restarted_after_the_vehicle_lost_its_position_rejoins_from_rss() 
     // Given a GPS dropout at 30 s and the companion killed for 10 s (the vehicle's position
     // times out, it stops sending LOCAL_POSITION_NED and descends), when a fresh companion
     // starts without a checkpoint (none kept, or refused), then it rejoins from an RSS fix
-    // within 1 s, at 0 % and 20 % loss; that fix's sigma (100-400 m) is over
+    // within 1 s, at 0 % and 20 % loss; that fix's sigma (146-148 m) is over
     // `rejoin_max_sigma_m`, so it does not fly the vehicle: `failed`, and the vehicle's own
     // failsafe lands it where it is, clear of the obstacles. Allowed to fly from such a fix
     // (the limit raised), the companion flies a plan from 83-283 m off the truth and the
     // vehicle does not land (it crashes or hits an obstacle).
+    let mut sigmas_m = Vec::new();
     for loss in [0.0, 0.2] {
         let r = restart("dropout", &lossy(loss), 10.0, false);
         assert_eq!(rejoined_within_a_second("dropout", loss, 10.0, &r), "rss");
@@ -372,6 +373,7 @@ fn a_companion_restarted_after_the_vehicle_lost_its_position_rejoins_from_rss() 
         eprintln!("dropout loss {loss}: the RSS fix's sigma {sigma:?} m");
         let limit_m = CompanionConfig::default().rejoin_max_sigma_m;
         assert!(sigma.is_some_and(|s| s > limit_m), "{sigma:?}");
+        sigmas_m.extend(sigma);
         let reason = r.events.iter().find_map(|e| match &e.event {
             Event::Failed { reason, .. } => Some(reason.clone()),
             _ => None,
@@ -400,6 +402,21 @@ fn a_companion_restarted_after_the_vehicle_lost_its_position_rejoins_from_rss() 
             "flown blind, loss {loss}"
         );
     }
+    let (lo, hi) = sigmas_m
+        .iter()
+        .fold((f64::INFINITY, 0.0_f64), |(lo, hi), &s| {
+            (lo.min(s), hi.max(s))
+        });
+    common::record_reliability(
+        "restart_companion_without_position",
+        "restarts",
+        2.0,
+        "",
+        &format!(
+            "companion restarted without a checkpoint after the vehicle lost its position, at 0 and 20 % loss: the RSS fix's sigma {lo:.0}-{hi:.0} m is over rejoin_max_sigma_m, so it is not flown and both vehicles land in place (flown from it, neither lands)"
+        ),
+        "tests/link_loss.rs::a_companion_restarted_after_the_vehicle_lost_its_position_rejoins_from_rss",
+    );
 }
 
 #[test]
