@@ -400,7 +400,7 @@ mod tests {
         // interval), holding one reading at its own height when the process stopped, when it
         // coasts 10 s (a vehicle that descended 15 m meanwhile), then the next update fuses
         // nothing kept from before the gap (which would claim the old height within half a
-        // metre: in a flight, the vertical velocity then ran to 25 m/s to follow the baro),
+        // metre, and the vertical velocity would run to tens of m/s to follow the baro),
         // and the first readings after the gap bring the height within 2 m of the baro.
         let mut f = filter();
         assert!(f.params.baro_interval_s > 0.0);
