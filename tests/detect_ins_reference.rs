@@ -45,3 +45,29 @@ fn a_quarter_metre_per_second_drag_is_caught_only_on_the_ins_reference() {
         without.final_distance_to_goal_m
     );
 }
+
+/// A 0.2 m/s drag from 53.72 s, on the first leg (draw 5 of `rcaapf campaign detection`, seed
+/// 1): the air-data test has not yet measured the gusts (it needs 10 s of steady cruise), and
+/// the INS counts as in calm air because its drag model has learnt none. Caught about 9 s in
+/// and home; waiting for the measure instead, the test's window opens after the onset, the
+/// drag is never seen and the vehicle lands about 25 m from the goal.
+#[test]
+fn a_drag_on_the_first_leg_is_caught_before_the_gusts_are_measured() {
+    let mut sim = common::default_scenario();
+    sim.seed = 101_478_862_953_102_148;
+    sim.faults = vec![GpsFault::parse_cli("drift:0.0484,-0.1941,0@53.72").expect("fault")];
+    let r = fly(sim, CompanionConfig::default(), 10.0, 0.0, false)
+        .expect("flight")
+        .0;
+    assert_eq!(r.detected_kind, Some(AlarmKind::VelocityStep), "{r:?}");
+    let delay = r.detection_delay_s.expect("a delay");
+    assert!(
+        (0.0..15.0).contains(&delay),
+        "detected {delay} s after the onset"
+    );
+    assert!(
+        r.reached_goal,
+        "{} m from the goal",
+        r.final_distance_to_goal_m
+    );
+}

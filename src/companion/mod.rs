@@ -336,6 +336,13 @@ impl Companion {
             (0.5 * (p[(0, 0)] + p[(1, 1)])).max(0.0).sqrt(),
         ))
     }
+    /// The GPS monitor, while GPS is watched (before the alarm or the recovery).
+    pub fn monitor(&self) -> Option<&GpsMonitor> {
+        match self.nav.as_ref()? {
+            Nav::Monitor(m) => Some(m),
+            Nav::Filter(_) => None,
+        }
+    }
     /// The companion's navigation filter, once monitoring.
     pub fn nav_filter(&self) -> Option<&NavFilter> {
         Some(self.nav.as_ref()?.filter())

@@ -80,10 +80,18 @@ pub struct InsReferenceParams {
     /// this, deg. Default 0.3 (reached after the first turns; its tilt converges from ~0.6 deg
     /// at take-off).
     pub max_tilt_sigma_deg: f64,
-    /// ... and while the air-data test has measured the gusts ([`crate::detect::air_data::WindStep::gust_sigma_m_s`])
-    /// under this, m/s. Default 0.3: in gusts the INS's drag fusion moves its tilt (5 of 25
+    /// ... and while the gusts the air-data test measured ([`crate::detect::air_data::WindStep::gust_sigma_m_s`])
+    /// are under this, m/s. Default 0.3: in gusts the INS's drag fusion moves its tilt (5 of 25
     /// fault-free flights of the gusty scenario false-alarmed without this condition, over a 20 s
-    /// window).
+    /// window). Before that test has measured them (it needs 10 s of steady cruise, so not in
+    /// the climb nor on the first leg's first seconds), an INS whose drag model has learnt no
+    /// gusts ([`crate::localize::nav::DragParams::gust_sigma_m_s`] still 0; it learns them
+    /// within seconds of take-off in `windy_no_fault`) counts as in calm air. Measured with
+    /// `rcaapf campaign detection --kinds drift --runs 20 --fault-free-runs 100`: 0.2 m/s drags
+    /// caught in 18 of 20 draws (13 when waiting for the air-data test's measure; every draw
+    /// with its onset before 63 s was missed), 0 false alarms in 19.8 h on each of seeds 1-3;
+    /// taking any learnt gusts under this limit instead false-alarmed in 28 of 100
+    /// `windy_no_fault` flights, in the climb.
     pub max_gust_sigma_m_s: f64,
     /// Least error of the specific force over an interval bridged across IMU samples lost on
     /// the link ([`ImuInput::bridged`]), m/s^2; more when the samples around the gap differ
@@ -109,14 +117,21 @@ impl Default for InsReferenceParams {
 /// accelerometer bias removed, plus gravity (NED, m/s^2): the reference of the second velocity-step
 /// test, `R_nb (f_b - b_a) + g`. `None` (the test's window is emptied) without an INS attitude,
 /// while the INS's tilt sigma is above [`InsReferenceParams::max_tilt_sigma_deg`], or unless the
-/// measured gusts (`gust_sigma_m_s`) are under [`InsReferenceParams::max_gust_sigma_m_s`].
+/// measured gusts (`gust_sigma_m_s`) are under [`InsReferenceParams::max_gust_sigma_m_s`]; not
+/// measured yet (`None`), unless the INS's drag model has learnt no gusts.
 pub fn ins_reference_accel(
     ins: &NavFilter,
     imu: &ImuInput,
     gust_sigma_m_s: Option<f64>,
     p: &InsReferenceParams,
 ) -> Option<Vector3<f64>> {
-    if !gust_sigma_m_s.is_some_and(|g| g < p.max_gust_sigma_m_s) {
+    // Until the air-data test has measured the gusts (it needs 10 s of steady cruise), the
+    // INS's own drag model stands in: one that has learnt no gusts is flying in calm air.
+    let gusts_m_s = gust_sigma_m_s.or(ins
+        .params()
+        .drag
+        .and_then(|d| (d.gust_sigma_m_s == 0.0).then_some(0.0)));
+    if !gusts_m_s.is_some_and(|g| g < p.max_gust_sigma_m_s) {
         return None;
     }
     let c = ins.attitude_cov_rad2()?;
@@ -316,6 +331,10 @@ impl GpsMonitor {
     /// The GPS-velocity step test (its statistic, for diagnostics).
     pub fn velocity_step(&self) -> &VelocityStep {
         &self.velocity_step
+    }
+    /// The velocity-step test on the companion's INS (its statistic, for diagnostics).
+    pub fn velocity_step_ins(&self) -> &VelocityStep {
+        &self.velocity_step_ins
     }
     /// The CUSUM threshold in use (innovation sigmas).
     pub fn cusum_threshold(&self) -> f64 {
@@ -567,7 +586,7 @@ impl GpsMonitor {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::localize::nav::InsParams;
+    use crate::localize::nav::{DragParams, InsParams};
     use nalgebra::UnitQuaternion;
 
     /// 20 m up, at rest.
@@ -582,8 +601,13 @@ mod tests {
     }
 
     fn ins_filter() -> NavFilter {
+        ins_filter_with(None)
+    }
+
+    fn ins_filter_with(drag: Option<DragParams>) -> NavFilter {
         let params = NavParams {
             ins: Some(InsParams::default()),
+            drag,
             ..NavParams::default()
         };
         NavFilter::new(params, Vec::new(), hover_init())
@@ -615,9 +639,24 @@ mod tests {
             max_tilt_sigma_deg: 90.0,
             ..InsReferenceParams::default()
         };
-        // No gusts measured yet, or gusts above the limit: no reference.
+        // No gusts measured yet and no drag model to say the air is calm, or gusts above the
+        // limit: no reference.
         assert_eq!(ins_reference_accel(&f, &s, None, &loose), None);
         assert_eq!(ins_reference_accel(&f, &s, Some(0.5), &loose), None);
+        // With a drag model that has learnt no gusts, the air counts as calm until measured;
+        // once it has learnt gusts, it waits for the measure.
+        let mut calm = ins_filter_with(Some(DragParams::default()));
+        for k in 1..=20 {
+            calm.predict(&imu(k as f64 * 0.01));
+        }
+        calm.predict(&s);
+        assert!(ins_reference_accel(&calm, &s, None, &loose).is_some());
+        assert!(ins_reference_accel(&calm, &s, Some(0.5), &loose).is_none());
+        let mut gusty = calm.clone();
+        gusty.set_gusts(0.25);
+        assert_eq!(gusty.params().drag.map(|d| d.gust_sigma_m_s), Some(0.25));
+        assert_eq!(ins_reference_accel(&gusty, &s, None, &loose), None);
+        assert!(ins_reference_accel(&gusty, &s, Some(0.1), &loose).is_some());
         // Calm: the INS's attitude and bias, not the autopilot's attitude.
         let a = ins_reference_accel(&f, &s, Some(0.1), &loose).expect("a reference");
         let q = f.attitude().expect("an INS attitude");
