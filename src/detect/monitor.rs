@@ -97,8 +97,8 @@ pub struct InsReferenceParams {
     /// the link ([`ImuInput::bridged`]), m/s^2; more when the samples around the gap differ
     /// ([`ImuInput::bridge_error`]). Default 0.1: in 400 fault-free flights at 20 % link loss
     /// (`rcaapf campaign detection --kinds drift --runs 20 --fault-free-runs 100 --link-loss
-    /// 0.2`) no false alarm at 0.05, 0.1 or 0.3; 0.2 m/s drags caught in 7 of 20 draws at 0.05
-    /// and 0.1, 3 at 0.3. The INS test's own intervals carry none.
+    /// 0.2`) no false alarm at 0.05, 0.1 or 0.3; 0.2 m/s drags caught in 11 of 20 draws at 0.05
+    /// and 0.1, 5 at 0.3. The INS test's own intervals carry none.
     pub bridged_sample_sigma_m_s2: f64,
 }
 

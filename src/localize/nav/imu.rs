@@ -36,11 +36,11 @@ pub const IMU_GAP_PERIODS: f64 = 1.5;
 /// HIGHRES_IMU, `rcaapf fly` seed 4695691143475415472): a sample's mean guessed as the mean of
 /// its two neighbours misses by 0.27-0.36 times half their difference (RMS over the flight, the
 /// roll and pitch rates, correlation 0.5-0.6), up to 0.17 rad/s in a turn. The tails are
-/// heavier than that RMS: at 0.25 one of 400 fault-free flights at 20 % link loss (`rcaapf
+/// heavier than that RMS: at 0.25, 3 of 400 fault-free flights at 20 % link loss (`rcaapf
 /// campaign detection --kinds drift --runs 20 --fault-free-runs 100 --link-loss 0.2`) still
-/// false-alarmed on the INS velocity-step test after a 33 deg braking pitch
+/// false-alarmed on the INS velocity-step test, one after a 33 deg braking pitch
 /// (`fig12_no_fault`, sim seed 1281254131927943753); at 0.5 none did, and 0.2 m/s drags were
-/// caught in 7 of 20 draws against 8.
+/// caught in 11 of 20 draws against 12.
 pub const BRIDGE_ERROR_PER_CHANGE: f64 = 0.5;
 
 /// Whether [`NavFilter::predict`] integrates an interval of `dt_s`: in (0, 0.1] s, plus float
