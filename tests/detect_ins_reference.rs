@@ -71,3 +71,35 @@ fn a_drag_on_the_first_leg_is_caught_before_the_gusts_are_measured() {
         r.final_distance_to_goal_m
     );
 }
+
+/// A velocity ramp of 0.1 m/s^2 from 51.11 s, up to 1.03 m/s (draw 0 of the ramp kind in
+/// `rcaapf campaign faults`, seed 1): the velocity-step tests remove a change of slope with
+/// their trend, and the INS, GPS-aided, takes the acceleration for a tilt error. A fork of the
+/// INS that stopped taking GPS before the onset sees the fix leave it: caught about 8 s in and
+/// home. With that test off nothing catches the ramp in time and the vehicle, led off its
+/// course, does not come home.
+#[test]
+fn a_velocity_ramp_is_caught_by_a_gps_free_fork_of_the_ins() {
+    let run = |forks: bool| {
+        let mut sim = common::default_scenario();
+        sim.seed = 6_581_224_978_391_876_863;
+        sim.faults = vec![GpsFault::parse_cli("ramp:-0.0246,-0.099,0,1.03@51.11").expect("fault")];
+        let mut comp = CompanionConfig::default();
+        comp.monitor.enabled.gps_free_fork = forks;
+        fly(sim, comp, 10.0, 0.0, false).expect("flight").0
+    };
+    let with = run(true);
+    assert_eq!(with.detected_kind, Some(AlarmKind::GpsFreeFork), "{with:?}");
+    let delay = with.detection_delay_s.expect("a delay");
+    assert!(
+        (0.0..12.0).contains(&delay),
+        "detected {delay} s after the onset"
+    );
+    assert!(
+        with.reached_goal,
+        "{} m from the goal",
+        with.final_distance_to_goal_m
+    );
+    let without = run(false);
+    assert!(!without.reached_goal, "{without:?}");
+}

@@ -274,6 +274,8 @@ fn absurd_companion_settings_are_refused_naming_the_key_and_the_limit() {
         ("", "imu_bridge_error_per_change"),
         ("", "rejoin_max_sigma_m"),
         ("monitor.velocity_step_ins", "bridged_sample_sigma_m_s2"),
+        ("monitor.gps_free_fork", "threshold"),
+        ("monitor.gps_free_fork", "warmup_s"),
         ("fast_descent", "z_vel_max_dn_m_s"),
         ("gentle_flight", "cruise_m_s"),
         ("recovery_nav", "rss_corr_dist_m"),

@@ -21,6 +21,7 @@
 //! dropout = true
 //! velocity_step = true          # GPS velocity against the IMU-integrated velocity
 //! velocity_step_ins = true      # the same on the companion's INS (calm air, tilt converged)
+//! gps_free_fork = true          # the fix against GPS-free forks of the companion's INS
 //!
 //! [monitor.rss]
 //! min_interval_s = 2.0          # one RSS fix used per this long
@@ -44,6 +45,14 @@
 //! max_tilt_sigma_deg = 0.3      # the INS is a reference while its tilt sigma is under this
 //! max_gust_sigma_m_s = 0.3      # ... and the measured gusts under this
 //! bridged_sample_sigma_m_s2 = 0.1  # least error of an IMU interval bridged over lost samples
+//!
+//! [monitor.gps_free_fork]
+//! spawn_period_s = 5.0          # a new fork every this long
+//! max_age_s = 30.0              # a fork is dropped this long after its start
+//! min_age_s = 5.0               # a fork is compared with the fixes from this age on
+//! threshold = 60.0              # NIS of the fix's horizontal position and velocity (4 dof)
+//! min_height_m = 5.0            # forks only above this height ...
+//! warmup_s = 15.0               # ... once the INS has been above it this long
 //!
 //! [monitor.freeze]
 //! window_s = 1.0
@@ -73,6 +82,7 @@ pub(super) struct MonitorSection {
     rss: Option<Rss>,
     velocity_step: Option<VelocityStep>,
     velocity_step_ins: Option<VelocityStepIns>,
+    gps_free_fork: Option<GpsFreeFork>,
     freeze: Option<Freeze>,
 }
 
@@ -86,6 +96,7 @@ struct Tests {
     dropout: Option<bool>,
     velocity_step: Option<bool>,
     velocity_step_ins: Option<bool>,
+    gps_free_fork: Option<bool>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -118,6 +129,17 @@ struct VelocityStepIns {
     max_tilt_sigma_deg: Option<f64>,
     max_gust_sigma_m_s: Option<f64>,
     bridged_sample_sigma_m_s2: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct GpsFreeFork {
+    spawn_period_s: Option<f64>,
+    max_age_s: Option<f64>,
+    min_age_s: Option<f64>,
+    threshold: Option<f64>,
+    min_height_m: Option<f64>,
+    warmup_s: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -196,6 +218,7 @@ pub(super) fn apply(s: MonitorSection, p: &mut MonitorParams) -> Result<(), Pars
             (t.dropout, &mut e.dropout),
             (t.velocity_step, &mut e.velocity_step),
             (t.velocity_step_ins, &mut e.velocity_step_ins),
+            (t.gps_free_fork, &mut e.gps_free_fork),
         ] {
             if let Some(v) = v {
                 *field = v;
@@ -314,6 +337,51 @@ pub(super) fn apply(s: MonitorSection, p: &mut MonitorParams) -> Result<(), Pars
             "monitor.velocity_step_ins.window_s",
             Range::Above(q.step.max_after_s),
             q.step.window_s,
+        )?;
+    }
+    if let Some(r) = s.gps_free_fork {
+        let q = &mut p.gps_free_fork;
+        set(
+            r.spawn_period_s,
+            "monitor.gps_free_fork.spawn_period_s",
+            Positive,
+            |v| q.spawn_period_s = v,
+        )?;
+        set(
+            r.max_age_s,
+            "monitor.gps_free_fork.max_age_s",
+            Positive,
+            |v| q.max_age_s = v,
+        )?;
+        set(
+            r.min_age_s,
+            "monitor.gps_free_fork.min_age_s",
+            NonNegative,
+            |v| q.min_age_s = v,
+        )?;
+        set(
+            r.threshold,
+            "monitor.gps_free_fork.threshold",
+            Positive,
+            |v| q.threshold = v,
+        )?;
+        set(
+            r.min_height_m,
+            "monitor.gps_free_fork.min_height_m",
+            NonNegative,
+            |v| q.min_height_m = v,
+        )?;
+        set(
+            r.warmup_s,
+            "monitor.gps_free_fork.warmup_s",
+            NonNegative,
+            |v| q.warmup_s = v,
+        )?;
+        // A fork must live past the age it is first compared at.
+        check(
+            "monitor.gps_free_fork.max_age_s",
+            Range::Above(q.min_age_s),
+            q.max_age_s,
         )?;
     }
     if let Some(r) = s.freeze {

@@ -15,6 +15,7 @@ use super::{
     drag_k_per_m, Companion, Nav, BCOEF_PARAM, CLOCK_BACK_TOLERANCE_US, CLOCK_RESYNC_COUNT,
     LOSSY_LINK_HOLD_US, MAX_BOOT_US, MCOEF_PARAM, READMIT_RESET_S, RSS_HOLD_US,
 };
+use crate::detect::monitor::calm_air;
 use crate::detect::monitor::GpsMonitor;
 use crate::detect::Alarm;
 use crate::localize::nav::{
@@ -196,10 +197,14 @@ impl Companion {
         };
         let t_s = t as f64 * 1e-6;
         if let Some(r) = self.recovery_nav.as_mut() {
-            r.push(NavInput::Rss {
+            let input = NavInput::Rss {
                 t_s,
                 readings: readings.clone(),
-            });
+            };
+            if let Some(forks) = self.forks.as_mut() {
+                forks.on_input(&input);
+            }
+            r.push(input);
         }
         match self.nav.as_mut() {
             Some(Nav::Monitor(m)) => m.on_rss(t_s, readings),
@@ -496,15 +501,22 @@ impl Companion {
                 }
                 if let Some(r) = self.recovery_nav.as_mut() {
                     r.filter.set_airborne(airborne);
-                    r.push(NavInput::Imu(imu));
+                    let mut inputs = vec![NavInput::Imu(imu)];
                     if let Some(error) = bridge {
-                        r.push(NavInput::BridgeError { bridge: imu, error });
+                        inputs.push(NavInput::BridgeError { bridge: imu, error });
                     }
                     if let Some(b) = baro_new {
-                        r.push(NavInput::Baro {
+                        inputs.push(NavInput::Baro {
                             t_s: imu.t_s,
                             alt_m: b,
                         });
+                    }
+                    for input in inputs {
+                        if let Some(forks) = self.forks.as_mut().filter(|f| !f.is_empty()) {
+                            forks.set_airborne(airborne);
+                            forks.on_input(&input);
+                        }
+                        r.push(input);
                     }
                     // The second velocity-step reference: this INS, GPS-aided until the alarm.
                     m.on_ins_imu(&r.filter, &imu, self.last_gust_sigma_m_s, bridge.as_ref());
@@ -679,10 +691,25 @@ impl Companion {
                 pos_ned_m: pos,
                 vel_ned_m_s: vel,
             };
+            // The fix against the GPS-free forks first (they never take it), then a new fork
+            // of the INS with it fused, in calm air while GPS is trusted.
+            let mut fork_alarm = None;
             if let Some(r) = self.recovery_nav.as_mut() {
+                if let Some(forks) = self.forks.as_mut() {
+                    fork_alarm = forks.update(&fix);
+                }
                 r.push(NavInput::Gps(fix));
+                if let Some(forks) = self.forks.as_mut() {
+                    let calm = calm_air(
+                        &r.filter,
+                        self.last_gust_sigma_m_s,
+                        self.cfg.monitor.velocity_step_ins.max_gust_sigma_m_s,
+                    );
+                    forks.spawn(t_s, &r.filter, calm && m.gps_trusted());
+                }
             }
             let mut alarms = m.on_gps(fix);
+            alarms.extend(fork_alarm.filter(|_| m.gps_trusted()));
             // The air-data check: GPS velocity (at its measurement time) against the airspeed
             // the recovery filter's drag reading gives.
             if let (Some(v), Some(r), Some(w)) =

@@ -48,6 +48,7 @@ use rcaapf_mav::dialect;
 use rcaapf_mav::geo::{GeoPoint, LocalFrame};
 
 use crate::detect::air_data::WindStep;
+use crate::detect::gps_free_fork::GpsFreeForks;
 use crate::detect::monitor::GpsMonitor;
 use crate::detect::Alarm;
 use crate::localize::nav::{ImuInput, NavFilter, Rewindable};
@@ -144,6 +145,9 @@ pub struct Companion {
     gps_gap: Option<(Alarm, f64)>,
     /// The air-data test ([`CompanionConfig::air_data`]).
     wind_step: Option<WindStep>,
+    /// The fixes against GPS-free forks of the recovery filter (`[monitor.gps_free_fork]`),
+    /// while GPS is trusted.
+    forks: Option<Box<GpsFreeForks>>,
     /// The gusts the air-data test measured last (m/s), kept across its restarts at turns: the
     /// INS is a velocity-step reference only in calm air ([`crate::detect::monitor::ins_reference_accel`]).
     last_gust_sigma_m_s: Option<f64>,
@@ -227,6 +231,8 @@ pub struct Companion {
 impl Companion {
     pub fn new(cfg: CompanionConfig) -> Self {
         let wind_step = cfg.air_data.map(WindStep::new);
+        let forks = (cfg.monitor.enabled.gps_free_fork && cfg.recovery_nav.is_some())
+            .then(|| Box::new(GpsFreeForks::new(cfg.monitor.gps_free_fork)));
         let mut out = Outbox::new(1, COMPONENT_ID);
         out.target = (cfg.autopilot_system_id, cfg.autopilot_component_id);
         out.retry_us = (cfg.link_retry_s * 1e6).round().max(1.0) as u64;
@@ -275,6 +281,7 @@ impl Companion {
             gps_gap: None,
             last_gap_end_s: None,
             wind_step,
+            forks,
             last_gust_sigma_m_s: None,
             gps_readmitted: 0,
             readmit_rejected: None,

@@ -11,6 +11,7 @@
 //! | [`dropout::DropoutTimeout`] | no fix | time since the last fix |
 //! | [`velocity_step::VelocityStep`] | a consistent drag (the GPS velocity steps, the IMU felt nothing) | Wald test of a step in GPS velocity minus IMU-integrated velocity, quadratic trend removed |
 //! | the same on the companion's INS ([`monitor::ins_reference_accel`]) | slower consistent drags, in calm air | the same test, the specific force rotated by the strapdown attitude, bias removed, over a longer window |
+//! | [`gps_free_fork::GpsFreeForks`] | velocity ramps (the fix accelerates away; run by the companion) | NIS of the fix against copies of the companion's INS that stopped taking GPS 5-30 s ago |
 //! | [`air_data::WindStep`] | a slow consistent drag (run by the companion, from its drag-aided filter) | CUSUM of the apparent wind, GPS velocity minus the accelerometer's drag airspeed |
 //!
 //! All are sans-IO structs: `update(...)` takes plain values and returns an [`Alarm`] when one
@@ -27,6 +28,7 @@ pub mod dropout;
 pub mod flight;
 pub mod freeze;
 pub mod gate;
+pub mod gps_free_fork;
 pub mod log;
 pub mod monitor;
 pub mod replay;
@@ -51,6 +53,8 @@ pub enum AlarmKind {
     VelocityStep,
     /// A step in the apparent wind (GPS velocity minus the drag-read airspeed).
     WindStep,
+    /// The fix against a GPS-free fork of the companion's INS.
+    GpsFreeFork,
 }
 
 impl AlarmKind {
@@ -64,6 +68,7 @@ impl AlarmKind {
             AlarmKind::Dropout => "dropout",
             AlarmKind::VelocityStep => "velocity_step",
             AlarmKind::WindStep => "air_data",
+            AlarmKind::GpsFreeFork => "gps_free_fork",
         }
     }
 }

@@ -17,6 +17,7 @@ use super::cusum::VectorCusum;
 use super::dropout::DropoutTimeout;
 use super::freeze::{FreezeParams, FreezeTest};
 use super::gate::ChiSquareGate;
+use super::gps_free_fork::ForkParams;
 use super::rss_consistency::{RssConsistency, RssConsistencyParams};
 use super::stats::cusum_threshold;
 use super::velocity_step::{VelocityStep, VelocityStepParams};
@@ -53,6 +54,8 @@ pub struct MonitorParams {
     /// The same test on a second reference, the companion's strapdown INS
     /// ([`GpsMonitor::on_reference_imu`]); its `latency_s` and `vel_sigma_m_s` are the filter's.
     pub velocity_step_ins: InsReferenceParams,
+    /// The GPS-free forks of the companion's INS ([`super::gps_free_fork`]).
+    pub gps_free_fork: ForkParams,
     /// Dropout timeout, s. Default 0.5.
     pub dropout_timeout_s: f64,
     /// Receiver fix period, s. Default 0.1.
@@ -125,13 +128,7 @@ pub fn ins_reference_accel(
     gust_sigma_m_s: Option<f64>,
     p: &InsReferenceParams,
 ) -> Option<Vector3<f64>> {
-    // Until the air-data test has measured the gusts (it needs 10 s of steady cruise), the
-    // INS's own drag model stands in: one that has learnt no gusts is flying in calm air.
-    let gusts_m_s = gust_sigma_m_s.or(ins
-        .params()
-        .drag
-        .and_then(|d| (d.gust_sigma_m_s == 0.0).then_some(0.0)));
-    if !gusts_m_s.is_some_and(|g| g < p.max_gust_sigma_m_s) {
+    if !calm_air(ins, gust_sigma_m_s, p.max_gust_sigma_m_s) {
         return None;
     }
     let c = ins.attitude_cov_rad2()?;
@@ -142,6 +139,17 @@ pub fn ins_reference_accel(
     let q = ins.attitude()?;
     let a = q * (imu.accel_b_m_s2 - ins.accel_bias_m_s2()) + Vector3::new(0.0, 0.0, GRAVITY_M_S2);
     a.iter().all(|v| v.is_finite()).then_some(a)
+}
+
+/// Whether the air counts as calm for the INS's GPS-free claims: the gusts the air-data test
+/// measured (`gust_sigma_m_s`) under `max_gust_sigma_m_s`, or, until it has measured them (it
+/// needs 10 s of steady cruise), an INS whose drag model has learnt no gusts.
+pub fn calm_air(ins: &NavFilter, gust_sigma_m_s: Option<f64>, max_gust_sigma_m_s: f64) -> bool {
+    let gusts_m_s = gust_sigma_m_s.or(ins
+        .params()
+        .drag
+        .and_then(|d| (d.gust_sigma_m_s == 0.0).then_some(0.0)));
+    gusts_m_s.is_some_and(|g| g < max_gust_sigma_m_s)
 }
 
 /// A fix's velocity into a velocity-step test (when it runs and the fix has one); below the
@@ -211,6 +219,9 @@ pub struct EnabledTests {
     pub velocity_step: bool,
     /// The velocity-step test on the companion's INS ([`GpsMonitor::on_reference_imu`]).
     pub velocity_step_ins: bool,
+    /// The fixes against GPS-free forks of the companion's INS ([`super::gps_free_fork`]; run
+    /// by the companion, not by the monitor).
+    pub gps_free_fork: bool,
 }
 
 impl Default for EnabledTests {
@@ -223,6 +234,7 @@ impl Default for EnabledTests {
             dropout: true,
             velocity_step: true,
             velocity_step_ins: true,
+            gps_free_fork: true,
         }
     }
 }
@@ -238,6 +250,7 @@ impl EnabledTests {
             dropout: kind == AlarmKind::Dropout,
             velocity_step: kind == AlarmKind::VelocityStep,
             velocity_step_ins: kind == AlarmKind::VelocityStep,
+            gps_free_fork: kind == AlarmKind::GpsFreeFork,
         }
     }
 }
@@ -253,6 +266,7 @@ impl Default for MonitorParams {
             rss: RssConsistencyParams::default(),
             velocity_step: VelocityStepParams::default(),
             velocity_step_ins: InsReferenceParams::default(),
+            gps_free_fork: ForkParams::default(),
             dropout_timeout_s: 0.5,
             gps_period_s: 0.1,
             warmup_s: 10.0,

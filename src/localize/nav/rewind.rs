@@ -107,7 +107,9 @@ impl Rewindable {
         }
     }
 
-    fn apply(filter: &mut NavFilter, input: &NavInput, gps: bool) {
+    /// Applies one input to `filter` as [`Rewindable::push`] does (a GPS fix only with `gps`),
+    /// without recording it.
+    pub fn apply_to(filter: &mut NavFilter, input: &NavInput, gps: bool) {
         match input {
             NavInput::Imu(i) => filter.predict(i),
             NavInput::Gps(g) => {
@@ -128,7 +130,7 @@ impl Rewindable {
     /// Applies one input (GPS only while trusted), records it, and checkpoints when due.
     pub fn push(&mut self, input: NavInput) {
         let logged_s = input.t_s().max(self.filter.t_s());
-        Self::apply(&mut self.filter, &input, self.gps_trusted);
+        Self::apply_to(&mut self.filter, &input, self.gps_trusted);
         self.inputs.push_back((logged_s, input));
         let t = self.filter.t_s();
         if self
@@ -175,7 +177,7 @@ impl Rewindable {
         let t0 = start.t_s();
         let mut f = start;
         for (_, input) in self.inputs.iter().filter(|(t_i, _)| *t_i > t0) {
-            Self::apply(&mut f, input, false);
+            Self::apply_to(&mut f, input, false);
         }
         self.filter = f;
         // From here on the history is GPS-free; restart it from the replayed state.
