@@ -16,9 +16,13 @@
 //! squared of the fix's horizontal position and velocity (4 rows, chi-square with 4 dof if the
 //! fork's claim holds), `nu^T S^-1 nu`, from [`NavFilter::gps_innovation`] (the receiver's
 //! latency and error model included). The test fires when one exceeds `threshold`; the onset
-//! is put at the start of the youngest fork that fired, the latest start the fixes contradict
-//! (a rewind there dead-reckons least: in `rcaapf campaign faults --runs 200`, taking the
-//! oldest instead cost a 0.97 m/s drag its landing, 10.9 m from the goal against 7.1 m).
+//! is put one spawn period before the start of the youngest fork that fired (a fork taken
+//! just after the onset fires too, having taken only part of the fault in; the one before it
+//! is the latest start the fixes contradict whole). The rewind dead-reckons from there: at the
+//! start of the oldest fork that fired instead, a 0.97 m/s drag of `rcaapf campaign faults
+//! --runs 200` landed 10.9 m from the goal against 7.1 m; at the youngest's own start, the
+//! sweep's ramps came home a little less often (9, 17, 19 of 20 at 0.02, 0.05, 0.1 m/s^2
+//! against 10, 18, 20).
 //!
 //! A drag (a constant velocity offset) is a step this test sees only as `v` against the fork's
 //! velocity sigma (0.1-0.2 m/s after seconds without GPS in calm air): the velocity-step tests
@@ -197,7 +201,7 @@ impl GpsFreeForks {
         onset.map(|t0| Alarm {
             kind: AlarmKind::GpsFreeFork,
             t_detect_s: fix.t_s,
-            t_onset_est_s: t0,
+            t_onset_est_s: t0 - p.spawn_period_s,
             statistic: best,
             threshold: p.threshold,
         })
