@@ -88,9 +88,21 @@ fn live_first_alarm(events: &Path) -> (String, f64) {
         .expect("an alarm in the live flight")
 }
 
+/// A .tlog replays through the companion itself (detect-only): it raises the live companion's
+/// alarm. A truth CSV holds no companion INS, so its replay runs the monitor's tests without
+/// the two that rest on it (the velocity-step test on the INS, the GPS-free forks) and is
+/// compared with the live companion running the same tests; the live companion with every
+/// test alarms no later (those two only add alarms: in `fault_drift` the INS test fires 0.3 s
+/// before the test on the autopilot's attitude).
 #[test]
 fn every_shipped_fault_scenario_replays_from_its_tlog_and_truth_csv_to_the_live_alarm() {
     let dir = scratch_dir("detect-tlog-live");
+    let log_tests = dir.join("log_tests.toml");
+    std::fs::write(
+        &log_tests,
+        "[monitor.tests]\nvelocity_step_ins = false\ngps_free_fork = false\n",
+    )
+    .unwrap();
     for kind in [
         "offset",
         "drift",
@@ -102,16 +114,32 @@ fn every_shipped_fault_scenario_replays_from_its_tlog_and_truth_csv_to_the_live_
         "intermittent",
     ] {
         let name = format!("fault_{kind}");
-        let out = dir.join(&name);
+        let all = dir.join(format!("{name}_all"));
         let (code, _, err) = output(
             bin()
                 .args(["fly", "--scenario"])
                 .arg(scenario_path(&name))
                 .arg("--out")
+                .arg(&all),
+        );
+        assert_eq!(code, 0, "{name}: {err}");
+        let (live_all_kind, live_all_s) = live_first_alarm(&all.join("events.jsonl"));
+        let out = dir.join(&name);
+        let (code, _, err) = output(
+            bin()
+                .args(["fly", "--scenario"])
+                .arg(scenario_path(&name))
+                .arg("--companion-config")
+                .arg(&log_tests)
+                .arg("--out")
                 .arg(&out),
         );
         assert_eq!(code, 0, "{name}: {err}");
         let (live_kind, live_s) = live_first_alarm(&out.join("events.jsonl"));
+        assert!(
+            live_all_s <= live_s + 1e-9,
+            "{name}: every test {live_all_s} s, the log's tests {live_s} s"
+        );
         // The 10 Hz truth CSV: IMU means over each row, the fixes' arrival times.
         let (code, replay, err) = output(
             bin()
@@ -133,7 +161,7 @@ fn every_shipped_fault_scenario_replays_from_its_tlog_and_truth_csv_to_the_live_
         let (code, replay, err) = output(
             bin()
                 .args(["detect", "--tlog"])
-                .arg(out.join("flight.tlog"))
+                .arg(all.join("flight.tlog"))
                 .arg("--scenario")
                 .arg(scenario_path(&name)),
         );
@@ -142,11 +170,11 @@ fn every_shipped_fault_scenario_replays_from_its_tlog_and_truth_csv_to_the_live_
             serde_json::from_str(replay.lines().next().expect("an alarm in the replay"))
                 .expect("JSON");
         let t = first["t_detect_s"].as_f64().unwrap();
-        assert_eq!(first["kind"], live_kind.as_str(), "{name}: {replay}");
+        assert_eq!(first["kind"], live_all_kind.as_str(), "{name}: {replay}");
         // Within one 10 Hz row of the live alarm.
         assert!(
-            (t - live_s).abs() <= 0.1 + 1e-9,
-            "{name}: live {live_s} s, replay {t} s"
+            (t - live_all_s).abs() <= 0.1 + 1e-9,
+            "{name}: live {live_all_s} s, replay {t} s"
         );
     }
 }
