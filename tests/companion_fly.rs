@@ -258,7 +258,8 @@ fn the_monitor_table_of_the_settings_file_reaches_the_live_monitor() {
     // Every test off: the 25 m offset of the default scenario goes unreported.
     let off = rcaapf::companion::config::parse(
         "[monitor.tests]\ngate = false\ncusum = false\nfreeze = false\nrss = false\n\
-         dropout = false\nvelocity_step = false\n",
+         dropout = false\nvelocity_step = false\nvelocity_step_ins = false\n\
+         gps_free_fork = false\n",
     )
     .expect("valid settings");
     let (report, logs) = fly(default_scenario(), off, 10.0, 0.0, false).expect("flies");
@@ -271,7 +272,7 @@ fn the_monitor_table_of_the_settings_file_reaches_the_live_monitor() {
     // The gate alone still catches it on the first faulty fix.
     let gate_only = rcaapf::companion::config::parse(
         "[monitor.tests]\ncusum = false\nfreeze = false\nrss = false\ndropout = false\n\
-         velocity_step = false\n",
+         velocity_step = false\nvelocity_step_ins = false\ngps_free_fork = false\n",
     )
     .expect("valid settings");
     let (report, _) = fly(default_scenario(), gate_only, 10.0, 0.0, false).expect("flies");

@@ -213,6 +213,8 @@ pub enum Range {
     AboveOne,
     /// Finite and above the bound.
     Above(f64),
+    /// Finite and at most the bound.
+    AtMost(f64),
     /// The degree of a polynomial trend: 1 or 2.
     TrendDegree,
     /// A whole number of samples, 1 to 1000.
@@ -230,6 +232,7 @@ impl Range {
             Range::UnitFraction => v > 0.0 && v <= 1.0,
             Range::AboveOne => v.is_finite() && v > 1.0,
             Range::Above(b) => v.is_finite() && v > b,
+            Range::AtMost(b) => v.is_finite() && v <= b,
             Range::TrendDegree => v == 1.0 || v == 2.0,
             Range::Count => (1.0..=1000.0).contains(&v) && v.fract() == 0.0,
         }
@@ -241,6 +244,9 @@ impl std::fmt::Display for Range {
         if let Range::Above(b) = self {
             return write!(f, "a finite number > {b}");
         }
+        if let Range::AtMost(b) = self {
+            return write!(f, "a finite number <= {b}");
+        }
         f.write_str(match self {
             Range::Positive => "a finite number > 0",
             Range::NonNegative => "a finite number >= 0",
@@ -249,7 +255,7 @@ impl std::fmt::Display for Range {
             Range::Probability => "in (0, 1)",
             Range::UnitFraction => "in (0, 1]",
             Range::AboveOne => "a finite number > 1",
-            Range::Above(_) => unreachable!("written above"),
+            Range::Above(_) | Range::AtMost(_) => unreachable!("written above"),
             Range::TrendDegree => "1 or 2",
             Range::Count => "an integer in 1..=1000",
         })

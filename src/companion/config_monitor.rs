@@ -377,10 +377,16 @@ pub(super) fn apply(s: MonitorSection, p: &mut MonitorParams) -> Result<(), Pars
             NonNegative,
             |v| q.warmup_s = v,
         )?;
-        // A fork must live past the age it is first compared at.
+        // A fork must live past the age it is first compared at, and at most 20 run at once
+        // (each is a whole filter fed every input).
         check(
             "monitor.gps_free_fork.max_age_s",
             Range::Above(q.min_age_s),
+            q.max_age_s,
+        )?;
+        check(
+            "monitor.gps_free_fork.max_age_s",
+            Range::AtMost(20.0 * q.spawn_period_s),
             q.max_age_s,
         )?;
     }
@@ -514,6 +520,14 @@ mod tests {
             (
                 "[monitor.freeze]\nmin_repeats = 1.5\n",
                 "monitor.freeze.min_repeats: must be an integer in 1..=1000, got 1.5",
+            ),
+            (
+                "[monitor.gps_free_fork]\nmin_age_s = 40.0\n",
+                "monitor.gps_free_fork.max_age_s: must be a finite number > 40, got 30",
+            ),
+            (
+                "[monitor.gps_free_fork]\nspawn_period_s = 0.1\n",
+                "monitor.gps_free_fork.max_age_s: must be a finite number <= 2, got 30",
             ),
         ] {
             let e = parse(text).expect_err(text);

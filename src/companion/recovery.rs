@@ -420,6 +420,8 @@ impl Companion {
     /// Navigation after the alarm: the recovery filter, restarted from before the onset
     /// without GPS, with the gusts the air-data test measured.
     pub(super) fn hand_over_navigation(&mut self, a: &Alarm) {
+        // The GPS-free forks served the detection only.
+        self.forks = None;
         // Navigate on the recovery filter from here on, restarted from before the onset (a
         // log replay keeps the monitor, for the alarms that follow).
         if let Some(mut r) = self.recovery_nav.take().filter(|_| !self.cfg.detect_only) {

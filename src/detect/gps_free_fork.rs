@@ -15,10 +15,11 @@
 //! `max_age_s`. At each fix, each fork at least `min_age_s` old gives the normalised innovation
 //! squared of the fix's horizontal position and velocity (4 rows, chi-square with 4 dof if the
 //! fork's claim holds), `nu^T S^-1 nu`, from [`NavFilter::gps_innovation`] (the receiver's
-//! latency and error model included). The test fires when one exceeds `threshold`; the onset
-//! is put one spawn period before the start of the youngest fork that fired (a fork taken
-//! just after the onset fires too, having taken only part of the fault in; the one before it
-//! is the latest start the fixes contradict whole). The rewind dead-reckons from there: at the
+//! latency and error model included; 2 rows, the position's, for a fix without velocity).
+//! The test fires when one exceeds `threshold`; the onset is put at the start of the fork
+//! before the youngest that fired (a fork taken just after the onset fires too, having taken
+//! only part of the fault in; the one before it is the latest start the fixes contradict
+//! whole; a slow ramp can make even that one start after the onset). The rewind dead-reckons from there: at the
 //! start of the oldest fork that fired instead, a 0.97 m/s drag of `rcaapf campaign faults
 //! --runs 200` landed 10.9 m from the goal against 7.1 m; at the youngest's own start, the
 //! sweep's ramps came home a little less often (9, 17, 19 of 20 at 0.02, 0.05, 0.1 m/s^2
@@ -33,7 +34,7 @@ use std::collections::VecDeque;
 use nalgebra::{DMatrix, DVector};
 
 use super::{Alarm, AlarmKind};
-use crate::localize::nav::{GpsFix, NavFilter, NavInput, Rewindable};
+use crate::localize::nav::{integrated, GpsFix, NavFilter, NavInput, Rewindable};
 
 /// Settings of [`GpsFreeForks`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -46,8 +47,9 @@ pub struct ForkParams {
     /// A fork is compared with the fixes from this age on, s. Default 5.
     pub min_age_s: f64,
     /// The NIS (4 dof) a fix must exceed against one fork, default 60 (chi-square tail
-    /// 2e-12). Over the fault-free flights of `rcaapf campaign detection` the largest values
-    /// came in turns (see docs/companion.md).
+    /// 3e-12). Traced calm fault-free flights (the four fault-free scenarios, seeds 1-3)
+    /// peaked at 12-23, in turns; none of the 1,200 fault-free flights of `rcaapf campaign
+    /// detection --fault-free-runs 100` on seeds 1-3 crossed 60.
     pub threshold: f64,
     /// Forks are taken only above this height over the origin (the INS's estimate), m, and the
     /// forks are dropped below it (the ground stops the vehicle in a way the IMU and the drag
@@ -130,18 +132,24 @@ impl GpsFreeForks {
         }
     }
 
-    /// One input of the INS, applied to every fork except a GPS fix.
+    /// One input of the INS, applied to every fork except a GPS fix. An IMU interval the
+    /// filter does not integrate (a gap in the stream longer than [`integrated`] takes) drops
+    /// every fork: the motion over it is lost to them and their claim does not cover it.
     pub fn on_input(&mut self, input: &NavInput) {
-        if matches!(input, NavInput::Gps(_)) {
-            return;
+        match input {
+            NavInput::Gps(_) => return,
+            NavInput::Imu(imu) if !integrated(imu.dt_s) => {
+                self.clear();
+                return;
+            }
+            _ => {}
         }
         for f in self.forks.iter_mut() {
             Rewindable::apply_to(&mut f.filter, input, false);
         }
     }
 
-    /// Takes a new fork of `ins` (the GPS-aided INS, as it is before the fix at `t_s` is
-    /// fused) when one is due; drops the forks past their age. `eligible`: whether the air is
+    /// Takes a new fork of `ins` (the GPS-aided INS, the fix at `t_s` fused) when one is due; drops the forks past their age. `eligible`: whether the air is
     /// calm enough for the forks' claims; when it is not, every fork is dropped. Below the
     /// minimum height every fork is dropped too, and none is taken until the INS has been
     /// above it for the warm-up.
@@ -183,9 +191,17 @@ impl GpsFreeForks {
     /// exceeds the threshold.
     pub fn update(&mut self, fix: &GpsFix) -> Option<Alarm> {
         let p = self.params;
+        while self
+            .forks
+            .front()
+            .is_some_and(|f| fix.t_s - f.t0_s > p.max_age_s)
+        {
+            self.forks.pop_front();
+        }
         let mut best = 0.0f64;
-        let mut onset: Option<f64> = None;
-        for f in self.forks.iter_mut() {
+        // The youngest fork that fired (its index).
+        let mut fired: Option<usize> = None;
+        for (i, f) in self.forks.iter_mut().enumerate() {
             if fix.t_s - f.t0_s < p.min_age_s {
                 continue;
             }
@@ -194,14 +210,17 @@ impl GpsFreeForks {
             };
             best = best.max(nis);
             if nis > p.threshold {
-                onset = Some(f.t0_s);
+                fired = Some(i);
             }
         }
         self.last_statistic = best;
+        // The onset: the start of the fork before the youngest that fired (the oldest fork's
+        // own start when that is the one).
+        let onset = fired.map(|i| self.forks[i.saturating_sub(1)].t0_s);
         onset.map(|t0| Alarm {
             kind: AlarmKind::GpsFreeFork,
             t_detect_s: fix.t_s,
-            t_onset_est_s: t0 - p.spawn_period_s,
+            t_onset_est_s: t0,
             statistic: best,
             threshold: p.threshold,
         })
@@ -295,8 +314,8 @@ mod tests {
                 if let Some(alarm) = test.update(&fix) {
                     return Some(alarm);
                 }
-                test.spawn(t, &aided, true);
                 aided.fuse_gps(&fix);
+                test.spawn(t, &aided, true);
             }
         }
         None
@@ -313,7 +332,12 @@ mod tests {
             "at {}",
             alarm.t_detect_s
         );
-        assert!(alarm.t_onset_est_s <= 40.0, "onset {}", alarm.t_onset_est_s);
+        // The fork before the youngest that fired: before the onset, within two periods.
+        assert!(
+            (30.0..=40.0).contains(&alarm.t_onset_est_s),
+            "onset {}",
+            alarm.t_onset_est_s
+        );
         // Without the acceleration the forks agree with the fixes.
         assert_eq!(run(0.0, ForkParams::default()), None);
     }
@@ -348,6 +372,17 @@ mod tests {
             },
         );
         test.spawn(50.0, &low, true);
+        assert!(test.is_empty());
+        // Back up, after the warm-up again; an IMU interval the filter does not integrate
+        // drops them too.
+        test.spawn(70.0, &f, true);
+        assert!(test.is_empty());
+        test.spawn(85.0, &f, true);
+        assert_eq!(test.len(), 1);
+        test.on_input(&NavInput::Imu(ImuInput {
+            dt_s: 0.3,
+            ..level_imu(86.0, 0.0)
+        }));
         assert!(test.is_empty());
     }
 }

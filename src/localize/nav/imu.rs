@@ -45,7 +45,7 @@ pub const BRIDGE_ERROR_PER_CHANGE: f64 = 0.5;
 
 /// Whether [`NavFilter::predict`] integrates an interval of `dt_s`: in (0, 0.1] s, plus float
 /// jitter (log rows 0.1 s apart come out 0.1 + 2e-14).
-fn integrated(dt_s: f64) -> bool {
+pub fn integrated(dt_s: f64) -> bool {
     dt_s > 0.0 && dt_s <= 0.1 + 1e-9
 }
 

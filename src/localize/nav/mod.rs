@@ -72,7 +72,7 @@ use crate::localize::rss::Gbs;
 use crate::work::Work;
 
 pub use gps::GpsFix;
-pub use imu::{ImuInput, BRIDGE_ERROR_PER_CHANGE};
+pub use imu::{integrated, ImuInput, BRIDGE_ERROR_PER_CHANGE};
 pub use params::{DragParams, InsParams, LosMixture, NavParams};
 pub use rewind::{BridgeError, NavInput, Rewindable};
 pub(crate) use rss::mixture_var_db2;
