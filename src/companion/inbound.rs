@@ -501,17 +501,15 @@ impl Companion {
                 }
                 if let Some(r) = self.recovery_nav.as_mut() {
                     r.filter.set_airborne(airborne);
-                    let mut inputs = vec![NavInput::Imu(imu)];
-                    if let Some(error) = bridge {
-                        inputs.push(NavInput::BridgeError { bridge: imu, error });
-                    }
-                    if let Some(b) = baro_new {
-                        inputs.push(NavInput::Baro {
+                    let inputs = [
+                        Some(NavInput::Imu(imu)),
+                        bridge.map(|error| NavInput::BridgeError { bridge: imu, error }),
+                        baro_new.map(|b| NavInput::Baro {
                             t_s: imu.t_s,
                             alt_m: b,
-                        });
-                    }
-                    for input in inputs {
+                        }),
+                    ];
+                    for input in inputs.into_iter().flatten() {
                         if let Some(forks) = self.forks.as_mut().filter(|f| !f.is_empty()) {
                             forks.set_airborne(airborne);
                             forks.on_input(&input);
