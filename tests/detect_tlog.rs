@@ -114,28 +114,21 @@ fn every_shipped_fault_scenario_replays_from_its_tlog_and_truth_csv_to_the_live_
         "intermittent",
     ] {
         let name = format!("fault_{kind}");
+        // The flight into `out`, with the companion settings `config` if any.
+        let fly_into = |out: &Path, config: Option<&Path>| {
+            let mut cmd = bin();
+            cmd.args(["fly", "--scenario"]).arg(scenario_path(&name));
+            if let Some(c) = config {
+                cmd.arg("--companion-config").arg(c);
+            }
+            let (code, _, err) = output(cmd.arg("--out").arg(out));
+            assert_eq!(code, 0, "{name}: {err}");
+            live_first_alarm(&out.join("events.jsonl"))
+        };
         let all = dir.join(format!("{name}_all"));
-        let (code, _, err) = output(
-            bin()
-                .args(["fly", "--scenario"])
-                .arg(scenario_path(&name))
-                .arg("--out")
-                .arg(&all),
-        );
-        assert_eq!(code, 0, "{name}: {err}");
-        let (live_all_kind, live_all_s) = live_first_alarm(&all.join("events.jsonl"));
+        let (live_all_kind, live_all_s) = fly_into(&all, None);
         let out = dir.join(&name);
-        let (code, _, err) = output(
-            bin()
-                .args(["fly", "--scenario"])
-                .arg(scenario_path(&name))
-                .arg("--companion-config")
-                .arg(&log_tests)
-                .arg("--out")
-                .arg(&out),
-        );
-        assert_eq!(code, 0, "{name}: {err}");
-        let (live_kind, live_s) = live_first_alarm(&out.join("events.jsonl"));
+        let (live_kind, live_s) = fly_into(&out, Some(&log_tests));
         assert!(
             live_all_s <= live_s + 1e-9,
             "{name}: every test {live_all_s} s, the log's tests {live_s} s"

@@ -509,10 +509,13 @@ impl Companion {
                             alt_m: b,
                         }),
                     ];
+                    let mut forks = self.forks.as_mut().filter(|f| !f.is_empty());
+                    if let Some(f) = forks.as_mut() {
+                        f.set_airborne(airborne);
+                    }
                     for input in inputs.into_iter().flatten() {
-                        if let Some(forks) = self.forks.as_mut().filter(|f| !f.is_empty()) {
-                            forks.set_airborne(airborne);
-                            forks.on_input(&input);
+                        if let Some(f) = forks.as_mut() {
+                            f.on_input(&input);
                         }
                         r.push(input);
                     }

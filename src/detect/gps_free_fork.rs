@@ -19,11 +19,11 @@
 //! The test fires when one exceeds `threshold`; the onset is put at the start of the fork
 //! before the youngest that fired (a fork taken just after the onset fires too, having taken
 //! only part of the fault in; the one before it is the latest start the fixes contradict
-//! whole; a slow ramp can make even that one start after the onset). The rewind dead-reckons from there: at the
-//! start of the oldest fork that fired instead, a 0.97 m/s drag of `rcaapf campaign faults
-//! --runs 200` landed 10.9 m from the goal against 7.1 m; at the youngest's own start, the
-//! sweep's ramps came home a little less often (9, 17, 19 of 20 at 0.02, 0.05, 0.1 m/s^2
-//! against 10, 18, 20).
+//! whole; a slow ramp can make even that one start after the onset). The rewind dead-reckons
+//! from there: at the start of the oldest fork that fired instead, a 0.97 m/s drag of `rcaapf
+//! campaign faults --runs 200` landed 10.9 m from the goal against 7.1 m; at the youngest's own
+//! start, the sweep's ramps came home a little less often (9, 17, 19 of 20 at 0.02, 0.05, 0.1
+//! m/s^2 against 10, 18, 20).
 //!
 //! A drag (a constant velocity offset) is a step this test sees only as `v` against the fork's
 //! velocity sigma (0.1-0.2 m/s after seconds without GPS in calm air): the velocity-step tests
@@ -149,10 +149,10 @@ impl GpsFreeForks {
         }
     }
 
-    /// Takes a new fork of `ins` (the GPS-aided INS, the fix at `t_s` fused) when one is due; drops the forks past their age. `eligible`: whether the air is
-    /// calm enough for the forks' claims; when it is not, every fork is dropped. Below the
-    /// minimum height every fork is dropped too, and none is taken until the INS has been
-    /// above it for the warm-up.
+    /// Takes a new fork of `ins` (the GPS-aided INS, the fix at `t_s` fused) when one is due;
+    /// drops the forks past their age. `eligible`: whether the air is calm enough for the
+    /// forks' claims; when it is not, every fork is dropped. Below the minimum height every
+    /// fork is dropped too, and none is taken until the INS has been above it for the warm-up.
     pub fn spawn(&mut self, t_s: f64, ins: &NavFilter, eligible: bool) {
         let p = self.params;
         if -ins.pos_ned_m().z < p.min_height_m || !t_s.is_finite() {
@@ -168,13 +168,7 @@ impl GpsFreeForks {
         if t_s - above_since_s < p.warmup_s {
             return;
         }
-        while self
-            .forks
-            .front()
-            .is_some_and(|f| t_s - f.t0_s > p.max_age_s)
-        {
-            self.forks.pop_front();
-        }
+        self.drop_older_than(t_s);
         if self
             .forks
             .back()
@@ -187,17 +181,19 @@ impl GpsFreeForks {
         }
     }
 
+    /// Drops the forks older than [`ForkParams::max_age_s`] at `t_s`.
+    fn drop_older_than(&mut self, t_s: f64) {
+        let max_age_s = self.params.max_age_s;
+        while self.forks.front().is_some_and(|f| t_s - f.t0_s > max_age_s) {
+            self.forks.pop_front();
+        }
+    }
+
     /// One GPS fix, tested against every fork old enough. Returns an alarm when one fork's NIS
     /// exceeds the threshold.
     pub fn update(&mut self, fix: &GpsFix) -> Option<Alarm> {
         let p = self.params;
-        while self
-            .forks
-            .front()
-            .is_some_and(|f| fix.t_s - f.t0_s > p.max_age_s)
-        {
-            self.forks.pop_front();
-        }
+        self.drop_older_than(fix.t_s);
         let mut best = 0.0f64;
         // The youngest fork that fired (its index).
         let mut fired: Option<usize> = None;
@@ -233,19 +229,20 @@ fn horizontal_nis(filter: &mut NavFilter, fix: &GpsFix) -> Option<f64> {
     let innov = filter.gps_innovation(fix);
     // Rows: position N, E, D, then the measured velocity axes in order (N, E for a fix
     // without vertical speed).
-    let mut rows = vec![0usize, 1];
+    let (mut rows, mut n) = ([0usize, 1, 0, 0], 2);
     if let Some(v) = fix.vel_ned_m_s {
         let mut row = 3;
         for k in 0..3 {
             if v[k].is_finite() {
                 if k < 2 {
-                    rows.push(row);
+                    rows[n] = row;
+                    n += 1;
                 }
                 row += 1;
             }
         }
     }
-    let n = rows.len();
+    let rows = &rows[..n];
     if rows.iter().any(|&r| r >= innov.nu.len()) {
         return None;
     }
